@@ -1,0 +1,32 @@
+# The two README commands: `make demo` and `make test`. Each sets up what it needs.
+PYTHON ?= python3
+VENV ?= .venv
+PY := $(VENV)/bin/python
+TPMGEN := $(VENV)/bin/tpmgen
+STAMP := $(VENV)/.tpmgen-installed
+JOBS ?= 2
+
+.PHONY: demo test setup sysdeps generate clean
+
+$(STAMP): pyproject.toml
+	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e '.[test]'
+	@touch $(STAMP)
+
+setup: $(STAMP) sysdeps
+
+sysdeps:
+	@bash scripts/install-system-deps.sh
+
+generate: $(STAMP)
+	$(TPMGEN) generate
+
+test: setup
+	$(PY) -m pytest -q -n $(JOBS) -p no:cacheprovider
+
+demo: setup
+	bash scripts/demo.sh $(TPMGEN)
+
+clean:
+	rm -rf build .pytest_cache

@@ -1,0 +1,104 @@
+"""Numpy evaluation of the actuator model (eq 20-24) and its linearization (eq 28-30)."""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+import sympy as sp
+
+from tpmgen.errors import InputError
+from tpmgen.symbolic import linearization as sl
+from tpmgen.symbolic import pneumatics as sp_pn
+
+
+def _as_state(x, n: int, name: str) -> np.ndarray:
+    try:
+        arr = np.asarray(x, dtype=float)
+    except (TypeError, ValueError):
+        raise InputError(f"{name}: expected numbers, got {x!r}") from None
+    if arr.shape[-1:] != (n,):
+        raise InputError(f"{name}: expected shape ({n},) or (N, {n}), got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise InputError(f"{name}: contains NaN or Inf")
+    return arr
+
+
+def check_actuator_state(rig, x: np.ndarray, name: str = "x") -> None:
+    """Pressures must be positive and the piston inside its stroke for eq 20 to apply."""
+    X = np.atleast_2d(x)
+    if np.any(X[:, 2:4] <= 0):
+        raise InputError(f"{name}: chamber pressures must be > 0 Pa (absolute), got {X[:, 2:4].tolist()}")
+    if np.any((X[:, 0] < 0) | (X[:, 0] > rig.geometry.stroke_m)):
+        raise InputError(f"{name}: piston position must be in [0, {rig.geometry.stroke_m}] m, got {X[:, 0].tolist()}")
+
+
+def _as_opening(u) -> np.ndarray:
+    arr = np.asarray(u, dtype=float)
+    if not np.all(np.isfinite(arr)) or np.any(np.abs(arr) > 1):
+        raise InputError(f"u: expected a valve opening in [-1, 1], got {u!r}")
+    return arr
+
+
+class Pneumatics:
+    """eq 20-30 of one rig, lambdified from the symbolic layer."""
+
+    def __init__(self, rig):
+        self.rig = rig
+        consts = sp_pn.constants(rig)
+        self.constants = consts
+        pr = sp_pn.pr
+        self._flow = sp.lambdify(pr, sp_pn.flow_function(pr).subs(consts), "numpy")
+        args = (*sp_pn.STATE, sp_pn.u)
+        self._deriv = sp.lambdify(args, [e.subs(consts) for e in sp_pn.actuator_derivative()], "numpy")
+        F = sl.linearize(True).F.subs(consts)
+        G = sp_pn.branch_select(sl.linearize(True).G, sl.linearize(False).G).subs(consts)
+        self._FG = sp.lambdify(args, [F, G], "numpy")
+        self._plant = sp.lambdify((*sp_pn.PLANT_STATE, sp_pn.volts),
+                                  [e.subs(consts) for e in sp_pn.plant_derivative()], "numpy")
+        self._stick = sp.lambdify(sp_pn.STATE, sp_pn.stick_condition().subs(consts), "numpy")
+
+    def flow_function(self, pressure_ratio):
+        """f~(pr) of eq 21 with its guards."""
+        r = np.asarray(pressure_ratio, dtype=float)
+        return np.broadcast_to(np.asarray(self._flow(r), dtype=float), r.shape).copy() if r.ndim else float(self._flow(r))
+
+    def rpa_deriv(self, x, u) -> np.ndarray:
+        """eq 20 with eq 24: x = [x1, x2, Pa, Pb] (m, m/s, Pa, Pa), u in [-1, 1] -> x'."""
+        x = _as_state(x, 4, "x")
+        check_actuator_state(self.rig, x)
+        uu = _as_opening(u)
+        X = np.atleast_2d(x)
+        out = np.array(np.broadcast_arrays(*self._deriv(X[:, 0], X[:, 1], X[:, 2], X[:, 3], uu)), dtype=float).T
+        return out.reshape(x.shape)
+
+    def rpa_FG(self, x, u) -> tuple:
+        """F and G of eq 28-30 for the valve branch of sign(u) (u = 0: the u >= 0 branch)."""
+        x = _as_state(x, 4, "x")
+        check_actuator_state(self.rig, x)
+        uu = _as_opening(u)
+        X = np.atleast_2d(x)
+        F, G = (np.broadcast_to(np.asarray(v, dtype=float), X.shape[:1])
+                for v in self._FG(X[:, 0], X[:, 1], X[:, 2], X[:, 3], uu))
+        if x.ndim == 1:
+            return float(F[0]), float(G[0])
+        return F.copy(), G.copy()
+
+    def plant_rates(self, state: np.ndarray, volts: np.ndarray) -> np.ndarray:
+        """Time derivative of the simulated actuators' states (N, 5) at held voltages (N,)."""
+        s = state
+        rates = self._plant(s[:, 0], s[:, 1], s[:, 2], s[:, 3], s[:, 4], volts)
+        return np.array(np.broadcast_arrays(*rates), dtype=float).T
+
+    def sticks(self, state: np.ndarray) -> np.ndarray:
+        s = state
+        return np.asarray(self._stick(s[:, 0], s[:, 1], s[:, 2], s[:, 3]), dtype=bool)
+
+
+@functools.lru_cache(maxsize=16)
+def _cached(rig) -> Pneumatics:
+    return Pneumatics(rig)
+
+
+def pneumatics(rig) -> Pneumatics:
+    return _cached(rig)

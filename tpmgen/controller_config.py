@@ -1,8 +1,10 @@
 """The ``[controller]`` part of the rig schema: gains and layouts of every controller.
 
 These values become the defaults of the firmware's runtime gain struct, so they can be
-tuned on the target without regenerating. Units: S (eq 32) is in m/s^2; u is the
-normalised spool command in [-1, 1]; voltages in V.
+tuned on the target without regenerating (tpmgen.symbolic.controller.GAIN_KEYS maps each
+gain symbol to its key here). Units: S (eq 32) is in m/s^2; u is the normalised valve
+opening in [-1, 1]; the fuzzy input g_s S and the consequents are dimensionless; voltages
+in V. docs/controller.md describes the controller these values parameterise.
 """
 
 from __future__ import annotations
@@ -15,57 +17,68 @@ from tpmgen.schema import in_range, nonnegative, one_of, positive, spec
 
 @dataclass(frozen=True)
 class SlidingSurface:
-    c1_per_s2: float = spec("1/s^2", "c1 in S = c1 e + c2 e' + e'' (eq 32); s^2 + c2 s + c1 must be Hurwitz")
-    c2_per_s: float = spec("1/s", "c2 in S = c1 e + c2 e' + e'' (eq 32)")
-    boundary_layer_m_per_s2: float = spec("m/s^2", "Phi: boundary layer width of S (eq 33, 45-46)", positive)
+    c1_per_s2: float = spec("1/s^2", "c1 in S = c1 e + c2 e' + e'' (eq 32); s^2 + c2 s + c1 is Hurwitz", positive)
+    c2_per_s: float = spec("1/s", "c2 in S = c1 e + c2 e' + e'' (eq 32)", positive)
+    boundary_layer_m_per_s2: float = spec(
+        "m/s^2", "Phi: boundary layer of S; no adaptation inside it (eq 33, 41, 49) and k = S / Phi (eq 45-46)",
+        positive)
 
 
 @dataclass(frozen=True)
 class DerivativeFilter:
-    pole: float = spec("", "a in y(i) = a y(i-1) + b [x(i) + x(i-1)] (eq 53: 0.7)", in_range(0.0, 1.0, hi_open=True))
-    gain: float = spec("", "b in eq 53 (0.15); unit DC gain needs 2b = 1 - a", positive)
+    pole: float = spec("", "a in y(i) = a y(i-1) + b [x(i) + x(i-1)] with b = (1 - a)/2 (eq 53: a = 0.7, b = 0.15)",
+                       in_range(0.0, 1.0, hi_open=True))
 
 
 @dataclass(frozen=True)
 class AIT2FC:
-    rules: int = spec("", "M: number of rules (eq 37)", in_range(2, 15))
+    rules: int = spec("", "M: number of rules (eq 37), centres evenly spaced on the scaled input [-1, 1]",
+                      in_range(2, 15))
     membership: str = spec("", "antecedent shape: 'triangular' or 'gaussian'", one_of("triangular", "gaussian"))
-    input_scale_s2_per_m: float = spec("s^2/m", "g_s: scales S into the fuzzy input range [-1, 1]", positive)
-    output_scale: float = spec("", "g_u: scales the type-reduced output to u", positive)
-    upper_width: float = spec("", "upper membership half-width (triangular) or sigma (gaussian), input units", positive)
+    input_scale_s2_per_m: float = spec("s^2/m", "g_s: fuzzy input x = sat(g_s S) on [-1, 1]", positive)
+    output_scale: float = spec("", "g_u: u_fz = g_u (y_l + y_r) / 2 (eq 38)", positive)
+    upper_width: float = spec("", "upper membership half-width (triangular) or sigma (gaussian), in input units",
+                              positive)
     lower_width: float = spec("", "lower membership half-width or sigma, <= upper_width", positive)
     lower_height: float = spec("", "height of the lower membership functions", in_range(0.0, 1.0, lo_open=True))
-    consequent_spread: float = spec("", "initial half-width of each singleton consequent interval", nonnegative)
-    learning_rate: float = spec("", "eta1 in the adaptive law (eq 41)", positive)
-    weight_bound: float = spec("", "projection bound on |alpha| (keeps eq 41 bounded)", positive)
+    initial_slope: float = spec("", "initial consequent centre of rule i: initial_slope * c_i (a linear map of x)")
+    consequent_spread: float = spec("", "initial half-width of each interval singleton consequent", nonnegative)
+    learning_rate_s_per_m: float = spec("s/m", "eta1 in alpha' = eta1 S_delta xi (eq 41)", positive)
+    weight_bound: float = spec("", "projection bound: every consequent end point stays in [-bound, bound]", positive)
 
 
 @dataclass(frozen=True)
 class STFSMC:
-    learning_rate: float = spec("", "eta2 in the adaptive law rho' = eta2 |S_Delta| (eq 49)", positive)
-    rho_max: float = spec("", "projection bound on rho-hat", positive)
-    gain_bounds: str = spec("", "M0, M2 of eq 48 from the 'envelope' or 'online' from measurements",
-                            one_of("envelope", "online"))
+    learning_rate_s_per_m: float = spec("s/m", "eta2 in rho' = eta2 |S_delta| (eq 49)", positive)
+    rho_max: float = spec("", "projection bound: rho-hat stays in [0, rho_max] (rho-hat starts at 0)", positive)
+    m0_m_per_s3: float = spec(
+        "m/s^3", "M0 of eq 48: lower bound of G over the operating range (Assumption 3)", positive)
+    m2_m_per_s4: float = spec(
+        "m/s^4", "M2 of eq 48: bound of |G'| over the operating range (Assumption 3)", nonnegative)
 
 
 @dataclass(frozen=True)
 class OutputStage:
-    dead_zone_compensation: bool = spec("", "add the valve dead zone to non-zero commands")
+    command_limit: float = spec("", "u is saturated to [-limit, limit] before the voltage mapping",
+                                in_range(0.0, 1.0, lo_open=True))
+    dead_zone_compensation: bool = spec("", "add the valve's dead zone (valve.dead_zone_v) to non-zero commands")
+    dead_zone_blend: float = spec("", "|u| over which the dead-zone compensation ramps in (keeps V continuous)",
+                                  in_range(0.0, 1.0, lo_open=True))
 
 
 @dataclass(frozen=True)
 class PID:
     kp_per_m: float = spec("1/m", "proportional gain, position error to u", nonnegative)
     ki_per_m_s: float = spec("1/(m s)", "integral gain", nonnegative)
-    kd_s_per_m: float = spec("s/m", "derivative gain", nonnegative)
-    derivative_filter_s: float = spec("s", "time constant of the derivative's first-order filter", positive)
+    kd_s_per_m: float = spec("s/m", "derivative gain on e' = x_d' - v (v from the eq 53 path)", nonnegative)
+    kff_s_per_m: float = spec("s/m", "reference-velocity feed-forward, u per m/s of x_d'", nonnegative)
     integrator_limit: float = spec("", "anti-windup clamp on the integral term's contribution to u", positive)
 
 
 @dataclass(frozen=True)
 class SMC:
     eta_per_s: float = spec("1/s", "eta in the ideal law (eq 33) with the nominal model's F and G", positive)
-    switching_gain_m_per_s3: float = spec("m/s^3", "robust term K sat(S/Phi) against model error", nonnegative)
+    switching_gain_m_per_s3: float = spec("m/s^3", "robust term k sat(S / Phi) against model error", nonnegative)
 
 
 @dataclass(frozen=True)
@@ -91,3 +104,13 @@ def validate_controller(ctrl: ControllerConfig, file: str) -> None:
         raise ConfigError(
             f"got {a.lower_width!r}; expected <= controller.ait2fc.upper_width ({a.upper_width!r}): "
             "the lower membership lies inside the upper", file=file, key="controller.ait2fc.lower_width")
+    half_spacing = 1.0 / (a.rules - 1)
+    if a.membership == "triangular" and a.upper_width <= half_spacing:
+        raise ConfigError(
+            f"got {a.upper_width!r}; expected > {half_spacing!r} (half the spacing of {a.rules} centres on "
+            "[-1, 1]) so that some rule fires for every input", file=file, key="controller.ait2fc.upper_width")
+    reach = abs(a.initial_slope) + a.consequent_spread
+    if reach > a.weight_bound:
+        raise ConfigError(
+            f"got {a.weight_bound!r}; expected >= |initial_slope| + consequent_spread ({reach!r}) so that the "
+            "initial consequents lie inside the projection bound", file=file, key="controller.ait2fc.weight_bound")

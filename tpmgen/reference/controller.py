@@ -1,0 +1,219 @@
+"""The reference controllers, per actuator at the control rate: AIT2FC-STFSMC (eq 31-49,
+53) and the PID and SMC baselines, sharing one measurement path and one voltage mapping.
+
+This is the oracle the firmware is checked against, so it is written plainly: every
+formula comes from tpmgen.symbolic.controller (lambdified, not retyped); only the order of
+evaluation and the state updates are written here, in the order that docs/controller.md
+("Per-step algorithm") numbers and the C templates follow. All three actuators are
+evaluated together as arrays of shape (3,), except the rule loop and type reduction.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from tpmgen.errors import InputError
+from tpmgen.reference import fuzzy as rf
+from tpmgen.symbolic import controller as sc
+from tpmgen.symbolic import fuzzy as sf
+
+N_ACTUATORS = 3
+LAWS = ("ait2fc-stfsmc", "pid", "smc")
+
+# Signals every law records, and those of each law (docs/controller.md, "Observability").
+COMMON_SIGNALS = ("x", "v", "a", "e", "e_dot", "e_ddot", "S", "S_delta", "u", "V")
+LAW_SIGNALS = {
+    "ait2fc-stfsmc": ("x_fz", "y_l", "y_r", "u_fz", "u_fs", "k_c", "rho_hat", "u_comp"),
+    "pid": ("I",),
+    "smc": ("F", "G"),
+}
+RULE_SIGNALS = ("xi_l", "xi_r", "alpha_l", "alpha_r")   # (steps, 3, M), AIT2FC only
+
+
+class _Bound:
+    """A formula's numpy function with its gains bound: call with the inputs only."""
+
+    def __init__(self, formula: sc.Formula, gains: dict):
+        self.fn = formula.function()
+        self.gains = tuple(gains[g] for g in formula.gains)
+        self.n_out = len(formula.outputs)
+
+    def __call__(self, *inputs):
+        out = self.fn(*inputs, *self.gains)
+        return out[0] if self.n_out == 1 else out
+
+
+class Controller:
+    """One controller for the three actuators.
+
+    ``Controller(rig, law="ait2fc-stfsmc" | "pid" | "smc", record=False)``.
+    ``step(ref, meas) -> volts (3,)`` with ref (3, 4) = per actuator [x_d m, x_d' m/s,
+    x_d'' m/s^2, x_d''' m/s^3] and meas (3, 3) = [x1 m (the encoder reading), P_a Pa, P_b Pa].
+    ``reset()`` returns to the initial state. ``last`` holds every signal of the latest step;
+    with ``record=True`` ``signals`` gives each signal over all steps since the last reset
+    (arrays (steps, 3), or (steps, 3, M) for the rule signals).
+    """
+
+    def __init__(self, rig, law: str = "ait2fc-stfsmc", record: bool = False):
+        if law not in LAWS:
+            raise InputError(f"law: expected one of {', '.join(LAWS)}, got {law!r}")
+        self.rig = rig
+        self.law = law
+        self.record = bool(record)
+        cfg = rig.controller
+        self.gains = sc.gain_values(rig)
+        f = sc.controller_formulas(rig)
+        g = self.gains
+        self._difference = _Bound(f["difference"], g)
+        self._filter = _Bound(f["filter53"], g)
+        self._errors = _Bound(f["tracking_errors"], g)
+        self._surface = _Bound(f["sliding_surface"], g)
+        self._layer = _Bound(f["boundary_layer"], g)
+        self._voltage = _Bound(f["valve_voltage"], g)
+        if law == "ait2fc-stfsmc":
+            a = cfg.ait2fc
+            self.n_rules = a.rules
+            self.centres = np.array([float(c) for c in sf.rule_centres(a.rules)])
+            self._fuzzy_input = _Bound(f["fuzzy_input"], g)
+            self._memberships = _Bound(f[f"memberships_{a.membership}"], g)
+            self._fuzzy_output = _Bound(f["fuzzy_output"], g)
+            self._initial = _Bound(f["initial_consequents"], g)
+            self._alpha_update = _Bound(f["alpha_update"], g)
+            self._ratio = _Bound(f["stfsmc_ratio"], g)
+            self._ufs = _Bound(f["stfsmc_ufs"], g)
+            self._kc = _Bound(f["compensation_gain"], g)
+            self._rho_update = _Bound(f["rho_update"], g)
+            self._comp = _Bound(f["stfsmc_output"], g)
+            self._sum = _Bound(f["control_sum"], g)
+        elif law == "pid":
+            self._pid = _Bound(f["pid_law"], g)
+        else:
+            from tpmgen.reference.pneumatics import pneumatics
+
+            self._model = pneumatics(rig)
+            self._smc = _Bound(f["smc_law"], g)
+        self.reset()
+
+    # ------------------------------------------------------------------ state
+
+    def reset(self) -> None:
+        """Initial state (docs/controller.md, "State and initial values")."""
+        n = N_ACTUATORS
+        self.steps = 0
+        self.x_prev = np.zeros(n)          # primed with the first measurement
+        self.v_raw_prev = np.zeros(n)
+        self.v_prev = np.zeros(n)
+        self.a_raw_prev = np.zeros(n)
+        self.a_prev = np.zeros(n)
+        if self.law == "ait2fc-stfsmc":
+            a_l, a_r = self._initial(self.centres)
+            self.alpha_l = np.tile(np.asarray(a_l, dtype=float), (n, 1))
+            self.alpha_r = np.tile(np.asarray(a_r, dtype=float), (n, 1))
+            self.rho = np.zeros(n)
+        elif self.law == "pid":
+            self.integral = np.zeros(n)
+        self.last: dict[str, np.ndarray] = {}
+        self._log: dict[str, list] = {}
+
+    @property
+    def signals(self) -> dict[str, np.ndarray]:
+        """Every recorded signal over the steps since the last reset (needs record=True)."""
+        if not self.record:
+            raise InputError("signals: construct the controller with record=True to record signals")
+        return {k: np.array(v) for k, v in self._log.items()}
+
+    # ------------------------------------------------------------------ one step
+
+    def step(self, ref, meas) -> np.ndarray:
+        """One control period: measurement path, law, voltage; returns volts (3,)."""
+        ref = _checked(ref, (N_ACTUATORS, 4), "ref")
+        meas = _checked(meas, (N_ACTUATORS, 3), "meas")
+        if np.any(meas[:, 1:] <= 0.0):
+            raise InputError(f"meas: chamber pressures must be > 0 Pa (absolute), got {meas[:, 1:].tolist()}")
+        sig: dict[str, np.ndarray] = {}
+        x = meas[:, 0].copy()
+
+        # 1. Measurement path (sec 6, eq 53): differentiate, filter; twice.
+        if self.steps == 0:
+            self.x_prev = x.copy()          # no motion before the first sample
+        v_raw = self._difference(x, self.x_prev)
+        v = self._filter(v_raw, self.v_raw_prev, self.v_prev)
+        a_raw = self._difference(v, self.v_prev)
+        acc = self._filter(a_raw, self.a_raw_prev, self.a_prev)
+        self.x_prev, self.v_raw_prev, self.v_prev = x, v_raw, v
+        self.a_raw_prev, self.a_prev = a_raw, acc
+
+        # 2. Tracking errors (eq 31), sliding surface (eq 32), boundary layer (Properties 1-2).
+        e, e1, e2 = self._errors(ref[:, 0], ref[:, 1], ref[:, 2], x, v, acc)
+        S = self._surface(e, e1, e2)
+        S_delta = self._layer(S)
+        sig.update(x=x, v=v, a=acc, e=e, e_dot=e1, e_ddot=e2, S=S, S_delta=S_delta)
+
+        # 3. The law.
+        if self.law == "ait2fc-stfsmc":
+            u = self._ait2fc_stfsmc(S, S_delta, sig)
+        elif self.law == "pid":
+            u, self.integral = self._pid(e, e1, ref[:, 1], self.integral)
+            sig["I"] = self.integral
+        else:
+            u = self._smc_step(meas, v, S, S_delta, e1, e2, ref[:, 3], sig)
+
+        # 4. Voltage (sec 2, 6).
+        volts = np.asarray(self._voltage(u), dtype=float)
+        sig.update(u=np.asarray(u, dtype=float), V=volts)
+        self.steps += 1
+        self.last = {k: np.array(val, dtype=float) for k, val in sig.items()}
+        if self.record:
+            for k, val in self.last.items():
+                self._log.setdefault(k, []).append(val)
+        return volts.copy()
+
+    def _ait2fc_stfsmc(self, S, S_delta, sig) -> np.ndarray:
+        n, m = N_ACTUATORS, self.n_rules
+        x_fz = np.asarray(self._fuzzy_input(S), dtype=float)
+        y_l, y_r = np.zeros(n), np.zeros(n)
+        xi_l, xi_r = np.zeros((n, m)), np.zeros((n, m))
+        for i in range(n):
+            # AIT2FC (eq 37-40): grades of every rule, then exact KM type reduction.
+            upper, lower = self._memberships(x_fz[i], self.centres)
+            upper = np.broadcast_to(np.asarray(upper, dtype=float), (m,))
+            lower = np.broadcast_to(np.asarray(lower, dtype=float), (m,))
+            km = rf.karnik_mendel(lower, upper, self.alpha_l[i], self.alpha_r[i])
+            y_l[i], y_r[i] = km.y_l, km.y_r
+            xi_l[i], xi_r[i] = km.xi_l, km.xi_r
+        u_fz = self._fuzzy_output(y_l, y_r)                       # eq 38
+        # STFSMC (eq 45-49), with this step's rho-hat.
+        u_fs = self._ufs(self._ratio(S))
+        k_c = self._kc(S_delta)
+        u_comp = self._comp(k_c, self.rho, u_fs)
+        u = self._sum(u_fz, u_comp)                               # eq 36
+        sig.update(x_fz=x_fz, y_l=y_l, y_r=y_r, u_fz=u_fz, u_fs=u_fs, k_c=k_c, rho_hat=self.rho.copy(),
+                   u_comp=u_comp, xi_l=xi_l, xi_r=xi_r, alpha_l=self.alpha_l.copy(), alpha_r=self.alpha_r.copy())
+        # Adaptation after the output (eq 41, 49): this step's S_delta and xi, then projection.
+        Sd = S_delta[:, None]
+        self.alpha_l = np.asarray(self._alpha_update(self.alpha_l, xi_l, Sd), dtype=float)
+        self.alpha_r = np.asarray(self._alpha_update(self.alpha_r, xi_r, Sd), dtype=float)
+        self.rho = np.asarray(self._rho_update(self.rho, S_delta), dtype=float)
+        return u
+
+    def _smc_step(self, meas, v, S, S_delta, e1, e2, xd3, sig) -> np.ndarray:
+        # The model is evaluated at the measured state, kept inside its domain (stroke, P > 0).
+        X = np.column_stack([np.clip(meas[:, 0], 0.0, self.rig.geometry.stroke_m), v, meas[:, 1], meas[:, 2]])
+        F, G_pos = self._model.rpa_FG(X, np.ones(N_ACTUATORS))
+        _, G_neg = self._model.rpa_FG(X, -np.ones(N_ACTUATORS))
+        u = self._smc(S, S_delta, e1, e2, xd3, F, G_pos, G_neg)
+        G = np.where(np.asarray(u) >= 0.0, G_pos, G_neg)
+        sig.update(F=np.asarray(F, dtype=float), G=G)
+        return u
+
+
+def _checked(value, shape: tuple[int, ...], name: str) -> np.ndarray:
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise InputError(f"{name}: expected an array of numbers of shape {shape}, got {value!r}") from None
+    if arr.shape != shape:
+        raise InputError(f"{name}: expected shape {shape}, got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise InputError(f"{name}: contains NaN or Inf: {arr.tolist()!r}")
+    return arr

@@ -1,0 +1,221 @@
+"""The fuzzy parts of the reference controller, written plainly (eq 37-46).
+
+* :func:`it2_reduce` / :func:`karnik_mendel`: exact Karnik-Mendel type reduction of an
+  interval type-2 rule base with interval singleton consequents (eq 38-40), at a fixed cost:
+  sort the consequent endpoints, then evaluate the centroid at every switch point and keep
+  the extreme one. The firmware's C follows these loops exactly (docs/controller.md).
+* :class:`Antecedents`: the upper and lower membership grades of the M rules, evaluated with
+  the sympy expressions of :mod:`tpmgen.symbolic.fuzzy` (lambdified, not retyped).
+* :func:`stfsmc_ufs`: the closed-form STFSMC output u_fs(k) (eq 45-46, derived from eq 44).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+import sympy as sp
+
+from tpmgen.errors import InputError
+from tpmgen.symbolic import controller as sc
+from tpmgen.symbolic import fuzzy as sf
+
+
+# --------------------------------------------------------------------------- input checks
+
+
+def _vector(name: str, value, length: int | None = None) -> np.ndarray:
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise InputError(f"{name}: expected an array of numbers, got {value!r}") from None
+    if arr.ndim != 1 or arr.size == 0:
+        raise InputError(f"{name}: expected shape (M,) with M >= 1, got shape {arr.shape}")
+    if length is not None and arr.size != length:
+        raise InputError(f"{name}: expected {length} entries, got {arr.size}")
+    if not np.all(np.isfinite(arr)):
+        raise InputError(f"{name}: entries must be finite, got {arr.tolist()!r}")
+    return arr
+
+
+def _scalar(name: str, value) -> float:
+    if isinstance(value, bool):
+        raise InputError(f"{name}: expected a number, got {value!r}")
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise InputError(f"{name}: expected a number, got {value!r}") from None
+    if arr.shape != ():
+        raise InputError(f"{name}: expected a scalar, got shape {arr.shape}")
+    v = float(arr)
+    if not math.isfinite(v):
+        raise InputError(f"{name}: expected a finite number, got {v!r}")
+    return v
+
+
+# --------------------------------------------------------------------------- type reduction
+
+
+@dataclass(frozen=True)
+class TypeReduced:
+    """Result of exact KM type reduction.
+
+    y_l, y_r: the end points of the type-reduced interval (eq 39, eq 40 corrected).
+    xi_l, xi_r: the normalised weights of the winning switch points, in the caller's
+      (unsorted) rule order, so that y_l = alpha_l . xi_l and y_r = alpha_r . xi_r (eq 39-40);
+      each sums to 1 when any rule fires, and both are 0 when none does.
+    switch_l, switch_r: the winning switch points (number of sorted rules before the switch).
+    fired: False when every upper membership is 0 (then y_l = y_r = 0, the safe output).
+    """
+    y_l: float
+    y_r: float
+    xi_l: np.ndarray
+    xi_r: np.ndarray
+    switch_l: int
+    switch_r: int
+    fired: bool
+
+
+def sort_order(values: np.ndarray) -> list[int]:
+    """Ascending order of the consequent values, ties broken by rule index: a total order, so
+    any correct sort (the firmware's sorting network included) gives this permutation."""
+    return sorted(range(len(values)), key=lambda i: (values[i], i))
+
+
+def _end_point(values: np.ndarray, lower: np.ndarray, upper: np.ndarray, left: bool
+               ) -> tuple[float, np.ndarray, int]:
+    """One end of the type-reduced set by evaluating every switch point.
+
+    Sorted ascending, position i < L takes weight ``first`` and i >= L weight ``second``:
+    for y_l (minimum) first = upper, second = lower; for y_r (maximum) first = lower,
+    second = upper. The numerator and denominator at switch L are a prefix sum (positions
+    0..L-1, accumulated upwards) plus a suffix sum (positions M-1..L, accumulated downwards):
+    additions only, so no cancellation and an exact 0 when nothing is weighted.
+    """
+    m = len(values)
+    order = sort_order(values)
+    v = [float(values[i]) for i in order]
+    first = [float((upper if left else lower)[i]) for i in order]
+    second = [float((lower if left else upper)[i]) for i in order]
+
+    pre_num = [0.0] * (m + 1)
+    pre_den = [0.0] * (m + 1)
+    for i in range(m):
+        pre_num[i + 1] = pre_num[i] + first[i] * v[i]
+        pre_den[i + 1] = pre_den[i] + first[i]
+    suf_num = [0.0] * (m + 1)
+    suf_den = [0.0] * (m + 1)
+    for i in range(m - 1, -1, -1):
+        suf_num[i] = suf_num[i + 1] + second[i] * v[i]
+        suf_den[i] = suf_den[i + 1] + second[i]
+
+    best_y = 0.0
+    best_switch = -1
+    best_den = 0.0
+    for L in range(m + 1):
+        den = pre_den[L] + suf_den[L]
+        if den > 0.0:   # a switch point with nothing weighted is no candidate
+            y = (pre_num[L] + suf_num[L]) / den
+            if best_switch < 0 or (y < best_y if left else y > best_y):
+                best_y, best_switch, best_den = y, L, den
+
+    xi = np.zeros(m)
+    if best_switch >= 0:
+        for pos, rule in enumerate(order):
+            w = first[pos] if pos < best_switch else second[pos]
+            xi[rule] = w / best_den
+    return best_y, xi, best_switch
+
+
+def karnik_mendel(lower, upper, alpha_left, alpha_right) -> TypeReduced:
+    """Exact KM type reduction with the regressors of eq 39-40 (see :class:`TypeReduced`).
+
+    lower, upper: membership grades (M,), 0 <= lower <= upper. alpha_left, alpha_right: the
+    consequent interval end points (M,) (eq 37's interval singletons).
+    """
+    up = _vector("upper", upper)
+    m = up.size
+    lo = _vector("lower", lower, m)
+    al = _vector("alpha left", alpha_left, m)
+    ar = _vector("alpha right", alpha_right, m)
+    if np.any(lo < 0.0):
+        raise InputError(f"lower: memberships must be >= 0, got {lo.tolist()!r}")
+    bad = np.nonzero(lo > up)[0]
+    if bad.size:
+        i = int(bad[0])
+        raise InputError(f"lower: membership of rule {i} ({lo[i]!r}) exceeds its upper membership ({up[i]!r})")
+    if not np.any(up > 0.0):
+        # Nothing fires: the safe output is 0 with no adaptation (xi = 0).
+        return TypeReduced(0.0, 0.0, np.zeros(m), np.zeros(m), -1, -1, False)
+    y_l, xi_l, sl = _end_point(al, lo, up, left=True)
+    y_r, xi_r, sr = _end_point(ar, lo, up, left=False)
+    return TypeReduced(y_l, y_r, xi_l, xi_r, sl, sr, True)
+
+
+def it2_reduce(lower, upper, alpha) -> tuple[float, float]:
+    """(y_l, y_r) of exact KM type reduction. alpha: (M, 2) = [left, right] consequent end
+    points per rule, or (M,) for crisp consequents. (0, 0) when no rule fires."""
+    try:
+        a = np.asarray(alpha, dtype=float)
+    except (TypeError, ValueError):
+        raise InputError(f"alpha: expected an array of numbers, got {alpha!r}") from None
+    if a.ndim == 1:
+        al = ar = a
+    elif a.ndim == 2 and a.shape[1] == 2:
+        al, ar = a[:, 0], a[:, 1]
+    else:
+        raise InputError(f"alpha: expected shape (M, 2) or (M,), got shape {a.shape}")
+    r = karnik_mendel(lower, upper, al, ar)
+    return r.y_l, r.y_r
+
+
+# --------------------------------------------------------------------------- antecedents
+
+
+@lru_cache(maxsize=None)
+def _membership_functions(shape: str):
+    upper, lower = sf.membership_pair(shape)
+    return (sp.lambdify(sf.MEMBERSHIP_ARGS, upper, "numpy"),
+            sp.lambdify(sf.MEMBERSHIP_ARGS, lower, "numpy"))
+
+
+class Antecedents:
+    """Upper and lower membership grades of the AIT2FC's M rules on the scaled input x."""
+
+    def __init__(self, n_rules: int, shape: str, upper_width: float, lower_width: float,
+                 lower_height: float):
+        if shape not in sf.SHAPES:
+            raise InputError(f"membership shape: expected one of {sf.SHAPES}, got {shape!r}")
+        if n_rules < 2:
+            raise InputError(f"rules: expected >= 2, got {n_rules!r}")
+        self.n_rules = n_rules
+        self.shape = shape
+        self.centres = np.array([float(c) for c in sf.rule_centres(n_rules)])
+        self.params = (float(upper_width), float(lower_width), float(lower_height))
+        self._upper, self._lower = _membership_functions(shape)
+
+    def grades(self, x: float) -> tuple[np.ndarray, np.ndarray]:
+        """(lower, upper) grades, each (M,), at scaled input x (already saturated)."""
+        wu, wl, hl = self.params
+        upper = np.broadcast_to(np.asarray(self._upper(x, self.centres, wu, wl, hl), dtype=float),
+                                self.centres.shape).copy()
+        lower = np.broadcast_to(np.asarray(self._lower(x, self.centres, wu, wl, hl), dtype=float),
+                                self.centres.shape).copy()
+        return lower, upper
+
+
+# --------------------------------------------------------------------------- STFSMC
+
+
+@lru_cache(maxsize=None)
+def _ufs_function():
+    return sc.stfsmc_ufs().function()
+
+
+def stfsmc_ufs(k) -> float:
+    """u_fs(k), k = S / Phi: the closed form of eq 45-46 (eq 46 corrected), derived from eq 44,
+    evaluated with the firmware's steps. 1 for k <= -1, -1 for k >= 1; odd; continuous."""
+    kv = _scalar("k", k)
+    return float(_ufs_function()(kv)[0])

@@ -1,0 +1,397 @@
+"""Every per-step formula of the three controllers, as sympy expressions (eq 31-49, 53).
+
+Each formula is a small named function of named symbols: ``inputs`` are signals and state
+of one actuator, ``gains`` are runtime gains (the firmware keeps them in a gain struct whose
+defaults come from the rig file, see :func:`gain_values`), and rig constants (the control
+period T, the voltage range) stay named symbols whose values :func:`controller_formulas`
+attaches (``Formula.constants``). A formula is an ordered list of assignments, so a
+multi-step formula (u_fs, the PID) keeps readable, named intermediates that the C printer
+can reproduce.
+
+The structure around these formulas (the loop over rules, the sort and switch-point
+evaluation of Karnik-Mendel, the order of state updates) is not a formula; it is written in
+tpmgen.reference.controller and tpmgen.reference.fuzzy and mirrored by the C templates.
+docs/controller.md gives the per-step algorithm.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable
+
+import sympy as sp
+
+from tpmgen.symbolic import fuzzy as sf
+
+# --------------------------------------------------------------------------- symbols
+
+def _sym(name: str, **assumptions) -> sp.Symbol:
+    return sp.Symbol(name, real=True, **assumptions)
+
+
+# Signals and state (one actuator).
+x_meas = _sym("x")                 # encoder position, m
+x_prev = _sym("x_prev")            # previous encoder position, m
+sig_in = _sym("y_in")              # filter input (eq 53)
+sig_in_prev = _sym("y_in_prev")
+sig_out_prev = _sym("y_out_prev")
+vel = _sym("v")                    # filtered velocity, m/s
+acc = _sym("a")                    # filtered acceleration, m/s^2
+xd, xd1, xd2, xd3 = _sym("x_d"), _sym("xd_1"), _sym("xd_2"), _sym("xd_3")  # reference and its rates
+e, e1, e2 = _sym("e"), _sym("e_1"), _sym("e_2")      # e, e', e'' (eq 31)
+S = _sym("S")                      # sliding surface (eq 32), m/s^2
+S_delta = _sym("S_delta")          # boundary-layer distance (eq 33, Properties 1-2)
+x_fz = _sym("x_fz")                # scaled fuzzy input
+y_l, y_r = _sym("y_l"), _sym("y_r")
+u_fz = _sym("u_fz")
+alpha = _sym("alpha")              # one consequent end point
+xi = _sym("xi")                    # its KM weight (xi_l or xi_r entry, eq 39-40)
+k_ratio = sf.k_sym                 # k = S / Phi
+u_fs = _sym("u_fs")
+k_c = _sym("k_c")
+rho = _sym("rho")
+u_comp = _sym("u_comp")
+u_raw = _sym("u_raw")
+u = _sym("u")                      # normalised valve opening command in [-1, 1]
+volts = _sym("V")
+spool = _sym("s_cmd")              # spool command after dead-zone compensation
+integ = _sym("I")                  # PID integral state (its contribution to u)
+F_model, G_pos, G_neg = _sym("F"), _sym("G_pos", positive=True), _sym("G_neg", positive=True)
+smc_num = _sym("N")
+
+# Runtime gains. Name -> rig key (``derived:`` marks values computed from the rig).
+c1, c2 = _sym("c1", positive=True), _sym("c2", positive=True)
+phi = _sym("phi", positive=True)
+filter_pole = _sym("filter_pole", nonnegative=True)
+g_s, g_u = _sym("g_s", positive=True), _sym("g_u", positive=True)
+eta1, alpha_max = _sym("eta1", positive=True), _sym("alpha_max", positive=True)
+alpha_slope, alpha_spread = _sym("alpha_slope"), _sym("alpha_spread", nonnegative=True)
+eta2, rho_max = _sym("eta2", positive=True), _sym("rho_max", positive=True)
+M0, M2 = _sym("M0", positive=True), _sym("M2", nonnegative=True)
+u_max = _sym("u_max", positive=True)
+dz_frac, u_blend = _sym("dz_frac", nonnegative=True), _sym("u_blend", positive=True)
+kp, ki, kd, kff = (_sym(n, nonnegative=True) for n in ("kp", "ki", "kd", "kff"))
+i_max = _sym("i_max", positive=True)
+eta_smc, k_switch = _sym("eta", positive=True), _sym("k_switch", nonnegative=True)
+
+GAIN_KEYS: dict[str, str] = {
+    "c1": "controller.sliding.c1_per_s2",
+    "c2": "controller.sliding.c2_per_s",
+    "phi": "controller.sliding.boundary_layer_m_per_s2",
+    "filter_pole": "controller.filter.pole",
+    "g_s": "controller.ait2fc.input_scale_s2_per_m",
+    "g_u": "controller.ait2fc.output_scale",
+    "w_u": "controller.ait2fc.upper_width",
+    "w_l": "controller.ait2fc.lower_width",
+    "h_l": "controller.ait2fc.lower_height",
+    "alpha_slope": "controller.ait2fc.initial_slope",
+    "alpha_spread": "controller.ait2fc.consequent_spread",
+    "eta1": "controller.ait2fc.learning_rate_s_per_m",
+    "alpha_max": "controller.ait2fc.weight_bound",
+    "eta2": "controller.stfsmc.learning_rate_s_per_m",
+    "rho_max": "controller.stfsmc.rho_max",
+    "M0": "controller.stfsmc.m0_m_per_s3",
+    "M2": "controller.stfsmc.m2_m_per_s4",
+    "u_max": "controller.output.command_limit",
+    "dz_frac": "derived: valve.dead_zone_v / half span if controller.output.dead_zone_compensation else 0",
+    "u_blend": "controller.output.dead_zone_blend",
+    "kp": "controller.pid.kp_per_m",
+    "ki": "controller.pid.ki_per_m_s",
+    "kd": "controller.pid.kd_s_per_m",
+    "kff": "controller.pid.kff_s_per_m",
+    "i_max": "controller.pid.integrator_limit",
+    "eta": "controller.smc.eta_per_s",
+    "k_switch": "controller.smc.switching_gain_m_per_s3",
+}
+
+# Rig constants; controller_formulas(rig) attaches their values.
+T = sp.Symbol("T", positive=True)                      # control period, s
+V_min, V_max, V_c = sp.symbols("V_min V_max V_c", real=True)
+
+
+# --------------------------------------------------------------------------- Formula
+
+
+@dataclass(frozen=True)
+class Formula:
+    """Ordered assignments ``steps`` computing ``outputs`` from ``inputs`` and ``gains``."""
+    name: str
+    inputs: tuple[sp.Symbol, ...]
+    gains: tuple[sp.Symbol, ...]
+    steps: tuple[tuple[sp.Symbol, sp.Expr], ...]
+    outputs: tuple[sp.Symbol, ...]
+    equation: str
+    doc: str
+    # Rig constants used by the steps, with their values (kept as symbols in the expressions
+    # so that the printed C names them; see controller_formulas).
+    constants: tuple[tuple[sp.Symbol, float], ...] = ()
+    _fns: list = field(default_factory=list, compare=False, repr=False)
+
+    def expressions(self, bake: bool = False) -> dict[sp.Symbol, sp.Expr]:
+        """Each output as one expression in inputs and gains (intermediates substituted;
+        with ``bake`` the rig constants too)."""
+        env: dict[sp.Symbol, sp.Expr] = {}
+        for name, expr in self.steps:
+            env[name] = expr.subs(env)
+        out = {o: env[o] for o in self.outputs}
+        if bake:
+            out = {o: ex.subs(dict(self.constants)) for o, ex in out.items()}
+        return out
+
+    def function(self) -> Callable[..., tuple[float, ...]]:
+        """A numpy function f(*inputs, *gains) -> outputs, evaluating the steps in order
+        (each step lambdified on its own, so the intermediates are the printed ones)."""
+        if not self._fns:
+            known = list(self.inputs) + list(self.gains) + [c for c, _ in self.constants]
+            for name, expr in self.steps:
+                free = expr.free_symbols - set(known)
+                if free:  # pragma: no cover - a formula definition bug
+                    raise AssertionError(f"{self.name}: {name} uses undefined {free}")
+                self._fns.append((name, tuple(known), sp.lambdify(tuple(known), expr, "numpy")))
+                known.append(name)
+        fns = self._fns
+        n_in = len(self.inputs) + len(self.gains)
+        all_names = list(self.inputs) + list(self.gains)
+        outputs = self.outputs
+        consts = dict(self.constants)
+
+        def evaluate(*args):
+            if len(args) != n_in:
+                raise TypeError(f"{self.name}: expected {n_in} arguments, got {len(args)}")
+            env = dict(zip(all_names, args))
+            env.update(consts)
+            for name, known, fn in fns:
+                env[name] = fn(*(env[s] for s in known))
+            return tuple(env[o] for o in outputs)
+
+        return evaluate
+
+
+def _sat(v: sp.Expr, lim: sp.Expr) -> sp.Expr:
+    return sp.Min(lim, sp.Max(-lim, v))
+
+
+# --------------------------------------------------------------------------- measurement path
+
+
+def difference() -> Formula:
+    d = _sym("d")
+    return Formula("difference", (sig_in, sig_in_prev), (), ((d, (sig_in - sig_in_prev) / T),), (d,), "sec 6",
+                   "backward difference over one control period (velocity from position, "
+                   "acceleration from filtered velocity)")
+
+
+def filter53() -> Formula:
+    y = _sym("y_out")
+    b = (1 - filter_pole) / 2
+    return Formula("filter53", (sig_in, sig_in_prev, sig_out_prev), (filter_pole,),
+                   ((y, filter_pole * sig_out_prev + b * (sig_in + sig_in_prev)),), (y,), "eq 53",
+                   "y(i) = a y(i-1) + b [x(i) + x(i-1)], b = (1 - a)/2 for unit DC gain (paper: a = 0.7, b = 0.15)")
+
+
+def tracking_errors() -> Formula:
+    return Formula("tracking_errors", (xd, xd1, xd2, x_meas, vel, acc), (),
+                   ((e, xd - x_meas), (e1, xd1 - vel), (e2, xd2 - acc)), (e, e1, e2), "eq 31",
+                   "e = x_d - x and its first two derivatives from the filtered rates")
+
+
+def sliding_surface() -> Formula:
+    return Formula("sliding_surface", (e, e1, e2), (c1, c2), ((S, c1 * e + c2 * e1 + e2),), (S,), "eq 32",
+                   "S = c1 e + c2 e' + e'' (n = 3); s^2 + c2 s + c1 Hurwitz for c1, c2 > 0")
+
+
+def boundary_layer() -> Formula:
+    # Written with Max/Min so that S_delta is exactly 0 inside the layer (Property 2).
+    return Formula("boundary_layer", (S,), (phi,),
+                   ((S_delta, sp.Max(S - phi, 0) + sp.Min(S + phi, 0)),), (S_delta,), "eq 33, Properties 1-2",
+                   "S_delta = S - Phi sat(S / Phi)")
+
+
+# --------------------------------------------------------------------------- AIT2FC
+
+
+def fuzzy_input() -> Formula:
+    return Formula("fuzzy_input", (S,), (g_s,), ((x_fz, sf.scaled_input(S, g_s)),), (x_fz,), "eq 37",
+                   "scaled, saturated fuzzy input x = sat(g_s S)")
+
+
+def memberships(shape: str) -> Formula:
+    upper, lower = sf.membership_pair(shape)
+    mu_u, mu_l = _sym("mu_upper"), _sym("mu_lower")
+    return Formula(f"memberships_{shape}", (sf.x_in, sf.centre), (sf.width_upper, sf.width_lower, sf.height_lower),
+                   ((mu_u, upper), (mu_l, lower)), (mu_u, mu_l), "eq 37, 39-40",
+                   f"upper and lower {shape} membership of the rule centred on c")
+
+
+def fuzzy_output() -> Formula:
+    return Formula("fuzzy_output", (y_l, y_r), (g_u,), ((u_fz, g_u * (y_l + y_r) / 2),), (u_fz,), "eq 38",
+                   "u_fz = g_u (y_l + y_r) / 2")
+
+
+def initial_consequents() -> Formula:
+    a_l, a_r = _sym("alpha_l0"), _sym("alpha_r0")
+    return Formula("initial_consequents", (sf.centre,), (alpha_slope, alpha_spread, alpha_max),
+                   ((a_l, _sat(alpha_slope * sf.centre - alpha_spread, alpha_max)),
+                    (a_r, _sat(alpha_slope * sf.centre + alpha_spread, alpha_max))),
+                   (a_l, a_r), "eq 37",
+                   "initial consequent interval of the rule centred on c: slope c -+ spread, within the bound")
+
+
+def alpha_update() -> Formula:
+    a_new = _sym("alpha_next")
+    # eq 38: u_fz = (alpha_l . xi_l + alpha_r . xi_r) / 2, so xi of eq 41 is half a KM weight.
+    return Formula("alpha_update", (alpha, xi, S_delta), (eta1, alpha_max),
+                   ((a_new, _sat(alpha + T * eta1 * S_delta * xi / 2, alpha_max)),), (a_new,), "eq 41",
+                   "explicit Euler step of alpha' = eta1 S_delta xi, then projection onto [-alpha_max, alpha_max]")
+
+
+# --------------------------------------------------------------------------- STFSMC
+
+
+def stfsmc_ufs() -> Formula:
+    k_sat, s, j, t = _sym("k_sat"), _sym("s_k"), _sym("j_k"), _sym("t_k")
+    return Formula("stfsmc_ufs", (k_ratio,), (),
+                   ((k_sat, sp.Min(1, sp.Max(-1, k_ratio))),
+                    (s, 3 * (k_sat + 1)),
+                    (j, sp.Min(sp.floor(s), 5)),
+                    (t, s - j),
+                    (u_fs, sf.ufs_firmware_in_t(k_sat, t))),
+                   (u_fs,), "eq 44-46",
+                   "closed form of eq 44 (= eq 45-46 corrected): s = 3 (sat(k) + 1), j = min(floor(s), 5), "
+                   "t = s - j, u_fs = -sat(k) - t (t - 1)(2t - 1) / (6 (1 + t - t^2))")
+
+
+def stfsmc_ratio() -> Formula:
+    return Formula("stfsmc_ratio", (S,), (phi,), ((k_ratio, S / phi),), (k_ratio,), "eq 45-46", "k = S / Phi")
+
+
+def compensation_gain() -> Formula:
+    return Formula("compensation_gain", (S_delta,), (M0, M2),
+                   ((k_c, M2 * sp.Abs(S_delta) / (2 * M0**2)),), (k_c,), "eq 48",
+                   "k_c = M2 |S_delta| / (2 M0^2)")
+
+
+def rho_update() -> Formula:
+    r_new = _sym("rho_next")
+    return Formula("rho_update", (rho, S_delta), (eta2, rho_max),
+                   ((r_new, sp.Min(rho_max, sp.Max(0, rho + T * eta2 * sp.Abs(S_delta)))),), (r_new,), "eq 49",
+                   "explicit Euler step of rho' = eta2 |S_delta|, then projection onto [0, rho_max]")
+
+
+def stfsmc_output() -> Formula:
+    return Formula("stfsmc_output", (k_c, rho, u_fs), (), ((u_comp, -(k_c + rho) * u_fs),), (u_comp,), "eq 47",
+                   "u_comp = -(k_c + rho) u_fs")
+
+
+def control_sum() -> Formula:
+    return Formula("control_sum", (u_fz, u_comp), (u_max,), ((u, _sat(u_fz + u_comp, u_max)),), (u,), "eq 36",
+                   "u = sat(u_fz + u_comp) on [-u_max, u_max]")
+
+
+# --------------------------------------------------------------------------- output stage
+
+
+def valve_voltage() -> Formula:
+    """Opening u -> spool command (inverse of the valve's dead zone, blended in over
+    |u| < u_blend so the command stays continuous) -> voltage, then clamped to the range."""
+    s_cmd = (1 - dz_frac) * u + dz_frac * _sat(u / u_blend, 1)
+    v_raw = _sym("V_raw")
+    return Formula("valve_voltage", (u,), (dz_frac, u_blend),
+                   ((spool, s_cmd),
+                    (v_raw, sp.Piecewise((V_c + spool * (V_max - V_c), spool >= 0), (V_c + spool * (V_c - V_min), True))),
+                    (volts, sp.Min(V_max, sp.Max(V_min, v_raw)))),
+                   (volts,), "sec 2, 6",
+                   "valve voltage for the opening u: centre +- spool command times the half span, "
+                   "with dead-zone compensation dz_frac (0 when off)")
+
+
+# --------------------------------------------------------------------------- baselines
+
+
+def pid_law() -> Formula:
+    """PID on e with the derivative e' from the shared eq 53 path, a reference-velocity
+    feed-forward, and anti-windup: the integral is clamped to +-i_max and frozen while the
+    output is saturated in the direction the error would push it."""
+    u_unsat, i_next = _sym("u_unsat"), _sym("I_next")
+    windup = sp.And(sp.Abs(u_unsat) >= u_max, e * u_unsat > 0)
+    return Formula("pid_law", (e, e1, xd1, integ), (kp, ki, kd, kff, i_max, u_max),
+                   ((u_unsat, kp * e + integ + kd * e1 + kff * xd1),
+                    (u, _sat(u_unsat, u_max)),
+                    (i_next, sp.Piecewise((integ, windup), (_sat(integ + T * ki * e, i_max), True)))),
+                   (u, i_next), "baseline",
+                   "u = sat(kp e + I + kd e' + kff x_d'); I += T ki e unless winding up, clamped to +-i_max")
+
+
+def smc_law() -> Formula:
+    """eq 33 with the nominal model: u = [eta S_delta + c1 e' + c2 e'' - F + x_d''' +
+    k_switch sat(S / Phi)] / G, where G is that of the valve branch the numerator's sign
+    selects (G > 0 on both, so sign(u) = sign(N)). d(x) of eq 33 is not measurable and is
+    left to the switching term."""
+    G_sel = _sym("G_sel")
+    num = eta_smc * S_delta + c1 * e1 + c2 * e2 - F_model + xd3 + k_switch * _sat(S / phi, 1)
+    return Formula("smc_law", (S, S_delta, e1, e2, xd3, F_model, G_pos, G_neg), (eta_smc, c1, c2, k_switch, phi, u_max),
+                   ((smc_num, num),
+                    (G_sel, sp.Piecewise((G_pos, smc_num >= 0), (G_neg, True))),
+                    (u, _sat(smc_num / G_sel, u_max))),
+                   (u,), "eq 33",
+                   "conventional sliding-mode law with the model's F and G (Lambda_s = [0, c1, c2])")
+
+
+# --------------------------------------------------------------------------- collection
+
+
+ALL = (difference, filter53, tracking_errors, sliding_surface, boundary_layer, fuzzy_input,
+       fuzzy_output, initial_consequents, alpha_update, stfsmc_ratio, stfsmc_ufs, compensation_gain,
+       rho_update, stfsmc_output, control_sum, valve_voltage, pid_law, smc_law)
+
+
+def rig_constants(rig) -> dict[sp.Symbol, float]:
+    va = rig.valve
+    return {T: rig.control_period_s, V_min: va.voltage_min_v, V_max: va.voltage_max_v, V_c: va.voltage_centre_v}
+
+
+def _with_constants(f: Formula, consts: dict) -> Formula:
+    used = set().union(*(ex.free_symbols for _, ex in f.steps))
+    pairs = tuple((c, float(v)) for c, v in consts.items() if c in used)
+    return Formula(f.name, f.inputs, f.gains, f.steps, f.outputs, f.equation, f.doc, pairs)
+
+
+def controller_formulas(rig) -> dict[str, Formula]:
+    """All per-step formulas with the rig's constants attached (``Formula.constants``: the
+    control period T and the voltage range, to be printed as named constants); gains stay
+    symbols."""
+    consts = rig_constants(rig)
+    out = {}
+    for make in ALL:
+        f = _with_constants(make(), consts)
+        out[f.name] = f
+    for shape in sf.SHAPES:
+        f = memberships(shape)
+        out[f.name] = f
+    return out
+
+
+def dead_zone_fraction(rig) -> float:
+    va = rig.valve
+    return va.dead_zone_v / min(va.voltage_max_v - va.voltage_centre_v, va.voltage_centre_v - va.voltage_min_v)
+
+
+def gain_values(rig) -> dict[sp.Symbol, float]:
+    """Default value of every runtime gain symbol for a rig (GAIN_KEYS names the keys)."""
+    c = rig.controller
+    return {
+        c1: c.sliding.c1_per_s2, c2: c.sliding.c2_per_s, phi: c.sliding.boundary_layer_m_per_s2,
+        filter_pole: c.filter.pole,
+        g_s: c.ait2fc.input_scale_s2_per_m, g_u: c.ait2fc.output_scale,
+        sf.width_upper: c.ait2fc.upper_width, sf.width_lower: c.ait2fc.lower_width,
+        sf.height_lower: c.ait2fc.lower_height,
+        alpha_slope: c.ait2fc.initial_slope, alpha_spread: c.ait2fc.consequent_spread,
+        eta1: c.ait2fc.learning_rate_s_per_m, alpha_max: c.ait2fc.weight_bound,
+        eta2: c.stfsmc.learning_rate_s_per_m, rho_max: c.stfsmc.rho_max, M0: c.stfsmc.m0_m_per_s3, M2: c.stfsmc.m2_m_per_s4,
+        u_max: c.output.command_limit,
+        dz_frac: dead_zone_fraction(rig) if c.output.dead_zone_compensation else 0.0,
+        u_blend: c.output.dead_zone_blend,
+        kp: c.pid.kp_per_m, ki: c.pid.ki_per_m_s, kd: c.pid.kd_s_per_m, kff: c.pid.kff_s_per_m,
+        i_max: c.pid.integrator_limit,
+        eta_smc: c.smc.eta_per_s, k_switch: c.smc.switching_gain_m_per_s3,
+    }

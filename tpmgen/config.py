@@ -210,8 +210,9 @@ def _build(cls: type, table: dict[str, Any], file: str, prefix: str) -> Any:
             what = "a table" if dataclasses.is_dataclass(tp) else _type_name(tp)
             unit = f.metadata.get("unit")
             unit_txt = f" in {unit}" if unit else ""
-            raise ConfigError(f"missing key; expected {what}{unit_txt} ({f.metadata.get('doc', '')})",
-                              file=file, key=path)
+            doc = f.metadata.get("doc")
+            doc_txt = f" ({doc})" if doc else ""
+            raise ConfigError(f"missing key; expected {what}{unit_txt}{doc_txt}", file=file, key=path)
         value = _coerce(table[f.name], tp, f.metadata.get("length"), file, path)
         for check in f.metadata.get("checks", ()):
             problem = check(value)
@@ -265,13 +266,21 @@ def _cross_checks(rig: Rig, file: str) -> None:
             f"got {list(geo.actuator_angles_deg)!r} deg; expected three directions 120 deg apart "
             "in counter-clockwise order (theta0, theta0 + 120, theta0 + 240)",
             file=file, key="geometry.actuator_angles_deg")
+    plant_step = 1.0 / (rig.sampling.control_rate_hz * rig.sampling.plant_substeps)
+    if va.time_constant_s < plant_step:
+        # RK4 on the spool lag is unstable for steps above ~2.8 time constants; keep one.
+        raise ConfigError(
+            f"got {va.time_constant_s!r} s; expected >= the plant step {plant_step!r} s "
+            "(1 / (sampling.control_rate_hz * sampling.plant_substeps)) so that the simulated spool "
+            "lag stays stable", file=file, key="valve.time_constant_s")
     validate_controller(rig.controller, file)
     # Home must be reachable and inside the stroke; kinematics lives in the reference layer.
     from tpmgen.reference.kinematics import home_check
 
     problem = home_check(rig)
     if problem:
-        raise ConfigError(f"got {list(geo.home_m)!r} m; {problem}", file=file, key="geometry.home_m")
+        raise ConfigError(f"got {list(geo.home_m)!r} m; expected a pose that every link reaches with "
+                          f"each piston inside its stroke, but the {problem}", file=file, key="geometry.home_m")
 
 
 def parse_rig(text: str, file: str = "<string>") -> Rig:
@@ -301,13 +310,15 @@ def load_rig(path: str | Path | None = None) -> Rig:
     try:
         text = p.read_text(encoding="utf-8")
     except FileNotFoundError:
-        raise ConfigError("no such file", file=str(p)) from None
+        raise ConfigError("no such file; expected the path of a rig TOML file", file=str(p)) from None
     except IsADirectoryError:
-        raise ConfigError("is a directory, expected a rig TOML file", file=str(p)) from None
-    except UnicodeDecodeError:
-        raise ConfigError("not UTF-8 text", file=str(p)) from None
+        raise ConfigError("is a directory; expected a rig TOML file", file=str(p)) from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"not UTF-8 text (byte {exc.start}); expected a UTF-8 rig TOML file",
+                          file=str(p)) from None
     except OSError as exc:
-        raise ConfigError(f"cannot read: {exc.strerror}", file=str(p)) from None
+        raise ConfigError(f"cannot read ({exc.strerror}); expected a readable rig TOML file",
+                          file=str(p)) from None
     return parse_rig(text, file=str(p))
 
 

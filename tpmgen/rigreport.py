@@ -65,7 +65,14 @@ def derived(rig: Rig) -> dict:
     k = rig.pneumatics.specific_heat_ratio
     C0, Cr, Ck = (float(v.subs({pn.k: k, pn.R_gas: rig.pneumatics.gas_constant_j_per_kg_k}))
                   for v in pn.flow_constants(sp.Float(k)))
-    bounds = sl.gain_bounds(rig)
+    # The envelope the controller uses (its [controller.stfsmc] table), so that rig show
+    # prints the M0, M2 the firmware gets.
+    st = rig.controller.stfsmc
+    envelope = {}
+    if hasattr(st, "envelope_speed_max_m_per_s"):
+        envelope = dict(speed_max_m_per_s=st.envelope_speed_max_m_per_s,
+                        pressure_margin=st.envelope_pressure_margin)
+    bounds = sl.gain_bounds(rig, **envelope)
     home = kinematics(rig).ik(np.asarray(rig.geometry.home_m))
     return {
         "piston_area_m2": rig.piston_area_m2,

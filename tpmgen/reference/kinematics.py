@@ -11,7 +11,9 @@ import sympy as sp
 from tpmgen.errors import InputError, SingularError, UnreachableError
 from tpmgen.symbolic import kinematics as sk
 
-# Relative size of S = Q1Q2 + Q2Q3 + Q1Q3 below which forward kinematics is singular.
+# Forward kinematics is singular when |S| = |Q1Q2 + Q2Q3 + Q1Q3| <= this times (Q1^2 + Q2^2 +
+# Q3^2 + R1^2). R1^2 keeps the scale finite where every Q_i -> 0 (links hanging straight
+# down), a singular point that a scale of sum Q_i^2 alone would never flag.
 SINGULAR_RELATIVE_TOLERANCE = 1e-9
 
 
@@ -48,7 +50,8 @@ class Kinematics:
         del q_of
         exprs = [e.subs(sub).subs(consts) for e in (fk.S, fk.z_radicand, fk.x, fk.y, fk.z)]
         self._fk = sp.lambdify(pistons, exprs, "numpy")
-        self._q_scale = sp.lambdify(pistons, sum(sk.q_from_piston(p) ** 2 for p in pistons).subs(consts), "numpy")
+        self._q_scale = sp.lambdify(
+            pistons, (sum(sk.q_from_piston(p) ** 2 for p in pistons) + sk.R1**2).subs(consts), "numpy")
 
     def ik(self, p) -> np.ndarray:
         """Platform centre (3,) or (N, 3) in m -> piston positions x1 in m; raises on unreachable."""
@@ -115,5 +118,14 @@ def kinematics(rig) -> Kinematics:
 def home_check(rig) -> str | None:
     """None when the rig's home pose is reachable and inside the stroke, else what is wrong."""
     kin = kinematics(rig)
-    _, problem = kin.ik_checked(np.asarray(rig.geometry.home_m, dtype=float))
-    return problem
+    home = np.asarray(rig.geometry.home_m, dtype=float)
+    q, problem = kin.ik_checked(home)
+    if problem is not None:
+        return problem
+    try:
+        back = kin.fk(q)
+    except SingularError:
+        return f"pose {home.tolist()} m is a singular configuration (S = Q1Q2 + Q2Q3 + Q1Q3 = 0)"
+    if not np.allclose(back, home, rtol=0.0, atol=1e-9):
+        return f"pose {home.tolist()} m does not come back from forward kinematics (got {back.tolist()} m)"
+    return None

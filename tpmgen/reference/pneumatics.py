@@ -33,6 +33,13 @@ def check_actuator_state(rig, x: np.ndarray, name: str = "x") -> None:
         raise InputError(f"{name}: piston position must be in [0, {rig.geometry.stroke_m}] m, got {X[:, 0].tolist()}")
 
 
+def _unused_branches():
+    """numpy evaluates every branch of a lambdified Piecewise and then selects; the subsonic
+    branch of eq 21 is sqrt of a negative number where it is not selected (pr > 1). Those
+    values are discarded, so their 'invalid value' warnings are noise."""
+    return np.errstate(invalid="ignore")
+
+
 def _as_opening(u) -> np.ndarray:
     arr = np.asarray(u, dtype=float)
     if not np.all(np.isfinite(arr)) or np.any(np.abs(arr) > 1):
@@ -47,21 +54,29 @@ class Pneumatics:
         self.rig = rig
         consts = sp_pn.constants(rig)
         self.constants = consts
+        # xreplace, not subs: the same numbers in, without subs' slow matching on Piecewise.
+        values = {sym: sp.Float(v) for sym, v in consts.items()}
+
+        def num(e):
+            return e.xreplace(values)
+
         pr = sp_pn.pr
-        self._flow = sp.lambdify(pr, sp_pn.flow_function(pr).subs(consts), "numpy")
+        self._flow = sp.lambdify(pr, num(sp_pn.flow_function(pr)), "numpy")
         args = (*sp_pn.STATE, sp_pn.u)
-        self._deriv = sp.lambdify(args, [e.subs(consts) for e in sp_pn.actuator_derivative()], "numpy")
-        F = sl.linearize(True).F.subs(consts)
-        G = sp_pn.branch_select(sl.linearize(True).G, sl.linearize(False).G).subs(consts)
+        self._deriv = sp.lambdify(args, [num(e) for e in sp_pn.actuator_derivative()], "numpy")
+        F = num(sl.linearize(True).F)
+        G = num(sp_pn.branch_select(sl.linearize(True).G, sl.linearize(False).G))
         self._FG = sp.lambdify(args, [F, G], "numpy")
         self._plant = sp.lambdify((*sp_pn.PLANT_STATE, sp_pn.volts),
-                                  [e.subs(consts) for e in sp_pn.plant_derivative()], "numpy")
-        self._stick = sp.lambdify(sp_pn.STATE, sp_pn.stick_condition().subs(consts), "numpy")
+                                  [num(e) for e in sp_pn.plant_derivative()], "numpy")
+        self._stick = sp.lambdify(sp_pn.STATE, num(sp_pn.stick_condition()), "numpy")
 
     def flow_function(self, pressure_ratio):
         """f~(pr) of eq 21 with its guards."""
         r = np.asarray(pressure_ratio, dtype=float)
-        return np.broadcast_to(np.asarray(self._flow(r), dtype=float), r.shape).copy() if r.ndim else float(self._flow(r))
+        with _unused_branches():
+            value = self._flow(r)
+        return np.broadcast_to(np.asarray(value, dtype=float), r.shape).copy() if r.ndim else float(value)
 
     def rpa_deriv(self, x, u) -> np.ndarray:
         """eq 20 with eq 24: x = [x1, x2, Pa, Pb] (m, m/s, Pa, Pa), u in [-1, 1] -> x'."""
@@ -69,7 +84,9 @@ class Pneumatics:
         check_actuator_state(self.rig, x)
         uu = _as_opening(u)
         X = np.atleast_2d(x)
-        out = np.array(np.broadcast_arrays(*self._deriv(X[:, 0], X[:, 1], X[:, 2], X[:, 3], uu)), dtype=float).T
+        with _unused_branches():
+            rates = self._deriv(X[:, 0], X[:, 1], X[:, 2], X[:, 3], uu)
+        out = np.array(np.broadcast_arrays(*rates), dtype=float).T
         return out.reshape(x.shape)
 
     def rpa_FG(self, x, u) -> tuple:
@@ -78,8 +95,9 @@ class Pneumatics:
         check_actuator_state(self.rig, x)
         uu = _as_opening(u)
         X = np.atleast_2d(x)
-        F, G = (np.broadcast_to(np.asarray(v, dtype=float), X.shape[:1])
-                for v in self._FG(X[:, 0], X[:, 1], X[:, 2], X[:, 3], uu))
+        with _unused_branches():
+            FG = self._FG(X[:, 0], X[:, 1], X[:, 2], X[:, 3], uu)
+        F, G = (np.broadcast_to(np.asarray(v, dtype=float), X.shape[:1]) for v in FG)
         if x.ndim == 1:
             return float(F[0]), float(G[0])
         return F.copy(), G.copy()
@@ -87,7 +105,8 @@ class Pneumatics:
     def plant_rates(self, state: np.ndarray, volts: np.ndarray) -> np.ndarray:
         """Time derivative of the simulated actuators' states (N, 5) at held voltages (N,)."""
         s = state
-        rates = self._plant(s[:, 0], s[:, 1], s[:, 2], s[:, 3], s[:, 4], volts)
+        with _unused_branches():
+            rates = self._plant(s[:, 0], s[:, 1], s[:, 2], s[:, 3], s[:, 4], volts)
         return np.array(np.broadcast_arrays(*rates), dtype=float).T
 
     def sticks(self, state: np.ndarray) -> np.ndarray:

@@ -1,0 +1,112 @@
+"""The rig schema and loader: the default rig, units and sources, values and hashing."""
+
+import dataclasses
+import math
+import re
+import tomllib
+
+import pytest
+
+from conftest import edit_rig
+from tpmgen.config import Rig, iter_fields, load_rig, parse_rig
+from tpmgen.errors import ConfigError
+
+# Name suffix -> the unit the schema must declare for it.
+SUFFIX_UNITS = {"_m": "m", "_kg": "kg", "_pa": "Pa", "_s": "s", "_hz": "Hz", "_v": "V", "_k": "K",
+                "_n": "N", "_deg": "deg", "_m2": "m^2", "_n_s_per_m": "N s/m", "_j_per_kg_k": "J/(kg K)"}
+PHYSICAL_TABLES = ("geometry", "pneumatics", "valve", "sensors", "sampling")
+
+
+def test_default_rig_values(rig):
+    assert rig.name == "default" and rig.source == "<default rig>"
+    assert rig.geometry.stroke_m == 0.5 and rig.sampling.control_rate_hz == 200.0
+    assert rig.piston_area_m2 == pytest.approx(math.pi * 0.025**2 / 4, rel=1e-15)
+    assert rig.control_period_s == 0.005
+    assert len(rig.hash) == 64
+
+
+def test_every_field_has_unit_and_doc(rig):
+    leaves = list(iter_fields(rig))
+    assert len(leaves) > 40
+    for path, _value, unit, doc in leaves:
+        assert doc.strip(), path
+        name = path.rsplit(".", 1)[1]
+        for suffix in sorted(SUFFIX_UNITS, key=len, reverse=True):
+            if ("_per_" in name) != ("_per_" in suffix):
+                continue  # c2_per_s is 1/s, not s: only compound suffixes judge compound names
+            if name.endswith(suffix):
+                assert unit == SUFFIX_UNITS[suffix], (path, unit)
+                break
+
+
+def test_every_physical_value_has_a_source_comment(rig_text):
+    """Each key line of the physical tables carries a trailing '# source or rationale'."""
+    table, checked = None, 0
+    for line in rig_text.splitlines():
+        s = line.strip()
+        if s.startswith("["):
+            table = s.strip("[]")
+        elif "=" in s and not s.startswith("#") and table in PHYSICAL_TABLES:
+            checked += 1
+            assert re.search(r"#\s*\S.{8,}", s), f"[{table}] {s}"
+    assert checked >= 30
+
+
+def test_parse_matches_load_and_hash_tracks_values(rig, rig_text):
+    again = parse_rig(rig_text, file="copy.toml")
+    assert again == rig and again.hash == rig.hash and again.source == "copy.toml"
+    changed = parse_rig(edit_rig(rig_text, "pneumatics", "moving_mass_kg", "3.5"))
+    assert changed.pneumatics.moving_mass_kg == 3.5
+    assert changed != rig and changed.hash != rig.hash
+    # Comments and layout do not change the hash: it is of the values.
+    assert parse_rig("# a comment\n" + rig_text).hash == rig.hash
+
+
+def test_integer_accepted_for_number(rig_text):
+    r = parse_rig(edit_rig(rig_text, "geometry", "stroke_m", "1"))
+    assert r.geometry.stroke_m == 1.0 and isinstance(r.geometry.stroke_m, float)
+
+
+def test_to_dict_round_trips_through_the_schema(rig):
+    data = rig.to_dict()
+    assert set(data) == {f.name for f in dataclasses.fields(Rig) if not f.metadata.get("internal")}
+    assert data["geometry"]["home_m"] == [0.0, 0.0, -0.666]
+    leaves = {path for path, *_ in iter_fields(rig)}
+    flat = set()
+
+    def walk(d, prefix):
+        for k, v in d.items():
+            walk(v, f"{prefix}{k}.") if isinstance(v, dict) else flat.add(prefix + k)
+
+    walk(data, "")
+    assert flat == leaves
+
+
+def test_config_error_carries_file_and_key(rig_text):
+    with pytest.raises(ConfigError) as info:
+        parse_rig(edit_rig(rig_text, "geometry", "stroke_m", "-0.5"), file="rig.toml")
+    err = info.value
+    assert err.file == "rig.toml" and err.key == "geometry.stroke_m"
+    assert str(err) == "rig.toml: geometry.stroke_m: got -0.5 m; expected a value > 0"
+
+
+def test_load_rig_from_path(tmp_path, rig_text):
+    path = tmp_path / "r.toml"
+    path.write_text(rig_text, encoding="utf-8")
+    assert load_rig(path).source == str(path)
+    assert load_rig(str(path)) == load_rig()
+
+
+def test_singular_home_is_rejected(rig_text):
+    """With joint_offset = 0.05 m and R2 = 0.10 m, Q_i = x1_i - 0.05 can be 0 (S = 0)."""
+    text = edit_rig(rig_text, "geometry", "joint_offset_m", "0.05")
+    assert parse_rig(text).geometry.joint_offset_m == 0.05  # the usual home is fine there
+    # At (0, 0, -R1) the links hang vertically: D_i = R2, so Q_i = 0 on all three and S = 0.
+    bad = edit_rig(text, "geometry", "home_m", "[0.0, 0.0, -0.75]")
+    with pytest.raises(ConfigError, match=r"geometry\.home_m: .*singular"):
+        parse_rig(bad)
+
+
+def test_default_toml_is_plain_toml(rig_text):
+    data = tomllib.loads(rig_text)
+    assert set(data) == {"rig", "geometry", "pneumatics", "valve", "sensors", "sampling", "controller"}

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from fractions import Fraction
+from functools import lru_cache
 from itertools import combinations
 
 import sympy as sp
@@ -200,11 +201,15 @@ def _centroid_on(layout: StfsmcLayout, degrees: list[sp.Expr], k_lo: Fraction, k
     return pieces
 
 
-def derive_ufs_pieces(layout: StfsmcLayout | None = None) -> list[tuple[sp.Rational, sp.Rational, sp.Expr]]:
+def derive_ufs_pieces(layout: StfsmcLayout | None = None) -> tuple[tuple[sp.Rational, sp.Rational, sp.Expr], ...]:
     """u_fs of eq 44 on each interval of k between input breakpoints, as exact rational
-    functions of k, by piecewise integration. Returns [(k_lo, k_hi, expr)], in order, covering
-    [-1, 1]; sub-intervals that give the same function are merged."""
-    layout = layout or paper_layout()
+    functions of k, by piecewise integration. Returns ((k_lo, k_hi, expr), ...), in order,
+    covering [-1, 1]; sub-intervals that give the same function are merged."""
+    return _derive(layout or paper_layout())
+
+
+@lru_cache(maxsize=8)
+def _derive(layout: StfsmcLayout) -> tuple[tuple[sp.Rational, sp.Rational, sp.Expr], ...]:
     w = layout.input_half_width
     bps = sorted({b for c in layout.input_centres for b in (c - w, c, c + w)
                   if layout.input_centres[0] <= b <= layout.input_centres[-1]})
@@ -216,7 +221,7 @@ def derive_ufs_pieces(layout: StfsmcLayout | None = None) -> list[tuple[sp.Ratio
                 out[-1] = (out[-1][0], b, out[-1][2])
             else:
                 out.append((a, b, e))
-    return [(_q(a), _q(b), e) for a, b, e in out]
+    return tuple((_q(a), _q(b), e) for a, b, e in out)
 
 
 def ufs_piecewise(layout: StfsmcLayout | None = None) -> sp.Piecewise:

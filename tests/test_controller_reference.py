@@ -1,0 +1,269 @@
+"""The reference controllers: API, per-step formulas, adaptation bounds, determinism."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import sympy as sp
+
+from tpmgen.config import load_rig
+from tpmgen.errors import InputError
+from tpmgen.reference.controller import LAWS, Controller
+from tpmgen.symbolic import controller as sc
+from tpmgen.symbolic import pneumatics as spn
+
+
+@pytest.fixture(scope="module")
+def rig():
+    return load_rig()
+
+
+def hold_meas(x=0.145, pa=3.5e5, pb=3.5e5):
+    return np.array([[x, pa, pb]] * 3)
+
+
+def ref_at(x):
+    r = np.zeros((3, 4))
+    r[:, 0] = x
+    return r
+
+
+def run_sequence(ctrl, n=60, seed=5):
+    rng = np.random.default_rng(seed)
+    out = []
+    for i in range(n):
+        meas = hold_meas() + np.array([1e-6, 300.0, 300.0]) * np.round(rng.normal(size=(3, 3)) * 20)
+        ref = ref_at(0.145 + 0.002 * np.sin(0.1 * i))
+        out.append(ctrl.step(ref, meas))
+    return np.array(out)
+
+
+# ------------------------------------------------------------------ API
+
+
+@pytest.mark.parametrize("law", LAWS)
+def test_step_shapes_reset_and_bit_identical_repeats(rig, law):
+    a = Controller(rig, law, record=True)
+    first = run_sequence(a)
+    assert first.shape == (60, 3) and np.all((first >= 0.0) & (first <= 10.0))
+    a.reset()
+    again = run_sequence(a)
+    b = Controller(rig, law)
+    other = run_sequence(b)
+    assert np.array_equal(first, again) and np.array_equal(first, other)   # bit for bit
+    sig = a.signals
+    for name in ("e", "e_dot", "e_ddot", "S", "S_delta", "u", "V"):
+        assert sig[name].shape == (60, 3)
+    assert np.array_equal(sig["V"], again)
+
+
+def test_ait2fc_records_every_internal_signal(rig):
+    c = Controller(rig, "ait2fc-stfsmc", record=True)
+    run_sequence(c, n=10)
+    sig = c.signals
+    m = rig.controller.ait2fc.rules
+    for name in ("e", "e_dot", "e_ddot", "S", "S_delta", "y_l", "y_r", "u_fz", "u_fs", "k_c", "rho_hat", "u", "V"):
+        assert sig[name].shape == (10, 3), name
+    for name in ("xi_l", "xi_r", "alpha_l", "alpha_r"):
+        assert sig[name].shape == (10, 3, m)
+    # eq 38: u_fz = g_u (y_l + y_r)/2 = g_u (alpha_l . xi_l + alpha_r . xi_r)/2, in rule order.
+    g_u = rig.controller.ait2fc.output_scale
+    via_xi = g_u * (np.sum(sig["alpha_l"] * sig["xi_l"], -1) + np.sum(sig["alpha_r"] * sig["xi_r"], -1)) / 2
+    assert np.allclose(sig["u_fz"], via_xi, atol=1e-14, rtol=0)
+    # eq 36, 47: u = sat(u_fz - (k_c + rho) u_fs).
+    u = np.clip(sig["u_fz"] - (sig["k_c"] + sig["rho_hat"]) * sig["u_fs"], -1, 1)
+    assert np.allclose(sig["u"], u, atol=1e-15, rtol=0)
+
+
+@pytest.mark.parametrize("bad", [
+    dict(ref=np.zeros((3, 3)), meas=hold_meas()),
+    dict(ref=np.zeros((3, 4)), meas=hold_meas()[:2]),
+    dict(ref=np.full((3, 4), np.nan), meas=hold_meas()),
+    dict(ref=np.zeros((3, 4)), meas=hold_meas(pa=-1.0)),
+    dict(ref="nope", meas=hold_meas()),
+])
+def test_bad_input_raises(rig, bad):
+    c = Controller(rig)
+    with pytest.raises(InputError):
+        c.step(**bad)
+
+
+def test_unknown_law_and_signals_without_record(rig):
+    with pytest.raises(InputError):
+        Controller(rig, "lqr")
+    with pytest.raises(InputError):
+        Controller(rig).signals
+
+
+# ------------------------------------------------------------------ adaptation
+
+
+def test_adaptive_parameters_stay_inside_their_bounds_under_sustained_error(rig):
+    c = Controller(rig, "ait2fc-stfsmc", record=True)
+    bound = rig.controller.ait2fc.weight_bound
+    rho_max = rig.controller.stfsmc.rho_max
+    # The piston is held 20 mm behind the reference (actuator 1), ahead (actuator 2) and on
+    # it (actuator 3): |S| stays far outside the boundary layer for the first two.
+    meas = hold_meas()
+    ref = ref_at(0.145)
+    ref[0, 0] += 0.02
+    ref[1, 0] -= 0.02
+    for _ in range(4000):
+        c.step(ref, meas)
+    sig = c.signals
+    for name in ("alpha_l", "alpha_r"):
+        assert np.all(np.abs(sig[name]) <= bound)
+    assert np.all((sig["rho_hat"] >= 0) & (sig["rho_hat"] <= rho_max))
+    assert np.all(np.abs(c.alpha_l) <= bound) and np.all(np.abs(c.alpha_r) <= bound)
+    # The projection is what holds them: the bounds are reached, in the right direction.
+    assert c.rho[0] == rho_max and c.rho[1] == rho_max and c.rho[2] == 0.0
+    assert c.alpha_l[0].max() == bound and c.alpha_r[1].min() == -bound
+    assert np.array_equal(c.alpha_l[2], sig["alpha_l"][0, 2])     # S = 0: no adaptation
+    assert sig["u"][-1, 0] == 1.0 and sig["u"][-1, 1] == -1.0
+
+
+def test_no_adaptation_inside_the_boundary_layer(rig):
+    c = Controller(rig, "ait2fc-stfsmc", record=True)
+    phi = rig.controller.sliding.boundary_layer_m_per_s2
+    c1 = rig.controller.sliding.c1_per_s2
+    ref = ref_at(0.145)
+    ref[:, 0] += 0.5 * phi / c1          # constant error: S = c1 e = Phi / 2
+    for _ in range(50):
+        c.step(ref, hold_meas())
+    sig = c.signals
+    assert np.all(sig["S_delta"] == 0.0)
+    assert np.all(sig["rho_hat"] == 0.0)
+    assert np.array_equal(sig["alpha_l"][0], sig["alpha_l"][-1])
+
+
+# ------------------------------------------------------------------ formulas
+
+
+def formulas(rig):
+    return sc.controller_formulas(rig)
+
+
+def gains_for(rig, f):
+    g = sc.gain_values(rig)
+    return [g[s] for s in f.gains]
+
+
+def test_boundary_layer_properties_are_exact(rig):
+    f = formulas(rig)["boundary_layer"]
+    fn = f.function()
+    phi = rig.controller.sliding.boundary_layer_m_per_s2
+    S = np.linspace(-3 * phi, 3 * phi, 601)
+    (Sd,) = fn(S, phi)
+    inside = np.abs(S) <= phi
+    assert np.all(Sd[inside] == 0.0)                                  # Property 2
+    assert np.allclose(np.abs(Sd[~inside]), np.abs(S[~inside]) - phi, atol=1e-15, rtol=0)   # Property 1
+    assert np.all(np.sign(Sd[~inside]) == np.sign(S[~inside]))
+
+
+def test_filter53_is_the_papers_filter_with_unit_dc_gain(rig):
+    f = formulas(rig)["filter53"]
+    y = sp.Symbol("y_out", real=True)
+    expr = f.expressions()[y].subs(sc.filter_pole, sp.Rational(7, 10))
+    assert sp.expand(expr - (sp.Rational(7, 10) * sc.sig_out_prev
+                             + sp.Rational(15, 100) * (sc.sig_in + sc.sig_in_prev))) == 0
+    # unit DC gain for any pole: a constant input c is a fixed point
+    c = sp.Symbol("c")
+    fixed = f.expressions()[y].subs({sc.sig_in: c, sc.sig_in_prev: c, sc.sig_out_prev: c})
+    assert sp.simplify(fixed - c) == 0
+
+
+def test_lambda_s_makes_s_dot_equal_eq34():
+    # S = c1 e + c2 e' + e'' (n = 3); eq 33-34 need Lambda_s^T e = c1 e' + c2 e'', i.e.
+    # Lambda_s = [0, c1, c2] (the paper's last entry c_{n-2} would be c1).
+    t = sp.Symbol("t")
+    e = sp.Function("e")(t)
+    S = sc.c1 * e + sc.c2 * e.diff(t) + e.diff(t, 2)
+    lam = sp.Matrix([0, sc.c1, sc.c2])
+    evec = sp.Matrix([e, e.diff(t), e.diff(t, 2)])
+    assert sp.simplify(S.diff(t) - ((lam.T * evec)[0] + e.diff(t, 3))) == 0
+    printed = sp.Matrix([0, sc.c1, sc.c1])   # [0, c1, ..., c_{n-2}] for n = 3
+    assert sp.simplify(S.diff(t) - ((printed.T * evec)[0] + e.diff(t, 3))) != 0
+
+
+def test_valve_voltage_inverts_the_plants_dead_zone(rig):
+    f = formulas(rig)["valve_voltage"]
+    fn = f.function()
+    g = sc.gain_values(rig)
+    dz, blend = g[sc.dz_frac], g[sc.u_blend]
+    assert dz > 0   # compensation on in the default rig
+    # The plant's own valve model (tpmgen.symbolic.pneumatics), independent of our formula.
+    consts = spn.constants(rig)
+    opening = sp.lambdify(spn.volts, spn.valve_opening(spn.spool_command(spn.volts)).subs(consts), "numpy")
+    u = np.concatenate([np.linspace(-1, -blend, 200), np.linspace(blend, 1, 200)])
+    (V,) = fn(u, dz, blend)
+    assert np.allclose(opening(V), u, atol=1e-12, rtol=0)
+    assert fn(0.0, dz, blend)[0] == rig.valve.voltage_centre_v
+    assert fn(1.0, dz, blend)[0] == rig.valve.voltage_max_v and fn(-1.0, dz, blend)[0] == rig.valve.voltage_min_v
+    # continuous through the blend
+    uu = np.linspace(-0.05, 0.05, 10001)
+    (VV,) = fn(uu, dz, blend)
+    assert np.max(np.abs(np.diff(VV))) < 0.01
+    # without compensation: linear, centre to the ends
+    (V0,) = fn(u, 0.0, blend)
+    assert np.allclose(V0, rig.valve.voltage_centre_v + 5.0 * u, atol=1e-12)
+
+
+def test_pid_anti_windup_and_clamp(rig):
+    f = formulas(rig)["pid_law"]
+    fn = f.function()
+    kp, ki, kd, kff, i_max, u_max = 20.0, 10.0, 1.0, 0.0, 0.3, 1.0
+    # Saturated by a large error: the integral does not grow.
+    u, I_next = fn(0.2, 0.0, 0.0, 0.1, kp, ki, kd, kff, i_max, u_max)
+    assert u == 1.0 and I_next == 0.1
+    # Not saturated: integrates, and is clamped.
+    u, I_next = fn(0.001, 0.0, 0.0, 0.299999, kp, ki, kd, kff, i_max, u_max)
+    assert I_next == i_max
+    u, I_next = fn(0.001, 0.0, 0.0, 0.0, kp, ki, kd, kff, i_max, u_max)
+    assert I_next == pytest.approx(rig.control_period_s * ki * 0.001, rel=1e-15)
+
+
+def test_smc_uses_the_branch_its_numerator_selects(rig):
+    f = formulas(rig)["smc_law"]
+    fn = f.function()
+    gains = (10.0, 400.0, 40.0, 0.0, 0.05, 1.0)
+    (u_pos,) = fn(0.0, 0.0, 0.001, 0.0, 0.0, 0.0, 4000.0, 2000.0, *gains)
+    (u_neg,) = fn(0.0, 0.0, -0.001, 0.0, 0.0, 0.0, 4000.0, 2000.0, *gains)
+    assert u_pos == pytest.approx(0.4 / 4000.0) and u_neg == pytest.approx(-0.4 / 2000.0)
+
+
+def test_every_formula_names_its_equation_and_uses_only_declared_symbols(rig):
+    for name, f in formulas(rig).items():
+        assert f.equation and f.doc
+        declared = set(f.inputs) | set(f.gains) | {c for c, _ in f.constants}
+        for target, expr in f.steps:
+            assert expr.free_symbols <= declared, (name, target)
+            declared.add(target)
+        for g in f.gains:
+            assert g.name in sc.GAIN_KEYS, (name, g)
+
+
+def test_gain_keys_name_real_rig_fields(rig):
+    data = rig.to_dict()
+    for key in sc.GAIN_KEYS.values():
+        if key.startswith("derived:"):
+            continue
+        top, section, name = key.split(".")
+        assert name in data[top][section], key
+
+
+def test_cross_field_checks(rig):
+    from tpmgen.controller_config import validate_controller
+    from tpmgen.errors import ConfigError
+
+    c = rig.controller
+    bad = dataclasses.replace(c, ait2fc=dataclasses.replace(c.ait2fc, lower_width=c.ait2fc.upper_width * 2))
+    with pytest.raises(ConfigError, match="lower_width"):
+        validate_controller(bad, "x.toml")
+    bad = dataclasses.replace(c, ait2fc=dataclasses.replace(c.ait2fc, upper_width=0.1))
+    with pytest.raises(ConfigError, match="upper_width"):
+        validate_controller(bad, "x.toml")
+    bad = dataclasses.replace(c, ait2fc=dataclasses.replace(c.ait2fc, initial_slope=5.0))
+    with pytest.raises(ConfigError, match="weight_bound"):
+        validate_controller(bad, "x.toml")

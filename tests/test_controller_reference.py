@@ -104,12 +104,12 @@ def test_adaptive_parameters_stay_inside_their_bounds_under_sustained_error(rig)
     c = Controller(rig, "ait2fc-stfsmc", record=True)
     bound = rig.controller.ait2fc.weight_bound
     rho_max = rig.controller.stfsmc.rho_max
-    # The piston is held 20 mm behind the reference (actuator 1), ahead (actuator 2) and on
+    # The piston is held 100 mm behind the reference (actuator 1), ahead (actuator 2) and on
     # it (actuator 3): |S| stays far outside the boundary layer for the first two.
     meas = hold_meas()
     ref = ref_at(0.145)
-    ref[0, 0] += 0.02
-    ref[1, 0] -= 0.02
+    ref[0, 0] += 0.1
+    ref[1, 0] -= 0.1
     for _ in range(4000):
         c.step(ref, meas)
     sig = c.signals
@@ -227,10 +227,12 @@ def test_pid_anti_windup_and_clamp(rig):
 def test_smc_uses_the_branch_its_numerator_selects(rig):
     f = formulas(rig)["smc_law"]
     fn = f.function()
-    gains = (10.0, 400.0, 40.0, 0.0, 0.05, 1.0)
+    gains = (10.0, 400.0, 40.0, 0.0, 0.05, 1.0, 1000.0)
     (u_pos,) = fn(0.0, 0.0, 0.001, 0.0, 0.0, 0.0, 4000.0, 2000.0, *gains)
     (u_neg,) = fn(0.0, 0.0, -0.001, 0.0, 0.0, 0.0, 4000.0, 2000.0, *gains)
     assert u_pos == pytest.approx(0.4 / 4000.0) and u_neg == pytest.approx(-0.4 / 2000.0)
+    (u_floor,) = fn(0.0, 0.0, 0.001, 0.0, 0.0, 0.0, 0.0, 2000.0, *gains)   # G = 0: floored at M0
+    assert u_floor == pytest.approx(0.4 / 1000.0)
 
 
 def test_every_formula_names_its_equation_and_uses_only_declared_symbols(rig):

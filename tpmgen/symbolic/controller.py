@@ -325,13 +325,15 @@ def pid_law() -> Formula:
 def smc_law() -> Formula:
     """eq 33 with the nominal model: u = [eta S_delta + c1 e' + c2 e'' - F + x_d''' +
     k_switch sat(S / Phi)] / G, where G is that of the valve branch the numerator's sign
-    selects (G > 0 on both, so sign(u) = sign(N)). d(x) of eq 33 is not measurable and is
-    left to the switching term."""
+    selects (G > 0 on both, so sign(u) = sign(N)), floored at M0 (Assumption 3: G >= M0;
+    measured pressures at the supply or exhaust level can make the model's G vanish). d(x)
+    of eq 33 is not measurable and is left to the switching term."""
     G_sel = _sym("G_sel")
     num = eta_smc * S_delta + c1 * e1 + c2 * e2 - F_model + xd3 + k_switch * _sat(S / phi, 1)
-    return Formula("smc_law", (S, S_delta, e1, e2, xd3, F_model, G_pos, G_neg), (eta_smc, c1, c2, k_switch, phi, u_max),
+    return Formula("smc_law", (S, S_delta, e1, e2, xd3, F_model, G_pos, G_neg),
+                   (eta_smc, c1, c2, k_switch, phi, u_max, M0),
                    ((smc_num, num),
-                    (G_sel, sp.Piecewise((G_pos, smc_num >= 0), (G_neg, True))),
+                    (G_sel, sp.Max(M0, sp.Piecewise((G_pos, smc_num >= 0), (G_neg, True)))),
                     (u, _sat(smc_num / G_sel, u_max))),
                    (u,), "eq 33",
                    "conventional sliding-mode law with the model's F and G (Lambda_s = [0, c1, c2])")

@@ -194,6 +194,7 @@ def test_rig_show_json(capsys):
     assert data["name"] == "default" and len(data["hash"]) == 64
     d = data["derived"]
     assert d["piston_area_m2"] == pytest.approx(4.908738521234052e-4, rel=1e-12)
+    assert round(d["flow_constant_C0_s_sqrtK_per_m"], 4) == 0.0404
     assert 2.0 <= d["full_open_no_load_speed_m_per_s"] <= 5.0
     assert 2.0 <= d["natural_frequency_mid_stroke_hz"] <= 10.0
     assert 0 < d["gain_bound_M0"] < d["gain_bound_M1"]

@@ -50,8 +50,7 @@ class Kinematics:
         del q_of
         exprs = [e.subs(sub).subs(consts) for e in (fk.S, fk.z_radicand, fk.x, fk.y, fk.z)]
         self._fk = sp.lambdify(pistons, exprs, "numpy")
-        self._q_scale = sp.lambdify(
-            pistons, (sum(sk.q_from_piston(p) ** 2 for p in pistons) + sk.R1**2).subs(consts), "numpy")
+        self._q_scale = sp.lambdify(pistons, sk.singularity_scale().subs(sub).subs(consts), "numpy")
 
     def ik(self, p) -> np.ndarray:
         """Platform centre (3,) or (N, 3) in m -> piston positions x1 in m; raises on unreachable."""
@@ -60,6 +59,14 @@ class Kinematics:
         if problem is not None:
             raise UnreachableError(problem)
         return q
+
+    def reachable(self, p) -> np.ndarray:
+        """Per pose: True when the links reach (eq 9) and every piston is inside the stroke."""
+        P = np.atleast_2d(as_vector3(p, "p"))
+        disc = np.array(np.broadcast_arrays(*self._disc(P[:, 0], P[:, 1], P[:, 2]))).T
+        with np.errstate(invalid="ignore"):
+            q = np.array(np.broadcast_arrays(*self._x1(P[:, 0], P[:, 1], P[:, 2]))).T
+        return np.all(disc >= 0, axis=1) & np.all((q >= 0) & (q <= self.stroke_m), axis=1)
 
     def ik_checked(self, p: np.ndarray) -> tuple[np.ndarray, str | None]:
         """Like ik, but returns (q, message) with message None when every pose is reachable."""

@@ -55,7 +55,9 @@ class Pneumatics:
         consts = sp_pn.constants(rig)
         self.constants = consts
         # xreplace, not subs: the same numbers in, without subs' slow matching on Piecewise.
-        values = {sym: sp.Float(v) for sym, v in consts.items()}
+        # 17 digits: lambdify prints a Float with its precision, and the default 15 digits
+        # would round derived constants (2/k, Ck, C0) to ~1e-15 relative.
+        values = {sym: sp.Float(v, 17) for sym, v in consts.items()}
 
         def num(e):
             return e.xreplace(values)

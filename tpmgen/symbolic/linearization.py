@@ -133,7 +133,7 @@ def _separable(branch_positive: bool) -> _Separable:
 def _chamber_functions(branch_positive: bool, consts):
     """Numpy f-hat and G' parts of one branch: ((fa, alpha), (fb, beta)); alpha(x2, u, x3)."""
     part = _separable(branch_positive)
-    values = {sym: sp.Float(v) for sym, v in consts.items()}
+    values = {sym: sp.Float(v, 17) for sym, v in consts.items()}
     out = []
     for p, flow, piece in ((pn.x3, pn.f_hat_a(branch_positive), part.alpha),
                            (pn.x4, pn.f_hat_b(branch_positive), part.beta)):
@@ -179,6 +179,9 @@ def _extremes_1d(fn, lo: float, hi: float, n: int) -> tuple[float, float]:
                 fd = val(d)
         found.append(sign * min(best, fc, fd))
     return found[0], found[1]
+
+
+BOUND_WIDENING = 1e-12
 
 
 def gain_bounds(rig, speed_max_m_per_s: float = 1.0, pressure_margin: float = 0.1,
@@ -232,4 +235,7 @@ def _gain_bounds(rig, speed: float, margin: float, n: int) -> GainBounds:
                 upper = K * (a_hi / Va_end**2 + b_hi / Vb_end**2)
                 lower = K * (a_lo / Va_end**2 + b_lo / Vb_end**2)
                 rate_max = max(rate_max, float(np.max(upper)), float(np.max(-lower)))
-    return GainBounds(g_min, g_max, rate_max, speed, margin)
+    # Widened outward by a relative 1e-12 so the bounds also hold for G and G' evaluated in
+    # another order or with constants rounded differently (the extremes sit on corners).
+    return GainBounds(g_min * (1 - BOUND_WIDENING), g_max * (1 + BOUND_WIDENING),
+                      rate_max * (1 + BOUND_WIDENING), speed, margin)

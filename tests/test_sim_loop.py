@@ -1,0 +1,187 @@
+"""The closed loop (reference backend), its metrics, figures and the sim commands."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from tpmgen import cli, config, trajectory as tr
+from tpmgen.errors import TpmError
+from tpmgen.reference.kinematics import kinematics
+from tpmgen.sim import loop, metrics, robustness
+
+SHORT = """start = [0.0, 0.0, -0.666]
+[[segment]]
+to = [0.0, 0.02, -0.655]
+duration_s = 0.3
+"""
+
+
+@pytest.fixture(scope="module")
+def rig():
+    return config.load_rig()
+
+
+@pytest.fixture(scope="module")
+def short_path():
+    return tr.Path.from_dict({"start": [0.0, 0.0, -0.666],
+                              "segment": [{"to": [0.0, 0.02, -0.655], "duration_s": 0.3}]}, "short")
+
+
+@pytest.fixture(scope="module")
+def short_run(rig, short_path):
+    return loop.run(short_path, rig, controller="pid", seed=7, record=True)
+
+
+def test_run_logs(rig, short_path, short_run):
+    r = short_run
+    n = int(np.ceil(short_path.duration_s / rig.control_period_s)) + 1
+    assert r.t.shape == (n,) and r.ref.shape == (n, 3, 4) and r.meas.shape == (n, 3, 3)
+    assert r.state.shape == (n, 3, 5) and r.volts.shape == (n, 3) and r.p_ref.shape == (n, 3)
+    np.testing.assert_allclose(np.diff(r.t), rig.control_period_s)
+    assert r.t[-1] >= short_path.duration_s
+    # the plant starts at rest at the IK of the path's start, and the encoder is quantised
+    np.testing.assert_allclose(r.state[0, :, 0], kinematics(rig).ik(np.array(short_path.start)), atol=1e-15)
+    assert np.all(r.state[0, :, 1] == 0.0)
+    q = rig.sensors.encoder_resolution_m
+    np.testing.assert_allclose(r.x_meas / q, np.round(r.x_meas / q), atol=1e-6)
+    assert np.all(np.abs(r.x_meas - r.state[:, :, 0]) <= q / 2 + 1e-15)
+    # the references are the path's, sampled at t_k
+    np.testing.assert_array_equal(r.ref, short_path.joint_references(rig, r.t))
+    # the controller saw what was logged: its recorded voltages are the applied ones
+    np.testing.assert_array_equal(r.signals["V"], r.volts)
+    assert np.all((r.volts >= rig.valve.voltage_min_v) & (r.volts <= rig.valve.voltage_max_v))
+
+
+def test_metrics_definitions(rig, short_run):
+    m = metrics.compute(short_run, rig)
+    e = short_run.ref[:, :, 0] - short_run.meas[:, :, 0]
+    for i in range(3):
+        assert m.rmse_axis_m[i] == pytest.approx(np.sqrt(np.sum(e[:, i] ** 2) / len(e)), rel=1e-12)
+        assert m.max_axis_m[i] == pytest.approx(np.max(np.abs(e[:, i])), rel=1e-12)
+    p = kinematics(rig).fk(short_run.meas[:, :, 0])
+    ee = np.sqrt(np.sum((p - short_run.p_ref) ** 2, axis=1))
+    k = int(np.argmax(ee))
+    assert m.max_ee_error_m == pytest.approx(ee[k], rel=1e-12)
+    assert m.t_max_ee_error_s == short_run.t[k]
+    assert m.max_ee_error_m > 0.0
+
+
+def test_seeded_noise(rig):
+    tiny = tr.Path((0.0, 0.0, -0.666), (tr.Segment((0.0, 0.001, -0.666), 0.05),), name="tiny")
+    a, b = (loop.run(tiny, rig, controller="pid", seed=7) for _ in range(2))
+    np.testing.assert_array_equal(a.meas, b.meas)
+    other = loop.run(tiny, rig, controller="pid", seed=8)
+    assert not np.array_equal(other.meas[:, :, 1:], a.meas[:, :, 1:])
+    noise = other.meas[:, :, 1:] - other.state[:, :, 2:4]
+    assert 0.5 * rig.sensors.pressure_noise_std_pa < noise.std() < 2 * rig.sensors.pressure_noise_std_pa
+
+
+def test_firmware_backend_is_real_or_says_so(rig, short_path):
+    try:
+        r = loop.run(short_path, rig, backend="firmware", controller="pid", seed=7)
+    except loop.FirmwareLoopMissing as exc:
+        assert "not built yet" in str(exc)
+    else:
+        ref = loop.run(short_path, rig, backend="reference", controller="pid", seed=7)
+        np.testing.assert_allclose(r.state, ref.state, rtol=1e-9, atol=1e-9)
+
+
+def test_bad_controller_and_backend(rig, short_path):
+    with pytest.raises(TpmError, match="controller"):
+        loop.run(short_path, rig, controller="lqr")
+    with pytest.raises(TpmError, match="backend"):
+        loop.run(short_path, rig, backend="fpga")
+
+
+def test_report_table_has_paper_numbers(rig, short_run):
+    import dataclasses
+
+    r = dataclasses.replace(short_run, trajectory="square")
+    text = metrics.report_table(r, metrics.compute(r, rig))
+    assert "0.2140" in text and "0.2030" in text and "0.1730" in text
+    assert "paper: 0.6097 cm at 3.37 s" in text
+
+
+def test_figures(tmp_path, rig, short_run):
+    from tpmgen.sim.plots import write_figures
+
+    paths = write_figures(short_run, metrics.compute(short_run, rig), tmp_path / "figs")
+    assert len(paths) == 4
+    for p in paths:
+        assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and p.stat().st_size > 10_000
+
+
+# --------------------------------------------------------------------------- commands
+
+
+def test_simulate_json(tmp_path, capsys):
+    f = tmp_path / "short.toml"
+    f.write_text(SHORT)
+    assert cli.main(["simulate", str(f), "--controller", "pid", "--backend", "reference", "--json"]) == 0
+    out, err = capsys.readouterr()
+    data = json.loads(out)
+    for key in ("trajectory", "controller", "backend", "duration_s", "rmse_axis_m", "max_ee_error_m",
+                "t_max_ee_error_s", "wall_s"):
+        assert key in data
+    assert data["controller"] == "pid" and data["backend"] == "reference" and len(data["rmse_axis_m"]) == 3
+    assert data["duration_s"] == pytest.approx(0.3)
+    assert "simulate" in err      # progress went to stderr
+
+
+def test_simulate_unreachable_fails_before_running(tmp_path, capsys, monkeypatch):
+    f = tmp_path / "far.toml"
+    f.write_text(SHORT.replace("[0.0, 0.02, -0.655]", "[0.45, 0.0, -0.60]"))
+
+    def boom(*a, **k):
+        raise AssertionError("the loop ran")
+
+    monkeypatch.setattr(loop, "_run_reference", boom)
+    assert cli.main(["simulate", str(f), "--backend", "reference"]) == 2
+    out, err = capsys.readouterr()
+    assert out == ""
+    assert err.count("\n") == 1 and str(f) in err and "segment[1]" in err and "actuator" in err
+
+
+def test_simulate_bad_file_and_missing_firmware(tmp_path, capsys):
+    f = tmp_path / "bad.toml"
+    f.write_text(SHORT.replace("duration_s = 0.3", "duration_s = -1"))
+    assert cli.main(["simulate", str(f)]) == 2
+    err = capsys.readouterr().err
+    assert "segment[1].duration_s" in err and "-1" in err
+    try:
+        from tpmgen.firmware import Firmware  # noqa: F401
+        has_loop = hasattr(Firmware, "simulate")
+    except ImportError:
+        has_loop = False
+    if not has_loop:
+        g = tmp_path / "short.toml"
+        g.write_text(SHORT)
+        assert cli.main(["simulate", str(g), "--backend", "firmware", "--quiet"]) == 2
+        assert "not built yet" in capsys.readouterr().err
+
+
+def test_robustness_draws(rig):
+    f1, s1 = robustness.draw(3, 5, 0.3)
+    f2, s2 = robustness.draw(3, 5, 0.3)
+    f3, _ = robustness.draw(3, 6, 0.3)
+    assert f1 == f2 and s1 == s2 and f1 != f3
+    assert set(f1) == {name for name, _, _ in robustness.PARAMETERS}
+    assert all(0.7 <= v <= 1.3 for v in f1.values())
+    p = robustness.perturbed_rig(rig, f1)
+    assert p.pneumatics.moving_mass_kg == pytest.approx(rig.pneumatics.moving_mass_kg * f1["moving_mass"])
+    assert p.valve.time_constant_s == pytest.approx(rig.valve.time_constant_s * f1["valve_lag"])
+    assert p.pneumatics.static_friction_n >= p.pneumatics.coulomb_friction_n
+    assert p.geometry == rig.geometry and p.controller == rig.controller and p != rig
+
+
+@pytest.mark.slow
+def test_robustness_sweep_parallel_matches_serial(rig, short_path):
+    a = robustness.sweep(rig, short_path, runs=2, spread=0.3, jobs=2, seed=1, controller="pid",
+                         backend="reference")
+    b = robustness.sweep(rig, short_path, runs=2, spread=0.3, jobs=1, seed=1, controller="pid",
+                         backend="reference")
+    assert [r["rmse_axis_m"] for r in a["runs_detail"]] == [r["rmse_axis_m"] for r in b["runs_detail"]]
+    assert a["rmse_m"]["worst"] >= a["rmse_m"]["median"] > 0

@@ -1,0 +1,118 @@
+"""The ``simulate`` and ``robustness`` sub-commands (registered by tpmgen.cli)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from tpmgen.sim.loop import BACKENDS, CONTROLLERS
+
+DEFAULT_BACKEND = "reference"
+
+
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    import time
+
+    from tpmgen import config, trajectory
+    from tpmgen.output import emit_json
+    from tpmgen.sim import loop, metrics
+    from tpmgen.sim.progress import Progress
+
+    t0 = time.perf_counter()
+    rig = config.load_rig(args.rig)
+    path = trajectory.load(args.trajectory)
+    margins = path.check(rig)          # every point, before anything runs
+    bar = Progress(f"simulate {path.name} ({args.backend})", path.duration_s, enabled=not args.quiet, unit=" s")
+    r = loop.run(path, rig, controller=args.controller, backend=args.backend, seed=args.seed,
+                 progress=bar.update, check=False)
+    bar.close()
+    m = metrics.compute(r, rig)
+    plots = []
+    if args.plot:
+        from tpmgen.sim.plots import write_figures
+
+        plots = [str(p) for p in write_figures(r, m, args.plot)]
+    if args.json:
+        out = {
+            "trajectory": r.trajectory, "controller": r.controller, "backend": r.backend,
+            "duration_s": r.duration_s, "seed": r.seed, "rig": rig.name, "rig_hash": rig.hash,
+            "control_rate_hz": rig.sampling.control_rate_hz, "samples": int(r.t.size),
+            **m.as_dict(), "wall_s": r.wall_s, "total_wall_s": time.perf_counter() - t0,
+            "real_time_factor": r.duration_s / max(r.wall_s, 1e-12),
+            "stroke_margins_m": margins.as_dict(), "paper": metrics.paper_values(r.trajectory),
+            "plots": plots,
+        }
+        emit_json(out)
+    else:
+        print(metrics.report_table(r, m))
+        for p in plots:
+            print(f"wrote {p}")
+    return 0
+
+
+def _cmd_robustness(args: argparse.Namespace) -> int:
+    from tpmgen import config, trajectory
+    from tpmgen.output import emit_json, table
+    from tpmgen.sim import robustness
+    from tpmgen.sim.progress import Progress
+
+    rig = config.load_rig(args.rig)
+    path = trajectory.load(args.trajectory)
+    bar = Progress(f"robustness {path.name} ({args.backend})", args.runs, enabled=not args.quiet, unit=" runs")
+    res = robustness.sweep(rig, path, runs=args.runs, spread=args.spread, jobs=args.jobs, seed=args.seed,
+                           controller=args.controller, backend=args.backend, progress=bar.update)
+    bar.close()
+    if args.json:
+        if not args.details:
+            res = {k: v for k, v in res.items() if k != "runs_detail"}
+        emit_json(res)
+        return 0
+    print(f"{res['trajectory']}: {res['runs']} runs, spread +-{res['spread'] * 100:.0f} %, seed {res['seed']}, "
+          f"controller {res['controller']}, backend {res['backend']}, {res['jobs']} jobs, {res['wall_s']:.1f} s")
+    rows = []
+    for key, label in (("median", "median"), ("p95", "95th percentile"), ("worst", "worst")):
+        rows.append([label, res["rmse_m"][key] * 100, *(v * 100 for v in res["rmse_axis_m"][key]),
+                     res["max_ee_error_m"][key] * 100])
+    print(table(["", "RMSE worst axis cm", "A cm", "B cm", "C cm", "max EE error cm"], rows, floatfmt="{:.4f}"))
+    w = res["worst_run"]
+    print(f"worst run {w['index']}: " + ", ".join(f"{k} x{v:.3f}" for k, v in w["factors"].items()))
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    sim = sub.add_parser("simulate", help="closed-loop simulation of a trajectory (paper section 6)",
+                         description="Closed-loop simulation: path -> quintic time scaling -> IK -> controller "
+                         "-> plant -> FK. TRAJECTORY is 'square', 'star' or a trajectory file; every point of it "
+                         "is checked for reachability and stroke before anything runs.")
+    sim.add_argument("trajectory", metavar="TRAJECTORY", help="square | star | a trajectory TOML file")
+    sim.add_argument("--controller", choices=CONTROLLERS, default="ait2fc-stfsmc")
+    sim.add_argument("--backend", choices=BACKENDS, default=DEFAULT_BACKEND,
+                     help=f"firmware: the whole loop in the generated C; reference: in Python "
+                          f"(default {DEFAULT_BACKEND})")
+    sim.add_argument("--rig", metavar="FILE", help="rig file (default: the embedded default rig)")
+    sim.add_argument("--seed", type=int, default=0, help="pressure-noise seed (default 0)")
+    sim.add_argument("--plot", metavar="DIR", help="write PNG figures like the paper's Figures 9-12 / 14-17")
+    sim.add_argument("--json", action="store_true", help="print one JSON object")
+    sim.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    sim.set_defaults(handler=_cmd_simulate)
+
+    rob = sub.add_parser("robustness", help="Monte Carlo over the plant's parameters",
+                         description="Closed-loop runs with mass, friction, dead volume, supply pressure and "
+                         "valve lag each scaled by 1 + F U(-1, 1); reports the RMSE distribution.")
+    rob.add_argument("--runs", type=int, default=200, metavar="N", help="number of runs (default 200)")
+    rob.add_argument("--spread", type=float, default=0.3, metavar="F", help="relative spread (default 0.3)")
+    rob.add_argument("--jobs", type=int, default=None, metavar="J", help="parallel processes (default: all cores)")
+    rob.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the draws (default 0)")
+    rob.add_argument("--trajectory", default="square", metavar="TRAJECTORY",
+                     help="square | star | a trajectory file (default square)")
+    rob.add_argument("--controller", choices=CONTROLLERS, default="ait2fc-stfsmc")
+    rob.add_argument("--backend", choices=BACKENDS, default=DEFAULT_BACKEND)
+    rob.add_argument("--rig", metavar="FILE", help="nominal rig file (default: the embedded default rig)")
+    rob.add_argument("--details", action="store_true", help="with --json: every run's factors and RMSE")
+    rob.add_argument("--json", action="store_true", help="print one JSON object")
+    rob.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    rob.set_defaults(handler=_cmd_robustness)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit("run as: tpmgen simulate ... | tpmgen robustness ...")

@@ -1,0 +1,146 @@
+"""The closed loop: path -> joint references -> controller -> plant -> measurements.
+
+Timing (one control period Ts = 1 / sampling.control_rate_hz): at t_k = k Ts, k = 0..N with
+N = ceil(duration / Ts), the plant is measured (encoder, noisy pressures), the controller
+computes the voltages from the references at t_k and that measurement, and the voltages are
+held over [t_k, t_k+1) while the plant integrates ``sampling.plant_substeps`` fixed steps.
+The controller's computation takes no time (no one-period delay). The run ends with the
+measurement at t_N; the voltage computed there is logged but not applied.
+
+The plant starts at rest at the inverse kinematics of the path's start (both chambers at
+the mean of supply and exhaust pressure); the controller starts from its reset state.
+
+Backends: ``reference`` runs this loop in Python (tpmgen.reference.plant and .controller);
+``firmware`` runs the whole loop inside the generated C in one call.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from tpmgen.errors import TpmError
+
+BACKENDS = ("reference", "firmware")
+CONTROLLERS = ("ait2fc-stfsmc", "pid", "smc")
+
+
+@dataclass
+class Run:
+    """Logs of one closed-loop run, one row per control sample t_k (SI units)."""
+    trajectory: str
+    controller: str
+    backend: str
+    seed: int
+    t: np.ndarray            # (N+1,) s
+    ref: np.ndarray          # (N+1, 3, 4) joint references [x_d, x_d', x_d'', x_d''']
+    p_ref: np.ndarray        # (N+1, 3) Cartesian reference of the platform centre, m
+    meas: np.ndarray         # (N+1, 3, 3) measurements [encoder x1 m, P_a Pa, P_b Pa]
+    state: np.ndarray        # (N+1, 3, 5) true plant state [x1, x2, P_a, P_b, s_v]
+    volts: np.ndarray        # (N+1, 3) command voltages computed at t_k
+    wall_s: float
+    signals: dict = field(default_factory=dict)   # controller internals (record=True)
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.t[-1])
+
+    @property
+    def x_meas(self) -> np.ndarray:
+        return self.meas[:, :, 0]
+
+
+def sample_times(path, rig) -> np.ndarray:
+    """Control sample times covering the path: 0, Ts, ..., N Ts >= duration."""
+    ts = rig.control_period_s
+    n = int(math.ceil(path.duration_s / ts - 1e-9))
+    return np.arange(n + 1) * ts
+
+
+def run(path, rig, controller: str = "ait2fc-stfsmc", backend: str = "reference", seed: int = 0,
+        plant_rig=None, record: bool = False, progress=None, precision: str = "double",
+        check: bool = True) -> Run:
+    """One closed-loop run of ``path`` on ``rig``.
+
+    ``plant_rig`` (default: ``rig``) is the simulated hardware; the controller is always
+    built from ``rig`` (the robustness sweep perturbs only the plant). ``progress`` is
+    called with the simulated time from time to time. The path is checked for reachability
+    and stroke (TrajectoryError) before anything runs."""
+    if controller not in CONTROLLERS:
+        raise TpmError(f"controller: got {controller!r}; expected one of {', '.join(CONTROLLERS)}")
+    if backend not in BACKENDS:
+        raise TpmError(f"backend: got {backend!r}; expected one of {', '.join(BACKENDS)}")
+    if check:
+        path.check(rig)
+    plant_rig = rig if plant_rig is None else plant_rig
+    t = sample_times(path, rig)
+    ref = path.joint_references(rig, t)
+    p_ref = path.cartesian(t)[0]
+    if backend == "reference":
+        logs = _run_reference(rig, plant_rig, controller, ref, seed, record, progress)
+    else:
+        logs = _run_firmware(rig, plant_rig, controller, ref, seed, record, progress, precision)
+    meas, state, volts, wall, signals = logs
+    return Run(path.name, controller, backend, int(seed), t, ref, p_ref, meas, state, volts, wall, signals)
+
+
+def _run_reference(rig, plant_rig, law, ref, seed, record, progress):
+    from tpmgen.reference.controller import Controller
+    from tpmgen.reference.plant import Plant
+
+    n = ref.shape[0]
+    ctrl = Controller(rig, law=law, record=record)
+    plant = Plant(plant_rig, seed=seed, pistons_m=ref[0, :, 0])
+    meas = np.empty((n, 3, 3))
+    state = np.empty((n, 3, 5))
+    volts = np.empty((n, 3))
+    ts = rig.control_period_s
+    every = max(1, n // 100)
+    start = time.perf_counter()
+    for k in range(n):
+        state[k] = plant.state
+        meas[k] = plant.measure()
+        volts[k] = ctrl.step(ref[k], meas[k])
+        if k + 1 < n:
+            plant.step(volts[k])
+        if progress is not None and (k % every == 0 or k + 1 == n):
+            progress(k * ts)
+    wall = time.perf_counter() - start
+    signals = ctrl.signals if record else {}
+    return meas, state, volts, wall, signals
+
+
+class FirmwareLoopMissing(TpmError):
+    """The generated firmware has no closed-loop runner (yet)."""
+
+
+def _run_firmware(rig, plant_rig, law, ref, seed, record, progress, precision):
+    """The whole loop inside the generated C: one call for the run.
+
+    TODO(sim): adapt to the lead's ``Firmware.simulate`` once it exists; assumed here:
+    ``fw.simulate(references (N, 3, 4), seed=, pistons_m=, law=, plant_rig=) -> dict`` with
+    "meas" (N, 3, 3), "state" (N, 3, 5), "volts" (N, 3)."""
+    try:
+        from tpmgen.firmware import Firmware
+    except ImportError:
+        raise FirmwareLoopMissing(
+            "backend firmware: the firmware closed loop is not built yet (tpmgen.firmware is missing); "
+            "use --backend reference") from None
+    fw = Firmware.load(precision=precision)
+    if not hasattr(fw, "simulate"):
+        raise FirmwareLoopMissing(
+            "backend firmware: the firmware closed loop is not built yet (Firmware has no simulate()); "
+            "use --backend reference")
+    if plant_rig is not rig and plant_rig != rig:
+        raise FirmwareLoopMissing("backend firmware: a plant that differs from the rig needs runtime plant "
+                                  "parameters in the firmware closed loop, which it does not have yet")
+    start = time.perf_counter()
+    logs = fw.simulate(np.ascontiguousarray(ref, dtype=float), seed=seed, pistons_m=ref[0, :, 0], law=law)
+    wall = time.perf_counter() - start
+    if progress is not None:
+        progress((ref.shape[0] - 1) * rig.control_period_s)
+    return (np.asarray(logs["meas"]), np.asarray(logs["state"]), np.asarray(logs["volts"]), wall,
+            dict(logs.get("signals", {})) if record else {})

@@ -1,0 +1,101 @@
+"""What a closed-loop run is judged by, and the paper's numbers beside ours.
+
+Per actuator axis i, over every control sample t_k of the run (k = 0..N):
+  e_i(t_k) = x_d,i(t_k) - x_meas,i(t_k)    reference minus encoder reading
+  RMSE_i = sqrt(mean_k e_i^2),  max_i = max_k |e_i|.
+End effector: E(t_k) = |FK(x_meas(t_k)) - p_ref(t_k)|, the Euclidean distance between the
+pose the measured pistons imply and the Cartesian reference (the paper "calculates [it] from
+the position error of the actuated joint", i.e. by forward kinematics). Its maximum and the
+first time it occurs are reported.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from tpmgen.errors import InputError
+
+AXIS_NAMES = ("A", "B", "C")   # the paper's cylinders A, B, C = actuators 1, 2, 3
+
+# Paper section 6 (hardware), converted to m.
+PAPER = {
+    "square": {"rmse_axis_m": (0.00214, 0.00203, 0.00173), "max_ee_error_m": 0.006097,
+               "t_max_ee_error_s": 3.37, "figures": (9, 10, 11, 12)},
+    "star": {"rmse_axis_m": (0.00176, 0.00189, 0.00142), "max_ee_error_m": 0.004833,
+             "t_max_ee_error_s": 3.87, "figures": (14, 15, 16, 17)},
+}
+
+
+@dataclass(frozen=True)
+class Metrics:
+    rmse_axis_m: np.ndarray      # (3,)
+    max_axis_m: np.ndarray       # (3,)
+    ee_error_m: np.ndarray       # (N+1,)
+    max_ee_error_m: float
+    t_max_ee_error_s: float
+    rmse_ee_m: float
+    p_meas: np.ndarray           # (N+1, 3) FK of the measured pistons (NaN where FK fails)
+
+    def as_dict(self) -> dict:
+        return {"rmse_axis_m": self.rmse_axis_m.tolist(), "max_axis_m": self.max_axis_m.tolist(),
+                "max_ee_error_m": self.max_ee_error_m, "t_max_ee_error_s": self.t_max_ee_error_s,
+                "rmse_ee_m": self.rmse_ee_m}
+
+
+def forward(rig, q: np.ndarray) -> np.ndarray:
+    """FK of piston positions (N, 3); rows where FK is undefined give NaN instead of raising."""
+    from tpmgen.reference.kinematics import kinematics
+
+    kin = kinematics(rig)
+    try:
+        return kin.fk(q)
+    except InputError:
+        out = np.full(q.shape, np.nan)
+        for i, row in enumerate(q):
+            try:
+                out[i] = kin.fk(row)
+            except InputError:
+                pass
+        return out
+
+
+def compute(run, rig) -> Metrics:
+    e = run.ref[:, :, 0] - run.x_meas
+    rmse = np.sqrt(np.mean(e**2, axis=0))
+    mx = np.max(np.abs(e), axis=0)
+    p_meas = forward(rig, run.x_meas)
+    ee = np.linalg.norm(p_meas - run.p_ref, axis=1)
+    # an undefined FK counts as an infinitely bad sample
+    ee_for_max = np.where(np.isfinite(ee), ee, np.inf)
+    k = int(np.argmax(ee_for_max))
+    return Metrics(rmse, mx, ee, float(ee_for_max[k]), float(run.t[k]),
+                   float(np.sqrt(np.mean(np.where(np.isfinite(ee), ee, np.inf) ** 2))), p_meas)
+
+
+def paper_values(trajectory: str):
+    return PAPER.get(trajectory)
+
+
+def report_table(run, m: Metrics) -> str:
+    """Per actuator RMSE and max error in cm, the paper's RMSE beside ours."""
+    from tpmgen.output import table
+
+    paper = paper_values(run.trajectory)
+    headers = ["axis", "RMSE cm", "max |e| cm"] + (["paper RMSE cm"] if paper else [])
+    rows = []
+    for i, name in enumerate(AXIS_NAMES):
+        row = [f"{name} (actuator {i + 1})", m.rmse_axis_m[i] * 100, m.max_axis_m[i] * 100]
+        if paper:
+            row.append(paper["rmse_axis_m"][i] * 100)
+        rows.append(row)
+    lines = [f"{run.trajectory}: controller {run.controller}, backend {run.backend}, "
+             f"{run.duration_s:.3f} s simulated in {run.wall_s:.2f} s "
+             f"({run.duration_s / max(run.wall_s, 1e-12):.1f}x real time)",
+             table(headers, rows, floatfmt="{:.4f}")]
+    ee = f"max end-effector error {m.max_ee_error_m * 100:.4f} cm at {m.t_max_ee_error_s:.3f} s"
+    if paper:
+        ee += (f" (paper: {paper['max_ee_error_m'] * 100:.4f} cm at {paper['t_max_ee_error_s']:.2f} s)")
+    lines.append(ee)
+    return "\n".join(lines)

@@ -1,0 +1,130 @@
+"""Monte Carlo over the plant's parameters: how the tracking error spreads.
+
+Run i draws, from ``numpy.random.default_rng([seed, i])``, independent factors
+f = 1 + spread U(-1, 1) for: moving mass, viscous friction, Coulomb and static friction
+(one factor for both, so breakaway stays above sliding), dead volume, supply pressure and
+the valve's time constant, plus the pressure-noise seed. Only the simulated plant changes;
+the controller is built from the nominal rig, as it would be on hardware whose parameters
+are not known exactly. The draws depend on (seed, i) alone, so results do not depend on
+--jobs or on the order runs finish.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+
+import numpy as np
+
+from tpmgen.errors import TpmError
+
+PARAMETERS = (
+    # (name, section, fields)
+    ("moving_mass", "pneumatics", ("moving_mass_kg",)),
+    ("viscous_friction", "pneumatics", ("viscous_friction_n_s_per_m",)),
+    ("coulomb_static_friction", "pneumatics", ("coulomb_friction_n", "static_friction_n")),
+    ("dead_volume", "pneumatics", ("dead_length_m",)),
+    ("supply_pressure", "pneumatics", ("supply_pressure_pa",)),
+    ("valve_lag", "valve", ("time_constant_s",)),
+)
+
+
+def draw(seed: int, index: int, spread: float) -> tuple[dict[str, float], int]:
+    """The parameter factors and the noise seed of run ``index``."""
+    rng = np.random.default_rng([int(seed), int(index)])
+    factors = {name: float(1.0 + spread * rng.uniform(-1.0, 1.0)) for name, _, _ in PARAMETERS}
+    noise_seed = int(rng.integers(0, 2**62))
+    return factors, noise_seed
+
+
+def perturbed_rig(rig, factors: dict[str, float]):
+    """The rig with its plant parameters scaled by ``factors`` (missing names: 1)."""
+    sections = {"pneumatics": {}, "valve": {}}
+    for name, section, fields in PARAMETERS:
+        f = factors.get(name, 1.0)
+        for fld in fields:
+            sections[section][fld] = getattr(getattr(rig, section), fld) * f
+    pn = dataclasses.replace(rig.pneumatics, **sections["pneumatics"])
+    va = dataclasses.replace(rig.valve, **sections["valve"])
+    if pn.supply_pressure_pa <= pn.exhaust_pressure_pa:
+        raise TpmError(f"robustness: supply pressure {pn.supply_pressure_pa:.0f} Pa is not above the exhaust "
+                       "pressure; use a smaller --spread")
+    out = dataclasses.replace(rig, pneumatics=pn, valve=va, source=f"{rig.source} (perturbed)")
+    digest = hashlib.sha256(json.dumps(out.to_dict(), sort_keys=True).encode()).hexdigest()
+    return dataclasses.replace(out, hash=digest)
+
+
+def one_run(rig, path, controller: str, backend: str, seed: int, index: int, spread: float) -> dict:
+    from tpmgen.sim import loop, metrics
+
+    factors, noise_seed = draw(seed, index, spread)
+    plant = perturbed_rig(rig, factors)
+    r = loop.run(path, rig, controller=controller, backend=backend, seed=noise_seed, plant_rig=plant,
+                 check=False)
+    m = metrics.compute(r, rig)
+    return {"index": index, "factors": factors, "noise_seed": noise_seed,
+            "rmse_axis_m": m.rmse_axis_m.tolist(), "rmse_m": float(np.max(m.rmse_axis_m)),
+            "max_ee_error_m": m.max_ee_error_m, "wall_s": r.wall_s}
+
+
+def _job(args):
+    return one_run(*args)
+
+
+def _summary(values) -> dict:
+    v = np.asarray(values, dtype=float)
+    return {"median": float(np.median(v)), "p95": float(np.percentile(v, 95)), "worst": float(np.max(v)),
+            "mean": float(np.mean(v))}
+
+
+def sweep(rig, path, runs: int = 200, spread: float = 0.3, jobs: int | None = None, seed: int = 0,
+          controller: str = "ait2fc-stfsmc", backend: str = "firmware", progress=None) -> dict:
+    """Runs the Monte Carlo; ``progress(done)`` is called as runs finish."""
+    if runs < 1:
+        raise TpmError(f"--runs: got {runs}; expected at least 1")
+    if not (0.0 <= spread < 1.0):
+        raise TpmError(f"--spread: got {spread}; expected 0 <= spread < 1 (a fraction, 0.3 = +-30 %)")
+    jobs = jobs or os.cpu_count() or 1
+    if jobs < 1:
+        raise TpmError(f"--jobs: got {jobs}; expected at least 1")
+    path.check(rig)
+    if backend == "firmware":
+        # fail fast (and in this process) if the firmware loop cannot run perturbed plants
+        from tpmgen.sim import loop
+
+        loop.run(path, rig, controller=controller, backend=backend, seed=0,
+                 plant_rig=perturbed_rig(rig, draw(seed, 0, spread)[0]), check=False)
+    start = time.perf_counter()
+    results = []
+    tasks = [(rig, path, controller, backend, seed, i, spread) for i in range(runs)]
+    if jobs == 1:
+        for i, task in enumerate(tasks):
+            results.append(_job(task))
+            if progress:
+                progress(i + 1)
+    else:
+        import multiprocessing as mp
+
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("fork")) as pool:
+            futures = [pool.submit(_job, task) for task in tasks]
+            for n, fut in enumerate(as_completed(futures), start=1):
+                results.append(fut.result())
+                if progress:
+                    progress(n)
+    wall = time.perf_counter() - start
+    results.sort(key=lambda r: r["index"])
+    rmse = np.array([r["rmse_axis_m"] for r in results])
+    worst = max(results, key=lambda r: r["rmse_m"])
+    return {
+        "trajectory": path.name, "controller": controller, "backend": backend, "runs": runs,
+        "spread": spread, "seed": seed, "jobs": jobs,
+        "parameters": [name for name, _, _ in PARAMETERS],
+        "rmse_m": _summary(rmse.max(axis=1)),
+        "rmse_axis_m": {k: [_summary(rmse[:, i])[k] for i in range(3)] for k in ("median", "p95", "worst")},
+        "max_ee_error_m": _summary([r["max_ee_error_m"] for r in results]),
+        "worst_run": worst, "wall_s": wall, "runs_detail": results,
+    }

@@ -1,0 +1,184 @@
+"""Sub-pixel, sub-degree rigid alignment that maximizes the normalized cross-correlation (eq 52).
+
+Inverse-compositional Gauss-Newton over (angle, tx, ty). The image is modelled as the warped
+template under light that may vary linearly across it: I(W(x)) = (a + b x + c y) T(x) +
+d + e x + f y. With uniform light this is eq 52's gain and offset, and minimizing the squared
+residual maximizes the correlation coefficient; the gradient terms keep an illumination
+gradient or vignetting from pulling the edges. The photometric terms are projected out of
+the geometric step (their span is fixed per template level), so an iteration costs one
+interpolation of the image at the support points and a few dot products.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+SMOOTH_SIGMA_PX = 1.0  # applied alike to template and image: widens the basin, tames interpolation
+
+
+def smooth(image: np.ndarray) -> np.ndarray:
+    return cv2.GaussianBlur(image.astype(np.float32), (0, 0), SMOOTH_SIGMA_PX, borderType=cv2.BORDER_REPLICATE)
+
+
+@dataclass
+class AlignLevel:
+    """One pyramid level of a template, ready for alignment."""
+
+    rel: np.ndarray  # (N, 2) alignment points relative to the reference point
+    values: np.ndarray  # (N,) smoothed template values
+    sd: np.ndarray  # (N, 3) steepest-descent images for (angle, tx, ty)
+    radius: float
+    photometric: np.ndarray  # (N, 6) regressors 1, x, y, T, T x, T y
+    score_rel: np.ndarray  # (M, 2) every support pixel, for the reported eq 52 score
+    score_values: np.ndarray  # (M,) their unsmoothed template values
+
+    def projected(self, ok: np.ndarray | None):
+        """Orthonormal photometric basis Q, the steepest-descent images with span(Q) removed,
+        and the inverse of their Hessian, for the points ``ok`` (None: all, cached)."""
+        if ok is None and getattr(self, "_cache", None) is not None:
+            return self._cache
+        phi = self.photometric if ok is None else self.photometric[ok]
+        sd = self.sd if ok is None else self.sd[ok]
+        q, _ = np.linalg.qr(phi)
+        sd_perp = sd - q @ (q.T @ sd)
+        hinv = np.linalg.inv(sd_perp.T @ sd_perp)
+        out = (q, sd_perp, hinv)
+        if ok is None:
+            self._cache = out
+        return out
+
+    @classmethod
+    def build(cls, image: np.ndarray, support: np.ndarray, reference) -> "AlignLevel":
+        img = image.astype(np.float32)
+        sm = smooth(img)
+        gy, gx = np.gradient(sm.astype(np.float64))
+        ys_all, xs_all = np.nonzero(support)
+        score_rel = np.stack([xs_all - reference[0], ys_all - reference[1]], axis=1).astype(np.float64)
+        # Alignment uses the pixels with texture or edges, and a sparse grid of the flat ones:
+        # flat pixels carry no geometric information, only light level.
+        mag = np.hypot(gx, gy)
+        strong = mag > 0.08 * float(mag[support].max() if np.any(support) else 0.0)
+        sparse = np.zeros_like(strong)
+        sparse[::3, ::3] = True
+        ys, xs = np.nonzero(support & (strong | sparse))
+        rel = np.stack([xs - reference[0], ys - reference[1]], axis=1).astype(np.float64)
+        gxs, gys = gx[ys, xs], gy[ys, xs]
+        sd = np.stack([-gxs * rel[:, 1] + gys * rel[:, 0], gxs, gys], axis=1)
+        radius = float(np.max(np.hypot(score_rel[:, 0], score_rel[:, 1]))) if len(score_rel) else 0.0
+        t = sm[ys, xs].astype(np.float64)
+        sx, sy = rel[:, 0] / max(radius, 1.0), rel[:, 1] / max(radius, 1.0)
+        phi = np.stack([np.ones_like(t), sx, sy, t, t * sx, t * sy], axis=1)
+        return cls(rel, t, sd, radius, phi, score_rel, img[ys_all, xs_all].astype(np.float64))
+
+
+@dataclass
+class AlignResult:
+    angle_rad: float
+    x: float
+    y: float
+    score: float  # eq 52 over the support, unsmoothed images
+    iterations: int
+    converged: bool
+    inside: float  # fraction of support points that landed on valid image pixels
+
+
+def _sample(image: np.ndarray, x: np.ndarray, y: np.ndarray, interp=cv2.INTER_LINEAR) -> np.ndarray:
+    n = x.size
+    width = 512
+    rows = -(-n // width)
+    mx = np.full(rows * width, -10.0, np.float32)
+    my = np.full(rows * width, -10.0, np.float32)
+    mx[:n] = x
+    my[:n] = y
+    out = cv2.remap(image, mx.reshape(rows, width), my.reshape(rows, width), interp,
+                    borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+    return out.ravel()[:n].astype(np.float64)
+
+
+def _dot(a: np.ndarray, b: np.ndarray) -> float:
+    # einsum, not BLAS: OpenBLAS threads on these small products stall on a busy machine
+    return float(np.einsum("n,n->", a, b))
+
+
+def correlation(a: np.ndarray, b: np.ndarray) -> float:
+    """eq 52: the correlation coefficient of two equally long samples."""
+    a = a - a.mean()
+    b = b - b.mean()
+    den = math.sqrt(_dot(a, a) * _dot(b, b))
+    return _dot(a, b) / den if den > 0 else 0.0
+
+
+def align(level: AlignLevel, image_smooth: np.ndarray, valid: np.ndarray | None, angle_rad: float, x: float, y: float,
+          max_iter: int = 40, tol_px: float = 2e-4, image_raw: np.ndarray | None = None) -> AlignResult:
+    """Refines the pose (angle, reference point position x, y in ``image`` pixels).
+
+    ``image_smooth`` must be smoothed with ``smooth``; ``valid`` is a float32 0/1 mask of
+    usable image pixels (None: all). ``image_raw`` (unsmoothed) is used for the score.
+    """
+    rel, sd_all = level.rel, level.sd
+    theta, tx, ty = float(angle_rad), float(x), float(y)
+    converged = False
+    it = 0
+    inside = 1.0
+    level_score = 0.0
+    for it in range(1, max_iter + 1):
+        c, s = math.cos(theta), math.sin(theta)
+        px = c * rel[:, 0] - s * rel[:, 1] + tx
+        py = s * rel[:, 0] + c * rel[:, 1] + ty
+        iw = _sample(image_smooth, px, py)
+        if valid is not None:
+            ok = _sample(valid, px, py) > 0.999
+        else:
+            h, w = image_smooth.shape
+            ok = (px >= 0) & (py >= 0) & (px <= w - 1) & (py <= h - 1)
+        inside = float(np.count_nonzero(ok)) / len(ok)
+        if inside < 0.5:
+            break
+        all_ok = inside == 1.0
+        q, sd_perp, hinv = level.projected(None if all_ok else ok)
+        iw = iw if all_ok else iw[ok]
+        coef = np.einsum("nk,n->k", q, iw)
+        resid = iw - np.einsum("nk,k->n", q, coef)
+        # the current gain, to express the residual in template grey levels
+        t = level.values if all_ok else level.values[ok]
+        tz = t - t.mean()
+        iz = iw - iw.mean()
+        tt, ii, ti = _dot(tz, tz), _dot(iz, iz), _dot(tz, iz)
+        gain = ti / tt if tt > 0 else 0.0
+        level_score = ti / math.sqrt(tt * ii) if tt > 0 and ii > 0 else 0.0
+        if abs(gain) < 1e-6:
+            break
+        dp = hinv @ np.einsum("nk,n->k", sd_perp, resid) / gain
+        dth, dtx, dty = (float(v) for v in dp)
+        theta -= dth
+        c, s = math.cos(theta), math.sin(theta)
+        tx -= c * dtx - s * dty
+        ty -= s * dtx + c * dty
+        if not (math.isfinite(theta) and math.isfinite(tx) and math.isfinite(ty)):
+            break
+        if math.hypot(dtx, dty) < tol_px and abs(dth) * max(level.radius, 1.0) < tol_px:
+            converged = True
+            break
+    score = 0.0
+    if image_raw is None:
+        return AlignResult(theta, tx, ty, level_score, it, converged, inside)
+    if math.isfinite(theta) and math.isfinite(tx) and math.isfinite(ty):
+        c, s = math.cos(theta), math.sin(theta)
+        rel = level.score_rel
+        px = c * rel[:, 0] - s * rel[:, 1] + tx
+        py = s * rel[:, 0] + c * rel[:, 1] + ty
+        vals = level.score_values
+        iw = _sample(image_raw, px, py, cv2.INTER_CUBIC)
+        if valid is not None:
+            ok = _sample(valid, px, py) > 0.999
+        else:
+            h, w = image_raw.shape
+            ok = (px >= 0) & (py >= 0) & (px <= w - 1) & (py <= h - 1)
+        inside = float(np.count_nonzero(ok)) / len(ok)
+        if np.count_nonzero(ok) > 8:
+            score = correlation(vals[ok], iw[ok]) * min(1.0, inside / 0.95)
+    return AlignResult(theta, tx, ty, score, it, converged, inside)

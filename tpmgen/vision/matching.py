@@ -1,0 +1,347 @@
+"""Template matching by normalized cross-correlation (eq 52), coarse to fine over position and
+rotation, with sub-pixel, sub-degree refinement.
+
+Full search: at the top level of an image pyramid (the template about 7+ px in radius there)
+the template, rotated in steps that move its rim by about one pixel over one symmetry
+period, is correlated with the whole frame (``cv2.matchTemplate``, TM_CCOEFF_NORMED, which is
+eq 52). The best peaks are refined level by level down to full resolution by Gauss-Newton
+maximization of eq 52 over (x, y, angle) (``tpmgen.vision.align``).
+Tracking: with a predicted pose, only a window around it and the angles near it are searched.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import cv2
+import numpy as np
+
+from tpmgen.vision.align import AlignLevel, align, smooth
+from tpmgen.vision.errors import VisionInputError
+from tpmgen.vision.grayscale import to_gray
+from tpmgen.vision.space import ImageSpace, PlaneSpace, level0_coord, level_coord, pyr_down
+from tpmgen.vision.template import Template, rotate_about
+
+MIN_TOP_RADIUS_PX = 7.0  # template radius at the top pyramid level
+MAX_LEVELS = 4
+ABANDON_SCORE = 0.5  # a candidate correlating less than this at a coarse level is dropped
+COARSE_MARGIN = 0.12  # refine coarse peaks within this of the best coarse score
+
+
+def symmetrized(image: np.ndarray, feats):
+    """The template averaged over its symmetry rotations (about the reference point).
+
+    One taught frame carries its own noise, belt texture and pixel phase, and every match
+    inherits them as a fixed bias; averaging the n rotations of a symmetric object keeps the
+    object and divides those by about sqrt(n).
+    """
+    from dataclasses import replace
+
+    n = feats.symmetry
+    ref = feats.reference_px
+    acc = np.zeros(image.shape, np.float64)
+    support = feats.support > 0
+    inside = np.ones(image.shape, bool)
+    h, w = image.shape
+    for k in range(n):
+        a = 360.0 * k / n
+        acc += rotate_about(image.astype(np.float32), ref, a, interp=cv2.INTER_CUBIC)
+        ok = rotate_about(np.ones((h, w), np.float32), ref, a, interp=cv2.INTER_LINEAR) > 0.999
+        inside &= ok
+        support &= rotate_about((feats.support > 0).astype(np.uint8), ref, a, interp=cv2.INTER_NEAREST) > 0
+    support &= inside
+    if np.count_nonzero(support) < 0.8 * np.count_nonzero(feats.support):
+        return image, feats  # the rotations leave the template: keep it as it is
+    return (acc / n).astype(np.float32), replace(feats, support=support.astype(np.uint8) * 255)
+
+
+@dataclass
+class Detection:
+    """One located object. Pixels are in the camera image; metres and degrees in the calibrated
+    plane's grid frame (None without a calibration, where the angle is in the image)."""
+
+    found: bool
+    u_px: float | None
+    v_px: float | None
+    x_m: float | None
+    y_m: float | None
+    angle_deg: float | None  # mod the template's symmetry period, in [0, period)
+    score: float  # eq 52 at the refined pose (best candidate's, also when not found)
+    mode: str = "full"  # "full" search or "track" (near a prediction)
+    t_s: float | None = None  # the frame's capture time
+    period_deg: float = 360.0
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass
+class Prediction:
+    """Where an object is expected: metres on the plane (calibrated) or pixels, and an angle."""
+
+    x_m: float | None = None
+    y_m: float | None = None
+    angle_deg: float | None = None
+    u_px: float | None = None
+    v_px: float | None = None
+    t_s: float | None = None
+
+
+@dataclass
+class _Candidate:
+    x: float  # level-0 matching coordinates of the reference point
+    y: float
+    angle: float  # rad
+    score: float
+
+
+class Matcher:
+    """Locates a template in frames.
+
+    ``calibration`` (a ``tpmgen.vision.calibration.Calibration``) makes the matcher work on
+    the plane ``height_m`` above the working plane and report metres; without it, pixels.
+    """
+
+    def __init__(self, template: Template, calibration=None, *, height_m: float = 0.0, min_score: float = 0.8,
+                 track_radius_px: float = 24.0, track_angle_deg: float = 6.0, max_candidates: int = 3,
+                 fallback: bool = True, image_size: tuple[int, int] | None = None, resolution_m: float | None = None,
+                 symmetrize: bool = True):
+        if not 0.0 < min_score < 1.0:
+            raise VisionInputError(f"min_score must be between 0 and 1, got {min_score}")
+        self.template = template
+        self.calibration = calibration
+        if calibration is not None:
+            self.space = PlaneSpace(calibration.camera, height_m, resolution_m)
+        else:
+            size = image_size or template.source_size
+            self.space = ImageSpace(*(size or (0, 0)))
+        self.min_score = float(min_score)
+        self.track_radius_px = float(track_radius_px)
+        self.track_angle_rad = math.radians(track_angle_deg)
+        self.max_candidates = int(max_candidates)
+        self.fallback = bool(fallback)
+        image, feats = self.space.prepare_template(template)
+        if symmetrize and feats.kind == "object" and feats.symmetry > 1:
+            image, feats = symmetrized(image, feats)
+        self.features = feats
+        self.period = 2 * math.pi / feats.symmetry
+        self.radius = feats.radius_px
+        top = 0
+        while top < MAX_LEVELS and self.radius / (1 << (top + 1)) >= MIN_TOP_RADIUS_PX:
+            top += 1
+        self.top = top
+        ref = feats.reference_px
+        support = feats.support
+        self.levels = []
+        img_l, sup_l = image.astype(np.float32), (support > 0).astype(np.float32)
+        for lv in range(top + 1):
+            if lv:
+                img_l, sup_l = cv2.pyrDown(img_l), cv2.pyrDown(sup_l)
+            ref_l = (level_coord(ref[0], lv), level_coord(ref[1], lv))
+            self.levels.append(AlignLevel.build(img_l, sup_l > 0.75, ref_l))
+        self._build_rotations(image, feats)
+
+    def _build_rotations(self, image: np.ndarray, feats) -> None:
+        """Rotated templates at the top level over one symmetry period."""
+        r_top = self.radius / (1 << self.top)
+        step = min(math.radians(10.0), 1.0 / max(r_top, 1.0))
+        n = max(1, int(math.ceil(self.period / step)))
+        self.angles = np.arange(n) * (self.period / n)
+        half = int(math.ceil(self.radius)) + 2
+        size = (2 * half + 1, 2 * half + 1)
+        support = (feats.support > 0).astype(np.float32)
+        sup_vals = image[feats.support > 0]
+        fill = float(np.median(sup_vals))
+        if feats.kind == "object":
+            band = cv2.dilate(feats.support, np.ones((3, 3), np.uint8)) > 0
+            outline = band & ~(cv2.erode(feats.support, np.ones((7, 7), np.uint8)) > 0)
+            vals = image[outline]
+            # background level: the outline pixels on the background's side of the threshold
+            fill = float(np.median(vals[vals < np.median(vals)] if feats.polarity > 0 else vals[vals > np.median(vals)]))
+        self.rotated = []
+        for a in self.angles:
+            rot = rotate_about(image, feats.reference_px, math.degrees(a), size, (half, half))
+            msk = rotate_about(support, feats.reference_px, math.degrees(a), size, (half, half))
+            rot = rot * msk + fill * (1.0 - msk)
+            rot_l = pyr_down(rot.astype(np.float32), self.top)
+            c = level_coord(half, self.top)
+            self.rotated.append((rot_l, c))
+
+    # -- public API -----------------------------------------------------------------------
+    def locate(self, frame, predicted=None) -> Detection:
+        """The best match in ``frame`` (BGR/grey array or a Frame); near ``predicted`` if given."""
+        gray, t_s = self._gray(frame)
+        if predicted is not None:
+            guess = self._guess(predicted)
+            cand = self._track(gray, guess)
+            if cand is not None and cand.score >= self.min_score:
+                return self._detection(cand, "track", t_s)
+            if not self.fallback:
+                return self._detection(cand, "track", t_s, found=False)
+        cands = self._refined_candidates(gray, self.max_candidates)
+        best = max(cands, key=lambda c: c.score) if cands else None
+        return self._detection(best, "full", t_s)
+
+    def locate_all(self, frame, max_count: int = 10) -> list[Detection]:
+        """Every match scoring at least ``min_score``, best first (distinct objects)."""
+        gray, t_s = self._gray(frame)
+        cands = sorted(self._refined_candidates(gray, 2 * max_count), key=lambda c: -c.score)
+        kept: list[_Candidate] = []
+        for c in cands:
+            if c.score < self.min_score:
+                break
+            if all(math.hypot(c.x - k.x, c.y - k.y) > self.radius for k in kept):
+                kept.append(c)
+            if len(kept) == max_count:
+                break
+        return [self._detection(c, "full", t_s) for c in kept]
+
+    # -- internals ------------------------------------------------------------------------
+    def _gray(self, frame):
+        t_s = getattr(frame, "timestamp_s", None)
+        image = getattr(frame, "image", frame)
+        if not isinstance(image, np.ndarray) or image.ndim not in (2, 3) or min(image.shape[:2]) < 8:
+            raise VisionInputError("frame must be an image array (HxW grey or HxWx3 BGR) or a Frame")
+        gray = to_gray(image)
+        self.space.check_frame(gray)
+        th, tw = self.template.image.shape
+        if isinstance(self.space, ImageSpace) and (gray.shape[0] < th or gray.shape[1] < tw):
+            raise VisionInputError(f"frame {gray.shape[1]}x{gray.shape[0]} is smaller than the template {tw}x{th}")
+        return gray, t_s
+
+    def _guess(self, predicted) -> tuple[float, float, float | None]:
+        ang = getattr(predicted, "angle_deg", None)
+        xm, ym = getattr(predicted, "x_m", None), getattr(predicted, "y_m", None)
+        if xm is not None and ym is not None and self.space.calibrated:
+            x, y = self.space.from_world(xm, ym)
+        else:
+            u, v = getattr(predicted, "u_px", None), getattr(predicted, "v_px", None)
+            if u is None or v is None:
+                raise VisionInputError("a prediction needs x_m, y_m (calibrated matcher) or u_px, v_px")
+            x, y = self.space.from_pixel(u, v)
+        if not (math.isfinite(x) and math.isfinite(y)):
+            raise VisionInputError("predicted position is not finite")
+        return x, y, (None if ang is None else math.radians(ang))
+
+    def _coarse_peaks(self, image_l: np.ndarray, angle_idx, count: int, origin=(0.0, 0.0)) -> list[_Candidate]:
+        best = None
+        best_idx = None
+        for k in angle_idx:
+            tpl, _ = self.rotated[k]
+            if tpl.shape[0] > image_l.shape[0] or tpl.shape[1] > image_l.shape[1]:
+                continue
+            res = cv2.matchTemplate(image_l, tpl, cv2.TM_CCOEFF_NORMED)
+            if best is None:
+                best, best_idx = res, np.full(res.shape, k, np.int32)
+            else:
+                better = res > best
+                best = np.where(better, res, best)
+                best_idx[better] = k
+        if best is None:
+            return []
+        best = np.nan_to_num(best, nan=-1.0)
+        r = max(1, int(self.radius / (1 << self.top)))
+        peaks = (best >= cv2.dilate(best, np.ones((2 * r + 1, 2 * r + 1), np.uint8))) & (best > 0.2)
+        ys, xs = np.nonzero(peaks)
+        order = np.argsort(-best[ys, xs])[:count]
+        out = []
+        for i in order:
+            y, x = int(ys[i]), int(xs[i])
+            _, c = self.rotated[best_idx[y, x]]
+            # parabolic sub-pixel peak, for a better start
+            dx = dy = 0.0
+            if 0 < x < best.shape[1] - 1:
+                a, b0, cc = best[y, x - 1], best[y, x], best[y, x + 1]
+                den = a - 2 * b0 + cc
+                dx = 0.5 * (a - cc) / den if den < 0 else 0.0
+            if 0 < y < best.shape[0] - 1:
+                a, b0, cc = best[y - 1, x], best[y, x], best[y + 1, x]
+                den = a - 2 * b0 + cc
+                dy = 0.5 * (a - cc) / den if den < 0 else 0.0
+            xl, yl = x + c + dx + origin[0], y + c + dy + origin[1]
+            out.append(_Candidate(level0_coord(xl, self.top), level0_coord(yl, self.top),
+                                  float(self.angles[best_idx[y, x]]), float(best[y, x])))
+        return out
+
+    def _refine(self, gray: np.ndarray, cand: _Candidate, window=None, start_level: int | None = None) -> _Candidate:
+        """Aligns ``cand`` level by level from ``start_level`` (default: the top) to full resolution.
+        ``window`` = (image, valid, (x0, y0)) is an already resampled region to take it from."""
+        start_level = self.top if start_level is None else start_level
+        margin = 3 * (1 << start_level) + 4
+        half = int(math.ceil(self.radius)) + margin
+        size = 2 * half + 1
+        x0, y0 = int(round(cand.x)) - half, int(round(cand.y)) - half
+        if window is not None:
+            wimg, wvalid, (wx0, wy0) = window
+            inside = (x0 >= wx0 and y0 >= wy0 and x0 + size <= wx0 + wimg.shape[1]
+                      and y0 + size <= wy0 + wimg.shape[0])
+            window = (wimg, wvalid, (wx0, wy0)) if inside else None
+        if window is None:
+            win, valid = self.space.window(gray, x0, y0, size, size)
+        else:
+            win = wimg[y0 - wy0 : y0 - wy0 + size, x0 - wx0 : x0 - wx0 + size]
+            valid = wvalid[y0 - wy0 : y0 - wy0 + size, x0 - wx0 : x0 - wx0 + size]
+        wins, valids = [win], [valid]
+        for _ in range(start_level):
+            wins.append(cv2.pyrDown(wins[-1]))
+            valids.append((cv2.pyrDown(valids[-1]) > 0.999).astype(np.float32))
+        angle = cand.angle
+        px, py = cand.x - x0, cand.y - y0
+        res = None
+        for lv in range(start_level, -1, -1):
+            xl, yl = level_coord(px, lv), level_coord(py, lv)
+            valid_l = None if bool(np.all(valids[lv] > 0)) else valids[lv]
+            res = align(self.levels[lv], smooth(wins[lv]), valid_l, angle, xl, yl,
+                        max_iter=20 if lv == 0 else 12, image_raw=wins[lv] if lv == 0 else None)
+            if res.inside < 0.5 or not math.isfinite(res.x):
+                return _Candidate(cand.x, cand.y, cand.angle, 0.0)
+            if lv > 0 and res.score < ABANDON_SCORE:  # not the object: stop refining
+                return _Candidate(x0 + level0_coord(res.x, lv), y0 + level0_coord(res.y, lv), res.angle_rad,
+                                  res.score)
+            angle = res.angle_rad
+            px, py = level0_coord(res.x, lv), level0_coord(res.y, lv)
+        return _Candidate(x0 + px, y0 + py, angle, res.score)
+
+    def _refined_candidates(self, gray: np.ndarray, count: int) -> list[_Candidate]:
+        image_l = self.space.coarse(gray, self.top)
+        peaks = self._coarse_peaks(image_l, range(len(self.angles)), count)
+        if peaks and count <= self.max_candidates:
+            peaks = [p for p in peaks if p.score >= peaks[0].score - COARSE_MARGIN]
+        return [self._refine(gray, c) for c in peaks]
+
+    def _track(self, gray: np.ndarray, guess) -> _Candidate | None:
+        """Search near a predicted pose: align straight from it, else sweep a window around it."""
+        x, y, ang = guess
+        if ang is not None:
+            # a good prediction is inside the basin of the mid pyramid levels: no sweep needed
+            cand = self._refine(gray, _Candidate(x, y, ang, 0.0), start_level=min(self.top, 2))
+            if cand.score >= self.min_score and math.hypot(cand.x - x, cand.y - y) <= self.track_radius_px:
+                return cand
+        f = 1 << self.top
+        half = int(math.ceil(self.radius + self.track_radius_px)) + 3 * f + 4
+        x0, y0 = int(round(x)) - half, int(round(y)) - half
+        win, valid = self.space.window(gray, x0, y0, 2 * half + 1, 2 * half + 1)
+        window = (win, valid, (x0, y0))
+        if ang is not None:
+            d = (self.angles - ang + self.period / 2) % self.period - self.period / 2
+            idx = [k for k in np.argsort(np.abs(d)) if abs(d[k]) <= self.track_angle_rad] or [int(np.argmin(np.abs(d)))]
+        else:
+            idx = range(len(self.angles))
+        peaks = self._coarse_peaks(pyr_down(win, self.top), idx, 1)
+        if not peaks:
+            return None
+        p = peaks[0]
+        return self._refine(gray, _Candidate(x0 + p.x, y0 + p.y, p.angle, p.score), window)
+
+    def _detection(self, cand: _Candidate | None, mode: str, t_s, found: bool | None = None) -> Detection:
+        period_deg = math.degrees(self.period)
+        if cand is None:
+            return Detection(False, None, None, None, None, None, 0.0, mode, t_s, period_deg)
+        ok = cand.score >= self.min_score if found is None else found
+        u, v = self.space.to_pixel(cand.x, cand.y)
+        xm, ym = self.space.to_world(cand.x, cand.y)
+        angle = math.degrees(cand.angle) % period_deg
+        if angle >= period_deg - 1e-9:
+            angle = 0.0
+        return Detection(bool(ok), float(u), float(v), xm, ym, angle, float(cand.score), mode, t_s, period_deg)

@@ -55,6 +55,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"tpmgen {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     _add_rig_commands(sub)
+    from tpmgen.vision.commands import register as register_vision
+    register_vision(sub)
     return parser
 
 

@@ -335,7 +335,7 @@ class Matcher:
         return self._refine(gray, _Candidate(x0 + p.x, y0 + p.y, p.angle, p.score), window)
 
     def _detection(self, cand: _Candidate | None, mode: str, t_s, found: bool | None = None) -> Detection:
-        period_deg = math.degrees(self.period)
+        period_deg = 360.0 / self.features.symmetry
         if cand is None:
             return Detection(False, None, None, None, None, None, 0.0, mode, t_s, period_deg)
         ok = cand.score >= self.min_score if found is None else found

@@ -57,6 +57,10 @@ def build_parser() -> argparse.ArgumentParser:
     _add_rig_commands(sub)
     from tpmgen.vision.commands import register as register_vision
     register_vision(sub)
+    from tpmgen.codegen import commands as codegen_commands
+    codegen_commands.register(sub)
+    from tpmgen.sim import commands as sim_commands
+    sim_commands.register(sub)
     return parser
 
 

@@ -6,8 +6,6 @@ Box-Muller turns pairs into standard normal samples (both are used, cosine first
 
 from __future__ import annotations
 
-import math
-
 MASK64 = (1 << 64) - 1
 MULTIPLIER = 0x2545F4914F6CDD1D
 
@@ -43,7 +41,17 @@ class GaussianNoise:
             out, self.spare = self.spare, None
             return out
         u1, u2 = self.uniform(), self.uniform()
-        r = math.sqrt(-2.0 * math.log(u1))
-        angle = 2.0 * math.pi * u2
-        self.spare = r * math.sin(angle)
-        return r * math.cos(angle)
+        first, self.spare = _normal_pair(u1, u2)
+        return first
+
+
+def _make_normal_pair():
+    import sympy as sp
+
+    from tpmgen.symbolic import sensors
+
+    # The "math" module: scalar libm calls, as the C firmware makes them.
+    return sp.lambdify((sensors.uniform_1, sensors.uniform_2), sensors.box_muller(), "math")
+
+
+_normal_pair = _make_normal_pair()

@@ -8,18 +8,20 @@ The command voltage is held over one control period, which is split into
    applied force is within the breakaway force K_s, the piston sticks (x2 = 0);
 2. end stops: a piston that left [0, stroke] is put back on the end and its speed into
    the end is reversed times ``end_stop_restitution``.
-Measurements: the encoder rounds x1 to its resolution; pressures get seeded Gaussian noise
+Measurements: the encoder rounds x1 to its resolution (halves up); pressures get seeded Gaussian noise
 (tpmgen.reference.noise, reproduced bit for bit by the C plant).
 """
 
 from __future__ import annotations
 
 import numpy as np
+import sympy as sp
 
 from tpmgen.errors import InputError
 from tpmgen.reference.kinematics import kinematics
 from tpmgen.reference.noise import GaussianNoise
 from tpmgen.reference.pneumatics import pneumatics
+from tpmgen.symbolic import sensors
 
 N_ACTUATORS = 3
 N_PLANT_STATES = 5
@@ -51,6 +53,7 @@ class Plant:
         self.encoder_m = rig.sensors.encoder_resolution_m
         self.pressure_noise_pa = rig.sensors.pressure_noise_std_pa if noise else 0.0
         self.state = initial_state(rig, pistons_m)
+        self._encoder = sp.lambdify(sensors.position, sensors.encoder_reading().subs(sensors.constants(rig)), "numpy")
         self.noise = GaussianNoise(seed)
         self.time_s = 0.0
 
@@ -89,7 +92,7 @@ class Plant:
     def measure(self) -> np.ndarray:
         """(3, 3): encoder position (m, rounded to the resolution), P_a and P_b (Pa, with noise)."""
         out = np.empty((N_ACTUATORS, 3))
-        out[:, 0] = np.round(self.state[:, 0] / self.encoder_m) * self.encoder_m
+        out[:, 0] = self._encoder(self.state[:, 0])
         for i in range(N_ACTUATORS):
             for j in (2, 3):
                 out[i, j - 1] = self.state[i, j] + self.pressure_noise_pa * self.noise.normal()

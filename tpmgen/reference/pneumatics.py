@@ -35,9 +35,9 @@ def check_actuator_state(rig, x: np.ndarray, name: str = "x") -> None:
 
 def _unused_branches():
     """numpy evaluates every branch of a lambdified Piecewise and then selects; the subsonic
-    branch of eq 21 is sqrt of a negative number where it is not selected (pr > 1). Those
-    values are discarded, so their 'invalid value' warnings are noise."""
-    return np.errstate(invalid="ignore")
+    branch of eq 21 is sqrt of a negative number where it is not selected (pr > 1), and
+    log1p(-1) = -inf at pr = 0. Those values are discarded, so their warnings are noise."""
+    return np.errstate(invalid="ignore", divide="ignore")
 
 
 def _as_opening(u) -> np.ndarray:

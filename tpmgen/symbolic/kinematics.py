@@ -102,6 +102,11 @@ def forward() -> ForwardKinematics:
     return ForwardKinematics(x, y, z, S, radicand)
 
 
+def singularity_scale() -> sp.Expr:
+    """The size S is compared with: |S| <= tol * (Q1^2 + Q2^2 + Q3^2 + R1^2) counts as singular."""
+    return Q1**2 + Q2**2 + Q3**2 + R1**2
+
+
 def q_from_piston(x1: sp.Expr) -> sp.Expr:
     """Q_i = D_i - R2 = joint_offset + x1_i - R2 (eq 13/14 with the misprint R_i -> R2 corrected)."""
     return D_OFFSET + x1 - R2

@@ -15,6 +15,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import sympy as sp
+from sympy.codegen.cfunctions import expm1, log1p
 
 x1, x2, x3, x4 = sp.symbols("x1 x2 x3 x4", real=True)
 u = sp.Symbol("u", real=True)
@@ -59,6 +60,19 @@ def flow_function(p=pr, k_value=k) -> sp.Expr:
     """f~(pr) of eq 21 with guards: 1 when choked (pr <= Cr, including pr = 0),
     the subsonic branch for Cr < pr < 1, and 0 for pr >= 1 (no reverse flow through
     this path; the other chamber's path carries it)."""
+    _, Cr, Ck = flow_constants(k_value)
+    # eq 21's pr^(2/k) - pr^((k+1)/k), rearranged as pr^(2/k) (1 - pr^((k-1)/k)) with
+    # 1 - pr^c = -expm1(c log1p(pr - 1)): the same function, but without the cancellation of
+    # two powers near pr = 1, where it would amplify rounding (and can even go negative under
+    # sqrt in single precision). pr - 1 is exact there; flow_function_printed is eq 21 as
+    # printed, and the tests show the two agree.
+    c = (k_value - 1) / k_value
+    subsonic = Ck * sp.sqrt(p ** (2 / k_value) * -expm1(c * log1p(p - 1)))
+    return sp.Piecewise((sp.Integer(1), p <= Cr), (subsonic, p < 1), (sp.Integer(0), True))
+
+
+def flow_function_printed(p=pr, k_value=k) -> sp.Expr:
+    """eq 21 in the printed arrangement, with the same guards as flow_function."""
     _, Cr, Ck = flow_constants(k_value)
     subsonic = Ck * sp.sqrt(p ** (2 / k_value) - p ** ((k_value + 1) / k_value))
     return sp.Piecewise((sp.Integer(1), p <= Cr), (subsonic, p < 1), (sp.Integer(0), True))
@@ -231,6 +245,12 @@ def plant_derivative() -> tuple[sp.Expr, ...]:
     return (*rates, spool_rate(volts, spool))
 
 
+def stick_margin() -> sp.Expr:
+    """K_s - |A (x3 - x4)|: after a step in which x2 reached or crossed 0, the piston sticks
+    when this is >= 0 (eq 24)."""
+    return K_s - sp.Abs(applied_force())
+
+
 def stick_condition() -> sp.Expr:
     """After a step in which x2 reached or crossed 0: the piston sticks if |A (x3 - x4)| <= K_s (eq 24)."""
-    return sp.Abs(applied_force()) <= K_s
+    return stick_margin() >= 0

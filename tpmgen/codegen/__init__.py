@@ -1,0 +1,1 @@
+"""C code generation: printer, ABI table, specification, rendering and builds."""

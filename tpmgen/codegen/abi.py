@@ -1,0 +1,144 @@
+"""The firmware's C ABI, declared once.
+
+The header template (``tpm.h.j2``) and the ctypes binding (``tpmgen.firmware``) are both
+generated from these tables, so the two cannot drift apart. Every public function returns
+a ``tpm_status``; array arguments are C arrays of ``tpm_real`` with fixed sizes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+# Status codes of every public function.
+STATUS_CODES = (
+    ("TPM_OK", 0, "success"),
+    ("TPM_E_NULL", 1, "a pointer argument is NULL"),
+    ("TPM_E_NONFINITE", 2, "an input is NaN or infinite"),
+    ("TPM_E_UNREACHABLE", 3, "the pose is outside the workspace or the stroke"),
+    ("TPM_E_SINGULAR", 4, "forward kinematics is singular (S = 0)"),
+    ("TPM_E_RANGE", 5, "an input is outside its valid range"),
+    ("TPM_E_CAPACITY", 6, "a fixed-size buffer or queue is full"),
+    ("TPM_E_MESSAGE", 7, "a command message is malformed"),
+    ("TPM_E_SEQUENCE", 8, "a command message is out of order"),
+)
+
+
+@dataclass(frozen=True)
+class Field:
+    name: str
+    ctype: str            # "real", "u64", "i32", "u32", or a struct name
+    shape: tuple[int | str, ...] = ()
+    unit: str = ""
+    doc: str = ""
+
+
+@dataclass(frozen=True)
+class Struct:
+    name: str
+    doc: str
+    fields: tuple[Field, ...]
+
+
+@dataclass(frozen=True)
+class Arg:
+    name: str
+    ctype: str                       # "real", "u64", "i32", "u32" or a struct name
+    shape: tuple[int | str, ...] = ()   # () is a scalar; sizes may name TPM_ macros
+    direction: str = "in"            # "in", "out" or "inout"
+    unit: str = ""
+    doc: str = ""
+
+    @property
+    def is_pointer(self) -> bool:
+        return bool(self.shape) or self.direction != "in" or self.ctype.startswith("tpm_")
+
+
+@dataclass(frozen=True)
+class Function:
+    name: str
+    equation: str
+    doc: str
+    args: tuple[Arg, ...]
+    module: str                      # which source file implements it
+
+
+def _r(name, shape=(), direction="in", unit="", doc=""):
+    return Arg(name, "real", tuple(shape), direction, unit, doc)
+
+
+FUNCTIONS: tuple[Function, ...] = (
+    Function("tpm_ik", "eq 6-9", "Inverse kinematics: platform centre -> piston positions.",
+             (_r("p_m", (3,), unit="m", doc="platform centre (x, y, z)"),
+              _r("q_m", (3,), "out", "m", "piston positions x1")), "kinematics"),
+    Function("tpm_ik_rates", "eq 9, differentiated",
+             "Piston positions and their first three time derivatives along a Cartesian motion.",
+             (_r("p_m", (3,), unit="m"), _r("v_m_s", (3,), unit="m/s"), _r("a_m_s2", (3,), unit="m/s^2"),
+              _r("j_m_s3", (3,), unit="m/s^3"),
+              _r("ref", ("TPM_N_ACTUATORS", 4), "out", "m, m/s, m/s^2, m/s^3",
+                 "per actuator: x1, x1', x1'', x1'''")), "kinematics"),
+    Function("tpm_fk", "eq 17-19", "Forward kinematics: piston positions -> platform centre.",
+             (_r("q_m", (3,), unit="m"), _r("p_m", (3,), "out", "m")), "kinematics"),
+    Function("tpm_flow_function", "eq 21", "Normalised mass-flow function f~(pr), guarded for pr > 1.",
+             (_r("pressure_ratio"), _r("flow", (), "out")), "pneumatics"),
+    Function("tpm_rpa_deriv", "eq 20, 24", "One actuator's state derivative.",
+             (_r("x", (4,), unit="m, m/s, Pa, Pa"), _r("u", unit="1", doc="valve opening in [-1, 1]"),
+              _r("dx", (4,), "out", "m/s, m/s^2, Pa/s, Pa/s")), "pneumatics"),
+    Function("tpm_rpa_FG", "eq 28-30", "F and G of the feedback-linearised actuator for the branch of sign(u).",
+             (_r("x", (4,), unit="m, m/s, Pa, Pa"), _r("u", unit="1"),
+              _r("F", (), "out", "m/s^3"), _r("G", (), "out", "m/s^3")), "pneumatics"),
+    Function("tpm_plant_init", "", "Initialises the simulated plant at rest at the given pistons.",
+             (Arg("plant", "tpm_plant", (), "out"), _r("pistons_m", (3,), unit="m"),
+              Arg("seed", "u64", (), "in", "", "pressure-noise seed")), "plant"),
+    Function("tpm_plant_step", "eq 20, 24 + valve", "Advances the plant one control period at held voltages.",
+             (Arg("plant", "tpm_plant", (), "inout"), _r("volts", (3,), unit="V")), "plant"),
+    Function("tpm_plant_measure", "", "Encoder positions (rounded) and noisy chamber pressures.",
+             (Arg("plant", "tpm_plant", (), "inout"),
+              _r("meas", ("TPM_N_ACTUATORS", 3), "out", "m, Pa, Pa")), "plant"),
+)
+
+STRUCTS: tuple[Struct, ...] = (
+    Struct("tpm_plant", "Simulated plant: three actuators, pressure-noise generator.", (
+        Field("state", "real", ("TPM_N_ACTUATORS", "TPM_N_PLANT_STATES"), "m, m/s, Pa, Pa, 1",
+              "x1, x2, P_a, P_b, spool position"),
+        Field("time_s", "real", (), "s"),
+        Field("rng_state", "u64", ()),
+        Field("spare_normal", "real", ()),
+        Field("has_spare", "i32", ()),
+    )),
+)
+
+
+def function(name: str) -> Function:
+    for f in FUNCTIONS:
+        if f.name == name:
+            return f
+    raise KeyError(name)
+
+
+C_SCALARS = {"real": "tpm_real", "u64": "uint64_t", "i32": "int32_t", "u32": "uint32_t", "u8": "uint8_t"}
+
+
+def c_type(ctype: str) -> str:
+    return C_SCALARS.get(ctype, ctype)
+
+
+def c_param(arg: Arg) -> str:
+    """The C declaration of one parameter."""
+    base = c_type(arg.ctype)
+    const = "const " if arg.direction == "in" else ""
+    if arg.shape:
+        dims = "".join(f"[{d}]" for d in arg.shape)
+        return f"{const}{base} {arg.name}{dims}"
+    if arg.ctype.startswith("tpm_") or arg.direction != "in":
+        return f"{const}{base} *{arg.name}"
+    return f"{base} {arg.name}"
+
+
+def c_field(f: Field) -> str:
+    dims = "".join(f"[{d}]" for d in f.shape)
+    return f"{c_type(f.ctype)} {f.name}{dims};"
+
+
+def prototype(fn: Function) -> str:
+    params = ", ".join(c_param(a) for a in fn.args) or "void"
+    return f"tpm_status {fn.name}({params})"

@@ -1,0 +1,76 @@
+"""Formula blocks: named groups of sympy expressions printed as one C function each.
+
+A block is the unit of "every formula comes from the symbolic layer": its inputs are
+named scalars, its outputs a list of expressions, and one common-subexpression pass runs
+over all outputs. Templates call blocks; they never contain formulas themselves.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import sympy as sp
+
+from tpmgen.codegen.printer import FirmwarePrinter, Precision
+
+MAX_LINE = 160
+
+
+@dataclass(frozen=True)
+class Block:
+    name: str                       # C function tpm__<name>
+    equation: str                   # which equations of the paper it implements
+    doc: str
+    inputs: tuple[sp.Symbol, ...]
+    outputs: tuple[sp.Expr, ...]
+    output_names: tuple[str, ...] = field(default=())
+
+    def __post_init__(self):
+        free = set().union(*(sp.sympify(e).free_symbols for e in self.outputs))
+        missing = free - set(self.inputs)
+        if missing:
+            raise ValueError(f"block {self.name}: outputs use symbols that are not inputs: {sorted(map(str, missing))}")
+
+
+@dataclass(frozen=True)
+class PrintedBlock:
+    name: str
+    equation: str
+    doc: str
+    params: tuple[str, ...]
+    temporaries: tuple[tuple[str, str, str], ...]   # (C type, name, code)
+    outputs: tuple[tuple[int, str, str], ...]   # (index, name, code)
+    n_outputs: int
+
+
+def _wrap(code: str, indent: int) -> str:
+    """Breaks a long expression after operators so that no line is unreadably long."""
+    if len(code) + indent <= MAX_LINE:
+        return code
+    pieces, line, depth = [], "", 0
+    for ch in code:
+        line += ch
+        if ch in "([":
+            depth += 1
+        elif ch in ")]":
+            depth -= 1
+        if ch == " " and len(line) > MAX_LINE - indent - 20 and line.rstrip()[-1:] in "+-*/?:":
+            pieces.append(line.rstrip())
+            line = ""
+    if line:
+        pieces.append(line)
+    return ("\n" + " " * (indent + 4)).join(pieces)
+
+
+def print_block(block: Block, precision: Precision) -> PrintedBlock:
+    printer = FirmwarePrinter(precision)
+    temps, reduced = sp.cse(list(block.outputs), symbols=sp.numbered_symbols("t"), order="canonical")
+    # A temporary that holds a condition (CSE shares conditions of Piecewise) is an int.
+    temporaries = tuple(
+        ("int" if isinstance(expr, sp.logic.boolalg.Boolean) else "tpm_real", str(sym),
+         _wrap(printer.doprint(expr), 4))
+        for sym, expr in temps)
+    names = block.output_names or tuple(f"out{i}" for i in range(len(block.outputs)))
+    outs = tuple((i, names[i], _wrap(printer.doprint(expr), 4)) for i, expr in enumerate(reduced))
+    return PrintedBlock(block.name, block.equation, block.doc, tuple(str(s) for s in block.inputs),
+                        temporaries, outs, len(block.outputs))

@@ -1,0 +1,132 @@
+"""A sympy C printer for the firmware, in double or true single precision.
+
+Differences from sympy's C99 printer, each for a rule of the firmware:
+- literals carry the precision's suffix and are printed exactly (repr digits), rationals
+  as one correctly rounded literal; pi and E as literals (``M_PI`` is not C99);
+- small integer powers are multiplications, x^(1/2) is sqrt, x^-1 a division
+  (no ``pow(x, 2)``);
+- sign() is a ternary on real literals (sympy prints an int expression, which
+  -Wconversion rejects in a real context);
+- float precision uses sqrtf/powf/fabsf... through sympy's type aliases, so the float
+  object has no double symbol.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import sympy as sp
+from sympy.codegen.ast import float32, float64, real
+from sympy.printing.c import C99CodePrinter
+
+
+@dataclass(frozen=True)
+class Precision:
+    name: str            # "double" or "float"
+    ctype: str           # C type of tpm_real
+    suffix: str          # literal suffix
+    digits: int          # significant digits that round-trip
+
+    def literal(self, value: float) -> str:
+        value = float(value)
+        if value != value or value in (float("inf"), float("-inf")):
+            raise ValueError(f"non-finite literal {value!r}")
+        if self.name == "float":
+            import numpy as np
+
+            text = str(np.float32(value))  # shortest digits that round-trip in float
+        else:
+            text = repr(value)
+        if "e" not in text and "." not in text:
+            text += ".0"
+        return text + self.suffix
+
+
+DOUBLE = Precision("double", "double", "", 17)
+FLOAT = Precision("float", "float", "F", 9)
+PRECISIONS = {"double": DOUBLE, "float": FLOAT}
+
+
+class FirmwarePrinter(C99CodePrinter):
+    """Prints real-valued sympy expressions as C for one precision."""
+
+    MAX_MULTIPLY_POWER = 4
+
+    def __init__(self, precision: Precision):
+        alias = float32 if precision.name == "float" else float64
+        super().__init__(settings={"type_aliases": {real: alias}})
+        self.precision = precision
+
+    # Literals ---------------------------------------------------------------
+    def _print_Float(self, expr):
+        return self.precision.literal(float(expr))
+
+    def _print_Integer(self, expr):
+        return self.precision.literal(int(expr))
+
+    def _print_Rational(self, expr):
+        return self.precision.literal(float(expr))
+
+    def _print_Pi(self, expr):
+        return self.precision.literal(float(sp.pi))
+
+    def _print_Exp1(self, expr):
+        return self.precision.literal(float(sp.E))
+
+    def _print_NegativeOne(self, expr):
+        return self.precision.literal(-1.0)
+
+    def _print_Half(self, expr):
+        return self.precision.literal(0.5)
+
+    def _print_One(self, expr):
+        return self.precision.literal(1.0)
+
+    def _print_Zero(self, expr):
+        return self.precision.literal(0.0)
+
+    def _print_BooleanTrue(self, expr):
+        return "1"
+
+    def _print_BooleanFalse(self, expr):
+        return "0"
+
+    # Powers -----------------------------------------------------------------
+    def _fn(self, name: str) -> str:
+        return name + ("f" if self.precision.name == "float" else "")
+
+    def _print_Pow(self, expr):
+        base, exp = expr.base, expr.exp
+        b = self.parenthesize(base, sp.printing.precedence.PRECEDENCE["Mul"] + 1)
+        if exp.is_Integer and 0 < int(exp) <= self.MAX_MULTIPLY_POWER:
+            return "(" + "*".join([b] * int(exp)) + ")"
+        if exp.is_Integer and -self.MAX_MULTIPLY_POWER <= int(exp) < 0:
+            return f"({self.precision.literal(1.0)}/(" + "*".join([b] * -int(exp)) + "))"
+        if exp == sp.Rational(1, 2):
+            return f"{self._fn('sqrt')}({self._print(base)})"
+        if exp == sp.Rational(-1, 2):
+            return f"({self.precision.literal(1.0)}/{self._fn('sqrt')}({self._print(base)}))"
+        return f"{self._fn('pow')}({self._print(base)}, {self._print(exp)})"
+
+    def _print_sign(self, expr):
+        a = self._print(expr.args[0])
+        one, zero = self.precision.literal(1.0), self.precision.literal(0.0)
+        return f"(({a}) > {zero} ? {one} : (({a}) < {zero} ? -{one} : {zero}))"
+
+    def _print_Piecewise(self, expr):
+        if expr.args[-1].cond != True:  # noqa: E712 - sympy's true
+            raise ValueError("Piecewise without a default branch cannot be printed")
+        out = self._print(expr.args[-1].expr)
+        for e, c in reversed(expr.args[:-1]):
+            out = f"(({self._print(c)}) ? ({self._print(e)}) : ({out}))"
+        return out
+
+    def _print_Relational(self, expr):
+        return f"{self._print(expr.lhs)} {expr.rel_op} {self._print(expr.rhs)}"
+
+    def _print_Symbol(self, expr):
+        return expr.name
+
+
+def print_expr(expr: sp.Expr, precision: Precision) -> str:
+    return FirmwarePrinter(precision).doprint(expr)

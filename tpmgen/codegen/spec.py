@@ -1,0 +1,56 @@
+"""The one plain data object the templates are rendered from.
+
+Built from the rig and the symbolic layer; its canonical JSON is hashed, and the hash is
+written into the generated header, so equal specifications give byte-identical output.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+
+from tpmgen import __version__
+from tpmgen.codegen import abi
+from tpmgen.codegen.blocks import print_block
+from tpmgen.codegen.model_blocks import all_blocks, constants_for_header, integer_constants
+from tpmgen.codegen.printer import PRECISIONS
+
+GENERATOR_VERSION = __version__
+
+
+def _plain(obj):
+    if dataclasses.is_dataclass(obj):
+        return {f.name: _plain(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+    if isinstance(obj, (list, tuple)):
+        return [_plain(v) for v in obj]
+    return obj
+
+
+def build_spec(rig, precision: str) -> dict:
+    """Everything the templates need for one precision, as plain JSON-able data."""
+    prec = PRECISIONS[precision]
+    blocks = [_plain(print_block(b, prec)) for b in all_blocks(rig)]
+    spec = {
+        "generator": "tpmgen",
+        "generator_version": GENERATOR_VERSION,
+        "rig_name": rig.name,
+        "rig_hash": rig.hash,
+        "precision": {"name": prec.name, "ctype": prec.ctype, "suffix": prec.suffix},
+        "real_constants": [
+            {"name": n, "value": prec.literal(v), "unit": u, "doc": d} for n, v, u, d in constants_for_header(rig)
+        ],
+        "integer_constants": [{"name": n, "value": v, "doc": d} for n, v, d in integer_constants(rig)],
+        "status_codes": [{"name": n, "value": v, "doc": d} for n, v, d in abi.STATUS_CODES],
+        "structs": [dict(_plain(st), c_fields=[abi.c_field(f) for f in st.fields]) for st in abi.STRUCTS],
+        "functions": [dict(_plain(fn), prototype=abi.prototype(fn)) for fn in abi.FUNCTIONS],
+        "blocks": {b["name"]: b for b in blocks},
+    }
+    spec["spec_hash"] = spec_hash(spec)
+    return spec
+
+
+def spec_hash(spec: dict) -> str:
+    body = {k: v for k, v in spec.items() if k != "spec_hash"}
+    text = json.dumps(body, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()

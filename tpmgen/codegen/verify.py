@@ -1,0 +1,161 @@
+"""Back-to-back verification: the built firmware against the numpy reference on the same vectors.
+
+Each signal has a tolerance max(abs_tol, rel_tol * |reference|), stated per precision in
+TOLERANCES; float bounds follow from single precision's 6e-8 relative rounding times the
+conditioning of each function (docs/verification.md).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from tpmgen.errors import TpmError
+
+
+@dataclass(frozen=True)
+class Tolerance:
+    abs_tol: float | tuple[float, ...]   # a tuple: one per component (last axis)
+    rel_tol: float
+
+
+TOLERANCES = {
+    # Absolute parts are per component where a signal mixes units (rpa_deriv: m/s, m/s^2,
+    # Pa/s, Pa/s). Double: about 1e-12 of each signal's full-scale magnitude. Float: about
+    # 1e-5 of full scale, except where eq 21's square root near pr = 1 turns an eps-sized
+    # rounding into sqrt(eps) ~ 3.5e-4: the flow function, the pressure rates and G.
+    "double": {
+        "ik_m": Tolerance(1e-12, 1e-12), "fk_m": Tolerance(1e-12, 1e-12),
+        "flow": Tolerance(1e-12, 1e-12),
+        "rpa_deriv": Tolerance((1e-12, 1e-9, 2e-5, 2e-5), 1e-12),
+        "rpa_F": Tolerance(1e-7, 1e-12), "rpa_G": Tolerance(1e-7, 1e-12),
+        "plant_position_m": Tolerance(1e-9, 1e-12), "plant_velocity_m_s": Tolerance(1e-8, 1e-12),
+        "plant_pressure_pa": Tolerance(1e-5, 1e-12), "plant_spool": Tolerance(1e-12, 1e-12),
+        "encoder_m": Tolerance(1e-9, 0.0),
+    },
+    "float": {
+        "ik_m": Tolerance(1e-6, 1e-6), "fk_m": Tolerance(1e-6, 1e-6),
+        "flow": Tolerance(2e-3, 1e-6),
+        "rpa_deriv": Tolerance((1e-6, 1e-3, 2e3, 2e3), 1e-6),
+        "rpa_F": Tolerance(1.0, 1e-5), "rpa_G": Tolerance(50.0, 1e-5),
+        # Over 2 s (4000 RK4 steps) the float plant drifts from the double one by rounding
+        # alone: position and velocity bounds of 1e-5 of their range (0.5 m, 3 m/s); the
+        # pressures accumulate the float rounding of 5 kPa increments (ulp 0.03-0.06 Pa at
+        # 3-6 bar) and are bounded at 1e-4 of the supply pressure, a tenth of the sensor noise.
+        "plant_position_m": Tolerance(5e-6, 0.0), "plant_velocity_m_s": Tolerance(3e-5, 0.0),
+        "plant_pressure_pa": Tolerance(60.0, 0.0), "plant_spool": Tolerance(1e-5, 0.0),
+        # One encoder count, plus two float ulps of a reading near the 0.5 m stroke end.
+        "encoder_m": Tolerance(1.0e-6 + 6.0e-8, 0.0),
+    },
+}
+
+
+@dataclass
+class SignalResult:
+    signal: str
+    cases: int
+    max_abs_err: float
+    max_rel_err: float
+    worst_ratio: float      # max error / tolerance; <= 1 passes
+    passed: bool
+
+
+def compare(signal: str, ref: np.ndarray, got: np.ndarray, tol: Tolerance) -> SignalResult:
+    ref = np.asarray(ref, dtype=float)
+    got = np.asarray(got, dtype=float)
+    err = np.abs(got - ref)
+    abs_tol = np.asarray(tol.abs_tol, dtype=float)
+    bound = np.maximum(abs_tol, tol.rel_tol * np.abs(ref))
+    finite = np.isfinite(got)
+    rel = err / np.maximum(np.abs(ref), np.finfo(float).tiny)
+    ratio = np.where(finite, err / bound, np.inf)
+    cases = int(ref.shape[0]) if ref.ndim else 1
+    return SignalResult(signal, cases, float(np.max(err)) if err.size else 0.0,
+                        float(np.max(np.where(np.abs(ref) > abs_tol, rel, 0.0))) if rel.size else 0.0,
+                        float(np.max(ratio)) if ratio.size else 0.0, bool(np.all(ratio <= 1.0)))
+
+
+def random_poses(rig, n: int, rng: np.random.Generator) -> np.ndarray:
+    """Reachable poses inside the stroke, drawn around home."""
+    from tpmgen.reference.kinematics import kinematics
+
+    kin = kinematics(rig)
+    home = np.asarray(rig.geometry.home_m)
+    out = []
+    while sum(len(o) for o in out) < n:
+        cand = home + rng.uniform([-0.25, -0.25, -0.12], [0.25, 0.25, 0.12], size=(4 * n, 3))
+        out.append(cand[kin.reachable(cand)])
+    return np.concatenate(out)[:n]
+
+
+def random_actuator_states(rig, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    pn = rig.pneumatics
+    x = np.column_stack([
+        rng.uniform(0, rig.geometry.stroke_m, n), rng.uniform(-1.5, 1.5, n),
+        rng.uniform(pn.exhaust_pressure_pa * 0.9, pn.supply_pressure_pa * 1.05, n),
+        rng.uniform(pn.exhaust_pressure_pa * 0.9, pn.supply_pressure_pa * 1.05, n),
+    ])
+    x[rng.random(n) < 0.05, 1] = 0.0   # stuck pistons: eq 24's x2 = 0 branch
+    u = rng.uniform(-1, 1, n)
+    u[rng.random(n) < 0.05] = 0.0
+    return x, u
+
+
+def verify_host(rig, fw, cases: int = 10000, seed: int = 1) -> list[SignalResult]:
+    """Every public pure function on `cases` random vectors, and the plant over 2 s."""
+    from tpmgen.reference.kinematics import kinematics
+    from tpmgen.reference.plant import Plant
+    from tpmgen.reference.pneumatics import pneumatics
+
+    if fw.precision not in TOLERANCES:
+        raise TpmError(f"no tolerances for precision {fw.precision!r}")
+    tol = TOLERANCES[fw.precision]
+    rng = np.random.default_rng(seed)
+    kin, pnm = kinematics(rig), pneumatics(rig)
+    results = []
+
+    poses = random_poses(rig, cases, rng)
+    q_ref = kin.ik(poses)
+    q_fw = np.array([fw.ik(p) for p in poses])
+    results.append(compare("ik_m", q_ref, q_fw, tol["ik_m"]))
+    p_ref = kin.fk(q_ref)
+    p_fw = np.array([fw.fk(q) for q in q_ref])
+    results.append(compare("fk_m", p_ref, p_fw, tol["fk_m"]))
+
+    pr = np.concatenate([rng.uniform(0, 1.2, cases - 4), [0.0, 1.0, 0.5282817877171742, 2.0]])
+    f_ref = pnm.flow_function(pr)
+    f_fw = np.array([fw.flow_function(r) for r in pr])
+    results.append(compare("flow", f_ref, f_fw, tol["flow"]))
+
+    x, u = random_actuator_states(rig, cases, rng)
+    d_ref = pnm.rpa_deriv(x, u)
+    d_fw = np.array([fw.rpa_deriv(xi, ui) for xi, ui in zip(x, u)])
+    results.append(compare("rpa_deriv", d_ref, d_fw, tol["rpa_deriv"]))
+    F_ref, G_ref = pnm.rpa_FG(x, u)
+    FG_fw = np.array([fw.rpa_FG(xi, ui) for xi, ui in zip(x, u)])
+    results.append(compare("rpa_F", F_ref, FG_fw[:, 0], tol["rpa_F"]))
+    results.append(compare("rpa_G", G_ref, FG_fw[:, 1], tol["rpa_G"]))
+
+    # The plant over 2 s of a varying voltage profile, noise on.
+    q0 = kin.ik(np.asarray(rig.geometry.home_m))
+    ref_plant, fw_plant = Plant(rig, seed=seed), fw.plant(q0, seed=seed)
+    states_ref, states_fw, meas_ref, meas_fw = [], [], [], []
+    for k in range(int(round(2.0 / rig.control_period_s))):
+        t = k * rig.control_period_s
+        volts = rig.valve.voltage_centre_v + np.array([2.5 * np.sin(3 * t), 1.5 * np.sin(5 * t + 1), -2.0 * np.sin(2 * t)])
+        ref_plant.step(volts)
+        fw_plant.step(volts)
+        states_ref.append(ref_plant.state.copy())
+        states_fw.append(fw_plant.state)
+        meas_ref.append(ref_plant.measure())
+        meas_fw.append(fw_plant.measure())
+    sr, sf = np.array(states_ref), np.array(states_fw)
+    mr, mf = np.array(meas_ref), np.array(meas_fw)
+    results.append(compare("plant_position_m", sr[..., 0], sf[..., 0], tol["plant_position_m"]))
+    results.append(compare("plant_velocity_m_s", sr[..., 1], sf[..., 1], tol["plant_velocity_m_s"]))
+    results.append(compare("plant_pressure_pa", sr[..., 2:4], sf[..., 2:4], tol["plant_pressure_pa"]))
+    results.append(compare("plant_spool", sr[..., 4], sf[..., 4], tol["plant_spool"]))
+    results.append(compare("encoder_m", mr[..., 0], mf[..., 0], tol["encoder_m"]))
+    results.append(compare("measured_pressure_pa", mr[..., 1:], mf[..., 1:], tol["plant_pressure_pa"]))
+    return results

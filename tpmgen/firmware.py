@@ -1,0 +1,217 @@
+"""ctypes binding of the generated firmware, built for the host from ``generated_c/``.
+
+The argument types come from the ABI table (tpmgen.codegen.abi), the same table the C
+header is rendered from. Methods mirror tpmgen.reference.Reference and raise tpmgen
+exceptions for the status codes the C returns.
+"""
+
+from __future__ import annotations
+
+import ctypes
+from pathlib import Path
+
+import numpy as np
+
+from tpmgen.codegen import abi
+from tpmgen.codegen.build import compile_shared
+from tpmgen.errors import InputError, SingularError, TpmError, UnreachableError
+
+_SCALARS = {"u64": ctypes.c_uint64, "i32": ctypes.c_int32, "u32": ctypes.c_uint32, "u8": ctypes.c_uint8}
+
+
+def repo_generated_dir() -> Path | None:
+    """generated_c/ of a source checkout, when tpmgen runs from one."""
+    candidate = Path(__file__).resolve().parents[1] / "generated_c"
+    return candidate if candidate.is_dir() else None
+
+
+def _shape_size(shape, macros: dict[str, int]) -> int:
+    n = 1
+    for d in shape:
+        n *= macros[d] if isinstance(d, str) else int(d)
+    return n
+
+
+class FirmwareError(TpmError):
+    """The firmware returned a status other than TPM_OK."""
+
+
+_STATUS_EXCEPTIONS = {
+    "TPM_E_NULL": InputError, "TPM_E_NONFINITE": InputError, "TPM_E_UNREACHABLE": UnreachableError,
+    "TPM_E_SINGULAR": SingularError, "TPM_E_RANGE": InputError,
+}
+
+
+class Firmware:
+    """A loaded firmware library of one precision."""
+
+    def __init__(self, library_path: Path, precision: str, macros: dict[str, int]):
+        self.path = Path(library_path)
+        self.precision = precision
+        self.real = ctypes.c_double if precision == "double" else ctypes.c_float
+        self.np_real = np.float64 if precision == "double" else np.float32
+        self.macros = macros
+        self.lib = ctypes.CDLL(str(self.path))
+        self.structs = {st.name: self._make_struct(st) for st in abi.STRUCTS}
+        self.status_names = {value: name for name, value, _ in abi.STATUS_CODES}
+        self.functions = {}
+        for fn in abi.FUNCTIONS:
+            cfn = getattr(self.lib, fn.name)
+            cfn.restype = ctypes.c_int
+            cfn.argtypes = [self._arg_type(a) for a in fn.args]
+            self.functions[fn.name] = (fn, cfn)
+
+    # ---------------------------------------------------------------- loading
+    @classmethod
+    def load(cls, precision: str = "double", source_dir: str | Path | None = None,
+             cc: str | None = None) -> "Firmware":
+        """Builds (cached by content hash) and binds the firmware of one precision."""
+        if precision not in ("double", "float"):
+            raise InputError(f"precision: expected 'double' or 'float', got {precision!r}")
+        if source_dir is None:
+            root = repo_generated_dir()
+            if root is None:
+                root = _generate_default_into_cache()
+            source_dir = root / precision
+        source_dir = Path(source_dir)
+        lib = compile_shared(source_dir, f"tpm_{precision}", cc=cc)
+        return cls(lib, precision, _read_int_macros(source_dir / "tpm.h"))
+
+    def _make_struct(self, st: abi.Struct):
+        fields = []
+        for f in st.fields:
+            base = self.real if f.ctype == "real" else _SCALARS[f.ctype]
+            for d in reversed(f.shape):
+                base = base * (self.macros[d] if isinstance(d, str) else int(d))
+            fields.append((f.name, base))
+        return type(st.name, (ctypes.Structure,), {"_fields_": fields})
+
+    def _arg_type(self, a: abi.Arg):
+        if a.ctype.startswith("tpm_"):
+            return ctypes.POINTER(self.structs[a.ctype])
+        base = self.real if a.ctype == "real" else _SCALARS[a.ctype]
+        if a.shape or a.direction != "in":
+            return ctypes.POINTER(base)
+        return base
+
+    # ---------------------------------------------------------------- calling
+    def call(self, name: str, *values):
+        """Calls a firmware function: arrays in, a tuple of output arrays/scalars back."""
+        fn, cfn = self.functions[name]
+        c_args, outputs = [], []
+        for a, v in zip(fn.args, values + (None,) * (len(fn.args) - len(values))):
+            if a.ctype.startswith("tpm_"):
+                if v is None:
+                    raise TypeError(f"{name}: struct argument {a.name} needed")
+                c_args.append(ctypes.byref(v))
+                continue
+            if a.direction == "in" and not a.shape:
+                c_args.append(v)
+                continue
+            size = _shape_size(a.shape, self.macros) if a.shape else 1
+            if a.direction == "in":
+                arr = np.ascontiguousarray(v, dtype=self.np_real).reshape(-1)
+                if arr.size != size:
+                    raise InputError(f"{name}: {a.name} needs {size} values, got {arr.size}")
+            else:
+                arr = np.zeros(size, dtype=self.np_real) if v is None else np.ascontiguousarray(v, dtype=self.np_real)
+                outputs.append((a, arr))
+            c_args.append(arr.ctypes.data_as(ctypes.POINTER(self.real)))
+        status = cfn(*c_args)
+        results = []
+        for a, arr in outputs:
+            shaped = tuple(self.macros[d] if isinstance(d, str) else int(d) for d in a.shape)
+            results.append(arr.reshape(shaped).astype(float) if a.shape else float(arr[0]))
+        return status, results
+
+    def _checked(self, name: str, *values):
+        status, results = self.call(name, *values)
+        if status != 0:
+            code = self.status_names.get(status, f"status {status}")
+            exc = _STATUS_EXCEPTIONS.get(code, FirmwareError)
+            raise exc(f"{name}: {code} ({dict((n, d) for n, _, d in abi.STATUS_CODES).get(code, '')})")
+        return results
+
+    # ---------------------------------------------------------------- contract API
+    def ik(self, p) -> np.ndarray:
+        (q,) = self._checked("tpm_ik", _vec(p, 3, "p"))
+        return q
+
+    def fk(self, q) -> np.ndarray:
+        (p,) = self._checked("tpm_fk", _vec(q, 3, "q"))
+        return p
+
+    def ik_rates(self, p, v, a, j) -> np.ndarray:
+        (ref,) = self._checked("tpm_ik_rates", _vec(p, 3, "p"), _vec(v, 3, "v"), _vec(a, 3, "a"), _vec(j, 3, "j"))
+        return ref
+
+    def flow_function(self, pressure_ratio) -> float:
+        (f,) = self._checked("tpm_flow_function", float(pressure_ratio))
+        return f
+
+    def rpa_deriv(self, x, u) -> np.ndarray:
+        (dx,) = self._checked("tpm_rpa_deriv", _vec(x, 4, "x"), float(u))
+        return dx
+
+    def rpa_FG(self, x, u) -> tuple[float, float]:
+        F, G = self._checked("tpm_rpa_FG", _vec(x, 4, "x"), float(u))
+        return F, G
+
+    def plant(self, pistons_m, seed: int = 0) -> "FirmwarePlant":
+        return FirmwarePlant(self, pistons_m, seed)
+
+
+class FirmwarePlant:
+    """The C plant behind the same small interface as tpmgen.reference.plant.Plant."""
+
+    def __init__(self, fw: Firmware, pistons_m, seed: int):
+        self.fw = fw
+        self.struct = fw.structs["tpm_plant"]()
+        fw._checked("tpm_plant_init", self.struct, _vec(pistons_m, 3, "pistons_m"), int(seed) & (2**64 - 1))
+
+    def step(self, volts) -> None:
+        self.fw._checked("tpm_plant_step", self.struct, _vec(volts, 3, "volts"))
+
+    def measure(self) -> np.ndarray:
+        (meas,) = self.fw._checked("tpm_plant_measure", self.struct)
+        return meas
+
+    @property
+    def state(self) -> np.ndarray:
+        return np.ctypeslib.as_array(self.struct.state).astype(float).copy()
+
+    @property
+    def time_s(self) -> float:
+        return float(self.struct.time_s)
+
+
+def _vec(value, n: int, name: str) -> np.ndarray:
+    try:
+        arr = np.asarray(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise InputError(f"{name}: expected {n} numbers, got {value!r}") from None
+    if arr.size != n:
+        raise InputError(f"{name}: expected {n} numbers, got shape {np.shape(value)}")
+    return arr
+
+
+def _read_int_macros(header: Path) -> dict[str, int]:
+    import re
+
+    macros = {}
+    for m in re.finditer(r"^#define (TPM_\w+) (\d+)\b", header.read_text(), re.M):
+        macros[m.group(1)] = int(m.group(2))
+    return macros
+
+
+def _generate_default_into_cache() -> Path:
+    """For an installed package without a checkout: render the default rig once into the cache."""
+    from tpmgen import config
+    from tpmgen.codegen.build import cache_root
+    from tpmgen.codegen.render import generate
+
+    rig = config.load_rig()
+    out = cache_root() / "generated" / rig.hash[:16]
+    if not (out / "double" / "tpm.h").exists():
+        generate(rig, out, "both")
+    return out

@@ -46,11 +46,14 @@ def main(argv=None) -> int:
     ap.add_argument("--backends", nargs="+", default=["reference", "firmware"])
     ap.add_argument("--robustness-runs", type=int, default=0, help="also run the Monte Carlo (firmware)")
     ap.add_argument("--robustness-backend", default="firmware")
+    ap.add_argument("--cvodes", action="store_true",
+                    help="also replay each path's first reference run open loop through CVODES")
     ap.add_argument("--rig", default=None)
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
     rig = config.load_rig(args.rig)
     rows = []
+    kept = {}
     for name in args.paths:
         path = trajectory.load(name)
         path.check(rig)
@@ -64,6 +67,8 @@ def main(argv=None) -> int:
                     print(f"{name:7s} {ctrl:14s} {backend:9s} cannot run: {exc}", file=sys.stderr)
                     continue
                 m = metrics.compute(r, rig)
+                if backend == "reference":
+                    kept.setdefault(name, r)
                 by_backend[backend] = {
                     "rmse_axis_m": m.rmse_axis_m.tolist(), "max_axis_m": m.max_axis_m.tolist(),
                     "max_ee_error_m": m.max_ee_error_m, "t_max_ee_error_s": m.t_max_ee_error_s,
@@ -82,6 +87,24 @@ def main(argv=None) -> int:
             rows.append(row)
     out = {"machine": machine(), "rig": rig.name, "rig_hash": rig.hash, "rows": rows,
            "command": " ".join([Path(sys.argv[0]).name, *(argv or sys.argv[1:])])}
+    if args.cvodes:
+        import numpy as np
+
+        from tpmgen.sim import cvodes
+
+        out["cvodes"] = {}
+        for name, r in kept.items():
+            t0 = time.perf_counter()
+            cv, events, calls = cvodes.integrate_profile(rig, r.volts[:-1], r.state[0])
+            d = np.abs(cv[:, :, 0] - r.state[:, :, 0])
+            inside = bool(np.all((r.state[:, :, 0] > 0) & (r.state[:, :, 0] < rig.geometry.stroke_m)))
+            out["cvodes"][name] = {"controller": r.controller, "max_abs_x1_diff_m": float(d.max()),
+                                   "max_abs_x1_diff_axis_m": d.max(axis=0).tolist(), "events": len(events),
+                                   "inside_stroke": inside, "cvodes_calls": calls,
+                                   "wall_s": time.perf_counter() - t0}
+            print(f"cvodes {name} ({r.controller} voltages): max |x1 fixed-step - CVODES| = {d.max():.3g} m "
+                  f"(per axis {', '.join(f'{v:.3g}' for v in d.max(axis=0))}), {len(events)} eq 24 events, "
+                  f"inside stroke: {inside}", file=sys.stderr)
     if args.robustness_runs:
         from tpmgen.sim import robustness
 

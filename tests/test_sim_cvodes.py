@@ -78,7 +78,10 @@ def test_converter_operations():
     ca_a, ca_b = ca.SX.sym("a"), ca.SX.sym("b")
     exprs = [sp.Min(a, b, 1), sp.Max(a, -b), sp.Abs(a) * sp.sign(b), sp.sqrt(a**2 + 1) / (b**2 + 2),
              sp.Piecewise((a, sp.And(a > 0, b <= 1)), (b, sp.Or(sp.Eq(a, b), a < -1)), (a * b, True)),
-             (a**2 + 1) ** sp.Rational(3, 7), sp.Piecewise((1, sp.Ne(a, 0)), (2, True))]
+             (a**2 + 1) ** sp.Rational(3, 7), sp.Piecewise((1, sp.Ne(a, 0)), (2, True)),
+             sp.exp(a) + sp.log(b**2 + 1)]
+    from sympy.codegen.cfunctions import expm1, log1p
+    exprs += [expm1(a / 3) * log1p(b**2)]
     for e in exprs:
         fe = ca.Function("fe", [ca_a, ca_b], [cvodes.to_casadi(e, {a: ca_a, b: ca_b})])
         fl = sp.lambdify((a, b), e, "math")
@@ -157,7 +160,7 @@ def test_fixed_step_plant_converges_to_cvodes_with_friction(rig):
 
 @pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason="the fixed-step plant locates stick and breakaway (eq 24) only on its "
-                   "0.5 ms grid; on the square profile it is ~1e-4 m from CVODES (docs/simulation.md)")
+                   "0.5 ms grid; on the square profile it is 4.1e-3 m from CVODES (docs/benchmarks.md)")
 def test_square_experiment_plant_matches_cvodes(rig):
     """Target: <= 1e-6 m between the fixed-step plant and CVODES on the square's voltage profile
     (the voltages the default controller commands in the closed-loop square experiment)."""
@@ -169,3 +172,32 @@ def test_square_experiment_plant_matches_cvodes(rig):
     inside = np.all((run.state[:, :, 0] > 0) & (run.state[:, :, 0] < rig.geometry.stroke_m))
     assert inside, "the profile drives a piston into an end stop, which CVODES does not model"
     assert np.abs(cv[:, :, 0] - run.state[:, :, 0]).max() <= 1e-6
+
+
+def firmware_or_skip():
+    from tpmgen.errors import TpmError
+
+    try:
+        from tpmgen.firmware import Firmware
+
+        return Firmware.load(precision="double")
+    except (ImportError, TpmError) as exc:
+        pytest.skip(f"firmware not available: {exc}")
+
+
+def test_firmware_plant_against_cvodes(rig):
+    """The generated C plant is the same fixed-step algorithm: same states as the reference
+    plant, so the same distance from CVODES."""
+    fw = firmware_or_skip()
+    volts = sine_profile(rig, 0.3, hz=(4.0, 5.2, 2.8))
+    ref = fixed_step(rig, volts)
+    p = fw.plant(ref[0, :, 0], seed=0)
+    xs = [p.state.copy()]
+    for v in volts:
+        p.step(v)
+        xs.append(p.state.copy())
+    xs = np.array(xs)
+    assert np.abs(xs[:, :, 0] - ref[:, :, 0]).max() <= 1e-9
+    cv, _, _ = cvodes.integrate_profile(rig, volts, ref[0])
+    e_fw, e_ref = (np.abs(x[:, :, 0] - cv[:, :, 0]).max() for x in (xs, ref))
+    assert abs(e_fw - e_ref) <= 1e-9 and e_fw > 0

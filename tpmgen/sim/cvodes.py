@@ -1,8 +1,8 @@
 """An independent integration of the plant: the symbolic ODE through casadi's CVODES.
 
 ``to_casadi`` converts the sympy expressions of ``tpmgen.symbolic.pneumatics.plant_derivative``
-(the operations they use: +, *, pow, sqrt, Piecewise, Abs, sign, Min/Max, relationals,
-And/Or/Not) into casadi expressions; nothing is retyped.
+(the operations they use: +, *, pow, sqrt, exp/log/expm1/log1p, Piecewise, Abs, sign,
+Min/Max, relationals, And/Or/Not) into casadi expressions; nothing is retyped.
 
 ``integrate_profile`` integrates the three actuators over a voltage profile held per control
 period, with CVODES (BDF, tight tolerances, a small maximum step) between events, and the
@@ -78,6 +78,10 @@ def to_casadi(expr: sp.Expr, symbols: dict, _memo: dict | None = None):
             out = ca.constpow(rec(base), float(ex))
         else:
             out = ca.power(rec(base), rec(ex))
+    elif isinstance(expr, (sp.exp, sp.log)) or type(expr).__name__ in ("expm1", "log1p"):
+        # exp/log and the accurate expm1/log1p forms the flow function may use
+        fn = {"exp": ca.exp, "log": ca.log, "expm1": ca.expm1, "log1p": ca.log1p}[type(expr).__name__]
+        out = fn(rec(expr.args[0]))
     elif isinstance(expr, sp.Abs):
         out = ca.fabs(rec(expr.args[0]))
     elif isinstance(expr, sp.sign):

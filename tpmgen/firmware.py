@@ -25,11 +25,15 @@ def repo_generated_dir() -> Path | None:
     return candidate if candidate.is_dir() else None
 
 
-def _shape_size(shape, macros: dict[str, int]) -> int:
-    n = 1
+def _shape_dims(shape, macros: dict[str, int], args: dict) -> tuple[int, ...]:
+    """Sizes of a shape whose entries are numbers, TPM_ macros or (lower case) argument names."""
+    out = []
     for d in shape:
-        n *= macros[d] if isinstance(d, str) else int(d)
-    return n
+        if isinstance(d, str):
+            out.append(int(args[d]) if d.islower() else macros[d])
+        else:
+            out.append(int(d))
+    return tuple(out)
 
 
 class FirmwareError(TpmError):
@@ -52,7 +56,9 @@ class Firmware:
         self.np_real = np.float64 if precision == "double" else np.float32
         self.macros = macros
         self.lib = ctypes.CDLL(str(self.path))
-        self.structs = {st.name: self._make_struct(st) for st in abi.STRUCTS}
+        self.structs = {}
+        for st in abi.STRUCTS:   # in declaration order: a struct may contain earlier ones
+            self.structs[st.name] = self._make_struct(st)
         self.status_names = {value: name for name, value, _ in abi.STATUS_CODES}
         self.functions = {}
         for fn in abi.FUNCTIONS:
@@ -80,7 +86,10 @@ class Firmware:
     def _make_struct(self, st: abi.Struct):
         fields = []
         for f in st.fields:
-            base = self.real if f.ctype == "real" else _SCALARS[f.ctype]
+            if f.ctype.startswith("tpm_"):
+                base = self.structs[f.ctype]
+            else:
+                base = self.real if f.ctype == "real" else _SCALARS[f.ctype]
             for d in reversed(f.shape):
                 base = base * (self.macros[d] if isinstance(d, str) else int(d))
             fields.append((f.name, base))
@@ -99,7 +108,9 @@ class Firmware:
         """Calls a firmware function: arrays in, a tuple of output arrays/scalars back."""
         fn, cfn = self.functions[name]
         c_args, outputs = [], []
-        for a, v in zip(fn.args, values + (None,) * (len(fn.args) - len(values))):
+        padded = values + (None,) * (len(fn.args) - len(values))
+        by_name = {a.name: v for a, v in zip(fn.args, padded)}
+        for a, v in zip(fn.args, padded):
             if a.ctype.startswith("tpm_"):
                 if v is None:
                     raise TypeError(f"{name}: struct argument {a.name} needed")
@@ -108,20 +119,20 @@ class Firmware:
             if a.direction == "in" and not a.shape:
                 c_args.append(v)
                 continue
-            size = _shape_size(a.shape, self.macros) if a.shape else 1
+            dims = _shape_dims(a.shape, self.macros, by_name) if a.shape else ()
+            size = int(np.prod(dims)) if dims else 1
             if a.direction == "in":
                 arr = np.ascontiguousarray(v, dtype=self.np_real).reshape(-1)
                 if arr.size != size:
                     raise InputError(f"{name}: {a.name} needs {size} values, got {arr.size}")
             else:
                 arr = np.zeros(size, dtype=self.np_real) if v is None else np.ascontiguousarray(v, dtype=self.np_real)
-                outputs.append((a, arr))
+                outputs.append((a, arr, dims))
             c_args.append(arr.ctypes.data_as(ctypes.POINTER(self.real)))
         status = cfn(*c_args)
         results = []
-        for a, arr in outputs:
-            shaped = tuple(self.macros[d] if isinstance(d, str) else int(d) for d in a.shape)
-            results.append(arr.reshape(shaped).astype(float) if a.shape else float(arr[0]))
+        for a, arr, dims in outputs:
+            results.append(arr.reshape(dims).astype(float) if a.shape else float(arr[0]))
         return status, results
 
     def _checked(self, name: str, *values):
@@ -159,6 +170,89 @@ class Firmware:
 
     def plant(self, pistons_m, seed: int = 0) -> "FirmwarePlant":
         return FirmwarePlant(self, pistons_m, seed)
+
+    def stfsmc_ufs(self, k) -> float:
+        (ufs,) = self._checked("tpm_stfsmc_ufs", float(k))
+        return ufs
+
+    def it2_reduce(self, lower, upper, alpha) -> tuple[float, float]:
+        m = self.macros["TPM_N_RULES"]
+        a = np.asarray(alpha, dtype=float)
+        if a.ndim == 1:
+            a = np.column_stack([a, a])
+        if a.shape != (m, 2):
+            raise InputError(f"alpha: expected shape ({m}, 2) or ({m},), got {np.shape(alpha)}")
+        y_l, y_r = self._checked("tpm_it2_reduce", _vec(lower, m, "lower"), _vec(upper, m, "upper"), a)
+        return y_l, y_r
+
+    def default_gains(self):
+        g = self.structs["tpm_gains"]()
+        self._checked("tpm_gains_default", g)
+        return g
+
+    def controller(self, law: str = "ait2fc-stfsmc", gains=None) -> "FirmwareController":
+        return FirmwareController(self, law, gains)
+
+    def simulate(self, references, seed: int = 0, pistons_m=None, law: str = "ait2fc-stfsmc",
+                 gains=None) -> dict:
+        """The whole closed loop in C (tpm_sim_run): references (N, 3, 4) -> logs of the plant
+        state (N, 3, 5), measurements (N, 3, 3) and voltages (N, 3)."""
+        refs = np.ascontiguousarray(references, dtype=float)
+        if refs.ndim != 3 or refs.shape[1:] != (3, 4) or refs.shape[0] < 1:
+            raise InputError(f"references: expected shape (N, 3, 4), got {refs.shape}")
+        if pistons_m is None:
+            pistons_m = refs[0, :, 0]
+        ctrl = self.controller(law, gains)
+        plant = self.plant(pistons_m, seed)
+        n = refs.shape[0]
+        state, meas, volts = self._checked("tpm_sim_run", ctrl.struct, plant.struct, refs, n)
+        return {"state": state, "meas": meas, "volts": volts, "controller": ctrl, "plant": plant}
+
+
+LAW_CODES = {name: value for _, value, name in abi.LAW_CODES}
+
+
+class FirmwareController:
+    """The C controller behind the interface of tpmgen.reference.controller.Controller."""
+
+    def __init__(self, fw: Firmware, law: str, gains=None):
+        if law not in LAW_CODES:
+            raise InputError(f"law: expected one of {', '.join(LAW_CODES)}, got {law!r}")
+        self.fw = fw
+        self.law = law
+        self.gains = fw.default_gains() if gains is None else gains
+        self.struct = fw.structs["tpm_controller"]()
+        self.reset()
+
+    def reset(self) -> None:
+        self.fw._checked("tpm_controller_init", self.struct, self.gains, LAW_CODES[self.law])
+
+    def step(self, ref, meas) -> np.ndarray:
+        ref = np.asarray(ref, dtype=float)
+        meas = np.asarray(meas, dtype=float)
+        if ref.shape != (3, 4) or meas.shape != (3, 3):
+            raise InputError(f"ref (3, 4) and meas (3, 3) expected, got {ref.shape} and {meas.shape}")
+        (volts,) = self.fw._checked("tpm_controller_step", self.struct, ref, meas)
+        return volts
+
+    @property
+    def last(self) -> dict[str, np.ndarray]:
+        """Every signal of the latest step (tpm_signals), as float arrays."""
+        sig = self.struct.last
+        return {name: np.ctypeslib.as_array(getattr(sig, name)).astype(float).copy()
+                for name, _ in sig._fields_}
+
+    @property
+    def alpha_l(self) -> np.ndarray:
+        return np.ctypeslib.as_array(self.struct.alpha_l).astype(float).copy()
+
+    @property
+    def alpha_r(self) -> np.ndarray:
+        return np.ctypeslib.as_array(self.struct.alpha_r).astype(float).copy()
+
+    @property
+    def rho(self) -> np.ndarray:
+        return np.ctypeslib.as_array(self.struct.rho).astype(float).copy()
 
 
 class FirmwarePlant:

@@ -86,6 +86,30 @@ FUNCTIONS: tuple[Function, ...] = (
     Function("tpm_rpa_FG", "eq 28-30", "F and G of the feedback-linearised actuator for the branch of sign(u).",
              (_r("x", (4,), unit="m, m/s, Pa, Pa"), _r("u", unit="1"),
               _r("F", (), "out", "m/s^3"), _r("G", (), "out", "m/s^3")), "pneumatics"),
+    Function("tpm_stfsmc_ufs", "eq 44-46", "Closed-form self-tuning fuzzy sliding-mode output u_fs(k), k = S/Phi.",
+             (_r("k"), _r("ufs", (), "out")), "fuzzy"),
+    Function("tpm_it2_reduce", "eq 38-40", "Exact Karnik-Mendel type reduction of TPM_N_RULES rules.",
+             (_r("lower", ("TPM_N_RULES",)), _r("upper", ("TPM_N_RULES",)),
+              _r("alpha", ("TPM_N_RULES", 2), doc="[left, right] consequent end points per rule"),
+              _r("y_l", (), "out"), _r("y_r", (), "out")), "fuzzy"),
+    Function("tpm_gains_default", "", "The rig's default gains.", (Arg("gains", "tpm_gains", (), "out"),),
+             "controller"),
+    Function("tpm_controller_init", "", "Resets a controller with the given gains and law (TPM_LAW_*).",
+             (Arg("ctrl", "tpm_controller", (), "out"), Arg("gains", "tpm_gains", (), "in"),
+              Arg("law", "i32", (), "in")), "controller"),
+    Function("tpm_controller_step", "eq 31-49, 53", "One control period for the three actuators.",
+             (Arg("ctrl", "tpm_controller", (), "inout"),
+              _r("ref", ("TPM_N_ACTUATORS", 4), unit="m, m/s, m/s^2, m/s^3", doc="x_d and its three rates"),
+              _r("meas", ("TPM_N_ACTUATORS", 3), unit="m, Pa, Pa", doc="encoder position, P_a, P_b"),
+              _r("volts", (3,), "out", "V", "valve command voltages")), "controller"),
+    Function("tpm_sim_run", "section 6", "The closed loop for n control periods in one call: at each step log the "
+             "plant state, measure, run the controller, log the voltages, then advance the plant (not after the last).",
+             (Arg("ctrl", "tpm_controller", (), "inout"), Arg("plant", "tpm_plant", (), "inout"),
+              _r("refs", ("n", "TPM_N_ACTUATORS", 4), unit="m, m/s, m/s^2, m/s^3", doc="references per step"),
+              Arg("n", "u32", (), "in", "", "number of control steps"),
+              _r("state_log", ("n", "TPM_N_ACTUATORS", "TPM_N_PLANT_STATES"), "out"),
+              _r("meas_log", ("n", "TPM_N_ACTUATORS", 3), "out"),
+              _r("volts_log", ("n", 3), "out", "V")), "sim"),
     Function("tpm_plant_init", "", "Initialises the simulated plant at rest at the given pistons.",
              (Arg("plant", "tpm_plant", (), "out"), _r("pistons_m", (3,), unit="m"),
               Arg("seed", "u64", (), "in", "", "pressure-noise seed")), "plant"),
@@ -96,6 +120,19 @@ FUNCTIONS: tuple[Function, ...] = (
               _r("meas", ("TPM_N_ACTUATORS", 3), "out", "m, Pa, Pa")), "plant"),
 )
 
+def _gain_fields() -> tuple[Field, ...]:
+    from tpmgen.symbolic.controller import GAIN_KEYS
+
+    return tuple(Field(name, "real", (), "", f"rig key {key}") for name, key in GAIN_KEYS.items())
+
+
+# Per-actuator signals of the latest controller step (docs/controller.md, "Units and signals").
+SIGNAL_NAMES = ("x", "v", "a", "e", "e_dot", "e_ddot", "S", "S_delta", "u", "V",
+                "x_fz", "y_l", "y_r", "u_fz", "u_fs", "k_c", "rho_hat", "u_comp", "I", "F", "G")
+RULE_SIGNAL_NAMES = ("xi_l", "xi_r")
+
+LAW_CODES = (("TPM_LAW_AIT2FC_STFSMC", 0, "ait2fc-stfsmc"), ("TPM_LAW_PID", 1, "pid"), ("TPM_LAW_SMC", 2, "smc"))
+
 STRUCTS: tuple[Struct, ...] = (
     Struct("tpm_plant", "Simulated plant: three actuators, pressure-noise generator.", (
         Field("state", "real", ("TPM_N_ACTUATORS", "TPM_N_PLANT_STATES"), "m, m/s, Pa, Pa, 1",
@@ -104,6 +141,26 @@ STRUCTS: tuple[Struct, ...] = (
         Field("rng_state", "u64", ()),
         Field("spare_normal", "real", ()),
         Field("has_spare", "i32", ()),
+    )),
+    Struct("tpm_gains", "Runtime gains of the controllers; tpm_gains_default() fills the rig's values.",
+           _gain_fields()),
+    Struct("tpm_signals", "Every internal signal of the latest controller step, per actuator.",
+           tuple(Field(n, "real", ("TPM_N_ACTUATORS",)) for n in SIGNAL_NAMES)
+           + tuple(Field(n, "real", ("TPM_N_ACTUATORS", "TPM_N_RULES")) for n in RULE_SIGNAL_NAMES)),
+    Struct("tpm_controller", "State of one controller for the three actuators.", (
+        Field("gains", "tpm_gains"),
+        Field("law", "i32", (), "", "TPM_LAW_*"),
+        Field("steps", "u32"),
+        Field("x_prev", "real", ("TPM_N_ACTUATORS",), "m"),
+        Field("v_raw_prev", "real", ("TPM_N_ACTUATORS",), "m/s"),
+        Field("v_prev", "real", ("TPM_N_ACTUATORS",), "m/s"),
+        Field("a_raw_prev", "real", ("TPM_N_ACTUATORS",), "m/s^2"),
+        Field("a_prev", "real", ("TPM_N_ACTUATORS",), "m/s^2"),
+        Field("alpha_l", "real", ("TPM_N_ACTUATORS", "TPM_N_RULES")),
+        Field("alpha_r", "real", ("TPM_N_ACTUATORS", "TPM_N_RULES")),
+        Field("rho", "real", ("TPM_N_ACTUATORS",)),
+        Field("integral", "real", ("TPM_N_ACTUATORS",)),
+        Field("last", "tpm_signals"),
     )),
 )
 
@@ -123,11 +180,12 @@ def c_type(ctype: str) -> str:
 
 
 def c_param(arg: Arg) -> str:
-    """The C declaration of one parameter."""
+    """The C declaration of one parameter; a leading dimension that names another argument
+    (lower case) is a caller-sized array."""
     base = c_type(arg.ctype)
     const = "const " if arg.direction == "in" else ""
     if arg.shape:
-        dims = "".join(f"[{d}]" for d in arg.shape)
+        dims = "".join("[]" if isinstance(d, str) and d.islower() else f"[{d}]" for d in arg.shape)
         return f"{const}{base} {arg.name}{dims}"
     if arg.ctype.startswith("tpm_") or arg.direction != "in":
         return f"{const}{base} *{arg.name}"

@@ -74,3 +74,34 @@ def print_block(block: Block, precision: Precision) -> PrintedBlock:
     outs = tuple((i, names[i], _wrap(printer.doprint(expr), 4)) for i, expr in enumerate(reduced))
     return PrintedBlock(block.name, block.equation, block.doc, tuple(str(s) for s in block.inputs),
                         temporaries, outs, len(block.outputs))
+
+
+@dataclass(frozen=True)
+class StepBlock:
+    """A controller Formula printed step by step (no CSE), so that the C evaluates the same
+    operations in the same order as the reference, which lambdifies each step on its own.
+    Runtime gains are read from the gain struct ``g``; rig constants are baked in."""
+    name: str
+    equation: str
+    doc: str
+    inputs: tuple[sp.Symbol, ...]
+    gains: tuple[sp.Symbol, ...]
+    steps: tuple[tuple[sp.Symbol, sp.Expr], ...]
+    outputs: tuple[sp.Symbol, ...]
+    constants: tuple[tuple[sp.Symbol, float], ...]
+
+
+def print_step_block(block: StepBlock, precision: Precision) -> dict:
+    names = {g.name: f"g->{g.name}" for g in block.gains}
+    names.update({c.name: precision.literal(v) for c, v in block.constants})
+    lines = []
+    for i, (name, expr) in enumerate(block.steps):
+        cname = f"s{i}_{name.name}"
+        printer = FirmwarePrinter(precision, names)
+        ctype = "int" if isinstance(expr, sp.logic.boolalg.Boolean) else "tpm_real"
+        lines.append((ctype, cname, _wrap(printer.doprint(expr), 4)))
+        names[name.name] = cname
+    outs = tuple((i, o.name, names[o.name]) for i, o in enumerate(block.outputs))
+    return {"name": block.name, "equation": block.equation, "doc": block.doc,
+            "params": tuple(s.name for s in block.inputs), "steps": tuple(lines), "outputs": outs,
+            "n_outputs": len(block.outputs)}

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sympy as sp
 
-from tpmgen.codegen.blocks import Block
+from tpmgen.codegen.blocks import Block, StepBlock
 from tpmgen.symbolic import kinematics as sk
 from tpmgen.symbolic import linearization as sl
 from tpmgen.symbolic import pneumatics as pn
@@ -69,6 +69,32 @@ def sensor_blocks(rig) -> list[Block]:
     ]
 
 
+def controller_step_blocks(rig) -> list[StepBlock]:
+    """Every per-step formula of the controllers (tpmgen.symbolic.controller), by name."""
+    from tpmgen.symbolic import controller as sc
+
+    out = []
+    for name, f in sorted(sc.controller_formulas(rig).items()):
+        out.append(StepBlock(f.name, f.equation, f.doc, f.inputs, f.gains, f.steps, f.outputs, f.constants))
+    return out
+
+
+def controller_constants(rig) -> dict:
+    """Numbers the controller templates need: rule count, centres, initial shape."""
+    from tpmgen.symbolic import controller as sc
+    from tpmgen.symbolic import fuzzy as sf
+
+    a = rig.controller.ait2fc
+    gains = sc.gain_values(rig)
+    return {
+        "n_rules": a.rules,
+        "membership": a.membership,
+        "centres": [float(c) for c in sf.rule_centres(a.rules)],
+        "gains": [{"name": g.name, "value": float(v), "key": sc.GAIN_KEYS.get(g.name, "")}
+                  for g, v in gains.items()],
+    }
+
+
 def all_blocks(rig) -> list[Block]:
     return [*kinematics_blocks(rig), *pneumatics_blocks(rig), *sensor_blocks(rig)]
 
@@ -99,6 +125,7 @@ def integer_constants(rig) -> list[tuple[str, int, str]]:
     return [
         ("TPM_N_ACTUATORS", 3, "actuators"),
         ("TPM_N_PLANT_STATES", 5, "states per simulated actuator"),
+        ("TPM_N_RULES", rig.controller.ait2fc.rules, "rules of the AIT2FC (eq 37)"),
         ("TPM_PLANT_SUBSTEPS", rig.sampling.plant_substeps, "plant steps per control period"),
     ]
 

@@ -52,10 +52,13 @@ class FirmwarePrinter(C99CodePrinter):
 
     MAX_MULTIPLY_POWER = 4
 
-    def __init__(self, precision: Precision):
+    def __init__(self, precision: Precision, symbol_names: dict[str, str] | None = None):
         alias = float32 if precision.name == "float" else float64
         super().__init__(settings={"type_aliases": {real: alias}})
         self.precision = precision
+        # C text for symbols, applied only when printing so that sympy's term order (which
+        # depends on names) stays the one the reference evaluates.
+        self.symbol_names = symbol_names or {}
 
     # Literals ---------------------------------------------------------------
     def _print_Float(self, expr):
@@ -125,7 +128,7 @@ class FirmwarePrinter(C99CodePrinter):
         return f"{self._print(expr.lhs)} {expr.rel_op} {self._print(expr.rhs)}"
 
     def _print_Symbol(self, expr):
-        return expr.name
+        return self.symbol_names.get(expr.name, expr.name)
 
 
 def print_expr(expr: sp.Expr, precision: Precision) -> str:

@@ -25,9 +25,25 @@ PRECISION_FILES = (
     ("tpm_kinematics.c.j2", "tpm_kinematics.c"),
     ("tpm_pneumatics.c.j2", "tpm_pneumatics.c"),
     ("tpm_plant.c.j2", "tpm_plant.c"),
+    ("tpm_fuzzy.c.j2", "tpm_fuzzy.c"),
+    ("tpm_controller.c.j2", "tpm_controller.c"),
+    ("tpm_sim.c.j2", "tpm_sim.c"),
 )
 # Files at the top of the output folder, rendered once with both precisions' specs.
-ROOT_FILES: tuple[tuple[str, str], ...] = ()
+# The build system, toolchain files, test-vector runner, bare-metal startup and examples.
+ROOT_FILES: tuple[tuple[str, str], ...] = (
+    ("README.md.j2", "README.md"),
+    ("CMakeLists.txt.j2", "CMakeLists.txt"),
+    ("toolchains/host.cmake.j2", "toolchains/host.cmake"),
+    ("toolchains/crio.cmake.j2", "toolchains/crio.cmake"),
+    ("toolchains/cortex-m4f.cmake.j2", "toolchains/cortex-m4f.cmake"),
+    ("pil/tpm_vector_runner.c.j2", "pil/tpm_vector_runner.c"),
+    ("cortex-m4f/startup_mps2_an386.c.j2", "cortex-m4f/startup_mps2_an386.c"),
+    ("cortex-m4f/mps2_an386.ld.j2", "cortex-m4f/mps2_an386.ld"),
+    ("examples/tpm_hw.h.j2", "examples/tpm_hw.h"),
+    ("examples/tpm_hw_sim.c.j2", "examples/tpm_hw_sim.c"),
+    ("examples/tpm_rt_loop.c.j2", "examples/tpm_rt_loop.c"),
+)
 
 
 def template_dir() -> Path:
@@ -73,8 +89,11 @@ def render_tree(rig, precision_option: str, dest: Path) -> list[Path]:
             path.write_text(_normalise(text), encoding="utf-8")
             written.append(path)
     env = environment("double")
+    from tpmgen.codegen.toolchains import root_context
+
+    extra = root_context(specs, PRECISION_FILES)
     for template, name in ROOT_FILES:
-        text = env.get_template(template).render(specs=specs, spec=next(iter(specs.values())))
+        text = env.get_template(template).render(specs=specs, spec=next(iter(specs.values())), **extra)
         path = dest / name
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(_normalise(text), encoding="utf-8")

@@ -12,8 +12,9 @@ import json
 
 from tpmgen import __version__
 from tpmgen.codegen import abi
-from tpmgen.codegen.blocks import print_block
-from tpmgen.codegen.model_blocks import all_blocks, constants_for_header, integer_constants
+from tpmgen.codegen.blocks import print_block, print_step_block
+from tpmgen.codegen.model_blocks import (all_blocks, constants_for_header, controller_constants,
+                                         controller_step_blocks, integer_constants)
 from tpmgen.codegen.printer import PRECISIONS
 
 GENERATOR_VERSION = __version__
@@ -45,6 +46,12 @@ def build_spec(rig, precision: str) -> dict:
         "structs": [dict(_plain(st), c_fields=[abi.c_field(f) for f in st.fields]) for st in abi.STRUCTS],
         "functions": [dict(_plain(fn), prototype=abi.prototype(fn)) for fn in abi.FUNCTIONS],
         "blocks": {b["name"]: b for b in blocks},
+        "formulas": {b["name"]: b for b in (print_step_block(f, prec) for f in controller_step_blocks(rig))},
+        "controller": dict(controller_constants(rig),
+                           gains=[dict(g, literal=prec.literal(g["value"]))
+                                  for g in controller_constants(rig)["gains"]],
+                           centres=[prec.literal(c) for c in controller_constants(rig)["centres"]]),
+        "laws": [{"name": n, "value": v, "doc": d} for n, v, d in abi.LAW_CODES],
     }
     spec["spec_hash"] = spec_hash(spec)
     return spec

@@ -1,0 +1,123 @@
+"""Back-to-back: the generated controller, fuzzy functions and closed loop against the reference."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from tpmgen.errors import InputError
+from tpmgen.reference import fuzzy as rf
+from tpmgen.reference.controller import Controller
+from tpmgen.reference.kinematics import kinematics
+from tpmgen.reference.plant import Plant
+
+
+def _breakpoint_grid():
+    k = np.linspace(-1.5, 1.5, 6001)
+    edges = np.array([-1, -2 / 3, -1 / 3, 0, 1 / 3, 2 / 3, 1])
+    near = (edges[:, None] + np.array([-1e-9, 0.0, 1e-9])[None, :]).ravel()
+    return np.concatenate([k, near])
+
+
+def test_stfsmc_ufs_matches_reference(fw):
+    tol = 1e-15 if fw.precision == "double" else 2e-6
+    worst = max(abs(fw.stfsmc_ufs(k) - rf.stfsmc_ufs(k)) for k in _breakpoint_grid())
+    assert worst <= tol
+    assert fw.stfsmc_ufs(-1.0) == 1.0 and fw.stfsmc_ufs(1.0) == -1.0
+    assert fw.stfsmc_ufs(-7.0) == 1.0 and fw.stfsmc_ufs(7.0) == -1.0
+    with pytest.raises(InputError):
+        fw.stfsmc_ufs(math.nan)
+
+
+def _random_it2_cases(m: int, n: int, rng: np.random.Generator):
+    for i in range(n):
+        upper = rng.uniform(0, 1, m) * (rng.random(m) < 0.7)        # rules that do not fire
+        lower = upper * rng.uniform(0, 1, m) * (rng.random(m) < 0.8)
+        if i % 10 == 0:
+            lower[:] = 0.0                                            # all-zero lower memberships
+        alpha = rng.uniform(-1, 1, (m, 2))
+        if i % 7 == 0:
+            alpha[rng.integers(0, m, 2), 0] = alpha[0, 0]            # ties
+        yield lower, upper, alpha
+
+
+def test_it2_reduce_matches_reference(fw, rig):
+    m = rig.controller.ait2fc.rules
+    rng = np.random.default_rng(3)
+    tol = 1e-15 if fw.precision == "double" else 1e-6
+    worst = 0.0
+    for lower, upper, alpha in _random_it2_cases(m, 10000, rng):
+        ref = rf.it2_reduce(lower, upper, alpha)
+        got = fw.it2_reduce(lower, upper, alpha)
+        worst = max(worst, abs(got[0] - ref[0]), abs(got[1] - ref[1]))
+    assert worst <= tol
+    assert fw.it2_reduce(np.zeros(m), np.zeros(m), np.ones(m)) == (0.0, 0.0)
+    with pytest.raises(InputError):
+        fw.it2_reduce(np.ones(m), np.zeros(m), np.ones(m))           # lower above upper
+
+
+@pytest.mark.parametrize("law", ["ait2fc-stfsmc", "pid", "smc"])
+def test_controller_step_signals_match(fw, rig, law):
+    """Both controllers see the same measurements (of the reference plant driven by the
+    reference controller); every recorded signal agrees."""
+    ref_ctrl = Controller(rig, law)
+    fw_ctrl = fw.controller(law)
+    q0 = kinematics(rig).ik(np.asarray(rig.geometry.home_m))
+    plant = Plant(rig, seed=5)
+    tol = 1e-12 if fw.precision == "double" else 1e-3
+    tols = {}
+    if fw.precision == "float":
+        # Float positions (ulp 3e-8 m) differenced twice give S to ~2e-4 m/s^2 (measured);
+        # bound it at 1e-3 m/s^2. u_fs(k = S / Phi) has a slope below 2, so its bound is
+        # 2e-3 / Phi: large for Phi = 0.1 m/s^2, but u_comp = -(k_c + rho) u_fs stays small.
+        tols["u_fs"] = 2 * 1e-3 / rig.controller.sliding.boundary_layer_m_per_s2
+    worst = {}
+    for k in range(200):
+        t = k * rig.control_period_s
+        ref = np.zeros((3, 4))
+        ref[:, 0] = q0 + 0.03 * np.sin(2 * t) * np.array([1.0, -1.0, 0.5])
+        ref[:, 1] = 0.06 * np.cos(2 * t) * np.array([1.0, -1.0, 0.5])
+        ref[:, 2] = -0.12 * np.sin(2 * t) * np.array([1.0, -1.0, 0.5])
+        meas = plant.measure()
+        v_ref = ref_ctrl.step(ref, meas)
+        v_fw = fw_ctrl.step(ref, meas)
+        last = fw_ctrl.last
+        for name, value in ref_ctrl.last.items():
+            if name in last:
+                scale = max(1.0, float(np.max(np.abs(value))))
+                worst[name] = max(worst.get(name, 0.0), float(np.max(np.abs(last[name] - value))) / scale)
+        worst["volts"] = max(worst.get("volts", 0.0), float(np.max(np.abs(v_fw - v_ref))))
+        plant.step(v_ref)
+    bad = {k: v for k, v in worst.items() if v > tols.get(k, tol)}
+    assert not bad, bad
+    if fw.precision == "double" and law != "smc":
+        assert worst["volts"] == 0.0, "same formulas, same order: bit-identical"
+
+
+def test_controller_rejects_bad_measurements(fw_double, rig):
+    ctrl = fw_double.controller()
+    ref = np.zeros((3, 4))
+    meas = np.array([[0.1, 3e5, 3e5]] * 3)
+    meas[1, 2] = -1.0
+    with pytest.raises(InputError):
+        ctrl.step(ref, meas)
+    meas[1, 2] = math.nan
+    with pytest.raises(InputError):
+        ctrl.step(ref, meas)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("path_name", ["square", "star"])
+def test_closed_loop_experiment_matches_reference(rig, fw_double, path_name):
+    """The whole experiment: firmware loop (C controller and plant) vs the Python loop."""
+    from tpmgen.sim.loop import run
+    from tpmgen.trajectory import builtin
+
+    path = builtin(path_name)
+    a = run(path, rig, "ait2fc-stfsmc", backend="firmware", seed=0)
+    b = run(path, rig, "ait2fc-stfsmc", backend="reference", seed=0)
+    assert a.state.shape == b.state.shape
+    assert np.max(np.abs(a.state[..., 0] - b.state[..., 0])) <= 1e-9
+    assert np.max(np.abs(a.meas[..., 0] - b.meas[..., 0])) <= 1e-9

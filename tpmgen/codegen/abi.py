@@ -118,6 +118,7 @@ FUNCTIONS: tuple[Function, ...] = (
     Function("tpm_plant_measure", "", "Encoder positions (rounded) and noisy chamber pressures.",
              (Arg("plant", "tpm_plant", (), "inout"),
               _r("meas", ("TPM_N_ACTUATORS", 3), "out", "m, Pa, Pa")), "plant"),
+    # -- command link and on-target trajectory (pick-and-place): new functions below --
 )
 
 def _gain_fields() -> tuple[Field, ...]:
@@ -162,6 +163,7 @@ STRUCTS: tuple[Struct, ...] = (
         Field("integral", "real", ("TPM_N_ACTUATORS",)),
         Field("last", "tpm_signals"),
     )),
+    # -- command link and on-target trajectory (pick-and-place): new structs below --
 )
 
 

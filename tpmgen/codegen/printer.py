@@ -6,7 +6,7 @@ Differences from sympy's C99 printer, each for a rule of the firmware:
 - small integer powers are multiplications, x^(1/2) is sqrt, x^-1 a division
   (no ``pow(x, 2)``);
 - sign() is a ternary on real literals (sympy prints an int expression, which
-  -Wconversion rejects in a real context);
+  -Wconversion rejects in a real context); Min/Max are ternaries, not library calls;
 - float precision uses sqrtf/powf/fabsf... through sympy's type aliases, so the float
   object has no double symbol.
 """
@@ -123,6 +123,21 @@ class FirmwarePrinter(C99CodePrinter):
         for e, c in reversed(expr.args[:-1]):
             out = f"(({self._print(c)}) ? ({self._print(e)}) : ({out}))"
         return out
+
+    def _minmax(self, expr, op: str) -> str:
+        # A ternary, not fmin/fmax: those are library calls on most targets, and every input
+        # of the firmware is checked finite, so NaN semantics do not matter.
+        args = [self._print(a) for a in expr.args]
+        out = args[0]
+        for a in args[1:]:
+            out = f"(({a}) {op} ({out}) ? ({a}) : ({out}))"
+        return out
+
+    def _print_Max(self, expr):
+        return self._minmax(expr, ">")
+
+    def _print_Min(self, expr):
+        return self._minmax(expr, "<")
 
     def _print_Relational(self, expr):
         return f"{self._print(expr.lhs)} {expr.rel_op} {self._print(expr.rhs)}"

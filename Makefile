@@ -22,11 +22,12 @@ sysdeps:
 generate: $(STAMP)
 	$(TPMGEN) generate
 
+# One BLAS thread per test worker: the workers already use both cores.
 test: setup
-	$(PY) -m pytest -q -n $(JOBS) -p no:cacheprovider
+	OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MPLBACKEND=Agg $(PY) -m pytest -q -n $(JOBS) -p no:cacheprovider
 
 demo: setup
-	bash scripts/demo.sh $(TPMGEN)
+	MPLBACKEND=Agg bash scripts/demo.sh $(TPMGEN)
 
 clean:
 	rm -rf build .pytest_cache

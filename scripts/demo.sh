@@ -1,5 +1,26 @@
 #!/usr/bin/env bash
-# make demo: the main job on the embedded default rig.
+# make demo: the main job on the embedded default rig. Output goes to out/.
 set -euo pipefail
 TPMGEN=${1:-tpmgen}
-echo "== rig"; "$TPMGEN" rig show
+OUT=${OUT:-out}
+mkdir -p "$OUT"
+step() { printf '\n== %s\n' "$*"; }
+
+step "rig"
+"$TPMGEN" rig show
+step "regenerate the firmware (generated_c/)"
+"$TPMGEN" generate
+"$TPMGEN" generate --check
+step "build for the host"
+"$TPMGEN" build --target host
+step "verify the firmware against the reference"
+"$TPMGEN" verify --cases 2000
+step "experiment 1: square (paper section 6.1)"
+"$TPMGEN" simulate square --backend firmware --plot "$OUT/figures"
+step "experiment 2: star (paper section 6.2)"
+"$TPMGEN" simulate star --backend firmware --plot "$OUT/figures"
+if "$TPMGEN" pick-place --help >/dev/null 2>&1; then
+  step "experiment 3: vision-guided pick-and-place"
+  "$TPMGEN" pick-place --runs 3 --plot "$OUT/pickplace"
+fi
+step "done: figures in $OUT/"

@@ -34,6 +34,19 @@ def _cmd_rig_check(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from tpmgen import benchmark
+    from tpmgen.output import emit_json, progress
+
+    progress("benchmarking the controller step and the closed loop (about a minute)")
+    results = benchmark.run_all()
+    if args.json:
+        emit_json(results)
+    else:
+        print(benchmark.format_results(results))
+    return 0
+
+
 def _add_rig_commands(sub: argparse._SubParsersAction) -> None:
     rig = sub.add_parser("rig", help="show or check a rig file")
     rig_sub = rig.add_subparsers(dest="rig_command", required=True, metavar="{show,check}")
@@ -59,6 +72,9 @@ def build_parser() -> argparse.ArgumentParser:
     register_vision(sub)
     from tpmgen.codegen import commands as codegen_commands
     codegen_commands.register(sub)
+    bench = sub.add_parser("bench", help="firmware cost beside the reference (instructions, time, closed loop)")
+    bench.add_argument("--json", action="store_true")
+    bench.set_defaults(handler=_cmd_bench)
     from tpmgen.sim import commands as sim_commands
     sim_commands.register(sub)
     return parser

@@ -101,6 +101,12 @@ def test_unknown_law_and_signals_without_record(rig):
 
 
 def test_adaptive_parameters_stay_inside_their_bounds_under_sustained_error(rig):
+    import dataclasses
+
+    # eta1 raised so that 4000 steps (20 s) reach the bound; the tuned default adapts slowly.
+    ctrl = rig.controller
+    rig = dataclasses.replace(rig, controller=dataclasses.replace(
+        ctrl, ait2fc=dataclasses.replace(ctrl.ait2fc, learning_rate_s_per_m=0.02)))
     c = Controller(rig, "ait2fc-stfsmc", record=True)
     bound = rig.controller.ait2fc.weight_bound
     rho_max = rig.controller.stfsmc.rho_max
@@ -228,10 +234,10 @@ def test_smc_uses_the_branch_its_numerator_selects(rig):
     f = formulas(rig)["smc_law"]
     fn = f.function()
     gains = (10.0, 400.0, 40.0, 0.0, 0.05, 1.0, 1000.0)
-    (u_pos,) = fn(0.0, 0.0, 0.001, 0.0, 0.0, 0.0, 4000.0, 2000.0, *gains)
-    (u_neg,) = fn(0.0, 0.0, -0.001, 0.0, 0.0, 0.0, 4000.0, 2000.0, *gains)
+    (u_pos,) = fn(0.0, 0.001, 0.0, 0.0, 0.0, 4000.0, 2000.0, *gains)
+    (u_neg,) = fn(0.0, -0.001, 0.0, 0.0, 0.0, 4000.0, 2000.0, *gains)
     assert u_pos == pytest.approx(0.4 / 4000.0) and u_neg == pytest.approx(-0.4 / 2000.0)
-    (u_floor,) = fn(0.0, 0.0, 0.001, 0.0, 0.0, 0.0, 0.0, 2000.0, *gains)   # G = 0: floored at M0
+    (u_floor,) = fn(0.0, 0.001, 0.0, 0.0, 0.0, 0.0, 2000.0, *gains)   # G = 0: floored at M0
     assert u_floor == pytest.approx(0.4 / 1000.0)
 
 

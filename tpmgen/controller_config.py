@@ -79,6 +79,23 @@ class PID:
 class SMC:
     eta_per_s: float = spec("1/s", "eta in the ideal law (eq 33) with the nominal model's F and G", positive)
     switching_gain_m_per_s3: float = spec("m/s^3", "robust term k sat(S / Phi) against model error", nonnegative)
+    c1_per_s2: float = spec("1/s^2", "c1 of the SMC's own sliding surface", positive)
+    c2_per_s: float = spec("1/s", "c2 of the SMC's own sliding surface", positive)
+    boundary_layer_m_per_s2: float = spec("m/s^2", "Phi of the SMC's own sliding surface", positive)
+
+
+@dataclass(frozen=True)
+class FeedForward:
+    model_weight: float = spec(
+        "", "w_ff: weight of the reference feed-forward [x_d''' - F] / G of the nominal model (eq 33); "
+        "0 = the paper's plain form", in_range(0.0, 1.0))
+    friction_weight: float = spec(
+        "", "w_fric: weight of the Coulomb-friction feed-forward (known part of d(x) in eq 33); 0 = off",
+        in_range(0.0, 1.0))
+    friction_velocity_m_per_s: float = spec(
+        "m/s", "v_fric: the friction feed-forward follows Fc sat(x_d' / v_fric)", positive)
+    lead_time_s: float = spec(
+        "s", "tau_ff: the feed-forward uses the reference tau_ff ahead (hold and valve delay)", in_range(0.0, 0.05))
 
 
 @dataclass(frozen=True)
@@ -90,6 +107,7 @@ class ControllerConfig:
     output: OutputStage
     pid: PID
     smc: SMC
+    feedforward: FeedForward
 
 
 def validate_controller(ctrl: ControllerConfig, file: str) -> None:

@@ -129,7 +129,7 @@ def _gain_fields() -> tuple[Field, ...]:
 
 # Per-actuator signals of the latest controller step (docs/controller.md, "Units and signals").
 SIGNAL_NAMES = ("x", "v", "a", "e", "e_dot", "e_ddot", "S", "S_delta", "u", "V",
-                "x_fz", "y_l", "y_r", "u_fz", "u_fs", "k_c", "rho_hat", "u_comp", "I", "F", "G")
+                "x_fz", "y_l", "y_r", "u_fz", "u_fs", "k_c", "rho_hat", "u_comp", "u_ff", "I", "F", "G")
 RULE_SIGNAL_NAMES = ("xi_l", "xi_r")
 
 LAW_CODES = (("TPM_LAW_AIT2FC_STFSMC", 0, "ait2fc-stfsmc"), ("TPM_LAW_PID", 1, "pid"), ("TPM_LAW_SMC", 2, "smc"))

@@ -23,7 +23,7 @@ LAWS = ("ait2fc-stfsmc", "pid", "smc")
 # Signals every law records, and those of each law (docs/controller.md, "Observability").
 COMMON_SIGNALS = ("x", "v", "a", "e", "e_dot", "e_ddot", "S", "S_delta", "u", "V")
 LAW_SIGNALS = {
-    "ait2fc-stfsmc": ("x_fz", "y_l", "y_r", "u_fz", "u_fs", "k_c", "rho_hat", "u_comp"),
+    "ait2fc-stfsmc": ("x_fz", "y_l", "y_r", "u_fz", "u_fs", "k_c", "rho_hat", "u_comp", "u_ff"),
     "pid": ("I",),
     "smc": ("F", "G"),
 }
@@ -84,14 +84,17 @@ class Controller:
             self._kc = _Bound(f["compensation_gain"], g)
             self._rho_update = _Bound(f["rho_update"], g)
             self._comp = _Bound(f["stfsmc_output"], g)
+            self._lead = _Bound(f["feedforward_lead"], g)
+            self._feedforward = _Bound(f["feedforward"], g)
             self._sum = _Bound(f["control_sum"], g)
         elif law == "pid":
             self._pid = _Bound(f["pid_law"], g)
         else:
+            self._smc = _Bound(f["smc_law"], g)
+        if law != "pid":
             from tpmgen.reference.pneumatics import pneumatics
 
             self._model = pneumatics(rig)
-            self._smc = _Bound(f["smc_law"], g)
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -151,12 +154,12 @@ class Controller:
 
         # 3. The law.
         if self.law == "ait2fc-stfsmc":
-            u = self._ait2fc_stfsmc(S, S_delta, sig)
+            u = self._ait2fc_stfsmc(S, S_delta, ref, meas, sig)
         elif self.law == "pid":
             u, self.integral = self._pid(e, e1, ref[:, 1], self.integral)
             sig["I"] = self.integral
         else:
-            u = self._smc_step(meas, v, S, S_delta, e1, e2, ref[:, 3], sig)
+            u = self._smc_step(meas, v, e, e1, e2, ref[:, 3], sig)
 
         # 4. Voltage (sec 2, 6).
         volts = np.asarray(self._voltage(u), dtype=float)
@@ -168,7 +171,7 @@ class Controller:
                 self._log.setdefault(k, []).append(val)
         return volts.copy()
 
-    def _ait2fc_stfsmc(self, S, S_delta, sig) -> np.ndarray:
+    def _ait2fc_stfsmc(self, S, S_delta, ref, meas, sig) -> np.ndarray:
         n, m = N_ACTUATORS, self.n_rules
         x_fz = np.asarray(self._fuzzy_input(S), dtype=float)
         y_l, y_r = np.zeros(n), np.zeros(n)
@@ -186,9 +189,13 @@ class Controller:
         u_fs = self._ufs(self._ratio(S))
         k_c = self._kc(S_delta)
         u_comp = self._comp(k_c, self.rho, u_fs)
-        u = self._sum(u_fz, u_comp)                               # eq 36
+        # Reference feed-forward (docs/controller.md, 5a.8): model F, G at (x_d, x_d', P_a, P_b).
+        x_l, v_l, a_l = self._lead(ref[:, 0], ref[:, 1], ref[:, 2], ref[:, 3])
+        F, G_pos, G_neg = self._FG(x_l, v_l, meas)
+        u_ff = self._feedforward(v_l, a_l, ref[:, 3], F, G_pos, G_neg)
+        u = self._sum(u_fz, u_comp, u_ff)                         # eq 36
         sig.update(x_fz=x_fz, y_l=y_l, y_r=y_r, u_fz=u_fz, u_fs=u_fs, k_c=k_c, rho_hat=self.rho.copy(),
-                   u_comp=u_comp, xi_l=xi_l, xi_r=xi_r, alpha_l=self.alpha_l.copy(), alpha_r=self.alpha_r.copy())
+                   u_comp=u_comp, u_ff=np.asarray(u_ff, dtype=float), xi_l=xi_l, xi_r=xi_r, alpha_l=self.alpha_l.copy(), alpha_r=self.alpha_r.copy())
         # Adaptation after the output (eq 41, 49): this step's S_delta and xi, then projection.
         Sd = S_delta[:, None]
         self.alpha_l = np.asarray(self._alpha_update(self.alpha_l, xi_l, Sd), dtype=float)
@@ -196,12 +203,18 @@ class Controller:
         self.rho = np.asarray(self._rho_update(self.rho, S_delta), dtype=float)
         return u
 
-    def _smc_step(self, meas, v, S, S_delta, e1, e2, xd3, sig) -> np.ndarray:
-        # The model is evaluated at the measured state, kept inside its domain (stroke, P > 0).
-        X = np.column_stack([np.clip(meas[:, 0], 0.0, self.rig.geometry.stroke_m), v, meas[:, 1], meas[:, 2]])
+    def _FG(self, x, v, meas):
+        """Model F, G_pos, G_neg at position x (clipped to the stroke), velocity v and the
+        measured pressures."""
+        X = np.column_stack([np.clip(x, 0.0, self.rig.geometry.stroke_m), v, meas[:, 1], meas[:, 2]])
         F, G_pos = self._model.rpa_FG(X, np.ones(N_ACTUATORS))
         _, G_neg = self._model.rpa_FG(X, -np.ones(N_ACTUATORS))
-        u = self._smc(S, S_delta, e1, e2, xd3, F, G_pos, G_neg)
+        return F, G_pos, G_neg
+
+    def _smc_step(self, meas, v, e, e1, e2, xd3, sig) -> np.ndarray:
+        # The model is evaluated at the measured state, kept inside its domain (stroke, P > 0).
+        F, G_pos, G_neg = self._FG(meas[:, 0], v, meas)
+        u = self._smc(e, e1, e2, xd3, F, G_pos, G_neg)
         G = np.where(np.asarray(u) >= 0.0, G_pos, G_neg)
         sig.update(F=np.asarray(F, dtype=float), G=G)
         return u

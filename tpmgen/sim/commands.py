@@ -7,7 +7,8 @@ import sys
 
 from tpmgen.sim.loop import BACKENDS, CONTROLLERS
 
-DEFAULT_BACKEND = "reference"
+DEFAULT_BACKEND = "firmware"          # simulate: the generated C closed loop
+ROBUSTNESS_BACKEND = "reference"      # until the firmware loop takes perturbed plant parameters
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
@@ -106,7 +107,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     rob.add_argument("--trajectory", default="square", metavar="TRAJECTORY",
                      help="square | star | a trajectory file (default square)")
     rob.add_argument("--controller", choices=CONTROLLERS, default="ait2fc-stfsmc")
-    rob.add_argument("--backend", choices=BACKENDS, default=DEFAULT_BACKEND)
+    rob.add_argument("--backend", choices=BACKENDS, default=ROBUSTNESS_BACKEND,
+                     help=f"default {ROBUSTNESS_BACKEND}; firmware needs runtime plant parameters in the C loop")
     rob.add_argument("--rig", metavar="FILE", help="nominal rig file (default: the embedded default rig)")
     rob.add_argument("--details", action="store_true", help="with --json: every run's factors and RMSE")
     rob.add_argument("--json", action="store_true", help="print one JSON object")

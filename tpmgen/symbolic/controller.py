@@ -58,6 +58,7 @@ spool = _sym("s_cmd")              # spool command after dead-zone compensation
 integ = _sym("I")                  # PID integral state (its contribution to u)
 F_model, G_pos, G_neg = _sym("F"), _sym("G_pos", positive=True), _sym("G_neg", positive=True)
 smc_num = _sym("N")
+u_ff = _sym("u_ff")                # model feed-forward (interpretation of eq 33, optional)
 
 # Runtime gains. Name -> rig key (``derived:`` marks values computed from the rig).
 c1, c2 = _sym("c1", positive=True), _sym("c2", positive=True)
@@ -73,6 +74,10 @@ dz_frac, u_blend = _sym("dz_frac", nonnegative=True), _sym("u_blend", positive=T
 kp, ki, kd, kff = (_sym(n, nonnegative=True) for n in ("kp", "ki", "kd", "kff"))
 i_max = _sym("i_max", positive=True)
 eta_smc, k_switch = _sym("eta", positive=True), _sym("k_switch", nonnegative=True)
+c1_smc, c2_smc, phi_smc = _sym("c1_smc", positive=True), _sym("c2_smc", positive=True), _sym("phi_smc", positive=True)
+w_ff, w_fric = _sym("w_ff", nonnegative=True), _sym("w_fric", nonnegative=True)
+v_fric, a_fric = _sym("v_fric", positive=True), _sym("a_fric", nonnegative=True)
+tau_ff = _sym("tau_ff", nonnegative=True)
 
 GAIN_KEYS: dict[str, str] = {
     "c1": "controller.sliding.c1_per_s2",
@@ -102,6 +107,14 @@ GAIN_KEYS: dict[str, str] = {
     "i_max": "controller.pid.integrator_limit",
     "eta": "controller.smc.eta_per_s",
     "k_switch": "controller.smc.switching_gain_m_per_s3",
+    "c1_smc": "controller.smc.c1_per_s2",
+    "c2_smc": "controller.smc.c2_per_s",
+    "phi_smc": "controller.smc.boundary_layer_m_per_s2",
+    "w_ff": "controller.feedforward.model_weight",
+    "w_fric": "controller.feedforward.friction_weight",
+    "v_fric": "controller.feedforward.friction_velocity_m_per_s",
+    "tau_ff": "controller.feedforward.lead_time_s",
+    "a_fric": "derived: pneumatics.coulomb_friction_n / pneumatics.moving_mass_kg",
 }
 
 # Rig constants; controller_formulas(rig) attaches their values.
@@ -283,9 +296,40 @@ def stfsmc_output() -> Formula:
                    "u_comp = -(k_c + rho) u_fs")
 
 
+def feedforward_lead() -> Formula:
+    """The reference a lead time tau_ff ahead (first-order Taylor step), for the feed-forward
+    only: it makes up for the half period of zero-order hold and the valve's spool lag that
+    delay the flow u_ff asks for. tau_ff = 0 leaves the reference unchanged."""
+    xl, vl, al = _sym("x_lead"), _sym("v_lead"), _sym("a_lead")
+    return Formula("feedforward_lead", (xd, xd1, xd2, xd3), (tau_ff,),
+                   ((xl, xd + tau_ff * xd1), (vl, xd1 + tau_ff * xd2), (al, xd2 + tau_ff * xd3)),
+                   (xl, vl, al), "eq 33 (interpretation)",
+                   "x_d, x_d', x_d'' a lead time tau_ff ahead, by one Taylor step")
+
+
+def feedforward() -> Formula:
+    """The part of u* (eq 33) that the nominal model and the reference give without
+    feedback: u_ff = [w_ff (x_d''' - F) + w_fric a_fric d/dt sat(x_d'/v_fric)] / G, F and G
+    of eq 29-30 evaluated at the reference (x_d, x_d') and the measured pressures. The second
+    term is the known part of d(x): the rate of a Coulomb friction force Fc sat(x'/v_fric)
+    along the reference, a_fric = Fc / M. G is that of the valve branch the numerator's sign
+    selects, floored at M0 (as in the SMC baseline). w_ff = w_fric = 0 gives u_ff = 0: the
+    paper's plain form."""
+    G_sel, N_ff = _sym("G_ff"), _sym("N_ff")
+    dsat = sp.Piecewise((xd2 / v_fric, sp.Abs(xd1) < v_fric), (0, True))
+    return Formula("feedforward", (xd1, xd2, xd3, F_model, G_pos, G_neg), (w_ff, w_fric, v_fric, a_fric, M0),
+                   ((N_ff, w_ff * (xd3 - F_model) + w_fric * a_fric * dsat),
+                    (G_sel, sp.Max(M0, sp.Piecewise((G_pos, N_ff >= 0), (G_neg, True)))),
+                    (u_ff, N_ff / G_sel)),
+                   (u_ff,), "eq 33 (interpretation)",
+                   "reference feed-forward from the nominal model: [w_ff (x_d''' - F) + w_fric (Fc/M) "
+                   "d/dt sat(x_d'/v_fric)] / G")
+
+
 def control_sum() -> Formula:
-    return Formula("control_sum", (u_fz, u_comp), (u_max,), ((u, _sat(u_fz + u_comp, u_max)),), (u,), "eq 36",
-                   "u = sat(u_fz + u_comp) on [-u_max, u_max]")
+    # (u_fz + u_comp) + u_ff: with u_ff = 0 this is the paper's sum, bit for bit.
+    return Formula("control_sum", (u_fz, u_comp, u_ff), (u_max,), ((u, _sat(u_fz + u_comp + u_ff, u_max)),), (u,),
+                   "eq 36", "u = sat(u_fz + u_comp + u_ff) on [-u_max, u_max] (u_ff = 0: eq 36 as printed)")
 
 
 # --------------------------------------------------------------------------- output stage
@@ -327,12 +371,16 @@ def smc_law() -> Formula:
     k_switch sat(S / Phi)] / G, where G is that of the valve branch the numerator's sign
     selects (G > 0 on both, so sign(u) = sign(N)), floored at M0 (Assumption 3: G >= M0;
     measured pressures at the supply or exhaust level can make the model's G vanish). d(x)
-    of eq 33 is not measurable and is left to the switching term."""
-    G_sel = _sym("G_sel")
-    num = eta_smc * S_delta + c1 * e1 + c2 * e2 - F_model + xd3 + k_switch * _sat(S / phi, 1)
-    return Formula("smc_law", (S, S_delta, e1, e2, xd3, F_model, G_pos, G_neg),
-                   (eta_smc, c1, c2, k_switch, phi, u_max, M0),
-                   ((smc_num, num),
+    of eq 33 is not measurable and is left to the switching term. The SMC has its own
+    sliding surface (c1_smc, c2_smc, phi_smc), so that it is tuned as freely as the paper's
+    controller; the recorded S and S_delta are those of the shared surface."""
+    G_sel, S_s, Sd_s = _sym("G_sel"), _sym("S_smc"), _sym("S_delta_smc")
+    num = eta_smc * Sd_s + c1_smc * e1 + c2_smc * e2 - F_model + xd3 + k_switch * _sat(S_s / phi_smc, 1)
+    return Formula("smc_law", (e, e1, e2, xd3, F_model, G_pos, G_neg),
+                   (eta_smc, c1_smc, c2_smc, k_switch, phi_smc, u_max, M0),
+                   ((S_s, c1_smc * e + c2_smc * e1 + e2),
+                    (Sd_s, sp.Max(S_s - phi_smc, 0) + sp.Min(S_s + phi_smc, 0)),
+                    (smc_num, num),
                     (G_sel, sp.Max(M0, sp.Piecewise((G_pos, smc_num >= 0), (G_neg, True)))),
                     (u, _sat(smc_num / G_sel, u_max))),
                    (u,), "eq 33",
@@ -344,7 +392,7 @@ def smc_law() -> Formula:
 
 ALL = (difference, filter53, tracking_errors, sliding_surface, boundary_layer, fuzzy_input,
        fuzzy_output, initial_consequents, alpha_update, stfsmc_ratio, stfsmc_ufs, compensation_gain,
-       rho_update, stfsmc_output, control_sum, valve_voltage, pid_law, smc_law)
+       rho_update, stfsmc_output, feedforward_lead, feedforward, control_sum, valve_voltage, pid_law, smc_law)
 
 
 def rig_constants(rig) -> dict[sp.Symbol, float]:
@@ -396,4 +444,8 @@ def gain_values(rig) -> dict[sp.Symbol, float]:
         kp: c.pid.kp_per_m, ki: c.pid.ki_per_m_s, kd: c.pid.kd_s_per_m, kff: c.pid.kff_s_per_m,
         i_max: c.pid.integrator_limit,
         eta_smc: c.smc.eta_per_s, k_switch: c.smc.switching_gain_m_per_s3,
+        c1_smc: c.smc.c1_per_s2, c2_smc: c.smc.c2_per_s, phi_smc: c.smc.boundary_layer_m_per_s2,
+        w_ff: c.feedforward.model_weight, w_fric: c.feedforward.friction_weight,
+        v_fric: c.feedforward.friction_velocity_m_per_s, tau_ff: c.feedforward.lead_time_s,
+        a_fric: rig.pneumatics.coulomb_friction_n / rig.pneumatics.moving_mass_kg,
     }

@@ -309,3 +309,120 @@ def _generate_default_into_cache() -> Path:
     if not (out / "double" / "tpm.h").exists():
         generate(rig, out, "both")
     return out
+
+
+# ---------------------------------------------------------------- command link and cell (pick-and-place)
+
+
+class FirmwareMotion:
+    """The C command link, segment queue and on-target trajectory generator (tpm_motion).
+
+    ``submit`` returns the firmware's status name ("TPM_OK", "TPM_E_SEQUENCE", ...) instead of
+    raising: a rejected command is an expected outcome of the link, not a programming error."""
+
+    def __init__(self, fw: Firmware, p_m):
+        self.fw = fw
+        self.struct = fw.structs["tpm_motion"]()
+        fw._checked("tpm_motion_init", self.struct, _vec(p_m, 3, "p_m"))
+
+    def submit(self, message: bytes) -> str:
+        data = bytes(message)
+        buf = (ctypes.c_uint8 * max(1, len(data))).from_buffer_copy(data or b"\0")
+        _, cfn = self.fw.functions["tpm_motion_submit"]
+        status = cfn(ctypes.byref(self.struct), buf, ctypes.c_uint32(len(data)))
+        return self.fw.status_names.get(status, f"status {status}")
+
+    def step(self) -> tuple[np.ndarray, np.ndarray, int]:
+        """One control period: Cartesian reference (4, 3), joint references (3, 4), gripper."""
+        cart = np.zeros(12, dtype=self.fw.np_real)
+        ref = np.zeros(12, dtype=self.fw.np_real)
+        grip = ctypes.c_int32(0)
+        _, cfn = self.fw.functions["tpm_motion_step"]
+        ptr = ctypes.POINTER(self.fw.real)
+        status = cfn(ctypes.byref(self.struct), cart.ctypes.data_as(ptr), ref.ctypes.data_as(ptr), ctypes.byref(grip))
+        if status != 0:
+            raise FirmwareError(f"tpm_motion_step: {self.fw.status_names.get(status, status)}")
+        return cart.reshape(4, 3).astype(float), ref.reshape(3, 4).astype(float), int(grip.value)
+
+    def snapshot(self) -> bytes:
+        """The struct's bytes: two equal snapshots mean nothing changed."""
+        return ctypes.string_at(ctypes.addressof(self.struct), ctypes.sizeof(self.struct))
+
+    def queue(self) -> list[dict]:
+        """The queued segments, oldest (executing) first."""
+        s = self.struct
+        cap = len(s.seg_duration_s)
+        out = []
+        for k in range(s.count):
+            i = (s.head + k) % cap
+            start = np.array(s.seg_start_m[i][:], dtype=float)
+            out.append({"seq": int(s.seg_seq[i]), "start_m": start,
+                        "target_m": start + np.array(s.seg_delta_m[i][:], dtype=float),
+                        "duration_s": float(s.seg_duration_s[i]), "gripper": int(s.seg_gripper[i])})
+        return out
+
+    @property
+    def capacity(self) -> int:
+        return len(self.struct.seg_duration_s)
+
+    def __getattr__(self, name):
+        # Counters and clocks of the struct: next_seq, count, accepted, rejected, completed, ...
+        s = self.__dict__.get("struct")
+        if s is not None and name in dict(s._fields_):
+            value = getattr(s, name)
+            return value if isinstance(value, (int, float)) else np.array(value[:], dtype=float)
+        raise AttributeError(name)
+
+
+def _decode_command(self: Firmware, message: bytes) -> tuple[str, dict | None]:
+    """tpm_command_decode: the status name and, when TPM_OK, the decoded fields."""
+    data = bytes(message)
+    buf = (ctypes.c_uint8 * max(1, len(data))).from_buffer_copy(data or b"\0")
+    cmd = self.structs["tpm_command"]()
+    _, cfn = self.functions["tpm_command_decode"]
+    status = cfn(buf, ctypes.c_uint32(len(data)), ctypes.byref(cmd))
+    name = self.status_names.get(status, f"status {status}")
+    if status != 0:
+        return name, None
+    return name, {"seq": int(cmd.seq), "kind": int(cmd.kind), "target_m": [float(v) for v in cmd.target_m],
+                  "duration_s": float(cmd.duration_s), "gripper": int(cmd.gripper)}
+
+
+def _segment_eval(self: Firmware, p0_m, d_m, duration_s: float, t_s: float) -> np.ndarray:
+    """tpm_segment_eval: rows p, v, a, j (4, 3) at t on a quintic straight segment."""
+    (cart,) = self._checked("tpm_segment_eval", _vec(p0_m, 3, "p0_m"), _vec(d_m, 3, "d_m"), float(duration_s),
+                            float(t_s))
+    return cart
+
+
+def _motion(self: Firmware, p_m) -> FirmwareMotion:
+    return FirmwareMotion(self, p_m)
+
+
+def _cell_run(self: Firmware, ctrl: FirmwareController, plant: FirmwarePlant, motion: FirmwareMotion,
+              n: int) -> dict:
+    """tpm_cell_run: n control periods of queue -> references -> controller -> plant, in C."""
+    n = int(n)
+    if n < 1:
+        raise InputError(f"n: expected at least 1 control step, got {n}")
+    real = self.np_real
+    state = np.zeros((n, 3, 5), dtype=real)
+    meas = np.zeros((n, 3, 3), dtype=real)
+    volts = np.zeros((n, 3), dtype=real)
+    pose = np.zeros((n, 3), dtype=real)
+    grip = np.zeros(n, dtype=np.int32)
+    ptr = ctypes.POINTER(self.real)
+    _, cfn = self.functions["tpm_cell_run"]
+    status = cfn(ctypes.byref(ctrl.struct), ctypes.byref(plant.struct), ctypes.byref(motion.struct),
+                 ctypes.c_uint32(n), state.ctypes.data_as(ptr), meas.ctypes.data_as(ptr), volts.ctypes.data_as(ptr),
+                 pose.ctypes.data_as(ptr), grip.ctypes.data_as(ctypes.POINTER(ctypes.c_int32)))
+    if status != 0:
+        raise FirmwareError(f"tpm_cell_run: {self.status_names.get(status, status)}")
+    return {"state": state.astype(float), "meas": meas.astype(float), "volts": volts.astype(float),
+            "pose": pose.astype(float), "gripper": grip.astype(int)}
+
+
+Firmware.decode_command = _decode_command
+Firmware.segment_eval = _segment_eval
+Firmware.motion = _motion
+Firmware.cell_run = _cell_run

@@ -119,6 +119,41 @@ FUNCTIONS: tuple[Function, ...] = (
              (Arg("plant", "tpm_plant", (), "inout"),
               _r("meas", ("TPM_N_ACTUATORS", 3), "out", "m, Pa, Pa")), "plant"),
     # -- command link and on-target trajectory (pick-and-place): new functions below --
+    Function("tpm_command_decode", "docs/protocol.md",
+             "Parses one whole command message (header, payload, CRC-32) without touching any state.",
+             (Arg("msg", "u8", ("n",), "in", "bytes", "the message as received"),
+              Arg("n", "u32", (), "in", "", "its length in bytes"),
+              Arg("cmd", "tpm_command", (), "out")), "command"),
+    Function("tpm_motion_init", "", "Resets the command link and its segment queue; the platform rests at p_m.",
+             (Arg("motion", "tpm_motion", (), "out"), _r("p_m", (3,), unit="m", doc="platform centre at rest")),
+             "command"),
+    Function("tpm_motion_submit", "docs/protocol.md",
+             "Checks one command message (format, sequence, ranges, reach along the whole segment) and queues "
+             "it; a rejected message changes nothing but the reject counter and last status.",
+             (Arg("motion", "tpm_motion", (), "inout"), Arg("msg", "u8", ("n",), "in", "bytes"),
+              Arg("n", "u32", (), "in")), "command"),
+    Function("tpm_segment_eval", "section 6 (quintic time scaling)",
+             "Position, velocity, acceleration and jerk at t on the straight quintic segment p0 -> p0 + d of duration T.",
+             (_r("p0_m", (3,), unit="m"), _r("d_m", (3,), unit="m"), _r("duration_s", unit="s"), _r("t_s", unit="s"),
+              _r("cart", (4, 3), "out", "m, m/s, m/s^2, m/s^3", "rows p, v, a, j")), "trajectory"),
+    Function("tpm_motion_step", "section 6, eq 9 differentiated",
+             "The references of this control period from the queue (quintic segment, then IK with rates), "
+             "then advances the queue's clock by one period.",
+             (Arg("motion", "tpm_motion", (), "inout"),
+              _r("cart", (4, 3), "out", "m, m/s, m/s^2, m/s^3", "Cartesian reference: rows p, v, a, j"),
+              _r("ref", ("TPM_N_ACTUATORS", 4), "out", "m, m/s, m/s^2, m/s^3", "per actuator x1 and rates"),
+              Arg("gripper", "i32", (), "out", "", "1 closed, 0 open")), "trajectory"),
+    Function("tpm_cell_run", "section 6.3",
+             "n control periods of the cell in one call: queue -> references -> log -> measure -> controller -> "
+             "plant, after every step, so that consecutive calls continue one timeline; commands may be "
+             "submitted between calls.",
+             (Arg("ctrl", "tpm_controller", (), "inout"), Arg("plant", "tpm_plant", (), "inout"),
+              Arg("motion", "tpm_motion", (), "inout"), Arg("n", "u32", (), "in", "", "number of control steps"),
+              _r("state_log", ("n", "TPM_N_ACTUATORS", "TPM_N_PLANT_STATES"), "out"),
+              _r("meas_log", ("n", "TPM_N_ACTUATORS", 3), "out"),
+              _r("volts_log", ("n", 3), "out", "V"),
+              _r("pose_log", ("n", 3), "out", "m", "Cartesian reference of the platform centre"),
+              Arg("gripper_log", "i32", ("n",), "out", "", "gripper command per step")), "trajectory"),
 )
 
 def _gain_fields() -> tuple[Field, ...]:
@@ -164,6 +199,32 @@ STRUCTS: tuple[Struct, ...] = (
         Field("last", "tpm_signals"),
     )),
     # -- command link and on-target trajectory (pick-and-place): new structs below --
+    Struct("tpm_command", "One decoded command message (docs/protocol.md).", (
+        Field("seq", "u32", (), "", "sequence number"),
+        Field("kind", "u32", (), "", "message type (1: move)"),
+        Field("target_m", "real", (3,), "m", "platform centre at the segment's end"),
+        Field("duration_s", "real", (), "s"),
+        Field("gripper", "i32", (), "", "1 closed, 0 open, during the segment"),
+    )),
+    Struct("tpm_motion", "Command link, segment queue (16 entries, a ring) and on-target trajectory clock.", (
+        Field("seg_start_m", "real", (16, 3), "m"),
+        Field("seg_delta_m", "real", (16, 3), "m"),
+        Field("seg_duration_s", "real", (16,), "s"),
+        Field("seg_gripper", "i32", (16,)),
+        Field("seg_seq", "u32", (16,)),
+        Field("head", "u32", (), "", "index of the segment being executed"),
+        Field("count", "u32", (), "", "queued segments, the executing one included"),
+        Field("next_seq", "u32", (), "", "sequence number the link accepts next"),
+        Field("tail_m", "real", (3,), "m", "end point of the last queued segment (where the next one starts)"),
+        Field("hold_m", "real", (3,), "m", "where the platform rests while the queue is empty"),
+        Field("t_in_segment_s", "real", (), "s"),
+        Field("time_s", "real", (), "s", "periods stepped times the period"),
+        Field("gripper", "i32", (), "", "current gripper command"),
+        Field("accepted", "u32"),
+        Field("rejected", "u32"),
+        Field("completed", "u32", (), "", "segments finished"),
+        Field("last_status", "i32", (), "", "tpm_status of the latest submit"),
+    )),
 )
 
 

@@ -95,8 +95,18 @@ def controller_constants(rig) -> dict:
     }
 
 
+def trajectory_blocks(rig) -> list[Block]:
+    """The on-target quintic segment (tpmgen.symbolic.trajectory); rig-independent."""
+    from tpmgen.symbolic import trajectory as st
+
+    del rig
+    return [Block("quintic_segment_expr", "section 6 (quintic time scaling)",
+                  "p, v, a, j (x, y, z each) at t on the segment p0 -> p0 + d of duration T",
+                  st.SEGMENT_INPUTS, st.segment_state())]
+
+
 def all_blocks(rig) -> list[Block]:
-    return [*kinematics_blocks(rig), *pneumatics_blocks(rig), *sensor_blocks(rig)]
+    return [*kinematics_blocks(rig), *pneumatics_blocks(rig), *sensor_blocks(rig), *trajectory_blocks(rig)]
 
 
 def constants_for_header(rig) -> list[tuple[str, float, str, str]]:

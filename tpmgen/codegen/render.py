@@ -28,6 +28,8 @@ PRECISION_FILES = (
     ("tpm_controller.c.j2", "tpm_controller.c"),
     ("tpm_sim.c.j2", "tpm_sim.c"),
     # -- command link and on-target trajectory (pick-and-place): new templates below --
+    ("tpm_command.c.j2", "tpm_command.c"),
+    ("tpm_trajectory.c.j2", "tpm_trajectory.c"),
 )
 # Files at the top of the output folder, rendered once with both precisions' specs.
 # The build system, toolchain files, test-vector runner, bare-metal startup and examples.

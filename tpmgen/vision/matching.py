@@ -12,12 +12,13 @@ Tracking: with a predicted pose, only a window around it and the angles near it 
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 
 import cv2
 import numpy as np
 
 from tpmgen.vision.align import AlignLevel, align, smooth
+from tpmgen.vision.edges import EdgeModel
 from tpmgen.vision.errors import VisionInputError
 from tpmgen.vision.grayscale import to_gray
 from tpmgen.vision.space import ImageSpace, PlaneSpace, level0_coord, level_coord, pyr_down
@@ -94,6 +95,7 @@ class _Candidate:
     y: float
     angle: float  # rad
     score: float
+    window: tuple | None = field(default=None, repr=False)  # level-0 (image, valid, origin) it was refined in
 
 
 class Matcher:
@@ -106,7 +108,7 @@ class Matcher:
     def __init__(self, template: Template, calibration=None, *, height_m: float = 0.0, min_score: float = 0.8,
                  track_radius_px: float = 24.0, track_angle_deg: float = 6.0, max_candidates: int = 3,
                  fallback: bool = True, image_size: tuple[int, int] | None = None, resolution_m: float | None = None,
-                 symmetrize: bool = True):
+                 symmetrize: bool = True, edge_refine: bool = True):
         if not 0.0 < min_score < 1.0:
             raise VisionInputError(f"min_score must be between 0 and 1, got {min_score}")
         self.template = template
@@ -125,6 +127,8 @@ class Matcher:
         if symmetrize and feats.kind == "object" and feats.symmetry > 1:
             image, feats = symmetrized(image, feats)
         self.features = feats
+        # straight outline edges refine the angle (None: not an object with straight edges)
+        self.edges = EdgeModel.from_template(image, feats) if edge_refine else None
         self.period = 2 * math.pi / feats.symmetry
         self.radius = feats.radius_px
         top = 0
@@ -176,12 +180,12 @@ class Matcher:
             guess = self._guess(predicted)
             cand = self._track(gray, guess)
             if cand is not None and cand.score >= self.min_score:
-                return self._detection(cand, "track", t_s)
+                return self._detection(self._edge_refined(cand), "track", t_s)
             if not self.fallback:
                 return self._detection(cand, "track", t_s, found=False)
         cands = self._refined_candidates(gray, self.max_candidates)
         best = max(cands, key=lambda c: c.score) if cands else None
-        return self._detection(best, "full", t_s)
+        return self._detection(self._edge_refined(best), "full", t_s)
 
     def locate_all(self, frame, max_count: int = 10) -> list[Detection]:
         """Every match scoring at least ``min_score``, best first (distinct objects)."""
@@ -195,7 +199,7 @@ class Matcher:
                 kept.append(c)
             if len(kept) == max_count:
                 break
-        return [self._detection(c, "full", t_s) for c in kept]
+        return [self._detection(self._edge_refined(c), "full", t_s) for c in kept]
 
     # -- internals ------------------------------------------------------------------------
     def _gray(self, frame):
@@ -301,7 +305,20 @@ class Matcher:
                                   res.score)
             angle = res.angle_rad
             px, py = level0_coord(res.x, lv), level0_coord(res.y, lv)
-        return _Candidate(x0 + px, y0 + py, angle, res.score)
+        out = _Candidate(x0 + px, y0 + py, angle, res.score)
+        out.window = (wins[0], valids[0], (x0, y0))
+        return out
+
+    def _edge_refined(self, cand: _Candidate | None) -> _Candidate | None:
+        """The candidate with its angle refined from the outline's straight edges (if any)."""
+        if cand is None or self.edges is None or cand.window is None or cand.score < ABANDON_SCORE:
+            return cand
+        win, valid, (x0, y0) = cand.window
+        corr = self.edges.angle_correction(win, cand.angle, cand.x - x0, cand.y - y0,
+                                           None if bool(np.all(valid > 0)) else valid)
+        if corr is None:
+            return cand
+        return _Candidate(cand.x, cand.y, cand.angle + corr, cand.score)
 
     def _refined_candidates(self, gray: np.ndarray, count: int) -> list[_Candidate]:
         image_l = self.space.coarse(gray, self.top)

@@ -1,0 +1,51 @@
+import math
+
+import cv2
+import numpy as np
+import pytest
+
+from tpmgen.vision.edges import EdgeModel
+from tpmgen.vision.matching import Matcher
+from tpmgen.vision.template import Template
+
+SS = 16  # supersampling: the polygon's pixel coverage is exact to about 1/SS^2
+
+
+def _polygon_image(centre, radius, angle_deg, sides, size=(480, 400), inside=190.0, outside=60.0, blur=0.8):
+    a = np.radians(angle_deg) + np.arange(sides) * 2 * np.pi / sides
+    pts = np.stack([centre[0] + radius * np.cos(a), centre[1] + radius * np.sin(a)], axis=1)
+    big = np.zeros((size[1] * SS, size[0] * SS), np.uint8)
+    # vertices to 1/256 of a supersample: the edges' directions are exact to ~1e-5 deg
+    cv2.fillPoly(big, [np.round(((pts + 0.5) * SS - 0.5) * 256).astype(np.int32)], 255, cv2.LINE_8, shift=8)
+    cover = cv2.resize(big.astype(np.float32) / 255.0, size, interpolation=cv2.INTER_AREA)
+    img = outside + (inside - outside) * cover
+    return cv2.GaussianBlur(img, (0, 0), blur) if blur > 0 else img
+
+
+def _quantized(img, rng=None, noise=0.0):
+    if noise:
+        img = img + rng.normal(0.0, noise, img.shape)
+    return np.clip(np.rint(img), 0, 255).astype(np.uint8)
+
+
+@pytest.mark.parametrize("sides, angle_deg", [(6, 7.3), (6, -23.6)])
+def test_edge_refined_angle_of_a_polygon(sides, angle_deg):
+    """Straight edges give the rotation of a clean hexagon to within 0.01 deg."""
+    tpl = Template.from_image(_quantized(_polygon_image((240.0, 200.0), 80.0, 0.0, sides)), (145, 105, 191, 191))
+    matcher = Matcher(tpl, image_size=(480, 400))
+    assert matcher.edges is not None and len(matcher.edges.edges) == sides
+    frame = _quantized(_polygon_image((251.3, 188.6), 80.0, angle_deg, sides))
+    det = matcher.locate(frame)
+    period = 360.0 / sides
+    err = (det.angle_deg - angle_deg + period / 2) % period - period / 2
+    assert det.found and abs(err) < 0.01
+    plain = Matcher(tpl, image_size=(480, 400), edge_refine=False).locate(frame)
+    assert plain.u_px == pytest.approx(det.u_px) and plain.v_px == pytest.approx(det.v_px)  # angle only
+
+
+def test_no_edge_model_without_straight_edges():
+    yy, xx = np.mgrid[0:200, 0:200]
+    disc = np.where((xx - 99.5) ** 2 + (yy - 99.5) ** 2 < 60.0**2, 190, 60).astype(np.uint8)
+    tpl = Template.from_image(cv2.GaussianBlur(disc, (0, 0), 0.8), (20, 20, 160, 160))
+    assert tpl.features.kind == "object"
+    assert EdgeModel.from_template(tpl.image.astype(np.float32), tpl.features) is None

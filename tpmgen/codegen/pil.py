@@ -267,6 +267,8 @@ class RunnerProcess:
                           f"after {self.calls} calls); stderr: {self.stderr_text()[-2000:] or '(empty)'}")
 
     def close(self) -> int:
+        if self.proc.stdout.closed:
+            return self.proc.returncode
         if self.proc.poll() is None:
             try:
                 self.proc.stdin.write(pystruct.pack("<I", QUIT))
@@ -354,26 +356,27 @@ class Agreement:
             self.identical += int(np.count_nonzero(same))
             if not np.all(same):
                 self.max_abs = max(self.max_abs, float(np.max(np.abs(host.astype(float) - target.astype(float)))))
-                self.max_ulp = float("inf")
+                self.max_rel = self.max_ulp = float("inf")   # integers must be equal
 
     def as_dict(self) -> dict:
         return dataclasses.asdict(self)
 
 
-def struct_arrays(inst) -> dict[str, np.ndarray]:
-    """Every scalar-typed field of a ctypes struct (nested ones flattened as a.b), as numpy arrays."""
+def struct_arrays(inst, dtype_of) -> dict[str, np.ndarray]:
+    """Every scalar-typed field of a ctypes struct (nested ones flattened as a.b), as numpy arrays
+    of the field's C type (``dtype_of(ctype)``)."""
     st = _struct_def(type(inst).__name__)
     out = {}
     for f in st.fields:
         if is_struct(f.ctype):
             for k, sub in enumerate(_flat_elements(getattr(inst, f.name))):
                 suffix = f"[{k}]" if f.shape else ""
-                for name, arr in struct_arrays(sub).items():
+                for name, arr in struct_arrays(sub, dtype_of).items():
                     out[f"{f.name}{suffix}.{name}"] = arr
         else:
             value = getattr(inst, f.name)
-            arr = np.ctypeslib.as_array(value).copy() if isinstance(value, ctypes.Array) else np.array(value)
-            out[f.name] = arr
+            raw = np.ctypeslib.as_array(value) if isinstance(value, ctypes.Array) else value
+            out[f.name] = np.array(raw, dtype=dtype_of(f.ctype))
     return out
 
 
@@ -549,7 +552,8 @@ class TargetFirmware(Firmware):
                 continue
             tgt = self.structs[a.ctype]()
             struct_from_wire(tgt, target_structs[a.name])
-            host_fields, tgt_fields = struct_arrays(host_structs[a.name]), struct_arrays(tgt)
+            host_fields = struct_arrays(host_structs[a.name], self._dtype)
+            tgt_fields = struct_arrays(tgt, self._dtype)
             for field_name, host_arr in host_fields.items():
                 key = f"{name}.{a.name}.{field_name}"
                 agg = self.agreement.setdefault(key, Agreement(key))

@@ -93,7 +93,7 @@ def render_tree(rig, precision_option: str, dest: Path) -> list[Path]:
     env = environment("double")
     from tpmgen.codegen.toolchains import root_context
 
-    extra = root_context(specs, PRECISION_FILES)
+    extra = root_context(rig, specs, PRECISION_FILES)
     for template, name in ROOT_FILES:
         text = env.get_template(template).render(specs=specs, spec=next(iter(specs.values())), **extra)
         path = dest / name

@@ -110,7 +110,7 @@ def compiler_identity(cc: str) -> str:
     return out.splitlines()[0] if out else cc
 
 
-def root_context(specs: dict, precision_files) -> dict:
+def root_context(rig, specs: dict, precision_files) -> dict:
     """Extra data for the files at the top of generated_c/ (CMake project, runner, examples)."""
     from tpmgen.codegen.build import STRICT_FLAGS
     from tpmgen.codegen.pil import runner_context
@@ -124,4 +124,19 @@ def root_context(specs: dict, precision_files) -> dict:
         "toolchains": {name: {"flags": list(tc.flags), "cc": tc.cc, "emulator": list(tc.emulator)}
                        for name, tc in TOOLCHAINS.items()},
         "function_names": [f["name"] for f in spec["functions"]],
+        # Cast literals: one source for both precisions, exact in double.
+        "home_m": [f"(tpm_real){float(v)!r}" for v in rig.geometry.home_m],
     }
+
+
+def unavailable(target: str, run: bool = True) -> str | None:
+    """Why a target cannot be used here (for tests), or None. As root the dependencies script
+    should have installed everything, so a missing tool there is an error, not a reason."""
+    gone = missing(target, run)
+    if not gone:
+        return None
+    what = ", ".join(f"{r.program} ({r.package})" for r in gone)
+    if hasattr(os, "geteuid") and os.geteuid() == 0:
+        raise ToolchainError(f"{target}: missing {what} although running as root "
+                             f"(scripts/install-system-deps.sh should have installed it)")
+    return f"{target}: missing {what}; not root, so scripts/install-system-deps.sh could not install it"

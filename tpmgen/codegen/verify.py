@@ -159,3 +159,59 @@ def verify_host(rig, fw, cases: int = 10000, seed: int = 1) -> list[SignalResult
     results.append(compare("encoder_m", mr[..., 0], mf[..., 0], tol["encoder_m"]))
     results.append(compare("measured_pressure_pa", mr[..., 1:], mf[..., 1:], tol["plant_pressure_pa"]))
     return results
+
+
+# ================================================================ targets (crio, cortex-m4f)
+# Owned by tpmgen/codegen/targets.py. On a cross target, verify_host above runs unchanged
+# (the same vectors, the same TOLERANCES against the reference); in addition every call is
+# made on the host build too, from the same inputs and struct states, and each output of
+# each function is compared value by value (pil.Agreement). TARGET_TOLERANCES bounds that
+# target-against-host difference. Status codes and integer outputs must always be equal.
+
+
+@dataclass(frozen=True)
+class AgreementBound:
+    max_rel: float | None = None   # |target - host| <= max_rel * max(|target|, |host|)
+    max_ulp: float | None = None   # or at most this many representable numbers apart
+    why: str = ""
+
+    def admits(self, agreement: dict) -> bool:
+        if agreement["status_mismatches"]:
+            return False
+        if agreement["identical"] == agreement["values"]:
+            return True
+        rel_ok = self.max_rel is not None and agreement["max_rel"] <= self.max_rel
+        ulp_ok = self.max_ulp is not None and agreement["max_ulp"] <= self.max_ulp
+        return rel_ok or ulp_ok
+
+
+_SAME_LIBC = ("Same gcc 12 code generation and IEEE arithmetic with -ffp-contract=off; only libm "
+              "results can differ (glibc's x86-64 pow/exp/log/sin/cos may take FMA paths that round "
+              "differently from the ARM build's, well inside 1 ulp).")
+_FLOAT_LIBM = ("Float arithmetic is identical (IEEE single, no contraction); powf/expf/logf/sinf/cosf "
+               "of newlib and of glibc are each within 1 ulp of the exact value, so one libm result "
+               "differs by at most 2 ulp between them, and an output formed from up to two such results "
+               "with condition number up to 2 differs by at most 8 ulp. Measured: at most 3 ulp.")
+
+TARGET_TOLERANCES: dict[str, dict[str, AgreementBound]] = {
+    "crio": {
+        # The issue's bound: bit-identical to the host build or within 1e-12 relative.
+        "double": AgreementBound(max_rel=1e-12, why=_SAME_LIBC),
+        "float": AgreementBound(max_ulp=8, why=_SAME_LIBC),
+    },
+    "cortex-m4f": {
+        "float": AgreementBound(max_ulp=8, why=_FLOAT_LIBM),
+        # Software double (libgcc's __aeabi_d*, correctly rounded) with newlib's fdlibm-derived
+        # libm, within 1 ulp like glibc's: as on the cRIO.
+        "double": AgreementBound(max_rel=1e-12, why=_SAME_LIBC),
+    },
+}
+
+
+def judge_agreement(target: str, precision: str, report: list[dict]) -> list[dict]:
+    """Each output's agreement with the host build, with the bound applied and the verdict."""
+    try:
+        bound = TARGET_TOLERANCES[target][precision]
+    except KeyError:
+        raise TpmError(f"no target tolerances for {target} {precision}") from None
+    return [dict(a, bound_rel=bound.max_rel, bound_ulp=bound.max_ulp, passed=bound.admits(a)) for a in report]

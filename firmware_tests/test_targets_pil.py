@@ -1,0 +1,160 @@
+"""Processor-in-the-loop: the generated vector runner, on the host and on emulated targets."""
+
+from __future__ import annotations
+
+import json
+import struct
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tpmgen.codegen import pil, targets, toolchains
+from tpmgen.codegen.verify import TARGET_TOLERANCES, verify_host
+from tpmgen.errors import TpmError
+
+REPO = Path(__file__).resolve().parents[1]
+GENERATED = REPO / "generated_c"
+
+
+def need(target: str) -> None:
+    reason = toolchains.unavailable(target, run=True)
+    if reason:
+        pytest.skip(reason)
+
+
+def host_runner(precision: str, max_n: int = 2000) -> Path:
+    need("host")
+    return targets.cross_build("host", GENERATED, precision, runner_max_n=max_n).runner
+
+
+def open_host(precision: str, argv=None, **kw) -> pil.TargetFirmware:
+    from tpmgen.codegen.build import compile_shared
+    from tpmgen.firmware import _read_int_macros
+
+    header = GENERATED / precision / "tpm.h"
+    lib = compile_shared(GENERATED / precision, f"tpm_{precision}")
+    argv = argv or [str(host_runner(precision))]
+    return pil.TargetFirmware(lib, precision, _read_int_macros(header), argv, targets._spec_hash(header), **kw)
+
+
+@pytest.mark.parametrize("precision", ["double", "float"])
+def test_host_runner_is_bit_identical_to_the_ctypes_binding(rig, precision):
+    """Same compiler, same flags: every output of every call must be equal to the last bit,
+    which checks the wire format, argument order and struct (de)serialisation."""
+    with open_host(precision) as fw:
+        results = verify_host(rig, fw, cases=200, seed=3)
+        sim = fw.simulate(np.tile(fw.ik_rates(np.asarray(rig.geometry.home_m), [0.01, 0, 0], [0, 0, 0], [0, 0, 0]),
+                                  (40, 1, 1)), seed=2)
+        report = fw.agreement_report()
+        assert fw.close() == 0
+    assert len(results) > 5    # every signal of verify_host went through the runner
+    assert sim["state"].shape == (40, 3, 5)
+    names = {a["name"].split(".")[0] for a in report}
+    assert {"tpm_ik", "tpm_fk", "tpm_plant_step", "tpm_sim_run"} <= names
+    differing = [a for a in report if a["identical"] != a["values"] or a["status_mismatches"]]
+    assert not differing, differing
+
+
+def test_struct_state_comes_back_from_the_target(rig):
+    with open_host("double") as fw:
+        plant = fw.plant(fw.ik(np.asarray(rig.geometry.home_m)), seed=5)
+        plant.step([6.0, 4.0, 5.5])
+        assert plant.time_s == pytest.approx(rig.control_period_s)
+        assert plant.struct.rng_state != 0
+        ctrl = fw.controller()
+        assert ctrl.struct.gains.c1 != 0.0   # tpm_gains_default ran on the runner
+
+
+def test_error_status_travels_like_on_the_host(rig):
+    from tpmgen.errors import UnreachableError
+
+    with open_host("double") as fw:
+        with pytest.raises(UnreachableError):
+            fw.ik([0.6, 0.0, -0.6])
+        assert fw.agreement["tpm_ik.status"].status_mismatches == 0
+
+
+def test_runner_from_other_sources_is_refused(monkeypatch):
+    monkeypatch.setattr(pil, "abi_signature", lambda *a: "0" * 16)
+    with pytest.raises(pil.TargetError, match="regenerate"):
+        open_host("double")
+
+
+def test_malformed_request_stops_the_runner_with_its_exit_code():
+    runner = pil.RunnerProcess([str(host_runner("double"))], timeout_s=30)
+    pil.read_greeting(runner)
+    runner.send(struct.pack("<I", 9999))
+    with pytest.raises(pil.TargetError, match="exit code 3"):
+        runner.recv(4)
+    assert "malformed request" in runner.stderr_text()
+
+
+def test_caller_sized_array_beyond_capacity_is_refused_before_sending(rig):
+    small = targets.cross_build("host", GENERATED, "double", runner_max_n=8).runner
+    with open_host("double", argv=[str(small)]) as fw:
+        assert fw.greeting.max_n == 8
+        refs = np.tile(fw.ik_rates(np.asarray(rig.geometry.home_m), [0, 0, 0], [0, 0, 0], [0, 0, 0]), (9, 1, 1))
+        with pytest.raises(TpmError, match="TPM_RUNNER_MAX_N = 8"):
+            fw.simulate(refs)
+        assert fw.simulate(refs[:8])["volts"].shape == (8, 3)
+
+
+def test_ulp_distance_counts_representable_numbers():
+    one = np.float32(1.0)
+    assert pil.ulp_distance(np.array([one]), np.array([np.nextafter(one, np.float32(2))]))[0] == 1
+    assert pil.ulp_distance(np.array([np.float32(-0.0)]), np.array([np.float32(0.0)]))[0] == 0
+    tiny = np.float64(5e-324)
+    assert pil.ulp_distance(np.array([-tiny]), np.array([tiny]))[0] == 2
+
+
+# ---------------------------------------------------------------- emulated targets
+EMULATED = [("crio", "double"), ("crio", "float"), ("cortex-m4f", "float")]
+
+
+@pytest.mark.toolchain
+@pytest.mark.parametrize("target,precision", EMULATED)
+def test_emulated_target_passes_the_host_vectors(rig, target, precision):
+    """1000 random vectors per function and the 2 s plant run, on the emulator: within the
+    reference tolerances, and within TARGET_TOLERANCES of the host build call by call."""
+    need(target)
+    summary = targets.verify(target, rig, precision, cases=1000)
+    failing = [s for s in summary["signals"] if not s["passed"]]
+    assert not failing, failing
+    disagreeing = [a for a in summary["host_agreement"] if not a["passed"]]
+    assert not disagreeing, disagreeing
+    assert summary["passed"] and summary["runner_exit_code"] == 0
+    assert summary["target_calls"] > 5000
+    if (target, precision) == ("crio", "double"):
+        bound = TARGET_TOLERANCES["crio"]["double"]
+        assert all(a["identical"] == a["values"] or a["max_rel"] <= bound.max_rel for a in summary["host_agreement"])
+
+
+@pytest.mark.toolchain
+def test_emulated_closed_loop_matches_the_host(rig):
+    """The whole closed loop (tpm_sim_run, 1 s) on the Cortex-M4F against the host float build."""
+    need("cortex-m4f")
+    with targets.open_target("cortex-m4f", rig, "float") as fw:
+        home = np.asarray(rig.geometry.home_m)
+        refs = np.array([fw.ik_rates(home + [0.02 * np.sin(2 * k * rig.control_period_s), 0, 0],
+                                     [0.04 * np.cos(2 * k * rig.control_period_s), 0, 0], [0, 0, 0], [0, 0, 0])
+                         for k in range(200)])
+        out = fw.simulate(refs, seed=4)
+        report = {a["name"]: a for a in fw.agreement_report()}
+    assert np.all(np.isfinite(out["state"]))
+    bound = TARGET_TOLERANCES["cortex-m4f"]["float"]
+    for key in ("tpm_sim_run.state_log", "tpm_sim_run.volts_log", "tpm_sim_run.meas_log"):
+        assert bound.admits(report[key]), report[key]
+
+
+@pytest.mark.toolchain
+def test_cli_verify_target_json(tmp_path):
+    need("crio")
+    proc = subprocess.run([sys.executable, "-m", "tpmgen.cli", "verify", "--target", "crio", "--precision", "double",
+                           "--cases", "200", "--json"], capture_output=True, text=True, cwd=REPO)
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout)
+    assert out["target"] == "crio" and out["precision"] == "double" and out["passed"] is True
+    assert {"cases", "max_abs_err", "max_rel_err", "signals", "host_agreement"} <= set(out)

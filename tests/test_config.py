@@ -7,7 +7,7 @@ import tomllib
 
 import pytest
 
-from conftest import edit_rig
+from rigtext import edit_rig
 from tpmgen.config import Rig, iter_fields, load_rig, parse_rig
 from tpmgen.errors import ConfigError
 

@@ -191,7 +191,7 @@ def test_unreachable_and_singular_raise_never_nan(rig, kin):
 
 def test_singular_fk_raises(rig_text):
     """With joint_offset < R2, Q_i = x1_i - 0.05 can make S = 0 inside the stroke."""
-    from conftest import edit_rig
+    from rigtext import edit_rig
     from tpmgen.config import parse_rig
 
     r = parse_rig(edit_rig(rig_text, "geometry", "joint_offset_m", "0.05"))

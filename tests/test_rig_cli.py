@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import drop_table, edit_rig
+from rigtext import drop_table, edit_rig
 from tpmgen.cli import main
 
 TPMGEN = Path(sys.executable).with_name("tpmgen")

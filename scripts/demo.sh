@@ -19,8 +19,6 @@ step "experiment 1: square (paper section 6.1)"
 "$TPMGEN" simulate square --backend firmware --plot "$OUT/figures"
 step "experiment 2: star (paper section 6.2)"
 "$TPMGEN" simulate star --backend firmware --plot "$OUT/figures"
-if "$TPMGEN" pick-place --help >/dev/null 2>&1; then
-  step "experiment 3: vision-guided pick-and-place"
-  "$TPMGEN" pick-place --runs 3 --plot "$OUT/pickplace"
-fi
+step "experiment 3: vision-guided pick-and-place of a moving object"
+"$TPMGEN" pick-place --runs 1 --seed 0 --plot "$OUT/pickplace"
 step "done: figures in $OUT/"

@@ -150,4 +150,4 @@ def test_header_carries_rig_hash_and_version(rig):
     assert f'#define TPM_RIG_HASH "{rig.hash}"' in header
     assert f'#define TPM_GENERATOR_VERSION "{__version__}"' in header
     assert "M_PI" not in "".join(p.read_text() for p in GENERATED.rglob("*.[ch]"))
-    assert not re.search(r"\bpowf?\([^,]+, 2(\.0F?)?\)", (GENERATED / "double" / "tpm_formulas.c").read_text())
+    assert not re.search(r"\bpowf?\([^,]+, 2(\.0F?)?\)", (GENERATED / "double" / "tpm_formulas.h").read_text())

@@ -24,6 +24,9 @@ class Block:
     inputs: tuple[sp.Symbol, ...]
     outputs: tuple[sp.Expr, ...]
     output_names: tuple[str, ...] = field(default=())
+    # False: a function of its own in tpm_formulas.c, not inlined into its caller (for large
+    # blocks called in sequence, whose inlined temporaries would share one big stack frame).
+    inline: bool = True
 
     def __post_init__(self):
         free = set().union(*(sp.sympify(e).free_symbols for e in self.outputs))
@@ -41,6 +44,7 @@ class PrintedBlock:
     temporaries: tuple[tuple[str, str, str], ...]   # (C type, name, code)
     outputs: tuple[tuple[int, str, str], ...]   # (index, name, code)
     n_outputs: int
+    inline: bool = True
 
 
 def _wrap(code: str, indent: int) -> str:
@@ -73,7 +77,7 @@ def print_block(block: Block, precision: Precision) -> PrintedBlock:
     names = block.output_names or tuple(f"out{i}" for i in range(len(block.outputs)))
     outs = tuple((i, names[i], _wrap(printer.doprint(expr), 4)) for i, expr in enumerate(reduced))
     return PrintedBlock(block.name, block.equation, block.doc, tuple(str(s) for s in block.inputs),
-                        temporaries, outs, len(block.outputs))
+                        temporaries, outs, len(block.outputs), block.inline)
 
 
 @dataclass(frozen=True)

@@ -18,16 +18,16 @@ def kinematics_blocks(rig) -> list[Block]:
     out = [Block("ik_expr", "eq 6-9", "U_i^2 - V_i (reachable when >= 0) and piston positions x1_i = D_i - offset",
                  sk.POSE, tuple(e.subs(consts) for e in (*ik.discriminant, *ik.x1)))]
     rates = sk.inverse_rates(g.actuator_angles_deg)
-    rate_inputs = (*sk.POSE, *(r for triple in zip(*sk.pose_rates) for r in triple))
-    rate_exprs = [e.subs(consts) for e in ik.discriminant]
-    for per_actuator in rates:
-        rate_exprs += [e.subs(consts) for e in per_actuator]
     # Inputs ordered p, v, a, j (x, y, z each).
     ordered = (*sk.POSE, *(sk.pose_rates[c][0] for c in range(3)), *(sk.pose_rates[c][1] for c in range(3)),
                *(sk.pose_rates[c][2] for c in range(3)))
-    del rate_inputs
-    out.append(Block("ik_rates_expr", "eq 9 and its time derivatives",
-                     "U^2 - V per actuator, then x1, x1', x1'', x1''' per actuator", ordered, tuple(rate_exprs)))
+    # One block per actuator: the three share few subexpressions, and separate blocks keep
+    # the temporaries (and the stack frame) of one actuator at a time.
+    for i, per_actuator in enumerate(rates):
+        exprs = (ik.discriminant[i].subs(consts), *(e.subs(consts) for e in per_actuator))
+        out.append(Block(f"ik_rates_expr_{i + 1}", "eq 9 and its time derivatives",
+                         f"actuator {i + 1}: U^2 - V, then x1 and its first three rates", ordered, exprs,
+                         inline=False))
     pistons = sp.symbols("q1 q2 q3", real=True)
     fk = sk.forward()
     sub = {sk.Q1: sk.q_from_piston(pistons[0]), sk.Q2: sk.q_from_piston(pistons[1]),

@@ -20,6 +20,7 @@ PRECISION_FILES = (
     ("tpm.h.j2", "tpm.h"),
     ("tpm_internal.h.j2", "tpm_internal.h"),
     ("tpm_formulas.h.j2", "tpm_formulas.h"),
+    ("tpm_formulas.c.j2", "tpm_formulas.c"),
     ("tpm_util.c.j2", "tpm_util.c"),
     ("tpm_kinematics.c.j2", "tpm_kinematics.c"),
     ("tpm_pneumatics.c.j2", "tpm_pneumatics.c"),

@@ -164,7 +164,22 @@ def cppcheck(sources: list[Path], include_dir: Path, misra: bool = True) -> list
            "--template={file}\t{line}\t{severity}\t{id}\t{message}"]
     if misra:
         cmd.append("--addon=misra")
-    proc = subprocess.run([*cmd, *map(str, sources)], capture_output=True, text=True)
+    # The addon writes .dump and .ctu-info files next to each source: analyse copies in a
+    # temporary folder, so that the generated folder (checked by generate --check) stays clean.
+    import shutil
+    import tempfile
+
+    with tempfile.TemporaryDirectory(prefix="tpmgen-cppcheck-") as tmp_name:
+        tmp = Path(tmp_name)
+        for header in Path(include_dir).glob("*.h"):
+            shutil.copy2(header, tmp / header.name)
+        copies = []
+        for src in sources:
+            dest = tmp / Path(src).name
+            shutil.copy2(src, dest)
+            copies.append(dest)
+        cmd[cmd.index(str(include_dir))] = str(tmp)
+        proc = subprocess.run([*cmd, *map(str, copies)], capture_output=True, text=True, cwd=tmp)
     if proc.returncode != 0:
         raise ToolchainError(f"cppcheck failed ({proc.returncode}): {proc.stderr.strip()[-2000:]}")
     findings = []

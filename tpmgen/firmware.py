@@ -298,17 +298,32 @@ def _read_int_macros(header: Path) -> dict[str, int]:
     return macros
 
 
-def _generate_default_into_cache() -> Path:
-    """For an installed package without a checkout: render the default rig once into the cache."""
-    from tpmgen import config
+def generated_dir_for(rig) -> Path:
+    """A generated folder for ``rig``: the checkout's generated_c/ when it was rendered from
+    this rig (same TPM_RIG_HASH), else a rendering cached under the rig's hash."""
+    import re
+
     from tpmgen.codegen.build import cache_root
     from tpmgen.codegen.render import generate
 
-    rig = config.load_rig()
-    out = cache_root() / "generated" / rig.hash[:16]
-    if not (out / "double" / "tpm.h").exists():
+    root = repo_generated_dir()
+    if root is not None and (root / "double" / "tpm.h").exists():
+        m = re.search(r'#define TPM_RIG_HASH "([0-9a-f]+)"', (root / "double" / "tpm.h").read_text())
+        if m and m.group(1) == rig.hash:
+            return root
+    from tpmgen import __version__
+
+    out = cache_root() / "generated" / f"{rig.hash[:16]}-{__version__}"
+    if not (out / "double" / "tpm.h").exists() or not (out / "float" / "tpm.h").exists():
         generate(rig, out, "both")
     return out
+
+
+def _generate_default_into_cache() -> Path:
+    """For an installed package without a checkout: the default rig rendered into the cache."""
+    from tpmgen import config
+
+    return generated_dir_for(config.load_rig())
 
 
 # ---------------------------------------------------------------- command link and cell (pick-and-place)

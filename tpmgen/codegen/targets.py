@@ -221,9 +221,9 @@ def verify(target: str, rig, precision: str, cases: int = 10000) -> dict:
     _check_args(target, precision)
     t0 = time.perf_counter()
     if target == "host":
-        from tpmgen.firmware import Firmware
+        from tpmgen.firmware import Firmware, generated_dir_for
 
-        fw = Firmware.load(precision)
+        fw = Firmware.load(precision, source_dir=generated_dir_for(rig) / precision)
         results = verify_host(rig, fw, cases=cases)
         agreement, host_ok, exit_code = [], True, 0
     else:

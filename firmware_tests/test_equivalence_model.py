@@ -111,3 +111,75 @@ def test_plant_rejects_nonfinite_voltage(fw, rig):
     with pytest.raises(InputError):
         plant.step([5.0, math.nan, 5.0])
     assert np.array_equal(plant.state, before)
+
+
+# The plant with runtime parameters (tpm_plant_params) ---------------------------------------
+
+def test_plant_params_default_are_the_rigs(fw, rig):
+    from tpmgen.codegen.model_blocks import plant_parameter_values
+
+    got = fw.plant(kinematics(rig).ik(np.asarray(rig.geometry.home_m))).params
+    want = plant_parameter_values(rig)
+    assert set(got) == set(want)
+    for name, value in want.items():
+        assert got[name] == pytest.approx(value, rel=1e-7 if fw.precision == "float" else 0.0), name
+
+
+def test_perturbed_plant_equals_the_reference_of_the_perturbed_rig(fw_double, rig):
+    """One firmware, another plant: the C plant with a perturbed rig's parameters follows the
+    reference plant lambdified with that rig to rounding, events included, and is far from
+    the nominal plant."""
+    from tpmgen.codegen.verify import perturbed_plant_rig
+    from tpmgen.reference.plant import Plant
+
+    other = perturbed_plant_rig(rig)
+    q0 = kinematics(rig).ik(np.asarray(rig.geometry.home_m))
+    ref, c, nominal = Plant(other, seed=3, pistons_m=q0), fw_double.plant(q0, seed=3, params=other), Plant(rig, seed=3)
+    t = np.arange(200) * rig.control_period_s
+    volts = 5.0 + np.column_stack([1.5 * np.sin(4 * t), -1.0 * np.sin(6 * t + 1), 0.8 * np.sin(3 * t)])
+    for v in volts:
+        ref.step(v)
+        c.step(v)
+        nominal.step(v)
+        np.testing.assert_array_equal(c.measure()[:, 1:].round(6), ref.measure()[:, 1:].round(6))
+    assert np.abs(c.state[:, 0] - ref.state[:, 0]).max() <= 1e-12
+    assert np.abs(c.state[:, 2:4] - ref.state[:, 2:4]).max() <= 1e-6
+    assert c.events == ref.events and c.events["friction"] >= 3
+    assert np.abs(nominal.state[:, 0] - ref.state[:, 0]).max() > 1e-3
+
+
+def test_plant_rejects_parameters_out_of_range(fw, rig):
+    from tpmgen.errors import InputError as Err
+
+    q0 = kinematics(rig).ik(np.asarray(rig.geometry.home_m))
+    for name, value in [("M", 0.0), ("P_s", 0.9e5), ("V_dz", 6.0), ("tau_v", -1.0), ("restitution", 1.5),
+                        ("A", math.nan)]:
+        params = fw.plant_params()
+        setattr(params, name, value)
+        with pytest.raises(Err):
+            fw.plant(q0, params=params)
+    params = fw.plant_params()
+    params.l = 0.1                       # a shorter stroke: the pistons at home (0.145 m) are beyond it
+    with pytest.raises(Err):
+        fw.plant(q0, params=params)
+
+
+def test_firmware_loop_runs_a_perturbed_plant(rig):
+    """tpmgen.sim.loop's firmware backend with plant_rig: the nominal controller against the
+    perturbed plant, as the reference backend computes it."""
+    from tpmgen import trajectory as tr
+    from tpmgen.codegen.verify import perturbed_plant_rig
+    from tpmgen.sim import loop
+
+    path = tr.Path((0.0, 0.0, -0.666), (tr.Segment((0.02, -0.01, -0.65), 0.4),), name="short")
+    other = perturbed_plant_rig(rig)
+    f = loop.run(path, rig, backend="firmware", seed=5, plant_rig=other)
+    r = loop.run(path, rig, backend="reference", seed=5, plant_rig=other)
+    nominal = loop.run(path, rig, backend="firmware", seed=5)
+    np.testing.assert_allclose(f.state, r.state, rtol=1e-9, atol=1e-9)
+    assert np.abs(nominal.state[:, :, 0] - f.state[:, :, 0]).max() > 1e-5
+    import dataclasses
+
+    gas = dataclasses.replace(other, pneumatics=dataclasses.replace(other.pneumatics, specific_heat_ratio=1.3))
+    with pytest.raises(loop.FirmwareLoopMissing, match="specific_heat_ratio"):
+        loop.run(path, rig, backend="firmware", plant_rig=gas)

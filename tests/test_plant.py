@@ -105,3 +105,101 @@ def test_step_rejects_bad_voltages(rig):
     for bad in ([5.0, 5.0], [5.0, np.nan, 5.0]):
         with pytest.raises(InputError):
             plant.step(bad)
+
+
+# Friction modes and located events -------------------------------------------------------
+
+def test_mode_derivative_is_plant_derivative_in_each_mode(rig):
+    """The held-mode rates equal eq 20/24 wherever the mode is the state's own: moving
+    (sigma = sign x2), stuck (x2 = 0, |F| <= K_s) and breakaway (x2 = 0, sigma = sign F)."""
+    from tpmgen.reference.pneumatics import pneumatics
+
+    rng = np.random.default_rng(11)
+    n = 300
+    pe, ps = rig.pneumatics.exhaust_pressure_pa, rig.pneumatics.supply_pressure_pa
+    st = np.column_stack([rng.uniform(0.01, 0.49, n), rng.uniform(-1, 1, n), rng.uniform(pe, ps, n),
+                          rng.uniform(pe, ps, n), rng.uniform(-1, 1, n)])
+    st[::3, 1] = 0.0
+    st[::6, 3] = st[::6, 2] + rng.uniform(-60, 60, len(st[::6]))    # inside the stick band
+    volts = rng.uniform(-1, 11, n)
+    full = pneumatics(rig).plant_rates(st, volts)
+    plant = Plant(rig)
+    kinds = set()
+    for s, v, want in zip(st, volts, full):
+        sigma = plant.mode(s)
+        kinds.add(sigma if s[1] == 0 else "moving")
+        got = np.array(plant._rates(list(s), v, sigma))
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-9)
+    assert kinds >= {"moving", 0.0, 1.0, -1.0}
+
+
+def _fine(rig, plant_factory, volts, periods, substeps):
+    p = plant_factory()
+    p.substeps, p.dt_s = substeps, rig.control_period_s / substeps
+    for _ in range(periods):
+        p.step(volts)
+    return p
+
+
+def test_breakaway_is_located_inside_the_substep(rig):
+    """A stuck piston whose valve opens breaks away between grid points; locating it makes
+    10 sub-steps agree with 80 far below the grid's own error, (K_s - K_c) / M h = 2e-3 m/s."""
+    A, Ks = rig.piston_area_m2, rig.pneumatics.static_friction_n
+
+    def make():
+        return _plant(rig, 3.5e5 + 0.9 * Ks / A, 3.5e5, noise=False)
+
+    volts = np.array([5.6, 5.9, 4.2])
+    coarse, fine = _fine(rig, make, volts, 10, 10), _fine(rig, make, volts, 10, 80)
+    assert coarse.events["friction"] == 3 and np.all(coarse.state[:, 1] != 0.0)   # all three broke away
+    assert np.abs(coarse.state[:, 0] - fine.state[:, 0]).max() < 1e-8
+    assert np.abs(coarse.state[:, 1] - fine.state[:, 1]).max() < 1e-6
+
+
+def test_velocity_zero_sticks_exactly_and_converges(rig):
+    """A piston coasting against friction with the valve closed stops at a located instant:
+    x2 is exactly 0 afterwards and the rest position agrees with a finer grid."""
+
+    def make():
+        p = Plant(rig, pistons_m=[0.25, 0.25, 0.25], noise=False)
+        p.state[:, 1] = [0.05, -0.08, 0.12]
+        return p
+
+    centre = np.full(3, CENTRE)
+    coarse, fine = _fine(rig, make, centre, 20, 10), _fine(rig, make, centre, 20, 80)
+    assert np.all(coarse.state[:, 1] == 0.0) and coarse.events["friction"] >= 3
+    assert np.abs(coarse.state[:, 0] - fine.state[:, 0]).max() < 1e-10
+    held = coarse.state[:, 0].copy()
+    coarse.step(centre)
+    assert np.array_equal(coarse.state[:, 0], held)
+
+
+def test_dead_zone_edges_are_located(rig):
+    """The spool crossing an edge of the dead zone (the opening's kink) is an event; with it
+    the pressures converge at RK4's order instead of the kink's."""
+    volts = np.array([5.4, 4.7, 5.2])
+    make = lambda: Plant(rig, pistons_m=[0.25, 0.25, 0.25], noise=False)   # noqa: E731
+    runs = {n: _fine(rig, make, volts, 4, n) for n in (5, 10, 80)}
+    assert runs[10].events["valve"] >= 3
+    err = {n: np.abs(runs[n].state[:, 2:4] - runs[80].state[:, 2:4]).max() for n in (5, 10)}
+    # Pa: 0.11 -> 0.0067 (17x per halving, RK4's order); without the edges 3.6 -> 0.85 (4x)
+    assert err[10] < 0.05 and err[10] <= err[5] / 8, err
+
+
+def test_event_limits_are_bounded(rig):
+    from tpmgen.reference import plant as rp
+
+    assert 1 <= rp.MAX_EVENTS <= 10 and 1 <= rp.EVENT_ITERATIONS <= 40
+    p = Plant(rig, noise=False)
+    calls = {"n": 0}
+    rates = p._rates
+
+    def counting(*a):
+        calls["n"] += 1
+        return rates(*a)
+
+    p._rates = counting
+    for _ in range(20):
+        p.step(np.array([9.0, 1.0, 5.3]))
+    worst_per_substep = 3 * (1 + 3 + rp.MAX_EVENTS * (1 + 3 + 3 * 3 * rp.EVENT_ITERATIONS))
+    assert calls["n"] <= 20 * p.substeps * worst_per_substep

@@ -2,6 +2,8 @@
 
 CVODES integrates the symbolic plant (converted to casadi, not retyped) between the events
 of eq 24, which it locates by bisection; see tpmgen/sim/cvodes.py and docs/simulation.md.
+The fixed-step plant locates the same events (and the valve's dead-zone edges) inside its
+sub-steps (tpmgen/reference/plant.py).
 """
 
 from __future__ import annotations
@@ -147,31 +149,61 @@ def test_smooth_plant_matches_cvodes():
     assert np.abs(cv[:, :, 2:4] - xs[:, :, 2:4]).max() <= 1.0      # Pa
 
 
-@pytest.mark.slow
 def test_fixed_step_plant_converges_to_cvodes_with_friction(rig):
-    """With stick-slip, the fixed-step plant's error comes from locating eq 24's events on its
-    grid: 4x more sub-steps cut it by at least 2x."""
+    """With stick-slip, and its events located inside the sub-steps, the fixed-step plant
+    converges to CVODES at RK4's order: 1.7e-9 m at 10 sub-steps, ~19x less error per halving
+    of the step (a grid-located event would make it first order, 2x)."""
     volts = sine_profile(rig, 0.3, hz=(4.0, 5.2, 2.8))
     cv, ev, _ = cvodes.integrate_profile(rig, volts, Plant(rig).state)
     assert len(ev) >= 6
-    err = [np.abs(fixed_step(rig, volts, n)[:, :, 0] - cv[:, :, 0]).max() for n in (10, 40)]
-    assert err[1] <= err[0] / 2, err
+    err = {n: np.abs(fixed_step(rig, volts, n)[:, :, 0] - cv[:, :, 0]).max() for n in (5, 10)}
+    assert err[10] <= 1e-8 and err[10] <= err[5] / 8, err
 
 
-@pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="the fixed-step plant locates stick and breakaway (eq 24) only on its "
-                   "0.5 ms grid; on the square profile it is 4.1e-3 m from CVODES (docs/benchmarks.md)")
-def test_square_experiment_plant_matches_cvodes(rig):
-    """Target: <= 1e-6 m between the fixed-step plant and CVODES on the square's voltage profile
-    (the voltages the default controller commands in the closed-loop square experiment)."""
+def replay(plant, volts):
+    """States (N+1, 3, 5) of a plant (reference or firmware) driven open loop."""
+    xs = [plant.state.copy()]
+    for v in volts:
+        plant.step(v)
+        xs.append(plant.state.copy())
+    return np.array(xs)
+
+
+@pytest.fixture(scope="module")
+def experiments(rig):
+    """Per path: the closed-loop reference run's voltages replayed open loop through CVODES."""
     from tpmgen import trajectory
     from tpmgen.sim import loop
 
-    run = loop.run(trajectory.builtin("square"), rig, backend="reference")
-    cv, _, _ = cvodes.integrate_profile(rig, run.volts[:-1], run.state[0])
+    cache = {}
+
+    def get(name):
+        if name not in cache:
+            run = loop.run(trajectory.builtin(name), rig, backend="reference")
+            cv, ev, _ = cvodes.integrate_profile(rig, run.volts[:-1], run.state[0])
+            cache[name] = (run, cv, ev)
+        return cache[name]
+
+    return get
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["square", "star"])
+def test_experiment_plants_match_cvodes(rig, experiments, name):
+    """Issue 5 item 4: <= 1e-6 m between the fixed-step plant and CVODES on the voltages the
+    default controller commands in the closed-loop experiment, for the reference plant and
+    the generated C plant (measured: 1.7e-7 m on the square, 5.7e-8 m on the star, ~240 events of eq 24)."""
+    run, cv, ev = experiments(name)
     inside = np.all((run.state[:, :, 0] > 0) & (run.state[:, :, 0] < rig.geometry.stroke_m))
     assert inside, "the profile drives a piston into an end stop, which CVODES does not model"
-    assert np.abs(cv[:, :, 0] - run.state[:, :, 0]).max() <= 1e-6
+    assert len(ev) >= 100                                   # stick-slip all along
+    ref = replay(Plant(rig, pistons_m=run.state[0, :, 0], noise=False), run.volts[:-1])
+    assert np.array_equal(ref, run.state)                   # the noise never reaches the plant
+    assert np.abs(cv[:, :, 0] - ref[:, :, 0]).max() <= 1e-6
+    fw = firmware_or_skip()
+    c = replay(fw.plant(run.state[0, :, 0], seed=0), run.volts[:-1])
+    assert np.abs(c[:, :, 0] - ref[:, :, 0]).max() <= 1e-12
+    assert np.abs(cv[:, :, 0] - c[:, :, 0]).max() <= 1e-6
 
 
 def firmware_or_skip():
@@ -197,7 +229,7 @@ def test_firmware_plant_against_cvodes(rig):
         p.step(v)
         xs.append(p.state.copy())
     xs = np.array(xs)
-    assert np.abs(xs[:, :, 0] - ref[:, :, 0]).max() <= 1e-9
+    assert np.abs(xs[:, :, 0] - ref[:, :, 0]).max() <= 1e-12
     cv, _, _ = cvodes.integrate_profile(rig, volts, ref[0])
     e_fw, e_ref = (np.abs(x[:, :, 0] - cv[:, :, 0]).max() for x in (xs, ref))
-    assert abs(e_fw - e_ref) <= 1e-9 and e_fw > 0
+    assert abs(e_fw - e_ref) <= 1e-12 and 0 < e_fw <= 1e-8

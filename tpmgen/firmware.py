@@ -168,8 +168,24 @@ class Firmware:
         F, G = self._checked("tpm_rpa_FG", _vec(x, 4, "x"), float(u))
         return F, G
 
-    def plant(self, pistons_m, seed: int = 0) -> "FirmwarePlant":
-        return FirmwarePlant(self, pistons_m, seed)
+    def plant(self, pistons_m, seed: int = 0, params=None) -> "FirmwarePlant":
+        """A C plant at rest at ``pistons_m``; ``params``: a tpm_plant_params, a rig (its plant
+        parameters), or None for the rig the firmware was generated for."""
+        return FirmwarePlant(self, pistons_m, seed, params)
+
+    def plant_params(self, rig=None):
+        """tpm_plant_params: the generated rig's (tpm_plant_params_default) or those of ``rig``.
+
+        Only the parameters are taken from ``rig``: the gas (k, R), the plant step and the
+        encoder stay those compiled in (tpmgen.sim.loop checks that they agree)."""
+        from tpmgen.codegen import model_blocks as mb
+
+        params = self.structs["tpm_plant_params"]()
+        self._checked("tpm_plant_params_default", params)
+        if rig is not None:
+            for name, value in mb.plant_parameter_values(rig).items():
+                setattr(params, name, value)
+        return params
 
     def stfsmc_ufs(self, k) -> float:
         (ufs,) = self._checked("tpm_stfsmc_ufs", float(k))
@@ -194,16 +210,18 @@ class Firmware:
         return FirmwareController(self, law, gains)
 
     def simulate(self, references, seed: int = 0, pistons_m=None, law: str = "ait2fc-stfsmc",
-                 gains=None) -> dict:
+                 gains=None, plant_params=None) -> dict:
         """The whole closed loop in C (tpm_sim_run): references (N, 3, 4) -> logs of the plant
-        state (N, 3, 5), measurements (N, 3, 3) and voltages (N, 3)."""
+        state (N, 3, 5), measurements (N, 3, 3) and voltages (N, 3). ``plant_params`` (a
+        tpm_plant_params or a rig, see plant()) sets the simulated plant only; the
+        controller keeps the generated rig's model."""
         refs = np.ascontiguousarray(references, dtype=float)
         if refs.ndim != 3 or refs.shape[1:] != (3, 4) or refs.shape[0] < 1:
             raise InputError(f"references: expected shape (N, 3, 4), got {refs.shape}")
         if pistons_m is None:
             pistons_m = refs[0, :, 0]
         ctrl = self.controller(law, gains)
-        plant = self.plant(pistons_m, seed)
+        plant = self.plant(pistons_m, seed, plant_params)
         n = refs.shape[0]
         state, meas, volts = self._checked("tpm_sim_run", ctrl.struct, plant.struct, refs, n)
         return {"state": state, "meas": meas, "volts": volts, "controller": ctrl, "plant": plant}
@@ -258,10 +276,22 @@ class FirmwareController:
 class FirmwarePlant:
     """The C plant behind the same small interface as tpmgen.reference.plant.Plant."""
 
-    def __init__(self, fw: Firmware, pistons_m, seed: int):
+    def __init__(self, fw: Firmware, pistons_m, seed: int, params=None):
         self.fw = fw
         self.struct = fw.structs["tpm_plant"]()
-        fw._checked("tpm_plant_init", self.struct, _vec(pistons_m, 3, "pistons_m"), int(seed) & (2**64 - 1))
+        if params is None or not isinstance(params, fw.structs["tpm_plant_params"]):
+            params = fw.plant_params(params)
+        fw._checked("tpm_plant_init_params", self.struct, params, _vec(pistons_m, 3, "pistons_m"),
+                    int(seed) & (2**64 - 1))
+
+    @property
+    def params(self) -> dict[str, float]:
+        return {name: float(getattr(self.struct.params, name)) for name, _ in self.struct.params._fields_}
+
+    @property
+    def events(self) -> dict[str, int]:
+        """Located events so far, as tpmgen.reference.plant.Plant.events."""
+        return {"friction": int(self.struct.friction_events), "valve": int(self.struct.valve_events)}
 
     def step(self, volts) -> None:
         self.fw._checked("tpm_plant_step", self.struct, _vec(volts, 3, "volts"))

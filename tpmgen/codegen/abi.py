@@ -110,9 +110,15 @@ FUNCTIONS: tuple[Function, ...] = (
               _r("state_log", ("n", "TPM_N_ACTUATORS", "TPM_N_PLANT_STATES"), "out"),
               _r("meas_log", ("n", "TPM_N_ACTUATORS", 3), "out"),
               _r("volts_log", ("n", 3), "out", "V")), "sim"),
-    Function("tpm_plant_init", "", "Initialises the simulated plant at rest at the given pistons.",
+    Function("tpm_plant_params_default", "", "The rig's plant parameters.",
+             (Arg("params", "tpm_plant_params", (), "out"),), "plant"),
+    Function("tpm_plant_init", "", "Initialises the simulated plant (the rig's parameters) at rest at the given pistons.",
              (Arg("plant", "tpm_plant", (), "out"), _r("pistons_m", (3,), unit="m"),
               Arg("seed", "u64", (), "in", "", "pressure-noise seed")), "plant"),
+    Function("tpm_plant_init_params", "", "Initialises a simulated plant with the given parameters (copied; "
+             "TPM_E_RANGE if one is out of its range) at rest at the given pistons.",
+             (Arg("plant", "tpm_plant", (), "out"), Arg("params", "tpm_plant_params", (), "in"),
+              _r("pistons_m", (3,), unit="m"), Arg("seed", "u64", (), "in", "", "pressure-noise seed")), "plant"),
     Function("tpm_plant_step", "eq 20, 24 + valve", "Advances the plant one control period at held voltages.",
              (Arg("plant", "tpm_plant", (), "inout"), _r("volts", (3,), unit="V")), "plant"),
     Function("tpm_plant_measure", "", "Encoder positions (rounded) and noisy chamber pressures.",
@@ -162,6 +168,13 @@ def _gain_fields() -> tuple[Field, ...]:
     return tuple(Field(name, "real", (), "", f"rig key {key}") for name, key in GAIN_KEYS.items())
 
 
+def _plant_param_fields() -> tuple[Field, ...]:
+    from tpmgen.codegen.model_blocks import PLANT_EXTRA_PARAMETERS, PLANT_PARAMETERS
+
+    return (tuple(Field(sym.name, "real", (), unit, doc) for sym, unit, doc in PLANT_PARAMETERS)
+            + tuple(Field(name, "real", (), unit, doc) for name, unit, doc in PLANT_EXTRA_PARAMETERS))
+
+
 # Per-actuator signals of the latest controller step (docs/controller.md, "Units and signals").
 SIGNAL_NAMES = ("x", "v", "a", "e", "e_dot", "e_ddot", "S", "S_delta", "u", "V",
                 "x_fz", "y_l", "y_r", "u_fz", "u_fs", "k_c", "rho_hat", "u_comp", "u_ff", "I", "F", "G")
@@ -170,9 +183,14 @@ RULE_SIGNAL_NAMES = ("xi_l", "xi_r")
 LAW_CODES = (("TPM_LAW_AIT2FC_STFSMC", 0, "ait2fc-stfsmc"), ("TPM_LAW_PID", 1, "pid"), ("TPM_LAW_SMC", 2, "smc"))
 
 STRUCTS: tuple[Struct, ...] = (
+    Struct("tpm_plant_params", "Physical parameters of the simulated plant; tpm_plant_params_default() fills the "
+           "rig's values.", _plant_param_fields()),
     Struct("tpm_plant", "Simulated plant: three actuators, pressure-noise generator.", (
+        Field("params", "tpm_plant_params"),
         Field("state", "real", ("TPM_N_ACTUATORS", "TPM_N_PLANT_STATES"), "m, m/s, Pa, Pa, 1",
               "x1, x2, P_a, P_b, spool position"),
+        Field("friction_events", "u32", (), "", "located stick, reversal and breakaway events"),
+        Field("valve_events", "u32", (), "", "located dead-zone edge crossings"),
         Field("time_s", "real", (), "s"),
         Field("rng_state", "u64", ()),
         Field("spare_normal", "real", ()),

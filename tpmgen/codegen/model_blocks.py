@@ -51,11 +51,71 @@ def pneumatics_blocks(rig) -> list[Block]:
         Block("rpa_deriv_expr", "eq 20, 24", "x1', x2', P_a', P_b'", (*pn.STATE, pn.u),
               tuple(e.subs(consts) for e in pn.actuator_derivative())),
         Block("rpa_FG_expr", "eq 29-30 (derived by Lie derivatives)", "F, G", (*pn.STATE, pn.u), (F, G)),
-        Block("plant_rates_expr", "eq 20, 24, spool lag and dead zone",
-              "x1', x2', P_a', P_b', s_v' of the simulated actuator", (*pn.PLANT_STATE, pn.volts),
-              tuple(e.subs(consts) for e in pn.plant_derivative())),
-        Block("stick_margin_expr", "eq 24", "K_s - |A (P_a - P_b)|: the piston sticks when >= 0",
-              (pn.x3, pn.x4), (pn.stick_margin().subs(consts),)),
+        *plant_blocks(rig),
+    ]
+
+
+# The simulated plant's runtime parameters (struct tpm_plant_params, fields named as the
+# symbols): everything plant_derivative() uses except the gas (k, R and C0 from them), whose
+# values set the flow function's exponents and stay baked in. Then two the templates use.
+PLANT_PARAMETERS = (
+    (pn.T_s, "K", "supply temperature (pneumatics.supply_temperature_k)"),
+    (pn.T_a, "K", "chamber a temperature (pneumatics.chamber_temperature_k)"),
+    (pn.T_b, "K", "chamber b temperature (pneumatics.chamber_temperature_k)"),
+    (pn.C_d, "1", "discharge coefficient (pneumatics.discharge_coefficient)"),
+    (pn.w, "m^2", "full-open orifice area (valve.full_open_area_m2)"),
+    (pn.P_s, "Pa", "supply pressure, absolute (pneumatics.supply_pressure_pa)"),
+    (pn.P_e, "Pa", "exhaust pressure, absolute (pneumatics.exhaust_pressure_pa)"),
+    (pn.A, "m^2", "piston area (from pneumatics.bore_m)"),
+    (pn.M, "kg", "moving mass (pneumatics.moving_mass_kg)"),
+    (pn.K_f, "N s/m", "viscous friction (pneumatics.viscous_friction_n_s_per_m)"),
+    (pn.K_c, "N", "Coulomb friction (pneumatics.coulomb_friction_n)"),
+    (pn.K_s, "N", "static friction, breakaway (pneumatics.static_friction_n)"),
+    (pn.l, "m", "stroke (geometry.stroke_m)"),
+    (pn.Delta, "m", "dead volume as a length of bore (pneumatics.dead_length_m)"),
+    (pn.V_min, "V", "lowest command voltage (valve.voltage_min_v)"),
+    (pn.V_max, "V", "highest command voltage (valve.voltage_max_v)"),
+    (pn.V_c, "V", "voltage that centres the spool (valve.voltage_centre_v)"),
+    (pn.V_dz, "V", "dead-zone half-width (valve.dead_zone_v)"),
+    (pn.tau_v, "s", "spool time constant (valve.time_constant_s)"),
+)
+PLANT_EXTRA_PARAMETERS = (
+    ("restitution", "1", "speed kept at an end stop (pneumatics.end_stop_restitution)"),
+    ("pressure_noise_pa", "Pa", "pressure sensor noise, standard deviation (sensors.pressure_noise_std_pa)"),
+)
+PLANT_BAKED = (pn.k, pn.R_gas, pn.C0_SYMBOL)
+
+
+def plant_parameter_values(rig) -> dict[str, float]:
+    """tpm_plant_params of a rig, by field name."""
+    consts = pn.constants(rig)
+    values = {sym.name: float(consts[sym]) for sym, _, _ in PLANT_PARAMETERS}
+    values["restitution"] = float(rig.pneumatics.end_stop_restitution)
+    values["pressure_noise_pa"] = float(rig.sensors.pressure_noise_std_pa)
+    return values
+
+
+def plant_blocks(rig) -> list[Block]:
+    """The fixed-step plant's formulas (tpmgen.reference.plant), with its physical parameters
+    as inputs (the template passes the fields of tpm_plant_params) and the gas baked in."""
+    from tpmgen.reference import plant as rp
+
+    consts = pn.constants(rig)
+    baked = {s: consts[s] for s in PLANT_BAKED}
+    rates = tuple(e.subs(baked) for e in rp.mode_derivative())
+    used = set().union(*(e.free_symbols for e in rates))
+    params = tuple(sym for sym, _, _ in PLANT_PARAMETERS if sym in used)   # K_s: only the stick test
+    dead_zone_params = (pn.V_dz, pn.V_max, pn.V_c, pn.V_min)
+    return [
+        Block("plant_mode_rates_expr", "eq 20, 24, spool lag and dead zone",
+              "x1', x2', P_a', P_b', s_v' in friction mode sigma (+-1 moving, 0 stuck)",
+              (*pn.PLANT_STATE, pn.volts, rp.SIGMA, *params), rates),
+        Block("plant_stick_expr", "eq 24", "K_s - |A (P_a - P_b)| (stuck while >= 0), then the breakaway direction",
+              (pn.x3, pn.x4, pn.A, pn.K_s), (pn.stick_margin(), rp.breakaway_direction())),
+        Block("plant_dead_zone_edges_expr", "valve dead zone", "s_v - d and s_v + d: the opening's kinks",
+              (pn.spool, *dead_zone_params), rp.dead_zone_edges()),
+        Block("plant_rest_pressure_expr", "", "chamber pressure of the plant at rest",
+              (pn.P_s, pn.P_e), (rp.REST_PRESSURE,)),
     ]
 
 
@@ -112,23 +172,37 @@ def all_blocks(rig) -> list[Block]:
 def constants_for_header(rig) -> list[tuple[str, float, str, str]]:
     """Rig constants the templates need as numbers: (macro, value, unit, doc)."""
     from tpmgen.reference.kinematics import SINGULAR_RELATIVE_TOLERANCE
-    from tpmgen.reference.plant import initial_state
 
-    p0 = float(initial_state(rig, [0.0, 0.0, 0.0])[0, 2])
     return [
         ("TPM_STROKE_M", rig.geometry.stroke_m, "m", "usable stroke of each actuator"),
         ("TPM_CONTROL_RATE_HZ", rig.sampling.control_rate_hz, "Hz", "controller sample rate"),
         ("TPM_CONTROL_PERIOD_S", rig.control_period_s, "s", "controller sample period"),
         ("TPM_PLANT_STEP_S", rig.control_period_s / rig.sampling.plant_substeps, "s", "plant RK4 step"),
         ("TPM_ENCODER_RESOLUTION_M", rig.sensors.encoder_resolution_m, "m", "encoder quantum"),
-        ("TPM_PRESSURE_NOISE_STD_PA", rig.sensors.pressure_noise_std_pa, "Pa", "pressure sensor noise"),
-        ("TPM_END_STOP_RESTITUTION", rig.pneumatics.end_stop_restitution, "1", "speed kept at an end stop"),
-        ("TPM_INITIAL_PRESSURE_PA", p0, "Pa", "chamber pressure of the plant at rest"),
+        *plant_default_constants(rig),
         ("TPM_VOLTAGE_MIN_V", rig.valve.voltage_min_v, "V", "lowest command voltage"),
         ("TPM_VOLTAGE_MAX_V", rig.valve.voltage_max_v, "V", "highest command voltage"),
         ("TPM_VOLTAGE_CENTRE_V", rig.valve.voltage_centre_v, "V", "valve closed"),
         ("TPM_SINGULAR_RELATIVE_TOLERANCE", SINGULAR_RELATIVE_TOLERANCE, "1", "|S| below this times sum Q^2 is singular"),
     ]
+
+
+def plant_default_constants(rig) -> list[tuple[str, float, str, str]]:
+    """TPM_PLANT_<FIELD>: the rig's tpm_plant_params (tpm_plant_params_default), and the
+    event search's tolerance (tpmgen.reference.plant)."""
+    from tpmgen.reference.plant import EVENT_TIME_TOLERANCE
+
+    units = {sym.name: (unit, doc) for sym, unit, doc in PLANT_PARAMETERS}
+    units.update({name: (unit, doc) for name, unit, doc in PLANT_EXTRA_PARAMETERS})
+    out = [(f"TPM_PLANT_{name.upper()}", value, *units[name]) for name, value in plant_parameter_values(rig).items()]
+    out.append(("TPM_PLANT_EVENT_TOLERANCE", EVENT_TIME_TOLERANCE, "1", "event bracket width as a fraction of the step"))
+    return out
+
+
+def _plant_limits() -> tuple[int, int]:
+    from tpmgen.reference.plant import EVENT_ITERATIONS, MAX_EVENTS
+
+    return MAX_EVENTS, EVENT_ITERATIONS
 
 
 def integer_constants(rig) -> list[tuple[str, int, str]]:
@@ -137,5 +211,7 @@ def integer_constants(rig) -> list[tuple[str, int, str]]:
         ("TPM_N_PLANT_STATES", 5, "states per simulated actuator"),
         ("TPM_N_RULES", rig.controller.ait2fc.rules, "rules of the AIT2FC (eq 37)"),
         ("TPM_PLANT_SUBSTEPS", rig.sampling.plant_substeps, "plant steps per control period"),
+        ("TPM_PLANT_MAX_EVENTS", _plant_limits()[0], "located plant events per actuator and step, at most"),
+        ("TPM_PLANT_EVENT_ITERATIONS", _plant_limits()[1], "regula falsi steps per plant event, at most"),
     ]
 

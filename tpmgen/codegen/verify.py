@@ -32,6 +32,7 @@ TOLERANCES = {
         "rpa_F": Tolerance(1e-7, 1e-12), "rpa_G": Tolerance(1e-7, 1e-12),
         "plant_position_m": Tolerance(1e-9, 1e-12), "plant_velocity_m_s": Tolerance(1e-8, 1e-12),
         "plant_pressure_pa": Tolerance(1e-5, 1e-12), "plant_spool": Tolerance(1e-12, 1e-12),
+        "plant_perturbed_position_m": Tolerance(1e-9, 1e-12),
         "encoder_m": Tolerance(1e-9, 0.0),
     },
     "float": {
@@ -45,6 +46,7 @@ TOLERANCES = {
         # 3-6 bar) and are bounded at 1e-4 of the supply pressure, a tenth of the sensor noise.
         "plant_position_m": Tolerance(5e-6, 0.0), "plant_velocity_m_s": Tolerance(3e-5, 0.0),
         "plant_pressure_pa": Tolerance(60.0, 0.0), "plant_spool": Tolerance(1e-5, 0.0),
+        "plant_perturbed_position_m": Tolerance(5e-6, 0.0),
         # One encoder count, plus two float ulps of a reading near the 0.5 m stroke end.
         "encoder_m": Tolerance(1.0e-6 + 6.0e-8, 0.0),
     },
@@ -102,6 +104,35 @@ def random_actuator_states(rig, n: int, rng: np.random.Generator) -> tuple[np.nd
     return x, u
 
 
+def perturbed_plant_rig(rig):
+    """The rig with the plant parameters of the robustness sweep moved by 10-30 %."""
+    import dataclasses
+
+    pn = dataclasses.replace(rig.pneumatics, moving_mass_kg=1.2 * rig.pneumatics.moving_mass_kg,
+                             viscous_friction_n_s_per_m=0.8 * rig.pneumatics.viscous_friction_n_s_per_m,
+                             coulomb_friction_n=1.3 * rig.pneumatics.coulomb_friction_n,
+                             static_friction_n=1.3 * rig.pneumatics.static_friction_n,
+                             dead_length_m=1.25 * rig.pneumatics.dead_length_m,
+                             supply_pressure_pa=0.9 * rig.pneumatics.supply_pressure_pa)
+    va = dataclasses.replace(rig.valve, time_constant_s=1.3 * rig.valve.time_constant_s)
+    return dataclasses.replace(rig, pneumatics=pn, valve=va, hash=f"{rig.hash}-perturbed")
+
+
+def _plant_runs(rig, ref_plant, fw_plant, seconds: float):
+    """States and measurements of both plants, step by step, on the same voltage profile."""
+    states_ref, states_fw, meas_ref, meas_fw = [], [], [], []
+    for k in range(int(round(seconds / rig.control_period_s))):
+        t = k * rig.control_period_s
+        volts = rig.valve.voltage_centre_v + np.array([2.5 * np.sin(3 * t), 1.5 * np.sin(5 * t + 1), -2.0 * np.sin(2 * t)])
+        ref_plant.step(volts)
+        fw_plant.step(volts)
+        states_ref.append(ref_plant.state.copy())
+        states_fw.append(fw_plant.state)
+        meas_ref.append(ref_plant.measure())
+        meas_fw.append(fw_plant.measure())
+    return np.array(states_ref), np.array(states_fw), np.array(meas_ref), np.array(meas_fw)
+
+
 def verify_host(rig, fw, cases: int = 10000, seed: int = 1) -> list[SignalResult]:
     """Every public pure function on `cases` random vectors, and the plant over 2 s."""
     from tpmgen.reference.kinematics import kinematics
@@ -137,25 +168,17 @@ def verify_host(rig, fw, cases: int = 10000, seed: int = 1) -> list[SignalResult
     results.append(compare("rpa_F", F_ref, FG_fw[:, 0], tol["rpa_F"]))
     results.append(compare("rpa_G", G_ref, FG_fw[:, 1], tol["rpa_G"]))
 
-    # The plant over 2 s of a varying voltage profile, noise on.
+    # The plant over 2 s of a varying voltage profile, noise on; then a perturbed plant
+    # (tpm_plant_params) over 1 s against the reference plant built from the perturbed rig.
     q0 = kin.ik(np.asarray(rig.geometry.home_m))
-    ref_plant, fw_plant = Plant(rig, seed=seed), fw.plant(q0, seed=seed)
-    states_ref, states_fw, meas_ref, meas_fw = [], [], [], []
-    for k in range(int(round(2.0 / rig.control_period_s))):
-        t = k * rig.control_period_s
-        volts = rig.valve.voltage_centre_v + np.array([2.5 * np.sin(3 * t), 1.5 * np.sin(5 * t + 1), -2.0 * np.sin(2 * t)])
-        ref_plant.step(volts)
-        fw_plant.step(volts)
-        states_ref.append(ref_plant.state.copy())
-        states_fw.append(fw_plant.state)
-        meas_ref.append(ref_plant.measure())
-        meas_fw.append(fw_plant.measure())
-    sr, sf = np.array(states_ref), np.array(states_fw)
-    mr, mf = np.array(meas_ref), np.array(meas_fw)
+    sr, sf, mr, mf = _plant_runs(rig, Plant(rig, seed=seed), fw.plant(q0, seed=seed), 2.0)
+    other = perturbed_plant_rig(rig)
+    pr_, pf_, _, _ = _plant_runs(other, Plant(other, seed=seed), fw.plant(q0, seed=seed, params=other), 1.0)
     results.append(compare("plant_position_m", sr[..., 0], sf[..., 0], tol["plant_position_m"]))
     results.append(compare("plant_velocity_m_s", sr[..., 1], sf[..., 1], tol["plant_velocity_m_s"]))
     results.append(compare("plant_pressure_pa", sr[..., 2:4], sf[..., 2:4], tol["plant_pressure_pa"]))
     results.append(compare("plant_spool", sr[..., 4], sf[..., 4], tol["plant_spool"]))
+    results.append(compare("plant_perturbed_position_m", pr_[..., 0], pf_[..., 0], tol["plant_perturbed_position_m"]))
     results.append(compare("encoder_m", mr[..., 0], mf[..., 0], tol["encoder_m"]))
     results.append(compare("measured_pressure_pa", mr[..., 1:], mf[..., 1:], tol["plant_pressure_pa"]))
     return results

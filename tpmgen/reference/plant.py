@@ -1,18 +1,36 @@
-"""The simulated manipulator: three actuators integrated at a fixed step.
+"""The simulated manipulator: three actuators integrated at a fixed step, with located events.
 
 Per actuator the state is (x1, x2, P_a, P_b, s_v): eq 20 with stick-slip friction (eq 24),
 the spool's first-order lag and its dead zone (tpmgen.symbolic.pneumatics.plant_derivative).
-The command voltage is held over one control period, which is split into
-``sampling.plant_substeps`` classical Runge-Kutta 4 steps. After each step:
-1. stick: if x2 reached or crossed zero during the step (and was not already 0) and the
-   applied force is within the breakaway force K_s, the piston sticks (x2 = 0);
-2. end stops: a piston that left [0, stroke] is put back on the end and its speed into
-   the end is reversed times ``end_stop_restitution``.
-Measurements: the encoder rounds x1 to its resolution (halves up); pressures get seeded Gaussian noise
-(tpmgen.reference.noise, reproduced bit for bit by the C plant).
+The command voltage is held over one control period, split into ``sampling.plant_substeps``
+classical Runge-Kutta 4 sub-steps.
+
+Each RK4 step integrates one friction mode of eq 24 (``mode_derivative``): moving in the
+direction sigma (sign(x2) held at sigma, so the right-hand side stays smooth while the
+velocity passes zero) or stuck (x1, x2 frozen). The mode follows from the state (``mode``):
+x2 != 0 moves; x2 = 0 sticks while |A (P_a - P_b)| <= K_s, else breaks away in the
+direction of the force. Events inside a sub-step are located, not left to the grid:
+- friction: moving and x2 at or through zero (x2 is then set to exactly 0 and eq 24 decides:
+  stick or reverse), or stuck and |A (P_a - P_b)| > K_s (breakaway);
+- valve kinks: the spool through an edge of the dead zone, s_v = +-d (the opening u is not
+  differentiable there, which costs RK4 its order).
+When a step ends past an event, the event time is found by Illinois regula falsi on RK4
+partial steps from the step's start (at most ``EVENT_ITERATIONS``), the state is taken there,
+and the rest of the sub-step is integrated from it; at most ``MAX_EVENTS`` per actuator and
+sub-step, so the worst-case time is bounded. After the sub-step, the end stops: a piston
+that left [0, stroke] is put back on the end and its speed into the end is reversed times
+``end_stop_restitution``.
+
+Measurements: the encoder rounds x1 to its resolution (halves up); pressures get seeded
+Gaussian noise (tpmgen.reference.noise, reproduced bit for bit by the C plant).
+The generated C plant (templates/tpm_plant.c.j2) runs this algorithm operation for operation;
+the formulas here are the symbolic layer's, lambdified for scalars ("math": the platform's
+libm, as the C uses, and only the taken branch of a Piecewise is evaluated).
 """
 
 from __future__ import annotations
+
+import functools
 
 import numpy as np
 import sympy as sp
@@ -20,11 +38,47 @@ import sympy as sp
 from tpmgen.errors import InputError
 from tpmgen.reference.kinematics import kinematics
 from tpmgen.reference.noise import GaussianNoise
-from tpmgen.reference.pneumatics import pneumatics
+from tpmgen.symbolic import pneumatics as pn
 from tpmgen.symbolic import sensors
 
 N_ACTUATORS = 3
 N_PLANT_STATES = 5
+MAX_EVENTS = 6              # per actuator and sub-step (friction and valve kinks together)
+EVENT_ITERATIONS = 30       # Illinois steps per event; typically < 10 reach the tolerance
+EVENT_TIME_TOLERANCE = 1e-12   # bracket width, as a fraction of the sub-step
+
+SIGMA = sp.Symbol("sigma", real=True)   # friction mode: +-1 moving that way, 0 stuck
+
+
+def mode_derivative() -> tuple[sp.Expr, ...]:
+    """plant_derivative() in one friction mode of eq 24, held over an integration.
+
+    sigma = +-1: moving, sign(x2) replaced by sigma and the x2 = 0 branches dropped (at
+    x2 = 0 this is the breakaway acceleration when sigma = sign(A (P_a - P_b)));
+    sigma = 0: stuck, x1' = x2' = 0 and the pressures and spool at x2 = 0."""
+    x2 = pn.x2
+    full = pn.plant_derivative()
+    moving = [e.replace(lambda q: isinstance(q, sp.Equality) and x2 in q.free_symbols, lambda q: sp.false)
+              .subs(sp.sign(x2), SIGMA) for e in full]
+    if any(e.has(sp.Eq) or e.has(sp.sign(x2)) for e in moving) or not moving[1].has(SIGMA):
+        raise InputError("mode_derivative: plant_derivative() no longer has the sign(x2) / Eq(x2, 0) form")
+    stuck = [sp.Integer(0), sp.Integer(0)] + [e.xreplace({x2: sp.Integer(0)}) for e in full[2:]]
+    return tuple(m if m == s else sp.Piecewise((s, sp.Eq(SIGMA, 0)), (m, True)) for m, s in zip(moving, stuck))
+
+
+def breakaway_direction() -> sp.Expr:
+    """sign(A (P_a - P_b)): the direction a stuck piston breaks away in (eq 24)."""
+    return sp.sign(pn.applied_force())
+
+
+def dead_zone_edges() -> tuple[sp.Expr, sp.Expr]:
+    """s_v - d and s_v + d: zero where the spool is on an edge of the valve's dead zone (the
+    opening's kinks; with d = 0 both are the valve branch switch at s_v = 0)."""
+    d = pn.dead_zone_fraction()
+    return pn.spool - d, pn.spool + d
+
+
+REST_PRESSURE = (pn.P_s + pn.P_e) / 2     # both chambers at rest (initial_state)
 
 
 def initial_state(rig, pistons_m=None) -> np.ndarray:
@@ -40,12 +94,24 @@ def initial_state(rig, pistons_m=None) -> np.ndarray:
     return state
 
 
+@functools.lru_cache(maxsize=16)
+def _functions(rig):
+    """The mode rates, stick margin, breakaway direction and dead-zone edges of a rig."""
+    values = {sym: sp.Float(v, 17) for sym, v in pn.constants(rig).items()}   # 17 digits, as Pneumatics
+
+    def fn(args, exprs):
+        return sp.lambdify(args, [sp.sympify(e).xreplace(values) for e in exprs], "math")
+
+    return (fn((*pn.PLANT_STATE, pn.volts, SIGMA), mode_derivative()),
+            fn((pn.x3, pn.x4), (pn.stick_margin(), breakaway_direction())),
+            fn((pn.spool,), dead_zone_edges()))
+
+
 class Plant:
     """Three simulated actuators; ``step(volts)`` advances one control period."""
 
     def __init__(self, rig, seed: int = 0, pistons_m=None, noise: bool = True):
         self.rig = rig
-        self.model = pneumatics(rig)
         self.dt_s = rig.control_period_s / rig.sampling.plant_substeps
         self.substeps = rig.sampling.plant_substeps
         self.stroke_m = rig.geometry.stroke_m
@@ -54,30 +120,130 @@ class Plant:
         self.pressure_noise_pa = rig.sensors.pressure_noise_std_pa if noise else 0.0
         self.state = initial_state(rig, pistons_m)
         self._encoder = sp.lambdify(sensors.position, sensors.encoder_reading().subs(sensors.constants(rig)), "numpy")
+        self._rates_fn, self._stick_fn, self._edges_fn = _functions(rig)
         self.noise = GaussianNoise(seed)
         self.time_s = 0.0
+        self.events = {"friction": 0, "valve": 0}   # located events so far (all actuators)
 
-    def _rates(self, state, volts):
-        with np.errstate(invalid="ignore", divide="ignore"):
-            return self.model.plant_rates(state, volts)
+    # ------------------------------------------------------------- one actuator, scalars
+    def _rates(self, s, volts, sigma):
+        return [float(r) for r in self._rates_fn(s[0], s[1], s[2], s[3], s[4], volts, sigma)]
+
+    def mode(self, s) -> float:
+        """eq 24's mode at a state: sign(x2), or 0 (stuck), or the breakaway direction."""
+        if s[1] != 0.0:
+            return 1.0 if s[1] > 0.0 else -1.0
+        margin, direction = self._stick_fn(s[2], s[3])
+        return 0.0 if margin >= 0.0 else float(direction)
+
+    def _rk4(self, s, k1, volts, sigma, h):
+        """One classical RK4 step of length h from s, whose rates k1 are known."""
+        half_h = 0.5 * h
+        k2 = self._rates([s[j] + half_h * k1[j] for j in range(5)], volts, sigma)
+        k3 = self._rates([s[j] + half_h * k2[j] for j in range(5)], volts, sigma)
+        k4 = self._rates([s[j] + h * k3[j] for j in range(5)], volts, sigma)
+        sixth_h = h / 6.0
+        return [s[j] + sixth_h * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j]) for j in range(5)]
+
+    def _friction_value(self, s, sigma) -> float:
+        """> 0 while the mode holds: sigma x2 moving, the stick margin when stuck."""
+        return sigma * s[1] if sigma != 0.0 else float(self._stick_fn(s[2], s[3])[0])
+
+    def _friction_event(self, s, sigma) -> bool:
+        return sigma * s[1] <= 0.0 if sigma != 0.0 else float(self._stick_fn(s[2], s[3])[0]) < 0.0
+
+    def _locate(self, s, k1, volts, sigma, h, end, value, event):
+        """Illinois regula falsi for the event in (0, h]: ``value`` > 0 before, ``event`` true
+        at and after it. Returns (tau, state at tau) with the event reached."""
+        a, b = 0.0, h
+        ga, gb = value(s), value(end)
+        at_b = end
+        side = 0
+        for _ in range(EVENT_ITERATIONS):
+            if gb == 0.0 or b - a <= EVENT_TIME_TOLERANCE * h:
+                break
+            if ga > 0.0 and gb < ga:
+                c = b - gb * (b - a) / (gb - ga)
+            else:
+                c = 0.5 * (a + b)
+            if not (a < c and c < b):
+                c = 0.5 * (a + b)
+                if not (a < c and c < b):
+                    break
+            at_c = self._rk4(s, k1, volts, sigma, c)
+            gc = value(at_c)
+            if event(at_c):
+                b, gb, at_b = c, gc, at_c
+                if side == -1:
+                    ga = 0.5 * ga
+                side = -1
+            else:
+                a, ga = c, gc
+                if side == 1:
+                    gb = 0.5 * gb
+                side = 1
+        return b, at_b
+
+    def _next_event(self, s, k1, volts, sigma, h, end):
+        """The first event in the step s -> end of length h: (tau, state, is_friction) or None."""
+        first = None
+        e0, e1 = self._edges_fn(s[4]), self._edges_fn(end[4])
+        for j in range(2):
+            z0, z1 = float(e0[j]), float(e1[j])
+            if z0 == 0.0 or ((z0 > 0.0) == (z1 > 0.0) and z1 != 0.0):
+                continue            # not crossed (a start on the edge is no crossing)
+            sign = 1.0 if z0 > 0.0 else -1.0
+
+            def value(st, j=j, sign=sign):
+                return sign * float(self._edges_fn(st[4])[j])
+
+            tau, at = self._locate(s, k1, volts, sigma, h, end, value, lambda st, v=value: v(st) <= 0.0)
+            if first is None or tau < first[0]:
+                first = (tau, at)
+        if first is not None:
+            end = first[1]
+        if self._friction_event(end, sigma):
+            tau, at = self._locate(s, k1, volts, sigma, h if first is None else first[0], end,
+                                   lambda st: self._friction_value(st, sigma),
+                                   lambda st: self._friction_event(st, sigma))
+            return tau, at, True
+        return (first[0], first[1], False) if first is not None else None
+
+    def _substep_actuator(self, s, volts):
+        h = self.dt_s
+        for n in range(MAX_EVENTS + 1):
+            sigma = self.mode(s)
+            k1 = self._rates(s, volts, sigma)
+            end = self._rk4(s, k1, volts, sigma, h)
+            if n == MAX_EVENTS:
+                break
+            found = self._next_event(s, k1, volts, sigma, h, end)
+            if found is None:
+                break
+            tau, s, friction = found
+            self.events["friction" if friction else "valve"] += 1
+            if friction and sigma != 0.0:
+                s[1] = 0.0          # the velocity zero: eq 24 decides what follows
+            h = h - tau
+            if not h > 0.0:
+                end = s
+                break
+        if end[0] < 0.0:
+            end[0] = 0.0
+            if end[1] < 0.0:
+                end[1] = -self.restitution * end[1]
+        elif end[0] > self.stroke_m:
+            end[0] = self.stroke_m
+            if end[1] > 0.0:
+                end[1] = -self.restitution * end[1]
+        return end
 
     def substep(self, volts: np.ndarray) -> None:
-        """One RK4 step of dt_s at held voltages, then stick and end-stop handling."""
-        s, h = self.state, self.dt_s
-        k1 = self._rates(s, volts)
-        k2 = self._rates(s + (0.5 * h) * k1, volts)
-        k3 = self._rates(s + (0.5 * h) * k2, volts)
-        k4 = self._rates(s + h * k3, volts)
-        new = s + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-        v_old, v_new = s[:, 1], new[:, 1]
-        reached_zero = (v_old != 0.0) & ((v_new == 0.0) | (np.sign(v_new) != np.sign(v_old)))
-        stick = reached_zero & self.model.sticks(new)
-        new[stick, 1] = 0.0
-        low, high = new[:, 0] < 0.0, new[:, 0] > self.stroke_m
-        new[low, 0] = 0.0
-        new[high, 0] = self.stroke_m
-        hit = (low & (new[:, 1] < 0.0)) | (high & (new[:, 1] > 0.0))
-        new[hit, 1] = -self.restitution * new[hit, 1]
+        """One sub-step of dt_s at held voltages for each actuator: RK4 in its mode with the
+        events located, then the end stops."""
+        new = np.empty_like(self.state)
+        for i in range(N_ACTUATORS):
+            new[i] = self._substep_actuator([float(x) for x in self.state[i]], float(volts[i]))
         self.state = new
 
     def step(self, volts) -> None:

@@ -118,11 +118,11 @@ class FirmwareLoopMissing(TpmError):
 
 
 def _run_firmware(rig, plant_rig, law, ref, seed, record, progress, precision):
-    """The whole loop inside the generated C: one call for the run.
+    """The whole loop inside the generated C (tpm_sim_run), in one call for the run.
 
-    TODO(sim): adapt to the lead's ``Firmware.simulate`` once it exists; assumed here:
-    ``fw.simulate(references (N, 3, 4), seed=, pistons_m=, law=, plant_rig=) -> dict`` with
-    "meas" (N, 3, 3), "state" (N, 3, 5), "volts" (N, 3)."""
+    The controller is the generated rig's; a different ``plant_rig`` reaches the C plant as
+    runtime parameters (tpm_plant_params). What is compiled into the plant (the gas k and R,
+    the plant step, the encoder) must agree with the rig, or this raises FirmwareLoopMissing."""
     try:
         from tpmgen.firmware import Firmware
     except ImportError:
@@ -130,15 +130,24 @@ def _run_firmware(rig, plant_rig, law, ref, seed, record, progress, precision):
             "backend firmware: the firmware closed loop is not built yet (tpmgen.firmware is missing); "
             "use --backend reference") from None
     fw = Firmware.load(precision=precision)
-    if not hasattr(fw, "simulate"):
-        raise FirmwareLoopMissing(
-            "backend firmware: the firmware closed loop is not built yet (Firmware has no simulate()); "
-            "use --backend reference")
+    plant_params = None
     if plant_rig is not rig and plant_rig != rig:
-        raise FirmwareLoopMissing("backend firmware: a plant that differs from the rig needs runtime plant "
-                                  "parameters in the firmware closed loop, which it does not have yet")
+        compiled = {
+            "pneumatics.specific_heat_ratio": lambda r: r.pneumatics.specific_heat_ratio,
+            "pneumatics.gas_constant_j_per_kg_k": lambda r: r.pneumatics.gas_constant_j_per_kg_k,
+            "sampling.control_rate_hz": lambda r: r.sampling.control_rate_hz,
+            "sampling.plant_substeps": lambda r: r.sampling.plant_substeps,
+            "sensors.encoder_resolution_m": lambda r: r.sensors.encoder_resolution_m,
+        }
+        differ = [key for key, get in compiled.items() if get(plant_rig) != get(rig)]
+        if differ:
+            raise FirmwareLoopMissing(f"backend firmware: the plant differs from the rig in {', '.join(differ)}, "
+                                      "which the firmware has compiled in (not runtime plant parameters); "
+                                      "use --backend reference")
+        plant_params = fw.plant_params(plant_rig)
     start = time.perf_counter()
-    logs = fw.simulate(np.ascontiguousarray(ref, dtype=float), seed=seed, pistons_m=ref[0, :, 0], law=law)
+    logs = fw.simulate(np.ascontiguousarray(ref, dtype=float), seed=seed, pistons_m=ref[0, :, 0], law=law,
+                       plant_params=plant_params)
     wall = time.perf_counter() - start
     if progress is not None:
         progress((ref.shape[0] - 1) * rig.control_period_s)

@@ -13,8 +13,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import sys
 import time
 from pathlib import Path
@@ -22,21 +20,9 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from tpmgen import config, trajectory  # noqa: E402
+from tpmgen.benchmark import machine_info  # noqa: E402
 from tpmgen.errors import TpmError  # noqa: E402
 from tpmgen.sim import loop, metrics  # noqa: E402
-
-
-def machine() -> dict:
-    cpu = ""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return {"cpu": cpu or platform.processor(), "cores": os.cpu_count(), "python": platform.python_version(),
-            "platform": platform.platform(), "date": time.strftime("%Y-%m-%d %H:%M:%S %z")}
 
 
 def main(argv=None) -> int:
@@ -85,7 +71,7 @@ def main(argv=None) -> int:
                 print(f"{'':7s} {'':14s} firmware/reference speed ratio {row['firmware_speedup']:.1f}x",
                       file=sys.stderr)
             rows.append(row)
-    out = {"machine": machine(), "rig": rig.name, "rig_hash": rig.hash, "rows": rows,
+    out = {"machine": machine_info(), "rig": rig.name, "rig_hash": rig.hash, "rows": rows,
            "command": " ".join([Path(sys.argv[0]).name, *(argv or sys.argv[1:])])}
     if args.cvodes:
         import numpy as np

@@ -27,7 +27,8 @@ from tpmgen.errors import ToolchainError
 DRIVER_FLAGS = ("-std=c99", "-O2", "-ffp-contract=off")
 
 
-def machine() -> str:
+def machine_info() -> dict:
+    """CPU model, cores, Python, platform and date: the machine a figure was measured on."""
     cpu = platform.processor() or platform.machine()
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
@@ -36,7 +37,13 @@ def machine() -> str:
                 break
     except OSError:
         pass
-    return f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}"
+    return {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(),
+            "platform": platform.platform(), "date": time.strftime("%Y-%m-%d %H:%M:%S %z")}
+
+
+def machine() -> str:
+    info = machine_info()
+    return f"{info['cpu']}, {info['cores']} cores, Python {info['python']}"
 
 
 def controller_inputs(rig, fw, n_steps: int = 1800):

@@ -27,6 +27,9 @@ class Block:
     # False: a function of its own in tpm_formulas.c, not inlined into its caller (for large
     # blocks called in sequence, whose inlined temporaries would share one big stack frame).
     inline: bool = True
+    # False: no common-subexpression pass, so that C's lazy ternaries evaluate only the
+    # selected branch (CSE would hoist every branch's transcendental calls out of them).
+    cse: bool = True
 
     def __post_init__(self):
         free = set().union(*(sp.sympify(e).free_symbols for e in self.outputs))
@@ -68,7 +71,10 @@ def _wrap(code: str, indent: int) -> str:
 
 def print_block(block: Block, precision: Precision) -> PrintedBlock:
     printer = FirmwarePrinter(precision)
-    temps, reduced = sp.cse(list(block.outputs), symbols=sp.numbered_symbols("t"), order="canonical")
+    if block.cse:
+        temps, reduced = sp.cse(list(block.outputs), symbols=sp.numbered_symbols("t"), order="canonical")
+    else:
+        temps, reduced = [], list(block.outputs)
     # A temporary that holds a condition (CSE shares conditions of Piecewise) is an int.
     temporaries = tuple(
         ("int" if isinstance(expr, sp.logic.boolalg.Boolean) else "tpm_real", str(sym),

@@ -109,7 +109,7 @@ def plant_blocks(rig) -> list[Block]:
     return [
         Block("plant_mode_rates_expr", "eq 20, 24, spool lag and dead zone",
               "x1', x2', P_a', P_b', s_v' in friction mode sigma (+-1 moving, 0 stuck)",
-              (*pn.PLANT_STATE, pn.volts, rp.SIGMA, *params), rates),
+              (*pn.PLANT_STATE, pn.volts, rp.SIGMA, *params), rates, cse=False),
         Block("plant_stick_expr", "eq 24", "K_s - |A (P_a - P_b)| (stuck while >= 0), then the breakaway direction",
               (pn.x3, pn.x4, pn.A, pn.K_s), (pn.stick_margin(), rp.breakaway_direction())),
         Block("plant_dead_zone_edges_expr", "valve dead zone", "s_v - d and s_v + d: the opening's kinks",

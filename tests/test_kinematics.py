@@ -254,3 +254,18 @@ def test_inverse_rates_match_finite_differences(rig):
         assert v == pytest.approx((q[3] - q[1]) / (2 * h), rel=1e-6)
         assert a == pytest.approx((q[3] - 2 * q[2] + q[1]) / h**2, rel=1e-4)
         assert j == pytest.approx((q[4] - 2 * q[3] + 2 * q[1] - q[0]) / (2 * h**3), rel=2e-2)
+
+
+def test_rotated_rig_round_trips(rig_text):
+    """Actuators at 30/150/270 deg: FK (solved in the rotated frame, then rotated back) inverts IK."""
+    from rigtext import edit_rig
+    from tpmgen.config import parse_rig
+    from tpmgen.reference.kinematics import Kinematics
+
+    rotated = parse_rig(edit_rig(rig_text, "geometry", "actuator_angles_deg", "[30.0, 150.0, 270.0]"))
+    kin = Kinematics(rotated)
+    rng = np.random.default_rng(11)
+    poses = np.asarray(rotated.geometry.home_m) + rng.uniform([-0.1, -0.1, -0.05], [0.1, 0.1, 0.05], (500, 3))
+    poses = poses[kin.reachable(poses)]
+    assert len(poses) > 400
+    assert np.max(np.abs(kin.fk(kin.ik(poses)) - poses)) < 1e-12

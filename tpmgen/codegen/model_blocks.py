@@ -29,14 +29,11 @@ def kinematics_blocks(rig) -> list[Block]:
                          f"actuator {i + 1}: U^2 - V, then x1 and its first three rates", ordered, exprs,
                          inline=False))
     pistons = sp.symbols("q1 q2 q3", real=True)
-    fk = sk.forward()
+    fk = sk.forward_world(g.actuator_angles_deg)
     sub = {sk.Q1: sk.q_from_piston(pistons[0]), sk.Q2: sk.q_from_piston(pistons[1]),
            sk.Q3: sk.q_from_piston(pistons[2])}
-    theta0 = sp.rad(sp.nsimplify(sk.rotation_offset_deg(g.actuator_angles_deg)))
-    xw = sp.cos(theta0) * fk.x - sp.sin(theta0) * fk.y
-    yw = sp.sin(theta0) * fk.x + sp.cos(theta0) * fk.y
     scale = sk.singularity_scale()
-    exprs = [e.subs(sub).subs(consts) for e in (fk.S, scale, fk.z_radicand, xw, yw, fk.z)]
+    exprs = [e.subs(sub).subs(consts) for e in (fk.S, scale, fk.z_radicand, fk.x, fk.y, fk.z)]
     out.append(Block("fk_expr", "eq 13-19 (dependency-free x_p, y_p)",
                      "S, the singularity scale, the eq 19 radicand, then x_p, y_p, z_p", pistons, tuple(exprs)))
     return out

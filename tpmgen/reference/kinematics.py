@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import functools
-import math
 
 import numpy as np
 import sympy as sp
@@ -37,17 +36,14 @@ class Kinematics:
         self.rig = rig
         g = rig.geometry
         self.stroke_m = g.stroke_m
-        self.theta0 = math.radians(sk.rotation_offset_deg(g.actuator_angles_deg))
         consts = sk.constants(rig)
         ik = sk.inverse(g.actuator_angles_deg)
         self._disc = sp.lambdify(sk.POSE, [e.subs(consts) for e in ik.discriminant], "numpy")
         self._x1 = sp.lambdify(sk.POSE, [e.subs(consts) for e in ik.x1], "numpy")
-        fk = sk.forward()
-        q_of = {sk.Q1: sp.Symbol("q1"), sk.Q2: sp.Symbol("q2"), sk.Q3: sp.Symbol("q3")}
+        fk = sk.forward_world(g.actuator_angles_deg)
         pistons = sp.symbols("q1 q2 q3", real=True)
         sub = {sk.Q1: sk.q_from_piston(pistons[0]), sk.Q2: sk.q_from_piston(pistons[1]),
                sk.Q3: sk.q_from_piston(pistons[2])}
-        del q_of
         exprs = [e.subs(sub).subs(consts) for e in (fk.S, fk.z_radicand, fk.x, fk.y, fk.z)]
         self._fk = sp.lambdify(pistons, exprs, "numpy")
         self._q_scale = sp.lambdify(pistons, sk.singularity_scale().subs(sub).subs(consts), "numpy")
@@ -107,8 +103,7 @@ class Kinematics:
             raise UnreachableError(
                 f"piston positions {Q[rad < 0][0].tolist()} m: no pose closes the links "
                 f"(R1^2 - (x_p - Q1)^2 - y_p^2 < 0, eq 19)")
-        c, s = math.cos(self.theta0), math.sin(self.theta0)
-        out = np.stack([c * x - s * y, s * x + c * y, z], axis=-1)
+        out = np.stack([x, y, z], axis=-1)
         return out.reshape(q.shape)
 
 

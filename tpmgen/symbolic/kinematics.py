@@ -102,6 +102,15 @@ def forward() -> ForwardKinematics:
     return ForwardKinematics(x, y, z, S, radicand)
 
 
+def forward_world(angles_deg=STANDARD_ANGLES_DEG) -> ForwardKinematics:
+    """forward() expressed in the base frame of a rig whose actuators are rotated by theta0
+    (eq 17-19 hold in the frame where actuator 1 lies on the x axis)."""
+    fk = forward()
+    theta0 = sp.rad(sp.nsimplify(rotation_offset_deg(angles_deg)))
+    c, s = sp.cos(theta0), sp.sin(theta0)
+    return ForwardKinematics(c * fk.x - s * fk.y, s * fk.x + c * fk.y, fk.z, fk.S, fk.z_radicand)
+
+
 def singularity_scale() -> sp.Expr:
     """The size S is compared with: |S| <= tol * (Q1^2 + Q2^2 + Q3^2 + R1^2) counts as singular."""
     return Q1**2 + Q2**2 + Q3**2 + R1**2

@@ -49,3 +49,44 @@ def test_no_edge_model_without_straight_edges():
     tpl = Template.from_image(cv2.GaussianBlur(disc, (0, 0), 0.8), (20, 20, 160, 160))
     assert tpl.features.kind == "object"
     assert EdgeModel.from_template(tpl.image.astype(np.float32), tpl.features) is None
+
+
+def _band_brute_force(image, segment, valid):
+    """Every pixel of the segment's bounding box, tested one by one (what the row walk must give)."""
+    from tpmgen.vision import edges
+
+    h, w = image.shape
+    p, t, n = (np.asarray(a, float) for a in segment[:3])
+    half = 0.5 * segment[3] * (1.0 - 2.0 * edges.TRIM)
+    yy, xx = np.mgrid[0:h, 0:w]
+    rx, ry = xx - p[0], yy - p[1]
+    s, d = rx * t[0] + ry * t[1], rx * n[0] + ry * n[1]
+    sel = (np.abs(s) <= half) & (d <= edges.OUT_PX) & (d >= -edges.IN_PX)
+    if valid is not None:
+        sel &= valid > 0
+    return s[sel], d[sel], image[sel]
+
+
+def test_band_pixels_are_exactly_the_band():
+    """The row walk finds the same pixels as testing every pixel: slanted, axis-parallel and
+    clipped segments, with and without a validity mask."""
+    from tpmgen.vision.edges import _band_pixels
+
+    rng = np.random.default_rng(8)
+    image = rng.uniform(0, 255, (90, 120)).astype(np.float32)
+    valid = (rng.uniform(size=image.shape) > 0.2).astype(np.float32)
+    segments = []
+    for ang in (0.0, 90.0, 180.0, 33.7, -61.2, 45.0, 1e-7, 89.99999):
+        a = math.radians(ang)
+        t = np.array([math.cos(a), math.sin(a)])
+        segments.append((rng.uniform([10, 10], [110, 80]), t, np.array([t[1], -t[0]]), float(rng.uniform(20, 90))))
+    segments.append((np.array([2.0, 45.3]), np.array([0.0, 1.0]), np.array([-1.0, 0.0]), 60.0))  # off the left side
+    segments.append((np.array([60.2, 88.7]), np.array([1.0, 0.0]), np.array([0.0, 1.0]), 50.0))  # the bottom row
+    for mask in (None, valid):
+        seg, s, d, v, _ = _band_pixels(image, segments, mask)
+        for k, segment in enumerate(segments):
+            s_ref, d_ref, v_ref = _band_brute_force(image, segment, mask)
+            assert np.count_nonzero(seg == k) == len(s_ref) > 0
+            np.testing.assert_array_equal(s[seg == k], s_ref)  # same pixels, row by row
+            np.testing.assert_array_equal(d[seg == k], d_ref)
+            np.testing.assert_array_equal(v[seg == k], v_ref)

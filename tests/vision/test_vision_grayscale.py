@@ -30,3 +30,22 @@ def test_grey_passes_through_and_bad_shapes_fail():
         to_gray(np.zeros((4, 4, 2), np.uint8))
     with pytest.raises(VisionInputError):
         to_gray(np.zeros((4, 4, 3), np.uint8), order="bgra")
+
+
+def test_lazy_grey_regions_are_crops_of_the_whole_conversion():
+    from tpmgen.vision.grayscale import LazyGray
+
+    rng = np.random.default_rng(3)
+    bgr = rng.integers(0, 256, (37, 53, 3), dtype=np.uint8)
+    whole = to_gray(bgr)
+    lazy = LazyGray(bgr)
+    assert lazy.shape == (37, 53)
+    np.testing.assert_array_equal(lazy.region(5, 20, 7, 41), whole[5:20, 7:41])
+    assert lazy._full is None  # a region did not convert the whole frame
+    np.testing.assert_array_equal(lazy.full(), whole)
+    np.testing.assert_array_equal(lazy.region(0, 37, 50, 53), whole[:, 50:])
+    np.testing.assert_array_equal(LazyGray(bgr[..., ::-1], order="rgb").region(1, 9, 2, 30), whole[1:9, 2:30])
+    g = np.arange(64, dtype=np.uint8).reshape(8, 8)
+    assert LazyGray(g).full() is g
+    with pytest.raises(VisionInputError):
+        LazyGray(np.zeros((4, 4, 2), np.uint8))

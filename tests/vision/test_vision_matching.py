@@ -85,3 +85,40 @@ def test_several_objects(cell, rng):
     truths = sorted(cell.truth(o)[:2] for o in objs)
     got = sorted((d.x_m, d.y_m) for d in dets)
     assert np.max(np.abs(np.array(got) - np.array(truths))) < 3e-4
+
+
+def test_alignment_fast_path_equals_the_general_one(cell, rng):
+    """With every point on the image, align() takes a shortcut (one product per iteration,
+    the photometric part dropped by orthogonality); an all-ones validity mask forces the
+    general path, which must give the same pose and score."""
+    from tpmgen.vision.align import align, smooth
+
+    m = cell.matcher
+    hexagon = Hexagon(-0.04, 0.03, 12.0, cell.teach.radius_m, cell.teach.height_m)
+    frame = cell.render([hexagon], rng=rng)
+    det = m.locate(frame)
+    x, y = m.space.from_world(det.x_m, det.y_m)
+    half = int(math.ceil(m.radius)) + 10
+    x0, y0 = int(round(x)) - half, int(round(y)) - half
+    win, valid = m.space.window(m._gray(frame)[0], x0, y0, 2 * half + 1, 2 * half + 1)
+    assert np.all(valid == 1.0)
+    start = (math.radians(det.angle_deg) + 0.01, x - x0 + 0.7, y - y0 - 0.4)
+    fast = align(m.levels[0], smooth(win), None, *start, image_raw=win)
+    general = align(m.levels[0], smooth(win), valid, *start, image_raw=win)
+    assert fast.converged and general.converged and fast.iterations == general.iterations
+    assert fast.x == pytest.approx(general.x, abs=1e-9) and fast.y == pytest.approx(general.y, abs=1e-9)
+    assert fast.angle_rad == pytest.approx(general.angle_rad, abs=1e-11)
+    assert fast.score == pytest.approx(general.score, abs=1e-12) and fast.score > 0.9
+
+
+def test_tracking_converts_only_the_window(cell, rng):
+    hexagon = Hexagon(0.05, -0.02, 40.0, cell.teach.radius_m, cell.teach.height_m)
+    frame = cell.render([hexagon], rng=rng)
+    x, y, a = cell.truth(hexagon)
+    m = cell.matcher
+    gray, _ = m._gray(frame)
+    cand = m._track(gray, m._guess(Prediction(x_m=x + 3e-4, y_m=y, angle_deg=a + 0.5)))
+    assert cand.score > 0.9 and gray._full is None  # the full-frame grey was never made
+    det = m.locate(frame, predicted=Prediction(x_m=x + 3e-4, y_m=y, angle_deg=a + 0.5))
+    full = m.locate(frame)
+    assert det.mode == "track" and det.x_m == pytest.approx(full.x_m, abs=2e-6)

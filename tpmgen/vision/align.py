@@ -36,6 +36,26 @@ class AlignLevel:
     score_rel: np.ndarray  # (M, 2) every support pixel, for the reported eq 52 score
     score_values: np.ndarray  # (M,) their unsmoothed template values
 
+    def points(self, which: str):
+        """The points ``rel`` or ``score_rel`` laid out for ``_sample_at``, cached."""
+        cache = self.__dict__.setdefault("_points", {})
+        if which not in cache:
+            cache[which] = _layout(getattr(self, which))
+        return cache[which]
+
+    def all_in(self):
+        """For the iterations with every point on valid pixels, cached: the rows of the
+        normal-equation right-hand side and of the correlation's sums, G = [sd_perp^T; T - mean T;
+        1] (5 x N), and T's sum of squares about its mean. The photometric part of the residual
+        drops out of sd_perp^T r because sd_perp is orthogonal to span(Q)."""
+        if getattr(self, "_all_in", None) is None:
+            _, sd_perp, hinv = self.projected(None)
+            tz = self.values - self.values.mean()
+            g = np.ascontiguousarray(np.vstack([sd_perp.T, tz, np.ones_like(tz)]))
+            sz = self.score_values - self.score_values.mean()
+            self._all_in = (g, _dot(tz, tz), hinv, sz, _dot(sz, sz))
+        return self._all_in
+
     def projected(self, ok: np.ndarray | None):
         """Orthonormal photometric basis Q, the steepest-descent images with span(Q) removed,
         and the inverse of their Hessian, for the points ``ok`` (None: all, cached)."""
@@ -86,6 +106,35 @@ class AlignResult:
     inside: float  # fraction of support points that landed on valid image pixels
 
 
+_ROW = 512  # cv2.remap maps are at most 32767 wide: points are laid out in rows of this many
+
+
+def _layout(rel: np.ndarray) -> np.ndarray:
+    """(N, 2) points as a (rows, _ROW, 2) array (padding far outside any image) for cv2.transform."""
+    n = len(rel)
+    rows = max(1, -(-n // _ROW))
+    out = np.full((rows * _ROW, 2), -1e4)
+    out[:n] = rel
+    return out.reshape(rows, _ROW, 2)
+
+
+def _sample_at(image: np.ndarray, points: np.ndarray, n: int, theta: float, tx: float, ty: float, interp):
+    """``image`` at the first ``n`` of the laid-out ``points`` rotated by ``theta`` and moved by
+    (tx, ty): the same float32 map and interpolation as ``_sample``, with the rotation done
+    by cv2.transform instead of four array operations."""
+    c, s = math.cos(theta), math.sin(theta)
+    mp = cv2.transform(points, np.array([[c, -s, tx], [s, c, ty]])).astype(np.float32)
+    out = cv2.remap(image, mp, None, interp, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+    return out.reshape(-1)[:n].astype(np.float64)
+
+
+def _all_inside(radius: float, tx: float, ty: float, shape) -> bool:
+    """Every point within ``radius`` of (tx, ty) lies on the image (what the per-point test
+    of ``align`` checks when there is no validity mask)."""
+    h, w = shape
+    return tx - radius >= 0 and ty - radius >= 0 and tx + radius <= w - 1 and ty + radius <= h - 1
+
+
 def _sample(image: np.ndarray, x: np.ndarray, y: np.ndarray, interp=cv2.INTER_LINEAR) -> np.ndarray:
     n = x.size
     width = 512
@@ -119,40 +168,31 @@ def align(level: AlignLevel, image_smooth: np.ndarray, valid: np.ndarray | None,
     ``image_smooth`` must be smoothed with ``smooth``; ``valid`` is a float32 0/1 mask of
     usable image pixels (None: all). ``image_raw`` (unsmoothed) is used for the score.
     """
-    rel, sd_all = level.rel, level.sd
+    rel = level.rel
     theta, tx, ty = float(angle_rad), float(x), float(y)
     converged = False
     it = 0
     inside = 1.0
     level_score = 0.0
+    n_pts = len(rel)
     for it in range(1, max_iter + 1):
-        c, s = math.cos(theta), math.sin(theta)
-        px = c * rel[:, 0] - s * rel[:, 1] + tx
-        py = s * rel[:, 0] + c * rel[:, 1] + ty
-        iw = _sample(image_smooth, px, py)
-        if valid is not None:
-            ok = _sample(valid, px, py) > 0.999
+        if valid is None and _all_inside(level.radius, tx, ty, image_smooth.shape):
+            # the common case, every point on the image: one product per iteration
+            iw = _sample_at(image_smooth, level.points("rel"), n_pts, theta, tx, ty, cv2.INTER_LINEAR)
+            g, tt, hinv, _, _ = level.all_in()
+            proj = np.einsum("kn,n->k", g, iw)
+            inside = 1.0
+            ti, mean_i = float(proj[3]), float(proj[4]) / n_pts
+            ii = _dot(iw, iw) - n_pts * mean_i * mean_i
+            gain = ti / tt if tt > 0 else 0.0
+            level_score = ti / math.sqrt(tt * ii) if tt > 0 and ii > 0 else 0.0
+            if abs(gain) < 1e-6:
+                break
+            dp = hinv @ proj[:3] / gain
         else:
-            h, w = image_smooth.shape
-            ok = (px >= 0) & (py >= 0) & (px <= w - 1) & (py <= h - 1)
-        inside = float(np.count_nonzero(ok)) / len(ok)
-        if inside < 0.5:
-            break
-        all_ok = inside == 1.0
-        q, sd_perp, hinv = level.projected(None if all_ok else ok)
-        iw = iw if all_ok else iw[ok]
-        coef = np.einsum("nk,n->k", q, iw)
-        resid = iw - np.einsum("nk,k->n", q, coef)
-        # the current gain, to express the residual in template grey levels
-        t = level.values if all_ok else level.values[ok]
-        tz = t - t.mean()
-        iz = iw - iw.mean()
-        tt, ii, ti = _dot(tz, tz), _dot(iz, iz), _dot(tz, iz)
-        gain = ti / tt if tt > 0 else 0.0
-        level_score = ti / math.sqrt(tt * ii) if tt > 0 and ii > 0 else 0.0
-        if abs(gain) < 1e-6:
-            break
-        dp = hinv @ np.einsum("nk,n->k", sd_perp, resid) / gain
+            dp, gain, level_score, inside = _general_step(level, image_smooth, valid, theta, tx, ty)
+            if dp is None:
+                break
         dth, dtx, dty = (float(v) for v in dp)
         theta -= dth
         c, s = math.cos(theta), math.sin(theta)
@@ -167,6 +207,17 @@ def align(level: AlignLevel, image_smooth: np.ndarray, valid: np.ndarray | None,
     if image_raw is None:
         return AlignResult(theta, tx, ty, level_score, it, converged, inside)
     if math.isfinite(theta) and math.isfinite(tx) and math.isfinite(ty):
+        if valid is None and _all_inside(level.radius, tx, ty, image_raw.shape):
+            n_s = len(level.score_rel)
+            iw = _sample_at(image_raw, level.points("score_rel"), n_s, theta, tx, ty, cv2.INTER_CUBIC)
+            _, _, _, sz, ss = level.all_in()
+            inside = 1.0
+            mean_i = float(iw.sum()) / n_s
+            ii = _dot(iw, iw) - n_s * mean_i * mean_i
+            if n_s > 8:
+                den = math.sqrt(ss * ii) if ss > 0 and ii > 0 else 0.0
+                score = _dot(sz, iw) / den if den > 0 else 0.0
+            return AlignResult(theta, tx, ty, score, it, converged, inside)
         c, s = math.cos(theta), math.sin(theta)
         rel = level.score_rel
         px = c * rel[:, 0] - s * rel[:, 1] + tx
@@ -182,3 +233,37 @@ def align(level: AlignLevel, image_smooth: np.ndarray, valid: np.ndarray | None,
         if np.count_nonzero(ok) > 8:
             score = correlation(vals[ok], iw[ok]) * min(1.0, inside / 0.95)
     return AlignResult(theta, tx, ty, score, it, converged, inside)
+
+
+def _general_step(level: AlignLevel, image_smooth: np.ndarray, valid: np.ndarray | None, theta: float, tx: float,
+                  ty: float):
+    """One Gauss-Newton step on the points that land on valid pixels: (dp, gain, score, inside
+    fraction); dp is None when fewer than half the points are inside or the gain vanishes."""
+    rel = level.rel
+    c, s = math.cos(theta), math.sin(theta)
+    px = c * rel[:, 0] - s * rel[:, 1] + tx
+    py = s * rel[:, 0] + c * rel[:, 1] + ty
+    iw = _sample(image_smooth, px, py)
+    if valid is not None:
+        ok = _sample(valid, px, py) > 0.999
+    else:
+        h, w = image_smooth.shape
+        ok = (px >= 0) & (py >= 0) & (px <= w - 1) & (py <= h - 1)
+    inside = float(np.count_nonzero(ok)) / len(ok)
+    if inside < 0.5:
+        return None, 0.0, 0.0, inside
+    all_ok = inside == 1.0
+    q, sd_perp, hinv = level.projected(None if all_ok else ok)
+    iw = iw if all_ok else iw[ok]
+    coef = np.einsum("nk,n->k", q, iw)
+    resid = iw - np.einsum("nk,k->n", q, coef)
+    # the current gain, to express the residual in template grey levels
+    t = level.values if all_ok else level.values[ok]
+    tz = t - t.mean()
+    iz = iw - iw.mean()
+    tt, ii, ti = _dot(tz, tz), _dot(iz, iz), _dot(tz, iz)
+    gain = ti / tt if tt > 0 else 0.0
+    level_score = ti / math.sqrt(tt * ii) if tt > 0 and ii > 0 else 0.0
+    if abs(gain) < 1e-6:
+        return None, gain, level_score, inside
+    return hinv @ np.einsum("nk,n->k", sd_perp, resid) / gain, gain, level_score, inside

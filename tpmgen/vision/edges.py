@@ -37,15 +37,6 @@ MAX_BEND_RAD = math.radians(1.0)  # direction change between an edge's halves: n
 MAX_CORRECTION_RAD = math.radians(0.5)  # a larger change means the fit went wrong: keep eq 52's
 
 
-def _erfc(x: np.ndarray) -> np.ndarray:
-    """erfc (Abramowitz-Stegun 7.1.26, |error| < 1.5e-7): no scipy at run time."""
-    z = np.abs(x)
-    t = 1.0 / (1.0 + 0.3275911 * z)
-    y = t * (0.254829592 + t * (-0.284496736 + t * (1.421413741 + t * (-1.453152027 + t * 1.061405429))))
-    r = y * np.exp(-z * z)
-    return np.where(x >= 0, r, 2.0 - r)
-
-
 @dataclass
 class EdgeFit:
     e: float  # offset of the fitted line from the expected one along the outward normal (px)
@@ -57,40 +48,61 @@ class EdgeFit:
     n: int
 
 
-def _gram(a, b):
-    return np.matmul(a.transpose(0, 2, 1), b)  # batched A^T B (einsum does not use a fast kernel here)
+def _sf(x: np.ndarray):
+    """S(x) = erfc(x / sqrt 2) / 2 (the normal survival function) and exp(-x^2 / 2), which is also
+    the density up to 1/sqrt(2 pi): erfc by Abramowitz-Stegun 7.1.26 (|error| < 1.5e-7), so that
+    there is no scipy at run time and the exponential is computed once for both."""
+    ex = np.exp(-0.5 * x * x)
+    t = 1.0 / (1.0 + (0.3275911 / math.sqrt(2.0)) * np.abs(x))
+    half = ex * t * (0.127414796 + t * (-0.142248368 + t * (0.7107068705 + t * (-0.7265760135 + t * 0.5307027145))))
+    return np.where(x >= 0, half, 1.0 - half), ex
 
 
-def _tdot(a, v):
-    return np.matmul(a.transpose(0, 2, 1), v[..., None])[..., 0]
-
-
-def _apply(a, x):
-    return np.matmul(a, x[..., None])[..., 0]
-
-
-def _edge_pixels(image, centre, tangent, normal, length, valid):
-    """(s, d, values) of the pixels near one edge segment, or None if too few are usable."""
+def _band_pixels(image: np.ndarray, segments, valid):
+    """The pixels near each edge segment (centre, tangent, outward normal, length): those with
+    |s| <= half (the segment less TRIM at each end) and -IN_PX <= d <= OUT_PX, where s runs
+    along the segment and d along its outward normal. Returns the segment index, s, d and the
+    image value of each pixel (grouped by segment, rows in order), and each segment's half
+    length. All segments at once: the band is walked row by row, each row's x range being the
+    intersection of the two slabs widened by a pixel, and every candidate is then tested
+    exactly, so hardly a pixel off the band is visited."""
     h, w = image.shape
-    p, t, n = (np.asarray(a, float) for a in (centre, tangent, normal))
-    half = 0.5 * length * (1.0 - 2.0 * TRIM)
-    ends = np.array([p - half * t, p + half * t])
-    pad = max(IN_PX, OUT_PX) + 1.0
-    lo = np.maximum(np.floor(ends.min(axis=0) - pad).astype(int), 0)
-    hi = np.minimum(np.ceil(ends.max(axis=0) + pad).astype(int), [w - 1, h - 1])
-    if np.any(hi - lo < 2):
-        return None
-    yy, xx = np.mgrid[lo[1] : hi[1] + 1, lo[0] : hi[0] + 1]
-    xx, yy = xx.ravel(), yy.ravel()
-    rx, ry = xx - p[0], yy - p[1]
-    s = rx * t[0] + ry * t[1]
-    d = rx * n[0] + ry * n[1]
-    sel = (np.abs(s) <= half) & (d <= OUT_PX) & (d >= -IN_PX)
+    k = len(segments)
+    p = np.array([seg[0] for seg in segments], float).reshape(k, 2)
+    t = np.array([seg[1] for seg in segments], float).reshape(k, 2)
+    n = np.array([seg[2] for seg in segments], float).reshape(k, 2)
+    half = 0.5 * np.array([seg[3] for seg in segments], float) * (1.0 - 2.0 * TRIM)
+    cy = np.stack([p[:, 1] + a * half * t[:, 1] + b * n[:, 1] for a in (-1.0, 1.0) for b in (-IN_PX, OUT_PX)], axis=1)
+    y_lo = np.maximum(np.floor(cy.min(axis=1)).astype(np.int64) - 1, 0)
+    y_hi = np.minimum(np.ceil(cy.max(axis=1)).astype(np.int64) + 1, h - 1)
+    rows = np.where(y_hi - y_lo >= 2, y_hi - y_lo + 1, 0)
+    seg_r = np.repeat(np.arange(k), rows)
+    ys = np.arange(int(rows.sum())) - np.repeat(np.cumsum(rows) - rows - y_lo, rows)
+    ry = ys - p[seg_r, 1]
+    lo = np.zeros(len(ys))
+    hi = np.full(len(ys), w - 1.0)
+    for axis, b_lo, b_hi in ((t, -half[seg_r], half[seg_r]), (n, -IN_PX, OUT_PX)):
+        # b_lo <= rx a0 + ry a1 <= b_hi, for a pixel at x = p0 + rx
+        a0, a1 = axis[seg_r, 0], axis[seg_r, 1]
+        slanted = np.abs(a0) > 1e-9
+        a0s = np.where(slanted, a0, 1.0)
+        x1 = p[seg_r, 0] + (b_lo - ry * a1) / a0s
+        x2 = p[seg_r, 0] + (b_hi - ry * a1) / a0s
+        lo = np.where(slanted, np.maximum(lo, np.minimum(x1, x2) - 1.0), lo)
+        off = (ry * a1 < b_lo - 1.0) | (ry * a1 > b_hi + 1.0)  # a slab parallel to x: whole rows in or out
+        hi = np.where(slanted, np.minimum(hi, np.maximum(x1, x2) + 1.0), np.where(off, -1.0, hi))
+    x_lo = np.maximum(np.ceil(lo), 0).astype(np.int64)
+    counts = np.maximum(np.minimum(np.floor(hi), w - 1).astype(np.int64) - x_lo + 1, 0)
+    xx = np.arange(int(counts.sum())) - np.repeat(np.cumsum(counts) - counts - x_lo, counts)
+    yy = np.repeat(ys, counts)
+    seg = np.repeat(seg_r, counts)
+    rx, ry = xx - p[seg, 0], yy - p[seg, 1]
+    s = rx * t[seg, 0] + ry * t[seg, 1]
+    d = rx * n[seg, 0] + ry * n[seg, 1]
+    sel = (np.abs(s) <= half[seg]) & (d <= OUT_PX) & (d >= -IN_PX)
     if valid is not None:
         sel &= valid[yy, xx] > 0
-    if np.count_nonzero(sel) < 0.5 * (IN_PX + OUT_PX) * (2 * half):
-        return None  # edge mostly outside the image
-    return s[sel], d[sel], image[yy[sel], xx[sel]].astype(np.float64), half
+    return seg[sel], s[sel], d[sel], image[yy[sel], xx[sel]].astype(np.float64), half
 
 
 def fit_edges(image: np.ndarray, segments, valid: np.ndarray | None = None, sigma0: float = 1.2,
@@ -98,82 +110,98 @@ def fit_edges(image: np.ndarray, segments, valid: np.ndarray | None = None, sigm
     """Fits the blurred step along each segment (centre, tangent, outward normal, length) on the
     pixels of ``image``, all segments at once; an ``EdgeFit`` per segment, None where there are
     too few pixels or the fit fails."""
-    data = [_edge_pixels(image, *seg, valid) for seg in segments]
-    idx = [k for k, dd in enumerate(data) if dd is not None]
-    out: list = [None] * len(data)
+    out: list = [None] * len(segments)
+    if not segments:
+        return out
+    seg, s_all, d_all, v_all, halves = _band_pixels(image, segments, valid)
+    counts = np.bincount(seg, minlength=len(segments))
+    # an edge mostly outside the image (or the valid pixels) is left out
+    idx = [k for k in range(len(segments)) if counts[k] >= 0.5 * (IN_PX + OUT_PX) * (2 * halves[k])]
     if not idx:
         return out
     kn = len(idx)
-    pn = max(len(data[k][0]) for k in idx)
+    pn = int(counts[idx].max())
+    rank = np.full(len(segments), -1)
+    rank[idx] = np.arange(kn)
+    col = np.arange(len(seg)) - (np.cumsum(counts) - counts)[seg]  # place within its segment
+    keep = rank[seg] >= 0
+    row, col, s_all, d_all, v_all = rank[seg[keep]], col[keep], s_all[keep], d_all[keep], v_all[keep]
     s = np.zeros((kn, pn))
     d = np.zeros((kn, pn))
     v = np.zeros((kn, pn))
     used = np.zeros((kn, pn))  # padding has zero weight
-    halves = np.array([data[k][3] for k in idx])
-    for i, k in enumerate(idx):
-        sk, dk, vk, _ = data[k]
-        s[i, : len(sk)], d[i, : len(sk)], v[i, : len(sk)], used[i, : len(sk)] = sk, dk, vk, 1.0
-    sh = s / halves[:, None]
+    s[row, col], d[row, col], v[row, col], used[row, col] = s_all, d_all, v_all, 1.0
+    sh = s / halves[idx][:, None]
+    n_used = used.sum(1)
     e = np.zeros(kn)
     m = np.zeros(kn)
     sig = np.full(kn, float(sigma0))
     rt2pi = math.sqrt(2.0 * math.pi)
-
-    def parts(e, m, sig):
-        c = 1.0 / np.sqrt(1.0 + m * m)
-        x = (d - e[:, None] - m[:, None] * s) * (c / sig)[:, None]
-        return c, x, 0.5 * _erfc(x / math.sqrt(2.0)), np.exp(-0.5 * x * x) / rt2pi
-
-    def basis(S):
-        return np.stack([S, sh * S, 1.0 - S, sh * (1.0 - S)], axis=2)
+    # Jacobian columns: the photometric basis 1, s, S, s S (the levels inside A(s) = P0 + P2 +
+    # (P1 + P3) s, outside B(s) = P0 + P1 s), then the line's offset e, slope m, and the blur.
+    jac = np.empty((kn, 7, pn))
+    jac[:, 0] = used
+    jac[:, 1] = sh * used
 
     def solve(a, b):
         reg = a + 1e-9 * np.einsum("kii->ki", a)[:, :, None] * np.eye(a.shape[1])
         return np.linalg.solve(reg, b[..., None])[..., 0]
 
-    _, x, S, _ = parts(e, m, sig)
-    b = basis(S) * used[..., None]
-    ph = solve(_gram(b, b), _tdot(b, v))
-    wts = used.copy()
+    def step_fn(e, m, sig):
+        c = 1.0 / np.sqrt(1.0 + m * m)
+        x = (d - e[:, None] - m[:, None] * s) * (c / sig)[:, None]
+        S, ex = _sf(x)
+        return c, x, S, ex
+
+    c, x, S, _ = step_fn(e, m, sig)
+    jac[:, 2] = S * used
+    jac[:, 3] = jac[:, 2] * sh
+    b4 = jac[:, :4]
+    ph = solve(np.matmul(b4, b4.transpose(0, 2, 1)), np.matmul(b4, v[..., None])[..., 0])
+    wts = used
     ok = np.ones(kn, bool)
     jtj = None
     try:
         for it in range(iterations):
-            c, x, S, pdf = parts(e, m, sig)
-            b = basis(S)
-            r = (v - _apply(b, ph)) * used
+            c, x, S, ex = step_fn(e, m, sig)
+            amp = ph[:, 2:3] + ph[:, 3:4] * sh
+            r = (v - (ph[:, :1] + ph[:, 1:2] * sh + S * amp)) * used
             if it == 2:
                 # heteroscedastic weights: texture outside, a uniform face inside
                 inside, outside = (x < -1.5) * used, (x > 1.5) * used
-                total = (r * r).sum(1) / used.sum(1) + 1e-6
+                r2 = r * r
+                total = r2.sum(1) / n_used + 1e-6
                 n_in, n_out = inside.sum(1), outside.sum(1)
-                vin = np.where(n_in > 20, (r * r * inside).sum(1) / np.maximum(n_in, 1), total)
-                vout = np.where(n_out > 20, (r * r * outside).sum(1) / np.maximum(n_out, 1), total)
-                wts = used / (S * np.maximum(vin, 1e-6)[:, None] + (1.0 - S) * np.maximum(vout, 1e-6)[:, None])
-                wts /= (wts.sum(1) / used.sum(1))[:, None]
-            amp = ph[:, :1] + ph[:, 1:2] * sh - ph[:, 2:3] - ph[:, 3:4] * sh
-            g = -amp * pdf / sig[:, None]  # dI / d delta
-            jac = np.concatenate([b, (-g * c[:, None])[..., None], (-g * s * c[:, None])[..., None],
-                                  (amp * pdf * x / sig[:, None])[..., None]], axis=2)
-            jw = jac * wts[..., None]
-            jtj = _gram(jw, jac)
-            step = solve(jtj, _tdot(jw, r))
+                vin = np.where(n_in > 20, (r2 * inside).sum(1) / np.maximum(n_in, 1), total)
+                vout = np.where(n_out > 20, (r2 * outside).sum(1) / np.maximum(n_out, 1), total)
+                vin, vout = np.maximum(vin, 1e-6)[:, None], np.maximum(vout, 1e-6)[:, None]
+                wts = used / (vout + S * (vin - vout))
+                wts *= (n_used / wts.sum(1))[:, None]
+            k = amp * ex * (1.0 / rt2pi) / sig[:, None]  # -dI / d delta
+            jac[:, 2] = S
+            jac[:, 3] = S * sh
+            jac[:, 4] = k * c[:, None]
+            jac[:, 5] = jac[:, 4] * s
+            jac[:, 6] = k * x
+            jw = jac * wts[:, None, :]
+            jtj = np.matmul(jw, jac.transpose(0, 2, 1))
+            step = solve(jtj, np.matmul(jw, r[..., None])[..., 0])
             ph = ph + step[:, :4]
             e = e + step[:, 4]
             m = m + step[:, 5]
             sig = np.clip(sig + step[:, 6], 0.3, 4.0)
             ok &= np.isfinite(e) & np.isfinite(m) & (np.abs(e) <= OUT_PX)
             e, m = np.where(ok, e, 0.0), np.where(ok, m, 0.0)
-        c, x, S, _ = parts(e, m, sig)
-        r = (v - _apply(basis(S), ph)) * used
-        var = (wts * r * r).sum(1) / np.maximum(used.sum(1) - 7, 1)
+        c, x, S, _ = step_fn(e, m, sig)
+        r = (v - (ph[:, :1] + ph[:, 1:2] * sh + S * (ph[:, 2:3] + ph[:, 3:4] * sh))) * used
+        var = (wts * r * r).sum(1) / np.maximum(n_used - 7, 1)
         cov = np.linalg.inv(jtj) * var[:, None, None]
     except np.linalg.LinAlgError:
         return out
     for i, k in enumerate(idx):
         if ok[i] and cov[i, 5, 5] > 0:
             out[k] = EdgeFit(float(e[i]), float(m[i]), float(cov[i, 5, 5]), float(sig[i]), math.sqrt(var[i]),
-                             float(ph[i, 0] - ph[i, 2]), int(used[i].sum()))
+                             float(ph[i, 2]), int(n_used[i]))
     return out
 
 

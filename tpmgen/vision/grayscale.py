@@ -45,3 +45,29 @@ def eq50_float(image: np.ndarray, order: str = "bgr") -> np.ndarray:
         image[..., 0], image[..., 1], image[..., 2])
     wr, wg, wb = EQ50_WEIGHTS_RGB
     return wr * r + wg * g + wb * b
+
+
+class LazyGray:
+    """The eq 50 grey of one frame, converted where it is read.
+
+    A tracking search reads only a window of the frame and a full search all of it. The
+    conversion is per pixel, so the grey of a crop is the crop of the grey: ``region`` gives
+    exactly the pixels ``to_gray(image)[v0:v1, u0:u1]`` would.
+    """
+
+    def __init__(self, image: np.ndarray, order: str = "bgr"):
+        image = np.asarray(image)
+        to_gray(image[:1, :1], order)  # the input checks, on one pixel
+        self.image, self.order = image, order
+        self.shape = image.shape[:2]
+        self._full = to_gray(image, order) if image.ndim == 2 else None
+
+    def full(self) -> np.ndarray:
+        if self._full is None:
+            self._full = to_gray(self.image, self.order)
+        return self._full
+
+    def region(self, v0: int, v1: int, u0: int, u1: int) -> np.ndarray:
+        if self._full is not None:
+            return self._full[v0:v1, u0:u1]
+        return to_gray(self.image[v0:v1, u0:u1], self.order)

@@ -20,7 +20,7 @@ import numpy as np
 from tpmgen.vision.align import AlignLevel, align, smooth
 from tpmgen.vision.edges import EdgeModel
 from tpmgen.vision.errors import VisionInputError
-from tpmgen.vision.grayscale import to_gray
+from tpmgen.vision.grayscale import LazyGray
 from tpmgen.vision.space import ImageSpace, PlaneSpace, level0_coord, level_coord, pyr_down
 from tpmgen.vision.template import Template, rotate_about
 
@@ -207,7 +207,7 @@ class Matcher:
         image = getattr(frame, "image", frame)
         if not isinstance(image, np.ndarray) or image.ndim not in (2, 3) or min(image.shape[:2]) < 8:
             raise VisionInputError("frame must be an image array (HxW grey or HxWx3 BGR) or a Frame")
-        gray = to_gray(image)
+        gray = LazyGray(image)  # a tracking search converts only the window it reads
         self.space.check_frame(gray)
         th, tw = self.template.image.shape
         if isinstance(self.space, ImageSpace) and (gray.shape[0] < th or gray.shape[1] < tw):

@@ -17,6 +17,7 @@ import numpy as np
 
 from tpmgen.vision.camera import Camera
 from tpmgen.vision.errors import VisionInputError
+from tpmgen.vision.grayscale import LazyGray
 from tpmgen.vision.template import Template, analyze
 
 
@@ -24,6 +25,16 @@ def pyr_down(image: np.ndarray, levels: int) -> np.ndarray:
     for _ in range(levels):
         image = cv2.pyrDown(image)
     return image
+
+
+def _full(gray) -> np.ndarray:
+    """The whole grey frame (an array, or a ``LazyGray`` converted now)."""
+    return gray.full() if isinstance(gray, LazyGray) else gray
+
+
+def _region(gray, v0: int, v1: int, u0: int, u1: int) -> np.ndarray:
+    """Rows v0:v1, columns u0:u1 of the grey frame (a ``LazyGray`` converts only those)."""
+    return gray.region(v0, v1, u0, u1) if isinstance(gray, LazyGray) else gray[v0:v1, u0:u1]
 
 
 def level_coord(x0: float, level: int) -> float:
@@ -46,8 +57,8 @@ class ImageSpace:
     def check_frame(self, gray: np.ndarray) -> None:
         pass
 
-    def coarse(self, gray: np.ndarray, level: int) -> np.ndarray:
-        return pyr_down(gray, level).astype(np.float32)
+    def coarse(self, gray, level: int) -> np.ndarray:
+        return pyr_down(_full(gray), level).astype(np.float32)
 
     def window(self, gray: np.ndarray, x0: int, y0: int, w: int, h: int):
         """Level-0 float32 window [x0, x0+w) x [y0, y0+h) and its 0/1 validity mask."""
@@ -57,7 +68,7 @@ class ImageSpace:
         sx0, sy0 = max(x0, 0), max(y0, 0)
         sx1, sy1 = min(x0 + w, iw), min(y0 + h, ih)
         if sx0 < sx1 and sy0 < sy1:
-            out[sy0 - y0 : sy1 - y0, sx0 - x0 : sx1 - x0] = gray[sy0:sy1, sx0:sx1]
+            out[sy0 - y0 : sy1 - y0, sx0 - x0 : sx1 - x0] = _region(gray, sy0, sy1, sx0, sx1)
             valid[sy0 - y0 : sy1 - y0, sx0 - x0 : sx1 - x0] = 1.0
         return out, valid
 
@@ -128,31 +139,40 @@ class PlaneSpace:
                                         ((v + 0.5) / f - 0.5).astype(np.float32))
         return self._coarse_maps[level]
 
-    def coarse(self, gray: np.ndarray, level: int) -> np.ndarray:
+    def coarse(self, gray, level: int) -> np.ndarray:
         mu, mv = self._coarse_map(level)
-        small = pyr_down(gray, level)
+        small = pyr_down(_full(gray), level)
         return cv2.remap(small, mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).astype(np.float32)
 
-    def window(self, gray: np.ndarray, x0: int, y0: int, w: int, h: int):
-        mu = np.full((h, w), -100.0, np.float32)
-        mv = np.full((h, w), -100.0, np.float32)
+    def window(self, gray, x0: int, y0: int, w: int, h: int):
+        """Level-0 float32 window [x0, x0+w) x [y0, y0+h) of the plane view, resampled from the
+        part of the frame it needs, and its 0/1 validity mask."""
         sx0, sy0 = max(x0, 0), max(y0, 0)
         sx1, sy1 = min(x0 + w, self.width), min(y0 + h, self.height)
-        if sx0 < sx1 and sy0 < sy1:
-            mu[sy0 - y0 : sy1 - y0, sx0 - x0 : sx1 - x0] = self.map_u[sy0:sy1, sx0:sx1]
-            mv[sy0 - y0 : sy1 - y0, sx0 - x0 : sx1 - x0] = self.map_v[sy0:sy1, sx0:sx1]
+        if (sx0, sy0, sx1, sy1) == (x0, y0, x0 + w, y0 + h):
+            mu, mv = self.map_u[y0 : y0 + h, x0 : x0 + w], self.map_v[y0 : y0 + h, x0 : x0 + w]
+        else:
+            mu = np.full((h, w), -100.0, np.float32)
+            mv = np.full((h, w), -100.0, np.float32)
+            if sx0 < sx1 and sy0 < sy1:
+                mu[sy0 - y0 : sy1 - y0, sx0 - x0 : sx1 - x0] = self.map_u[sy0:sy1, sx0:sx1]
+                mv[sy0 - y0 : sy1 - y0, sx0 - x0 : sx1 - x0] = self.map_v[sy0:sy1, sx0:sx1]
         ih, iw = gray.shape
-        inb = (mu >= 1) & (mv >= 1) & (mu <= iw - 2) & (mv <= ih - 2)
-        if not np.any(inb):
-            return np.zeros((h, w), np.float32), inb.astype(np.float32)
+        u_min, u_max, v_min, v_max = float(mu.min()), float(mu.max()), float(mv.min()), float(mv.max())
+        all_in = u_min >= 1 and v_min >= 1 and u_max <= iw - 2 and v_max <= ih - 2
+        inb = None
+        if not all_in:
+            inb = (mu >= 1) & (mv >= 1) & (mu <= iw - 2) & (mv <= ih - 2)
+            if not np.any(inb):
+                return np.zeros((h, w), np.float32), inb.astype(np.float32)
         # the part of the frame the window needs: clip the map's range to the image
-        u0 = min(max(int(np.floor(mu.min())) - 3, 0), iw - 1)
-        v0 = min(max(int(np.floor(mv.min())) - 3, 0), ih - 1)
-        u1 = max(min(int(np.ceil(mu.max())) + 4, iw), u0 + 1)
-        v1 = max(min(int(np.ceil(mv.max())) + 4, ih), v0 + 1)
-        crop = gray[v0:v1, u0:u1].astype(np.float32)
+        u0 = min(max(int(np.floor(u_min)) - 3, 0), iw - 1)
+        v0 = min(max(int(np.floor(v_min)) - 3, 0), ih - 1)
+        u1 = max(min(int(np.ceil(u_max)) + 4, iw), u0 + 1)
+        v1 = max(min(int(np.ceil(v_max)) + 4, ih), v0 + 1)
+        crop = _region(gray, v0, v1, u0, u1).astype(np.float32)
         out = cv2.remap(crop, mu - u0, mv - v0, cv2.INTER_CUBIC, borderMode=cv2.BORDER_REPLICATE)
-        if inb.all():
+        if inb is None:
             return out, np.ones((h, w), np.float32)
         valid = inb.astype(np.float32)
         return out * valid, valid

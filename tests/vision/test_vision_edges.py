@@ -51,8 +51,8 @@ def test_no_edge_model_without_straight_edges():
     assert EdgeModel.from_template(tpl.image.astype(np.float32), tpl.features) is None
 
 
-def _band_brute_force(image, segment, valid):
-    """Every pixel of the segment's bounding box, tested one by one (what the row walk must give)."""
+def _band_brute_force(image, segment, valid, in_px, out_px):
+    """Every pixel of the image, tested one by one (what the row walk must give)."""
     from tpmgen.vision import edges
 
     h, w = image.shape
@@ -61,7 +61,7 @@ def _band_brute_force(image, segment, valid):
     yy, xx = np.mgrid[0:h, 0:w]
     rx, ry = xx - p[0], yy - p[1]
     s, d = rx * t[0] + ry * t[1], rx * n[0] + ry * n[1]
-    sel = (np.abs(s) <= half) & (d <= edges.OUT_PX) & (d >= -edges.IN_PX)
+    sel = (np.abs(s) <= half) & (d <= out_px) & (d >= -in_px)
     if valid is not None:
         sel &= valid > 0
     return s[sel], d[sel], image[sel]
@@ -82,11 +82,27 @@ def test_band_pixels_are_exactly_the_band():
         segments.append((rng.uniform([10, 10], [110, 80]), t, np.array([t[1], -t[0]]), float(rng.uniform(20, 90))))
     segments.append((np.array([2.0, 45.3]), np.array([0.0, 1.0]), np.array([-1.0, 0.0]), 60.0))  # off the left side
     segments.append((np.array([60.2, 88.7]), np.array([1.0, 0.0]), np.array([0.0, 1.0]), 50.0))  # the bottom row
-    for mask in (None, valid):
-        seg, s, d, v, _ = _band_pixels(image, segments, mask)
+    for mask, band in ((None, (5.0, 3.0)), (valid, (5.0, 2.5)), (None, (3.3, 1.7))):
+        seg, s, d, v, _ = _band_pixels(image, segments, mask, *band)
         for k, segment in enumerate(segments):
-            s_ref, d_ref, v_ref = _band_brute_force(image, segment, mask)
+            s_ref, d_ref, v_ref = _band_brute_force(image, segment, mask, *band)
             assert np.count_nonzero(seg == k) == len(s_ref) > 0
             np.testing.assert_array_equal(s[seg == k], s_ref)  # same pixels, row by row
             np.testing.assert_array_equal(d[seg == k], d_ref)
             np.testing.assert_array_equal(v[seg == k], v_ref)
+
+
+def test_template_edges_measure_no_rotation_of_the_template_itself(cell):
+    """The template's edges are fitted in the same band, centred on the edge, as a frame's:
+    placed on the template at zero rotation, the refinement must find no rotation. (Fitted in a
+    band about the pixel polygon, which runs about a pixel inside the edge, they disagreed
+    with the frame's fit by 0.004 deg on this cell and by 0.027 deg on another.)"""
+    from tpmgen.vision.matching import symmetrized
+
+    m = cell.matcher
+    image, feats = m.space.prepare_template(cell.template)
+    image, feats = symmetrized(image, feats)
+    ref = feats.reference_px
+    assert len(m.edges.edges) == 6
+    corr = m.edges.angle_correction(image.astype(np.float32), 0.0, ref[0], ref[1])
+    assert corr is not None and abs(math.degrees(corr)) < 1e-3

@@ -15,8 +15,9 @@ beyond the top face's edge on the side away from the nadir and does not move tha
 
 Each edge k yields a rotation m_k (its slope relative to the template's edge, mapped by the
 current pose) and a variance; the angle correction is their inverse-variance mean. The same
-fit, on the template itself, defines the template's edges, so a common bias of the step
-model cancels.
+fit, on the template itself and with the band centred on each edge as it is in a frame,
+defines the template's edges: placed on the template at zero rotation they measure none, so
+a common bias of the step model cancels.
 """
 
 from __future__ import annotations
@@ -28,9 +29,10 @@ import cv2
 import numpy as np
 
 MIN_EDGE_PX = 20.0  # shorter outline segments carry little angle information
-TRIM = 0.03  # fraction of an edge left out at each end (the corners)
-OUT_PX = 3.0  # pixels used outside the step (the side wall's far edge lies further out)
+TRIM = 0.015  # fraction of an edge left out at each end (the corners)
+OUT_PX = 2.5  # pixels used outside the step (the side wall's far edge lies further out)
 IN_PX = 5.0  # and inside it (the uniform face)
+LOCATE_BAND_PX = (5.0, 3.0)  # inside, outside: the template's first fit, from the pixel polygon
 ITERATIONS = 4  # from the eq 52 pose the step fit converges in a few iterations
 TEMPLATE_ITERATIONS = 12  # the template starts from a pixel polygon
 MAX_BEND_RAD = math.radians(1.0)  # direction change between an edge's halves: not straight
@@ -58,9 +60,9 @@ def _sf(x: np.ndarray):
     return np.where(x >= 0, half, 1.0 - half), ex
 
 
-def _band_pixels(image: np.ndarray, segments, valid):
+def _band_pixels(image: np.ndarray, segments, valid, in_px: float, out_px: float):
     """The pixels near each edge segment (centre, tangent, outward normal, length): those with
-    |s| <= half (the segment less TRIM at each end) and -IN_PX <= d <= OUT_PX, where s runs
+    |s| <= half (the segment less TRIM at each end) and -in_px <= d <= out_px, where s runs
     along the segment and d along its outward normal. Returns the segment index, s, d and the
     image value of each pixel (grouped by segment, rows in order), and each segment's half
     length. All segments at once: the band is walked row by row, each row's x range being the
@@ -72,7 +74,7 @@ def _band_pixels(image: np.ndarray, segments, valid):
     t = np.array([seg[1] for seg in segments], float).reshape(k, 2)
     n = np.array([seg[2] for seg in segments], float).reshape(k, 2)
     half = 0.5 * np.array([seg[3] for seg in segments], float) * (1.0 - 2.0 * TRIM)
-    cy = np.stack([p[:, 1] + a * half * t[:, 1] + b * n[:, 1] for a in (-1.0, 1.0) for b in (-IN_PX, OUT_PX)], axis=1)
+    cy = np.stack([p[:, 1] + a * half * t[:, 1] + b * n[:, 1] for a in (-1.0, 1.0) for b in (-in_px, out_px)], axis=1)
     y_lo = np.maximum(np.floor(cy.min(axis=1)).astype(np.int64) - 1, 0)
     y_hi = np.minimum(np.ceil(cy.max(axis=1)).astype(np.int64) + 1, h - 1)
     rows = np.where(y_hi - y_lo >= 2, y_hi - y_lo + 1, 0)
@@ -81,7 +83,7 @@ def _band_pixels(image: np.ndarray, segments, valid):
     ry = ys - p[seg_r, 1]
     lo = np.zeros(len(ys))
     hi = np.full(len(ys), w - 1.0)
-    for axis, b_lo, b_hi in ((t, -half[seg_r], half[seg_r]), (n, -IN_PX, OUT_PX)):
+    for axis, b_lo, b_hi in ((t, -half[seg_r], half[seg_r]), (n, -in_px, out_px)):
         # b_lo <= rx a0 + ry a1 <= b_hi, for a pixel at x = p0 + rx
         a0, a1 = axis[seg_r, 0], axis[seg_r, 1]
         slanted = np.abs(a0) > 1e-9
@@ -99,24 +101,26 @@ def _band_pixels(image: np.ndarray, segments, valid):
     rx, ry = xx - p[seg, 0], yy - p[seg, 1]
     s = rx * t[seg, 0] + ry * t[seg, 1]
     d = rx * n[seg, 0] + ry * n[seg, 1]
-    sel = (np.abs(s) <= half[seg]) & (d <= OUT_PX) & (d >= -IN_PX)
+    sel = (np.abs(s) <= half[seg]) & (d <= out_px) & (d >= -in_px)
     if valid is not None:
         sel &= valid[yy, xx] > 0
     return seg[sel], s[sel], d[sel], image[yy[sel], xx[sel]].astype(np.float64), half
 
 
 def fit_edges(image: np.ndarray, segments, valid: np.ndarray | None = None, sigma0: float = 1.2,
-              iterations: int = ITERATIONS) -> list:
+              iterations: int = ITERATIONS, band: tuple[float, float] | None = None) -> list:
     """Fits the blurred step along each segment (centre, tangent, outward normal, length) on the
     pixels of ``image``, all segments at once; an ``EdgeFit`` per segment, None where there are
-    too few pixels or the fit fails."""
+    too few pixels or the fit fails. ``band`` = (inside, outside) extent of the pixels used
+    across the segment (default IN_PX, OUT_PX)."""
     out: list = [None] * len(segments)
     if not segments:
         return out
-    seg, s_all, d_all, v_all, halves = _band_pixels(image, segments, valid)
+    in_px, out_px = band if band is not None else (IN_PX, OUT_PX)
+    seg, s_all, d_all, v_all, halves = _band_pixels(image, segments, valid, in_px, out_px)
     counts = np.bincount(seg, minlength=len(segments))
     # an edge mostly outside the image (or the valid pixels) is left out
-    idx = [k for k in range(len(segments)) if counts[k] >= 0.5 * (IN_PX + OUT_PX) * (2 * halves[k])]
+    idx = [k for k in range(len(segments)) if counts[k] >= 0.5 * (in_px + out_px) * (2 * halves[k])]
     if not idx:
         return out
     kn = len(idx)
@@ -190,7 +194,7 @@ def fit_edges(image: np.ndarray, segments, valid: np.ndarray | None = None, sigm
             e = e + step[:, 4]
             m = m + step[:, 5]
             sig = np.clip(sig + step[:, 6], 0.3, 4.0)
-            ok &= np.isfinite(e) & np.isfinite(m) & (np.abs(e) <= OUT_PX)
+            ok &= np.isfinite(e) & np.isfinite(m) & (np.abs(e) <= out_px)
             e, m = np.where(ok, e, 0.0), np.where(ok, m, 0.0)
         c, x, S, _ = step_fn(e, m, sig)
         r = (v - (ph[:, :1] + ph[:, 1:2] * sh + S * (ph[:, 2:3] + ph[:, 3:4] * sh))) * used
@@ -236,6 +240,22 @@ def outline_segments(image: np.ndarray, support: np.ndarray, polarity: int, refe
     return out
 
 
+def _centred(segments, fits):
+    """Each segment moved onto its fitted line (offset and direction); a segment without a fit is
+    moved out by the median offset of the others."""
+    offsets = [f.e for f in fits if f is not None]
+    shift = float(np.median(offsets)) if offsets else 0.0
+    out = []
+    for (mid, t, nrm, length), fit in zip(segments, fits):
+        e, a = (fit.e, math.atan(fit.m)) if fit is not None else (shift, 0.0)
+        t2 = math.cos(a) * t + math.sin(a) * nrm
+        n2 = np.array([t2[1], -t2[0]])
+        if n2 @ nrm < 0:
+            n2 = -n2
+        out.append((mid + e * nrm, t2, n2, length))
+    return out
+
+
 @dataclass
 class _Edge:
     centre: np.ndarray  # relative to the reference point, template pixels
@@ -259,7 +279,14 @@ class EdgeModel:
         img = image.astype(np.float32)
         edges = []
         segments = outline_segments(img, feats.support, feats.polarity, ref)
-        fits = fit_edges(img, segments, iterations=TEMPLATE_ITERATIONS)
+        # The pixel polygon runs about a pixel inside the edge. A first fit in a wide band finds
+        # each edge; the fit that defines it is then made with the band centred on that line, as
+        # the frame's fit will be (the template's edge placed by the pose), so that the band
+        # reaches as far beyond the edge in both and the step model's bias cancels.
+        fits = fit_edges(img, segments, iterations=TEMPLATE_ITERATIONS, band=LOCATE_BAND_PX)
+        for _ in range(2):  # twice: the second centres the band on the line it defines, to ~1e-4 deg
+            segments = _centred(segments, fits)
+            fits = fit_edges(img, segments, iterations=TEMPLATE_ITERATIONS)
         # each half on its own: a curved outline's halves point in different directions
         halves = [(mid + sgn * 0.25 * length * t, t, nrm, 0.5 * length) for mid, t, nrm, length in segments
                   for sgn in (-1.0, 1.0)]

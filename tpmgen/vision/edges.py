@@ -171,7 +171,9 @@ def fit_edges(image: np.ndarray, segments, valid: np.ndarray | None = None, sigm
             amp = ph[:, 2:3] + ph[:, 3:4] * sh
             r = (v - (ph[:, :1] + ph[:, 1:2] * sh + S * amp)) * used
             if it == 2:
-                # heteroscedastic weights: texture outside, a uniform face inside
+                # heteroscedastic weights: texture outside, a uniform face inside. A pixel on the
+                # blurred step mixes the two, S of the face and 1 - S of the belt, so the belt's
+                # texture adds (1 - S)^2 of its variance to the face's noise
                 inside, outside = (x < -1.5) * used, (x > 1.5) * used
                 r2 = r * r
                 total = r2.sum(1) / n_used + 1e-6
@@ -179,7 +181,7 @@ def fit_edges(image: np.ndarray, segments, valid: np.ndarray | None = None, sigm
                 vin = np.where(n_in > 20, (r2 * inside).sum(1) / np.maximum(n_in, 1), total)
                 vout = np.where(n_out > 20, (r2 * outside).sum(1) / np.maximum(n_out, 1), total)
                 vin, vout = np.maximum(vin, 1e-6)[:, None], np.maximum(vout, 1e-6)[:, None]
-                wts = used / (vout + S * (vin - vout))
+                wts = used / (vin + (1.0 - S) ** 2 * np.maximum(vout - vin, 0.0))
                 wts *= (n_used / wts.sum(1))[:, None]
             k = amp * ex * (1.0 / rt2pi) / sig[:, None]  # -dI / d delta
             jac[:, 2] = S

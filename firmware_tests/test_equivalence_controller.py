@@ -58,12 +58,58 @@ def test_it2_reduce_matches_reference(fw, rig):
         fw.it2_reduce(np.ones(m), np.zeros(m), np.ones(m))           # lower above upper
 
 
+def _gains_for(fw, rig):
+    """The firmware's runtime gain struct holding ``rig``'s defaults (same generated model)."""
+    from tpmgen.symbolic.controller import gain_values
+
+    g = fw.default_gains()
+    for sym, value in gain_values(rig).items():
+        setattr(g, str(sym), float(value))
+    return g
+
+
 @pytest.mark.parametrize("law", ["ait2fc-stfsmc", "pid", "smc"])
 def test_controller_step_signals_match(fw, rig, law):
     """Both controllers see the same measurements (of the reference plant driven by the
     reference controller); every recorded signal agrees."""
+    _compare_steps(fw, rig, law)
+
+
+FEEDFORWARD_VARIANTS = {
+    # every feed-forward weight 0: the paper's eq 36 as printed
+    # and the eq 53 acceleration alone: the paper's measurement path
+    "plain": {"model_weight": "0.0", "friction_weight": "0.0", "velocity_gain_s_per_m": "0.0",
+              "acceleration_gain_s2_per_m": "0.0", "lead_time_s": "0.0", "pressure_weight": "0.0"},
+    # every feed-forward term on at once, with a lead, and a partial pressure-acceleration blend
+    "all": {"model_weight": "0.4", "friction_weight": "0.6", "velocity_gain_s_per_m": "0.25",
+            "acceleration_gain_s2_per_m": "0.01", "lead_time_s": "0.004", "pressure_weight": "0.6"},
+}
+
+
+@pytest.mark.parametrize("variant", sorted(FEEDFORWARD_VARIANTS))
+def test_feedforward_variants_match(fw, variant):
+    """Runtime feed-forward and acceleration-estimate gains in the C against a reference
+    built from the same rig values."""
+    import re
+
+    from tpmgen import config
+
+    text = config.default_rig_text()
+    for key, value in FEEDFORWARD_VARIANTS[variant].items():
+        # each key appears once in the default rig
+        text, n = re.subn(rf"^{key} = \S+", f"{key} = {value}", text, flags=re.M)
+        assert n == 1, key
+    rig = config.parse_rig(text, "<feed-forward variant>")
+    u_ff, a_model = _compare_steps(fw, rig, "ait2fc-stfsmc", _gains_for(fw, rig))
+    if variant == "plain":
+        assert np.all(u_ff == 0.0) and np.all(a_model == 0.0)
+    else:
+        assert np.max(np.abs(u_ff)) > 1e-3 and np.max(np.abs(a_model)) > 0.1
+
+
+def _compare_steps(fw, rig, law, gains=None):
     ref_ctrl = Controller(rig, law)
-    fw_ctrl = fw.controller(law)
+    fw_ctrl = fw.controller(law, gains)
     q0 = kinematics(rig).ik(np.asarray(rig.geometry.home_m))
     plant = Plant(rig, seed=5)
     tol = 1e-12 if fw.precision == "double" else 1e-3
@@ -74,6 +120,11 @@ def test_controller_step_signals_match(fw, rig, law):
         # 2e-3 / Phi: large for Phi = 0.1 m/s^2, but u_comp = -(k_c + rho) u_fs stays small.
         tols["u_fs"] = 2 * 1e-3 / rig.controller.sliding.boundary_layer_m_per_s2
     worst = {}
+    u_ff_log = []
+    a_model_log = []
+    # The model feed-forward evaluates F and G (libm pow/log, numpy vs C): not bit-identical.
+    model_ff = law == "ait2fc-stfsmc" and (rig.controller.feedforward.model_weight > 0
+                                           or rig.controller.feedforward.friction_weight > 0)
     for k in range(200):
         t = k * rig.control_period_s
         ref = np.zeros((3, 4))
@@ -84,6 +135,9 @@ def test_controller_step_signals_match(fw, rig, law):
         v_ref = ref_ctrl.step(ref, meas)
         v_fw = fw_ctrl.step(ref, meas)
         last = fw_ctrl.last
+        if "u_ff" in last:
+            u_ff_log.append(np.array(last["u_ff"]))
+        a_model_log.append(np.array(last["a_model"]))
         for name, value in ref_ctrl.last.items():
             if name in last:
                 scale = max(1.0, float(np.max(np.abs(value))))
@@ -92,8 +146,9 @@ def test_controller_step_signals_match(fw, rig, law):
         plant.step(v_ref)
     bad = {k: v for k, v in worst.items() if v > tols.get(k, tol)}
     assert not bad, bad
-    if fw.precision == "double" and law != "smc":
+    if fw.precision == "double" and law != "smc" and not model_ff:
         assert worst["volts"] == 0.0, "same formulas, same order: bit-identical"
+    return np.array(u_ff_log), np.array(a_model_log)
 
 
 def test_controller_rejects_bad_measurements(fw_double, rig):

@@ -275,3 +275,56 @@ def test_cross_field_checks(rig):
     bad = dataclasses.replace(c, ait2fc=dataclasses.replace(c.ait2fc, initial_slope=5.0))
     with pytest.raises(ConfigError, match="weight_bound"):
         validate_controller(bad, "x.toml")
+
+
+def test_pressure_acceleration_is_the_plants_acceleration_while_sliding(rig):
+    """With kappa = 1 the estimate is eq 20's x2' (with eq 24's friction) of the rig itself:
+    checked against the reference plant's rates, an independent evaluation of the model."""
+    from tpmgen.reference.pneumatics import pneumatics
+
+    f = formulas(rig)["pressure_acceleration"]
+    g = dict(sc.gain_values(rig))
+    g[sc.kappa_pa] = 1.0
+    fn = f.function()
+    rng = np.random.default_rng(3)
+    n = 2000
+    v = rng.uniform(-0.8, 0.8, n)
+    v = np.where(np.abs(v) < g[sc.v_stick], np.sign(v + 1e-12) * 2 * g[sc.v_stick], v)   # sliding
+    pa, pb = rng.uniform(1.2e5, 5.8e5, n), rng.uniform(1.2e5, 5.8e5, n)
+    (a_model,) = fn(pa, pb, v, *[g[s] for s in f.gains])
+    x = np.column_stack([rng.uniform(0.05, 0.45, n), v, pa, pb])
+    truth = pneumatics(rig).rpa_deriv(x, np.zeros(n))[:, 1]
+    np.testing.assert_allclose(a_model, truth, rtol=1e-12, atol=1e-9)
+
+
+def test_pressure_acceleration_below_the_stick_velocity(rig):
+    """Below v_stick: 0 while the pressure force stays within kappa K_s, else a breakaway
+    against kappa K_c in the force's direction."""
+    f = formulas(rig)["pressure_acceleration"]
+    g = sc.gain_values(rig)
+    fn = f.function()
+    pn = rig.pneumatics
+    area = np.pi * pn.bore_m**2 / 4
+    kappa = g[sc.kappa_pa]
+    force = np.array([-1.5, -0.99, -0.5, 0.0, 0.5, 0.99, 1.5]) * kappa * pn.static_friction_n
+    pb = 3e5
+    pa = pb + force / area
+    (a_model,) = fn(pa, np.full(pa.shape, pb), np.zeros(pa.shape), *[g[s] for s in f.gains])
+    held = np.abs(force) <= kappa * pn.static_friction_n
+    assert np.all(a_model[held] == 0.0)
+    expect = (area * (pa - pb) - kappa * pn.coulomb_friction_n * np.sign(force)) / pn.moving_mass_kg
+    np.testing.assert_allclose(a_model[~held], expect[~held], rtol=1e-12)
+    assert np.all(np.sign(a_model[~held]) == np.sign(force[~held]))
+
+
+def test_acceleration_blend_weight_zero_is_eq53_and_the_correction_is_unit_dc(rig):
+    f = formulas(rig)["acceleration_blend"]
+    ex = f.expressions()
+    a_used, c_next = sp.Symbol("a_used", real=True), sp.Symbol("c_next", real=True)
+    assert sp.simplify(ex[a_used].subs(sc.w_pa, 0) - sc.acc) == 0
+    # steady state: c settles at a_enc - a_model, so with k_pa = 1 the output is a_enc
+    a_model, c_prev = sp.Symbol("a_model", real=True), sp.Symbol("c_prev", real=True)
+    fixed = ex[c_next].subs(c_prev, sc.acc - a_model)
+    assert sp.simplify(fixed - (sc.acc - a_model)) == 0
+    steady = ex[a_used].subs({c_prev: sc.acc - a_model, sc.k_pa: 1})
+    assert sp.simplify(steady - sc.acc) == 0

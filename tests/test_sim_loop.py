@@ -185,3 +185,34 @@ def test_robustness_sweep_parallel_matches_serial(rig, short_path):
                          backend="reference")
     assert [r["rmse_axis_m"] for r in a["runs_detail"]] == [r["rmse_axis_m"] for r in b["runs_detail"]]
     assert a["rmse_m"]["worst"] >= a["rmse_m"]["median"] > 0
+
+
+@pytest.mark.parametrize("name", ["square", "star"])
+def test_default_rig_meets_the_tracking_targets(rig, name):
+    """Issue 5's accuracy targets on the default rig (firmware loop, seed 0): per-axis RMSE
+    <= 0.5 mm, end-effector error <= 2 mm, at least 2x below the PID. (The SMC, tuned with
+    the same objective and given the same acceleration estimate, comes within 10 % of it:
+    docs/benchmarks.md.)"""
+    path = tr.builtin(name)
+    runs = {law: loop.run(path, rig, controller=law, backend="firmware", seed=0)
+            for law in ("ait2fc-stfsmc", "pid")}
+    m = {law: metrics.compute(r, rig) for law, r in runs.items()}
+    ours = m["ait2fc-stfsmc"]
+    assert np.max(ours.rmse_axis_m) <= 0.5e-3
+    assert ours.max_ee_error_m <= 2.0e-3
+    assert np.min(m["pid"].rmse_axis_m) >= 2.0 * np.max(ours.rmse_axis_m)
+
+
+def test_firmware_backend_runs_the_rigs_own_firmware(short_path):
+    """A rig with other controller values gets firmware rendered from it (cached by its
+    hash), not the checkout's default build: both backends agree on it."""
+    import re
+
+    text, n = re.subn(r"^c2_per_s = \S+", "c2_per_s = 7.5", config.default_rig_text(), count=1, flags=re.M)
+    assert n == 1
+    other = config.parse_rig(text, "<other gains>")
+    a = loop.run(short_path, other, controller="ait2fc-stfsmc", backend="firmware", seed=3)
+    b = loop.run(short_path, other, controller="ait2fc-stfsmc", backend="reference", seed=3)
+    assert np.max(np.abs(a.state[..., 0] - b.state[..., 0])) <= 1e-9
+    default = loop.run(short_path, config.load_rig(), controller="ait2fc-stfsmc", backend="firmware", seed=3)
+    assert np.max(np.abs(default.state[..., 0] - a.state[..., 0])) > 1e-7

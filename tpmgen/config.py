@@ -86,6 +86,7 @@ class Valve:
 class Sensors:
     encoder_resolution_m: float = spec("m", "linear encoder quantum (paper: 1 um)", positive)
     pressure_noise_std_pa: float = spec("Pa", "standard deviation of the chamber pressure sensor noise", nonnegative)
+    pressure_resolution_pa: float = spec("Pa", "step of the converted pressure reading (span / 2^bits)", positive)
 
 
 @dataclass(frozen=True)

@@ -96,6 +96,25 @@ class FeedForward:
         "m/s", "v_fric: the friction feed-forward follows Fc sat(x_d' / v_fric)", positive)
     lead_time_s: float = spec(
         "s", "tau_ff: the feed-forward uses the reference tau_ff ahead (hold and valve delay)", in_range(0.0, 0.05))
+    velocity_gain_s_per_m: float = spec(
+        "s/m", "k_ffv: opening per unit reference velocity (~ 1 / full-open speed); 0 = off", nonnegative)
+    acceleration_gain_s2_per_m: float = spec(
+        "s^2/m", "k_ffa: opening per unit reference acceleration; 0 = off", nonnegative)
+
+
+@dataclass(frozen=True)
+class AccelerationEstimate:
+    pressure_weight: float = spec(
+        "", "w_pa: weight of the pressure-based acceleration in e'' (0 = eq 53's differenced estimate, "
+        "the paper; 1 = the pressure estimate with its correction)", in_range(0.0, 1.0))
+    correction_pole: float = spec(
+        "", "lam: pole of the low-pass correction towards the eq 53 estimate, per control period",
+        in_range(0.0, 1.0, hi_open=True))
+    correction_gain: float = spec("", "k_pa: weight of that correction", in_range(0.0, 2.0))
+    friction_scale: float = spec(
+        "", "kappa: fraction of the rig's Coulomb and static friction the estimate subtracts", in_range(0.0, 2.0))
+    stick_velocity_m_per_s: float = spec(
+        "m/s", "v_stick: below this velocity estimate the piston may be stuck", nonnegative)
 
 
 @dataclass(frozen=True)
@@ -108,6 +127,7 @@ class ControllerConfig:
     pid: PID
     smc: SMC
     feedforward: FeedForward
+    acceleration: AccelerationEstimate
 
 
 def validate_controller(ctrl: ControllerConfig, file: str) -> None:

@@ -20,7 +20,7 @@
 
 #define RUNNER_PROTOCOL 1u
 #define RUNNER_QUIT 0xFFFFFFFFu
-#define RUNNER_ABI_SIGNATURE "b8b6a06f54927937"
+#define RUNNER_ABI_SIGNATURE "90daf22c04433f66"
 #define RUNNER_EXIT_PROTOCOL 3 /* malformed or truncated request */
 
 #ifdef TPM_SEMIHOSTING
@@ -167,6 +167,18 @@ static int get_tpm_gains(tpm_gains *s)
     ok = ok && get(&s->w_fric, sizeof s->w_fric);
     ok = ok && get(&s->v_fric, sizeof s->v_fric);
     ok = ok && get(&s->tau_ff, sizeof s->tau_ff);
+    ok = ok && get(&s->k_ffv, sizeof s->k_ffv);
+    ok = ok && get(&s->k_ffa, sizeof s->k_ffa);
+    ok = ok && get(&s->w_pa, sizeof s->w_pa);
+    ok = ok && get(&s->lam_pa, sizeof s->lam_pa);
+    ok = ok && get(&s->k_pa, sizeof s->k_pa);
+    ok = ok && get(&s->kappa_pa, sizeof s->kappa_pa);
+    ok = ok && get(&s->v_stick, sizeof s->v_stick);
+    ok = ok && get(&s->area_est, sizeof s->area_est);
+    ok = ok && get(&s->m_est, sizeof s->m_est);
+    ok = ok && get(&s->fv_est, sizeof s->fv_est);
+    ok = ok && get(&s->fc_est, sizeof s->fc_est);
+    ok = ok && get(&s->fs_est, sizeof s->fs_est);
     ok = ok && get(&s->a_fric, sizeof s->a_fric);
     return ok;
 }
@@ -207,6 +219,18 @@ static void put_tpm_gains(const tpm_gains *s)
     put(&s->w_fric, sizeof s->w_fric);
     put(&s->v_fric, sizeof s->v_fric);
     put(&s->tau_ff, sizeof s->tau_ff);
+    put(&s->k_ffv, sizeof s->k_ffv);
+    put(&s->k_ffa, sizeof s->k_ffa);
+    put(&s->w_pa, sizeof s->w_pa);
+    put(&s->lam_pa, sizeof s->lam_pa);
+    put(&s->k_pa, sizeof s->k_pa);
+    put(&s->kappa_pa, sizeof s->kappa_pa);
+    put(&s->v_stick, sizeof s->v_stick);
+    put(&s->area_est, sizeof s->area_est);
+    put(&s->m_est, sizeof s->m_est);
+    put(&s->fv_est, sizeof s->fv_est);
+    put(&s->fc_est, sizeof s->fc_est);
+    put(&s->fs_est, sizeof s->fs_est);
     put(&s->a_fric, sizeof s->a_fric);
 }
 
@@ -216,6 +240,7 @@ static int get_tpm_signals(tpm_signals *s)
     ok = ok && get(s->x, sizeof s->x);
     ok = ok && get(s->v, sizeof s->v);
     ok = ok && get(s->a, sizeof s->a);
+    ok = ok && get(s->a_model, sizeof s->a_model);
     ok = ok && get(s->e, sizeof s->e);
     ok = ok && get(s->e_dot, sizeof s->e_dot);
     ok = ok && get(s->e_ddot, sizeof s->e_ddot);
@@ -245,6 +270,7 @@ static void put_tpm_signals(const tpm_signals *s)
     put(s->x, sizeof s->x);
     put(s->v, sizeof s->v);
     put(s->a, sizeof s->a);
+    put(s->a_model, sizeof s->a_model);
     put(s->e, sizeof s->e);
     put(s->e_dot, sizeof s->e_dot);
     put(s->e_ddot, sizeof s->e_ddot);
@@ -283,6 +309,7 @@ static int get_tpm_controller(tpm_controller *s)
     ok = ok && get(s->alpha_r, sizeof s->alpha_r);
     ok = ok && get(s->rho, sizeof s->rho);
     ok = ok && get(s->integral, sizeof s->integral);
+    ok = ok && get(s->a_corr, sizeof s->a_corr);
     ok = ok && get_tpm_signals(&s->last);
     return ok;
 }
@@ -301,6 +328,7 @@ static void put_tpm_controller(const tpm_controller *s)
     put(s->alpha_r, sizeof s->alpha_r);
     put(s->rho, sizeof s->rho);
     put(s->integral, sizeof s->integral);
+    put(s->a_corr, sizeof s->a_corr);
     put_tpm_signals(&s->last);
 }
 

@@ -176,7 +176,7 @@ def _plant_param_fields() -> tuple[Field, ...]:
 
 
 # Per-actuator signals of the latest controller step (docs/controller.md, "Units and signals").
-SIGNAL_NAMES = ("x", "v", "a", "e", "e_dot", "e_ddot", "S", "S_delta", "u", "V",
+SIGNAL_NAMES = ("x", "v", "a", "a_model", "e", "e_dot", "e_ddot", "S", "S_delta", "u", "V",
                 "x_fz", "y_l", "y_r", "u_fz", "u_fs", "k_c", "rho_hat", "u_comp", "u_ff", "I", "F", "G")
 RULE_SIGNAL_NAMES = ("xi_l", "xi_r")
 
@@ -214,6 +214,7 @@ STRUCTS: tuple[Struct, ...] = (
         Field("alpha_r", "real", ("TPM_N_ACTUATORS", "TPM_N_RULES")),
         Field("rho", "real", ("TPM_N_ACTUATORS",)),
         Field("integral", "real", ("TPM_N_ACTUATORS",)),
+        Field("a_corr", "real", ("TPM_N_ACTUATORS",), "m/s^2", "correction of the pressure-based acceleration"),
         Field("last", "tpm_signals"),
     )),
     # -- command link and on-target trajectory (pick-and-place): new structs below --

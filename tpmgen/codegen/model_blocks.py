@@ -121,6 +121,8 @@ def sensor_blocks(rig) -> list[Block]:
     return [
         Block("encoder_expr", "section 2 (1 um encoders)", "encoder reading: x rounded to the resolution",
               (ss.position,), (ss.encoder_reading().subs(consts),)),
+        Block("pressure_expr", "section 2 (pressure sensors)", "pressure reading: rounded to the conversion step",
+              (ss.pressure,), (ss.pressure_reading().subs(consts),)),
         Block("normal_pair_expr", "", "Box-Muller: two standard normal samples from two uniforms",
               (ss.uniform_1, ss.uniform_2), ss.box_muller()),
     ]

@@ -44,7 +44,7 @@ class Cell:
 
 def build(cfg: CellConfig | None = None, seed: int = 0, rig=None, progress=None) -> Cell:
     """Calibrates the camera from rendered grid views and loads the firmware."""
-    from tpmgen.firmware import Firmware
+    from tpmgen.firmware import Firmware, generated_dir_for
     from tpmgen.reference.kinematics import kinematics
     from tpmgen.vision import build_cell, default_camera
 
@@ -53,7 +53,7 @@ def build(cfg: CellConfig | None = None, seed: int = 0, rig=None, progress=None)
     camera = default_camera(width=cfg.camera_width_px, height=cfg.camera_height_px)
     vision = build_cell(seed, radius_m=0.05, height_m=cfg.object_height_m, n_views=cfg.calibration_views,
                         camera=camera, progress=progress)
-    fw = Firmware.load(cfg.precision)
+    fw = Firmware.load(cfg.precision, source_dir=generated_dir_for(rig) / cfg.precision)
     u = np.linspace(0, camera.width - 1, 33)
     edge = float(np.max(camera.pixel_to_world(u, np.zeros_like(u), cfg.object_height_m)[1]))
     return Cell(cfg, rig, vision, registration_from_grid_frame(cfg, vision.frame), fw, kinematics(rig), edge)

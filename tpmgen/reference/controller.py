@@ -66,6 +66,9 @@ class Controller:
         g = self.gains
         self._difference = _Bound(f["difference"], g)
         self._filter = _Bound(f["filter53"], g)
+        self._pressure_acc = _Bound(f["pressure_acceleration"], g)
+        self._acc_blend = _Bound(f["acceleration_blend"], g)
+        self._w_pa = rig.controller.acceleration.pressure_weight
         self._errors = _Bound(f["tracking_errors"], g)
         self._surface = _Bound(f["sliding_surface"], g)
         self._layer = _Bound(f["boundary_layer"], g)
@@ -86,6 +89,7 @@ class Controller:
             self._comp = _Bound(f["stfsmc_output"], g)
             self._lead = _Bound(f["feedforward_lead"], g)
             self._feedforward = _Bound(f["feedforward"], g)
+            self._feedforward_kinematic = _Bound(f["feedforward_kinematic"], g)
             self._sum = _Bound(f["control_sum"], g)
         elif law == "pid":
             self._pid = _Bound(f["pid_law"], g)
@@ -108,6 +112,7 @@ class Controller:
         self.v_prev = np.zeros(n)
         self.a_raw_prev = np.zeros(n)
         self.a_prev = np.zeros(n)
+        self.a_corr = np.zeros(n)          # correction state of the pressure estimate
         if self.law == "ait2fc-stfsmc":
             a_l, a_r = self._initial(self.centres)
             self.alpha_l = np.tile(np.asarray(a_l, dtype=float), (n, 1))
@@ -145,12 +150,20 @@ class Controller:
         acc = self._filter(a_raw, self.a_raw_prev, self.a_prev)
         self.x_prev, self.v_raw_prev, self.v_prev = x, v_raw, v
         self.a_raw_prev, self.a_prev = a_raw, acc
+        # 1.7 Pressure-based acceleration (skipped with weight 0, as in the C: eq 53 alone).
+        if self._w_pa != 0.0:
+            a_model = np.asarray(self._pressure_acc(meas[:, 1], meas[:, 2], v), dtype=float)
+            c_next, acc = self._acc_blend(acc, a_model, self.a_corr)
+            self.a_corr = np.asarray(c_next, dtype=float)
+            acc = np.asarray(acc, dtype=float)
+        else:
+            a_model = np.zeros(N_ACTUATORS)
 
         # 2. Tracking errors (eq 31), sliding surface (eq 32), boundary layer (Properties 1-2).
         e, e1, e2 = self._errors(ref[:, 0], ref[:, 1], ref[:, 2], x, v, acc)
         S = self._surface(e, e1, e2)
         S_delta = self._layer(S)
-        sig.update(x=x, v=v, a=acc, e=e, e_dot=e1, e_ddot=e2, S=S, S_delta=S_delta)
+        sig.update(x=x, v=v, a=acc, a_model=a_model, e=e, e_dot=e1, e_ddot=e2, S=S, S_delta=S_delta)
 
         # 3. The law.
         if self.law == "ait2fc-stfsmc":
@@ -192,7 +205,8 @@ class Controller:
         # Reference feed-forward (docs/controller.md, 5a.8): model F, G at (x_d, x_d', P_a, P_b).
         x_l, v_l, a_l = self._lead(ref[:, 0], ref[:, 1], ref[:, 2], ref[:, 3])
         F, G_pos, G_neg = self._FG(x_l, v_l, meas)
-        u_ff = self._feedforward(v_l, a_l, ref[:, 3], F, G_pos, G_neg)
+        u_model = self._feedforward(v_l, a_l, ref[:, 3], F, G_pos, G_neg)
+        u_ff = self._feedforward_kinematic(u_model, v_l, a_l)
         u = self._sum(u_fz, u_comp, u_ff)                         # eq 36
         sig.update(x_fz=x_fz, y_l=y_l, y_r=y_r, u_fz=u_fz, u_fs=u_fs, k_c=k_c, rho_hat=self.rho.copy(),
                    u_comp=u_comp, u_ff=np.asarray(u_ff, dtype=float), xi_l=xi_l, xi_r=xi_r, alpha_l=self.alpha_l.copy(), alpha_r=self.alpha_r.copy())

@@ -120,6 +120,7 @@ class Plant:
         self.pressure_noise_pa = rig.sensors.pressure_noise_std_pa if noise else 0.0
         self.state = initial_state(rig, pistons_m)
         self._encoder = sp.lambdify(sensors.position, sensors.encoder_reading().subs(sensors.constants(rig)), "numpy")
+        self._pressure = sp.lambdify(sensors.pressure, sensors.pressure_reading().subs(sensors.constants(rig)), "numpy")
         self._rates_fn, self._stick_fn, self._edges_fn = _functions(rig)
         self.noise = GaussianNoise(seed)
         self.time_s = 0.0
@@ -256,10 +257,11 @@ class Plant:
         self.time_s += self.rig.control_period_s
 
     def measure(self) -> np.ndarray:
-        """(3, 3): encoder position (m, rounded to the resolution), P_a and P_b (Pa, with noise)."""
+        """(3, 3): encoder position (m, rounded to the resolution), P_a and P_b (Pa, with noise,
+        rounded to the conversion step)."""
         out = np.empty((N_ACTUATORS, 3))
         out[:, 0] = self._encoder(self.state[:, 0])
         for i in range(N_ACTUATORS):
             for j in (2, 3):
-                out[i, j - 1] = self.state[i, j] + self.pressure_noise_pa * self.noise.normal()
+                out[i, j - 1] = self._pressure(self.state[i, j] + self.pressure_noise_pa * self.noise.normal())
         return out

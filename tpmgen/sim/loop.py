@@ -124,12 +124,13 @@ def _run_firmware(rig, plant_rig, law, ref, seed, record, progress, precision):
     runtime parameters (tpm_plant_params). What is compiled into the plant (the gas k and R,
     the plant step, the encoder) must agree with the rig, or this raises FirmwareLoopMissing."""
     try:
-        from tpmgen.firmware import Firmware
+        from tpmgen.firmware import Firmware, generated_dir_for
     except ImportError:
         raise FirmwareLoopMissing(
             "backend firmware: the firmware closed loop is not built yet (tpmgen.firmware is missing); "
             "use --backend reference") from None
-    fw = Firmware.load(precision=precision)
+    # The firmware rendered from this rig: its gains and model are compiled in.
+    fw = Firmware.load(precision=precision, source_dir=generated_dir_for(rig) / precision)
     plant_params = None
     if plant_rig is not rig and plant_rig != rig:
         compiled = {

@@ -16,6 +16,8 @@ docs/controller.md gives the per-step algorithm.
 
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -78,6 +80,15 @@ c1_smc, c2_smc, phi_smc = _sym("c1_smc", positive=True), _sym("c2_smc", positive
 w_ff, w_fric = _sym("w_ff", nonnegative=True), _sym("w_fric", nonnegative=True)
 v_fric, a_fric = _sym("v_fric", positive=True), _sym("a_fric", nonnegative=True)
 tau_ff = _sym("tau_ff", nonnegative=True)
+k_ffv, k_ffa = _sym("k_ffv", nonnegative=True), _sym("k_ffa", nonnegative=True)
+# Pressure-based acceleration estimate (docs/controller.md, step 1.7): its weight, the pole
+# and gain of its slow correction towards the encoder estimate, the friction scale and the
+# stick velocity; the model values are the rig's (derived gains, adjustable on the target).
+w_pa, lam_pa, k_pa = _sym("w_pa", nonnegative=True), _sym("lam_pa", nonnegative=True), _sym("k_pa", nonnegative=True)
+kappa_pa, v_stick = _sym("kappa_pa", nonnegative=True), _sym("v_stick", nonnegative=True)
+area_est, m_est = _sym("area_est", positive=True), _sym("m_est", positive=True)
+fv_est, fc_est, fs_est = (_sym(n, nonnegative=True) for n in ("fv_est", "fc_est", "fs_est"))
+p_a_meas, p_b_meas = _sym("P_a", positive=True), _sym("P_b", positive=True)
 
 GAIN_KEYS: dict[str, str] = {
     "c1": "controller.sliding.c1_per_s2",
@@ -114,6 +125,18 @@ GAIN_KEYS: dict[str, str] = {
     "w_fric": "controller.feedforward.friction_weight",
     "v_fric": "controller.feedforward.friction_velocity_m_per_s",
     "tau_ff": "controller.feedforward.lead_time_s",
+    "k_ffv": "controller.feedforward.velocity_gain_s_per_m",
+    "k_ffa": "controller.feedforward.acceleration_gain_s2_per_m",
+    "w_pa": "controller.acceleration.pressure_weight",
+    "lam_pa": "controller.acceleration.correction_pole",
+    "k_pa": "controller.acceleration.correction_gain",
+    "kappa_pa": "controller.acceleration.friction_scale",
+    "v_stick": "controller.acceleration.stick_velocity_m_per_s",
+    "area_est": "derived: pi pneumatics.bore_m^2 / 4",
+    "m_est": "derived: pneumatics.moving_mass_kg",
+    "fv_est": "derived: pneumatics.viscous_friction_n_s_per_m",
+    "fc_est": "derived: pneumatics.coulomb_friction_n",
+    "fs_est": "derived: pneumatics.static_friction_n",
     "a_fric": "derived: pneumatics.coulomb_friction_n / pneumatics.moving_mass_kg",
 }
 
@@ -200,6 +223,39 @@ def filter53() -> Formula:
     return Formula("filter53", (sig_in, sig_in_prev, sig_out_prev), (filter_pole,),
                    ((y, filter_pole * sig_out_prev + b * (sig_in + sig_in_prev)),), (y,), "eq 53",
                    "y(i) = a y(i-1) + b [x(i) + x(i-1)], b = (1 - a)/2 for unit DC gain (paper: a = 0.7, b = 0.15)")
+
+
+def pressure_acceleration() -> Formula:
+    """The piston's acceleration from the measured chamber pressures (eq 20, second row, with
+    eq 24's friction): no differencing, so no lag. Friction is the rig's, scaled by kappa
+    (kappa < 1 keeps the estimate from subtracting more friction than a lighter-running
+    actuator has). Below the stick velocity the piston is taken as stuck while the pressure
+    force stays within the static friction, else as breaking away against Coulomb friction."""
+    f_p, a_stick, a_slide, a_model = _sym("F_p"), _sym("a_stick"), _sym("a_slide"), _sym("a_model")
+    return Formula(
+        "pressure_acceleration", (p_a_meas, p_b_meas, vel),
+        (area_est, m_est, fv_est, fc_est, fs_est, kappa_pa, v_stick),
+        ((f_p, area_est * (p_a_meas - p_b_meas)),
+         (a_stick, sp.Piecewise((0, sp.Abs(f_p) <= kappa_pa * fs_est),
+                                ((f_p - kappa_pa * fc_est * sp.sign(f_p)) / m_est, True))),
+         (a_slide, (f_p - fv_est * vel - kappa_pa * fc_est * sp.sign(vel)) / m_est),
+         (a_model, sp.Piecewise((a_stick, sp.Abs(vel) < v_stick), (a_slide, True)))),
+        (a_model,), "eq 20, 24 (estimate)",
+        "a_model = (A (P_a - P_b) - K_f v - kappa K_c sgn v) / M sliding; 0 or breakaway below v_stick")
+
+
+def acceleration_blend() -> Formula:
+    """The acceleration used in e'': the pressure estimate plus a slow correction c (a
+    first-order low-pass, pole lam, of the encoder estimate minus the pressure estimate), so
+    the pressure estimate's bias from model error fades; mixed with the eq 53 estimate by
+    w_pa. w_pa = 0 gives the eq 53 estimate exactly (the paper)."""
+    a_model, c_prev, c_next, a_used = _sym("a_model"), _sym("c_prev"), _sym("c_next"), _sym("a_used")
+    return Formula(
+        "acceleration_blend", (acc, a_model, c_prev), (w_pa, lam_pa, k_pa),
+        ((c_next, lam_pa * c_prev + (1 - lam_pa) * (acc - a_model)),
+         (a_used, (1 - w_pa) * acc + w_pa * (a_model + k_pa * c_next))),
+        (c_next, a_used), "sec 6 (estimate)",
+        "c = lam c + (1 - lam)(a_enc - a_model); a = (1 - w_pa) a_enc + w_pa (a_model + k_pa c)")
 
 
 def tracking_errors() -> Formula:
@@ -326,6 +382,17 @@ def feedforward() -> Formula:
                    "d/dt sat(x_d'/v_fric)] / G")
 
 
+def feedforward_kinematic() -> Formula:
+    """Adds the opening a motion along the reference needs, proportional to its velocity and
+    acceleration: u_ff = u_model + k_ffv x_d' + k_ffa x_d'' (at the lead). A steady motion at
+    v needs a flow ~ v/v_full of the full-open flow, which the single-input AIT2FC can only
+    give from a nonzero S, i.e. a tracking error proportional to v. All gains 0 give 0."""
+    u_model, vl, al = _sym("u_model"), _sym("v_lead"), _sym("a_lead")
+    return Formula("feedforward_kinematic", (u_model, vl, al), (k_ffv, k_ffa),
+                   ((u_ff, u_model + k_ffv * vl + k_ffa * al),), (u_ff,), "eq 33 (interpretation)",
+                   "u_ff = u_model + k_ffv x_d' + k_ffa x_d'' (velocity and acceleration feed-forward)")
+
+
 def control_sum() -> Formula:
     # (u_fz + u_comp) + u_ff: with u_ff = 0 this is the paper's sum, bit for bit.
     return Formula("control_sum", (u_fz, u_comp, u_ff), (u_max,), ((u, _sat(u_fz + u_comp + u_ff, u_max)),), (u,),
@@ -390,9 +457,9 @@ def smc_law() -> Formula:
 # --------------------------------------------------------------------------- collection
 
 
-ALL = (difference, filter53, tracking_errors, sliding_surface, boundary_layer, fuzzy_input,
+ALL = (difference, filter53, pressure_acceleration, acceleration_blend, tracking_errors, sliding_surface, boundary_layer, fuzzy_input,
        fuzzy_output, initial_consequents, alpha_update, stfsmc_ratio, stfsmc_ufs, compensation_gain,
-       rho_update, stfsmc_output, feedforward_lead, feedforward, control_sum, valve_voltage, pid_law, smc_law)
+       rho_update, stfsmc_output, feedforward_lead, feedforward, feedforward_kinematic, control_sum, valve_voltage, pid_law, smc_law)
 
 
 def rig_constants(rig) -> dict[sp.Symbol, float]:
@@ -447,5 +514,12 @@ def gain_values(rig) -> dict[sp.Symbol, float]:
         c1_smc: c.smc.c1_per_s2, c2_smc: c.smc.c2_per_s, phi_smc: c.smc.boundary_layer_m_per_s2,
         w_ff: c.feedforward.model_weight, w_fric: c.feedforward.friction_weight,
         v_fric: c.feedforward.friction_velocity_m_per_s, tau_ff: c.feedforward.lead_time_s,
+        k_ffv: c.feedforward.velocity_gain_s_per_m, k_ffa: c.feedforward.acceleration_gain_s2_per_m,
+        w_pa: c.acceleration.pressure_weight, lam_pa: c.acceleration.correction_pole,
+        k_pa: c.acceleration.correction_gain, kappa_pa: c.acceleration.friction_scale,
+        v_stick: c.acceleration.stick_velocity_m_per_s,
+        area_est: math.pi * rig.pneumatics.bore_m**2 / 4, m_est: rig.pneumatics.moving_mass_kg,
+        fv_est: rig.pneumatics.viscous_friction_n_s_per_m, fc_est: rig.pneumatics.coulomb_friction_n,
+        fs_est: rig.pneumatics.static_friction_n,
         a_fric: rig.pneumatics.coulomb_friction_n / rig.pneumatics.moving_mass_kg,
     }

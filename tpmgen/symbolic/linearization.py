@@ -8,6 +8,7 @@ derivation equals the printed equations.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import math
 from dataclasses import dataclass
@@ -31,6 +32,21 @@ class Linearization:
     relative_degree: int
 
 
+@contextlib.contextmanager
+def _fixed_factor_rng(seed: int = 0):
+    """sympy's multivariate factoring (Wang's algorithm) draws random evaluation points from
+    sympy's global generator: the result is unique, but the time is not (a process was seen
+    spending 15 min in it). A fixed seed makes it the same ~1.5 s every time."""
+    from sympy.core import random as sympy_random
+
+    state = sympy_random.rng.getstate()
+    sympy_random.rng.seed(seed)
+    try:
+        yield
+    finally:
+        sympy_random.rng.setstate(state)
+
+
 @functools.lru_cache(maxsize=None)  # pure and slow; expressions are immutable
 def linearize(branch_positive: bool, coulomb: bool = False, opaque_flows: bool = False) -> Linearization:
     """F and G of eq 28 for one valve branch. With ``coulomb`` the drift keeps the
@@ -46,8 +62,9 @@ def linearize(branch_positive: bool, coulomb: bool = False, opaque_flows: bool =
     Lf2 = lie(f, Lf1)
     # Relative degree 3: the input appears first in the third derivative.
     assert sp.simplify(lie(g, h)) == 0 and sp.simplify(lie(g, Lf1)) == 0
-    F = sp.factor(sp.cancel(lie(f, Lf2)))
-    G = sp.factor(sp.cancel(lie(g, Lf2)))
+    with _fixed_factor_rng():
+        F = sp.factor(sp.cancel(lie(f, Lf2)))
+        G = sp.factor(sp.cancel(lie(g, Lf2)))
     if not opaque_flows:
         G = pn.substitute_flows(G, branch_positive)
     return Linearization(F, G, 3)

@@ -212,15 +212,30 @@ static tpm_real ait2fc_stfsmc(tpm_controller *ctrl, int i, const tpm_real ref[4]
     tpm_real fg_pos[2];
     tpm_real fg_neg[2];
     tpm_real u;
-    int r;
 
     tpm__f_fuzzy_input(g, S, out);
     x_fz = out[0];
-    for (r = 0; r < TPM_N_RULES; ++r) {
-        tpm__f_memberships_triangular(g, x_fz, rule_centres[r], out);
-        upper[r] = out[0];
-        lower[r] = out[1];
-    }
+    tpm__f_memberships_triangular(g, x_fz, rule_centres[0], out);
+    upper[0] = out[0];
+    lower[0] = out[1];
+    tpm__f_memberships_triangular(g, x_fz, rule_centres[1], out);
+    upper[1] = out[0];
+    lower[1] = out[1];
+    tpm__f_memberships_triangular(g, x_fz, rule_centres[2], out);
+    upper[2] = out[0];
+    lower[2] = out[1];
+    tpm__f_memberships_triangular(g, x_fz, rule_centres[3], out);
+    upper[3] = out[0];
+    lower[3] = out[1];
+    tpm__f_memberships_triangular(g, x_fz, rule_centres[4], out);
+    upper[4] = out[0];
+    lower[4] = out[1];
+    tpm__f_memberships_triangular(g, x_fz, rule_centres[5], out);
+    upper[5] = out[0];
+    lower[5] = out[1];
+    tpm__f_memberships_triangular(g, x_fz, rule_centres[6], out);
+    upper[6] = out[0];
+    lower[6] = out[1];
     (void)tpm__karnik_mendel(lower, upper, ctrl->alpha_l[i], ctrl->alpha_r[i], &y_l, &y_r,
                              sig->xi_l[i], sig->xi_r[i]);
     tpm__f_fuzzy_output(g, y_l, y_r, out);
@@ -255,17 +270,39 @@ static tpm_real ait2fc_stfsmc(tpm_controller *ctrl, int i, const tpm_real ref[4]
     sig->u_comp[i] = u_comp;
     sig->u_ff[i] = u_ff;
 
-    /* Adaptation after the output, with this step's S_delta and xi (eq 41, 49). With
-       S_delta = 0 (inside the boundary layer) or xi = 0 (a rule that did not fire) the
-       update adds exactly 0 to a value already inside its bound: skipped, same result. */
-    for (r = 0; r < TPM_N_RULES; ++r) {
-        if (S_delta == 0.0 || (sig->xi_l[i][r] == 0.0 && sig->xi_r[i][r] == 0.0)) {
-            continue;
-        }
-        tpm__f_alpha_update(g, ctrl->alpha_l[i][r], sig->xi_l[i][r], S_delta, out);
-        ctrl->alpha_l[i][r] = out[0];
-        tpm__f_alpha_update(g, ctrl->alpha_r[i][r], sig->xi_r[i][r], S_delta, out);
-        ctrl->alpha_r[i][r] = out[0];
+    /* Adaptation after the output, with this step's S_delta and xi (eq 41, 49), of every rule
+       as in the reference (a rule that did not fire has xi = 0). With S_delta = 0 (inside the
+       boundary layer) each update adds exactly 0 to a value already inside its bound: skipped,
+       same result. */
+    if (S_delta != 0.0) {
+        tpm__f_alpha_update(g, ctrl->alpha_l[i][0], sig->xi_l[i][0], S_delta, out);
+        ctrl->alpha_l[i][0] = out[0];
+        tpm__f_alpha_update(g, ctrl->alpha_r[i][0], sig->xi_r[i][0], S_delta, out);
+        ctrl->alpha_r[i][0] = out[0];
+        tpm__f_alpha_update(g, ctrl->alpha_l[i][1], sig->xi_l[i][1], S_delta, out);
+        ctrl->alpha_l[i][1] = out[0];
+        tpm__f_alpha_update(g, ctrl->alpha_r[i][1], sig->xi_r[i][1], S_delta, out);
+        ctrl->alpha_r[i][1] = out[0];
+        tpm__f_alpha_update(g, ctrl->alpha_l[i][2], sig->xi_l[i][2], S_delta, out);
+        ctrl->alpha_l[i][2] = out[0];
+        tpm__f_alpha_update(g, ctrl->alpha_r[i][2], sig->xi_r[i][2], S_delta, out);
+        ctrl->alpha_r[i][2] = out[0];
+        tpm__f_alpha_update(g, ctrl->alpha_l[i][3], sig->xi_l[i][3], S_delta, out);
+        ctrl->alpha_l[i][3] = out[0];
+        tpm__f_alpha_update(g, ctrl->alpha_r[i][3], sig->xi_r[i][3], S_delta, out);
+        ctrl->alpha_r[i][3] = out[0];
+        tpm__f_alpha_update(g, ctrl->alpha_l[i][4], sig->xi_l[i][4], S_delta, out);
+        ctrl->alpha_l[i][4] = out[0];
+        tpm__f_alpha_update(g, ctrl->alpha_r[i][4], sig->xi_r[i][4], S_delta, out);
+        ctrl->alpha_r[i][4] = out[0];
+        tpm__f_alpha_update(g, ctrl->alpha_l[i][5], sig->xi_l[i][5], S_delta, out);
+        ctrl->alpha_l[i][5] = out[0];
+        tpm__f_alpha_update(g, ctrl->alpha_r[i][5], sig->xi_r[i][5], S_delta, out);
+        ctrl->alpha_r[i][5] = out[0];
+        tpm__f_alpha_update(g, ctrl->alpha_l[i][6], sig->xi_l[i][6], S_delta, out);
+        ctrl->alpha_l[i][6] = out[0];
+        tpm__f_alpha_update(g, ctrl->alpha_r[i][6], sig->xi_r[i][6], S_delta, out);
+        ctrl->alpha_r[i][6] = out[0];
     }
     tpm__f_rho_update(g, ctrl->rho[i], S_delta, out);
     ctrl->rho[i] = out[0];
@@ -286,6 +323,36 @@ static tpm_real smc(tpm_controller *ctrl, int i, const tpm_real meas[3], tpm_rea
     return out[0];
 }
 
+/* 1 when every entry of ref and meas is finite: x - x is +0 for a finite x and NaN for an
+   infinite or NaN one, and a sum holding a NaN is NaN (two sums, each of +0 otherwise). */
+static int inputs_finite(const tpm_real ref[TPM_N_ACTUATORS][4], const tpm_real meas[TPM_N_ACTUATORS][3])
+{
+    tpm_real even = 0.0;
+    tpm_real odd = 0.0;
+    even = even + (ref[0][0] - ref[0][0]);
+    odd = odd + (ref[0][1] - ref[0][1]);
+    even = even + (ref[0][2] - ref[0][2]);
+    odd = odd + (ref[0][3] - ref[0][3]);
+    even = even + (ref[1][0] - ref[1][0]);
+    odd = odd + (ref[1][1] - ref[1][1]);
+    even = even + (ref[1][2] - ref[1][2]);
+    odd = odd + (ref[1][3] - ref[1][3]);
+    even = even + (ref[2][0] - ref[2][0]);
+    odd = odd + (ref[2][1] - ref[2][1]);
+    even = even + (ref[2][2] - ref[2][2]);
+    odd = odd + (ref[2][3] - ref[2][3]);
+    even = even + (meas[0][0] - meas[0][0]);
+    odd = odd + (meas[0][1] - meas[0][1]);
+    even = even + (meas[0][2] - meas[0][2]);
+    odd = odd + (meas[1][0] - meas[1][0]);
+    even = even + (meas[1][1] - meas[1][1]);
+    odd = odd + (meas[1][2] - meas[1][2]);
+    even = even + (meas[2][0] - meas[2][0]);
+    odd = odd + (meas[2][1] - meas[2][1]);
+    even = even + (meas[2][2] - meas[2][2]);
+    return (even == 0.0) && (odd == 0.0);
+}
+
 tpm_status tpm_controller_step(tpm_controller *ctrl, const tpm_real ref[TPM_N_ACTUATORS][4],
                                const tpm_real meas[TPM_N_ACTUATORS][3], tpm_real volts[3])
 {
@@ -299,7 +366,7 @@ tpm_status tpm_controller_step(tpm_controller *ctrl, const tpm_real ref[TPM_N_AC
     for (i = 0; i < TPM_N_ACTUATORS; ++i) {
         volts[i] = TPM_VOLTAGE_CENTRE_V; /* safe output: valve closed */
     }
-    if (!tpm__all_finite(&ref[0][0], TPM_N_ACTUATORS * 4) || !tpm__all_finite(&meas[0][0], TPM_N_ACTUATORS * 3)) {
+    if (!inputs_finite(ref, meas)) {
         return TPM_E_NONFINITE;
     }
     for (i = 0; i < TPM_N_ACTUATORS; ++i) {

@@ -100,13 +100,14 @@ static int in_order(const tpm_real values[TPM_N_RULES])
         && (values[5] <= values[6]);
 }
 
-/* The unrolled end points for consequents in order (in_order) and some lower membership > 0:
-   then every switch point has a positive denominator (with lower[k] > 0, every switch-type
-   weight vector holds lower[k] or upper[k] >= lower[k] at rule k), so none is skipped. The
-   sums, divisions and strict comparisons are those of end_point over all M rules, in the same
-   order; a rule that does not fire adds exact zeros, as in the reference's loop. */
-static void end_point_left_sorted(const tpm_real v[TPM_N_RULES], const tpm_real lower[TPM_N_RULES],
-                                  const tpm_real upper[TPM_N_RULES], tpm_real *y, tpm_real xi[TPM_N_RULES])
+/* The unrolled end points, for consequents in order (in_order) when some lower membership is
+   > 0. Then every switch point has a positive denominator (with lower[k] > 0, every
+   switch-type weight vector holds lower[k] or upper[k] >= lower[k] at rule k), so none is
+   skipped. The sums, divisions and strict comparisons are those of end_point over all M
+   rules, in the same order; a rule that does not fire adds exact zeros, as in the
+   reference's loop over all rules. */
+static int end_point_left_sorted(const tpm_real v[TPM_N_RULES], const tpm_real lower[TPM_N_RULES],
+                                 const tpm_real upper[TPM_N_RULES], tpm_real *y, tpm_real xi[TPM_N_RULES])
 {
     /* Suffix sums over positions j..M-1 of the weights above the switch, accumulated downwards. */
     const tpm_real q_num6 = 0.0F + (lower[6] * v[6]);
@@ -123,154 +124,159 @@ static void end_point_left_sorted(const tpm_real v[TPM_N_RULES], const tpm_real 
     const tpm_real q_den1 = q_den2 + lower[1];
     const tpm_real q_num0 = q_num1 + (lower[0] * v[0]);
     const tpm_real q_den0 = q_den1 + lower[0];
-    /* Prefix sums over positions 0..L-1 of the weights below the switch, accumulated upwards,
-       and the switch points L = 0..M in order. */
-    tpm_real p_num = 0.0F;
-    tpm_real p_den = 0.0F;
-    tpm_real den = p_den + q_den0;
-    tpm_real candidate = (p_num + q_num0) / den;
-    tpm_real best_y = candidate;
-    tpm_real best_den = den;
-    int best_switch = 0;
-    p_num = p_num + (upper[0] * v[0]);
-    p_den = p_den + upper[0];
-    den = p_den + q_den1;
-    candidate = (p_num + q_num1) / den;
-    if (candidate < best_y) {
-        best_y = candidate;
-        best_den = den;
-        best_switch = 1;
+    int done = 0;
+    if (q_den0 > 0.0F) {
+        /* Prefix sums over positions 0..L-1 of the weights below the switch, accumulated
+           upwards, and the switch points L = 0..M in order. */
+        tpm_real p_num = 0.0F;
+        tpm_real p_den = 0.0F;
+        tpm_real den = p_den + q_den0;
+        tpm_real candidate = (p_num + q_num0) / den;
+        tpm_real best_y = candidate;
+        tpm_real best_den = den;
+        int best_switch = 0;
+        p_num = p_num + (upper[0] * v[0]);
+        p_den = p_den + upper[0];
+        den = p_den + q_den1;
+        candidate = (p_num + q_num1) / den;
+        if (candidate < best_y) {
+            best_y = candidate;
+            best_den = den;
+            best_switch = 1;
+        }
+        p_num = p_num + (upper[1] * v[1]);
+        p_den = p_den + upper[1];
+        den = p_den + q_den2;
+        candidate = (p_num + q_num2) / den;
+        if (candidate < best_y) {
+            best_y = candidate;
+            best_den = den;
+            best_switch = 2;
+        }
+        p_num = p_num + (upper[2] * v[2]);
+        p_den = p_den + upper[2];
+        den = p_den + q_den3;
+        candidate = (p_num + q_num3) / den;
+        if (candidate < best_y) {
+            best_y = candidate;
+            best_den = den;
+            best_switch = 3;
+        }
+        p_num = p_num + (upper[3] * v[3]);
+        p_den = p_den + upper[3];
+        den = p_den + q_den4;
+        candidate = (p_num + q_num4) / den;
+        if (candidate < best_y) {
+            best_y = candidate;
+            best_den = den;
+            best_switch = 4;
+        }
+        p_num = p_num + (upper[4] * v[4]);
+        p_den = p_den + upper[4];
+        den = p_den + q_den5;
+        candidate = (p_num + q_num5) / den;
+        if (candidate < best_y) {
+            best_y = candidate;
+            best_den = den;
+            best_switch = 5;
+        }
+        p_num = p_num + (upper[5] * v[5]);
+        p_den = p_den + upper[5];
+        den = p_den + q_den6;
+        candidate = (p_num + q_num6) / den;
+        if (candidate < best_y) {
+            best_y = candidate;
+            best_den = den;
+            best_switch = 6;
+        }
+        p_num = p_num + (upper[6] * v[6]);
+        p_den = p_den + upper[6];
+        den = p_den + 0.0F;
+        candidate = (p_num + 0.0F) / den;
+        if (candidate < best_y) {
+            best_y = candidate;
+            best_den = den;
+            best_switch = 7;
+        }
+        /* The regressor at the winning switch point (one case per switch point). */
+        switch (best_switch) {
+        case 0:
+            xi[0] = lower[0] / best_den;
+            xi[1] = lower[1] / best_den;
+            xi[2] = lower[2] / best_den;
+            xi[3] = lower[3] / best_den;
+            xi[4] = lower[4] / best_den;
+            xi[5] = lower[5] / best_den;
+            xi[6] = lower[6] / best_den;
+            break;
+        case 1:
+            xi[0] = upper[0] / best_den;
+            xi[1] = lower[1] / best_den;
+            xi[2] = lower[2] / best_den;
+            xi[3] = lower[3] / best_den;
+            xi[4] = lower[4] / best_den;
+            xi[5] = lower[5] / best_den;
+            xi[6] = lower[6] / best_den;
+            break;
+        case 2:
+            xi[0] = upper[0] / best_den;
+            xi[1] = upper[1] / best_den;
+            xi[2] = lower[2] / best_den;
+            xi[3] = lower[3] / best_den;
+            xi[4] = lower[4] / best_den;
+            xi[5] = lower[5] / best_den;
+            xi[6] = lower[6] / best_den;
+            break;
+        case 3:
+            xi[0] = upper[0] / best_den;
+            xi[1] = upper[1] / best_den;
+            xi[2] = upper[2] / best_den;
+            xi[3] = lower[3] / best_den;
+            xi[4] = lower[4] / best_den;
+            xi[5] = lower[5] / best_den;
+            xi[6] = lower[6] / best_den;
+            break;
+        case 4:
+            xi[0] = upper[0] / best_den;
+            xi[1] = upper[1] / best_den;
+            xi[2] = upper[2] / best_den;
+            xi[3] = upper[3] / best_den;
+            xi[4] = lower[4] / best_den;
+            xi[5] = lower[5] / best_den;
+            xi[6] = lower[6] / best_den;
+            break;
+        case 5:
+            xi[0] = upper[0] / best_den;
+            xi[1] = upper[1] / best_den;
+            xi[2] = upper[2] / best_den;
+            xi[3] = upper[3] / best_den;
+            xi[4] = upper[4] / best_den;
+            xi[5] = lower[5] / best_den;
+            xi[6] = lower[6] / best_den;
+            break;
+        case 6:
+            xi[0] = upper[0] / best_den;
+            xi[1] = upper[1] / best_den;
+            xi[2] = upper[2] / best_den;
+            xi[3] = upper[3] / best_den;
+            xi[4] = upper[4] / best_den;
+            xi[5] = upper[5] / best_den;
+            xi[6] = lower[6] / best_den;
+            break;
+        default:
+            xi[0] = upper[0] / best_den;
+            xi[1] = upper[1] / best_den;
+            xi[2] = upper[2] / best_den;
+            xi[3] = upper[3] / best_den;
+            xi[4] = upper[4] / best_den;
+            xi[5] = upper[5] / best_den;
+            xi[6] = upper[6] / best_den;
+            break;
+        }
+        *y = best_y;
+        done = 1;
     }
-    p_num = p_num + (upper[1] * v[1]);
-    p_den = p_den + upper[1];
-    den = p_den + q_den2;
-    candidate = (p_num + q_num2) / den;
-    if (candidate < best_y) {
-        best_y = candidate;
-        best_den = den;
-        best_switch = 2;
-    }
-    p_num = p_num + (upper[2] * v[2]);
-    p_den = p_den + upper[2];
-    den = p_den + q_den3;
-    candidate = (p_num + q_num3) / den;
-    if (candidate < best_y) {
-        best_y = candidate;
-        best_den = den;
-        best_switch = 3;
-    }
-    p_num = p_num + (upper[3] * v[3]);
-    p_den = p_den + upper[3];
-    den = p_den + q_den4;
-    candidate = (p_num + q_num4) / den;
-    if (candidate < best_y) {
-        best_y = candidate;
-        best_den = den;
-        best_switch = 4;
-    }
-    p_num = p_num + (upper[4] * v[4]);
-    p_den = p_den + upper[4];
-    den = p_den + q_den5;
-    candidate = (p_num + q_num5) / den;
-    if (candidate < best_y) {
-        best_y = candidate;
-        best_den = den;
-        best_switch = 5;
-    }
-    p_num = p_num + (upper[5] * v[5]);
-    p_den = p_den + upper[5];
-    den = p_den + q_den6;
-    candidate = (p_num + q_num6) / den;
-    if (candidate < best_y) {
-        best_y = candidate;
-        best_den = den;
-        best_switch = 6;
-    }
-    p_num = p_num + (upper[6] * v[6]);
-    p_den = p_den + upper[6];
-    den = p_den + 0.0F;
-    candidate = (p_num + 0.0F) / den;
-    if (candidate < best_y) {
-        best_y = candidate;
-        best_den = den;
-        best_switch = 7;
-    }
-    /* The regressor at the winning switch point (one case per switch point). */
-    switch (best_switch) {
-    case 0:
-        xi[0] = lower[0] / best_den;
-        xi[1] = lower[1] / best_den;
-        xi[2] = lower[2] / best_den;
-        xi[3] = lower[3] / best_den;
-        xi[4] = lower[4] / best_den;
-        xi[5] = lower[5] / best_den;
-        xi[6] = lower[6] / best_den;
-        break;
-    case 1:
-        xi[0] = upper[0] / best_den;
-        xi[1] = lower[1] / best_den;
-        xi[2] = lower[2] / best_den;
-        xi[3] = lower[3] / best_den;
-        xi[4] = lower[4] / best_den;
-        xi[5] = lower[5] / best_den;
-        xi[6] = lower[6] / best_den;
-        break;
-    case 2:
-        xi[0] = upper[0] / best_den;
-        xi[1] = upper[1] / best_den;
-        xi[2] = lower[2] / best_den;
-        xi[3] = lower[3] / best_den;
-        xi[4] = lower[4] / best_den;
-        xi[5] = lower[5] / best_den;
-        xi[6] = lower[6] / best_den;
-        break;
-    case 3:
-        xi[0] = upper[0] / best_den;
-        xi[1] = upper[1] / best_den;
-        xi[2] = upper[2] / best_den;
-        xi[3] = lower[3] / best_den;
-        xi[4] = lower[4] / best_den;
-        xi[5] = lower[5] / best_den;
-        xi[6] = lower[6] / best_den;
-        break;
-    case 4:
-        xi[0] = upper[0] / best_den;
-        xi[1] = upper[1] / best_den;
-        xi[2] = upper[2] / best_den;
-        xi[3] = upper[3] / best_den;
-        xi[4] = lower[4] / best_den;
-        xi[5] = lower[5] / best_den;
-        xi[6] = lower[6] / best_den;
-        break;
-    case 5:
-        xi[0] = upper[0] / best_den;
-        xi[1] = upper[1] / best_den;
-        xi[2] = upper[2] / best_den;
-        xi[3] = upper[3] / best_den;
-        xi[4] = upper[4] / best_den;
-        xi[5] = lower[5] / best_den;
-        xi[6] = lower[6] / best_den;
-        break;
-    case 6:
-        xi[0] = upper[0] / best_den;
-        xi[1] = upper[1] / best_den;
-        xi[2] = upper[2] / best_den;
-        xi[3] = upper[3] / best_den;
-        xi[4] = upper[4] / best_den;
-        xi[5] = upper[5] / best_den;
-        xi[6] = lower[6] / best_den;
-        break;
-    default:
-        xi[0] = upper[0] / best_den;
-        xi[1] = upper[1] / best_den;
-        xi[2] = upper[2] / best_den;
-        xi[3] = upper[3] / best_den;
-        xi[4] = upper[4] / best_den;
-        xi[5] = upper[5] / best_den;
-        xi[6] = upper[6] / best_den;
-        break;
-    }
-    *y = best_y;
+    return done;
 }
 
 static void end_point_right_sorted(const tpm_real v[TPM_N_RULES], const tpm_real lower[TPM_N_RULES],
@@ -291,8 +297,8 @@ static void end_point_right_sorted(const tpm_real v[TPM_N_RULES], const tpm_real
     const tpm_real q_den1 = q_den2 + upper[1];
     const tpm_real q_num0 = q_num1 + (upper[0] * v[0]);
     const tpm_real q_den0 = q_den1 + upper[0];
-    /* Prefix sums over positions 0..L-1 of the weights below the switch, accumulated upwards,
-       and the switch points L = 0..M in order. */
+    /* Prefix sums over positions 0..L-1 of the weights below the switch, accumulated
+       upwards, and the switch points L = 0..M in order. */
     tpm_real p_num = 0.0F;
     tpm_real p_den = 0.0F;
     tpm_real den = p_den + q_den0;
@@ -448,42 +454,51 @@ int tpm__karnik_mendel(const tpm_real lower[TPM_N_RULES], const tpm_real upper[T
     int fired[TPM_N_RULES];
     int n = 0;
     int i;
-    /* Some lower membership > 0; then some rule fires (lower <= upper). */
-    const int lower_fires = (lower[0] > 0.0F)
-        || (lower[1] > 0.0F)
-        || (lower[2] > 0.0F)
-        || (lower[3] > 0.0F)
-        || (lower[4] > 0.0F)
-        || (lower[5] > 0.0F)
-        || (lower[6] > 0.0F);
-    const int fast_l = (lower_fires != 0) && (in_order(alpha_left) != 0);
-    const int fast_r = (lower_fires != 0) && (in_order(alpha_right) != 0);
+    int lower_fires;
+    int done_l = 0;
+    int done_r = 0;
     int result = 1;
-    if ((fast_l == 0) || (fast_r == 0)) {
+    if (in_order(alpha_left) != 0) {
+        /* Evaluated only when some lower membership is > 0. */
+        done_l = end_point_left_sorted(alpha_left, lower, upper, y_l, xi_l);
+    }
+    if (done_l != 0) {
+        lower_fires = 1;
+    } else {
+        lower_fires = (lower[0] > 0.0F)
+            || (lower[1] > 0.0F)
+            || (lower[2] > 0.0F)
+            || (lower[3] > 0.0F)
+            || (lower[4] > 0.0F)
+            || (lower[5] > 0.0F)
+            || (lower[6] > 0.0F);
+    }
+    if ((lower_fires != 0) && (in_order(alpha_right) != 0)) {
+        end_point_right_sorted(alpha_right, lower, upper, y_r, xi_r);
+        done_r = 1;
+    }
+    if ((done_l == 0) || (done_r == 0)) {
+        /* The general path over the rules that fire. */
         for (i = 0; i < TPM_N_RULES; ++i) {
             if (upper[i] > 0.0F) {
                 fired[n] = i;
                 ++n;
             }
         }
-    }
-    if ((lower_fires == 0) && (n == 0)) {
-        /* Nothing fires: the safe output is 0 with no adaptation. */
-        *y_l = 0.0F;
-        *y_r = 0.0F;
-        tpm__zero(xi_l, TPM_N_RULES);
-        tpm__zero(xi_r, TPM_N_RULES);
-        result = 0;
-    } else {
-        if (fast_l != 0) {
-            end_point_left_sorted(alpha_left, lower, upper, y_l, xi_l);
+        if (n == 0) {
+            /* Nothing fires: the safe output is 0 with no adaptation. */
+            *y_l = 0.0F;
+            *y_r = 0.0F;
+            tpm__zero(xi_l, TPM_N_RULES);
+            tpm__zero(xi_r, TPM_N_RULES);
+            result = 0;
         } else {
-            end_point(fired, n, alpha_left, lower, upper, 1, y_l, xi_l);
-        }
-        if (fast_r != 0) {
-            end_point_right_sorted(alpha_right, lower, upper, y_r, xi_r);
-        } else {
-            end_point(fired, n, alpha_right, lower, upper, 0, y_r, xi_r);
+            if (done_l == 0) {
+                end_point(fired, n, alpha_left, lower, upper, 1, y_l, xi_l);
+            }
+            if (done_r == 0) {
+                end_point(fired, n, alpha_right, lower, upper, 0, y_r, xi_r);
+            }
         }
     }
     return result;

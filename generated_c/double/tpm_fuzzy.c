@@ -451,10 +451,7 @@ int tpm__karnik_mendel(const tpm_real lower[TPM_N_RULES], const tpm_real upper[T
                        const tpm_real alpha_left[TPM_N_RULES], const tpm_real alpha_right[TPM_N_RULES],
                        tpm_real *y_l, tpm_real *y_r, tpm_real xi_l[TPM_N_RULES], tpm_real xi_r[TPM_N_RULES])
 {
-    int fired[TPM_N_RULES];
-    int n = 0;
-    int i;
-    int lower_fires;
+    int lower_fires = 0;
     int done_l = 0;
     int done_r = 0;
     int result = 1;
@@ -462,16 +459,15 @@ int tpm__karnik_mendel(const tpm_real lower[TPM_N_RULES], const tpm_real upper[T
         /* Evaluated only when some lower membership is > 0. */
         done_l = end_point_left_sorted(alpha_left, lower, upper, y_l, xi_l);
     }
-    if (done_l != 0) {
+    if ((done_l != 0)
+        || (lower[0] > 0.0)
+        || (lower[1] > 0.0)
+        || (lower[2] > 0.0)
+        || (lower[3] > 0.0)
+        || (lower[4] > 0.0)
+        || (lower[5] > 0.0)
+        || (lower[6] > 0.0)) {
         lower_fires = 1;
-    } else {
-        lower_fires = (lower[0] > 0.0)
-            || (lower[1] > 0.0)
-            || (lower[2] > 0.0)
-            || (lower[3] > 0.0)
-            || (lower[4] > 0.0)
-            || (lower[5] > 0.0)
-            || (lower[6] > 0.0);
     }
     if ((lower_fires != 0) && (in_order(alpha_right) != 0)) {
         end_point_right_sorted(alpha_right, lower, upper, y_r, xi_r);
@@ -479,6 +475,9 @@ int tpm__karnik_mendel(const tpm_real lower[TPM_N_RULES], const tpm_real upper[T
     }
     if ((done_l == 0) || (done_r == 0)) {
         /* The general path over the rules that fire. */
+        int fired[TPM_N_RULES];
+        int n = 0;
+        int i;
         for (i = 0; i < TPM_N_RULES; ++i) {
             if (upper[i] > 0.0) {
                 fired[n] = i;

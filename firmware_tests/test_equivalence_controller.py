@@ -58,6 +58,31 @@ def test_it2_reduce_matches_reference(fw, rig):
         fw.it2_reduce(np.ones(m), np.zeros(m), np.ones(m))           # lower above upper
 
 
+def test_it2_reduce_in_order_matches_reference_bit_for_bit(fw, rig):
+    """Consequents already in index order take the C's unrolled end points (docs/codegen.md):
+    the same sums and divisions as the reference, so the same bits in double; with the
+    awkward cases mixed in: ties, rules that do not fire (also at the ends of the order),
+    lower == upper, and all-zero lower memberships (which take the general path)."""
+    m = rig.controller.ait2fc.rules
+    rng = np.random.default_rng(11)
+    worst = 0.0
+    for i, (lower, upper, alpha) in enumerate(_random_it2_cases(m, 5000, rng)):
+        if i % 3 == 0:
+            same = rng.random(m) < 0.3
+            lower[same] = upper[same]
+        if i % 5 == 0:
+            alpha = np.round(alpha, 1)                                 # more ties
+        alpha = np.sort(alpha, axis=0)
+        if i % 11 == 0:
+            alpha[:, 1] = alpha[::-1, 1]                               # right end out of order
+        ref = rf.it2_reduce(lower, upper, alpha)
+        got = fw.it2_reduce(lower, upper, alpha)
+        if fw.precision == "double":
+            assert got == ref, (lower, upper, alpha)
+        worst = max(worst, abs(got[0] - ref[0]), abs(got[1] - ref[1]))
+    assert worst <= 1e-6
+
+
 @pytest.mark.parametrize("law", ["ait2fc-stfsmc", "pid", "smc"])
 def test_controller_step_signals_match(fw, rig, law):
     """Both controllers see the same measurements (of the reference plant driven by the

@@ -16,77 +16,86 @@ static int before(const tpm_real values[TPM_N_RULES], int a, int b)
     return values[a] < values[b] || (values[a] == values[b] && a < b);
 }
 
-/* One end of the type-reduced set over the n rules that fire (upper > 0), evaluating every
-   switch point (docs/controller.md). A rule that does not fire has zero weight at every
-   switch point, so leaving it out adds only exact zeros: the same sums, the same result as
-   the reference's loop over all rules, at a fraction of the cost. left: minimum with upper
-   weights below the switch; right: maximum with lower weights below. */
+/* One end of the type-reduced set over the n rules that fire (upper > 0), by the algorithm
+   of docs/controller.md: sort, start from the lower weights everywhere (accumulated
+   upwards), then move the switch point, one rule at a time, while that still improves the
+   end (left: upwards while the next consequent is below the centroid; right: downwards
+   while it is above), with incremental sums. A rule that does not fire adds exact zeros
+   and leaves the sums, the centroid and the decision to stop as they were, so leaving it
+   out gives the reference's result over all rules. left: upper weights below the switch;
+   right: lower weights below it. */
 static void end_point(const int fired[TPM_N_RULES], int n, const tpm_real values[TPM_N_RULES],
                       const tpm_real lower[TPM_N_RULES], const tpm_real upper[TPM_N_RULES], int left,
                       tpm_real *y, tpm_real xi[TPM_N_RULES])
 {
     int order[TPM_N_RULES];
-    tpm_real pre_num[TPM_N_RULES + 1];
-    tpm_real pre_den[TPM_N_RULES + 1];
-    tpm_real suf_num[TPM_N_RULES + 1];
-    tpm_real suf_den[TPM_N_RULES + 1];
-    tpm_real best_y = 0.0F;
-    tpm_real best_den = 0.0F;
-    int best_switch = -1;
+    tpm_real num = 0.0F;
+    tpm_real den = 0.0F;
+    tpm_real centroid = 0.0F;
+    int stop = 0;
+    int s;
     int i;
-    int j;
-    int L;
-    /* Weights below and above the switch point. */
-    const tpm_real *below = left ? upper : lower;
-    const tpm_real *above = left ? lower : upper;
 
     /* Insertion sort of the firing rules by (value, index): at most n(n-1)/2 steps. */
     for (i = 0; i < n; ++i) {
         const int rule = fired[i];
-        j = i;
+        int j = i;
         while (j > 0 && before(values, rule, order[j - 1])) {
             order[j] = order[j - 1];
             --j;
         }
         order[j] = rule;
     }
-    pre_num[0] = 0.0F;
-    pre_den[0] = 0.0F;
     for (i = 0; i < n; ++i) {
         const int r = order[i];
-        const tpm_real w = below[r];
-        pre_num[i + 1] = pre_num[i] + w * values[r];
-        pre_den[i + 1] = pre_den[i] + w;
+        num = num + (lower[r] * values[r]);
+        den = den + lower[r];
     }
-    suf_num[n] = 0.0F;
-    suf_den[n] = 0.0F;
-    for (i = n - 1; i >= 0; --i) {
-        const int r = order[i];
-        const tpm_real w = above[r];
-        suf_num[i] = suf_num[i + 1] + w * values[r];
-        suf_den[i] = suf_den[i + 1] + w;
+    if (den > 0.0F) {
+        centroid = num / den;
     }
-    for (L = 0; L <= n; ++L) {
-        const tpm_real den = pre_den[L] + suf_den[L];
-        if (den > 0.0F) {
-            const tpm_real candidate = (pre_num[L] + suf_num[L]) / den;
-            if (best_switch < 0 || (left ? candidate < best_y : candidate > best_y)) {
-                best_y = candidate;
-                best_switch = L;
-                best_den = den;
+    /* At most n moves; den > 0 once a firing rule is weighted with its upper membership. */
+    if (left != 0) {
+        s = 0;
+        while ((stop == 0) && (s < n)) {
+            const int r = order[s];
+            if ((den > 0.0F) && !(values[r] < centroid)) {
+                stop = 1;
+            } else {
+                const tpm_real d = upper[r] - lower[r];
+                num = num + (d * values[r]);
+                den = den + d;
+                ++s;
+                if (den > 0.0F) {
+                    centroid = num / den;
+                }
+            }
+        }
+    } else {
+        s = n;
+        while ((stop == 0) && (s > 0)) {
+            const int r = order[s - 1];
+            if ((den > 0.0F) && !(values[r] > centroid)) {
+                stop = 1;
+            } else {
+                const tpm_real d = upper[r] - lower[r];
+                num = num + (d * values[r]);
+                den = den + d;
+                --s;
+                if (den > 0.0F) {
+                    centroid = num / den;
+                }
             }
         }
     }
     for (i = 0; i < TPM_N_RULES; ++i) {
         xi[i] = 0.0F;
     }
-    if (best_switch >= 0) {
-        for (i = 0; i < n; ++i) {
-            const int r = order[i];
-            xi[r] = (i < best_switch ? below[r] : above[r]) / best_den;
-        }
+    for (i = 0; i < n; ++i) {
+        const int r = order[i];
+        xi[r] = (((left != 0) ? (i < s) : (i >= s)) ? upper[r] : lower[r]) / den;
     }
-    *y = best_y;
+    *y = centroid;
 }
 
 /* 1 when values[0] <= values[1] <= ...: the (value, index) order is then the identity. */
@@ -100,378 +109,332 @@ static int in_order(const tpm_real values[TPM_N_RULES])
         && (values[5] <= values[6]);
 }
 
-/* The unrolled end points, for consequents in order (in_order) when some lower membership is
-   > 0. Then every switch point has a positive denominator (with lower[k] > 0, every
-   switch-type weight vector holds lower[k] or upper[k] >= lower[k] at rule k), so none is
-   skipped. The sums, divisions and strict comparisons are those of end_point over all M
-   rules, in the same order; a rule that does not fire adds exact zeros, as in the
-   reference's loop over all rules. */
+/* The unrolled end points for consequents in order (in_order): the same sums, divisions and
+   comparisons as end_point over all M rules, in the same order (a rule that does not fire
+   adds exact zeros, as in the reference's loop over all rules). */
 static int end_point_left_sorted(const tpm_real v[TPM_N_RULES], const tpm_real lower[TPM_N_RULES],
                                  const tpm_real upper[TPM_N_RULES], tpm_real *y, tpm_real xi[TPM_N_RULES])
 {
-    /* Suffix sums over positions j..M-1 of the weights above the switch, accumulated downwards. */
-    const tpm_real q_num6 = 0.0F + (lower[6] * v[6]);
-    const tpm_real q_den6 = 0.0F + lower[6];
-    const tpm_real q_num5 = q_num6 + (lower[5] * v[5]);
-    const tpm_real q_den5 = q_den6 + lower[5];
-    const tpm_real q_num4 = q_num5 + (lower[4] * v[4]);
-    const tpm_real q_den4 = q_den5 + lower[4];
-    const tpm_real q_num3 = q_num4 + (lower[3] * v[3]);
-    const tpm_real q_den3 = q_den4 + lower[3];
-    const tpm_real q_num2 = q_num3 + (lower[2] * v[2]);
-    const tpm_real q_den2 = q_den3 + lower[2];
-    const tpm_real q_num1 = q_num2 + (lower[1] * v[1]);
-    const tpm_real q_den1 = q_den2 + lower[1];
-    const tpm_real q_num0 = q_num1 + (lower[0] * v[0]);
-    const tpm_real q_den0 = q_den1 + lower[0];
+    tpm_real num = 0.0F;
+    tpm_real den = 0.0F;
     int done = 0;
-    if (q_den0 > 0.0F) {
-        /* Prefix sums over positions 0..L-1 of the weights below the switch, accumulated
-           upwards, and the switch points L = 0..M in order. */
-        tpm_real p_num = 0.0F;
-        tpm_real p_den = 0.0F;
-        tpm_real den = p_den + q_den0;
-        tpm_real candidate = (p_num + q_num0) / den;
-        tpm_real best_y = candidate;
-        tpm_real best_den = den;
-        int best_switch = 0;
-        p_num = p_num + (upper[0] * v[0]);
-        p_den = p_den + upper[0];
-        den = p_den + q_den1;
-        candidate = (p_num + q_num1) / den;
-        if (candidate < best_y) {
-            best_y = candidate;
-            best_den = den;
-            best_switch = 1;
+    /* The lower weights everywhere, accumulated upwards. */
+    num = num + (lower[0] * v[0]);
+    den = den + lower[0];
+    num = num + (lower[1] * v[1]);
+    den = den + lower[1];
+    num = num + (lower[2] * v[2]);
+    den = den + lower[2];
+    num = num + (lower[3] * v[3]);
+    den = den + lower[3];
+    num = num + (lower[4] * v[4]);
+    den = den + lower[4];
+    num = num + (lower[5] * v[5]);
+    den = den + lower[5];
+    num = num + (lower[6] * v[6]);
+    den = den + lower[6];
+    if (den > 0.0F) {
+        tpm_real centroid = num / den;
+        int s = 0;
+        /* Move the switch point while the next consequent is below the centroid. */
+        if (v[0] < centroid) {
+            const tpm_real d0 = upper[0] - lower[0];
+            num = num + (d0 * v[0]);
+            den = den + d0;
+            centroid = num / den;
+            s = 1;
+            if (v[1] < centroid) {
+                const tpm_real d1 = upper[1] - lower[1];
+                num = num + (d1 * v[1]);
+                den = den + d1;
+                centroid = num / den;
+                s = 2;
+                if (v[2] < centroid) {
+                    const tpm_real d2 = upper[2] - lower[2];
+                    num = num + (d2 * v[2]);
+                    den = den + d2;
+                    centroid = num / den;
+                    s = 3;
+                    if (v[3] < centroid) {
+                        const tpm_real d3 = upper[3] - lower[3];
+                        num = num + (d3 * v[3]);
+                        den = den + d3;
+                        centroid = num / den;
+                        s = 4;
+                        if (v[4] < centroid) {
+                            const tpm_real d4 = upper[4] - lower[4];
+                            num = num + (d4 * v[4]);
+                            den = den + d4;
+                            centroid = num / den;
+                            s = 5;
+                            if (v[5] < centroid) {
+                                const tpm_real d5 = upper[5] - lower[5];
+                                num = num + (d5 * v[5]);
+                                den = den + d5;
+                                centroid = num / den;
+                                s = 6;
+                                if (v[6] < centroid) {
+                                    const tpm_real d6 = upper[6] - lower[6];
+                                    num = num + (d6 * v[6]);
+                                    den = den + d6;
+                                    centroid = num / den;
+                                    s = 7;
+                                }
+                            }
+                        }
+                    }
+                }
+            }
         }
-        p_num = p_num + (upper[1] * v[1]);
-        p_den = p_den + upper[1];
-        den = p_den + q_den2;
-        candidate = (p_num + q_num2) / den;
-        if (candidate < best_y) {
-            best_y = candidate;
-            best_den = den;
-            best_switch = 2;
-        }
-        p_num = p_num + (upper[2] * v[2]);
-        p_den = p_den + upper[2];
-        den = p_den + q_den3;
-        candidate = (p_num + q_num3) / den;
-        if (candidate < best_y) {
-            best_y = candidate;
-            best_den = den;
-            best_switch = 3;
-        }
-        p_num = p_num + (upper[3] * v[3]);
-        p_den = p_den + upper[3];
-        den = p_den + q_den4;
-        candidate = (p_num + q_num4) / den;
-        if (candidate < best_y) {
-            best_y = candidate;
-            best_den = den;
-            best_switch = 4;
-        }
-        p_num = p_num + (upper[4] * v[4]);
-        p_den = p_den + upper[4];
-        den = p_den + q_den5;
-        candidate = (p_num + q_num5) / den;
-        if (candidate < best_y) {
-            best_y = candidate;
-            best_den = den;
-            best_switch = 5;
-        }
-        p_num = p_num + (upper[5] * v[5]);
-        p_den = p_den + upper[5];
-        den = p_den + q_den6;
-        candidate = (p_num + q_num6) / den;
-        if (candidate < best_y) {
-            best_y = candidate;
-            best_den = den;
-            best_switch = 6;
-        }
-        p_num = p_num + (upper[6] * v[6]);
-        p_den = p_den + upper[6];
-        den = p_den + 0.0F;
-        candidate = (p_num + 0.0F) / den;
-        if (candidate < best_y) {
-            best_y = candidate;
-            best_den = den;
-            best_switch = 7;
-        }
-        /* The regressor at the winning switch point (one case per switch point). */
-        switch (best_switch) {
+        /* The regressor at the switch point reached (one case per switch point). */
+        switch (s) {
         case 0:
-            xi[0] = lower[0] / best_den;
-            xi[1] = lower[1] / best_den;
-            xi[2] = lower[2] / best_den;
-            xi[3] = lower[3] / best_den;
-            xi[4] = lower[4] / best_den;
-            xi[5] = lower[5] / best_den;
-            xi[6] = lower[6] / best_den;
+            xi[0] = lower[0] / den;
+            xi[1] = lower[1] / den;
+            xi[2] = lower[2] / den;
+            xi[3] = lower[3] / den;
+            xi[4] = lower[4] / den;
+            xi[5] = lower[5] / den;
+            xi[6] = lower[6] / den;
             break;
         case 1:
-            xi[0] = upper[0] / best_den;
-            xi[1] = lower[1] / best_den;
-            xi[2] = lower[2] / best_den;
-            xi[3] = lower[3] / best_den;
-            xi[4] = lower[4] / best_den;
-            xi[5] = lower[5] / best_den;
-            xi[6] = lower[6] / best_den;
+            xi[0] = upper[0] / den;
+            xi[1] = lower[1] / den;
+            xi[2] = lower[2] / den;
+            xi[3] = lower[3] / den;
+            xi[4] = lower[4] / den;
+            xi[5] = lower[5] / den;
+            xi[6] = lower[6] / den;
             break;
         case 2:
-            xi[0] = upper[0] / best_den;
-            xi[1] = upper[1] / best_den;
-            xi[2] = lower[2] / best_den;
-            xi[3] = lower[3] / best_den;
-            xi[4] = lower[4] / best_den;
-            xi[5] = lower[5] / best_den;
-            xi[6] = lower[6] / best_den;
+            xi[0] = upper[0] / den;
+            xi[1] = upper[1] / den;
+            xi[2] = lower[2] / den;
+            xi[3] = lower[3] / den;
+            xi[4] = lower[4] / den;
+            xi[5] = lower[5] / den;
+            xi[6] = lower[6] / den;
             break;
         case 3:
-            xi[0] = upper[0] / best_den;
-            xi[1] = upper[1] / best_den;
-            xi[2] = upper[2] / best_den;
-            xi[3] = lower[3] / best_den;
-            xi[4] = lower[4] / best_den;
-            xi[5] = lower[5] / best_den;
-            xi[6] = lower[6] / best_den;
+            xi[0] = upper[0] / den;
+            xi[1] = upper[1] / den;
+            xi[2] = upper[2] / den;
+            xi[3] = lower[3] / den;
+            xi[4] = lower[4] / den;
+            xi[5] = lower[5] / den;
+            xi[6] = lower[6] / den;
             break;
         case 4:
-            xi[0] = upper[0] / best_den;
-            xi[1] = upper[1] / best_den;
-            xi[2] = upper[2] / best_den;
-            xi[3] = upper[3] / best_den;
-            xi[4] = lower[4] / best_den;
-            xi[5] = lower[5] / best_den;
-            xi[6] = lower[6] / best_den;
+            xi[0] = upper[0] / den;
+            xi[1] = upper[1] / den;
+            xi[2] = upper[2] / den;
+            xi[3] = upper[3] / den;
+            xi[4] = lower[4] / den;
+            xi[5] = lower[5] / den;
+            xi[6] = lower[6] / den;
             break;
         case 5:
-            xi[0] = upper[0] / best_den;
-            xi[1] = upper[1] / best_den;
-            xi[2] = upper[2] / best_den;
-            xi[3] = upper[3] / best_den;
-            xi[4] = upper[4] / best_den;
-            xi[5] = lower[5] / best_den;
-            xi[6] = lower[6] / best_den;
+            xi[0] = upper[0] / den;
+            xi[1] = upper[1] / den;
+            xi[2] = upper[2] / den;
+            xi[3] = upper[3] / den;
+            xi[4] = upper[4] / den;
+            xi[5] = lower[5] / den;
+            xi[6] = lower[6] / den;
             break;
         case 6:
-            xi[0] = upper[0] / best_den;
-            xi[1] = upper[1] / best_den;
-            xi[2] = upper[2] / best_den;
-            xi[3] = upper[3] / best_den;
-            xi[4] = upper[4] / best_den;
-            xi[5] = upper[5] / best_den;
-            xi[6] = lower[6] / best_den;
+            xi[0] = upper[0] / den;
+            xi[1] = upper[1] / den;
+            xi[2] = upper[2] / den;
+            xi[3] = upper[3] / den;
+            xi[4] = upper[4] / den;
+            xi[5] = upper[5] / den;
+            xi[6] = lower[6] / den;
             break;
         default:
-            xi[0] = upper[0] / best_den;
-            xi[1] = upper[1] / best_den;
-            xi[2] = upper[2] / best_den;
-            xi[3] = upper[3] / best_den;
-            xi[4] = upper[4] / best_den;
-            xi[5] = upper[5] / best_den;
-            xi[6] = upper[6] / best_den;
+            xi[0] = upper[0] / den;
+            xi[1] = upper[1] / den;
+            xi[2] = upper[2] / den;
+            xi[3] = upper[3] / den;
+            xi[4] = upper[4] / den;
+            xi[5] = upper[5] / den;
+            xi[6] = upper[6] / den;
             break;
         }
-        *y = best_y;
+        *y = centroid;
         done = 1;
     }
     return done;
 }
 
-static void end_point_right_sorted(const tpm_real v[TPM_N_RULES], const tpm_real lower[TPM_N_RULES],
-                                   const tpm_real upper[TPM_N_RULES], tpm_real *y, tpm_real xi[TPM_N_RULES])
+static int end_point_right_sorted(const tpm_real v[TPM_N_RULES], const tpm_real lower[TPM_N_RULES],
+                                  const tpm_real upper[TPM_N_RULES], tpm_real *y, tpm_real xi[TPM_N_RULES])
 {
-    /* Suffix sums over positions j..M-1 of the weights above the switch, accumulated downwards. */
-    const tpm_real q_num6 = 0.0F + (upper[6] * v[6]);
-    const tpm_real q_den6 = 0.0F + upper[6];
-    const tpm_real q_num5 = q_num6 + (upper[5] * v[5]);
-    const tpm_real q_den5 = q_den6 + upper[5];
-    const tpm_real q_num4 = q_num5 + (upper[4] * v[4]);
-    const tpm_real q_den4 = q_den5 + upper[4];
-    const tpm_real q_num3 = q_num4 + (upper[3] * v[3]);
-    const tpm_real q_den3 = q_den4 + upper[3];
-    const tpm_real q_num2 = q_num3 + (upper[2] * v[2]);
-    const tpm_real q_den2 = q_den3 + upper[2];
-    const tpm_real q_num1 = q_num2 + (upper[1] * v[1]);
-    const tpm_real q_den1 = q_den2 + upper[1];
-    const tpm_real q_num0 = q_num1 + (upper[0] * v[0]);
-    const tpm_real q_den0 = q_den1 + upper[0];
-    /* Prefix sums over positions 0..L-1 of the weights below the switch, accumulated
-       upwards, and the switch points L = 0..M in order. */
-    tpm_real p_num = 0.0F;
-    tpm_real p_den = 0.0F;
-    tpm_real den = p_den + q_den0;
-    tpm_real candidate = (p_num + q_num0) / den;
-    tpm_real best_y = candidate;
-    tpm_real best_den = den;
-    int best_switch = 0;
-    p_num = p_num + (lower[0] * v[0]);
-    p_den = p_den + lower[0];
-    den = p_den + q_den1;
-    candidate = (p_num + q_num1) / den;
-    if (candidate > best_y) {
-        best_y = candidate;
-        best_den = den;
-        best_switch = 1;
+    tpm_real num = 0.0F;
+    tpm_real den = 0.0F;
+    int done = 0;
+    /* The lower weights everywhere, accumulated upwards. */
+    num = num + (lower[0] * v[0]);
+    den = den + lower[0];
+    num = num + (lower[1] * v[1]);
+    den = den + lower[1];
+    num = num + (lower[2] * v[2]);
+    den = den + lower[2];
+    num = num + (lower[3] * v[3]);
+    den = den + lower[3];
+    num = num + (lower[4] * v[4]);
+    den = den + lower[4];
+    num = num + (lower[5] * v[5]);
+    den = den + lower[5];
+    num = num + (lower[6] * v[6]);
+    den = den + lower[6];
+    if (den > 0.0F) {
+        tpm_real centroid = num / den;
+        int s = 7;
+        /* Move the switch point while the next consequent is above the centroid. */
+        if (v[6] > centroid) {
+            const tpm_real d6 = upper[6] - lower[6];
+            num = num + (d6 * v[6]);
+            den = den + d6;
+            centroid = num / den;
+            s = 6;
+            if (v[5] > centroid) {
+                const tpm_real d5 = upper[5] - lower[5];
+                num = num + (d5 * v[5]);
+                den = den + d5;
+                centroid = num / den;
+                s = 5;
+                if (v[4] > centroid) {
+                    const tpm_real d4 = upper[4] - lower[4];
+                    num = num + (d4 * v[4]);
+                    den = den + d4;
+                    centroid = num / den;
+                    s = 4;
+                    if (v[3] > centroid) {
+                        const tpm_real d3 = upper[3] - lower[3];
+                        num = num + (d3 * v[3]);
+                        den = den + d3;
+                        centroid = num / den;
+                        s = 3;
+                        if (v[2] > centroid) {
+                            const tpm_real d2 = upper[2] - lower[2];
+                            num = num + (d2 * v[2]);
+                            den = den + d2;
+                            centroid = num / den;
+                            s = 2;
+                            if (v[1] > centroid) {
+                                const tpm_real d1 = upper[1] - lower[1];
+                                num = num + (d1 * v[1]);
+                                den = den + d1;
+                                centroid = num / den;
+                                s = 1;
+                                if (v[0] > centroid) {
+                                    const tpm_real d0 = upper[0] - lower[0];
+                                    num = num + (d0 * v[0]);
+                                    den = den + d0;
+                                    centroid = num / den;
+                                    s = 0;
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        /* The regressor at the switch point reached (one case per switch point). */
+        switch (s) {
+        case 0:
+            xi[0] = upper[0] / den;
+            xi[1] = upper[1] / den;
+            xi[2] = upper[2] / den;
+            xi[3] = upper[3] / den;
+            xi[4] = upper[4] / den;
+            xi[5] = upper[5] / den;
+            xi[6] = upper[6] / den;
+            break;
+        case 1:
+            xi[0] = lower[0] / den;
+            xi[1] = upper[1] / den;
+            xi[2] = upper[2] / den;
+            xi[3] = upper[3] / den;
+            xi[4] = upper[4] / den;
+            xi[5] = upper[5] / den;
+            xi[6] = upper[6] / den;
+            break;
+        case 2:
+            xi[0] = lower[0] / den;
+            xi[1] = lower[1] / den;
+            xi[2] = upper[2] / den;
+            xi[3] = upper[3] / den;
+            xi[4] = upper[4] / den;
+            xi[5] = upper[5] / den;
+            xi[6] = upper[6] / den;
+            break;
+        case 3:
+            xi[0] = lower[0] / den;
+            xi[1] = lower[1] / den;
+            xi[2] = lower[2] / den;
+            xi[3] = upper[3] / den;
+            xi[4] = upper[4] / den;
+            xi[5] = upper[5] / den;
+            xi[6] = upper[6] / den;
+            break;
+        case 4:
+            xi[0] = lower[0] / den;
+            xi[1] = lower[1] / den;
+            xi[2] = lower[2] / den;
+            xi[3] = lower[3] / den;
+            xi[4] = upper[4] / den;
+            xi[5] = upper[5] / den;
+            xi[6] = upper[6] / den;
+            break;
+        case 5:
+            xi[0] = lower[0] / den;
+            xi[1] = lower[1] / den;
+            xi[2] = lower[2] / den;
+            xi[3] = lower[3] / den;
+            xi[4] = lower[4] / den;
+            xi[5] = upper[5] / den;
+            xi[6] = upper[6] / den;
+            break;
+        case 6:
+            xi[0] = lower[0] / den;
+            xi[1] = lower[1] / den;
+            xi[2] = lower[2] / den;
+            xi[3] = lower[3] / den;
+            xi[4] = lower[4] / den;
+            xi[5] = lower[5] / den;
+            xi[6] = upper[6] / den;
+            break;
+        default:
+            xi[0] = lower[0] / den;
+            xi[1] = lower[1] / den;
+            xi[2] = lower[2] / den;
+            xi[3] = lower[3] / den;
+            xi[4] = lower[4] / den;
+            xi[5] = lower[5] / den;
+            xi[6] = lower[6] / den;
+            break;
+        }
+        *y = centroid;
+        done = 1;
     }
-    p_num = p_num + (lower[1] * v[1]);
-    p_den = p_den + lower[1];
-    den = p_den + q_den2;
-    candidate = (p_num + q_num2) / den;
-    if (candidate > best_y) {
-        best_y = candidate;
-        best_den = den;
-        best_switch = 2;
-    }
-    p_num = p_num + (lower[2] * v[2]);
-    p_den = p_den + lower[2];
-    den = p_den + q_den3;
-    candidate = (p_num + q_num3) / den;
-    if (candidate > best_y) {
-        best_y = candidate;
-        best_den = den;
-        best_switch = 3;
-    }
-    p_num = p_num + (lower[3] * v[3]);
-    p_den = p_den + lower[3];
-    den = p_den + q_den4;
-    candidate = (p_num + q_num4) / den;
-    if (candidate > best_y) {
-        best_y = candidate;
-        best_den = den;
-        best_switch = 4;
-    }
-    p_num = p_num + (lower[4] * v[4]);
-    p_den = p_den + lower[4];
-    den = p_den + q_den5;
-    candidate = (p_num + q_num5) / den;
-    if (candidate > best_y) {
-        best_y = candidate;
-        best_den = den;
-        best_switch = 5;
-    }
-    p_num = p_num + (lower[5] * v[5]);
-    p_den = p_den + lower[5];
-    den = p_den + q_den6;
-    candidate = (p_num + q_num6) / den;
-    if (candidate > best_y) {
-        best_y = candidate;
-        best_den = den;
-        best_switch = 6;
-    }
-    p_num = p_num + (lower[6] * v[6]);
-    p_den = p_den + lower[6];
-    den = p_den + 0.0F;
-    candidate = (p_num + 0.0F) / den;
-    if (candidate > best_y) {
-        best_y = candidate;
-        best_den = den;
-        best_switch = 7;
-    }
-    /* The regressor at the winning switch point (one case per switch point). */
-    switch (best_switch) {
-    case 0:
-        xi[0] = upper[0] / best_den;
-        xi[1] = upper[1] / best_den;
-        xi[2] = upper[2] / best_den;
-        xi[3] = upper[3] / best_den;
-        xi[4] = upper[4] / best_den;
-        xi[5] = upper[5] / best_den;
-        xi[6] = upper[6] / best_den;
-        break;
-    case 1:
-        xi[0] = lower[0] / best_den;
-        xi[1] = upper[1] / best_den;
-        xi[2] = upper[2] / best_den;
-        xi[3] = upper[3] / best_den;
-        xi[4] = upper[4] / best_den;
-        xi[5] = upper[5] / best_den;
-        xi[6] = upper[6] / best_den;
-        break;
-    case 2:
-        xi[0] = lower[0] / best_den;
-        xi[1] = lower[1] / best_den;
-        xi[2] = upper[2] / best_den;
-        xi[3] = upper[3] / best_den;
-        xi[4] = upper[4] / best_den;
-        xi[5] = upper[5] / best_den;
-        xi[6] = upper[6] / best_den;
-        break;
-    case 3:
-        xi[0] = lower[0] / best_den;
-        xi[1] = lower[1] / best_den;
-        xi[2] = lower[2] / best_den;
-        xi[3] = upper[3] / best_den;
-        xi[4] = upper[4] / best_den;
-        xi[5] = upper[5] / best_den;
-        xi[6] = upper[6] / best_den;
-        break;
-    case 4:
-        xi[0] = lower[0] / best_den;
-        xi[1] = lower[1] / best_den;
-        xi[2] = lower[2] / best_den;
-        xi[3] = lower[3] / best_den;
-        xi[4] = upper[4] / best_den;
-        xi[5] = upper[5] / best_den;
-        xi[6] = upper[6] / best_den;
-        break;
-    case 5:
-        xi[0] = lower[0] / best_den;
-        xi[1] = lower[1] / best_den;
-        xi[2] = lower[2] / best_den;
-        xi[3] = lower[3] / best_den;
-        xi[4] = lower[4] / best_den;
-        xi[5] = upper[5] / best_den;
-        xi[6] = upper[6] / best_den;
-        break;
-    case 6:
-        xi[0] = lower[0] / best_den;
-        xi[1] = lower[1] / best_den;
-        xi[2] = lower[2] / best_den;
-        xi[3] = lower[3] / best_den;
-        xi[4] = lower[4] / best_den;
-        xi[5] = lower[5] / best_den;
-        xi[6] = upper[6] / best_den;
-        break;
-    default:
-        xi[0] = lower[0] / best_den;
-        xi[1] = lower[1] / best_den;
-        xi[2] = lower[2] / best_den;
-        xi[3] = lower[3] / best_den;
-        xi[4] = lower[4] / best_den;
-        xi[5] = lower[5] / best_den;
-        xi[6] = lower[6] / best_den;
-        break;
-    }
-    *y = best_y;
+    return done;
 }
 
 int tpm__karnik_mendel(const tpm_real lower[TPM_N_RULES], const tpm_real upper[TPM_N_RULES],
                        const tpm_real alpha_left[TPM_N_RULES], const tpm_real alpha_right[TPM_N_RULES],
                        tpm_real *y_l, tpm_real *y_r, tpm_real xi_l[TPM_N_RULES], tpm_real xi_r[TPM_N_RULES])
 {
-    int lower_fires = 0;
     int done_l = 0;
     int done_r = 0;
     int result = 1;
+    /* Each evaluated only when some lower membership is > 0. */
     if (in_order(alpha_left) != 0) {
-        /* Evaluated only when some lower membership is > 0. */
         done_l = end_point_left_sorted(alpha_left, lower, upper, y_l, xi_l);
     }
-    if ((done_l != 0)
-        || (lower[0] > 0.0F)
-        || (lower[1] > 0.0F)
-        || (lower[2] > 0.0F)
-        || (lower[3] > 0.0F)
-        || (lower[4] > 0.0F)
-        || (lower[5] > 0.0F)
-        || (lower[6] > 0.0F)) {
-        lower_fires = 1;
-    }
-    if ((lower_fires != 0) && (in_order(alpha_right) != 0)) {
-        end_point_right_sorted(alpha_right, lower, upper, y_r, xi_r);
-        done_r = 1;
+    if (in_order(alpha_right) != 0) {
+        done_r = end_point_right_sorted(alpha_right, lower, upper, y_r, xi_r);
     }
     if ((done_l == 0) || (done_r == 0)) {
         /* The general path over the rules that fire. */
@@ -485,7 +448,8 @@ int tpm__karnik_mendel(const tpm_real lower[TPM_N_RULES], const tpm_real upper[T
             }
         }
         if (n == 0) {
-            /* Nothing fires: the safe output is 0 with no adaptation. */
+            /* Nothing fires (then no end was evaluated above): the safe output is 0 with no
+               adaptation. */
             *y_l = 0.0F;
             *y_r = 0.0F;
             tpm__zero(xi_l, TPM_N_RULES);

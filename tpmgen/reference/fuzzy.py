@@ -1,9 +1,10 @@
 """The fuzzy parts of the reference controller, written plainly (eq 37-46).
 
 * :func:`it2_reduce` / :func:`karnik_mendel`: exact Karnik-Mendel type reduction of an
-  interval type-2 rule base with interval singleton consequents (eq 38-40), at a fixed cost:
-  sort the consequent endpoints, then evaluate the centroid at every switch point and keep
-  the extreme one. The firmware's C follows these loops exactly (docs/controller.md).
+  interval type-2 rule base with interval singleton consequents (eq 38-40), in at most M
+  moves per end: sort the consequent endpoints, start from the lower weights everywhere and
+  move the switch point while the end still improves (the KM optimality condition). The
+  firmware's C follows these loops exactly (docs/controller.md).
 * :class:`Antecedents`: the upper and lower membership grades of the M rules, evaluated with
   the sympy expressions of :mod:`tpmgen.symbolic.fuzzy` (lambdified, not retyped).
 * :func:`stfsmc_ufs`: the closed-form STFSMC output u_fs(k) (eq 45-46, derived from eq 44).
@@ -86,47 +87,59 @@ def sort_order(values: np.ndarray) -> list[int]:
 
 def _end_point(values: np.ndarray, lower: np.ndarray, upper: np.ndarray, left: bool
                ) -> tuple[float, np.ndarray, int]:
-    """One end of the type-reduced set by evaluating every switch point.
+    """One end of the type-reduced set by moving the switch point while the end improves.
 
-    Sorted ascending, position i < L takes weight ``first`` and i >= L weight ``second``:
-    for y_l (minimum) first = upper, second = lower; for y_r (maximum) first = lower,
-    second = upper. The numerator and denominator at switch L are a prefix sum (positions
-    0..L-1, accumulated upwards) plus a suffix sum (positions M-1..L, accumulated downwards):
-    additions only, so no cancellation and an exact 0 when nothing is weighted.
+    Sorted ascending, position i < s takes weight ``below`` and i >= s weight ``above``: for
+    y_l (minimum) below = upper, above = lower; for y_r (maximum) below = lower, above =
+    upper. Both start from the lower weights everywhere (s = 0 for y_l, s = M for y_r),
+    accumulated upwards. Moving the switch over position j gives rule j the weight
+    lower + (upper - lower), which lowers the centroid y iff v_j < y (raises it iff
+    v_j > y); once it does not, no later move does (the centroid after a move lies between
+    y and v_j, and the next v is beyond v_j), so the first position where the end stops
+    improving is the optimum: the KM switch point, found without evaluating the others.
+    y_l moves upwards while v_s < y, y_r downwards while v_{s-1} > y; a state with nothing
+    weighted (den = 0, every lower membership 0) always moves. Sums of non-negative weights
+    only (upper - lower >= 0), so a state with nothing weighted has den exactly 0.
     """
     m = len(values)
     order = sort_order(values)
     v = [float(values[i]) for i in order]
-    first = [float((upper if left else lower)[i]) for i in order]
-    second = [float((lower if left else upper)[i]) for i in order]
+    lo = [float(lower[i]) for i in order]
+    up = [float(upper[i]) for i in order]
 
-    pre_num = [0.0] * (m + 1)
-    pre_den = [0.0] * (m + 1)
-    for i in range(m):
-        pre_num[i + 1] = pre_num[i] + first[i] * v[i]
-        pre_den[i + 1] = pre_den[i] + first[i]
-    suf_num = [0.0] * (m + 1)
-    suf_den = [0.0] * (m + 1)
-    for i in range(m - 1, -1, -1):
-        suf_num[i] = suf_num[i + 1] + second[i] * v[i]
-        suf_den[i] = suf_den[i + 1] + second[i]
+    num = 0.0
+    den = 0.0
+    for j in range(m):
+        num = num + lo[j] * v[j]
+        den = den + lo[j]
+    y = num / den if den > 0.0 else 0.0
+    if left:
+        s = 0
+        while s < m and not (den > 0.0 and not v[s] < y):
+            d = up[s] - lo[s]
+            num = num + d * v[s]
+            den = den + d
+            s += 1
+            if den > 0.0:
+                y = num / den
+        below, above = up, lo
+    else:
+        s = m
+        while s > 0 and not (den > 0.0 and not v[s - 1] > y):
+            d = up[s - 1] - lo[s - 1]
+            num = num + d * v[s - 1]
+            den = den + d
+            s -= 1
+            if den > 0.0:
+                y = num / den
+        below, above = lo, up
 
-    best_y = 0.0
-    best_switch = -1
-    best_den = 0.0
-    for L in range(m + 1):
-        den = pre_den[L] + suf_den[L]
-        if den > 0.0:   # a switch point with nothing weighted is no candidate
-            y = (pre_num[L] + suf_num[L]) / den
-            if best_switch < 0 or (y < best_y if left else y > best_y):
-                best_y, best_switch, best_den = y, L, den
-
+    # Called only when some rule fires: its upper weight is in den by the last move at the
+    # latest, so den > 0 here.
     xi = np.zeros(m)
-    if best_switch >= 0:
-        for pos, rule in enumerate(order):
-            w = first[pos] if pos < best_switch else second[pos]
-            xi[rule] = w / best_den
-    return best_y, xi, best_switch
+    for pos, rule in enumerate(order):
+        xi[rule] = (below[pos] if pos < s else above[pos]) / den
+    return y, xi, s
 
 
 def karnik_mendel(lower, upper, alpha_left, alpha_right) -> TypeReduced:

@@ -106,3 +106,54 @@ def test_template_edges_measure_no_rotation_of_the_template_itself(cell):
     assert len(m.edges.edges) == 6
     corr = m.edges.angle_correction(image.astype(np.float32), 0.0, ref[0], ref[1])
     assert corr is not None and abs(math.degrees(corr)) < 1e-3
+
+
+def _clean_nadir_errors(cell, step_deg=10.0):
+    """Angle errors of the taught hexagon under the camera, turned through one period, on
+    frames without sensor noise, JPEG or belt texture (only the optics' blur): whatever the
+    angle then depends on is the measurement's own bias."""
+    from dataclasses import replace
+
+    from tpmgen.vision.render import Sensor
+    from tpmgen.vision.scene import Hexagon, Scene, render_scene
+
+    clean = Scene(belt=replace(cell.scene.belt, texture_contrast=0.0),
+                  sensor=Sensor(read_noise=0.0, shot_noise=0.0, jpeg_quality=None))
+    t = cell.teach
+    errs = []
+    for da in np.arange(0.0, 60.0, step_deg):
+        hexagon = Hexagon(t.x_m, t.y_m, t.angle_deg + da, t.radius_m, t.height_m)
+        det = cell.matcher.locate(render_scene(cell.camera, replace(clean, objects=(hexagon,)), 0.0, 0))
+        errs.append((det.angle_deg - cell.truth(hexagon)[2] + 30.0) % 60.0 - 30.0)
+    return np.array(errs)
+
+
+def test_plane_view_resampling_adds_no_orientation_bias(cell):
+    """The template and the pixels the edge fit reads are resampled with Lanczos (8 x 8)
+    interpolation. With cubic interpolation its error, which varies along an edge with the edge's phase against
+    the camera's pixels, turned the fitted edges by an amount that depends on the object's
+    orientation and place: 0.026 deg peak to peak over one period at the nadir on this cell
+    (0.020 and 0.016 on two others), and the template inherited the value at its own pose as
+    a constant offset. Lanczos leaves 0.006 deg here (0.005 and 0.003)."""
+    errs = _clean_nadir_errors(cell)
+    assert np.ptp(errs) < 0.01, errs
+
+
+def test_edge_sampler_gives_the_lanczos_plane_view(cell):
+    """``PlaneSpace.sampler`` resamples only the pixels asked for, straight from the frame: the
+    same values as a Lanczos remap of the whole window, and 0 where the map leaves the frame."""
+    from tpmgen.vision.grayscale import LazyGray, to_gray
+    from tpmgen.vision.scene import Hexagon
+
+    space = cell.matcher.space
+    frame = cell.render([Hexagon(0.02, -0.03, 11.0, cell.teach.radius_m, cell.teach.height_m)], rng=3)
+    gray = to_gray(frame)
+    x0, y0, n = 300, 200, 64
+    full = cv2.remap(gray.astype(np.float32), space.map_u[y0:y0 + n, x0:x0 + n], space.map_v[y0:y0 + n, x0:x0 + n],
+                     cv2.INTER_LANCZOS4, borderMode=cv2.BORDER_REPLICATE)
+    rng = np.random.default_rng(0)
+    xs, ys = rng.integers(0, n, 3000), rng.integers(0, n, 3000)
+    got = space.sampler(LazyGray(frame), x0, y0)(xs, ys)
+    np.testing.assert_allclose(got, full[ys, xs], atol=1e-3)
+    off = space.sampler(LazyGray(frame), -50, -50)(np.array([0, 1]), np.array([0, 0]))
+    np.testing.assert_array_equal(off, 0.0)

@@ -60,14 +60,15 @@ def _sf(x: np.ndarray):
     return np.where(x >= 0, half, 1.0 - half), ex
 
 
-def _band_pixels(image: np.ndarray, segments, valid, in_px: float, out_px: float):
+def _band_pixels(image: np.ndarray, segments, valid, in_px: float, out_px: float, sampler=None):
     """The pixels near each edge segment (centre, tangent, outward normal, length): those with
     |s| <= half (the segment less TRIM at each end) and -in_px <= d <= out_px, where s runs
     along the segment and d along its outward normal. Returns the segment index, s, d and the
     image value of each pixel (grouped by segment, rows in order), and each segment's half
     length. All segments at once: the band is walked row by row, each row's x range being the
     intersection of the two slabs widened by a pixel, and every candidate is then tested
-    exactly, so hardly a pixel off the band is visited."""
+    exactly, so hardly a pixel off the band is visited. ``sampler(xs, ys)``, if given, supplies
+    the values at those pixels instead of ``image`` (whose shape still bounds the band)."""
     h, w = image.shape
     k = len(segments)
     p = np.array([seg[0] for seg in segments], float).reshape(k, 2)
@@ -104,20 +105,23 @@ def _band_pixels(image: np.ndarray, segments, valid, in_px: float, out_px: float
     sel = (np.abs(s) <= half[seg]) & (d <= out_px) & (d >= -in_px)
     if valid is not None:
         sel &= valid[yy, xx] > 0
-    return seg[sel], s[sel], d[sel], image[yy[sel], xx[sel]].astype(np.float64), half
+    xs, ys = xx[sel], yy[sel]
+    values = (image[ys, xs] if sampler is None else sampler(xs, ys)).astype(np.float64)
+    return seg[sel], s[sel], d[sel], values, half
 
 
 def fit_edges(image: np.ndarray, segments, valid: np.ndarray | None = None, sigma0: float = 1.2,
-              iterations: int = ITERATIONS, band: tuple[float, float] | None = None) -> list:
+              iterations: int = ITERATIONS, band: tuple[float, float] | None = None, sampler=None) -> list:
     """Fits the blurred step along each segment (centre, tangent, outward normal, length) on the
     pixels of ``image``, all segments at once; an ``EdgeFit`` per segment, None where there are
     too few pixels or the fit fails. ``band`` = (inside, outside) extent of the pixels used
-    across the segment (default IN_PX, OUT_PX)."""
+    across the segment (default IN_PX, OUT_PX). ``sampler(xs, ys)`` gives the values at the band's
+    pixels when they should not be read from ``image`` (see ``_band_pixels``)."""
     out: list = [None] * len(segments)
     if not segments:
         return out
     in_px, out_px = band if band is not None else (IN_PX, OUT_PX)
-    seg, s_all, d_all, v_all, halves = _band_pixels(image, segments, valid, in_px, out_px)
+    seg, s_all, d_all, v_all, halves = _band_pixels(image, segments, valid, in_px, out_px, sampler)
     counts = np.bincount(seg, minlength=len(segments))
     # an edge mostly outside the image (or the valid pixels) is left out
     idx = [k for k in range(len(segments)) if counts[k] >= 0.5 * (in_px + out_px) * (2 * halves[k])]
@@ -313,16 +317,18 @@ class EdgeModel:
         return cls(edges)
 
     def angle_correction(self, image: np.ndarray, angle_rad: float, x: float, y: float,
-                         valid: np.ndarray | None = None) -> float | None:
+                         valid: np.ndarray | None = None, sampler=None) -> float | None:
         """Rotation (rad) to add to ``angle_rad`` so the template's edges, placed at the pose
         (angle, reference point at x, y in ``image`` pixels), fit the image's edges; None if
-        fewer than 2 edges could be fitted or the change is implausibly large."""
+        fewer than 2 edges could be fitted or the change is implausibly large. ``sampler(xs, ys)``
+        supplies the image's values at its integer pixels (xs, ys) if ``image`` is only an
+        approximation of them (the matcher's plane view: see ``PlaneSpace.sampler``)."""
         c, s = math.cos(angle_rad), math.sin(angle_rad)
         rot = np.array([[c, -s], [s, c]])
         pos = np.array([x, y], float)
         ms, ws = [], []
         segments = [(rot @ e.centre + pos, rot @ e.tangent, rot @ e.normal, e.length) for e in self.edges]
-        for edge, fit in zip(self.edges, fit_edges(image, segments, valid)):
+        for edge, fit in zip(self.edges, fit_edges(image, segments, valid, sampler=sampler)):
             if fit is None:
                 continue
             # the line's direction is t + m n: a rotation by atan(m) towards n

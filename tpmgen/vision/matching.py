@@ -180,12 +180,12 @@ class Matcher:
             guess = self._guess(predicted)
             cand = self._track(gray, guess)
             if cand is not None and cand.score >= self.min_score:
-                return self._detection(self._edge_refined(cand), "track", t_s)
+                return self._detection(self._edge_refined(cand, gray), "track", t_s)
             if not self.fallback:
                 return self._detection(cand, "track", t_s, found=False)
         cands = self._refined_candidates(gray, self.max_candidates)
         best = max(cands, key=lambda c: c.score) if cands else None
-        return self._detection(self._edge_refined(best), "full", t_s)
+        return self._detection(self._edge_refined(best, gray), "full", t_s)
 
     def locate_all(self, frame, max_count: int = 10) -> list[Detection]:
         """Every match scoring at least ``min_score``, best first (distinct objects)."""
@@ -199,7 +199,7 @@ class Matcher:
                 kept.append(c)
             if len(kept) == max_count:
                 break
-        return [self._detection(self._edge_refined(c), "full", t_s) for c in kept]
+        return [self._detection(self._edge_refined(c, gray), "full", t_s) for c in kept]
 
     # -- internals ------------------------------------------------------------------------
     def _gray(self, frame):
@@ -309,13 +309,15 @@ class Matcher:
         out.window = (wins[0], valids[0], (x0, y0))
         return out
 
-    def _edge_refined(self, cand: _Candidate | None) -> _Candidate | None:
-        """The candidate with its angle refined from the outline's straight edges (if any)."""
+    def _edge_refined(self, cand: _Candidate | None, gray) -> _Candidate | None:
+        """The candidate with its angle refined from the outline's straight edges (if any). The
+        edge band's pixels are resampled from ``gray`` with Lanczos (``PlaneSpace.sampler``)."""
         if cand is None or self.edges is None or cand.window is None or cand.score < ABANDON_SCORE:
             return cand
         win, valid, (x0, y0) = cand.window
         corr = self.edges.angle_correction(win, cand.angle, cand.x - x0, cand.y - y0,
-                                           None if bool(np.all(valid > 0)) else valid)
+                                           None if bool(np.all(valid > 0)) else valid,
+                                           sampler=self.space.sampler(gray, x0, y0))
         if corr is None:
             return cand
         return _Candidate(cand.x, cand.y, cand.angle + corr, cand.score)

@@ -72,6 +72,10 @@ class ImageSpace:
             valid[sy0 - y0 : sy1 - y0, sx0 - x0 : sx1 - x0] = 1.0
         return out, valid
 
+    def sampler(self, gray, x0: int, y0: int):
+        """None: an image-space window is the frame's own pixels, read as they are."""
+        return None
+
     def to_pixel(self, x: float, y: float):
         return float(x), float(y)
 
@@ -177,6 +181,45 @@ class PlaneSpace:
         valid = inb.astype(np.float32)
         return out * valid, valid
 
+    def sampler(self, gray, x0: int, y0: int):
+        """Values of the plane view at integer pixels of a window whose corner is (x0, y0),
+        resampled from the frame with Lanczos interpolation (8 x 8 taps), for the edge fit.
+
+        The windows (``window``) are resampled with cubic interpolation, which is good enough
+        for eq 52 but not for the edges' directions: its error varies along an edge with the
+        edge's phase against the camera's pixels and turned the fitted lines by up to 0.02 deg,
+        by an amount that depends on the object's place and orientation. Lanczos over a whole
+        window cost 1.3-3.4 ms more per tracked frame, so only the band's pixels are resampled
+        with it. Pixels whose map falls off the frame get 0 (the window marks them invalid)."""
+
+        def sample(xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
+            xs, ys = np.asarray(xs) + x0, np.asarray(ys) + y0
+            out = np.zeros(xs.shape, np.float64)
+            on = (xs >= 0) & (ys >= 0) & (xs < self.width) & (ys < self.height)
+            mu = self.map_u[ys[on], xs[on]]
+            mv = self.map_v[ys[on], xs[on]]
+            ih, iw = gray.shape
+            ok = (mu >= 1) & (mv >= 1) & (mu <= iw - 2) & (mv <= ih - 2)
+            if not np.any(ok):
+                return out
+            mu, mv = mu[ok], mv[ok]
+            u0, v0 = max(int(np.floor(mu.min())) - 4, 0), max(int(np.floor(mv.min())) - 4, 0)
+            u1, v1 = min(int(np.ceil(mu.max())) + 5, iw), min(int(np.ceil(mv.max())) + 5, ih)
+            crop = _region(gray, v0, v1, u0, u1).astype(np.float32)
+            n = mu.size
+            cols = 1024  # remap's maps are kept well inside its size limits
+            rows = -(-n // cols)
+            mx = np.zeros(rows * cols, np.float32)
+            my = np.zeros(rows * cols, np.float32)
+            mx[:n], my[:n] = mu - u0, mv - v0
+            vals = cv2.remap(crop, mx.reshape(rows, cols), my.reshape(rows, cols), cv2.INTER_LANCZOS4,
+                             borderMode=cv2.BORDER_REPLICATE).reshape(-1)[:n]
+            idx = np.flatnonzero(on)[ok]
+            out[idx] = vals
+            return out
+
+        return sample
+
     def to_world(self, x: float, y: float):
         return self.x0 + self.res * x, self.y0 + self.res * y
 
@@ -209,7 +252,7 @@ class PlaneSpace:
         xx, yy = np.meshgrid(gx, gy)
         u, v = self.camera.world_to_pixel(xx, yy, self.height_m)
         mu, mv = (u - rx).astype(np.float32), (v - ry).astype(np.float32)
-        img = cv2.remap(template.image.astype(np.float32), mu, mv, cv2.INTER_CUBIC, borderMode=cv2.BORDER_REPLICATE)
+        img = cv2.remap(template.image.astype(np.float32), mu, mv, cv2.INTER_LANCZOS4, borderMode=cv2.BORDER_REPLICATE)
         valid = (mu >= 1) & (mv >= 1) & (mu <= rw - 2) & (mv <= rh - 2)
         feats = analyze(img, valid, symmetry=template.features.symmetry)
         return img * valid, feats

@@ -19,7 +19,13 @@ set(TPM_STRICT_FLAGS -std=c99 -Wall -Wextra -Wpedantic -Wconversion -Wdouble-pro
 if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
   set(CMAKE_BUILD_TYPE Release CACHE STRING "build type" FORCE)
 endif()
-set(CMAKE_C_FLAGS_RELEASE "-O2")
+# Bare metal (the Cortex-M4F) is built for size, as flash-limited MCU firmware usually is: the
+# controller's text is 7.7 KB at -Os, 8.8 KB at -O2 (docs/benchmarks.md). Others: -O2.
+if(CMAKE_SYSTEM_NAME STREQUAL "Generic")
+  set(CMAKE_C_FLAGS_RELEASE "-Os")
+else()
+  set(CMAKE_C_FLAGS_RELEASE "-O2")
+endif()
 if(CMAKE_C_COMPILER_ID MATCHES "GNU|Clang")
   set(TPM_WARNINGS ${TPM_STRICT_FLAGS})
 else()

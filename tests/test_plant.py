@@ -203,3 +203,26 @@ def test_event_limits_are_bounded(rig):
         p.step(np.array([9.0, 1.0, 5.3]))
     worst_per_substep = 3 * (1 + 3 + rp.MAX_EVENTS * (1 + 3 + 3 * 3 * rp.EVENT_ITERATIONS))
     assert calls["n"] <= 20 * p.substeps * worst_per_substep
+
+
+def test_a_velocity_passing_zero_inside_a_step_is_located(rig):
+    """A piston creeping at -3e-8 m/s against a force below K_c decelerates, reaches zero
+    within a microsecond and sticks (|A (P_a - P_b)| = 24.9 N < K_s). As the valve then
+    swings the force, the velocity computed over the whole sub-step ends negative again, so
+    neither end of the step shows the zero: the plant must find it (it once slid on, 0.9 mm
+    from CVODES on the star). State and voltage from the star experiment at t = 8.915 s."""
+    from tpmgen.firmware import Firmware
+
+    s0 = [0.15173822835543327, -3.1087301830207484e-08, 447879.16343298357, 498538.4596777496,
+          -0.24617739998432553]
+    volts = np.array([5.0, 5.0, 6.183637107746148])
+    p = Plant(rig, noise=False)
+    p.state[2] = s0
+    p.step(volts)
+    assert p.state[2, 1] == 0.0 and abs(p.state[2, 0] - s0[0]) < 1e-12
+    c = Firmware.load("double").plant([0.2, 0.2, 0.2], seed=0)
+    for k, value in enumerate(s0):
+        c.struct.state[2][k] = value
+    c.step(volts)
+    assert c.state[2, 1] == 0.0 and c.state[2, 0] == p.state[2, 0]
+    np.testing.assert_allclose(c.state[2], p.state[2], rtol=1e-12)     # libm vs numpy: ulps

@@ -208,6 +208,18 @@ class Plant:
                                    lambda st: self._friction_value(st, sigma),
                                    lambda st: self._friction_event(st, sigma))
             return tau, at, True
+        # Decelerating with a small velocity: it can pass zero and, as the force changes, come
+        # back within the step, which its ends do not show. Probe at twice the linear zero.
+        horizon = h if first is None else first[0]
+        if sigma != 0.0 and sigma * k1[1] < 0.0:
+            t0 = -s[1] / k1[1]
+            if t0 > 0.0 and 2.0 * t0 < horizon:
+                probe = self._rk4(s, k1, volts, sigma, 2.0 * t0)
+                if self._friction_event(probe, sigma):
+                    tau, at = self._locate(s, k1, volts, sigma, 2.0 * t0, probe,
+                                           lambda st: self._friction_value(st, sigma),
+                                           lambda st: self._friction_event(st, sigma))
+                    return tau, at, True
         return (first[0], first[1], False) if first is not None else None
 
     def _substep_actuator(self, s, volts):

@@ -322,36 +322,6 @@ static tpm_real smc(tpm_controller *ctrl, int i, const tpm_real meas[3], tpm_rea
     return out[0];
 }
 
-/* 1 when every entry of ref and meas is finite: x - x is +0 for a finite x and NaN for an
-   infinite or NaN one, and a sum holding a NaN is NaN (two sums, each of +0 otherwise). */
-static int inputs_finite(const tpm_real ref[TPM_N_ACTUATORS][4], const tpm_real meas[TPM_N_ACTUATORS][3])
-{
-    tpm_real even = 0.0;
-    tpm_real odd = 0.0;
-    even = even + (ref[0][0] - ref[0][0]);
-    odd = odd + (ref[0][1] - ref[0][1]);
-    even = even + (ref[0][2] - ref[0][2]);
-    odd = odd + (ref[0][3] - ref[0][3]);
-    even = even + (ref[1][0] - ref[1][0]);
-    odd = odd + (ref[1][1] - ref[1][1]);
-    even = even + (ref[1][2] - ref[1][2]);
-    odd = odd + (ref[1][3] - ref[1][3]);
-    even = even + (ref[2][0] - ref[2][0]);
-    odd = odd + (ref[2][1] - ref[2][1]);
-    even = even + (ref[2][2] - ref[2][2]);
-    odd = odd + (ref[2][3] - ref[2][3]);
-    even = even + (meas[0][0] - meas[0][0]);
-    odd = odd + (meas[0][1] - meas[0][1]);
-    even = even + (meas[0][2] - meas[0][2]);
-    odd = odd + (meas[1][0] - meas[1][0]);
-    even = even + (meas[1][1] - meas[1][1]);
-    odd = odd + (meas[1][2] - meas[1][2]);
-    even = even + (meas[2][0] - meas[2][0]);
-    odd = odd + (meas[2][1] - meas[2][1]);
-    even = even + (meas[2][2] - meas[2][2]);
-    return (even == 0.0) && (odd == 0.0);
-}
-
 tpm_status tpm_controller_step(tpm_controller *ctrl, const tpm_real ref[TPM_N_ACTUATORS][4],
                                const tpm_real meas[TPM_N_ACTUATORS][3], tpm_real volts[3])
 {
@@ -365,7 +335,7 @@ tpm_status tpm_controller_step(tpm_controller *ctrl, const tpm_real ref[TPM_N_AC
     for (i = 0; i < TPM_N_ACTUATORS; ++i) {
         volts[i] = TPM_VOLTAGE_CENTRE_V; /* safe output: valve closed */
     }
-    if (!inputs_finite(ref, meas)) {
+    if (!tpm__all_finite(&ref[0][0], TPM_N_ACTUATORS * 4) || !tpm__all_finite(&meas[0][0], TPM_N_ACTUATORS * 3)) {
         return TPM_E_NONFINITE;
     }
     for (i = 0; i < TPM_N_ACTUATORS; ++i) {

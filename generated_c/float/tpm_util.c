@@ -8,15 +8,16 @@
 
 #include "tpm_internal.h"
 
+/* 1 when every value is finite: x - x is +0 for a finite x and NaN for an infinite or NaN
+   one, and a sum holding a NaN stays NaN. No branch per value: the same time for any input. */
 int tpm__all_finite(const tpm_real *values, int n)
 {
+    tpm_real sum = 0.0F;
     int i;
     for (i = 0; i < n; ++i) {
-        if (!isfinite(values[i])) {
-            return 0;
-        }
+        sum = sum + (values[i] - values[i]);
     }
-    return 1;
+    return sum == 0.0F;
 }
 
 void tpm__zero(tpm_real *values, int n)

@@ -32,11 +32,6 @@ def cross_tool(target: str, tool: str) -> str:
     return cc[: -len("gcc")] + tool if cc.endswith("gcc") else tool
 
 
-def release_optimisation(target: str) -> str:
-    """The release build's optimisation (the generated CMakeLists.txt): bare metal for size."""
-    return "-Os" if target == "cortex-m4f" else "-O2"
-
-
 def compile_objects(target: str, src_dir: Path, out_dir: Path, extra: tuple[str, ...] = (),
                     cc: str | None = None, flags: tuple[str, ...] | None = None) -> list[Path]:
     """Every firmware source of src_dir compiled to out_dir with the target's and the strict flags."""
@@ -48,7 +43,7 @@ def compile_objects(target: str, src_dir: Path, out_dir: Path, extra: tuple[str,
     objs = []
     for c_file in sorted(Path(src_dir).glob("*.c")):
         obj = out_dir / (c_file.stem + ".o")
-        cmd = [cc, *flags, *STRICT_FLAGS, release_optimisation(target), *extra, "-I", str(src_dir), "-c", str(c_file),
+        cmd = [cc, *flags, *STRICT_FLAGS, toolchains.release_optimisation(target), *extra, "-I", str(src_dir), "-c", str(c_file),
                "-o", str(obj)]
         proc = subprocess.run(cmd, capture_output=True, text=True, cwd=out_dir)
         if proc.returncode != 0 or proc.stderr.strip():

@@ -110,6 +110,13 @@ def compiler_identity(cc: str) -> str:
     return out.splitlines()[0] if out else cc
 
 
+def release_optimisation(target: str) -> str:
+    """The release build's optimisation level: bare metal (the Cortex-M4F) for size, as
+    flash-limited MCU firmware usually is; the others -O2. The generated CMakeLists.txt and
+    the static analysis both take it from here."""
+    return "-Os" if target == "cortex-m4f" else "-O2"
+
+
 def root_context(rig, specs: dict, precision_files) -> dict:
     """Extra data for the files at the top of generated_c/ (CMake project, runner, examples)."""
     from tpmgen.codegen.build import STRICT_FLAGS
@@ -120,6 +127,7 @@ def root_context(rig, specs: dict, precision_files) -> dict:
         "c_sources": [name for _, name in precision_files if name.endswith(".c")],
         "precisions": list(specs),
         "strict_flags": list(STRICT_FLAGS),
+        "release_optimisation": {"bare_metal": release_optimisation("cortex-m4f"), "other": release_optimisation("crio")},
         "pil": runner_context(spec),
         "toolchains": {name: {"flags": list(tc.flags), "cc": tc.cc, "emulator": list(tc.emulator)}
                        for name, tc in TOOLCHAINS.items()},

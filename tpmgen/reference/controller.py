@@ -68,7 +68,6 @@ class Controller:
         self._filter = _Bound(f["filter53"], g)
         self._pressure_acc = _Bound(f["pressure_acceleration"], g)
         self._acc_blend = _Bound(f["acceleration_blend"], g)
-        self._w_pa = rig.controller.acceleration.pressure_weight
         self._errors = _Bound(f["tracking_errors"], g)
         self._surface = _Bound(f["sliding_surface"], g)
         self._layer = _Bound(f["boundary_layer"], g)
@@ -151,7 +150,7 @@ class Controller:
         self.x_prev, self.v_raw_prev, self.v_prev = x, v_raw, v
         self.a_raw_prev, self.a_prev = a_raw, acc
         # 1.7 Pressure-based acceleration (skipped with weight 0, as in the C: eq 53 alone).
-        if self._w_pa != 0.0:
+        if self.gains[sc.w_pa] != 0.0:
             a_model = np.asarray(self._pressure_acc(meas[:, 1], meas[:, 2], v), dtype=float)
             c_next, acc = self._acc_blend(acc, a_model, self.a_corr)
             self.a_corr = np.asarray(c_next, dtype=float)

@@ -24,6 +24,7 @@ from typing import Callable
 import sympy as sp
 
 from tpmgen.symbolic import fuzzy as sf
+from tpmgen.symbolic import pneumatics as pn
 
 # --------------------------------------------------------------------------- symbols
 
@@ -235,7 +236,7 @@ def pressure_acceleration() -> Formula:
     return Formula(
         "pressure_acceleration", (p_a_meas, p_b_meas, vel),
         (area_est, m_est, fv_est, fc_est, fs_est, kappa_pa, v_stick),
-        ((f_p, area_est * (p_a_meas - p_b_meas)),
+        ((f_p, pn.applied_force().xreplace({pn.A: area_est, pn.x3: p_a_meas, pn.x4: p_b_meas})),
          (a_stick, sp.Piecewise((0, sp.Abs(f_p) <= kappa_pa * fs_est),
                                 ((f_p - kappa_pa * fc_est * sp.sign(f_p)) / m_est, True))),
          (a_slide, (f_p - fv_est * vel - kappa_pa * fc_est * sp.sign(vel)) / m_est),

@@ -144,7 +144,8 @@ def test_perturbed_plant_equals_the_reference_of_the_perturbed_rig(fw_double, ri
         np.testing.assert_array_equal(c.measure()[:, 1:].round(6), ref.measure()[:, 1:].round(6))
     assert np.abs(c.state[:, 0] - ref.state[:, 0]).max() <= 1e-12
     assert np.abs(c.state[:, 2:4] - ref.state[:, 2:4]).max() <= 1e-6
-    assert c.events == ref.events and c.events["friction"] >= 3
+    assert c.events == ref.events and c.events["friction"] >= 3 and c.events["valve"] >= 3
+    assert c.edge_fallbacks == ref.edge_fallbacks
     assert np.abs(nominal.state[:, 0] - ref.state[:, 0]).max() > 1e-3
 
 

@@ -180,10 +180,66 @@ def test_dead_zone_edges_are_located(rig):
     volts = np.array([5.4, 4.7, 5.2])
     make = lambda: Plant(rig, pistons_m=[0.25, 0.25, 0.25], noise=False)   # noqa: E731
     runs = {n: _fine(rig, make, volts, 4, n) for n in (5, 10, 80)}
-    assert runs[10].events["valve"] >= 3
+    assert runs[10].events["valve"] >= 3 and runs[10].edge_fallbacks == 0
     err = {n: np.abs(runs[n].state[:, 2:4] - runs[80].state[:, 2:4]).max() for n in (5, 10)}
     # Pa: 0.11 -> 0.0067 (17x per halving, RK4's order); without the edges 3.6 -> 0.85 (4x)
     assert err[10] < 0.05 and err[10] <= err[5] / 8, err
+
+
+def test_spool_polynomial_is_rk4s_spool(rig):
+    """spool_edges_along_step() is what an RK4 step does to the spool: its edges at h equal
+    the edges of _rk4's spool to rounding, and its slopes are the edges' derivatives in h."""
+    p = Plant(rig, noise=False)
+    rng = np.random.default_rng(5)
+    d = float(p._edges_fn(0.0)[1])
+    for _ in range(300):
+        s = [0.25, rng.normal(0, 0.1), 3e5 + 2e5 * rng.random(), 3e5 + 2e5 * rng.random(), rng.uniform(-1, 1)]
+        volts = rng.uniform(0.0, 10.0)
+        sigma = p.mode(s)
+        k1 = p._rates(s, volts, sigma)
+        h = p.dt_s * rng.random()
+        along = [float(v) for v in p._edges_along_fn(h, s[4], k1[4])]
+        spool = p._rk4(s, k1, volts, sigma, h)[4]
+        assert along[0] == pytest.approx(spool - d, abs=1e-15) and along[1] == pytest.approx(spool + d, abs=1e-15)
+        dh = 1e-7 * p.dt_s
+        ahead = p._rk4(s, k1, volts, sigma, h + dh)[4]
+        assert along[2] == along[3] == pytest.approx((ahead - spool) / dh, rel=1e-6, abs=1e-6)
+
+
+def test_edge_root_is_where_regula_falsi_finds_the_edge(rig):
+    """Newton's root on the spool polynomial and Illinois regula falsi on RK4 partial steps of
+    the whole state (the plant's friction-event method) put an edge crossing at the same time,
+    within the bracket tolerance, and the state just past the root is past the edge."""
+    from tpmgen.reference import plant as rp
+
+    p = Plant(rig, noise=False)
+    rng = np.random.default_rng(11)
+    h = p.dt_s
+    checked = 0
+    for _ in range(20000):
+        if checked >= 200:
+            break
+        s = [0.25, rng.normal(0, 0.05), 3e5 + 2e5 * rng.random(), 3e5 + 2e5 * rng.random(), rng.uniform(-0.2, 0.2)]
+        volts = rng.uniform(3.0, 7.0)
+        sigma = p.mode(s)
+        k1 = p._rates(s, volts, sigma)
+        end = p._rk4(s, k1, volts, sigma, h)
+        e0, e1 = p._edges_fn(s[4]), p._edges_fn(end[4])
+        for j in range(2):
+            if not (e0[j] > 0.0) != (e1[j] > 0.0) or e0[j] == 0.0:
+                continue
+            sign = 1.0 if e0[j] > 0.0 else -1.0
+
+            def value(st, j=j, sign=sign):
+                return sign * float(p._edges_fn(st[4])[j])
+
+            root = p._edge_root(s, k1, h, j, sign)
+            tau, at = p._locate(s, k1, volts, sigma, h, end, value, lambda st, v=value: v(st) <= 0.0)
+            assert abs(root - tau) <= 2 * rp.EVENT_TIME_TOLERANCE * h
+            past = root + rp.EVENT_TIME_TOLERANCE * h
+            assert past >= h or value(p._rk4(s, k1, volts, sigma, past)) <= 0.0
+            checked += 1
+    assert checked >= 200
 
 
 def test_event_limits_are_bounded(rig):

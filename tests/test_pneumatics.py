@@ -244,3 +244,39 @@ def test_natural_frequency_is_physical(rig):
     print(f"natural frequency at mid-stroke {hz:.4f} Hz (closed form {omega / 2 / math.pi:.4f} Hz)")
     assert hz == pytest.approx(omega / (2 * math.pi), rel=1e-9)
     assert 2.0 <= hz <= 10.0
+
+
+def test_subsonic_branch_called_is_the_same_model(rig):
+    """The plant's rates with the subsonic flow as a called function (opaque_subsonic, how the
+    C prints them so that each branch's expm1 is evaluated once and only when taken) are the
+    inline rates, value for value, on states in every flow regime."""
+    from sympy.codegen.cfunctions import expm1
+
+    from tpmgen.reference import plant as rp
+
+    values = {s: sp.Float(v, 17) for s, v in pn.constants(rig).items()}
+    args = (*pn.PLANT_STATE, pn.volts, rp.SIGMA)
+    inline = sp.lambdify(args, [e.xreplace(values) for e in rp.mode_derivative()], "math")
+    called_exprs = [pn.opaque_subsonic(e) for e in rp.mode_derivative()]
+    assert sum(e.count(pn.flow_subsonic_fn) for e in called_exprs) == 8 and not any(e.has(expm1) for e in called_exprs)
+    subsonic = sp.lambdify(pn.pr, pn.flow_subsonic(pn.pr).xreplace(values), "math")
+    called = sp.lambdify(args, [e.xreplace(values) for e in called_exprs], [{"flow_subsonic": subsonic}, "math"])
+    rng = np.random.default_rng(2)
+    for _ in range(500):
+        x = (0.25, rng.normal(0, 0.2), rng.uniform(1e5, 7e5), rng.uniform(1e5, 7e5), rng.uniform(-1, 1),
+             rng.uniform(0, 10), float(rng.choice([-1.0, 0.0, 1.0])))
+        a, b = inline(*x), called(*x)
+        assert all(v == pytest.approx(w, rel=1e-14, abs=1e-9) for v, w in zip(a, b)), (x, a, b)
+    with pytest.raises(ValueError, match="not recognised"):
+        pn.opaque_subsonic(sp.sqrt(-expm1(pn.pr - 1)))
+
+
+def test_a_returning_block_is_printed_as_a_call():
+    from tpmgen.codegen.blocks import Block, print_block
+    from tpmgen.codegen.printer import PRECISIONS
+
+    blk = Block("flow_expr", "eq 21", "", (pn.pr,), (pn.opaque_subsonic(pn.flow_function(pn.pr)).subs(pn.k, 1.4),))
+    code = print_block(blk, PRECISIONS["double"]).outputs[0][2]
+    assert "tpm__flow_subsonic_expr(p_r)" in code and "expm1" not in code and "log1p" not in code
+    with pytest.raises(ValueError, match="one output"):
+        Block("two", "", "", (pn.pr,), (pn.pr, pn.pr), returns=True)

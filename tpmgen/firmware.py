@@ -293,6 +293,11 @@ class FirmwarePlant:
         """Located events so far, as tpmgen.reference.plant.Plant.events."""
         return {"friction": int(self.struct.friction_events), "valve": int(self.struct.valve_events)}
 
+    @property
+    def edge_fallbacks(self) -> int:
+        """Edge crossings whose Newton root regula falsi had to redo (as the reference's)."""
+        return int(self.struct.edge_fallbacks)
+
     def step(self, volts) -> None:
         self.fw._checked("tpm_plant_step", self.struct, _vec(volts, 3, "volts"))
 

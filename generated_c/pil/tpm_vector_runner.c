@@ -20,7 +20,7 @@
 
 #define RUNNER_PROTOCOL 1u
 #define RUNNER_QUIT 0xFFFFFFFFu
-#define RUNNER_ABI_SIGNATURE "90daf22c04433f66"
+#define RUNNER_ABI_SIGNATURE "62634018ce72349b"
 #define RUNNER_EXIT_PROTOCOL 3 /* malformed or truncated request */
 
 #ifdef TPM_SEMIHOSTING
@@ -111,6 +111,7 @@ static int get_tpm_plant(tpm_plant *s)
     ok = ok && get(s->state, sizeof s->state);
     ok = ok && get(&s->friction_events, sizeof s->friction_events);
     ok = ok && get(&s->valve_events, sizeof s->valve_events);
+    ok = ok && get(&s->edge_fallbacks, sizeof s->edge_fallbacks);
     ok = ok && get(&s->time_s, sizeof s->time_s);
     ok = ok && get(&s->rng_state, sizeof s->rng_state);
     ok = ok && get(&s->spare_normal, sizeof s->spare_normal);
@@ -124,6 +125,7 @@ static void put_tpm_plant(const tpm_plant *s)
     put(s->state, sizeof s->state);
     put(&s->friction_events, sizeof s->friction_events);
     put(&s->valve_events, sizeof s->valve_events);
+    put(&s->edge_fallbacks, sizeof s->edge_fallbacks);
     put(&s->time_s, sizeof s->time_s);
     put(&s->rng_state, sizeof s->rng_state);
     put(&s->spare_normal, sizeof s->spare_normal);

@@ -191,6 +191,7 @@ STRUCTS: tuple[Struct, ...] = (
               "x1, x2, P_a, P_b, spool position"),
         Field("friction_events", "u32", (), "", "located stick, reversal and breakaway events"),
         Field("valve_events", "u32", (), "", "located dead-zone edge crossings"),
+        Field("edge_fallbacks", "u32", (), "", "edge crossings Newton's root left to regula falsi"),
         Field("time_s", "real", (), "s"),
         Field("rng_state", "u64", ()),
         Field("spare_normal", "real", ()),

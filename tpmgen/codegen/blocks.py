@@ -30,10 +30,15 @@ class Block:
     # False: no common-subexpression pass, so that C's lazy ternaries evaluate only the
     # selected branch (CSE would hoist every branch's transcendental calls out of them).
     cse: bool = True
+    # True: one output, returned (tpm_real tpm__<name>(...)), so that other blocks' printed
+    # expressions can call it; sympy's undefined function <name without _expr> prints as the call.
+    returns: bool = False
 
     def __post_init__(self):
         free = set().union(*(sp.sympify(e).free_symbols for e in self.outputs))
         missing = free - set(self.inputs)
+        if self.returns and len(self.outputs) != 1:
+            raise ValueError(f"block {self.name}: a returning block has one output")
         if missing:
             raise ValueError(f"block {self.name}: outputs use symbols that are not inputs: {sorted(map(str, missing))}")
 
@@ -48,6 +53,7 @@ class PrintedBlock:
     outputs: tuple[tuple[int, str, str], ...]   # (index, name, code)
     n_outputs: int
     inline: bool = True
+    returns: bool = False
 
 
 def _wrap(code: str, indent: int) -> str:
@@ -83,7 +89,7 @@ def print_block(block: Block, precision: Precision) -> PrintedBlock:
     names = block.output_names or tuple(f"out{i}" for i in range(len(block.outputs)))
     outs = tuple((i, names[i], _wrap(printer.doprint(expr), 4)) for i, expr in enumerate(reduced))
     return PrintedBlock(block.name, block.equation, block.doc, tuple(str(s) for s in block.inputs),
-                        temporaries, outs, len(block.outputs), block.inline)
+                        temporaries, outs, len(block.outputs), block.inline, block.returns)
 
 
 @dataclass(frozen=True)

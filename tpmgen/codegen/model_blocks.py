@@ -44,7 +44,12 @@ def pneumatics_blocks(rig) -> list[Block]:
     F = sl.linearize(True).F.subs(consts)
     G = pn.branch_select(sl.linearize(True).G, sl.linearize(False).G).subs(consts)
     return [
-        Block("flow_expr", "eq 21", "f~(pr) with guards", (pn.pr,), (pn.flow_function(pn.pr).subs(consts),)),
+        # The subsonic branch as a function of its own, called where it is needed: inside a
+        # Piecewise it is evaluated only when taken, with its expm1 once.
+        Block("flow_subsonic_expr", "eq 21", "f~(pr), the subsonic branch (Cr < pr < 1)",
+              (pn.pr,), (pn.flow_subsonic(pn.pr).subs(consts),), returns=True),
+        Block("flow_expr", "eq 21", "f~(pr) with guards", (pn.pr,),
+              (pn.opaque_subsonic(pn.flow_function(pn.pr)).subs(consts),)),
         Block("rpa_deriv_expr", "eq 20, 24", "x1', x2', P_a', P_b'", (*pn.STATE, pn.u),
               tuple(e.subs(consts) for e in pn.actuator_derivative())),
         Block("rpa_FG_expr", "eq 29-30 (derived by Lie derivatives)", "F, G", (*pn.STATE, pn.u), (F, G)),
@@ -99,7 +104,8 @@ def plant_blocks(rig) -> list[Block]:
 
     consts = pn.constants(rig)
     baked = {s: consts[s] for s in PLANT_BAKED}
-    rates = tuple(e.subs(baked) for e in rp.mode_derivative())
+    # The subsonic flow called (flow_subsonic_expr, which shares its expm1), not printed inline.
+    rates = tuple(pn.opaque_subsonic(e).subs(baked) for e in rp.mode_derivative())
     used = set().union(*(e.free_symbols for e in rates))
     params = tuple(sym for sym, _, _ in PLANT_PARAMETERS if sym in used)   # K_s: only the stick test
     dead_zone_params = (pn.V_dz, pn.V_max, pn.V_c, pn.V_min)
@@ -111,6 +117,9 @@ def plant_blocks(rig) -> list[Block]:
               (pn.x3, pn.x4, pn.A, pn.K_s), (pn.stick_margin(), rp.breakaway_direction())),
         Block("plant_dead_zone_edges_expr", "valve dead zone", "s_v - d and s_v + d: the opening's kinks",
               (pn.spool, *dead_zone_params), rp.dead_zone_edges()),
+        Block("plant_spool_edges_along_expr", "valve dead zone",
+              "the dead-zone edges at the spool an RK4 step of length h gives, then their slopes in h",
+              (rp.STEP, pn.spool, rp.SPOOL_RATE, pn.tau_v, *dead_zone_params), rp.spool_edges_along_step()),
         Block("plant_rest_pressure_expr", "", "chamber pressure of the plant at rest",
               (pn.P_s, pn.P_e), (rp.REST_PRESSURE,)),
     ]

@@ -116,6 +116,13 @@ class FirmwarePrinter(C99CodePrinter):
         one, zero = self.precision.literal(1.0), self.precision.literal(0.0)
         return f"(({a}) > {zero} ? {one} : (({a}) < {zero} ? -{one} : {zero}))"
 
+    def _print_Function(self, expr):
+        # An undefined function f(...) is the call of the returning block tpm__f_expr
+        # (tpmgen.codegen.blocks.Block.returns), defined earlier in tpm_formulas.h.
+        if isinstance(expr.func, sp.core.function.UndefinedFunction):
+            return f"tpm__{expr.func.__name__}_expr({', '.join(self._print(a) for a in expr.args)})"
+        return super()._print_Function(expr)
+
     def _print_Piecewise(self, expr):
         if expr.args[-1].cond != True:  # noqa: E712 - sympy's true
             raise ValueError("Piecewise without a default branch cannot be printed")

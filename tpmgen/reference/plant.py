@@ -14,9 +14,11 @@ direction of the force. Events inside a sub-step are located, not left to the gr
   stick or reverse), or stuck and |A (P_a - P_b)| > K_s (breakaway);
 - valve kinks: the spool through an edge of the dead zone, s_v = +-d (the opening u is not
   differentiable there, which costs RK4 its order).
-When a step ends past an event, the event time is found by Illinois regula falsi on RK4
-partial steps from the step's start (at most ``EVENT_ITERATIONS``), the state is taken there,
-and the rest of the sub-step is integrated from it; at most ``MAX_EVENTS`` per actuator and
+When a step ends past an event, the event time is found, the state is taken there by an RK4
+partial step from the step's start, and the rest of the sub-step is integrated from it. A
+friction event's time comes from Illinois regula falsi on RK4 partial steps (at most
+``EVENT_ITERATIONS``); a dead-zone edge's from Newton's method on the spool alone, which RK4
+moves along a polynomial in the step length (spool_edges_along_step), then one partial step; at most ``MAX_EVENTS`` per actuator and
 sub-step, so the worst-case time is bounded. After the sub-step, the end stops: a piston
 that left [0, stroke] is put back on the end and its speed into the end is reversed times
 ``end_stop_restitution``.
@@ -78,6 +80,36 @@ def dead_zone_edges() -> tuple[sp.Expr, sp.Expr]:
     return pn.spool - d, pn.spool + d
 
 
+STEP = sp.Symbol("h", positive=True)          # time into an RK4 step from its start
+SPOOL_RATE = sp.Symbol("k1_s", real=True)      # the spool's rate at the step's start (RK4's k1)
+
+
+def spool_edges_along_step() -> tuple[sp.Expr, ...]:
+    """dead_zone_edges() at the spool that an RK4 step of length h from s_v gives, both edges,
+    then their slopes in h.
+
+    s_v' is affine in s_v while the voltage is held (spool_rate: the lag), so RK4's stages
+    give the spool as a polynomial in h (quartic; the exact lag's Taylor polynomial) with the
+    start's rate k1_s as its only input: an edge crossing is a root of it, found by Newton's
+    method without RK4 partial steps of the whole state."""
+    rate = pn.spool_rate(pn.volts, pn.spool)
+    slope = sp.diff(rate, pn.spool)
+    if slope.free_symbols & {pn.spool, pn.volts, *pn.STATE}:
+        raise InputError("spool_edges_along_step: the spool rate is no longer affine in the spool")
+    s0 = pn.spool
+
+    def f(s):
+        return SPOOL_RATE + slope * (s - s0)
+
+    k1 = f(s0)
+    k2 = f(s0 + STEP / 2 * k1)
+    k3 = f(s0 + STEP / 2 * k2)
+    k4 = f(s0 + STEP * k3)
+    spool_h = s0 + sp.horner(sp.expand(STEP / 6 * (k1 + 2 * k2 + 2 * k3 + k4)), STEP)
+    edges = [e.subs(pn.spool, spool_h) for e in dead_zone_edges()]
+    return (*edges, *[sp.diff(e, STEP) for e in edges])
+
+
 REST_PRESSURE = (pn.P_s + pn.P_e) / 2     # both chambers at rest (initial_state)
 
 
@@ -99,12 +131,16 @@ def _functions(rig):
     """The mode rates, stick margin, breakaway direction and dead-zone edges of a rig."""
     values = {sym: sp.Float(v, 17) for sym, v in pn.constants(rig).items()}   # 17 digits, as Pneumatics
 
-    def fn(args, exprs):
-        return sp.lambdify(args, [sp.sympify(e).xreplace(values) for e in exprs], "math")
+    def fn(args, exprs, modules=()):
+        return sp.lambdify(args, [sp.sympify(e).xreplace(values) for e in exprs], [*modules, "math"])
 
-    return (fn((*pn.PLANT_STATE, pn.volts, SIGMA), mode_derivative()),
+    # The subsonic flow as the C evaluates it: a function of the pressure ratio, called.
+    subsonic = sp.lambdify((pn.pr,), pn.flow_subsonic(pn.pr).xreplace(values), "math")
+    rates = [pn.opaque_subsonic(e) for e in mode_derivative()]
+    return (fn((*pn.PLANT_STATE, pn.volts, SIGMA), rates, [{pn.flow_subsonic_fn.__name__: subsonic}]),
             fn((pn.x3, pn.x4), (pn.stick_margin(), breakaway_direction())),
-            fn((pn.spool,), dead_zone_edges()))
+            fn((pn.spool,), dead_zone_edges()),
+            fn((STEP, pn.spool, SPOOL_RATE), spool_edges_along_step()))
 
 
 class Plant:
@@ -121,10 +157,11 @@ class Plant:
         self.state = initial_state(rig, pistons_m)
         self._encoder = sp.lambdify(sensors.position, sensors.encoder_reading().subs(sensors.constants(rig)), "numpy")
         self._pressure = sp.lambdify(sensors.pressure, sensors.pressure_reading().subs(sensors.constants(rig)), "numpy")
-        self._rates_fn, self._stick_fn, self._edges_fn = _functions(rig)
+        self._rates_fn, self._stick_fn, self._edges_fn, self._edges_along_fn = _functions(rig)
         self.noise = GaussianNoise(seed)
         self.time_s = 0.0
         self.events = {"friction": 0, "valve": 0}   # located events so far (all actuators)
+        self.edge_fallbacks = 0    # edge crossings Newton's root left to regula falsi
 
     # ------------------------------------------------------------- one actuator, scalars
     def _rates(self, s, volts, sigma):
@@ -185,32 +222,68 @@ class Plant:
                 side = 1
         return b, at_b
 
+    def _edge_root(self, s, k1, h, j, sign) -> float:
+        """When the spool reaches dead-zone edge j in (0, h] (``sign``: the edge value's sign at
+        the start): Newton's method on the spool's RK4 polynomial (spool_edges_along_step),
+        kept in its bracket."""
+        def along(t):
+            e = self._edges_along_fn(t, s[4], k1[4])
+            return sign * float(e[j]), sign * float(e[2 + j])
+
+        a, b = 0.0, h
+        g_a, g_b = along(0.0)[0], along(h)[0]
+        t = h * g_a / (g_a - g_b) if g_a > 0.0 and g_b <= 0.0 else 0.5 * h
+        for _ in range(EVENT_ITERATIONS):
+            g, slope = along(t)
+            if g > 0.0:
+                a = t
+            else:
+                b = t
+            step = t - g / slope if slope != 0.0 else 0.5 * (a + b)
+            if not (a < step and step < b):
+                step = 0.5 * (a + b)
+            done = abs(step - t) <= EVENT_TIME_TOLERANCE * h
+            t = step
+            if done:
+                break
+        return t
+
     def _next_event(self, s, k1, volts, sigma, h, end):
         """The first event in the step s -> end of length h: (tau, state, is_friction) or None."""
-        first = None
+        first = None            # (root, edge, sign) of the first edge the spool reaches
         e0, e1 = self._edges_fn(s[4]), self._edges_fn(end[4])
         for j in range(2):
             z0, z1 = float(e0[j]), float(e1[j])
             if z0 == 0.0 or ((z0 > 0.0) == (z1 > 0.0) and z1 != 0.0):
                 continue            # not crossed (a start on the edge is no crossing)
             sign = 1.0 if z0 > 0.0 else -1.0
+            t = self._edge_root(s, k1, h, j, sign)
+            if first is None or t < first[0]:
+                first = (t, j, sign)
+        horizon, at = h, end
+        if first is not None:
+            # Just past the root, by one RK4 partial step; regula falsi when rounding leaves
+            # that state short of the edge.
+            _, j, sign = first
+            horizon = first[0] + EVENT_TIME_TOLERANCE * h
 
-            def value(st, j=j, sign=sign):
+            def value(st):
                 return sign * float(self._edges_fn(st[4])[j])
 
-            tau, at = self._locate(s, k1, volts, sigma, h, end, value, lambda st, v=value: v(st) <= 0.0)
-            if first is None or tau < first[0]:
-                first = (tau, at)
-        if first is not None:
-            end = first[1]
-        if self._friction_event(end, sigma):
-            tau, at = self._locate(s, k1, volts, sigma, h if first is None else first[0], end,
+            if not horizon < h:
+                horizon, at = h, end
+            else:
+                at = self._rk4(s, k1, volts, sigma, horizon)
+                if not value(at) <= 0.0:
+                    self.edge_fallbacks += 1
+                    horizon, at = self._locate(s, k1, volts, sigma, h, end, value, lambda st: value(st) <= 0.0)
+        if self._friction_event(at, sigma):
+            tau, at = self._locate(s, k1, volts, sigma, horizon, at,
                                    lambda st: self._friction_value(st, sigma),
                                    lambda st: self._friction_event(st, sigma))
             return tau, at, True
         # Decelerating with a small velocity: it can pass zero and, as the force changes, come
         # back within the step, which its ends do not show. Probe at twice the linear zero.
-        horizon = h if first is None else first[0]
         if sigma != 0.0 and sigma * k1[1] < 0.0:
             t0 = -s[1] / k1[1]
             if t0 > 0.0 and 2.0 * t0 < horizon:
@@ -220,7 +293,7 @@ class Plant:
                                            lambda st: self._friction_value(st, sigma),
                                            lambda st: self._friction_event(st, sigma))
                     return tau, at, True
-        return (first[0], first[1], False) if first is not None else None
+        return (horizon, at, False) if first is not None else None
 
     def _substep_actuator(self, s, volts):
         h = self.dt_s

@@ -64,11 +64,44 @@ def flow_function(p=pr, k_value=k) -> sp.Expr:
     # eq 21's pr^(2/k) - pr^((k+1)/k), rearranged as pr^(2/k) (1 - pr^((k-1)/k)) with
     # 1 - pr^c = -expm1(c log1p(pr - 1)): the same function, but without the cancellation of
     # two powers near pr = 1, where it would amplify rounding (and can even go negative under
-    # sqrt in single precision). pr - 1 is exact there; flow_function_printed is eq 21 as
-    # printed, and the tests show the two agree.
+    # sqrt in single precision). pr - 1 is exact there (pr > Cr > 1/2). With
+    # E = expm1(c log1p(pr - 1)) = pr^c - 1, the other power is pr^(1/k) = pr / pr^c = pr / (1 + E):
+    # one log1p and one expm1 per evaluation, where the powers took two pow besides (the plant
+    # evaluates this on every right-hand side). flow_function_printed is eq 21 as printed; the
+    # tests show the two agree.
+    return sp.Piecewise((sp.Integer(1), p <= Cr), (flow_subsonic(p, k_value), p < 1), (sp.Integer(0), True))
+
+
+def flow_subsonic(p=pr, k_value=k) -> sp.Expr:
+    """flow_function's subsonic branch, Cr < pr < 1."""
+    _, _, Ck = flow_constants(k_value)
     c = (k_value - 1) / k_value
-    subsonic = Ck * sp.sqrt(p ** (2 / k_value) * -expm1(c * log1p(p - 1)))
-    return sp.Piecewise((sp.Integer(1), p <= Cr), (subsonic, p < 1), (sp.Integer(0), True))
+    E = expm1(c * log1p(p - 1))
+    return Ck * p * sp.sqrt(-E) / (1 + E)
+
+
+# The subsonic branch as an opaque function of the pressure ratio (see opaque_subsonic).
+flow_subsonic_fn = sp.Function("flow_subsonic")
+
+
+def opaque_subsonic(expr: sp.Expr, k_value=k) -> sp.Expr:
+    """``expr`` with each of flow_function's subsonic branches replaced by flow_subsonic_fn(pr).
+
+    The branch uses E = expm1(...) twice; where C prints an expression without a shared
+    temporary (a lazily evaluated Piecewise), the call keeps E to one evaluation. Raises when
+    a subsonic branch is left (flow_function changed shape)."""
+    def is_flow(e):
+        return (isinstance(e, sp.Piecewise) and len(e.args) == 3 and isinstance(e.args[1].cond, sp.StrictLessThan)
+                and e.args[1].cond.rhs == 1 and e.args[1].expr == flow_subsonic(e.args[1].cond.lhs, k_value))
+
+    def opaque(e):
+        p = e.args[1].cond.lhs
+        return sp.Piecewise(e.args[0], (flow_subsonic_fn(p), e.args[1].cond), e.args[2])
+
+    out = expr.replace(is_flow, opaque)
+    if out.has(expm1):
+        raise ValueError("opaque_subsonic: a subsonic flow branch was not recognised")
+    return out
 
 
 def flow_function_printed(p=pr, k_value=k) -> sp.Expr:

@@ -201,3 +201,12 @@ def test_closed_loop_experiment_matches_reference(rig, fw_double, path_name):
     assert a.state.shape == b.state.shape
     assert np.max(np.abs(a.state[..., 0] - b.state[..., 0])) <= 1e-9
     assert np.max(np.abs(a.meas[..., 0] - b.meas[..., 0])) <= 1e-9
+
+
+def test_controller_init_rejects_lower_membership_outside_the_upper(fw_double):
+    """Type reduction and the membership window need lower <= upper: w_l <= w_u, h_l <= 1."""
+    for field, value in (("w_l", 2.0), ("h_l", 1.5), ("w_l", 0.0), ("w_u", -0.5)):
+        g = fw_double.default_gains()
+        setattr(g, field, value)
+        with pytest.raises(InputError):
+            fw_double.controller("ait2fc-stfsmc", g)

@@ -328,3 +328,41 @@ def test_acceleration_blend_weight_zero_is_eq53_and_the_correction_is_unit_dc(ri
     assert sp.simplify(fixed - (sc.acc - a_model)) == 0
     steady = ex[a_used].subs({c_prev: sc.acc - a_model, sc.k_pa: 1})
     assert sp.simplify(steady - sc.acc) == 0
+
+
+def test_membership_window_holds_every_rule_that_fires(rig):
+    """The firmware evaluates memberships, type reduction and adaptation only inside the
+    window of membership_window_triangular (docs/codegen.md): every rule with a nonzero
+    upper or lower membership (the reference's formula, in double and in single precision)
+    is inside it, and it is at most one rule wider than the support on each side."""
+    from tpmgen.symbolic import fuzzy as sf
+
+    m = rig.controller.ait2fc.rules
+    window = formulas(rig)["membership_window_triangular"].function()
+    grade = formulas(rig)["memberships_triangular"].function()
+    centres = np.array([float(c) for c in sf.rule_centres(m)])
+    a = rig.controller.ait2fc
+    rng = np.random.default_rng(4)
+    spacing = 2.0 / (m - 1)
+    widths = [(a.upper_width, a.lower_width, a.lower_height)]
+    for _ in range(40):
+        wu = float(rng.uniform(spacing / 2 * 1.001, 2.5))
+        widths.append((wu, float(wu * rng.uniform(0.05, 1.0)), float(rng.uniform(0.05, 1.0))))
+    widths.append((spacing, spacing, 1.0))            # supports ending exactly on centres
+    for wu, wl, hl in widths:
+        edges = np.concatenate([centres - wu, centres + wu, centres - wl, centres + wl, centres])
+        near = np.concatenate([np.nextafter(edges, -np.inf), edges, np.nextafter(edges, np.inf)])
+        xs = np.clip(np.concatenate([np.linspace(-1.0, 1.0, 2001), near]), -1.0, 1.0)
+        for dtype in (np.float64, np.float32):
+            x = xs.astype(dtype)
+            lo, hi = window(x, dtype(wu))
+            lo, hi = np.asarray(lo).astype(int), np.asarray(hi).astype(int)
+            up, low = grade(x[:, None], centres.astype(dtype)[None, :], dtype(wu), dtype(wl), dtype(hl))
+            idx = np.arange(m)[None, :]
+            fires = (np.asarray(up) > 0) | (np.asarray(low) > 0)
+            inside = (idx >= lo[:, None]) & (idx <= hi[:, None])
+            assert not np.any(fires & ~inside), (wu, dtype)
+            first = np.where(fires.any(axis=1), fires.argmax(axis=1), lo)
+            last = np.where(fires.any(axis=1), m - 1 - fires[:, ::-1].argmax(axis=1), hi)
+            assert np.all(first - lo <= 1) and np.all(hi - last <= 1)
+            assert np.all((lo >= 0) & (hi <= m - 1) & (lo <= hi))

@@ -293,6 +293,21 @@ def memberships(shape: str) -> Formula:
                    f"upper and lower {shape} membership of the rule centred on c")
 
 
+def membership_window(n_rules: int) -> Formula:
+    """The rules whose triangular upper membership can be nonzero at x (a superset of those
+    that fire; the lower membership lies inside the upper, w_l <= w_u and h_l <= 1, so it
+    holds those of the lower ones too): the controller evaluates the memberships, type
+    reduction and adaptation of these rules only. A rule outside has zero upper and lower
+    membership, so it adds exact zeros to every sum of type reduction, gets xi = 0 and is
+    not adapted (alpha + 0, already inside its bound): the results are those of the
+    reference's loops over all rules (docs/codegen.md)."""
+    lo, hi = _sym("r_first"), _sym("r_last")
+    first, last = sf.triangular_window(sf.x_in, sf.width_upper, n_rules)
+    return Formula("membership_window_triangular", (sf.x_in,), (sf.width_upper,),
+                   ((lo, first), (hi, last)), (lo, hi), "eq 37, 39-40",
+                   "first and last rule (truncated to integers) that can fire at x, triangular memberships")
+
+
 def fuzzy_output() -> Formula:
     return Formula("fuzzy_output", (y_l, y_r), (g_u,), ((u_fz, g_u * (y_l + y_r) / 2),), (u_fz,), "eq 38",
                    "u_fz = g_u (y_l + y_r) / 2")
@@ -486,6 +501,8 @@ def controller_formulas(rig) -> dict[str, Formula]:
     for shape in sf.SHAPES:
         f = memberships(shape)
         out[f.name] = f
+    f = membership_window(rig.controller.ait2fc.rules)
+    out[f.name] = f
     return out
 
 

@@ -63,6 +63,36 @@ def membership_pair(shape: str) -> tuple[sp.Expr, sp.Expr]:
     return upper, lower
 
 
+# Margin of the triangular support window (below), in rule spacings: far above the rounding
+# of the window's own arithmetic (a few ulps of 4: 1e-15 in double, 2e-6 in float) and small
+# enough that the window holds one rule too many only where an edge of the support falls
+# within 1/1024 of a spacing of a rule centre.
+WINDOW_MARGIN = sp.Rational(1, 1024)
+
+
+def triangular_window(x: sp.Expr, w: sp.Expr, n_rules: int) -> tuple[sp.Expr, sp.Expr]:
+    """First and last rule index, as reals whose truncation is the index, of a window that
+    holds every rule whose triangular membership of half-width w can be nonzero at x (centres
+    evenly spaced on [-1, 1], spacing h = 2/(M-1)).
+
+    Rule i fires iff |c_i - x| < w, i.e. q_lo < i < q_hi with q_lo = (x - w + 1)/h and
+    q_hi = (x + w + 1)/h. The window is [floor(q_lo + 1 - m), floor(q_hi + m)] clamped to
+    [0, M-1] (m = WINDOW_MARGIN): for q = k + f the first index is k + 1 (f >= m) or k
+    (f < m: the rule at the edge, included), the last k (f < 1 - m) or k + 1 (included), so
+    a rounding error of q below m never leaves a firing rule out; a rule in the window
+    that does not fire has membership exactly 0. The values are >= 0 after the clamp, so
+    truncation is the floor. Memberships outside the window are 0 in floating point too:
+    |c_i - x| >= w gives |c_i - x| / w >= 1 after rounding (rounding is monotone), so
+    1 - |c_i - x| / w <= 0 and the max with 0 gives exactly 0."""
+    inv_h = sp.Rational(n_rules - 1, 2)
+    q_lo = (x - w + 1) * inv_h
+    q_hi = (x + w + 1) * inv_h
+    last = sp.Integer(n_rules - 1)
+    lo = sp.Min(last, sp.Max(0, q_lo + 1 - WINDOW_MARGIN))
+    hi = sp.Min(last, sp.Max(0, q_hi + WINDOW_MARGIN))
+    return lo, hi
+
+
 def scaled_input(S: sp.Expr, g_s: sp.Expr) -> sp.Expr:
     """x = sat(g_s S) on [-1, 1]: the outermost rules keep firing for large |S|."""
     return sp.Min(1, sp.Max(-1, g_s * S))

@@ -59,14 +59,25 @@ def test_it2_reduce_matches_reference(fw, rig):
 
 
 def test_it2_reduce_in_order_matches_reference_bit_for_bit(fw, rig):
-    """Consequents already in index order take the C's unrolled end points (docs/codegen.md):
-    the same sums and divisions as the reference, so the same bits in double; with the
-    awkward cases mixed in: ties, rules that do not fire (also at the ends of the order),
-    lower == upper, and all-zero lower memberships (which take the general path)."""
+    """Consequents already in index order take the C's unrolled end points (docs/codegen.md)
+    when the rules that fire lie within its window of consecutive rules (every other case
+    here: the rest fall outside and take the general path): the same sums and divisions as
+    the reference, so the same bits in double; with the awkward cases mixed in: ties, rules
+    that do not fire (also at the ends of the order), lower == upper, and all-zero lower
+    memberships (which take the general path)."""
+    from tpmgen.symbolic.fuzzy import triangular_window_rules
+
     m = rig.controller.ait2fc.rules
+    width = triangular_window_rules(rig.controller.ait2fc.upper_width, m)
     rng = np.random.default_rng(11)
     worst = 0.0
     for i, (lower, upper, alpha) in enumerate(_random_it2_cases(m, 5000, rng)):
+        if i % 2 == 0:
+            start = int(rng.integers(0, m - width + 1))
+            outside = np.ones(m, dtype=bool)
+            outside[start:start + width] = False
+            upper[outside] = 0.0
+            lower[outside] = 0.0
         if i % 3 == 0:
             same = rng.random(m) < 0.3
             lower[same] = upper[same]

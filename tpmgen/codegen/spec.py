@@ -48,6 +48,7 @@ def build_spec(rig, precision: str) -> dict:
         "blocks": {b["name"]: b for b in blocks},
         "formulas": {b["name"]: b for b in (print_step_block(f, prec) for f in controller_step_blocks(rig))},
         "controller": dict(controller_constants(rig),
+                           km_window=_km_window(rig),
                            gains=[dict(g, literal=prec.literal(g["value"]))
                                   for g in controller_constants(rig)["gains"]],
                            centres=[prec.literal(c) for c in controller_constants(rig)["centres"]]),
@@ -55,6 +56,17 @@ def build_spec(rig, precision: str) -> dict:
     }
     spec["spec_hash"] = spec_hash(spec)
     return spec
+
+
+def _km_window(rig) -> int:
+    """Rules of the firmware's unrolled type reduction (tpm_fuzzy.c): the most the membership
+    window holds for the rig's upper width (triangular), all of them for gaussian sets."""
+    from tpmgen.symbolic import fuzzy as sf
+
+    a = rig.controller.ait2fc
+    if a.membership != "triangular":
+        return a.rules
+    return sf.triangular_window_rules(a.upper_width, a.rules)
 
 
 def spec_hash(spec: dict) -> str:

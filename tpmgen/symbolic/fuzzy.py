@@ -21,6 +21,8 @@ exactly, from that layout; nothing of eq 45-46 is typed into the derivation.
 
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass
 from fractions import Fraction
 from functools import lru_cache
@@ -91,6 +93,15 @@ def triangular_window(x: sp.Expr, w: sp.Expr, n_rules: int) -> tuple[sp.Expr, sp
     lo = sp.Min(last, sp.Max(0, q_lo + 1 - WINDOW_MARGIN))
     hi = sp.Min(last, sp.Max(0, q_hi + WINDOW_MARGIN))
     return lo, hi
+
+
+def triangular_window_rules(w: float, n_rules: int) -> int:
+    """How many rules the window of :func:`triangular_window` can hold for half-width w: its
+    ends are floors of q_lo + 1 - m and q_hi + m, q_hi - q_lo = w (M - 1), so at most
+    floor(w (M - 1) + 2m) + 1 rules (at most M). The firmware unrolls type reduction over
+    this many rules for the rig's width; a wider window takes the general path."""
+    span = float(w) * (n_rules - 1) + 2 * float(WINDOW_MARGIN)
+    return int(min(n_rules, math.floor(span) + 1))
 
 
 def scaled_input(S: sp.Expr, g_s: sp.Expr) -> sp.Expr:

@@ -245,8 +245,46 @@ static tpm_real ait2fc_stfsmc(tpm_controller *ctrl, int i, const tpm_real ref[4]
     int hi;
     int r;
 
+    /* Eq 45-49 and the feed-forward first, with this step's rho-hat, then rho's update: none
+       of it depends on the fuzzy part, and computed before type reduction none of it is
+       kept across that call. */
+    tpm__f_stfsmc_ratio(g, S, out);
+    k = out[0];
+    tpm__f_stfsmc_ufs(g, k, out);
+    u_fs = out[0];
+    tpm__f_compensation_gain(g, S_delta, out);
+    k_c = out[0];
+    tpm__f_stfsmc_output(g, k_c, ctrl->rho[i], u_fs, out);
+    u_comp = out[0];
+    if (g->w_ff != 0.0 || g->w_fric != 0.0 || g->k_ffv != 0.0
+        || g->k_ffa != 0.0) {
+        tpm__f_feedforward_lead(g, ref[0], ref[1], ref[2], ref[3], lead);
+        if (g->w_ff != 0.0 || g->w_fric != 0.0) {
+            model_FG(lead[0], lead[1], meas, fg_pos, fg_neg);
+            tpm__f_feedforward(g, lead[1], lead[2], ref[3], fg_pos[0], fg_pos[1], fg_neg[1], out);
+            u_ff = out[0];
+        } else {
+            /* Model weights 0: its term is 0 without evaluating the model. */
+            u_ff = 0.0;
+        }
+        tpm__f_feedforward_kinematic(g, u_ff, lead[1], lead[2], out);
+        u_ff = out[0];
+    } else {
+        /* Every weight 0 (the paper's plain form): u_ff is 0 without evaluating anything. */
+        u_ff = 0.0;
+    }
+    sig->u_fs[i] = u_fs;
+    sig->k_c[i] = k_c;
+    sig->rho_hat[i] = ctrl->rho[i];
+    sig->u_comp[i] = u_comp;
+    sig->u_ff[i] = u_ff;
+    tpm__f_rho_update(g, ctrl->rho[i], S_delta, out);
+    ctrl->rho[i] = out[0];
+
+    /* AIT2FC (eq 37-40). */
     tpm__f_fuzzy_input(g, S, out);
     x_fz = out[0];
+    sig->x_fz[i] = x_fz;
     /* The rules that can fire (docs/codegen.md): the others have zero memberships, add exact
        zeros to type reduction, get xi = 0 and are not adapted. */
     tpm__f_membership_window_triangular(g, x_fz, out);
@@ -274,48 +312,16 @@ static tpm_real ait2fc_stfsmc(tpm_controller *ctrl, int i, const tpm_real ref[4]
     (void)tpm__karnik_mendel(lower, upper, lo, hi, ctrl->alpha_l[i], ctrl->alpha_r[i], &y_l, &y_r, sig->xi_l[i], sig->xi_r[i]);
     tpm__f_fuzzy_output(g, y_l, y_r, out);
     u_fz = out[0];
-    tpm__f_stfsmc_ratio(g, S, out);
-    k = out[0];
-    tpm__f_stfsmc_ufs(g, k, out);
-    u_fs = out[0];
-    tpm__f_compensation_gain(g, S_delta, out);
-    k_c = out[0];
-    tpm__f_stfsmc_output(g, k_c, ctrl->rho[i], u_fs, out);
-    u_comp = out[0];
-    if (g->w_ff != 0.0 || g->w_fric != 0.0 || g->k_ffv != 0.0
-        || g->k_ffa != 0.0) {
-        tpm__f_feedforward_lead(g, ref[0], ref[1], ref[2], ref[3], lead);
-        if (g->w_ff != 0.0 || g->w_fric != 0.0) {
-            model_FG(lead[0], lead[1], meas, fg_pos, fg_neg);
-            tpm__f_feedforward(g, lead[1], lead[2], ref[3], fg_pos[0], fg_pos[1], fg_neg[1], out);
-            u_ff = out[0];
-        } else {
-            /* Model weights 0: its term is 0 without evaluating the model. */
-            u_ff = 0.0;
-        }
-        tpm__f_feedforward_kinematic(g, u_ff, lead[1], lead[2], out);
-        u_ff = out[0];
-    } else {
-        /* Every weight 0 (the paper's plain form): u_ff is 0 without evaluating anything. */
-        u_ff = 0.0;
-    }
     tpm__f_control_sum(g, u_fz, u_comp, u_ff, out);
     u = out[0];
-
-    sig->x_fz[i] = x_fz;
     sig->y_l[i] = y_l;
     sig->y_r[i] = y_r;
     sig->u_fz[i] = u_fz;
-    sig->u_fs[i] = u_fs;
-    sig->k_c[i] = k_c;
-    sig->rho_hat[i] = ctrl->rho[i];
-    sig->u_comp[i] = u_comp;
-    sig->u_ff[i] = u_ff;
 
-    /* Adaptation after the output, with this step's S_delta and xi (eq 41, 49). A rule
-       outside the window has xi = 0, and with S_delta = 0 (inside the boundary layer) every
-       xi counts as 0: its update adds exactly 0 to a value already inside its bound, so it
-       is skipped, with the reference's result. */
+    /* Adaptation after the output, with this step's S_delta and xi (eq 41). A rule outside
+       the window has xi = 0, and with S_delta = 0 (inside the boundary layer) every xi
+       counts as 0: its update adds exactly 0 to a value already inside its bound, so it is
+       skipped, with the reference's result. */
     if (S_delta != 0.0) {
         for (r = lo; r <= hi; ++r) {
             tpm__f_alpha_update(g, ctrl->alpha_l[i][r], sig->xi_l[i][r], S_delta, out);
@@ -324,8 +330,6 @@ static tpm_real ait2fc_stfsmc(tpm_controller *ctrl, int i, const tpm_real ref[4]
             ctrl->alpha_r[i][r] = out[0];
         }
     }
-    tpm__f_rho_update(g, ctrl->rho[i], S_delta, out);
-    ctrl->rho[i] = out[0];
     return u;
 }
 
@@ -421,6 +425,17 @@ tpm_status tpm_controller_step(tpm_controller *ctrl, const tpm_real ref[TPM_N_AC
         tpm__f_boundary_layer(g, S, out);
         S_delta = out[0];
 
+        /* The step's shared signals, recorded before the law (nothing below changes them). */
+        sig->x[i] = x;
+        sig->v[i] = v;
+        sig->a[i] = acc;
+        sig->a_model[i] = a_model;
+        sig->e[i] = e;
+        sig->e_dot[i] = e_1;
+        sig->e_ddot[i] = e_2;
+        sig->S[i] = S;
+        sig->S_delta[i] = S_delta;
+
         /* 5. The law. */
         if (ctrl->law == TPM_LAW_AIT2FC_STFSMC) {
             u = ait2fc_stfsmc(ctrl, i, ref[i], meas[i], S, S_delta);
@@ -436,15 +451,6 @@ tpm_status tpm_controller_step(tpm_controller *ctrl, const tpm_real ref[TPM_N_AC
         /* 6. Valve voltage. */
         tpm__f_valve_voltage(g, u, out);
         volts[i] = out[0];
-        sig->x[i] = x;
-        sig->v[i] = v;
-        sig->a[i] = acc;
-        sig->a_model[i] = a_model;
-        sig->e[i] = e;
-        sig->e_dot[i] = e_1;
-        sig->e_ddot[i] = e_2;
-        sig->S[i] = S;
-        sig->S_delta[i] = S_delta;
         sig->u[i] = u;
         sig->V[i] = volts[i];
     }

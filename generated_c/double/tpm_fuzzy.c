@@ -119,22 +119,16 @@ static int in_order(const tpm_real values[KM_WINDOW])
    window, which add exact zeros there and leave its centroid and its decision to stop as
    they were (the same argument as for end_point; docs/codegen.md). */
 static int end_point_left_sorted(const tpm_real v[KM_WINDOW], const tpm_real lower[KM_WINDOW],
-                                 const tpm_real upper[KM_WINDOW], tpm_real *y, tpm_real xi[KM_WINDOW])
+                                 const tpm_real upper[KM_WINDOW], tpm_real den, tpm_real *y, tpm_real xi[KM_WINDOW])
 {
     tpm_real num = 0.0;
-    tpm_real den = 0.0;
     int done = 0;
-    /* The lower weights everywhere, accumulated upwards. */
+    /* The lower weights everywhere, accumulated upwards (den: their sum, the same for both ends). */
     num = num + (lower[0] * v[0]);
-    den = den + lower[0];
     num = num + (lower[1] * v[1]);
-    den = den + lower[1];
     num = num + (lower[2] * v[2]);
-    den = den + lower[2];
     num = num + (lower[3] * v[3]);
-    den = den + lower[3];
     num = num + (lower[4] * v[4]);
-    den = den + lower[4];
     if (den > 0.0) {
         tpm_real centroid = num / den;
         int s = 0;
@@ -226,22 +220,16 @@ static int end_point_left_sorted(const tpm_real v[KM_WINDOW], const tpm_real low
 }
 
 static int end_point_right_sorted(const tpm_real v[KM_WINDOW], const tpm_real lower[KM_WINDOW],
-                                  const tpm_real upper[KM_WINDOW], tpm_real *y, tpm_real xi[KM_WINDOW])
+                                  const tpm_real upper[KM_WINDOW], tpm_real den, tpm_real *y, tpm_real xi[KM_WINDOW])
 {
     tpm_real num = 0.0;
-    tpm_real den = 0.0;
     int done = 0;
-    /* The lower weights everywhere, accumulated upwards. */
+    /* The lower weights everywhere, accumulated upwards (den: their sum, the same for both ends). */
     num = num + (lower[0] * v[0]);
-    den = den + lower[0];
     num = num + (lower[1] * v[1]);
-    den = den + lower[1];
     num = num + (lower[2] * v[2]);
-    den = den + lower[2];
     num = num + (lower[3] * v[3]);
-    den = den + lower[3];
     num = num + (lower[4] * v[4]);
-    den = den + lower[4];
     if (den > 0.0) {
         tpm_real centroid = num / den;
         int s = 5;
@@ -343,6 +331,12 @@ int tpm__karnik_mendel(const tpm_real lower[TPM_N_RULES], const tpm_real upper[T
         /* The window of W rules from b holds lo..hi (its other rules have zero memberships).
            Each end evaluated only when some lower membership is > 0. */
         const int b = (lo < (TPM_N_RULES - KM_WINDOW)) ? lo : (TPM_N_RULES - KM_WINDOW);
+        tpm_real den = 0.0;
+        den = den + lower[b + 0];
+        den = den + lower[b + 1];
+        den = den + lower[b + 2];
+        den = den + lower[b + 3];
+        den = den + lower[b + 4];
         if (in_order(&alpha_left[b]) != 0) {
             xi_l[0] = 0.0;
             xi_l[1] = 0.0;
@@ -351,7 +345,7 @@ int tpm__karnik_mendel(const tpm_real lower[TPM_N_RULES], const tpm_real upper[T
             xi_l[4] = 0.0;
             xi_l[5] = 0.0;
             xi_l[6] = 0.0;
-            done_l = end_point_left_sorted(&alpha_left[b], &lower[b], &upper[b], y_l, &xi_l[b]);
+            done_l = end_point_left_sorted(&alpha_left[b], &lower[b], &upper[b], den, y_l, &xi_l[b]);
         }
         if (in_order(&alpha_right[b]) != 0) {
             xi_r[0] = 0.0;
@@ -361,7 +355,7 @@ int tpm__karnik_mendel(const tpm_real lower[TPM_N_RULES], const tpm_real upper[T
             xi_r[4] = 0.0;
             xi_r[5] = 0.0;
             xi_r[6] = 0.0;
-            done_r = end_point_right_sorted(&alpha_right[b], &lower[b], &upper[b], y_r, &xi_r[b]);
+            done_r = end_point_right_sorted(&alpha_right[b], &lower[b], &upper[b], den, y_r, &xi_r[b]);
         }
     }
     if ((done_l == 0) || (done_r == 0)) {

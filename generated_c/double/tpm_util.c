@@ -12,22 +12,12 @@
    one, and a sum holding a NaN stays NaN. No branch per value: the same time for any input. */
 int tpm__all_finite(const tpm_real *values, int n)
 {
-    /* Four sums, over the positions 4k, 4k+1, 4k+2, 4k+3: a quarter of the loop steps. */
-    tpm_real s0 = 0.0;
-    tpm_real s1 = 0.0;
-    tpm_real s2 = 0.0;
-    tpm_real s3 = 0.0;
+    tpm_real sum = 0.0;
     int i;
-    for (i = 0; i + 3 < n; i += 4) {
-        s0 = s0 + (values[i] - values[i]);
-        s1 = s1 + (values[i + 1] - values[i + 1]);
-        s2 = s2 + (values[i + 2] - values[i + 2]);
-        s3 = s3 + (values[i + 3] - values[i + 3]);
+    for (i = 0; i < n; ++i) {
+        sum = sum + (values[i] - values[i]);
     }
-    for (; i < n; ++i) {
-        s0 = s0 + (values[i] - values[i]);
-    }
-    return ((s0 + s1) + (s2 + s3)) == 0.0;
+    return sum == 0.0;
 }
 
 void tpm__zero(tpm_real *values, int n)

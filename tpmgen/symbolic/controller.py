@@ -232,15 +232,17 @@ def pressure_acceleration() -> Formula:
     (kappa < 1 keeps the estimate from subtracting more friction than a lighter-running
     actuator has). Below the stick velocity the piston is taken as stuck while the pressure
     force stays within the static friction, else as breaking away against Coulomb friction."""
-    f_p, a_stick, a_slide, a_model = _sym("F_p"), _sym("a_stick"), _sym("a_slide"), _sym("a_model")
+    f_p, a_model = _sym("F_p"), _sym("a_model")
     return Formula(
         "pressure_acceleration", (p_a_meas, p_b_meas, vel),
         (area_est, m_est, fv_est, fc_est, fs_est, kappa_pa, v_stick),
         ((f_p, pn.applied_force().xreplace({pn.A: area_est, pn.x3: p_a_meas, pn.x4: p_b_meas})),
-         (a_stick, sp.Piecewise((0, sp.Abs(f_p) <= kappa_pa * fs_est),
-                                ((f_p - kappa_pa * fc_est * sp.sign(f_p)) / m_est, True))),
-         (a_slide, (f_p - fv_est * vel - kappa_pa * fc_est * sp.sign(vel)) / m_est),
-         (a_model, sp.Piecewise((a_stick, sp.Abs(vel) < v_stick), (a_slide, True)))),
+         # One expression, so that the C evaluates only the branch it takes (the same
+         # arithmetic in each branch as two separate steps would have).
+         (a_model, sp.Piecewise(
+             (sp.Piecewise((0, sp.Abs(f_p) <= kappa_pa * fs_est),
+                           ((f_p - kappa_pa * fc_est * sp.sign(f_p)) / m_est, True)), sp.Abs(vel) < v_stick),
+             ((f_p - fv_est * vel - kappa_pa * fc_est * sp.sign(vel)) / m_est, True)))),
         (a_model,), "eq 20, 24 (estimate)",
         "a_model = (A (P_a - P_b) - K_f v - kappa K_c sgn v) / M sliding; 0 or breakaway below v_stick")
 

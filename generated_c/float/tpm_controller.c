@@ -24,6 +24,386 @@ static const tpm_real rule_centres[TPM_N_RULES] = {
     1.0F
 };
 
+/* Type reduction, the same as tpm_fuzzy.c's tpm__karnik_mendel: here static and called
+   once, so that the step inlines it. */
+/* Rules of the unrolled type reduction's window: the most the membership window holds with
+   the rig's upper width (wider windows, from a larger runtime width, take the general
+   path). */
+#define KM_WINDOW 5
+
+/* Sorting key (value, rule index): a total order, so the permutation is unique and any
+   correct sort gives the reference's. */
+static int before(const tpm_real values[TPM_N_RULES], int a, int b)
+{
+    return values[a] < values[b] || (values[a] == values[b] && a < b);
+}
+
+/* One end of the type-reduced set over the n rules that fire (upper > 0), by the algorithm
+   of docs/controller.md: sort, start from the lower weights everywhere (accumulated
+   upwards), then move the switch point, one rule at a time, while that still improves the
+   end (left: upwards while the next consequent is below the centroid; right: downwards
+   while it is above), with incremental sums. A rule that does not fire adds exact zeros
+   and leaves the sums, the centroid and the decision to stop as they were, so leaving it
+   out gives the reference's result over all rules. left: upper weights below the switch;
+   right: lower weights below it. */
+static void end_point(const int fired[TPM_N_RULES], int n, const tpm_real values[TPM_N_RULES],
+                      const tpm_real lower[TPM_N_RULES], const tpm_real upper[TPM_N_RULES], int left,
+                      tpm_real *y, tpm_real xi[TPM_N_RULES])
+{
+    int order[TPM_N_RULES];
+    tpm_real num = 0.0F;
+    tpm_real den = 0.0F;
+    tpm_real centroid = 0.0F;
+    int stop = 0;
+    int s;
+    int i;
+
+    /* Insertion sort of the firing rules by (value, index): at most n(n-1)/2 steps. */
+    for (i = 0; i < n; ++i) {
+        const int rule = fired[i];
+        int j = i;
+        while (j > 0 && before(values, rule, order[j - 1])) {
+            order[j] = order[j - 1];
+            --j;
+        }
+        order[j] = rule;
+    }
+    for (i = 0; i < n; ++i) {
+        const int r = order[i];
+        num = num + (lower[r] * values[r]);
+        den = den + lower[r];
+    }
+    if (den > 0.0F) {
+        centroid = num / den;
+    }
+    /* At most n moves; den > 0 once a firing rule is weighted with its upper membership. */
+    if (left != 0) {
+        s = 0;
+        while ((stop == 0) && (s < n)) {
+            const int r = order[s];
+            if ((den > 0.0F) && !(values[r] < centroid)) {
+                stop = 1;
+            } else {
+                const tpm_real d = upper[r] - lower[r];
+                num = num + (d * values[r]);
+                den = den + d;
+                ++s;
+                if (den > 0.0F) {
+                    centroid = num / den;
+                }
+            }
+        }
+    } else {
+        s = n;
+        while ((stop == 0) && (s > 0)) {
+            const int r = order[s - 1];
+            if ((den > 0.0F) && !(values[r] > centroid)) {
+                stop = 1;
+            } else {
+                const tpm_real d = upper[r] - lower[r];
+                num = num + (d * values[r]);
+                den = den + d;
+                --s;
+                if (den > 0.0F) {
+                    centroid = num / den;
+                }
+            }
+        }
+    }
+    for (i = 0; i < TPM_N_RULES; ++i) {
+        xi[i] = 0.0F;
+    }
+    for (i = 0; i < n; ++i) {
+        const int r = order[i];
+        xi[r] = (((left != 0) ? (i < s) : (i >= s)) ? upper[r] : lower[r]) / den;
+    }
+    *y = centroid;
+}
+
+/* 1 when values[0] <= values[1] <= ... <= values[W-1]: the (value, index) order of these
+   rules is then the identity. */
+static int in_order(const tpm_real values[KM_WINDOW])
+{
+    return (values[0] <= values[1])
+        && (values[1] <= values[2])
+        && (values[2] <= values[3])
+        && (values[3] <= values[4]);
+}
+
+/* The unrolled end points for consequents in order (in_order) over a window of W rules
+   that holds every rule that fires: the same sums, divisions and comparisons as the
+   reference's loops over all M rules, in the same order, without the rules outside the
+   window, which add exact zeros there and leave its centroid and its decision to stop as
+   they were (the same argument as for end_point; docs/codegen.md). */
+static int end_point_left_sorted(const tpm_real v[KM_WINDOW], const tpm_real lower[KM_WINDOW],
+                                 const tpm_real upper[KM_WINDOW], tpm_real den, tpm_real *y, tpm_real xi[KM_WINDOW])
+{
+    tpm_real num = 0.0F;
+    int done = 0;
+    /* The lower weights everywhere, accumulated upwards (den: their sum, the same for both ends). */
+    num = num + (lower[0] * v[0]);
+    num = num + (lower[1] * v[1]);
+    num = num + (lower[2] * v[2]);
+    num = num + (lower[3] * v[3]);
+    num = num + (lower[4] * v[4]);
+    if (den > 0.0F) {
+        tpm_real centroid = num / den;
+        int s = 0;
+        /* Move the switch point while the next consequent is below the centroid. */
+        if (v[0] < centroid) {
+            const tpm_real d0 = upper[0] - lower[0];
+            num = num + (d0 * v[0]);
+            den = den + d0;
+            centroid = num / den;
+            s = 1;
+            if (v[1] < centroid) {
+                const tpm_real d1 = upper[1] - lower[1];
+                num = num + (d1 * v[1]);
+                den = den + d1;
+                centroid = num / den;
+                s = 2;
+                if (v[2] < centroid) {
+                    const tpm_real d2 = upper[2] - lower[2];
+                    num = num + (d2 * v[2]);
+                    den = den + d2;
+                    centroid = num / den;
+                    s = 3;
+                    if (v[3] < centroid) {
+                        const tpm_real d3 = upper[3] - lower[3];
+                        num = num + (d3 * v[3]);
+                        den = den + d3;
+                        centroid = num / den;
+                        s = 4;
+                        if (v[4] < centroid) {
+                            const tpm_real d4 = upper[4] - lower[4];
+                            num = num + (d4 * v[4]);
+                            den = den + d4;
+                            centroid = num / den;
+                            s = 5;
+                        }
+                    }
+                }
+            }
+        }
+        /* The regressor at the switch point reached (one case per switch point). */
+        switch (s) {
+        case 0:
+            xi[0] = lower[0] / den;
+            xi[1] = lower[1] / den;
+            xi[2] = lower[2] / den;
+            xi[3] = lower[3] / den;
+            xi[4] = lower[4] / den;
+            break;
+        case 1:
+            xi[0] = upper[0] / den;
+            xi[1] = lower[1] / den;
+            xi[2] = lower[2] / den;
+            xi[3] = lower[3] / den;
+            xi[4] = lower[4] / den;
+            break;
+        case 2:
+            xi[0] = upper[0] / den;
+            xi[1] = upper[1] / den;
+            xi[2] = lower[2] / den;
+            xi[3] = lower[3] / den;
+            xi[4] = lower[4] / den;
+            break;
+        case 3:
+            xi[0] = upper[0] / den;
+            xi[1] = upper[1] / den;
+            xi[2] = upper[2] / den;
+            xi[3] = lower[3] / den;
+            xi[4] = lower[4] / den;
+            break;
+        case 4:
+            xi[0] = upper[0] / den;
+            xi[1] = upper[1] / den;
+            xi[2] = upper[2] / den;
+            xi[3] = upper[3] / den;
+            xi[4] = lower[4] / den;
+            break;
+        default:
+            xi[0] = upper[0] / den;
+            xi[1] = upper[1] / den;
+            xi[2] = upper[2] / den;
+            xi[3] = upper[3] / den;
+            xi[4] = upper[4] / den;
+            break;
+        }
+        *y = centroid;
+        done = 1;
+    }
+    return done;
+}
+
+static int end_point_right_sorted(const tpm_real v[KM_WINDOW], const tpm_real lower[KM_WINDOW],
+                                  const tpm_real upper[KM_WINDOW], tpm_real den, tpm_real *y, tpm_real xi[KM_WINDOW])
+{
+    tpm_real num = 0.0F;
+    int done = 0;
+    /* The lower weights everywhere, accumulated upwards (den: their sum, the same for both ends). */
+    num = num + (lower[0] * v[0]);
+    num = num + (lower[1] * v[1]);
+    num = num + (lower[2] * v[2]);
+    num = num + (lower[3] * v[3]);
+    num = num + (lower[4] * v[4]);
+    if (den > 0.0F) {
+        tpm_real centroid = num / den;
+        int s = 5;
+        /* Move the switch point while the next consequent is above the centroid. */
+        if (v[4] > centroid) {
+            const tpm_real d4 = upper[4] - lower[4];
+            num = num + (d4 * v[4]);
+            den = den + d4;
+            centroid = num / den;
+            s = 4;
+            if (v[3] > centroid) {
+                const tpm_real d3 = upper[3] - lower[3];
+                num = num + (d3 * v[3]);
+                den = den + d3;
+                centroid = num / den;
+                s = 3;
+                if (v[2] > centroid) {
+                    const tpm_real d2 = upper[2] - lower[2];
+                    num = num + (d2 * v[2]);
+                    den = den + d2;
+                    centroid = num / den;
+                    s = 2;
+                    if (v[1] > centroid) {
+                        const tpm_real d1 = upper[1] - lower[1];
+                        num = num + (d1 * v[1]);
+                        den = den + d1;
+                        centroid = num / den;
+                        s = 1;
+                        if (v[0] > centroid) {
+                            const tpm_real d0 = upper[0] - lower[0];
+                            num = num + (d0 * v[0]);
+                            den = den + d0;
+                            centroid = num / den;
+                            s = 0;
+                        }
+                    }
+                }
+            }
+        }
+        /* The regressor at the switch point reached (one case per switch point). */
+        switch (s) {
+        case 0:
+            xi[0] = upper[0] / den;
+            xi[1] = upper[1] / den;
+            xi[2] = upper[2] / den;
+            xi[3] = upper[3] / den;
+            xi[4] = upper[4] / den;
+            break;
+        case 1:
+            xi[0] = lower[0] / den;
+            xi[1] = upper[1] / den;
+            xi[2] = upper[2] / den;
+            xi[3] = upper[3] / den;
+            xi[4] = upper[4] / den;
+            break;
+        case 2:
+            xi[0] = lower[0] / den;
+            xi[1] = lower[1] / den;
+            xi[2] = upper[2] / den;
+            xi[3] = upper[3] / den;
+            xi[4] = upper[4] / den;
+            break;
+        case 3:
+            xi[0] = lower[0] / den;
+            xi[1] = lower[1] / den;
+            xi[2] = lower[2] / den;
+            xi[3] = upper[3] / den;
+            xi[4] = upper[4] / den;
+            break;
+        case 4:
+            xi[0] = lower[0] / den;
+            xi[1] = lower[1] / den;
+            xi[2] = lower[2] / den;
+            xi[3] = lower[3] / den;
+            xi[4] = upper[4] / den;
+            break;
+        default:
+            xi[0] = lower[0] / den;
+            xi[1] = lower[1] / den;
+            xi[2] = lower[2] / den;
+            xi[3] = lower[3] / den;
+            xi[4] = lower[4] / den;
+            break;
+        }
+        *y = centroid;
+        done = 1;
+    }
+    return done;
+}
+static int karnik_mendel(const tpm_real lower[TPM_N_RULES], const tpm_real upper[TPM_N_RULES], int lo, int hi,
+                         const tpm_real alpha_left[TPM_N_RULES], const tpm_real alpha_right[TPM_N_RULES],
+                         tpm_real *y_l, tpm_real *y_r, tpm_real xi_l[TPM_N_RULES], tpm_real xi_r[TPM_N_RULES])
+{
+    int done_l = 0;
+    int done_r = 0;
+    int result = 1;
+    if ((hi - lo) < KM_WINDOW) {
+        /* The window of W rules from b holds lo..hi (its other rules have zero memberships).
+           Each end evaluated only when some lower membership is > 0. */
+        const int b = (lo < (TPM_N_RULES - KM_WINDOW)) ? lo : (TPM_N_RULES - KM_WINDOW);
+        tpm_real den = 0.0F;
+        den = den + lower[b + 0];
+        den = den + lower[b + 1];
+        den = den + lower[b + 2];
+        den = den + lower[b + 3];
+        den = den + lower[b + 4];
+        if (in_order(&alpha_left[b]) != 0) {
+            xi_l[0] = 0.0F;
+            xi_l[1] = 0.0F;
+            xi_l[2] = 0.0F;
+            xi_l[3] = 0.0F;
+            xi_l[4] = 0.0F;
+            xi_l[5] = 0.0F;
+            xi_l[6] = 0.0F;
+            done_l = end_point_left_sorted(&alpha_left[b], &lower[b], &upper[b], den, y_l, &xi_l[b]);
+        }
+        if (in_order(&alpha_right[b]) != 0) {
+            xi_r[0] = 0.0F;
+            xi_r[1] = 0.0F;
+            xi_r[2] = 0.0F;
+            xi_r[3] = 0.0F;
+            xi_r[4] = 0.0F;
+            xi_r[5] = 0.0F;
+            xi_r[6] = 0.0F;
+            done_r = end_point_right_sorted(&alpha_right[b], &lower[b], &upper[b], den, y_r, &xi_r[b]);
+        }
+    }
+    if ((done_l == 0) || (done_r == 0)) {
+        /* The general path over the rules that fire. */
+        int fired[TPM_N_RULES];
+        int n = 0;
+        int i;
+        for (i = lo; i <= hi; ++i) {
+            if (upper[i] > 0.0F) {
+                fired[n] = i;
+                ++n;
+            }
+        }
+        if (n == 0) {
+            /* Nothing fires (then no end was evaluated above): the safe output is 0 with no
+               adaptation. */
+            *y_l = 0.0F;
+            *y_r = 0.0F;
+            tpm__zero(xi_l, TPM_N_RULES);
+            tpm__zero(xi_r, TPM_N_RULES);
+            result = 0;
+        } else {
+            if (done_l == 0) {
+                end_point(fired, n, alpha_left, lower, upper, 1, y_l, xi_l);
+            }
+            if (done_r == 0) {
+                end_point(fired, n, alpha_right, lower, upper, 0, y_r, xi_r);
+            }
+        }
+    }
+    return result;
+}
 tpm_status tpm_gains_default(tpm_gains *gains)
 {
     if (gains == NULL) {
@@ -309,7 +689,7 @@ static tpm_real ait2fc_stfsmc(tpm_controller *ctrl, int i, const tpm_real ref[4]
         upper[r] = out[0];
         lower[r] = out[1];
     }
-    (void)tpm__karnik_mendel(lower, upper, lo, hi, ctrl->alpha_l[i], ctrl->alpha_r[i], &y_l, &y_r, sig->xi_l[i], sig->xi_r[i]);
+    (void)karnik_mendel(lower, upper, lo, hi, ctrl->alpha_l[i], ctrl->alpha_r[i], &y_l, &y_r, sig->xi_l[i], sig->xi_r[i]);
     tpm__f_fuzzy_output(g, y_l, y_r, out);
     u_fz = out[0];
     tpm__f_control_sum(g, u_fz, u_comp, u_ff, out);

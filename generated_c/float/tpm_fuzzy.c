@@ -319,7 +319,6 @@ static int end_point_right_sorted(const tpm_real v[KM_WINDOW], const tpm_real lo
     }
     return done;
 }
-
 int tpm__karnik_mendel(const tpm_real lower[TPM_N_RULES], const tpm_real upper[TPM_N_RULES], int lo, int hi,
                        const tpm_real alpha_left[TPM_N_RULES], const tpm_real alpha_right[TPM_N_RULES],
                        tpm_real *y_l, tpm_real *y_r, tpm_real xi_l[TPM_N_RULES], tpm_real xi_r[TPM_N_RULES])
@@ -388,7 +387,6 @@ int tpm__karnik_mendel(const tpm_real lower[TPM_N_RULES], const tpm_real upper[T
     }
     return result;
 }
-
 tpm_status tpm_it2_reduce(const tpm_real lower[TPM_N_RULES], const tpm_real upper[TPM_N_RULES],
                           const tpm_real alpha[TPM_N_RULES][2], tpm_real *y_l, tpm_real *y_r)
 {

@@ -598,10 +598,15 @@ static void model_FG(tpm_real x, tpm_real v, const tpm_real meas[3], tpm_real fg
     tpm__rpa_FG_expr(x, v, meas[1], meas[2], -1.0, fg_neg);
 }
 
+/* The parts of the reference feed-forward that the gains switch on (decided once per step). */
+#define FF_NONE 0       /* every weight 0: u_ff = 0 without evaluating anything */
+#define FF_KINEMATIC 1  /* model weights 0: the kinematic part only */
+#define FF_MODEL 2      /* the model part and the kinematic part */
+
 /* 5a: AIT2FC (eq 37-41) with STFSMC (eq 45-49) and the optional reference feed-forward for
    actuator i; returns u. */
 static tpm_real ait2fc_stfsmc(tpm_controller *ctrl, int i, const tpm_real ref[4], const tpm_real meas[3],
-                              tpm_real S, tpm_real S_delta)
+                              tpm_real S, tpm_real S_delta, int ff_mode)
 {
     const tpm_gains *g = &ctrl->gains;
     tpm_signals *sig = &ctrl->last;
@@ -636,10 +641,9 @@ static tpm_real ait2fc_stfsmc(tpm_controller *ctrl, int i, const tpm_real ref[4]
     k_c = out[0];
     tpm__f_stfsmc_output(g, k_c, ctrl->rho[i], u_fs, out);
     u_comp = out[0];
-    if (g->w_ff != 0.0 || g->w_fric != 0.0 || g->k_ffv != 0.0
-        || g->k_ffa != 0.0) {
+    if (ff_mode != FF_NONE) {
         tpm__f_feedforward_lead(g, ref[0], ref[1], ref[2], ref[3], lead);
-        if (g->w_ff != 0.0 || g->w_fric != 0.0) {
+        if (ff_mode == FF_MODEL) {
             model_FG(lead[0], lead[1], meas, fg_pos, fg_neg);
             tpm__f_feedforward(g, lead[1], lead[2], ref[3], fg_pos[0], fg_pos[1], fg_neg[1], out);
             u_ff = out[0];
@@ -764,6 +768,7 @@ tpm_status tpm_controller_step(tpm_controller *ctrl, const tpm_real ref[TPM_N_AC
     const tpm_gains *g;
     tpm_signals *sig;
     tpm_real out[3];
+    int ff_mode;
     int i;
     if (ctrl == NULL || ref == NULL || meas == NULL || volts == NULL) {
         return TPM_E_NULL;
@@ -781,6 +786,13 @@ tpm_status tpm_controller_step(tpm_controller *ctrl, const tpm_real ref[TPM_N_AC
     }
     g = &ctrl->gains;
     sig = &ctrl->last;
+    if ((g->w_ff != 0.0) || (g->w_fric != 0.0)) {
+        ff_mode = FF_MODEL;
+    } else if ((g->k_ffv != 0.0) || (g->k_ffa != 0.0)) {
+        ff_mode = FF_KINEMATIC;
+    } else {
+        ff_mode = FF_NONE;
+    }
     /* 1.1 No motion before the first sample. */
     if (ctrl->steps == 0U) {
         for (i = 0; i < TPM_N_ACTUATORS; ++i) {
@@ -849,7 +861,7 @@ tpm_status tpm_controller_step(tpm_controller *ctrl, const tpm_real ref[TPM_N_AC
 
         /* 5. The law. */
         if (ctrl->law == TPM_LAW_AIT2FC_STFSMC) {
-            u = ait2fc_stfsmc(ctrl, i, ref[i], meas[i], S, S_delta);
+            u = ait2fc_stfsmc(ctrl, i, ref[i], meas[i], S, S_delta, ff_mode);
         } else if (ctrl->law == TPM_LAW_PID) {
             tpm__f_pid_law(g, e, e_1, ref[i][1], ctrl->integral[i], out);
             u = out[0];

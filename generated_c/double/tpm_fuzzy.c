@@ -9,6 +9,7 @@
 
 #include "tpm_internal.h"
 
+
 /* Rules of the unrolled type reduction's window: the most the membership window holds with
    the rig's upper width (wider windows, from a larger runtime width, take the general
    path). */
@@ -16,7 +17,7 @@
 
 /* Sorting key (value, rule index): a total order, so the permutation is unique and any
    correct sort gives the reference's. */
-static int before(const tpm_real values[TPM_N_RULES], int a, int b)
+static int fuzzy_before(const tpm_real values[TPM_N_RULES], int a, int b)
 {
     return values[a] < values[b] || (values[a] == values[b] && a < b);
 }
@@ -29,7 +30,7 @@ static int before(const tpm_real values[TPM_N_RULES], int a, int b)
    and leaves the sums, the centroid and the decision to stop as they were, so leaving it
    out gives the reference's result over all rules. left: upper weights below the switch;
    right: lower weights below it. */
-static void end_point(const int fired[TPM_N_RULES], int n, const tpm_real values[TPM_N_RULES],
+static void fuzzy_end_point(const int fired[TPM_N_RULES], int n, const tpm_real values[TPM_N_RULES],
                       const tpm_real lower[TPM_N_RULES], const tpm_real upper[TPM_N_RULES], int left,
                       tpm_real *y, tpm_real xi[TPM_N_RULES])
 {
@@ -45,7 +46,7 @@ static void end_point(const int fired[TPM_N_RULES], int n, const tpm_real values
     for (i = 0; i < n; ++i) {
         const int rule = fired[i];
         int j = i;
-        while (j > 0 && before(values, rule, order[j - 1])) {
+        while (j > 0 && fuzzy_before(values, rule, order[j - 1])) {
             order[j] = order[j - 1];
             --j;
         }
@@ -105,7 +106,7 @@ static void end_point(const int fired[TPM_N_RULES], int n, const tpm_real values
 
 /* 1 when values[0] <= values[1] <= ... <= values[W-1]: the (value, index) order of these
    rules is then the identity. */
-static int in_order(const tpm_real values[KM_WINDOW])
+static int fuzzy_in_order(const tpm_real values[KM_WINDOW])
 {
     return (values[0] <= values[1])
         && (values[1] <= values[2])
@@ -118,12 +119,14 @@ static int in_order(const tpm_real values[KM_WINDOW])
    reference's loops over all M rules, in the same order, without the rules outside the
    window, which add exact zeros there and leave its centroid and its decision to stop as
    they were (the same argument as for end_point; docs/codegen.md). */
-static int end_point_left_sorted(const tpm_real v[KM_WINDOW], const tpm_real lower[KM_WINDOW],
-                                 const tpm_real upper[KM_WINDOW], tpm_real den, tpm_real *y, tpm_real xi[KM_WINDOW])
+static int fuzzy_end_point_left_sorted(const tpm_real v[KM_WINDOW], const tpm_real lower[KM_WINDOW],
+                                       const tpm_real upper[KM_WINDOW], tpm_real den_lower, tpm_real *y, tpm_real xi[KM_WINDOW])
 {
     tpm_real num = 0.0;
     int done = 0;
-    /* The lower weights everywhere, accumulated upwards (den: their sum, the same for both ends). */
+    tpm_real den = den_lower;
+    /* The lower weights everywhere, accumulated upwards (den_lower: their sum, the same for
+       both ends). */
     num = num + (lower[0] * v[0]);
     num = num + (lower[1] * v[1]);
     num = num + (lower[2] * v[2]);
@@ -219,12 +222,14 @@ static int end_point_left_sorted(const tpm_real v[KM_WINDOW], const tpm_real low
     return done;
 }
 
-static int end_point_right_sorted(const tpm_real v[KM_WINDOW], const tpm_real lower[KM_WINDOW],
-                                  const tpm_real upper[KM_WINDOW], tpm_real den, tpm_real *y, tpm_real xi[KM_WINDOW])
+static int fuzzy_end_point_right_sorted(const tpm_real v[KM_WINDOW], const tpm_real lower[KM_WINDOW],
+                                        const tpm_real upper[KM_WINDOW], tpm_real den_lower, tpm_real *y, tpm_real xi[KM_WINDOW])
 {
     tpm_real num = 0.0;
     int done = 0;
-    /* The lower weights everywhere, accumulated upwards (den: their sum, the same for both ends). */
+    tpm_real den = den_lower;
+    /* The lower weights everywhere, accumulated upwards (den_lower: their sum, the same for
+       both ends). */
     num = num + (lower[0] * v[0]);
     num = num + (lower[1] * v[1]);
     num = num + (lower[2] * v[2]);
@@ -319,9 +324,9 @@ static int end_point_right_sorted(const tpm_real v[KM_WINDOW], const tpm_real lo
     }
     return done;
 }
-int tpm__karnik_mendel(const tpm_real lower[TPM_N_RULES], const tpm_real upper[TPM_N_RULES], int lo, int hi,
-                       const tpm_real alpha_left[TPM_N_RULES], const tpm_real alpha_right[TPM_N_RULES],
-                       tpm_real *y_l, tpm_real *y_r, tpm_real xi_l[TPM_N_RULES], tpm_real xi_r[TPM_N_RULES])
+static int fuzzy_karnik_mendel(const tpm_real lower[TPM_N_RULES], const tpm_real upper[TPM_N_RULES], int lo, int hi,
+                               const tpm_real alpha_left[TPM_N_RULES], const tpm_real alpha_right[TPM_N_RULES],
+                               tpm_real *y_l, tpm_real *y_r, tpm_real xi_l[TPM_N_RULES], tpm_real xi_r[TPM_N_RULES])
 {
     int done_l = 0;
     int done_r = 0;
@@ -331,12 +336,12 @@ int tpm__karnik_mendel(const tpm_real lower[TPM_N_RULES], const tpm_real upper[T
            Each end evaluated only when some lower membership is > 0. */
         const int b = (lo < (TPM_N_RULES - KM_WINDOW)) ? lo : (TPM_N_RULES - KM_WINDOW);
         tpm_real den = 0.0;
-        den = den + lower[b + 0];
+        den = den + lower[b];
         den = den + lower[b + 1];
         den = den + lower[b + 2];
         den = den + lower[b + 3];
         den = den + lower[b + 4];
-        if (in_order(&alpha_left[b]) != 0) {
+        if (fuzzy_in_order(&alpha_left[b]) != 0) {
             xi_l[0] = 0.0;
             xi_l[1] = 0.0;
             xi_l[2] = 0.0;
@@ -344,9 +349,9 @@ int tpm__karnik_mendel(const tpm_real lower[TPM_N_RULES], const tpm_real upper[T
             xi_l[4] = 0.0;
             xi_l[5] = 0.0;
             xi_l[6] = 0.0;
-            done_l = end_point_left_sorted(&alpha_left[b], &lower[b], &upper[b], den, y_l, &xi_l[b]);
+            done_l = fuzzy_end_point_left_sorted(&alpha_left[b], &lower[b], &upper[b], den, y_l, &xi_l[b]);
         }
-        if (in_order(&alpha_right[b]) != 0) {
+        if (fuzzy_in_order(&alpha_right[b]) != 0) {
             xi_r[0] = 0.0;
             xi_r[1] = 0.0;
             xi_r[2] = 0.0;
@@ -354,7 +359,7 @@ int tpm__karnik_mendel(const tpm_real lower[TPM_N_RULES], const tpm_real upper[T
             xi_r[4] = 0.0;
             xi_r[5] = 0.0;
             xi_r[6] = 0.0;
-            done_r = end_point_right_sorted(&alpha_right[b], &lower[b], &upper[b], den, y_r, &xi_r[b]);
+            done_r = fuzzy_end_point_right_sorted(&alpha_right[b], &lower[b], &upper[b], den, y_r, &xi_r[b]);
         }
     }
     if ((done_l == 0) || (done_r == 0)) {
@@ -378,10 +383,10 @@ int tpm__karnik_mendel(const tpm_real lower[TPM_N_RULES], const tpm_real upper[T
             result = 0;
         } else {
             if (done_l == 0) {
-                end_point(fired, n, alpha_left, lower, upper, 1, y_l, xi_l);
+                fuzzy_end_point(fired, n, alpha_left, lower, upper, 1, y_l, xi_l);
             }
             if (done_r == 0) {
-                end_point(fired, n, alpha_right, lower, upper, 0, y_r, xi_r);
+                fuzzy_end_point(fired, n, alpha_right, lower, upper, 0, y_r, xi_r);
             }
         }
     }
@@ -422,7 +427,7 @@ tpm_status tpm_it2_reduce(const tpm_real lower[TPM_N_RULES], const tpm_real uppe
     while ((hi > lo) && !(upper[hi] > 0.0)) {
         --hi;
     }
-    (void)tpm__karnik_mendel(lower, upper, lo, hi, left, right, y_l, y_r, xi_l, xi_r);
+    (void)fuzzy_karnik_mendel(lower, upper, lo, hi, left, right, y_l, y_r, xi_l, xi_r);
     return TPM_OK;
 }
 

@@ -16,10 +16,4 @@ int tpm__all_finite(const tpm_real *values, int n);
 /* Sets n values to zero: the safe output of a function that failed. */
 void tpm__zero(tpm_real *values, int n);
 
-/* Exact KM type reduction with the regressors of eq 39-40 when every rule outside lo..hi
-   has zero upper and lower memberships; returns 1 when a rule fires. */
-int tpm__karnik_mendel(const tpm_real lower[TPM_N_RULES], const tpm_real upper[TPM_N_RULES], int lo, int hi,
-                       const tpm_real alpha_left[TPM_N_RULES], const tpm_real alpha_right[TPM_N_RULES],
-                       tpm_real *y_l, tpm_real *y_r, tpm_real xi_l[TPM_N_RULES], tpm_real xi_r[TPM_N_RULES]);
-
 #endif /* TPM_INTERNAL_H */

@@ -738,7 +738,7 @@ static tpm_real smc(tpm_controller *ctrl, int i, const tpm_real meas[3], tpm_rea
 
 /* 1 when every reference and measurement value is finite: tpm__all_finite's x - x sums
    (+0 for a finite x, NaN for an infinite or NaN one), unrolled over the step's inputs, two
-   sums over the even and odd positions (gcc pairs them into vector operations). */
+   sums over the even and odd positions. */
 static int inputs_finite(const tpm_real ref[TPM_N_ACTUATORS][4], const tpm_real meas[TPM_N_ACTUATORS][3])
 {
     tpm_real even = 0.0;

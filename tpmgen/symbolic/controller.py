@@ -232,15 +232,17 @@ def pressure_acceleration() -> Formula:
     (kappa < 1 keeps the estimate from subtracting more friction than a lighter-running
     actuator has). Below the stick velocity the piston is taken as stuck while the pressure
     force stays within the static friction, else as breaking away against Coulomb friction."""
-    f_p, a_stick, a_slide, a_model = _sym("F_p"), _sym("a_stick"), _sym("a_slide"), _sym("a_model")
+    f_p, a_model = _sym("F_p"), _sym("a_model")
     return Formula(
         "pressure_acceleration", (p_a_meas, p_b_meas, vel),
         (area_est, m_est, fv_est, fc_est, fs_est, kappa_pa, v_stick),
         ((f_p, pn.applied_force().xreplace({pn.A: area_est, pn.x3: p_a_meas, pn.x4: p_b_meas})),
-         (a_stick, sp.Piecewise((0, sp.Abs(f_p) <= kappa_pa * fs_est),
-                                ((f_p - kappa_pa * fc_est * sp.sign(f_p)) / m_est, True))),
-         (a_slide, (f_p - fv_est * vel - kappa_pa * fc_est * sp.sign(vel)) / m_est),
-         (a_model, sp.Piecewise((a_stick, sp.Abs(vel) < v_stick), (a_slide, True)))),
+         # One expression, so that the C evaluates only the branch it takes (the same
+         # arithmetic in each branch as two separate steps would have).
+         (a_model, sp.Piecewise(
+             (sp.Piecewise((0, sp.Abs(f_p) <= kappa_pa * fs_est),
+                           ((f_p - kappa_pa * fc_est * sp.sign(f_p)) / m_est, True)), sp.Abs(vel) < v_stick),
+             ((f_p - fv_est * vel - kappa_pa * fc_est * sp.sign(vel)) / m_est, True)))),
         (a_model,), "eq 20, 24 (estimate)",
         "a_model = (A (P_a - P_b) - K_f v - kappa K_c sgn v) / M sliding; 0 or breakaway below v_stick")
 
@@ -291,6 +293,21 @@ def memberships(shape: str) -> Formula:
     return Formula(f"memberships_{shape}", (sf.x_in, sf.centre), (sf.width_upper, sf.width_lower, sf.height_lower),
                    ((mu_u, upper), (mu_l, lower)), (mu_u, mu_l), "eq 37, 39-40",
                    f"upper and lower {shape} membership of the rule centred on c")
+
+
+def membership_window(n_rules: int) -> Formula:
+    """The rules whose triangular upper membership can be nonzero at x (a superset of those
+    that fire; the lower membership lies inside the upper, w_l <= w_u and h_l <= 1, so it
+    holds those of the lower ones too): the controller evaluates the memberships, type
+    reduction and adaptation of these rules only. A rule outside has zero upper and lower
+    membership, so it adds exact zeros to every sum of type reduction, gets xi = 0 and is
+    not adapted (alpha + 0, already inside its bound): the results are those of the
+    reference's loops over all rules (docs/codegen.md)."""
+    lo, hi = _sym("r_first"), _sym("r_last")
+    first, last = sf.triangular_window(sf.x_in, sf.width_upper, n_rules)
+    return Formula("membership_window_triangular", (sf.x_in,), (sf.width_upper,),
+                   ((lo, first), (hi, last)), (lo, hi), "eq 37, 39-40",
+                   "first and last rule (truncated to integers) that can fire at x, triangular memberships")
 
 
 def fuzzy_output() -> Formula:
@@ -486,6 +503,8 @@ def controller_formulas(rig) -> dict[str, Formula]:
     for shape in sf.SHAPES:
         f = memberships(shape)
         out[f.name] = f
+    f = membership_window(rig.controller.ait2fc.rules)
+    out[f.name] = f
     return out
 
 

@@ -199,6 +199,26 @@ def test_controller_rejects_bad_measurements(fw_double, rig):
         ctrl.step(ref, meas)
 
 
+def test_controller_step_finiteness_check(fw):
+    """The step's input check: finite values whose plain sum overflows are accepted (the
+    exact x - x fallback), and an infinite or NaN value is rejected at every position."""
+    ctrl = fw.controller()
+    big = float(np.finfo(np.float32 if fw.precision == "float" else np.float64).max)
+    ref = np.full((3, 4), big)
+    meas = np.array([[0.1, 3e5, 3e5]] * 3)
+    ctrl.step(ref, meas)          # every value finite: accepted, whatever their sum
+    ctrl.step(-ref, meas)
+    for bad in (math.inf, -math.inf, math.nan):
+        for j in range(21):
+            r, m = np.zeros((3, 4)), np.array([[0.1, 3e5, 3e5]] * 3)
+            if j < 12:
+                r[j // 4, j % 4] = bad
+            else:
+                m[(j - 12) // 3, (j - 12) % 3] = bad
+            with pytest.raises(InputError):
+                ctrl.step(r, m)
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("path_name", ["square", "star"])
 def test_closed_loop_experiment_matches_reference(rig, fw_double, path_name):

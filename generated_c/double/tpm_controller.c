@@ -736,35 +736,41 @@ static tpm_real smc(tpm_controller *ctrl, int i, const tpm_real meas[3], tpm_rea
     return out[0];
 }
 
-/* 1 when every reference and measurement value is finite: tpm__all_finite's x - x sums
-   (+0 for a finite x, NaN for an infinite or NaN one), unrolled over the step's inputs, two
-   sums over the even and odd positions. */
+/* 1 when every reference and measurement value is finite. First the plain sums of the
+   values (two partial sums over the even and odd positions, one addition per value): a sum
+   holding an infinite or NaN value is infinite or NaN, so a finite sum means every value is
+   finite. A sum that is not finite (a value that is not, or finite values whose sum
+   overflows) is decided exactly by tpm__all_finite (x - x sums: +0 for a finite x, NaN for
+   an infinite or NaN one). */
 static int inputs_finite(const tpm_real ref[TPM_N_ACTUATORS][4], const tpm_real meas[TPM_N_ACTUATORS][3])
 {
-    tpm_real even = 0.0;
-    tpm_real odd = 0.0;
-    even = even + (ref[0][0] - ref[0][0]);
-    odd = odd + (ref[0][1] - ref[0][1]);
-    even = even + (ref[0][2] - ref[0][2]);
-    odd = odd + (ref[0][3] - ref[0][3]);
-    even = even + (ref[1][0] - ref[1][0]);
-    odd = odd + (ref[1][1] - ref[1][1]);
-    even = even + (ref[1][2] - ref[1][2]);
-    odd = odd + (ref[1][3] - ref[1][3]);
-    even = even + (ref[2][0] - ref[2][0]);
-    odd = odd + (ref[2][1] - ref[2][1]);
-    even = even + (ref[2][2] - ref[2][2]);
-    odd = odd + (ref[2][3] - ref[2][3]);
-    even = even + (meas[0][0] - meas[0][0]);
-    odd = odd + (meas[0][1] - meas[0][1]);
-    even = even + (meas[0][2] - meas[0][2]);
-    odd = odd + (meas[1][0] - meas[1][0]);
-    even = even + (meas[1][1] - meas[1][1]);
-    odd = odd + (meas[1][2] - meas[1][2]);
-    even = even + (meas[2][0] - meas[2][0]);
-    odd = odd + (meas[2][1] - meas[2][1]);
-    even = even + (meas[2][2] - meas[2][2]);
-    return ((even + odd) == 0.0) ? 1 : 0;
+    tpm_real even = ref[0][0];
+    tpm_real odd = ref[0][1];
+    tpm_real sum;
+    even = even + ref[0][2];
+    odd = odd + ref[0][3];
+    even = even + ref[1][0];
+    odd = odd + ref[1][1];
+    even = even + ref[1][2];
+    odd = odd + ref[1][3];
+    even = even + ref[2][0];
+    odd = odd + ref[2][1];
+    even = even + ref[2][2];
+    odd = odd + ref[2][3];
+    even = even + meas[0][0];
+    odd = odd + meas[0][1];
+    even = even + meas[0][2];
+    odd = odd + meas[1][0];
+    even = even + meas[1][1];
+    odd = odd + meas[1][2];
+    even = even + meas[2][0];
+    odd = odd + meas[2][1];
+    even = even + meas[2][2];
+    sum = even + odd;
+    if ((sum - sum) == 0.0) {
+        return 1;
+    }
+    return (tpm__all_finite(&ref[0][0], TPM_N_ACTUATORS * 4) != 0 && tpm__all_finite(&meas[0][0], TPM_N_ACTUATORS * 3) != 0) ? 1 : 0;
 }
 
 tpm_status tpm_controller_step(tpm_controller *ctrl, const tpm_real ref[TPM_N_ACTUATORS][4],

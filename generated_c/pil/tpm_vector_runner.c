@@ -20,7 +20,7 @@
 
 #define RUNNER_PROTOCOL 1u
 #define RUNNER_QUIT 0xFFFFFFFFu
-#define RUNNER_ABI_SIGNATURE "62634018ce72349b"
+#define RUNNER_ABI_SIGNATURE "a24a844fcc2b907b"
 #define RUNNER_EXIT_PROTOCOL 3 /* malformed or truncated request */
 
 #ifdef TPM_SEMIHOSTING
@@ -45,6 +45,8 @@ static int get_tpm_gains(tpm_gains *s);
 static void put_tpm_gains(const tpm_gains *s);
 static int get_tpm_signals(tpm_signals *s);
 static void put_tpm_signals(const tpm_signals *s);
+static int get_tpm_gains_derived(tpm_gains_derived *s);
+static void put_tpm_gains_derived(const tpm_gains_derived *s);
 static int get_tpm_controller(tpm_controller *s);
 static void put_tpm_controller(const tpm_controller *s);
 static int get_tpm_command(tpm_command *s);
@@ -296,10 +298,47 @@ static void put_tpm_signals(const tpm_signals *s)
     put(s->xi_r, sizeof s->xi_r);
 }
 
+static int get_tpm_gains_derived(tpm_gains_derived *s)
+{
+    int ok = 1;
+    ok = ok && get(&s->filter_b, sizeof s->filter_b);
+    ok = ok && get(&s->kc_num, sizeof s->kc_num);
+    ok = ok && get(&s->kc_den, sizeof s->kc_den);
+    ok = ok && get(&s->rho_rate, sizeof s->rho_rate);
+    ok = ok && get(&s->u_fz_scale, sizeof s->u_fz_scale);
+    ok = ok && get(&s->win_lo_w, sizeof s->win_lo_w);
+    ok = ok && get(&s->win_hi_w, sizeof s->win_hi_w);
+    ok = ok && get(&s->dz_keep, sizeof s->dz_keep);
+    ok = ok && get(&s->pa_corr_keep, sizeof s->pa_corr_keep);
+    ok = ok && get(&s->pa_enc_weight, sizeof s->pa_enc_weight);
+    ok = ok && get(&s->pa_static, sizeof s->pa_static);
+    ok = ok && get(&s->pa_coulomb, sizeof s->pa_coulomb);
+    ok = ok && get(&s->ff_friction, sizeof s->ff_friction);
+    return ok;
+}
+
+static void put_tpm_gains_derived(const tpm_gains_derived *s)
+{
+    put(&s->filter_b, sizeof s->filter_b);
+    put(&s->kc_num, sizeof s->kc_num);
+    put(&s->kc_den, sizeof s->kc_den);
+    put(&s->rho_rate, sizeof s->rho_rate);
+    put(&s->u_fz_scale, sizeof s->u_fz_scale);
+    put(&s->win_lo_w, sizeof s->win_lo_w);
+    put(&s->win_hi_w, sizeof s->win_hi_w);
+    put(&s->dz_keep, sizeof s->dz_keep);
+    put(&s->pa_corr_keep, sizeof s->pa_corr_keep);
+    put(&s->pa_enc_weight, sizeof s->pa_enc_weight);
+    put(&s->pa_static, sizeof s->pa_static);
+    put(&s->pa_coulomb, sizeof s->pa_coulomb);
+    put(&s->ff_friction, sizeof s->ff_friction);
+}
+
 static int get_tpm_controller(tpm_controller *s)
 {
     int ok = 1;
     ok = ok && get_tpm_gains(&s->gains);
+    ok = ok && get_tpm_gains_derived(&s->derived);
     ok = ok && get(&s->law, sizeof s->law);
     ok = ok && get(&s->steps, sizeof s->steps);
     ok = ok && get(s->x_prev, sizeof s->x_prev);
@@ -319,6 +358,7 @@ static int get_tpm_controller(tpm_controller *s)
 static void put_tpm_controller(const tpm_controller *s)
 {
     put_tpm_gains(&s->gains);
+    put_tpm_gains_derived(&s->derived);
     put(&s->law, sizeof s->law);
     put(&s->steps, sizeof s->steps);
     put(s->x_prev, sizeof s->x_prev);

@@ -168,6 +168,14 @@ def _gain_fields() -> tuple[Field, ...]:
     return tuple(Field(name, "real", (), "", f"rig key {key}") for name, key in GAIN_KEYS.items())
 
 
+def _derived_gain_fields() -> tuple[Field, ...]:
+    from tpmgen.symbolic.controller import derived_gains
+
+    window = "(M - 1)/2 w_u with the sign of the membership window's end"
+    return tuple(Field(name, "real", (), "", window if name.startswith("win_") else f"{expr}")
+                 for name, expr in derived_gains(3))
+
+
 def _plant_param_fields() -> tuple[Field, ...]:
     from tpmgen.codegen.model_blocks import PLANT_EXTRA_PARAMETERS, PLANT_PARAMETERS
 
@@ -202,8 +210,11 @@ STRUCTS: tuple[Struct, ...] = (
     Struct("tpm_signals", "Every internal signal of the latest controller step, per actuator.",
            tuple(Field(n, "real", ("TPM_N_ACTUATORS",)) for n in SIGNAL_NAMES)
            + tuple(Field(n, "real", ("TPM_N_ACTUATORS", "TPM_N_RULES")) for n in RULE_SIGNAL_NAMES)),
+    Struct("tpm_gains_derived", "Values computed from the gains by tpm_controller_init, used by every step.",
+           _derived_gain_fields()),
     Struct("tpm_controller", "State of one controller for the three actuators.", (
         Field("gains", "tpm_gains"),
+        Field("derived", "tpm_gains_derived"),
         Field("law", "i32", (), "", "TPM_LAW_*"),
         Field("steps", "u32"),
         Field("x_prev", "real", ("TPM_N_ACTUATORS",), "m"),

@@ -105,19 +105,26 @@ class StepBlock:
     steps: tuple[tuple[sp.Symbol, sp.Expr], ...]
     outputs: tuple[sp.Symbol, ...]
     constants: tuple[tuple[sp.Symbol, float], ...]
+    # Gain-only sub-expressions (name, expression) whose values the firmware computes once
+    # (tpm_gains_derived, filled by tpm_controller_init): printed as d-><name>.
+    derived: tuple[tuple[str, sp.Expr], ...] = ()
 
 
 def print_step_block(block: StepBlock, precision: Precision) -> dict:
     names = {g.name: f"g->{g.name}" for g in block.gains}
     names.update({c.name: precision.literal(v) for c, v in block.constants})
+    # Matched on the expressions as written (rig constants still symbols, as in the steps).
+    hoisted = {expr: f"d->{n}" for n, expr in block.derived}
     lines = []
+    used: set[str] = set()
     for i, (name, expr) in enumerate(block.steps):
         cname = f"s{i}_{name.name}"
-        printer = FirmwarePrinter(precision, names)
+        printer = FirmwarePrinter(precision, names, hoisted)
         ctype = "int" if isinstance(expr, sp.logic.boolalg.Boolean) else "tpm_real"
         lines.append((ctype, cname, _wrap(printer.doprint(expr), 4)))
+        used |= printer.hoisted_used
         names[name.name] = cname
     outs = tuple((i, o.name, names[o.name]) for i, o in enumerate(block.outputs))
     return {"name": block.name, "equation": block.equation, "doc": block.doc,
             "params": tuple(s.name for s in block.inputs), "steps": tuple(lines), "outputs": outs,
-            "n_outputs": len(block.outputs)}
+            "n_outputs": len(block.outputs), "uses_derived": bool(used)}

@@ -141,9 +141,21 @@ def controller_step_blocks(rig) -> list[StepBlock]:
     """Every per-step formula of the controllers (tpmgen.symbolic.controller), by name."""
     from tpmgen.symbolic import controller as sc
 
+    derived = sc.derived_gains(rig.controller.ait2fc.rules)
     out = []
     for name, f in sorted(sc.controller_formulas(rig).items()):
-        out.append(StepBlock(f.name, f.equation, f.doc, f.inputs, f.gains, f.steps, f.outputs, f.constants))
+        out.append(StepBlock(f.name, f.equation, f.doc, f.inputs, f.gains, f.steps, f.outputs, f.constants,
+                             derived))
+    # The derived values themselves, computed by tpm_controller_init (printed without hoisting).
+    targets = tuple(sp.Symbol(n) for n, _ in derived)
+    exprs = [ex for _, ex in derived]
+    free = set().union(*(ex.free_symbols for ex in exprs))
+    consts = sc.rig_constants(rig)
+    gains = tuple(sorted((s for s in free if s not in consts), key=lambda s: s.name))
+    out.append(StepBlock("derived_gains", "eq 38, 48, 49, 53 and others",
+                         "gain-only sub-expressions of the step formulas, computed once per set of gains",
+                         (), gains, tuple(zip(targets, exprs)), targets,
+                         tuple((c, float(v)) for c, v in consts.items() if c in free)))
     return out
 
 

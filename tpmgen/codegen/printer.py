@@ -52,13 +52,71 @@ class FirmwarePrinter(C99CodePrinter):
 
     MAX_MULTIPLY_POWER = 4
 
-    def __init__(self, precision: Precision, symbol_names: dict[str, str] | None = None):
+    def __init__(self, precision: Precision, symbol_names: dict[str, str] | None = None,
+                 hoisted: dict[sp.Expr, str] | None = None):
         alias = float32 if precision.name == "float" else float64
         super().__init__(settings={"type_aliases": {real: alias}})
         self.precision = precision
         # C text for symbols, applied only when printing so that sympy's term order (which
         # depends on names) stays the one the reference evaluates.
         self.symbol_names = symbol_names or {}
+        # Sub-expressions computed elsewhere (the controller's derived gains): C text for each,
+        # printed in place of a node equal to it or of the leading factors of a product whose
+        # product it is (C evaluates a*b*c as (a*b)*c). The order of everything else stays.
+        self.hoisted = hoisted or {}
+        self.hoisted_used: set[str] = set()
+
+    def _print(self, expr, **kwargs):
+        if self.hoisted and isinstance(expr, sp.Basic):
+            name = self.hoisted.get(expr)
+            if name is not None:
+                self.hoisted_used.add(name)
+                return name
+        return super()._print(expr, **kwargs)
+
+    def _print_Mul(self, expr):
+        if self.hoisted:
+            text = self._hoisted_prefix_Mul(expr)
+            if text is not None:
+                return text
+        return super()._print_Mul(expr)
+
+    def _hoisted_prefix_Mul(self, expr):
+        # sympy's CodePrinter._print_Mul with its leading numerator factors replaced by the
+        # hoisted value of their product (the longest such prefix, two factors or more).
+        from sympy.core.mul import _keep_coeff
+        from sympy.printing.precedence import precedence
+
+        prec = precedence(expr)
+        c, e = expr.as_coeff_Mul()
+        sign = ""
+        if c < 0:
+            expr = _keep_coeff(-c, e)
+            sign = "-"
+        num, den = [], []
+        for item in expr.as_ordered_factors():
+            if item.is_commutative and item.is_Pow and item.exp.is_Rational and item.exp.is_negative:
+                if item.exp != -1:
+                    den.append(sp.Pow(item.base, -item.exp, evaluate=False))
+                elif isinstance(item.base, sp.Mul):
+                    return None   # the general printer's parenthesised case
+                else:
+                    den.append(sp.Pow(item.base, -item.exp))
+            else:
+                num.append(item)
+        for k in range(len(num) if den else len(num) - 1, 1, -1):
+            name = self.hoisted.get(sp.Mul(*num[:k]))
+            if name is None:
+                continue
+            self.hoisted_used.add(name)
+            a_str = [name] + [self.parenthesize(x, prec) for x in num[k:]]
+            b_str = [self.parenthesize(x, prec) for x in den]
+            if not den:
+                return sign + "*".join(a_str)
+            if len(den) == 1:
+                return sign + "*".join(a_str) + "/" + b_str[0]
+            return sign + "*".join(a_str) + "/(%s)" % "*".join(b_str)
+        return None
 
     # Literals ---------------------------------------------------------------
     def _print_Float(self, expr):

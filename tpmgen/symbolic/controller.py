@@ -472,6 +472,37 @@ def smc_law() -> Formula:
                    "conventional sliding-mode law with the model's F and G (Lambda_s = [0, c1, c2])")
 
 
+# --------------------------------------------------------------------------- derived gains
+
+
+def derived_gains(n_rules: int) -> tuple[tuple[str, sp.Expr], ...]:
+    """Sub-expressions of the step formulas that depend on the runtime gains (and rig
+    constants) only, each with the name of the value the firmware computes once, in
+    tpm_controller_init (struct tpm_gains_derived), instead of in every step.
+
+    The formulas themselves are unchanged: the C printer emits ``d-><name>`` wherever it
+    would print the sub-expression (a whole node, or the leading factors of a product, which
+    C evaluates left to right first), and the init prints the same sub-expression with the
+    same printer, so the step uses the value it would have computed; the reference evaluates
+    the sub-expression in place, the same operations (tpmgen.codegen.blocks)."""
+    inv_h = sp.Rational(n_rules - 1, 2)
+    return (
+        ("filter_b", (1 - filter_pole) / 2),                   # eq 53: b = (1 - a)/2
+        ("kc_num", M2 / 2),                                     # eq 48: M2 |S_delta| / (2 M0^2)
+        ("kc_den", M0**2),
+        ("rho_rate", T * eta2),                                 # eq 49: T eta2 |S_delta|
+        ("u_fz_scale", g_u / 2),                                # eq 38: g_u (y_l + y_r) / 2
+        ("win_lo_w", -inv_h * sf.width_upper),                  # the membership window's ends
+        ("win_hi_w", inv_h * sf.width_upper),
+        ("dz_keep", 1 - dz_frac),                               # the valve's (1 - dz_frac) u
+        ("pa_corr_keep", 1 - lam_pa),                           # the acceleration blend
+        ("pa_enc_weight", 1 - w_pa),
+        ("pa_static", fs_est * kappa_pa),                       # the pressure estimate's friction
+        ("pa_coulomb", fc_est * kappa_pa),
+        ("ff_friction", a_fric * w_fric),                       # the feed-forward's friction term
+    )
+
+
 # --------------------------------------------------------------------------- collection
 
 

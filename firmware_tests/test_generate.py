@@ -151,3 +151,31 @@ def test_header_carries_rig_hash_and_version(rig):
     assert f'#define TPM_GENERATOR_VERSION "{__version__}"' in header
     assert "M_PI" not in "".join(p.read_text() for p in GENERATED.rglob("*.[ch]"))
     assert not re.search(r"\bpowf?\([^,]+, 2(\.0F?)?\)", (GENERATED / "double" / "tpm_formulas.h").read_text())
+
+
+def test_derived_gains_print_in_place_of_their_sub_expressions(rig):
+    """Each derived gain is used by some step formula, and replacing every d-><name> by the
+    init's printed sub-expression gives back the formulas printed without derived gains
+    (up to parentheses around the replaced text): the same operations in the same order."""
+    from tpmgen.codegen.blocks import print_step_block
+    from tpmgen.codegen.model_blocks import controller_step_blocks
+    from tpmgen.codegen.printer import DOUBLE
+    import dataclasses
+
+    blocks = controller_step_blocks(rig)
+    derived = next(b for b in blocks if b.name == "derived_gains")
+    init = {o: code for (_, _, code), o in zip(print_step_block(derived, DOUBLE)["steps"],
+                                               (s.name for s in derived.outputs))}
+    used = set()
+    for b in blocks:
+        if b.name == "derived_gains":
+            continue
+        hoisted = print_step_block(b, DOUBLE)
+        plain = print_step_block(dataclasses.replace(b, derived=()), DOUBLE)
+        for (_, _, h), (_, _, p) in zip(hoisted["steps"], plain["steps"]):
+            for name in re.findall(r"d->(\w+)", h):
+                used.add(name)
+            back = re.sub(r"d->(\w+)", lambda m: "(" + init[m.group(1)] + ")", h)
+            strip = lambda t: re.sub(r"[()\s]", "", t)
+            assert strip(back) == strip(p), (b.name, h, p)
+    assert used == set(init), set(init) - used

@@ -168,6 +168,22 @@ def test_boundary_layer_properties_are_exact(rig):
     assert np.all(np.sign(Sd[~inside]) == np.sign(S[~inside]))
 
 
+def test_boundary_layer_is_max_plus_min_bit_for_bit(rig):
+    """The Piecewise form gives the same doubles (sign of zero included) as
+    max(S - Phi, 0) + min(S + Phi, 0), the form it replaced, at and next to both edges."""
+    fn = formulas(rig)["boundary_layer"].function()
+    rng = np.random.default_rng(5)
+    for phi in (rig.controller.sliding.boundary_layer_m_per_s2, 1e-300, 0.3, 7.0e5):
+        edges = np.array([-phi, phi, 0.0, -0.0])
+        S = np.concatenate([edges, np.nextafter(edges, np.inf), np.nextafter(edges, -np.inf),
+                            rng.normal(0.0, 3 * phi, 2000), [1e308, -1e308, 5e-324, -5e-324]])
+        (got,) = fn(S, phi)
+        lo, hi = S - phi, S + phi
+        want = np.where(lo > 0.0, lo, 0.0) + np.where(hi < 0.0, hi, 0.0)
+        np.testing.assert_array_equal(np.signbit(got), np.signbit(want))
+        np.testing.assert_array_equal(got, want)
+
+
 def test_filter53_is_the_papers_filter_with_unit_dc_gain(rig):
     f = formulas(rig)["filter53"]
     y = sp.Symbol("y_out", real=True)

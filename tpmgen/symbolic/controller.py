@@ -273,9 +273,12 @@ def sliding_surface() -> Formula:
 
 
 def boundary_layer() -> Formula:
-    # Written with Max/Min so that S_delta is exactly 0 inside the layer (Property 2).
+    # S - Phi above the layer, S + Phi below it, exactly 0 inside (Property 2). The same value
+    # as max(S - Phi, 0) + min(S + Phi, 0) for every finite S (the other term is an exact
+    # +0 there, and the taken one is nonzero), with one subtraction or addition and no sum.
     return Formula("boundary_layer", (S,), (phi,),
-                   ((S_delta, sp.Max(S - phi, 0) + sp.Min(S + phi, 0)),), (S_delta,), "eq 33, Properties 1-2",
+                   ((S_delta, sp.Piecewise((S - phi, S > phi), (S + phi, S < -phi), (0, True))),), (S_delta,),
+                   "eq 33, Properties 1-2",
                    "S_delta = S - Phi sat(S / Phi)")
 
 

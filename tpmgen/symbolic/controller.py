@@ -273,9 +273,12 @@ def sliding_surface() -> Formula:
 
 
 def boundary_layer() -> Formula:
-    # Written with Max/Min so that S_delta is exactly 0 inside the layer (Property 2).
+    # S - Phi above the layer, S + Phi below it, exactly 0 inside (Property 2). The same value
+    # as max(S - Phi, 0) + min(S + Phi, 0) for every finite S (the other term is an exact
+    # +0 there, and the taken one is nonzero), with one subtraction or addition and no sum.
     return Formula("boundary_layer", (S,), (phi,),
-                   ((S_delta, sp.Max(S - phi, 0) + sp.Min(S + phi, 0)),), (S_delta,), "eq 33, Properties 1-2",
+                   ((S_delta, sp.Piecewise((S - phi, S > phi), (S + phi, S < -phi), (0, True))),), (S_delta,),
+                   "eq 33, Properties 1-2",
                    "S_delta = S - Phi sat(S / Phi)")
 
 
@@ -470,6 +473,37 @@ def smc_law() -> Formula:
                     (u, _sat(smc_num / G_sel, u_max))),
                    (u,), "eq 33",
                    "conventional sliding-mode law with the model's F and G (Lambda_s = [0, c1, c2])")
+
+
+# --------------------------------------------------------------------------- derived gains
+
+
+def derived_gains(n_rules: int) -> tuple[tuple[str, sp.Expr], ...]:
+    """Sub-expressions of the step formulas that depend on the runtime gains (and rig
+    constants) only, each with the name of the value the firmware computes once, in
+    tpm_controller_init (struct tpm_gains_derived), instead of in every step.
+
+    The formulas themselves are unchanged: the C printer emits ``d-><name>`` wherever it
+    would print the sub-expression (a whole node, or the leading factors of a product, which
+    C evaluates left to right first), and the init prints the same sub-expression with the
+    same printer, so the step uses the value it would have computed; the reference evaluates
+    the sub-expression in place, the same operations (tpmgen.codegen.blocks)."""
+    inv_h = sp.Rational(n_rules - 1, 2)
+    return (
+        ("filter_b", (1 - filter_pole) / 2),                   # eq 53: b = (1 - a)/2
+        ("kc_num", M2 / 2),                                     # eq 48: M2 |S_delta| / (2 M0^2)
+        ("kc_den", M0**2),
+        ("rho_rate", T * eta2),                                 # eq 49: T eta2 |S_delta|
+        ("u_fz_scale", g_u / 2),                                # eq 38: g_u (y_l + y_r) / 2
+        ("win_lo_w", -inv_h * sf.width_upper),                  # the membership window's ends
+        ("win_hi_w", inv_h * sf.width_upper),
+        ("dz_keep", 1 - dz_frac),                               # the valve's (1 - dz_frac) u
+        ("pa_corr_keep", 1 - lam_pa),                           # the acceleration blend
+        ("pa_enc_weight", 1 - w_pa),
+        ("pa_static", fs_est * kappa_pa),                       # the pressure estimate's friction
+        ("pa_coulomb", fc_est * kappa_pa),
+        ("ff_friction", a_fric * w_fric),                       # the feed-forward's friction term
+    )
 
 
 # --------------------------------------------------------------------------- collection

@@ -241,3 +241,59 @@ def test_controller_init_rejects_lower_membership_outside_the_upper(fw_double):
         setattr(g, field, value)
         with pytest.raises(InputError):
             fw_double.controller("ait2fc-stfsmc", g)
+
+
+def test_set_gains_keeps_the_state_and_matches_the_reference(fw, rig):
+    """New gains for running controllers (tpm_controller_set_gains, Controller.set_gains):
+    the C and the reference go on together, state kept; the same gains again change
+    nothing; invalid gains raise and leave the controller as it was."""
+    import sympy as sp
+
+    from tpmgen.errors import TpmError
+    from tpmgen.symbolic import controller as sc
+
+    ref_ctrl = Controller(rig, "ait2fc-stfsmc")
+    fw_ctrl = fw.controller("ait2fc-stfsmc")
+    same = fw.controller("ait2fc-stfsmc")
+    q0 = kinematics(rig).ik(np.asarray(rig.geometry.home_m))
+    plant = Plant(rig, seed=9)
+    tol = 1e-12 if fw.precision == "double" else 1e-3
+    changed = {sc.c1: 1.3 * sc.gain_values(rig)[sc.c1], sc.phi: 0.7 * sc.gain_values(rig)[sc.phi]}
+    worst = 0.0
+    differed = False
+    for k in range(240):
+        t = k * rig.control_period_s
+        ref = np.zeros((3, 4))
+        ref[:, 0] = q0 + 0.03 * np.sin(2 * t) * np.array([1.0, -1.0, 0.5])
+        ref[:, 1] = 0.06 * np.cos(2 * t) * np.array([1.0, -1.0, 0.5])
+        ref[:, 2] = -0.12 * np.sin(2 * t) * np.array([1.0, -1.0, 0.5])
+        if k == 120:
+            g = fw.default_gains()
+            for sym, value in changed.items():
+                setattr(g, str(sym), float(value))
+            alpha_before = fw_ctrl.alpha_l
+            fw_ctrl.set_gains(g)
+            ref_ctrl.set_gains(changed)
+            assert np.array_equal(fw_ctrl.alpha_l, alpha_before)          # state kept
+            same.set_gains(fw.default_gains())                             # no change at all
+            bad = fw.default_gains()
+            bad.phi = -1.0
+            with pytest.raises(TpmError):
+                same.set_gains(bad)
+        meas = plant.measure()
+        v_ref = ref_ctrl.step(ref, meas)
+        v_fw = fw_ctrl.step(ref, meas)
+        v_same = same.step(ref, meas)
+        worst = max(worst, float(np.max(np.abs(v_fw - v_ref))))
+        plant.step(v_ref)
+        if k < 120:
+            assert np.array_equal(v_same, v_fw)
+        else:
+            differed = differed or not np.array_equal(v_same, v_fw)
+    assert differed                      # the new gains act
+    assert worst <= tol, worst
+    model_ff = rig.controller.feedforward.model_weight > 0 or rig.controller.feedforward.friction_weight > 0
+    if fw.precision == "double" and not model_ff:
+        assert worst == 0.0, "same formulas, same order: bit-identical"
+    with pytest.raises(InputError, match="unknown"):
+        ref_ctrl.set_gains({sp.Symbol("nope"): 1.0})

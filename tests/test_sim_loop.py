@@ -216,3 +216,27 @@ def test_firmware_backend_runs_the_rigs_own_firmware(short_path):
     assert np.max(np.abs(a.state[..., 0] - b.state[..., 0])) <= 1e-9
     default = loop.run(short_path, config.load_rig(), controller="ait2fc-stfsmc", backend="firmware", seed=3)
     assert np.max(np.abs(default.state[..., 0] - a.state[..., 0])) > 1e-7
+
+
+def test_a_cached_rendering_belongs_to_the_generator_that_made_it(tmp_path, monkeypatch):
+    """The cache key of a rig's own firmware holds a digest of the templates and sources: a
+    changed template (a checkout being developed) renders afresh instead of reusing a folder
+    from the generator before it (which once lacked a newly declared function)."""
+    import shutil
+
+    from tpmgen import firmware
+    from tpmgen.codegen import render
+
+    firmware._generator_fingerprint.cache_clear()
+    before = firmware._generator_fingerprint()
+    copy = tmp_path / "templates"
+    shutil.copytree(render.template_dir(), copy)
+    (copy / "tpm_sim.c.j2").write_text((copy / "tpm_sim.c.j2").read_text() + "\n")
+    monkeypatch.setattr(render, "template_dir", lambda: copy)
+    firmware._generator_fingerprint.cache_clear()
+    try:
+        assert firmware._generator_fingerprint() != before
+    finally:
+        monkeypatch.undo()
+        firmware._generator_fingerprint.cache_clear()
+    assert firmware._generator_fingerprint() == before

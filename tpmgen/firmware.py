@@ -7,6 +7,8 @@ exceptions for the status codes the C returns.
 
 from __future__ import annotations
 
+import functools
+
 import ctypes
 from pathlib import Path
 
@@ -245,6 +247,12 @@ class FirmwareController:
     def reset(self) -> None:
         self.fw._checked("tpm_controller_init", self.struct, self.gains, LAW_CODES[self.law])
 
+    def set_gains(self, gains) -> None:
+        """New gains (a tpm_gains) for the running controller, its state kept
+        (tpm_controller_set_gains); invalid gains raise and change nothing."""
+        self.fw._checked("tpm_controller_set_gains", self.struct, gains)
+        self.gains = gains
+
     def step(self, ref, meas) -> np.ndarray:
         ref = np.asarray(ref, dtype=float)
         meas = np.asarray(meas, dtype=float)
@@ -346,12 +354,29 @@ def generated_dir_for(rig) -> Path:
         m = re.search(r'#define TPM_RIG_HASH "([0-9a-f]+)"', (root / "double" / "tpm.h").read_text())
         if m and m.group(1) == rig.hash:
             return root
-    from tpmgen import __version__
-
-    out = cache_root() / "generated" / f"{rig.hash[:16]}-{__version__}"
+    out = cache_root() / "generated" / f"{rig.hash[:16]}-{_generator_fingerprint()}"
     if not (out / "double" / "tpm.h").exists() or not (out / "float" / "tpm.h").exists():
         generate(rig, out, "both")
     return out
+
+
+@functools.lru_cache(maxsize=1)
+def _generator_fingerprint() -> str:
+    """The package version and a digest of what renders the firmware (tpmgen's Python sources
+    and the templates): a cached rendering is reused only by the generator that made it, so
+    a changed template or formula in a checkout is never served from an older rendering."""
+    import hashlib
+
+    from tpmgen import __version__
+    from tpmgen.codegen.render import template_dir
+
+    digest = hashlib.sha256(__version__.encode())
+    package = Path(__file__).resolve().parent
+    for root, pattern in ((package, "*.py"), (template_dir(), "*.j2")):
+        for path in sorted(Path(root).rglob(pattern)):
+            digest.update(str(path.relative_to(root)).encode())
+            digest.update(path.read_bytes())
+    return f"{__version__}-{digest.hexdigest()[:12]}"
 
 
 def _generate_default_into_cache() -> Path:

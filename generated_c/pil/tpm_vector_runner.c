@@ -20,7 +20,7 @@
 
 #define RUNNER_PROTOCOL 1u
 #define RUNNER_QUIT 0xFFFFFFFFu
-#define RUNNER_ABI_SIGNATURE "a24a844fcc2b907b"
+#define RUNNER_ABI_SIGNATURE "73628d6f65c73831"
 #define RUNNER_EXIT_PROTOCOL 3 /* malformed or truncated request */
 
 #ifdef TPM_SEMIHOSTING
@@ -636,7 +636,25 @@ static int call_tpm_controller_init(void)
     return 1;
 }
 
-/* 10: tpm_controller_step */
+/* 10: tpm_controller_set_gains */
+static int call_tpm_controller_set_gains(void)
+{
+    static tpm_controller a0_ctrl;
+    static tpm_gains a1_gains;
+    int32_t status;
+    if (!get_tpm_controller(&a0_ctrl)) {
+        return 0;
+    }
+    if (!get_tpm_gains(&a1_gains)) {
+        return 0;
+    }
+    status = (int32_t)tpm_controller_set_gains(&a0_ctrl, &a1_gains);
+    put(&status, sizeof status);
+    put_tpm_controller(&a0_ctrl);
+    return 1;
+}
+
+/* 11: tpm_controller_step */
 static int call_tpm_controller_step(void)
 {
     static tpm_controller a0_ctrl;
@@ -661,7 +679,7 @@ static int call_tpm_controller_step(void)
     return 1;
 }
 
-/* 11: tpm_sim_run */
+/* 12: tpm_sim_run */
 static int call_tpm_sim_run(void)
 {
     static tpm_controller a0_ctrl;
@@ -700,7 +718,7 @@ static int call_tpm_sim_run(void)
     return 1;
 }
 
-/* 12: tpm_plant_params_default */
+/* 13: tpm_plant_params_default */
 static int call_tpm_plant_params_default(void)
 {
     static tpm_plant_params a0_params;
@@ -714,7 +732,7 @@ static int call_tpm_plant_params_default(void)
     return 1;
 }
 
-/* 13: tpm_plant_init */
+/* 14: tpm_plant_init */
 static int call_tpm_plant_init(void)
 {
     static tpm_plant a0_plant;
@@ -736,7 +754,7 @@ static int call_tpm_plant_init(void)
     return 1;
 }
 
-/* 14: tpm_plant_init_params */
+/* 15: tpm_plant_init_params */
 static int call_tpm_plant_init_params(void)
 {
     static tpm_plant a0_plant;
@@ -762,7 +780,7 @@ static int call_tpm_plant_init_params(void)
     return 1;
 }
 
-/* 15: tpm_plant_step */
+/* 16: tpm_plant_step */
 static int call_tpm_plant_step(void)
 {
     static tpm_plant a0_plant;
@@ -780,7 +798,7 @@ static int call_tpm_plant_step(void)
     return 1;
 }
 
-/* 16: tpm_plant_measure */
+/* 17: tpm_plant_measure */
 static int call_tpm_plant_measure(void)
 {
     static tpm_plant a0_plant;
@@ -797,7 +815,7 @@ static int call_tpm_plant_measure(void)
     return 1;
 }
 
-/* 17: tpm_command_decode */
+/* 18: tpm_command_decode */
 static int call_tpm_command_decode(void)
 {
     static uint8_t a0_msg[TPM_RUNNER_MAX_N];
@@ -822,7 +840,7 @@ static int call_tpm_command_decode(void)
     return 1;
 }
 
-/* 18: tpm_motion_init */
+/* 19: tpm_motion_init */
 static int call_tpm_motion_init(void)
 {
     static tpm_motion a0_motion;
@@ -840,7 +858,7 @@ static int call_tpm_motion_init(void)
     return 1;
 }
 
-/* 19: tpm_motion_submit */
+/* 20: tpm_motion_submit */
 static int call_tpm_motion_submit(void)
 {
     static tpm_motion a0_motion;
@@ -865,7 +883,7 @@ static int call_tpm_motion_submit(void)
     return 1;
 }
 
-/* 20: tpm_segment_eval */
+/* 21: tpm_segment_eval */
 static int call_tpm_segment_eval(void)
 {
     static tpm_real a0_p0_m[3];
@@ -893,7 +911,7 @@ static int call_tpm_segment_eval(void)
     return 1;
 }
 
-/* 21: tpm_motion_step */
+/* 22: tpm_motion_step */
 static int call_tpm_motion_step(void)
 {
     static tpm_motion a0_motion;
@@ -916,7 +934,7 @@ static int call_tpm_motion_step(void)
     return 1;
 }
 
-/* 22: tpm_cell_run */
+/* 23: tpm_cell_run */
 static int call_tpm_cell_run(void)
 {
     static tpm_controller a0_ctrl;
@@ -967,7 +985,7 @@ static void greet(void)
     const uint32_t protocol = RUNNER_PROTOCOL;
     const uint32_t real_size = (uint32_t)sizeof(tpm_real);
     const tpm_real probe = (tpm_real)1.5;
-    const uint32_t functions = 23U;
+    const uint32_t functions = 24U;
     const uint32_t max_n = (uint32_t)TPM_RUNNER_MAX_N;
     put("TPMR", 4U);
     put(&protocol, sizeof protocol);
@@ -1021,42 +1039,45 @@ int main(void)
             ok = call_tpm_controller_init();
             break;
         case 10U:
-            ok = call_tpm_controller_step();
+            ok = call_tpm_controller_set_gains();
             break;
         case 11U:
-            ok = call_tpm_sim_run();
+            ok = call_tpm_controller_step();
             break;
         case 12U:
-            ok = call_tpm_plant_params_default();
+            ok = call_tpm_sim_run();
             break;
         case 13U:
-            ok = call_tpm_plant_init();
+            ok = call_tpm_plant_params_default();
             break;
         case 14U:
-            ok = call_tpm_plant_init_params();
+            ok = call_tpm_plant_init();
             break;
         case 15U:
-            ok = call_tpm_plant_step();
+            ok = call_tpm_plant_init_params();
             break;
         case 16U:
-            ok = call_tpm_plant_measure();
+            ok = call_tpm_plant_step();
             break;
         case 17U:
-            ok = call_tpm_command_decode();
+            ok = call_tpm_plant_measure();
             break;
         case 18U:
-            ok = call_tpm_motion_init();
+            ok = call_tpm_command_decode();
             break;
         case 19U:
-            ok = call_tpm_motion_submit();
+            ok = call_tpm_motion_init();
             break;
         case 20U:
-            ok = call_tpm_segment_eval();
+            ok = call_tpm_motion_submit();
             break;
         case 21U:
-            ok = call_tpm_motion_step();
+            ok = call_tpm_segment_eval();
             break;
         case 22U:
+            ok = call_tpm_motion_step();
+            break;
+        case 23U:
             ok = call_tpm_cell_run();
             break;
         case RUNNER_QUIT:

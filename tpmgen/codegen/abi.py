@@ -97,6 +97,10 @@ FUNCTIONS: tuple[Function, ...] = (
     Function("tpm_controller_init", "", "Resets a controller with the given gains and law (TPM_LAW_*).",
              (Arg("ctrl", "tpm_controller", (), "out"), Arg("gains", "tpm_gains", (), "in"),
               Arg("law", "i32", (), "in")), "controller"),
+    Function("tpm_controller_set_gains", "", "Changes a running controller's gains (checked as by "
+             "tpm_controller_init) and the values derived from them; its state (filters, adaptive "
+             "consequents, rho, integral) is kept.",
+             (Arg("ctrl", "tpm_controller", (), "inout"), Arg("gains", "tpm_gains", (), "in")), "controller"),
     Function("tpm_controller_step", "eq 31-49, 53", "One control period for the three actuators.",
              (Arg("ctrl", "tpm_controller", (), "inout"),
               _r("ref", ("TPM_N_ACTUATORS", 4), unit="m, m/s, m/s^2, m/s^3", doc="x_d and its three rates"),

@@ -60,9 +60,28 @@ class Controller:
         self.rig = rig
         self.law = law
         self.record = bool(record)
-        cfg = rig.controller
         self.gains = sc.gain_values(rig)
-        f = sc.controller_formulas(rig)
+        self._bind()
+        if law != "pid":
+            from tpmgen.reference.pneumatics import pneumatics
+
+            self._model = pneumatics(rig)
+        self.reset()
+
+    def set_gains(self, gains: dict) -> None:
+        """New values for some or all gains (sympy symbol -> value) of the running controller,
+        its state kept (as tpm_controller_set_gains)."""
+        unknown = [str(k) for k in gains if k not in self.gains]
+        if unknown:
+            raise InputError(f"gains: unknown {', '.join(unknown)}")
+        self.gains = {**self.gains, **{k: float(v) for k, v in gains.items()}}
+        self._bind()
+
+    def _bind(self) -> None:
+        """The step formulas with the current gains."""
+        cfg = self.rig.controller
+        law = self.law
+        f = sc.controller_formulas(self.rig)
         g = self.gains
         self._difference = _Bound(f["difference"], g)
         self._filter = _Bound(f["filter53"], g)
@@ -94,11 +113,6 @@ class Controller:
             self._pid = _Bound(f["pid_law"], g)
         else:
             self._smc = _Bound(f["smc_law"], g)
-        if law != "pid":
-            from tpmgen.reference.pneumatics import pneumatics
-
-            self._model = pneumatics(rig)
-        self.reset()
 
     # ------------------------------------------------------------------ state
 

@@ -184,3 +184,14 @@ def test_firmware_loop_runs_a_perturbed_plant(rig):
     gas = dataclasses.replace(other, pneumatics=dataclasses.replace(other.pneumatics, specific_heat_ratio=1.3))
     with pytest.raises(loop.FirmwareLoopMissing, match="specific_heat_ratio"):
         loop.run(path, rig, backend="firmware", plant_rig=gas)
+
+
+def test_edge_roots_need_no_fallback_in_either_precision(fw, rig):
+    """The point just past each dead-zone edge's Newton root is past the edge in the C plant
+    of both precisions (the float build's event tolerance is resolvable: with 1e-12 of the
+    step, half the crossings of this profile fell back to regula falsi)."""
+    q0 = kinematics(rig).ik(np.asarray(rig.geometry.home_m))
+    plant = fw.plant(q0, seed=0)
+    for k in range(400):
+        plant.step(5.0 + np.array([1.5 * np.sin(k / 7), 0.4 * np.sin(k / 3), 0.2 * np.cos(k / 2)]))
+    assert plant.events["valve"] >= 200 and plant.edge_fallbacks == 0

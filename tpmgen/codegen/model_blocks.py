@@ -189,7 +189,7 @@ def all_blocks(rig) -> list[Block]:
     return [*kinematics_blocks(rig), *pneumatics_blocks(rig), *sensor_blocks(rig), *trajectory_blocks(rig)]
 
 
-def constants_for_header(rig) -> list[tuple[str, float, str, str]]:
+def constants_for_header(rig, precision: str = "double") -> list[tuple[str, float, str, str]]:
     """Rig constants the templates need as numbers: (macro, value, unit, doc)."""
     from tpmgen.reference.kinematics import SINGULAR_RELATIVE_TOLERANCE
 
@@ -199,7 +199,7 @@ def constants_for_header(rig) -> list[tuple[str, float, str, str]]:
         ("TPM_CONTROL_PERIOD_S", rig.control_period_s, "s", "controller sample period"),
         ("TPM_PLANT_STEP_S", rig.control_period_s / rig.sampling.plant_substeps, "s", "plant RK4 step"),
         ("TPM_ENCODER_RESOLUTION_M", rig.sensors.encoder_resolution_m, "m", "encoder quantum"),
-        *plant_default_constants(rig),
+        *plant_default_constants(rig, precision),
         ("TPM_VOLTAGE_MIN_V", rig.valve.voltage_min_v, "V", "lowest command voltage"),
         ("TPM_VOLTAGE_MAX_V", rig.valve.voltage_max_v, "V", "highest command voltage"),
         ("TPM_VOLTAGE_CENTRE_V", rig.valve.voltage_centre_v, "V", "valve closed"),
@@ -207,15 +207,16 @@ def constants_for_header(rig) -> list[tuple[str, float, str, str]]:
     ]
 
 
-def plant_default_constants(rig) -> list[tuple[str, float, str, str]]:
+def plant_default_constants(rig, precision: str = "double") -> list[tuple[str, float, str, str]]:
     """TPM_PLANT_<FIELD>: the rig's tpm_plant_params (tpm_plant_params_default), and the
-    event search's tolerance (tpmgen.reference.plant)."""
-    from tpmgen.reference.plant import EVENT_TIME_TOLERANCE
+    event search's tolerance (tpmgen.reference.plant.event_time_tolerance for the precision)."""
+    from tpmgen.reference.plant import event_time_tolerance
 
     units = {sym.name: (unit, doc) for sym, unit, doc in PLANT_PARAMETERS}
     units.update({name: (unit, doc) for name, unit, doc in PLANT_EXTRA_PARAMETERS})
     out = [(f"TPM_PLANT_{name.upper()}", value, *units[name]) for name, value in plant_parameter_values(rig).items()]
-    out.append(("TPM_PLANT_EVENT_TOLERANCE", EVENT_TIME_TOLERANCE, "1", "event bracket width as a fraction of the step"))
+    out.append(("TPM_PLANT_EVENT_TOLERANCE", event_time_tolerance(precision), "1",
+                "event bracket width as a fraction of the step"))
     return out
 
 

@@ -39,7 +39,7 @@ def build_spec(rig, precision: str) -> dict:
         "rig_hash": rig.hash,
         "precision": {"name": prec.name, "ctype": prec.ctype, "suffix": prec.suffix},
         "real_constants": [
-            {"name": n, "value": prec.literal(v), "unit": u, "doc": d} for n, v, u, d in constants_for_header(rig)
+            {"name": n, "value": prec.literal(v), "unit": u, "doc": d} for n, v, u, d in constants_for_header(rig, precision)
         ],
         "integer_constants": [{"name": n, "value": v, "doc": d} for n, v, d in integer_constants(rig)],
         "status_codes": [{"name": n, "value": v, "doc": d} for n, v, d in abi.STATUS_CODES],

@@ -49,6 +49,14 @@ MAX_EVENTS = 6              # per actuator and sub-step (friction and valve kink
 EVENT_ITERATIONS = 30       # Illinois steps per event; typically < 10 reach the tolerance
 EVENT_TIME_TOLERANCE = 1e-12   # bracket width, as a fraction of the sub-step
 
+
+def event_time_tolerance(precision: str = "double") -> float:
+    """EVENT_TIME_TOLERANCE, or 16 ulps of the sub-step where the precision cannot resolve it
+    (float: 1e-12 of a step is below an event time's resolution, so a bracket could never
+    shrink to it and the point just past an edge's root would round back onto the root)."""
+    eps = float(np.finfo(np.float32 if precision == "float" else np.float64).eps)
+    return max(EVENT_TIME_TOLERANCE, 16.0 * eps)
+
 SIGMA = sp.Symbol("sigma", real=True)   # friction mode: +-1 moving that way, 0 stuck
 
 

@@ -233,7 +233,7 @@ def test_edge_root_is_where_regula_falsi_finds_the_edge(rig):
             def value(st, j=j, sign=sign):
                 return sign * float(p._edges_fn(st[4])[j])
 
-            root = p._edge_root(s, k1, h, j, sign)
+            root = p._edge_root(s, k1, h, j, sign, sign * float(e0[j]))
             tau, at = p._locate(s, k1, volts, sigma, h, end, value, lambda st, v=value: v(st) <= 0.0)
             assert abs(root - tau) <= 2 * rp.EVENT_TIME_TOLERANCE * h
             past = root + rp.EVENT_TIME_TOLERANCE * h

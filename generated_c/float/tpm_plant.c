@@ -329,13 +329,14 @@ static void locate(const tpm_plant_params *p, const tpm_real s[TPM_N_PLANT_STATE
 }
 
 /* When the spool reaches dead-zone edge j (0 low, 1 high; `sign`: the edge value's sign at
- * the start) in (0, h]: Newton's method on the spool's RK4 polynomial, kept in its bracket. */
-static tpm_real edge_root(const tpm_plant_params *p, tpm_real s_v, tpm_real k1_s, tpm_real h, int j, tpm_real sign)
+ * the start, g_a > 0 the signed value there) in (0, h]: Newton's method on the spool's RK4
+ * polynomial, kept in its bracket. */
+static tpm_real edge_root(const tpm_plant_params *p, tpm_real s_v, tpm_real k1_s, tpm_real h, int j, tpm_real sign,
+                          tpm_real g_a)
 {
     tpm_real e[4];
     tpm_real a = 0.0F;
     tpm_real b = h;
-    tpm_real g_a;
     tpm_real g_b;
     tpm_real g;
     tpm_real slope;
@@ -343,8 +344,6 @@ static tpm_real edge_root(const tpm_plant_params *p, tpm_real s_v, tpm_real k1_s
     tpm_real next;
     int done;
     int it;
-    tpm__plant_spool_edges_along_expr(0.0F, s_v, k1_s, p->tau_v, p->V_dz, p->V_max, p->V_c, p->V_min, e);
-    g_a = sign * e[j];
     tpm__plant_spool_edges_along_expr(h, s_v, k1_s, p->tau_v, p->V_dz, p->V_max, p->V_c, p->V_min, e);
     g_b = sign * e[j];
     t = (g_a > 0.0F && g_b <= 0.0F) ? h * g_a / (g_a - g_b) : 0.5F * h;
@@ -394,7 +393,7 @@ static int next_event(const tpm_plant_params *p, const tpm_real s[TPM_N_PLANT_ST
             continue;
         }
         sign = e0[j] > 0.0F ? 1.0F : -1.0F;
-        t = edge_root(p, s[4], k1[4], h, j, sign);
+        t = edge_root(p, s[4], k1[4], h, j, sign, sign * e0[j]);
         if (!found || t < first_tau) {
             first_tau = t;
             first_sign = sign;

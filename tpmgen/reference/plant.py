@@ -230,16 +230,16 @@ class Plant:
                 side = 1
         return b, at_b
 
-    def _edge_root(self, s, k1, h, j, sign) -> float:
+    def _edge_root(self, s, k1, h, j, sign, g_a) -> float:
         """When the spool reaches dead-zone edge j in (0, h] (``sign``: the edge value's sign at
-        the start): Newton's method on the spool's RK4 polynomial (spool_edges_along_step),
-        kept in its bracket."""
+        the start, ``g_a`` > 0 the signed value there): Newton's method on the spool's RK4
+        polynomial (spool_edges_along_step), kept in its bracket."""
         def along(t):
             e = self._edges_along_fn(t, s[4], k1[4])
             return sign * float(e[j]), sign * float(e[2 + j])
 
         a, b = 0.0, h
-        g_a, g_b = along(0.0)[0], along(h)[0]
+        g_b = along(h)[0]
         t = h * g_a / (g_a - g_b) if g_a > 0.0 and g_b <= 0.0 else 0.5 * h
         for _ in range(EVENT_ITERATIONS):
             g, slope = along(t)
@@ -265,7 +265,7 @@ class Plant:
             if z0 == 0.0 or ((z0 > 0.0) == (z1 > 0.0) and z1 != 0.0):
                 continue            # not crossed (a start on the edge is no crossing)
             sign = 1.0 if z0 > 0.0 else -1.0
-            t = self._edge_root(s, k1, h, j, sign)
+            t = self._edge_root(s, k1, h, j, sign, sign * z0)
             if first is None or t < first[0]:
                 first = (t, j, sign)
         horizon, at = h, end

@@ -72,12 +72,15 @@ def main(argv=None) -> int:
                 by_backend[backend] = {
                     "rmse_axis_m": m.rmse_axis_m.tolist(), "max_axis_m": m.max_axis_m.tolist(),
                     "max_ee_error_m": m.max_ee_error_m, "t_max_ee_error_s": m.t_max_ee_error_s,
+                    "command_step_rms_v": m.command_step_rms_v.tolist(),
+                    "command_reversals_per_s": m.command_reversals_per_s.tolist(),
                     "wall_s": min(walls), "wall_runs_s": walls, "real_time_factor": r.duration_s / min(walls),
                     "duration_s": r.duration_s}
                 b = by_backend[backend]
                 print(f"{name:7s} {ctrl:14s} {backend:9s} RMSE cm " +
                       " ".join(f"{v * 100:.4f}" for v in b["rmse_axis_m"]) +
                       f"  max EE {b['max_ee_error_m'] * 100:.4f} cm at {b['t_max_ee_error_s']:.3f} s"
+                      "  command step RMS " + " ".join(f"{v:.3f}" for v in b["command_step_rms_v"]) + " V"
                       f"  wall {b['wall_s']:.3f} s ({b['real_time_factor']:.1f}x real time"
                       + (f", fastest of {len(walls)}, median {float(np.median(walls)):.3f} s" if len(walls) > 1 else "")
                       + ")", file=sys.stderr)

@@ -67,6 +67,23 @@ def test_metrics_definitions(rig, short_run):
     assert m.max_ee_error_m == pytest.approx(ee[k], rel=1e-12)
     assert m.t_max_ee_error_s == short_run.t[k]
     assert m.max_ee_error_m > 0.0
+    # valve command activity from the logged voltages
+    step = np.diff(short_run.volts, axis=0)
+    np.testing.assert_allclose(m.command_step_rms_v, np.sqrt(np.mean(step**2, axis=0)), rtol=1e-12)
+    assert np.all(m.command_reversals_per_s >= 0.0)
+    assert np.all(m.command_reversals_per_s <= (len(step) - 1) / short_run.duration_s)
+
+
+def test_command_activity_counts_reversals():
+    t = 0.5
+    # a ramp never turns; a zig-zag turns at every sample; held samples do not count as turns
+    ramp = np.linspace(5.0, 6.0, 101)
+    zigzag = 5.0 + 0.1 * (np.arange(101) % 2)
+    held = np.array([5.0, 5.2, 5.2, 5.2, 5.4, 5.1, 5.1, 5.3] + [5.3] * 93)
+    rms, rev = metrics.command_activity(np.stack([ramp, zigzag, held], axis=1), t)
+    assert rms[0] == pytest.approx(0.01, rel=1e-9)
+    assert rms[1] == pytest.approx(0.1, rel=1e-9)
+    np.testing.assert_array_equal(rev, [0.0, 99 / t, 2 / t])
 
 
 def test_seeded_noise(rig):
@@ -124,7 +141,7 @@ def test_simulate_json(tmp_path, capsys):
     out, err = capsys.readouterr()
     data = json.loads(out)
     for key in ("trajectory", "controller", "backend", "duration_s", "rmse_axis_m", "max_ee_error_m",
-                "t_max_ee_error_s", "wall_s"):
+                "t_max_ee_error_s", "wall_s", "command_step_rms_v", "command_reversals_per_s"):
         assert key in data
     assert data["controller"] == "pid" and data["backend"] == "reference" and len(data["rmse_axis_m"]) == 3
     assert data["duration_s"] == pytest.approx(0.3)

@@ -7,6 +7,12 @@ End effector: E(t_k) = |FK(x_meas(t_k)) - p_ref(t_k)|, the Euclidean distance be
 pose the measured pistons imply and the Cartesian reference (the paper "calculates [it] from
 the position error of the actuated joint", i.e. by forward kinematics). Its maximum and the
 first time it occurs are reported.
+
+Valve command activity, per actuator, from the voltages V_i(t_k) sent at the control rate:
+  command_step_rms_v_i = sqrt(mean_k (V_i(t_k+1) - V_i(t_k))^2)   the step-to-step change
+  command_reversals_per_s_i = (sign changes of that step) / run duration
+A command that turns round at nearly every sample (up to 1 / (2 T) = 100 Hz) with steps of a
+volt is a limit cycle the valve spool has to follow: accuracy bought with it wears the valve.
 """
 
 from __future__ import annotations
@@ -37,11 +43,29 @@ class Metrics:
     t_max_ee_error_s: float
     rmse_ee_m: float
     p_meas: np.ndarray           # (N+1, 3) FK of the measured pistons (NaN where FK fails)
+    command_step_rms_v: np.ndarray       # (3,) RMS of the valve command's change per control step
+    command_reversals_per_s: np.ndarray  # (3,) turns of the valve command per second
 
     def as_dict(self) -> dict:
         return {"rmse_axis_m": self.rmse_axis_m.tolist(), "max_axis_m": self.max_axis_m.tolist(),
                 "max_ee_error_m": self.max_ee_error_m, "t_max_ee_error_s": self.t_max_ee_error_s,
-                "rmse_ee_m": self.rmse_ee_m}
+                "rmse_ee_m": self.rmse_ee_m, "command_step_rms_v": self.command_step_rms_v.tolist(),
+                "command_reversals_per_s": self.command_reversals_per_s.tolist()}
+
+
+def command_activity(volts: np.ndarray, duration_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """RMS step-to-step change (V) and reversals per second of commands (N+1, 3)."""
+    step = np.diff(np.asarray(volts, dtype=float), axis=0)
+    if step.shape[0] == 0 or duration_s <= 0.0:
+        return np.zeros(step.shape[1]), np.zeros(step.shape[1])
+    rms = np.sqrt(np.mean(step**2, axis=0))
+    # a reversal: two consecutive non-zero steps of opposite sign (zero steps are skipped)
+    reversals = np.zeros(step.shape[1])
+    for i in range(step.shape[1]):
+        signs = np.sign(step[:, i])
+        signs = signs[signs != 0.0]
+        reversals[i] = np.count_nonzero(signs[1:] != signs[:-1])
+    return rms, reversals / duration_s
 
 
 def forward(rig, q: np.ndarray) -> np.ndarray:
@@ -70,8 +94,10 @@ def compute(run, rig) -> Metrics:
     # an undefined FK counts as an infinitely bad sample
     ee_for_max = np.where(np.isfinite(ee), ee, np.inf)
     k = int(np.argmax(ee_for_max))
+    step_rms, reversals = command_activity(run.volts, run.duration_s)
     return Metrics(rmse, mx, ee, float(ee_for_max[k]), float(run.t[k]),
-                   float(np.sqrt(np.mean(np.where(np.isfinite(ee), ee, np.inf) ** 2))), p_meas)
+                   float(np.sqrt(np.mean(np.where(np.isfinite(ee), ee, np.inf) ** 2))), p_meas,
+                   step_rms, reversals)
 
 
 def paper_values(trajectory: str):
@@ -98,4 +124,7 @@ def report_table(run, m: Metrics) -> str:
     if paper:
         ee += (f" (paper: {paper['max_ee_error_m'] * 100:.4f} cm at {paper['t_max_ee_error_s']:.2f} s)")
     lines.append(ee)
+    lines.append("valve command: RMS change per step "
+                 + " / ".join(f"{v:.3f}" for v in m.command_step_rms_v) + " V, reversals "
+                 + " / ".join(f"{v:.0f}" for v in m.command_reversals_per_s) + " per s (A / B / C)")
     return "\n".join(lines)

@@ -184,6 +184,10 @@ def test_firmware_loop_runs_a_perturbed_plant(rig):
     gas = dataclasses.replace(other, pneumatics=dataclasses.replace(other.pneumatics, specific_heat_ratio=1.3))
     with pytest.raises(loop.FirmwareLoopMissing, match="specific_heat_ratio"):
         loop.run(path, rig, backend="firmware", plant_rig=gas)
+    # the pressure reading's step is compiled into the plant as well (it was once let through)
+    adc = dataclasses.replace(other, sensors=dataclasses.replace(other.sensors, pressure_resolution_pa=1.0))
+    with pytest.raises(loop.FirmwareLoopMissing, match="pressure_resolution_pa"):
+        loop.run(path, rig, backend="firmware", plant_rig=adc)
 
 
 def test_edge_roots_need_no_fallback_in_either_precision(fw, rig):

@@ -122,7 +122,7 @@ def _run_firmware(rig, plant_rig, law, ref, seed, record, progress, precision):
 
     The controller is the generated rig's; a different ``plant_rig`` reaches the C plant as
     runtime parameters (tpm_plant_params). What is compiled into the plant (the gas k and R,
-    the plant step, the encoder) must agree with the rig, or this raises FirmwareLoopMissing."""
+    the plant step, the encoder and pressure-reading steps) must agree with the rig, or this raises FirmwareLoopMissing."""
     try:
         from tpmgen.firmware import Firmware, generated_dir_for
     except ImportError:
@@ -139,6 +139,7 @@ def _run_firmware(rig, plant_rig, law, ref, seed, record, progress, precision):
             "sampling.control_rate_hz": lambda r: r.sampling.control_rate_hz,
             "sampling.plant_substeps": lambda r: r.sampling.plant_substeps,
             "sensors.encoder_resolution_m": lambda r: r.sensors.encoder_resolution_m,
+            "sensors.pressure_resolution_pa": lambda r: r.sensors.pressure_resolution_pa,
         }
         differ = [key for key, get in compiled.items() if get(plant_rig) != get(rig)]
         if differ:

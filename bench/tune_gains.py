@@ -1,0 +1,74 @@
+"""Tune one law's gains with the objective of tpmgen.sim.tuning (the rig defaults' method).
+
+    .venv/bin/python bench/tune_gains.py --law ait2fc-stfsmc [--evaluations N] [--seed S]
+        [--command-limit V] [--start GAINS.json] [--keys k ...] [--draws 20] [--out FILE.json]
+
+Starts from the rig's gains (or GAINS.json: gain name -> value, or a bench_command_activity
+row's "gains"), runs the seeded random search on the generated closed loop and prints the
+best point's experiments and the lines to put in the rig file. Progress on stderr.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from tpmgen import config  # noqa: E402
+from tpmgen.benchmark import machine_info  # noqa: E402
+from tpmgen.sim import tuning  # noqa: E402
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--law", choices=sorted(tuning.SEARCH), required=True)
+    ap.add_argument("--evaluations", type=int, default=500)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--command-limit", type=float, default=0.0,
+                    help="limit on the worst-axis RMS valve command change per step, V (0: none)")
+    ap.add_argument("--start", default=None, help="JSON file of starting gains (default: the rig's)")
+    ap.add_argument("--keys", nargs="+", default=None, help="move only these gains")
+    ap.add_argument("--draws", type=int, default=20)
+    ap.add_argument("--rig", default=None)
+    ap.add_argument("--out", default=None, help="write the best gains and their evaluation here")
+    args = ap.parse_args(argv)
+    if args.evaluations < 0 or args.draws < 0 or args.command_limit < 0.0:
+        ap.error("--evaluations, --draws and --command-limit must be >= 0")
+    rig = config.load_rig(args.rig)
+    loop = tuning.ClosedLoop(rig, draws=args.draws)
+    names = list(tuning.SEARCH[args.law])
+    start = {k: getattr(loop.defaults, k) for k in names}
+    if args.start:
+        given = json.loads(Path(args.start).read_text(encoding="utf-8"))
+        unknown = sorted(set(given) - set(names))
+        if unknown:
+            ap.error(f"--start: {', '.join(unknown)} are not gains of the {args.law} search ({', '.join(names)})")
+        start.update({k: float(v) for k, v in given.items()})
+    t0 = time.perf_counter()
+
+    def log(it, ev):
+        nom = " ".join(f"{n} {r['rmse_m'] * 1e3:.3f}/{r['max_ee_error_m'] * 1e3:.3f} mm" for n, r in ev["nominal"].items())
+        print(f"{it} {time.perf_counter() - t0:.0f}s score {ev['score']:.3f} {nom} p95 {ev['draws_p95_m'] * 1e3:.3f} "
+              f"corners {ev['corners_worst_m'] * 1e3:.3f} mm step {ev['command_step_rms_v']:.3f} V",
+              file=sys.stderr, flush=True)
+
+    best, ev = tuning.search(loop, args.law, start, args.evaluations, args.seed, args.command_limit,
+                             args.keys, log)
+    out = {"machine": machine_info(), "law": args.law, "seed": args.seed, "evaluations": args.evaluations,
+           "command_limit_v": args.command_limit, "draws": args.draws, "start": start, "gains": best,
+           "evaluation": {k: v for k, v in ev.items()}, "closed_loop_runs": loop.runs,
+           "wall_s": time.perf_counter() - t0,
+           "command": " ".join([Path(sys.argv[0]).name, *(argv if argv is not None else sys.argv[1:])])}
+    if args.out:
+        Path(args.out).write_text(json.dumps(out, indent=1), encoding="utf-8")
+    print(json.dumps(ev, indent=1))
+    print("\n".join(tuning.rig_lines(best)))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,155 @@
+"""Gain tuning on the generated closed loop: the objective the rig's defaults were tuned with.
+
+Every evaluation runs the whole loop in the generated C with runtime gains
+(``Firmware.simulate``): the square and the star on the nominal plant, the square on
+``draws`` perturbed plants (+-30 %, as ``tpmgen robustness`` but from seed 7, so the
+benchmark's seed 0 is not tuned on) and on nine corner plants at the bounds of that spread.
+The score is a soft maximum (log-sum-exp, weight 8) of
+  worst-axis RMSE / 0.5 mm and max end-effector error / 2 mm, per experiment;
+  the 95th percentile of the draws' worst-axis RMSE / 1 mm;
+  the worst corner's RMSE / 1.5 mm;
+plus, with a command limit L > 0, 10 (a / L - 1) when the worst-axis RMS change of the valve
+command per control step a (nominal experiments) exceeds L.
+The search moves 1-3 gains at a time by log-uniform factors from the best point, the moves
+halved after half the budget, seeded.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from tpmgen.errors import TpmError
+
+# Plant factors at the +-30 % bounds that the draws rarely reach together: less friction,
+# lower supply and a slower valve; a light actuator with a slow valve and a large dead
+# volume; and mixtures (docs/controller.md, "Tuning").
+CORNERS = (
+    dict(moving_mass=1.0, viscous_friction=0.7, coulomb_static_friction=0.7, dead_volume=1.0, supply_pressure=0.7, valve_lag=1.3),
+    dict(moving_mass=1.3, viscous_friction=0.7, coulomb_static_friction=0.7, dead_volume=1.3, supply_pressure=0.7, valve_lag=1.3),
+    dict(moving_mass=0.7, viscous_friction=0.7, coulomb_static_friction=0.7, dead_volume=0.7, supply_pressure=1.3, valve_lag=1.3),
+    dict(moving_mass=1.3, viscous_friction=1.3, coulomb_static_friction=1.3, dead_volume=1.3, supply_pressure=0.7, valve_lag=0.7),
+    dict(moving_mass=0.7, viscous_friction=1.3, coulomb_static_friction=1.3, dead_volume=0.7, supply_pressure=1.3, valve_lag=1.0),
+    dict(moving_mass=1.3, viscous_friction=0.7, coulomb_static_friction=0.7, dead_volume=0.7, supply_pressure=1.3, valve_lag=1.3),
+    dict(moving_mass=0.7, viscous_friction=0.8, coulomb_static_friction=1.0, dead_volume=1.3, supply_pressure=0.75, valve_lag=1.3),
+    dict(moving_mass=0.7, viscous_friction=0.8, coulomb_static_friction=1.25, dead_volume=1.15, supply_pressure=0.95, valve_lag=1.25),
+    dict(moving_mass=0.7, viscous_friction=1.0, coulomb_static_friction=1.0, dead_volume=1.0, supply_pressure=0.7, valve_lag=1.3),
+)
+DRAW_SEED = 7
+
+# Gains each law's search moves, with the factor of its widest log-uniform move. The
+# acceleration estimate's four are shared by the sliding-mode laws.
+ESTIMATE = {"lam_pa": 1.0, "k_pa": 2.0, "v_stick": 2.0, "kappa_pa": 1.2}
+SEARCH = {
+    "ait2fc-stfsmc": {"c1": 2.0, "c2": 2.0, "phi": 2.0, "g_s": 2.0, "w_u": 1.3, "alpha_slope": 2.0,
+                      "eta1": 10.0, "eta2": 4.0, "rho_max": 4.0, "M2": 4.0, "k_ffv": 1.5, "k_ffa": 3.0,
+                      "tau_ff": 3.0, **ESTIMATE},
+    "smc": {"eta": 2.0, "k_switch": 2.0, "c1_smc": 2.0, "c2_smc": 2.0, "phi_smc": 2.0},
+    "pid": {"kp": 2.0, "ki": 2.0, "kd": 2.0, "kff": 2.0, "i_max": 2.0},
+}
+BOUNDS = {"lam_pa": (0.0, 0.98), "kappa_pa": (0.0, 1.5), "k_pa": (0.0, 2.0)}
+
+
+class ClosedLoop:
+    """The generated rig's firmware loop with runtime gains, on the experiments of the objective."""
+
+    def __init__(self, rig, draws: int = 20, precision: str = "double"):
+        from tpmgen.firmware import Firmware, generated_dir_for
+        from tpmgen.sim import robustness
+        from tpmgen.sim.loop import sample_times
+        from tpmgen.sim.metrics import forward
+        from tpmgen.trajectory import builtin
+
+        self.rig = rig
+        self.fw = Firmware.load(precision=precision, source_dir=generated_dir_for(rig) / precision)
+        self.defaults = self.fw.default_gains()
+        self.refs, self.p_ref = {}, {}
+        for name in ("square", "star"):
+            path = builtin(name)
+            t = sample_times(path, rig)
+            self.refs[name] = path.joint_references(rig, t)
+            self.p_ref[name] = path.cartesian(t)[0]
+        self._forward = forward
+        self.draws = []
+        for i in range(draws):
+            factors, noise_seed = robustness.draw(DRAW_SEED, i, 0.3)
+            self.draws.append((noise_seed, self.fw.plant_params(robustness.perturbed_rig(rig, factors))))
+        self.corners = [self.fw.plant_params(robustness.perturbed_rig(rig, f)) for f in CORNERS]
+        self.runs = 0
+
+    def gains(self, values: dict):
+        g = self.fw.default_gains()
+        for k, v in values.items():
+            setattr(g, k, float(v))
+        if "w_u" in values:        # the footprint of uncertainty keeps the rig's ratio
+            g.w_l = float(values["w_u"]) * self.defaults.w_l / self.defaults.w_u
+        return g
+
+    def run(self, law: str, values: dict, name: str = "square", seed: int = 0, plant=None,
+            end_effector: bool = False) -> dict:
+        """Worst-axis RMSE (m), worst-axis command step RMS (V) and, if asked, max EE error (m)."""
+        refs = self.refs[name]
+        self.runs += 1
+        logs = self.fw.simulate(refs, seed=seed, law=law, gains=self.gains(values), plant_params=plant)
+        x = np.asarray(logs["meas"])[:, :, 0]
+        e = refs[:, :, 0] - x
+        step = np.diff(np.asarray(logs["volts"]), axis=0)
+        out = {"rmse_m": float(np.max(np.sqrt(np.mean(e**2, axis=0)))),
+               "command_step_rms_v": float(np.max(np.sqrt(np.mean(step**2, axis=0))))}
+        if end_effector:
+            ee = np.linalg.norm(self._forward(self.rig, x) - self.p_ref[name], axis=1)
+            out["max_ee_error_m"] = float(np.max(np.where(np.isfinite(ee), ee, np.inf)))
+        return out
+
+    def evaluate(self, law: str, values: dict, command_limit_v: float = 0.0) -> dict:
+        """Every experiment of the objective, and the score (lower is better; inf: refused gains)."""
+        try:
+            nominal = {n: self.run(law, values, n, end_effector=True) for n in self.refs}
+            draws = [self.run(law, values, "square", s, p)["rmse_m"] for s, p in self.draws]
+            corners = [self.run(law, values, "square", 11 + j, p)["rmse_m"] for j, p in enumerate(self.corners)]
+        except TpmError:
+            return {"score": np.inf}
+        terms = [r["rmse_m"] / 0.5e-3 for r in nominal.values()] + [r["max_ee_error_m"] / 2e-3 for r in nominal.values()]
+        if draws:
+            terms.append(float(np.percentile(draws, 95)) / 1e-3)
+        terms.append(max(corners) / 1.5e-3)
+        t = np.minimum(np.array(terms), 50.0)
+        score = float(np.log(np.sum(np.exp(8.0 * t))) / 8.0)
+        activity = max(r["command_step_rms_v"] for r in nominal.values())
+        if command_limit_v > 0.0 and activity > command_limit_v:
+            score += 10.0 * (activity / command_limit_v - 1.0)
+        return {"score": score, "nominal": nominal, "draws_p95_m": float(np.percentile(draws, 95)) if draws else None,
+                "corners_worst_m": max(corners), "command_step_rms_v": activity}
+
+
+def search(loop: ClosedLoop, law: str, start: dict, evaluations: int, seed: int = 0,
+           command_limit_v: float = 0.0, keys=None, log=None) -> tuple[dict, dict]:
+    """Random search from ``start`` (gain name -> value); returns the best gains and their evaluation."""
+    spans = {k: v for k, v in SEARCH[law].items() if keys is None or k in keys}
+    names = list(spans)
+    rng = np.random.default_rng([int(seed), len(names)])
+    best = dict(start)
+    best_ev = loop.evaluate(law, best, command_limit_v)
+    for it in range(evaluations):
+        cand = dict(best)
+        shrink = 1.0 if it < evaluations // 2 else 0.5
+        for k in rng.choice(names, size=int(rng.integers(1, min(3, len(names)) + 1)), replace=False):
+            s = np.log(spans[k]) * shrink
+            lo, hi = BOUNDS.get(k, (0.0, np.inf))
+            if k == "lam_pa":          # a pole in [0, 1): moved additively
+                v = best[k] + rng.uniform(-0.15, 0.15) * shrink
+            else:
+                v = best[k] * float(np.exp(rng.uniform(-s, s)))
+            cand[k] = float(np.clip(v, lo, hi))
+        ev = loop.evaluate(law, cand, command_limit_v)
+        if ev["score"] < best_ev["score"]:
+            best, best_ev = cand, ev
+            if log is not None:
+                log(it, best_ev)
+    return best, best_ev
+
+
+def rig_lines(values: dict) -> list[str]:
+    """``table.key = value`` lines for the rig file, 5 significant digits."""
+    from tpmgen.symbolic.controller import GAIN_KEYS
+
+    return [f"{GAIN_KEYS[k]} = {v:.5g}" for k, v in values.items()]

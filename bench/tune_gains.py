@@ -4,7 +4,8 @@
         [--command-limit V] [--start GAINS.json] [--keys k ...] [--draws 20] [--out FILE.json]
 
 Starts from the rig's gains (or GAINS.json: gain name -> value, or a bench_command_activity
-row's "gains"), runs the seeded random search on the generated closed loop and prints the
+row's "gains"; gains in it that the law's search does not move, such as the acceleration
+estimate's for the SMC, are held at their given values), runs the seeded random search on the generated closed loop and prints the
 best point's experiments and the lines to put in the rig file. Progress on stderr.
 """
 
@@ -21,6 +22,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from tpmgen import config  # noqa: E402
 from tpmgen.benchmark import machine_info  # noqa: E402
 from tpmgen.sim import tuning  # noqa: E402
+from tpmgen.symbolic.controller import GAIN_KEYS  # noqa: E402
 
 
 def main(argv=None) -> int:
@@ -44,9 +46,9 @@ def main(argv=None) -> int:
     start = {k: getattr(loop.defaults, k) for k in names}
     if args.start:
         given = json.loads(Path(args.start).read_text(encoding="utf-8"))
-        unknown = sorted(set(given) - set(names))
+        unknown = sorted(set(given) - set(GAIN_KEYS))
         if unknown:
-            ap.error(f"--start: {', '.join(unknown)} are not gains of the {args.law} search ({', '.join(names)})")
+            ap.error(f"--start: {', '.join(unknown)} are not controller gains (tpm_gains)")
         start.update({k: float(v) for k, v in given.items()})
     t0 = time.perf_counter()
 
@@ -66,7 +68,10 @@ def main(argv=None) -> int:
     if args.out:
         Path(args.out).write_text(json.dumps(out, indent=1), encoding="utf-8")
     print(json.dumps(ev, indent=1))
-    print("\n".join(tuning.rig_lines(best)))
+    shown = dict(best)
+    if "w_u" in shown:        # the search keeps the rig's ratio of the lower to the upper width
+        shown["w_l"] = loop.gains(best).w_l
+    print("\n".join(tuning.rig_lines(shown)))
     return 0
 
 

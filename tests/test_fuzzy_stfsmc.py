@@ -184,3 +184,20 @@ def test_integrating_over_the_printed_range_does_not_give_eq45():
     first = sf.derive_ufs_pieces(layout)[0]
     assert first[2].subs(sf.k_sym, -1) == sp.Rational(8, 9)
     assert sp.cancel(first[2] - sf.paper_pieces()[0][2]) != 0
+
+
+def test_floor_small_is_floor_on_its_range():
+    """The index of eq 44's third: floor_small is floor for numbers, in numpy and in C text,
+    on [0, 6] including the integers and the doubles just below and above them."""
+    from tpmgen.codegen.printer import DOUBLE, FLOAT, print_expr
+
+    x = sp.Symbol("x")
+    assert sf.floor_small(sp.Rational(17, 3)) == 5
+    assert sf.floor_small(x).rewrite(sp.floor) == sp.floor(x)
+    f = sp.lambdify(x, sf.floor_small(x), "numpy")
+    grid = np.concatenate([np.linspace(0.0, 6.0, 6001), np.arange(7.0),
+                           np.nextafter(np.arange(1.0, 7.0), 0.0), np.nextafter(np.arange(7.0), 7.0)])
+    np.testing.assert_array_equal(f(grid), np.floor(grid))
+    np.testing.assert_array_equal(np.trunc(grid), np.floor(grid))   # what the C cast computes
+    assert print_expr(sf.floor_small(x), DOUBLE) == "((double)(int32_t)(x))"
+    assert print_expr(sf.floor_small(x), FLOAT) == "((float)(int32_t)(x))"

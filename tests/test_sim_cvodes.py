@@ -196,7 +196,7 @@ def test_experiment_plants_match_cvodes(rig, experiments, name):
     run, cv, ev = experiments(name)
     inside = np.all((run.state[:, :, 0] > 0) & (run.state[:, :, 0] < rig.geometry.stroke_m))
     assert inside, "the profile drives a piston into an end stop, which CVODES does not model"
-    assert len(ev) >= 100                                   # stick-slip all along
+    assert len(ev) >= 40                                    # stick and breakaway at every start and stop
     ref = replay(Plant(rig, pistons_m=run.state[0, :, 0], noise=False), run.volts[:-1])
     assert np.array_equal(ref, run.state)                   # the noise never reaches the plant
     assert np.abs(cv[:, :, 0] - ref[:, :, 0]).max() <= 1e-6

@@ -181,6 +181,11 @@ class FirmwarePrinter(C99CodePrinter):
             return f"tpm__{expr.func.__name__}_expr({', '.join(self._print(a) for a in expr.args)})"
         return super()._print_Function(expr)
 
+    def _print_floor_small(self, expr):
+        # floor of a value known to lie in [0, 2^31) (tpmgen.symbolic.fuzzy.floor_small):
+        # truncation towards zero is floor there.
+        return f"(({self.precision.ctype})(int32_t)({self._print(expr.args[0])}))"
+
     def _print_Piecewise(self, expr):
         if expr.args[-1].cond != True:  # noqa: E712 - sympy's true
             raise ValueError("Piecewise without a default branch cannot be printed")

@@ -343,7 +343,8 @@ def stfsmc_ufs() -> Formula:
     return Formula("stfsmc_ufs", (k_ratio,), (),
                    ((k_sat, sp.Min(1, sp.Max(-1, k_ratio))),
                     (s, 3 * (k_sat + 1)),
-                    (j, sp.Min(sp.floor(s), 5)),
+                    # s = 3 (sat(k) + 1) is in [0, 6] (sat(k) >= -1 exactly in floating point)
+                    (j, sp.Min(sf.floor_small(s), 5)),
                     (t, s - j),
                     (u_fs, sf.ufs_firmware_in_t(k_sat, t))),
                    (u_fs,), "eq 44-46",

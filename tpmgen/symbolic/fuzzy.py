@@ -276,6 +276,28 @@ def ufs_piecewise(layout: StfsmcLayout | None = None) -> sp.Piecewise:
     return sp.Piecewise(*args)
 
 
+class floor_small(sp.Function):  # noqa: N801 - printed like a C function
+    """floor(x) for an x known to lie in [0, 2^31): the same value as floor there, which the
+    firmware gets by a conversion to a 32-bit integer and back (two instructions, where
+    floor() is a library call on baseline x86-64 and most embedded targets). Only for
+    arguments whose range is known from their construction."""
+
+    @classmethod
+    def eval(cls, x):
+        if x.is_Number:
+            return sp.floor(x)
+        return None
+
+    def _eval_rewrite_as_floor(self, x, **kwargs):
+        return sp.floor(x)
+
+    def _numpycode(self, printer):
+        return f"{printer._module_format('numpy.floor')}({printer._print(self.args[0])})"
+
+    def _pythoncode(self, printer):
+        return f"{printer._module_format('math.floor')}({printer._print(self.args[0])})"
+
+
 def third_index_and_offset(k: sp.Expr = k_sym) -> tuple[sp.Expr, sp.Expr]:
     """j = min(floor(s), 5) and t = s - j with s = 3 (sat(k) + 1): the third of [-1, 1] that k
     lies in (j = 0..5) and the position inside it (t in [0, 1])."""

@@ -192,7 +192,7 @@ def experiments(rig):
 def test_experiment_plants_match_cvodes(rig, experiments, name):
     """Issue 5 item 4: <= 1e-6 m between the fixed-step plant and CVODES on the voltages the
     default controller commands in the closed-loop experiment, for the reference plant and
-    the generated C plant (measured: 6.6e-7 m on the square, 7.8e-7 m on the star, ~250 events of eq 24)."""
+    the generated C plant (measured: 1.9e-7 m on the square, 6.6e-8 m on the star, 47 and 70 events of eq 24)."""
     run, cv, ev = experiments(name)
     inside = np.all((run.state[:, :, 0] > 0) & (run.state[:, :, 0] < rig.geometry.stroke_m))
     assert inside, "the profile drives a piston into an end stop, which CVODES does not model"

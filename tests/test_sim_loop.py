@@ -207,9 +207,10 @@ def test_robustness_sweep_parallel_matches_serial(rig, short_path):
 @pytest.mark.parametrize("name", ["square", "star"])
 def test_default_rig_meets_the_tracking_targets(rig, name):
     """Issue 5's accuracy targets on the default rig (firmware loop, seed 0): per-axis RMSE
-    <= 0.5 mm, end-effector error <= 2 mm, at least 2x below the PID. (The SMC, tuned with
-    the same objective and given the same acceleration estimate, comes within 10 % of it:
-    docs/benchmarks.md.)"""
+    <= 0.5 mm, end-effector error <= 2 mm, at least 2x below the PID, and a valve command
+    about as calm as the tuning's limit (RMS change per step 0.2 V; 0.205 V on the star's
+    axis A once the gains were rounded to 5 digits for the rig file). The SMC, tuned with
+    the same objective and limit, is 1.9-2.5x less accurate per axis (docs/benchmarks.md)."""
     path = tr.builtin(name)
     runs = {law: loop.run(path, rig, controller=law, backend="firmware", seed=0)
             for law in ("ait2fc-stfsmc", "pid")}
@@ -218,6 +219,7 @@ def test_default_rig_meets_the_tracking_targets(rig, name):
     assert np.max(ours.rmse_axis_m) <= 0.5e-3
     assert ours.max_ee_error_m <= 2.0e-3
     assert np.min(m["pid"].rmse_axis_m) >= 2.0 * np.max(ours.rmse_axis_m)
+    assert np.max(ours.command_step_rms_v) <= 0.21
 
 
 def test_firmware_backend_runs_the_rigs_own_firmware(short_path):

@@ -748,10 +748,11 @@ tpm_status tpm_controller_step(tpm_controller *ctrl, const tpm_real ref[TPM_N_AC
     if (inputs_finite(ref, meas) == 0) {
         return TPM_E_NONFINITE;
     }
-    for (i = 0; i < TPM_N_ACTUATORS; ++i) {
-        if (!(meas[i][1] > 0.0) || !(meas[i][2] > 0.0)) {
-            return TPM_E_RANGE;
-        }
+    /* Chamber pressures must be positive (eq 20 divides by them), unrolled like the check above. */
+    if (!(meas[0][1] > 0.0) || !(meas[0][2] > 0.0)
+        || !(meas[1][1] > 0.0) || !(meas[1][2] > 0.0)
+        || !(meas[2][1] > 0.0) || !(meas[2][2] > 0.0)) {
+        return TPM_E_RANGE;
     }
     g = &ctrl->gains;
     d = &ctrl->derived;

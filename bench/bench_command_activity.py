@@ -3,10 +3,10 @@
     .venv/bin/python bench/bench_command_activity.py [--limits 0.1 0.25 0.5 1.0 0] [--evaluations N]
         [--seed S] [--robustness-runs R] [--json]
 
-The default gains were tuned for accuracy and robustness alone, and both sliding-mode laws
-found their accuracy with a valve command that turns at nearly every sample (RMS steps of
-1-2 V at 200 Hz; docs/controller.md, "Valve command activity"). This asks what each law can
-do when the command must be calmer. For every limit L on the command's RMS change per
+The second round's default gains were tuned for accuracy and robustness alone, and both
+sliding-mode laws found their accuracy with a valve command that turned at about every other
+sample with RMS steps of 1-2 V (docs/controller.md, "Third round"). This asks what each law
+can do when the command must be calmer. For every limit L on the command's RMS change per
 control step (worst axis, both experiments; 0 = no limit) and for each law, a seeded random
 search over the law's own gains and the acceleration estimate's (the same freedom for both;
 no limit first, then each tighter limit starting from the looser one's best point) minimises the worst-axis RMSE of the square and the star on the nominal plant, a point above
@@ -15,7 +15,11 @@ the limit ranking behind every point within it. The best point of each search is
 percentile, which was not in the search. The whole loop runs in the generated C (runtime
 gains through `Firmware.simulate`), about 10 ms per experiment.
 
-This is a study, not the rig's tuning: the defaults are unchanged by it.
+This is a study, not the rig's tuning (tpmgen.sim.tuning, bench/tune_gains.py): its
+objective is the nominal RMSE alone, and its search moves the acceleration estimate's gains
+for each law (the defaults share one estimate) but not the feed-forward's lead time. Run at
+the second round's defaults, its rows gave the third round its starting points
+(bench/results/tuning-round3/).
 """
 
 from __future__ import annotations

@@ -40,9 +40,11 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     if args.evaluations < 0 or args.draws < 0 or args.command_limit < 0.0:
         ap.error("--evaluations, --draws and --command-limit must be >= 0")
+    names = list(tuning.SEARCH[args.law])
+    if args.keys is not None and (not args.keys or set(args.keys) - set(names)):
+        ap.error(f"--keys: expected some of the {args.law} search's gains ({', '.join(names)}), got {args.keys}")
     rig = config.load_rig(args.rig)
     loop = tuning.ClosedLoop(rig, draws=args.draws)
-    names = list(tuning.SEARCH[args.law])
     start = {k: getattr(loop.defaults, k) for k in names}
     if args.start:
         given = json.loads(Path(args.start).read_text(encoding="utf-8"))
@@ -54,24 +56,29 @@ def main(argv=None) -> int:
 
     def log(it, ev):
         nom = " ".join(f"{n} {r['rmse_m'] * 1e3:.3f}/{r['max_ee_error_m'] * 1e3:.3f} mm" for n, r in ev["nominal"].items())
-        print(f"{it} {time.perf_counter() - t0:.0f}s score {ev['score']:.3f} {nom} p95 {ev['draws_p95_m'] * 1e3:.3f} "
+        p95 = "-" if ev["draws_p95_m"] is None else f"{ev['draws_p95_m'] * 1e3:.3f}"
+        print(f"{it} {time.perf_counter() - t0:.0f}s score {ev['score']:.3f} {nom} p95 {p95} "
               f"corners {ev['corners_worst_m'] * 1e3:.3f} mm step {ev['command_step_rms_v']:.3f} V",
               file=sys.stderr, flush=True)
 
     best, ev = tuning.search(loop, args.law, start, args.evaluations, args.seed, args.command_limit,
                              args.keys, log)
+    if "w_u" in best:            # the search keeps the rig's ratio of the lower to the upper width
+        best["w_l"] = loop.gains(best).w_l
+    # The rig file holds 5 significant digits, and the objective is sensitive to them: what
+    # the rounded lines give is evaluated and reported too.
+    rounded = {k: float(f"{v:.5g}") for k, v in best.items()}
+    ev_rounded = loop.evaluate(args.law, rounded, args.command_limit)
     out = {"machine": machine_info(), "law": args.law, "seed": args.seed, "evaluations": args.evaluations,
            "command_limit_v": args.command_limit, "draws": args.draws, "start": start, "gains": best,
-           "evaluation": {k: v for k, v in ev.items()}, "closed_loop_runs": loop.runs,
+           "evaluation": ev, "rounded_gains": rounded, "rounded_evaluation": ev_rounded,
+           "closed_loop_runs": loop.runs,
            "wall_s": time.perf_counter() - t0,
            "command": " ".join([Path(sys.argv[0]).name, *(argv if argv is not None else sys.argv[1:])])}
     if args.out:
         Path(args.out).write_text(json.dumps(out, indent=1), encoding="utf-8")
-    print(json.dumps(ev, indent=1))
-    shown = dict(best)
-    if "w_u" in shown:        # the search keeps the rig's ratio of the lower to the upper width
-        shown["w_l"] = loop.gains(best).w_l
-    print("\n".join(tuning.rig_lines(shown)))
+    print(json.dumps({"evaluation": ev, "rounded_evaluation": ev_rounded}, indent=1))
+    print("\n".join(tuning.rig_lines(best)))
     return 0
 
 

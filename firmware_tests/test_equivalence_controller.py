@@ -297,3 +297,57 @@ def test_set_gains_keeps_the_state_and_matches_the_reference(fw, rig):
         assert worst == 0.0, "same formulas, same order: bit-identical"
     with pytest.raises(InputError, match="unknown"):
         ref_ctrl.set_gains({sp.Symbol("nope"): 1.0})
+
+
+@pytest.mark.parametrize("upper_width", [None, 0.9])
+def test_every_membership_window_matches_the_reference(fw, rig, upper_width):
+    """The step computes the memberships of the type-reduction window from b (unrolled), or
+    of lo..hi when a runtime upper width is wider than the compiled window: open-loop
+    tracking errors from -60 to +60 mm take the fuzzy input across [-1, 1], saturation
+    included, so the window starts at every rule (b = 0 .. M - KM_WINDOW, the clamp near
+    the top included). C and reference agree on every signal (bit for bit in double)."""
+    from tpmgen.symbolic import controller as sc
+    from tpmgen.symbolic import fuzzy as sf
+
+    ref_ctrl = Controller(rig, "ait2fc-stfsmc")
+    fw_ctrl = fw.controller("ait2fc-stfsmc")
+    values = sc.gain_values(rig)
+    symbol = {str(k): k for k in values}
+    if upper_width is not None:
+        g = fw.default_gains()
+        g.w_u, g.w_l = upper_width, 0.5 * upper_width
+        fw_ctrl.set_gains(g)
+        ref_ctrl.set_gains({symbol["w_u"]: upper_width, symbol["w_l"]: 0.5 * upper_width})
+    w_u = upper_width if upper_width is not None else values[symbol["w_u"]]
+    n_rules = rig.controller.ait2fc.rules
+    q0 = kinematics(rig).ik(np.asarray(rig.geometry.home_m))
+    meas = np.zeros((3, 3))
+    meas[:, 1], meas[:, 2] = 3.0e5, 2.5e5
+    ref = np.zeros((3, 4))
+    ref[:, 0] = q0
+    tol = 1e-12 if fw.precision == "double" else 1e-3
+    firsts, spans = set(), set()
+    worst = 0.0
+    for e in np.linspace(-0.06, 0.06, 241):
+        meas[:, 0] = q0 - e * np.array([1.0, 0.5, -0.25])
+        v_ref = ref_ctrl.step(ref, meas)
+        v_fw = fw_ctrl.step(ref, meas)
+        for name, value in ref_ctrl.last.items():
+            if name in fw_ctrl.last:
+                worst = max(worst, float(np.max(np.abs(fw_ctrl.last[name] - value))) / max(1.0, float(np.max(np.abs(value)))))
+        worst = max(worst, float(np.max(np.abs(v_fw - v_ref))))
+        for x in ref_ctrl.last["x_fz"]:
+            q = (n_rules - 1) / 2
+            lo = min(n_rules - 1, max(0, math.floor((x - w_u + 1) * q + 1 - float(sf.WINDOW_MARGIN))))
+            hi = min(n_rules - 1, max(0, math.floor((x + w_u + 1) * q + float(sf.WINDOW_MARGIN))))
+            spans.add(hi - lo)
+            firsts.add(lo)
+    assert worst <= tol, worst
+    if fw.precision == "double":
+        assert worst == 0.0
+    window = sf.triangular_window_rules(values[symbol["w_u"]], n_rules)   # KM_WINDOW, compiled
+    if upper_width is None:
+        # b = min(lo, M - KM_WINDOW) took every value, and lo passed M - KM_WINDOW (the clamp)
+        assert set(range(n_rules - window + 1)) <= firsts and max(firsts) > n_rules - window, sorted(firsts)
+    else:
+        assert max(spans) >= window        # wider than the compiled window: the loop over lo..hi

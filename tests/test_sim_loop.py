@@ -208,9 +208,11 @@ def test_robustness_sweep_parallel_matches_serial(rig, short_path):
 def test_default_rig_meets_the_tracking_targets(rig, name):
     """Issue 5's accuracy targets on the default rig (firmware loop, seed 0): per-axis RMSE
     <= 0.5 mm, end-effector error <= 2 mm, at least 2x below the PID, and a valve command
-    about as calm as the tuning's limit (RMS change per step 0.2 V; 0.205 V on the star's
-    axis A once the gains were rounded to 5 digits for the rig file). The SMC, tuned with
-    the same objective and limit, is 1.9-2.5x less accurate per axis (docs/benchmarks.md)."""
+    about as calm as the tuning's limit on seed 0, the seed it was tuned on (RMS change per
+    step 0.2 V; 0.205 V on the star's axis A once the gains were rounded to 5 digits for the
+    rig file; other noise seeds reach 0.233 V: bench/bench_seed_scatter.py). The SMC, tuned
+    with the same objective and limit, is 1.9-2.5x less accurate per axis on seed 0
+    (docs/benchmarks.md)."""
     path = tr.builtin(name)
     runs = {law: loop.run(path, rig, controller=law, backend="firmware", seed=0)
             for law in ("ait2fc-stfsmc", "pid")}

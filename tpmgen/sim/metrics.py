@@ -11,8 +11,9 @@ first time it occurs are reported.
 Valve command activity, per actuator, from the voltages V_i(t_k) sent at the control rate:
   command_step_rms_v_i = sqrt(mean_k (V_i(t_k+1) - V_i(t_k))^2)   the step-to-step change
   command_reversals_per_s_i = (sign changes of that step) / run duration
-A command that turns round at nearly every sample (up to 1 / (2 T) = 100 Hz) with steps of a
-volt is a limit cycle the valve spool has to follow: accuracy bought with it wears the valve.
+(at most 1 / T = 200 per s at 200 Hz: a turn at every sample). A command that turns at about
+every other sample with steps of a volt is an oscillation the valve spool has to follow:
+accuracy bought with it wears the valve.
 """
 
 from __future__ import annotations

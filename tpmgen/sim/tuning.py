@@ -3,8 +3,9 @@
 Every evaluation runs the whole loop in the generated C with runtime gains
 (``Firmware.simulate``): the square and the star on the nominal plant, the square on
 ``draws`` perturbed plants (+-30 %, as ``tpmgen robustness`` but from seed 7, so the
-benchmark's seed 0 is not tuned on) and on nine corner plants at the bounds of that spread.
-The score is a soft maximum (log-sum-exp, weight 8) of
+benchmark's 200 draws of seed 0 are not tuned on) and on nine corner plants at the bounds of that spread.
+The nominal runs use the pressure-noise seed 0, the benchmark's; results on other seeds
+differ (docs/controller.md, "Third round"). The score is a soft maximum (log-sum-exp, weight 8) of
   worst-axis RMSE / 0.5 mm and max end-effector error / 2 mm, per experiment;
   the 95th percentile of the draws' worst-axis RMSE / 1 mm;
   the worst corner's RMSE / 1.5 mm;
@@ -126,6 +127,8 @@ def search(loop: ClosedLoop, law: str, start: dict, evaluations: int, seed: int 
     """Random search from ``start`` (gain name -> value); returns the best gains and their evaluation."""
     spans = {k: v for k, v in SEARCH[law].items() if keys is None or k in keys}
     names = list(spans)
+    if not names:
+        raise TpmError(f"tuning: none of {sorted(keys)} is a gain of the {law} search ({', '.join(SEARCH[law])})")
     rng = np.random.default_rng([int(seed), len(names)])
     best = dict(start)
     best_ev = loop.evaluate(law, best, command_limit_v)

@@ -246,6 +246,14 @@ static int fuzzy_end_point_right_sorted(const tpm_real v[KM_WINDOW], const tpm_r
     }
     return done;
 }
+
+/* First rule of the type-reduction window that holds lo..hi when hi - lo < KM_WINDOW: the
+   window starts at lo, or KM_WINDOW rules below the top. The controller computes the
+   memberships of this window (templates/tpm_controller.c.j2), so both use this. */
+static int fuzzy_window_first(int lo)
+{
+    return (lo < (TPM_N_RULES - KM_WINDOW)) ? lo : (TPM_N_RULES - KM_WINDOW);
+}
 static int fuzzy_karnik_mendel(const tpm_real lower[TPM_N_RULES], const tpm_real upper[TPM_N_RULES], int lo, int hi,
                                const tpm_real alpha_left[TPM_N_RULES], const tpm_real alpha_right[TPM_N_RULES],
                                tpm_real *y_l, tpm_real *y_r, tpm_real xi_l[TPM_N_RULES], tpm_real xi_r[TPM_N_RULES])
@@ -256,7 +264,7 @@ static int fuzzy_karnik_mendel(const tpm_real lower[TPM_N_RULES], const tpm_real
     if ((hi - lo) < KM_WINDOW) {
         /* The window of W rules from b holds lo..hi (its other rules have zero memberships).
            Each end evaluated only when some lower membership is > 0. */
-        const int b = (lo < (TPM_N_RULES - KM_WINDOW)) ? lo : (TPM_N_RULES - KM_WINDOW);
+        const int b = fuzzy_window_first(lo);
         tpm_real den = 0.0F;
         den = den + lower[b];
         den = den + lower[b + 1];

@@ -37,53 +37,41 @@ import numpy as np  # noqa: E402
 from tpmgen import config  # noqa: E402
 from tpmgen.benchmark import machine_info  # noqa: E402
 from tpmgen.errors import TpmError  # noqa: E402
-from tpmgen.firmware import Firmware  # noqa: E402
-from tpmgen.sim import robustness  # noqa: E402
-from tpmgen.sim.loop import sample_times  # noqa: E402
-from tpmgen.trajectory import builtin  # noqa: E402
+from tpmgen.sim import robustness, tuning  # noqa: E402
 
-# Gains each law's search may move, with the factor of its widest log-uniform move.
-ESTIMATE = {"lam_pa": 1.0, "k_pa": 2.0, "v_stick": 2.0, "kappa_pa": 1.2}
+# Gains each law's search may move, with the factor of its widest log-uniform move (the
+# tuning's, less the feed-forward's lead time, with the estimate's gains free for each law).
+ESTIMATE = tuning.ESTIMATE
 SEARCH = {
     "ait2fc-stfsmc": {"c1": 2.0, "c2": 2.0, "phi": 2.0, "g_s": 2.0, "w_u": 1.3, "alpha_slope": 2.0,
                       "eta1": 10.0, "eta2": 4.0, "rho_max": 4.0, "M2": 4.0, "k_ffv": 1.5, "k_ffa": 3.0,
                       **ESTIMATE},
     "smc": {"eta": 2.0, "k_switch": 2.0, "c1_smc": 2.0, "c2_smc": 2.0, "phi_smc": 2.0, **ESTIMATE},
 }
-BOUNDS = {"lam_pa": (0.0, 0.98), "kappa_pa": (0.0, 1.5), "k_pa": (0.0, 2.0)}
+BOUNDS = tuning.BOUNDS
 
 
 class Study:
-    def __init__(self, rig):
-        self.rig = rig
-        self.fw = Firmware.load("double")
-        self.refs = {}
-        for name in ("square", "star"):
-            path = builtin(name)
-            self.refs[name] = path.joint_references(rig, sample_times(path, rig))
-        self.defaults = self.fw.default_gains()
-        self.runs = 0
+    """The objective's closed loop (tpmgen.sim.tuning.ClosedLoop) on the nominal plant only."""
 
-    def gains(self, values: dict):
-        g = self.fw.default_gains()
-        for k, v in values.items():
-            setattr(g, k, float(v))
-        if "w_u" in values:        # the footprint of uncertainty keeps the rig's ratio
-            g.w_l = float(values["w_u"]) * self.defaults.w_l / self.defaults.w_u
-        return g
+    def __init__(self, rig):
+        self.loop = tuning.ClosedLoop(rig, draws=0)
+        self.rig = rig
+        self.fw = self.loop.fw
+        self.defaults = self.loop.defaults
+
+    @property
+    def runs(self) -> int:
+        return self.loop.runs
 
     def run(self, law, values, name="square", seed=0, plant=None):
         """Worst-axis RMSE (m) and worst-axis command RMS step (V) of one experiment."""
-        refs = self.refs[name]
-        self.runs += 1
-        logs = self.fw.simulate(refs, seed=seed, law=law, gains=self.gains(values), plant_params=plant)
-        e = refs[:, :, 0] - logs["meas"][:, :, 0]
-        step = np.diff(np.asarray(logs["volts"]), axis=0)
-        return float(np.max(np.sqrt(np.mean(e**2, axis=0)))), float(np.max(np.sqrt(np.mean(step**2, axis=0))))
+        r = self.loop.run(law, values, name, seed, plant)
+        return r["rmse_m"], r["command_step_rms_v"]
 
     def nominal(self, law, values):
         try:
-            res = [self.run(law, values, name) for name in self.refs]
+            res = [self.run(law, values, name) for name in self.loop.refs]
         except TpmError:               # gains the firmware refuses (checked in set_gains)
             return np.inf, np.inf
         return max(r for r, _ in res), max(a for _, a in res)

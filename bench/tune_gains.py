@@ -67,7 +67,7 @@ def main(argv=None) -> int:
         best["w_l"] = loop.gains(best).w_l
     # The rig file holds 5 significant digits, and the objective is sensitive to them: what
     # the rounded lines give is evaluated and reported too.
-    rounded = {k: float(f"{v:.5g}") for k, v in best.items()}
+    rounded = tuning.rounded(best)
     ev_rounded = loop.evaluate(args.law, rounded, args.command_limit)
     out = {"machine": machine_info(), "law": args.law, "seed": args.seed, "evaluations": args.evaluations,
            "command_limit_v": args.command_limit, "draws": args.draws, "start": start, "gains": best,

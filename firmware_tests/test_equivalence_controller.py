@@ -306,6 +306,8 @@ def test_every_membership_window_matches_the_reference(fw, rig, upper_width):
     tracking errors from -60 to +60 mm take the fuzzy input across [-1, 1], saturation
     included, so the window starts at every rule (b = 0 .. M - KM_WINDOW, the clamp near
     the top included). C and reference agree on every signal (bit for bit in double)."""
+    import sympy as sp
+
     from tpmgen.symbolic import controller as sc
     from tpmgen.symbolic import fuzzy as sf
 
@@ -326,6 +328,8 @@ def test_every_membership_window_matches_the_reference(fw, rig, upper_width):
     ref = np.zeros((3, 4))
     ref[:, 0] = q0
     tol = 1e-12 if fw.precision == "double" else 1e-3
+    x_sym, w_sym = sp.symbols("x w")
+    window = sp.lambdify((x_sym, w_sym), sf.triangular_window(x_sym, w_sym, n_rules), "math")
     firsts, spans = set(), set()
     worst = 0.0
     for e in np.linspace(-0.06, 0.06, 241):
@@ -337,17 +341,15 @@ def test_every_membership_window_matches_the_reference(fw, rig, upper_width):
                 worst = max(worst, float(np.max(np.abs(fw_ctrl.last[name] - value))) / max(1.0, float(np.max(np.abs(value)))))
         worst = max(worst, float(np.max(np.abs(v_fw - v_ref))))
         for x in ref_ctrl.last["x_fz"]:
-            q = (n_rules - 1) / 2
-            lo = min(n_rules - 1, max(0, math.floor((x - w_u + 1) * q + 1 - float(sf.WINDOW_MARGIN))))
-            hi = min(n_rules - 1, max(0, math.floor((x + w_u + 1) * q + float(sf.WINDOW_MARGIN))))
+            lo, hi = (int(v) for v in window(x, w_u))
             spans.add(hi - lo)
             firsts.add(lo)
     assert worst <= tol, worst
     if fw.precision == "double":
         assert worst == 0.0
-    window = sf.triangular_window_rules(values[symbol["w_u"]], n_rules)   # KM_WINDOW, compiled
+    km_window = sf.triangular_window_rules(values[symbol["w_u"]], n_rules)   # compiled
     if upper_width is None:
         # b = min(lo, M - KM_WINDOW) took every value, and lo passed M - KM_WINDOW (the clamp)
-        assert set(range(n_rules - window + 1)) <= firsts and max(firsts) > n_rules - window, sorted(firsts)
+        assert set(range(n_rules - km_window + 1)) <= firsts and max(firsts) > n_rules - km_window, sorted(firsts)
     else:
-        assert max(spans) >= window        # wider than the compiled window: the loop over lo..hi
+        assert max(spans) >= km_window     # wider than the compiled window: the loop over lo..hi

@@ -20,6 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from tpmgen.errors import TpmError
+from tpmgen.sim.metrics import command_activity
 
 # Plant factors at the +-30 % bounds that the draws rarely reach together: less friction,
 # lower supply and a slower valve; a light actuator with a slow valve and a large dead
@@ -93,9 +94,9 @@ class ClosedLoop:
         logs = self.fw.simulate(refs, seed=seed, law=law, gains=self.gains(values), plant_params=plant)
         x = np.asarray(logs["meas"])[:, :, 0]
         e = refs[:, :, 0] - x
-        step = np.diff(np.asarray(logs["volts"]), axis=0)
+        step_rms, _ = command_activity(logs["volts"], (refs.shape[0] - 1) * self.rig.control_period_s)
         out = {"rmse_m": float(np.max(np.sqrt(np.mean(e**2, axis=0)))),
-               "command_step_rms_v": float(np.max(np.sqrt(np.mean(step**2, axis=0))))}
+               "command_step_rms_v": float(np.max(step_rms))}
         if end_effector:
             ee = np.linalg.norm(self._forward(self.rig, x) - self.p_ref[name], axis=1)
             out["max_ee_error_m"] = float(np.max(np.where(np.isfinite(ee), ee, np.inf)))
@@ -151,8 +152,13 @@ def search(loop: ClosedLoop, law: str, start: dict, evaluations: int, seed: int 
     return best, best_ev
 
 
+def rounded(values: dict) -> dict:
+    """The gains as the rig file holds them: 5 significant digits."""
+    return {k: float(f"{v:.5g}") for k, v in values.items()}
+
+
 def rig_lines(values: dict) -> list[str]:
-    """``table.key = value`` lines for the rig file, 5 significant digits."""
+    """``table.key = value`` lines for the rig file (:func:`rounded`)."""
     from tpmgen.symbolic.controller import GAIN_KEYS
 
-    return [f"{GAIN_KEYS[k]} = {v:.5g}" for k, v in values.items()]
+    return [f"{GAIN_KEYS[k]} = {v:.5g}" for k, v in rounded(values).items()]

@@ -189,9 +189,11 @@ def it2_reduce(lower, upper, alpha) -> tuple[float, float]:
 
 @lru_cache(maxsize=None)
 def _membership_functions(shape: str):
+    # exp is libm's (math.exp), not numpy's SIMD exp (1 ulp off on a few percent of inputs):
+    # the firmware calls libm's exp (sc.LAMBDIFY_MODULES).
     upper, lower = sf.membership_pair(shape)
-    return (sp.lambdify(sf.MEMBERSHIP_ARGS, upper, "numpy"),
-            sp.lambdify(sf.MEMBERSHIP_ARGS, lower, "numpy"))
+    return (sp.lambdify(sf.MEMBERSHIP_ARGS, upper, list(sc.LAMBDIFY_MODULES)),
+            sp.lambdify(sf.MEMBERSHIP_ARGS, lower, list(sc.LAMBDIFY_MODULES)))
 
 
 class Antecedents:

@@ -1,7 +1,8 @@
 """Tune one law's gains with the objective of tpmgen.sim.tuning (the rig defaults' method).
 
     .venv/bin/python bench/tune_gains.py --law ait2fc-stfsmc [--evaluations N] [--seed S]
-        [--command-limit V] [--start GAINS.json] [--keys k ...] [--draws 20] [--out FILE.json]
+        [--command-limit V] [--start GAINS.json] [--keys k ...] [--draws 20]
+        [--nominal-seeds 0 ...] [--out FILE.json]
 
 Starts from the rig's gains (or GAINS.json: gain name -> value, or a bench_command_activity
 row's "gains"; gains in it that the law's search does not move, such as the acceleration
@@ -35,6 +36,8 @@ def main(argv=None) -> int:
     ap.add_argument("--start", default=None, help="JSON file of starting gains (default: the rig's)")
     ap.add_argument("--keys", nargs="+", default=None, help="move only these gains")
     ap.add_argument("--draws", type=int, default=20)
+    ap.add_argument("--nominal-seeds", type=int, nargs="+", default=[0],
+                    help="pressure-noise seeds of the nominal runs (default 0, the benchmark's)")
     ap.add_argument("--rig", default=None)
     ap.add_argument("--out", default=None, help="write the best gains and their evaluation here")
     args = ap.parse_args(argv)
@@ -44,7 +47,7 @@ def main(argv=None) -> int:
     if args.keys is not None and (not args.keys or set(args.keys) - set(names)):
         ap.error(f"--keys: expected some of the {args.law} search's gains ({', '.join(names)}), got {args.keys}")
     rig = config.load_rig(args.rig)
-    loop = tuning.ClosedLoop(rig, draws=args.draws)
+    loop = tuning.ClosedLoop(rig, draws=args.draws, nominal_seeds=args.nominal_seeds)
     start = {k: getattr(loop.defaults, k) for k in names}
     if args.start:
         given = json.loads(Path(args.start).read_text(encoding="utf-8"))
@@ -70,7 +73,8 @@ def main(argv=None) -> int:
     rounded = tuning.rounded(best)
     ev_rounded = loop.evaluate(args.law, rounded, args.command_limit)
     out = {"machine": machine_info(), "law": args.law, "seed": args.seed, "evaluations": args.evaluations,
-           "command_limit_v": args.command_limit, "draws": args.draws, "start": start, "gains": best,
+           "command_limit_v": args.command_limit, "draws": args.draws,
+           "nominal_seeds": args.nominal_seeds, "start": start, "gains": best,
            "evaluation": ev, "rounded_gains": rounded, "rounded_evaluation": ev_rounded,
            "closed_loop_runs": loop.runs,
            "wall_s": time.perf_counter() - t0,

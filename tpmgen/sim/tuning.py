@@ -4,8 +4,10 @@ Every evaluation runs the whole loop in the generated C with runtime gains
 (``Firmware.simulate``): the square and the star on the nominal plant, the square on
 ``draws`` perturbed plants (+-30 %, as ``tpmgen robustness`` but from seed 7, so the
 benchmark's 200 draws of seed 0 are not tuned on) and on nine corner plants at the bounds of that spread.
-The nominal runs use the pressure-noise seed 0, the benchmark's; results on other seeds
-differ (docs/controller.md, "Third round"). The score is a soft maximum (log-sum-exp, weight 8) of
+The nominal runs use the pressure-noise seeds ``nominal_seeds`` (default 0, the benchmark's, as
+the third round was tuned; the fourth used 101-103, held out from the benchmark's 0-9): per
+experiment, the mean over the seeds of the worst-axis RMSE, and the worst over the seeds of
+the end-effector error and of the command's step. The score is a soft maximum (log-sum-exp, weight 8) of
   worst-axis RMSE / 0.5 mm and max end-effector error / 2 mm, per experiment;
   the 95th percentile of the draws' worst-axis RMSE / 1 mm;
   the worst corner's RMSE / 1.5 mm;
@@ -54,7 +56,7 @@ BOUNDS = {"lam_pa": (0.0, 0.98), "kappa_pa": (0.0, 1.5), "k_pa": (0.0, 2.0)}
 class ClosedLoop:
     """The generated rig's firmware loop with runtime gains, on the experiments of the objective."""
 
-    def __init__(self, rig, draws: int = 20, precision: str = "double"):
+    def __init__(self, rig, draws: int = 20, precision: str = "double", nominal_seeds=(0,)):
         from tpmgen.firmware import Firmware, generated_dir_for
         from tpmgen.sim import robustness
         from tpmgen.sim.loop import sample_times
@@ -62,6 +64,9 @@ class ClosedLoop:
         from tpmgen.trajectory import builtin
 
         self.rig = rig
+        self.nominal_seeds = tuple(int(v) for v in nominal_seeds)
+        if not self.nominal_seeds:
+            raise TpmError("tuning: nominal_seeds is empty; give at least one pressure-noise seed")
         self.fw = Firmware.load(precision=precision, source_dir=generated_dir_for(rig) / precision)
         self.defaults = self.fw.default_gains()
         self.refs, self.p_ref = {}, {}
@@ -102,10 +107,17 @@ class ClosedLoop:
             out["max_ee_error_m"] = float(np.max(np.where(np.isfinite(ee), ee, np.inf)))
         return out
 
+    def nominal(self, law: str, values: dict, name: str) -> dict:
+        """:meth:`run` on the nominal plant over the nominal seeds: mean worst-axis RMSE, worst EE and step."""
+        runs = [self.run(law, values, name, seed, end_effector=True) for seed in self.nominal_seeds]
+        return {"rmse_m": float(np.mean([r["rmse_m"] for r in runs])),
+                "max_ee_error_m": max(r["max_ee_error_m"] for r in runs),
+                "command_step_rms_v": max(r["command_step_rms_v"] for r in runs)}
+
     def evaluate(self, law: str, values: dict, command_limit_v: float = 0.0) -> dict:
         """Every experiment of the objective, and the score (lower is better; inf: refused gains)."""
         try:
-            nominal = {n: self.run(law, values, n, end_effector=True) for n in self.refs}
+            nominal = {n: self.nominal(law, values, n) for n in self.refs}
             draws = [self.run(law, values, "square", s, p)["rmse_m"] for s, p in self.draws]
             corners = [self.run(law, values, "square", 11 + j, p)["rmse_m"] for j, p in enumerate(self.corners)]
         except TpmError:

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from tpmgen import trajectory as tr
+from tpmgen.errors import TpmError
 from tpmgen.sim import loop, metrics, tuning
 from tpmgen.symbolic.controller import GAIN_KEYS
 
@@ -47,3 +48,32 @@ def test_search_never_returns_worse_than_its_start(closed_loop):
 def test_rig_lines_name_rig_keys():
     lines = tuning.rig_lines({"c1": 2579.9, "eta": 730.12})
     assert lines == [f"{GAIN_KEYS['c1']} = 2579.9", f"{GAIN_KEYS['eta']} = 730.12"]
+
+
+def test_nominal_seeds_pool_as_one_longer_run(rig, closed_loop):
+    """Over several pressure-noise seeds the nominal figures are the RMS of each seed's
+    (the worst end-effector error), and one seed gives the single run."""
+    two = tuning.ClosedLoop(rig, draws=0, nominal_seeds=(3, 4))
+    runs = [closed_loop.run("smc", {}, "star", seed, end_effector=True) for seed in (3, 4)]
+    got = two.nominal("smc", {}, "star")
+    for key in ("rmse_m", "command_step_rms_v"):
+        assert got[key] == pytest.approx(np.sqrt((runs[0][key] ** 2 + runs[1][key] ** 2) / 2.0), rel=1e-12)
+    assert got["max_ee_error_m"] == max(r["max_ee_error_m"] for r in runs)
+    assert runs[0]["rmse_m"] != runs[1]["rmse_m"]          # the seeds differ (the SMC reads the pressures)
+    assert closed_loop.nominal("smc", {}, "star") == closed_loop.run("smc", {}, "star", 0, end_effector=True)
+    with pytest.raises(TpmError, match="nominal_seeds"):
+        tuning.ClosedLoop(rig, draws=0, nominal_seeds=())
+
+
+def test_rig_digits_evaluate_what_the_rig_file_holds(rig):
+    """With rig_digits every gain, and the lower width derived from the upper, is set as
+    the rig file's rounded line would set it."""
+    exact = tuning.ClosedLoop(rig, draws=0)
+    five = tuning.ClosedLoop(rig, draws=0, rig_digits=5)
+    values = {"c1": 2054.312345, "w_u": 0.287057}
+    g = five.gains(values)
+    assert g.c1 == 2054.3 and g.w_u == 0.28706
+    assert g.w_l == float(f"{0.28706 * exact.defaults.w_l / exact.defaults.w_u:.5g}")
+    assert exact.gains(values).c1 == 2054.312345
+    assert five.run("ait2fc-stfsmc", values, "star") == exact.run("ait2fc-stfsmc", tuning.rounded(
+        {**values, "w_l": 0.28706 * exact.defaults.w_l / exact.defaults.w_u}), "star")

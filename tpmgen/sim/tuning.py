@@ -6,8 +6,8 @@ Every evaluation runs the whole loop in the generated C with runtime gains
 benchmark's 200 draws of seed 0 are not tuned on) and on nine corner plants at the bounds of that spread.
 The nominal runs use the pressure-noise seeds ``nominal_seeds`` (default 0, the benchmark's, as
 the third round was tuned; the fourth used 101-103, held out from the benchmark's 0-9): per
-experiment, the mean over the seeds of the worst-axis RMSE, and the worst over the seeds of
-the end-effector error and of the command's step. The score is a soft maximum (log-sum-exp, weight 8) of
+experiment, the RMS over the seeds of the worst-axis RMSE and of the command's step (as one
+longer run), and the worst end-effector error. The score is a soft maximum (log-sum-exp, weight 8) of
   worst-axis RMSE / 0.5 mm and max end-effector error / 2 mm, per experiment;
   the 95th percentile of the draws' worst-axis RMSE / 1 mm;
   the worst corner's RMSE / 1.5 mm;
@@ -56,7 +56,8 @@ BOUNDS = {"lam_pa": (0.0, 0.98), "kappa_pa": (0.0, 1.5), "k_pa": (0.0, 2.0)}
 class ClosedLoop:
     """The generated rig's firmware loop with runtime gains, on the experiments of the objective."""
 
-    def __init__(self, rig, draws: int = 20, precision: str = "double", nominal_seeds=(0,)):
+    def __init__(self, rig, draws: int = 20, precision: str = "double", nominal_seeds=(0,),
+                 rig_digits: int | None = None):
         from tpmgen.firmware import Firmware, generated_dir_for
         from tpmgen.sim import robustness
         from tpmgen.sim.loop import sample_times
@@ -64,6 +65,10 @@ class ClosedLoop:
         from tpmgen.trajectory import builtin
 
         self.rig = rig
+        # With rig_digits, every gain is evaluated as the rig file would hold it (rounded to
+        # that many significant digits): the objective is noisy enough in the gains that a
+        # search's best point and its rounded lines can differ (tuning-round3/README.md).
+        self.rig_digits = rig_digits
         self.nominal_seeds = tuple(int(v) for v in nominal_seeds)
         if not self.nominal_seeds:
             raise TpmError("tuning: nominal_seeds is empty; give at least one pressure-noise seed")
@@ -85,10 +90,14 @@ class ClosedLoop:
 
     def gains(self, values: dict):
         g = self.fw.default_gains()
+        if self.rig_digits is not None:
+            values = rounded(values, self.rig_digits)
         for k, v in values.items():
             setattr(g, k, float(v))
         if "w_u" in values:        # the footprint of uncertainty keeps the rig's ratio
             g.w_l = float(values["w_u"]) * self.defaults.w_l / self.defaults.w_u
+            if self.rig_digits is not None:
+                g.w_l = rounded({"w_l": g.w_l}, self.rig_digits)["w_l"]
         return g
 
     def run(self, law: str, values: dict, name: str = "square", seed: int = 0, plant=None,
@@ -108,11 +117,12 @@ class ClosedLoop:
         return out
 
     def nominal(self, law: str, values: dict, name: str) -> dict:
-        """:meth:`run` on the nominal plant over the nominal seeds: mean worst-axis RMSE, worst EE and step."""
+        """:meth:`run` on the nominal plant over the nominal seeds (RMS over them; worst EE)."""
         runs = [self.run(law, values, name, seed, end_effector=True) for seed in self.nominal_seeds]
-        return {"rmse_m": float(np.mean([r["rmse_m"] for r in runs])),
-                "max_ee_error_m": max(r["max_ee_error_m"] for r in runs),
-                "command_step_rms_v": max(r["command_step_rms_v"] for r in runs)}
+        def pooled(key):
+            return float(np.sqrt(np.mean([r[key] ** 2 for r in runs])))
+        return {"rmse_m": pooled("rmse_m"), "command_step_rms_v": pooled("command_step_rms_v"),
+                "max_ee_error_m": max(r["max_ee_error_m"] for r in runs)}
 
     def evaluate(self, law: str, values: dict, command_limit_v: float = 0.0) -> dict:
         """Every experiment of the objective, and the score (lower is better; inf: refused gains)."""
@@ -164,9 +174,9 @@ def search(loop: ClosedLoop, law: str, start: dict, evaluations: int, seed: int 
     return best, best_ev
 
 
-def rounded(values: dict) -> dict:
+def rounded(values: dict, digits: int = 5) -> dict:
     """The gains as the rig file holds them: 5 significant digits."""
-    return {k: float(f"{v:.5g}") for k, v in values.items()}
+    return {k: float(f"{v:.{digits}g}") for k, v in values.items()}
 
 
 def rig_lines(values: dict) -> list[str]:

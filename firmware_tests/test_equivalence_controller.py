@@ -158,9 +158,6 @@ def _compare_steps(fw, rig, law, gains=None):
     worst = {}
     u_ff_log = []
     a_model_log = []
-    # The model feed-forward evaluates F and G (libm pow/log, numpy vs C): not bit-identical.
-    model_ff = law == "ait2fc-stfsmc" and (rig.controller.feedforward.model_weight > 0
-                                           or rig.controller.feedforward.friction_weight > 0)
     for k in range(200):
         t = k * rig.control_period_s
         ref = np.zeros((3, 4))
@@ -182,8 +179,10 @@ def _compare_steps(fw, rig, law, gains=None):
         plant.step(v_ref)
     bad = {k: v for k, v in worst.items() if v > tols.get(k, tol)}
     assert not bad, bad
-    if fw.precision == "double" and law != "smc" and not model_ff:
-        assert worst["volts"] == 0.0, "same formulas, same order: bit-identical"
+    if fw.precision == "double":
+        # The model F and G too (the SMC's, the feed-forward's): the reference evaluates the
+        # firmware's block with its operations (tpmgen.symbolic.numeric).
+        assert not {k: v for k, v in worst.items() if v != 0.0}, "same formulas, same order: bit-identical"
     return np.array(u_ff_log), np.array(a_model_log)
 
 
@@ -292,8 +291,7 @@ def test_set_gains_keeps_the_state_and_matches_the_reference(fw, rig):
             differed = differed or not np.array_equal(v_same, v_fw)
     assert differed                      # the new gains act
     assert worst <= tol, worst
-    model_ff = rig.controller.feedforward.model_weight > 0 or rig.controller.feedforward.friction_weight > 0
-    if fw.precision == "double" and not model_ff:
+    if fw.precision == "double":
         assert worst == 0.0, "same formulas, same order: bit-identical"
     with pytest.raises(InputError, match="unknown"):
         ref_ctrl.set_gains({sp.Symbol("nope"): 1.0})

@@ -30,11 +30,14 @@ def test_every_signal_within_its_tolerance(results):
 
 
 def test_double_kinematics_to_the_last_bits(results):
+    """The reference evaluates the firmware's kinematics and actuator blocks with its
+    operations (tpmgen.symbolic.numeric): the same bits in double. The plant's parameters
+    are runtime values in the C and folded constants in the reference: to rounding."""
     precision, by_signal = results
     if precision != "double":
         pytest.skip("double only")
-    assert by_signal["ik_m"].max_abs_err < 1e-14
-    assert by_signal["fk_m"].max_abs_err < 1e-14
+    for signal in ("ik_m", "fk_m", "flow", "rpa_deriv", "rpa_F", "rpa_G"):
+        assert by_signal[signal].max_abs_err == 0.0, signal
     assert by_signal["plant_position_m"].max_abs_err < 1e-12
 
 

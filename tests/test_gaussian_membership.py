@@ -1,9 +1,12 @@
-"""Gaussian antecedents (``[controller.ait2fc] membership = "gaussian"``): the generated C
-against the reference, bit for bit in double, within the float tolerances of
-firmware_tests/test_equivalence_controller.py in float.
+"""Gaussian antecedents (``[controller.ait2fc] membership = "gaussian"``) with the model
+feed-forward on: the generated C against the reference, bit for bit in double, within the
+float tolerances of firmware_tests/test_equivalence_controller.py in float.
 
-The C calls libm's exp; so does the reference (tpmgen.symbolic.controller.LAMBDIFY_MODULES),
-not numpy's SIMD exp, which is 1 ulp away on a few percent of inputs."""
+The reference evaluates the C's operations (tpmgen.symbolic.numeric): libm's exp, not
+numpy's SIMD exp (1 ulp away on a few percent of inputs); w^2 as w*w, not libm's pow (not
+correctly rounded: the widths here are ones where pow(w, 2) != w*w); the feed-forward's model
+F, G from the firmware's block with libm's expm1 and log1p and the same common
+subexpressions."""
 
 from __future__ import annotations
 
@@ -19,21 +22,22 @@ from tpmgen.reference.controller import Controller
 from tpmgen.reference.kinematics import kinematics
 from tpmgen.reference.plant import Plant
 from tpmgen.symbolic import controller as sc
+from tpmgen.symbolic import numeric
 
-# Sigmas in scaled-input units (centres 1/3 apart): a rule's upper grade is 0.71 half a
-# spacing away, 0.25 one spacing away, so 3-4 rules carry weight at every input. Python's
-# w**2 of these is w*w (libm pow is not always: see test_widths_square_exactly).
-SIGMA_UPPER, SIGMA_LOWER = 0.2, 0.1
-RUNTIME_SIGMAS = (0.3, 0.15)          # wider, set on the running controllers
+# Sigmas in scaled-input units (centres 1/3 apart): a rule's upper grade is about 0.7 half a
+# spacing away, 0.25 one spacing away, so 3-4 rules carry weight at every input. libm's
+# pow(w, 2) of each is 1 ulp away from w*w (test_widths_do_not_square_exactly_with_pow).
+SIGMA_UPPER, SIGMA_LOWER = 0.20156533436117424, 0.1176
+RUNTIME_SIGMAS = (0.3176, 0.1588)          # wider, set on the running controllers
 
 GAUSSIAN_KEYS = {
     "membership": '"gaussian"',
     "upper_width": repr(SIGMA_UPPER),
     "lower_width": repr(SIGMA_LOWER),
-    # The model feed-forward (numpy pow/log against libm's) is not bit-identical: off, as in
-    # the rig's defaults, so that the double comparison below is exact.
-    "model_weight": "0.0",
-    "friction_weight": "0.0",
+    # The model feed-forward on (test_equivalence_controller's "all" weights): F and G of
+    # the nominal model (expm1, log1p, sqrt of eq 21) at the reference.
+    "model_weight": "0.4",
+    "friction_weight": "0.6",
 }
 
 
@@ -44,7 +48,9 @@ def gaussian_rig():
         text, n = re.subn(rf"^{key} = \S+", f"{key} = {value}", text, flags=re.M)
         assert n == 1, key
     rig = config.parse_rig(text, "<gaussian memberships>")
-    assert rig.controller.ait2fc.membership == "gaussian"
+    a, ff = rig.controller.ait2fc, rig.controller.feedforward
+    assert a.membership == "gaussian" and (a.upper_width, a.lower_width) == (SIGMA_UPPER, SIGMA_LOWER)
+    assert ff.model_weight > 0.0 and ff.friction_weight > 0.0
     return rig
 
 
@@ -78,12 +84,14 @@ def _worst(ref_ctrl, fw_ctrl, v_ref, v_fw, worst):
     worst["volts"] = max(worst.get("volts", 0.0), float(np.max(np.abs(v_fw - v_ref))))
 
 
-def test_widths_square_exactly():
-    """The reference squares a width with Python's ** (libm pow, not correctly rounded:
-    1 ulp off w*w for about 1 width in 1200), the C with w*w; the widths here are ones
-    where the two agree."""
+def test_widths_do_not_square_exactly_with_pow():
+    """libm's pow (Python's **) is not correctly rounded: pow(w, 2) is 1 ulp off w*w for
+    about 1 width in 1200, and for each width here. The C squares with w*w; so does the
+    reference (its formulas print w^2 as (w*w)), so the comparisons below are exact anyway."""
     for w in (SIGMA_UPPER, SIGMA_LOWER, *RUNTIME_SIGMAS):
-        assert w**2 == w * w, w
+        assert math.pow(w, 2) != w * w and w**2 != w * w, w
+    source = _source(sc.memberships("gaussian"))
+    assert "(w_u*w_u)" in source and "(w_l*w_l)" in source and "**" not in source
 
 
 def test_the_generated_c_evaluates_gaussian_memberships(gaussian_c):
@@ -95,9 +103,17 @@ def test_the_generated_c_evaluates_gaussian_memberships(gaussian_c):
         assert exp in (gaussian_c / precision / "tpm_formulas.h").read_text()
 
 
+def _source(formula) -> str:
+    import inspect
+
+    formula.function()
+    return "\n".join(inspect.getsource(fn) for _, _, fn in formula._fns)
+
+
 def test_reference_grades_use_libm_exp():
     """The reference's gaussian grades (Antecedents, the controller's formula) are libm's exp
-    of the C's argument, for an array of centres; libm_exp keeps shapes and overflows to inf."""
+    of the C's argument (w*w, as printed), for an array of centres; libm_exp keeps shapes and
+    overflows to inf."""
     hl = 0.8
     ant = rf.Antecedents(7, "gaussian", SIGMA_UPPER, SIGMA_LOWER, hl)
     formula = sc.memberships("gaussian").function()
@@ -108,10 +124,12 @@ def test_reference_grades_use_libm_exp():
         assert upper.tolist() == want_u and lower.tolist() == want_l
         mu_u, mu_l = formula(x, ant.centres, SIGMA_UPPER, SIGMA_LOWER, hl)
         assert mu_u.tolist() == want_u and mu_l.tolist() == want_l
-    assert sc.libm_exp(0.5) == math.exp(0.5) and np.ndim(sc.libm_exp(0.5)) == 0
-    assert sc.libm_exp(np.zeros((2, 3))).shape == (2, 3)
-    with np.errstate(over="ignore"):        # math.exp sets the overflow flag, as numpy's exp
-        assert sc.libm_exp(1000.0) == math.inf and sc.libm_exp(-math.inf) == 0.0
+    exp = numeric.libm_exp
+    assert exp(0.5) == math.exp(0.5) and np.ndim(exp(0.5)) == 0
+    assert exp(np.zeros((2, 3))).shape == (2, 3) and np.ndim(exp(np.array(0.5))) == 0
+    with np.errstate(over="ignore"):        # numpy's value where math raises, with its warning
+        assert exp(1000.0) == math.inf and exp(-math.inf) == 0.0
+        assert exp(np.array([1000.0, 0.0])).tolist() == [math.inf, 1.0]
 
 
 @pytest.mark.parametrize("sigmas", [None, RUNTIME_SIGMAS], ids=["compiled", "runtime"])
@@ -119,7 +137,8 @@ def test_every_signal_matches_across_the_input_range(fw, gaussian_rig, sigmas):
     """Open loop (as test_every_membership_window_matches_the_reference): tracking errors
     from -60 to +60 mm take the fuzzy input across [-1, 1], saturation included; the
     memberships enter through the type-reduction weights xi_l, xi_r and y_l, y_r, u_fz.
-    Several rules carry weight at every input."""
+    Several rules carry weight at every input. The reference is at rest, so u_ff is the
+    model part alone: -w_ff F / G."""
     rig = gaussian_rig
     ref_ctrl = Controller(rig, "ait2fc-stfsmc")
     fw_ctrl = fw.controller("ait2fc-stfsmc")
@@ -135,7 +154,7 @@ def test_every_signal_matches_across_the_input_range(fw, gaussian_rig, sigmas):
     ref = np.zeros((3, 4))
     ref[:, 0] = q0
     worst: dict[str, float] = {}
-    x_seen, weighted = [], []
+    x_seen, weighted, u_ff = [], [], []
     for e in np.linspace(-0.06, 0.06, 121):
         meas[:, 0] = q0 - e * np.array([1.0, 0.5, -0.25])
         v_ref = ref_ctrl.step(ref, meas)
@@ -143,8 +162,10 @@ def test_every_signal_matches_across_the_input_range(fw, gaussian_rig, sigmas):
         _worst(ref_ctrl, fw_ctrl, v_ref, v_fw, worst)
         x_seen.extend(ref_ctrl.last["x_fz"])
         weighted.extend(np.sum(ref_ctrl.last["xi_l"] > 1e-3, axis=1))
+        u_ff.extend(ref_ctrl.last["u_ff"])
     assert min(x_seen) == -1.0 and max(x_seen) == 1.0        # saturated at both ends
     assert min(weighted) >= 2 and max(weighted) >= 3
+    assert np.max(np.abs(u_ff)) > 1e-3                       # the model feed-forward acts
     if fw.precision == "double":
         assert not {k: v for k, v in worst.items() if v != 0.0}, "same formulas, same order: bit-identical"
     else:
@@ -155,7 +176,7 @@ def test_every_signal_matches_across_the_input_range(fw, gaussian_rig, sigmas):
 def test_controller_step_signals_match(fw, gaussian_rig):
     """Closed on the reference plant (as test_controller_step_signals_match): both
     controllers see the same measurements, adapt their consequents, and agree on every
-    signal, bit for bit in double."""
+    signal, the model feed-forward's included, bit for bit in double."""
     rig = gaussian_rig
     ref_ctrl = Controller(rig, "ait2fc-stfsmc")
     fw_ctrl = fw.controller("ait2fc-stfsmc")
@@ -167,6 +188,7 @@ def test_controller_step_signals_match(fw, gaussian_rig):
         # ~1e-3 m/s^2, and u_fs(S / Phi) has a slope below 2.
         tols["u_fs"] = 2 * 1e-3 / rig.controller.sliding.boundary_layer_m_per_s2
     worst: dict[str, float] = {}
+    u_ff = []
     for k in range(120):
         t = k * rig.control_period_s
         ref = np.zeros((3, 4))
@@ -177,8 +199,10 @@ def test_controller_step_signals_match(fw, gaussian_rig):
         v_ref = ref_ctrl.step(ref, meas)
         v_fw = fw_ctrl.step(ref, meas)
         _worst(ref_ctrl, fw_ctrl, v_ref, v_fw, worst)
+        u_ff.append(ref_ctrl.last["u_ff"])
         plant.step(v_ref)
     assert not np.array_equal(ref_ctrl.alpha_l, Controller(rig, "ait2fc-stfsmc").alpha_l)   # adapted
+    assert np.max(np.abs(u_ff)) > 1e-3                       # the model feed-forward acts
     if fw.precision == "double":
         assert not {k: v for k, v in worst.items() if v != 0.0}, "same formulas, same order: bit-identical"
         assert np.array_equal(fw_ctrl.alpha_l, ref_ctrl.alpha_l) and np.array_equal(fw_ctrl.alpha_r, ref_ctrl.alpha_r)

@@ -136,7 +136,10 @@ def test_gain_bounds_are_tight(rig, model, bounds):
     assert bounds.M0 <= best <= bounds.M0 * (1 + 1e-9)
     corners = np.array([[0.0, 0.0, lo, hi], [rig.geometry.stroke_m, 0.0, hi, lo]])
     _, G = model.rpa_FG(corners, np.array([1.0, -1.0]))
-    assert G.max() == pytest.approx(bounds.M1, rel=1e-12)
+    # M1 is the corner maximum widened by BOUND_WIDENING (1e-12 relative): compared with the
+    # maximum itself, to rounding (against M1 at rel=1e-12 a G an ulp low would fail).
+    assert G.max() <= bounds.M1
+    assert G.max() == pytest.approx(bounds.M1 / (1 + sl.BOUND_WIDENING), rel=1e-14)
     rates = []
     for branch, us in ((True, (0.0, 1.0)), (False, (-1.0, 0.0))):
         rate = _rate(rig, branch)

@@ -75,10 +75,16 @@ def _wrap(code: str, indent: int) -> str:
     return ("\n" + " " * (indent + 4)).join(pieces)
 
 
+def block_cse(exprs) -> tuple[list, list]:
+    """The common-subexpression pass of a block (temporaries t0, t1, ...): the printed C's,
+    and the reference's when it evaluates a block (tpmgen.symbolic.numeric.block_function)."""
+    return sp.cse(list(exprs), symbols=sp.numbered_symbols("t"), order="canonical")
+
+
 def print_block(block: Block, precision: Precision) -> PrintedBlock:
     printer = FirmwarePrinter(precision)
     if block.cse:
-        temps, reduced = sp.cse(list(block.outputs), symbols=sp.numbered_symbols("t"), order="canonical")
+        temps, reduced = block_cse(block.outputs)
     else:
         temps, reduced = [], list(block.outputs)
     # A temporary that holds a condition (CSE shares conditions of Piecewise) is an int.

@@ -15,8 +15,8 @@ def kinematics_blocks(rig) -> list[Block]:
     g = rig.geometry
     consts = sk.constants(rig)
     ik = sk.inverse(g.actuator_angles_deg)
-    out = [Block("ik_expr", "eq 6-9", "U_i^2 - V_i (reachable when >= 0) and piston positions x1_i = D_i - offset",
-                 sk.POSE, tuple(e.subs(consts) for e in (*ik.discriminant, *ik.x1)))]
+    ik_block, fk_block = position_kinematics_blocks(rig)
+    out = [ik_block]
     rates = sk.inverse_rates(g.actuator_angles_deg)
     # Inputs ordered p, v, a, j (x, y, z each).
     ordered = (*sk.POSE, *(sk.pose_rates[c][0] for c in range(3)), *(sk.pose_rates[c][1] for c in range(3)),
@@ -28,18 +28,37 @@ def kinematics_blocks(rig) -> list[Block]:
         out.append(Block(f"ik_rates_expr_{i + 1}", "eq 9 and its time derivatives",
                          f"actuator {i + 1}: U^2 - V, then x1 and its first three rates", ordered, exprs,
                          inline=False))
+    out.append(fk_block)
+    return out
+
+
+def position_kinematics_blocks(rig) -> tuple[Block, Block]:
+    """The inverse (eq 6-9) and forward (eq 13-19) kinematics of the pistons' positions
+    (tpm_ik, tpm_fk); the reference evaluates these blocks too (tpmgen.reference.kinematics)."""
+    g = rig.geometry
+    consts = sk.constants(rig)
+    ik = sk.inverse(g.actuator_angles_deg)
+    ik_block = Block("ik_expr", "eq 6-9", "U_i^2 - V_i (reachable when >= 0) and piston positions x1_i = D_i - offset",
+                     sk.POSE, tuple(e.subs(consts) for e in (*ik.discriminant, *ik.x1)))
     pistons = sp.symbols("q1 q2 q3", real=True)
     fk = sk.forward_world(g.actuator_angles_deg)
     sub = {sk.Q1: sk.q_from_piston(pistons[0]), sk.Q2: sk.q_from_piston(pistons[1]),
            sk.Q3: sk.q_from_piston(pistons[2])}
     scale = sk.singularity_scale()
     exprs = [e.subs(sub).subs(consts) for e in (fk.S, scale, fk.z_radicand, fk.x, fk.y, fk.z)]
-    out.append(Block("fk_expr", "eq 13-19 (dependency-free x_p, y_p)",
-                     "S, the singularity scale, the eq 19 radicand, then x_p, y_p, z_p", pistons, tuple(exprs)))
-    return out
+    fk_block = Block("fk_expr", "eq 13-19 (dependency-free x_p, y_p)",
+                     "S, the singularity scale, the eq 19 radicand, then x_p, y_p, z_p", pistons, tuple(exprs))
+    return ik_block, fk_block
 
 
 def pneumatics_blocks(rig) -> list[Block]:
+    return [*actuator_blocks(rig), *plant_blocks(rig)]
+
+
+def actuator_blocks(rig) -> list[Block]:
+    """eq 20-30 of one actuator (tpm_flow_function, tpm_rpa_deriv, tpm_rpa_FG and the
+    controller's model F, G); the reference evaluates these blocks too
+    (tpmgen.reference.pneumatics)."""
     consts = pn.constants(rig)
     F = sl.linearize(True).F.subs(consts)
     G = pn.branch_select(sl.linearize(True).G, sl.linearize(False).G).subs(consts)
@@ -53,7 +72,6 @@ def pneumatics_blocks(rig) -> list[Block]:
         Block("rpa_deriv_expr", "eq 20, 24", "x1', x2', P_a', P_b'", (*pn.STATE, pn.u),
               tuple(e.subs(consts) for e in pn.actuator_derivative())),
         Block("rpa_FG_expr", "eq 29-30 (derived by Lie derivatives)", "F, G", (*pn.STATE, pn.u), (F, G)),
-        *plant_blocks(rig),
     ]
 
 

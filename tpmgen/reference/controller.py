@@ -216,10 +216,19 @@ class Controller:
         k_c = self._kc(S_delta)
         u_comp = self._comp(k_c, self.rho, u_fs)
         # Reference feed-forward (docs/controller.md, 5a.8): model F, G at (x_d, x_d', P_a, P_b).
-        x_l, v_l, a_l = self._lead(ref[:, 0], ref[:, 1], ref[:, 2], ref[:, 3])
-        F, G_pos, G_neg = self._FG(x_l, v_l, meas)
-        u_model = self._feedforward(v_l, a_l, ref[:, 3], F, G_pos, G_neg)
-        u_ff = self._feedforward_kinematic(u_model, v_l, a_l)
+        # As the C: the model part only with a model weight nonzero (else u_model = 0 without
+        # evaluating F and G), nothing with every weight 0 (u_ff = 0).
+        g = self.gains
+        if g[sc.w_ff] != 0.0 or g[sc.w_fric] != 0.0 or g[sc.k_ffv] != 0.0 or g[sc.k_ffa] != 0.0:
+            x_l, v_l, a_l = self._lead(ref[:, 0], ref[:, 1], ref[:, 2], ref[:, 3])
+            if g[sc.w_ff] != 0.0 or g[sc.w_fric] != 0.0:
+                F, G_pos, G_neg = self._FG(x_l, v_l, meas)
+                u_model = self._feedforward(v_l, a_l, ref[:, 3], F, G_pos, G_neg)
+            else:
+                u_model = np.zeros(n)
+            u_ff = self._feedforward_kinematic(u_model, v_l, a_l)
+        else:
+            u_ff = np.zeros(n)
         u = self._sum(u_fz, u_comp, u_ff)                         # eq 36
         sig.update(x_fz=x_fz, y_l=y_l, y_r=y_r, u_fz=u_fz, u_fs=u_fs, k_c=k_c, rho_hat=self.rho.copy(),
                    u_comp=u_comp, u_ff=np.asarray(u_ff, dtype=float), xi_l=xi_l, xi_r=xi_r, alpha_l=self.alpha_l.copy(), alpha_r=self.alpha_r.copy())

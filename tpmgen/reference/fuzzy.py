@@ -17,11 +17,11 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
-import sympy as sp
 
 from tpmgen.errors import InputError
 from tpmgen.symbolic import controller as sc
 from tpmgen.symbolic import fuzzy as sf
+from tpmgen.symbolic import numeric
 
 
 # --------------------------------------------------------------------------- input checks
@@ -189,11 +189,9 @@ def it2_reduce(lower, upper, alpha) -> tuple[float, float]:
 
 @lru_cache(maxsize=None)
 def _membership_functions(shape: str):
-    # exp is libm's (math.exp), not numpy's SIMD exp (1 ulp off on a few percent of inputs):
-    # the firmware calls libm's exp (sc.LAMBDIFY_MODULES).
+    # The firmware's operations (tpmgen.symbolic.numeric): w^2 as w*w, libm's exp.
     upper, lower = sf.membership_pair(shape)
-    return (sp.lambdify(sf.MEMBERSHIP_ARGS, upper, list(sc.LAMBDIFY_MODULES)),
-            sp.lambdify(sf.MEMBERSHIP_ARGS, lower, list(sc.LAMBDIFY_MODULES)))
+    return (numeric.lambdify(sf.MEMBERSHIP_ARGS, upper), numeric.lambdify(sf.MEMBERSHIP_ARGS, lower))
 
 
 class Antecedents:

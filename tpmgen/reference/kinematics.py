@@ -5,10 +5,9 @@ from __future__ import annotations
 import functools
 
 import numpy as np
-import sympy as sp
 
 from tpmgen.errors import InputError, SingularError, UnreachableError
-from tpmgen.symbolic import kinematics as sk
+from tpmgen.symbolic import numeric
 
 # Forward kinematics is singular when |S| = |Q1Q2 + Q2Q3 + Q1Q3| <= this times (Q1^2 + Q2^2 +
 # Q3^2 + R1^2). R1^2 keeps the scale finite where every Q_i -> 0 (links hanging straight
@@ -33,20 +32,23 @@ class Kinematics:
     """IK (eq 9) and dependency-free FK (eq 17-19) of one rig, vectorised over poses."""
 
     def __init__(self, rig):
+        from tpmgen.codegen.model_blocks import position_kinematics_blocks
+
         self.rig = rig
-        g = rig.geometry
-        self.stroke_m = g.stroke_m
-        consts = sk.constants(rig)
-        ik = sk.inverse(g.actuator_angles_deg)
-        self._disc = sp.lambdify(sk.POSE, [e.subs(consts) for e in ik.discriminant], "numpy")
-        self._x1 = sp.lambdify(sk.POSE, [e.subs(consts) for e in ik.x1], "numpy")
-        fk = sk.forward_world(g.actuator_angles_deg)
-        pistons = sp.symbols("q1 q2 q3", real=True)
-        sub = {sk.Q1: sk.q_from_piston(pistons[0]), sk.Q2: sk.q_from_piston(pistons[1]),
-               sk.Q3: sk.q_from_piston(pistons[2])}
-        exprs = [e.subs(sub).subs(consts) for e in (fk.S, fk.z_radicand, fk.x, fk.y, fk.z)]
-        self._fk = sp.lambdify(pistons, exprs, "numpy")
-        self._q_scale = sp.lambdify(pistons, sk.singularity_scale().subs(sub).subs(consts), "numpy")
+        self.stroke_m = rig.geometry.stroke_m
+        # The firmware's blocks (tpm_ik, tpm_fk): the same expressions and common
+        # subexpressions, with its operations (tpmgen.symbolic.numeric).
+        ik_block, fk_block = position_kinematics_blocks(rig)
+        self._ik = numeric.block_function(ik_block)     # U^2 - V (3), then x1 (3)
+        self._fk = numeric.block_function(fk_block)     # S, scale, eq 19 radicand, x, y, z
+
+    def _disc(self, x, y, z):
+        with np.errstate(invalid="ignore"):     # the x1 of an unreachable pose: sqrt(< 0)
+            return self._ik(x, y, z)[:3]
+
+    def _x1(self, x, y, z):
+        with np.errstate(invalid="ignore"):
+            return self._ik(x, y, z)[3:]
 
     def ik(self, p) -> np.ndarray:
         """Platform centre (3,) or (N, 3) in m -> piston positions x1 in m; raises on unreachable."""
@@ -94,9 +96,8 @@ class Kinematics:
                 f"piston positions {Q[np.any((Q < 0) | (Q > self.stroke_m), axis=1)][0].tolist()} m "
                 f"outside the stroke [0, {self.stroke_m}] m")
         with np.errstate(invalid="ignore", divide="ignore"):
-            S, rad, x, y, z = (np.broadcast_to(np.asarray(v, dtype=float), Q.shape[:1])
-                               for v in self._fk(Q[:, 0], Q[:, 1], Q[:, 2]))
-        scale = np.asarray(self._q_scale(Q[:, 0], Q[:, 1], Q[:, 2]), dtype=float)
+            S, scale, rad, x, y, z = (np.broadcast_to(np.asarray(v, dtype=float), Q.shape[:1])
+                                      for v in self._fk(Q[:, 0], Q[:, 1], Q[:, 2]))
         if np.any(np.abs(S) <= SINGULAR_RELATIVE_TOLERANCE * scale):
             raise SingularError(f"piston positions {Q.tolist()} m: S = Q1Q2 + Q2Q3 + Q1Q3 = 0 (singular)")
         if np.any(rad < 0):

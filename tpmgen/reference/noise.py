@@ -46,12 +46,10 @@ class GaussianNoise:
 
 
 def _make_normal_pair():
-    import sympy as sp
+    from tpmgen.symbolic import numeric, sensors
 
-    from tpmgen.symbolic import sensors
-
-    # The "math" module: scalar libm calls, as the C firmware makes them.
-    return sp.lambdify((sensors.uniform_1, sensors.uniform_2), sensors.box_muller(), "math")
+    # Scalar libm calls (math's), as the C firmware makes them.
+    return numeric.lambdify((sensors.uniform_1, sensors.uniform_2), sensors.box_muller(), scalar=True)
 
 
 _normal_pair = _make_normal_pair()

@@ -26,8 +26,9 @@ that left [0, stroke] is put back on the end and its speed into the end is rever
 Measurements: the encoder rounds x1 to its resolution (halves up); pressures get seeded
 Gaussian noise (tpmgen.reference.noise, reproduced bit for bit by the C plant).
 The generated C plant (templates/tpm_plant.c.j2) runs this algorithm operation for operation;
-the formulas here are the symbolic layer's, lambdified for scalars ("math": the platform's
-libm, as the C uses, and only the taken branch of a Piecewise is evaluated).
+the formulas here are the symbolic layer's, lambdified for scalars with the C's operations
+(tpmgen.symbolic.numeric.ScalarPrinter: math's functions, the platform's libm, as the C
+uses; powers as the C prints them; only the taken branch of a Piecewise is evaluated).
 """
 
 from __future__ import annotations
@@ -40,6 +41,7 @@ import sympy as sp
 from tpmgen.errors import InputError
 from tpmgen.reference.kinematics import kinematics
 from tpmgen.reference.noise import GaussianNoise
+from tpmgen.symbolic import numeric
 from tpmgen.symbolic import pneumatics as pn
 from tpmgen.symbolic import sensors
 
@@ -139,13 +141,14 @@ def _functions(rig):
     """The mode rates, stick margin, breakaway direction and dead-zone edges of a rig."""
     values = {sym: sp.Float(v, 17) for sym, v in pn.constants(rig).items()}   # 17 digits, as Pneumatics
 
-    def fn(args, exprs, modules=()):
-        return sp.lambdify(args, [sp.sympify(e).xreplace(values) for e in exprs], [*modules, "math"])
+    def fn(args, exprs, functions=None):
+        return numeric.lambdify(args, [sp.sympify(e).xreplace(values) for e in exprs], scalar=True,
+                                functions=functions)
 
     # The subsonic flow as the C evaluates it: a function of the pressure ratio, called.
-    subsonic = sp.lambdify((pn.pr,), pn.flow_subsonic(pn.pr).xreplace(values), "math")
+    subsonic = numeric.lambdify((pn.pr,), pn.flow_subsonic(pn.pr).xreplace(values), scalar=True)
     rates = [pn.opaque_subsonic(e) for e in mode_derivative()]
-    return (fn((*pn.PLANT_STATE, pn.volts, SIGMA), rates, [{pn.flow_subsonic_fn.__name__: subsonic}]),
+    return (fn((*pn.PLANT_STATE, pn.volts, SIGMA), rates, {pn.flow_subsonic_fn.__name__: subsonic}),
             fn((pn.x3, pn.x4), (pn.stick_margin(), breakaway_direction())),
             fn((pn.spool,), dead_zone_edges()),
             fn((STEP, pn.spool, SPOOL_RATE), spool_edges_along_step()))
@@ -163,8 +166,8 @@ class Plant:
         self.encoder_m = rig.sensors.encoder_resolution_m
         self.pressure_noise_pa = rig.sensors.pressure_noise_std_pa if noise else 0.0
         self.state = initial_state(rig, pistons_m)
-        self._encoder = sp.lambdify(sensors.position, sensors.encoder_reading().subs(sensors.constants(rig)), "numpy")
-        self._pressure = sp.lambdify(sensors.pressure, sensors.pressure_reading().subs(sensors.constants(rig)), "numpy")
+        self._encoder = numeric.lambdify(sensors.position, sensors.encoder_reading().subs(sensors.constants(rig)))
+        self._pressure = numeric.lambdify(sensors.pressure, sensors.pressure_reading().subs(sensors.constants(rig)))
         self._rates_fn, self._stick_fn, self._edges_fn, self._edges_along_fn = _functions(rig)
         self.noise = GaussianNoise(seed)
         self.time_s = 0.0

@@ -8,7 +8,7 @@ import numpy as np
 import sympy as sp
 
 from tpmgen.errors import InputError
-from tpmgen.symbolic import linearization as sl
+from tpmgen.symbolic import numeric
 from tpmgen.symbolic import pneumatics as sp_pn
 
 
@@ -51,24 +51,29 @@ class Pneumatics:
     """eq 20-30 of one rig, lambdified from the symbolic layer."""
 
     def __init__(self, rig):
+        from tpmgen.codegen.model_blocks import actuator_blocks
+
         self.rig = rig
         consts = sp_pn.constants(rig)
         self.constants = consts
+        # The flow function, eq 20 and F, G: the firmware's blocks of these formulas (the same
+        # expressions, constants and common subexpressions), with its operations
+        # (tpmgen.symbolic.numeric): tpm_flow_function, tpm_rpa_deriv, tpm_rpa_FG and the
+        # controller's model F, G give the same numbers in double.
+        blocks = {b.name: b for b in actuator_blocks(rig)}
+        subsonic = numeric.block_function(blocks["flow_subsonic_expr"])
+        called = {sp_pn.flow_subsonic_fn.__name__: lambda p: subsonic(p)[0]}
+        self._flow = numeric.block_function(blocks["flow_expr"], functions=called)
+        self._deriv = numeric.block_function(blocks["rpa_deriv_expr"])
+        self._FG = numeric.block_function(blocks["rpa_FG_expr"])
         # xreplace, not subs: the same numbers in, without subs' slow matching on Piecewise.
-        # 17 digits: lambdify prints a Float with its precision, and the default 15 digits
-        # would round derived constants (2/k, Ck, C0) to ~1e-15 relative.
+        # 17 digits: the default 15 would round derived constants (2/k, Ck, C0) to ~1e-15
+        # relative. (The host-only rates of tpmgen.sim.cvodes; no C mirrors them.)
         values = {sym: sp.Float(v, 17) for sym, v in consts.items()}
 
         def num(e):
             return e.xreplace(values)
 
-        pr = sp_pn.pr
-        self._flow = sp.lambdify(pr, num(sp_pn.flow_function(pr)), "numpy")
-        args = (*sp_pn.STATE, sp_pn.u)
-        self._deriv = sp.lambdify(args, [num(e) for e in sp_pn.actuator_derivative()], "numpy")
-        F = num(sl.linearize(True).F)
-        G = num(sp_pn.branch_select(sl.linearize(True).G, sl.linearize(False).G))
-        self._FG = sp.lambdify(args, [F, G], "numpy")
         self._plant = sp.lambdify((*sp_pn.PLANT_STATE, sp_pn.volts),
                                   [num(e) for e in sp_pn.plant_derivative()], "numpy")
         self._stick = sp.lambdify(sp_pn.STATE, num(sp_pn.stick_condition()), "numpy")
@@ -77,7 +82,7 @@ class Pneumatics:
         """f~(pr) of eq 21 with its guards."""
         r = np.asarray(pressure_ratio, dtype=float)
         with _unused_branches():
-            value = self._flow(r)
+            value = self._flow(r)[0]
         return np.broadcast_to(np.asarray(value, dtype=float), r.shape).copy() if r.ndim else float(value)
 
     def rpa_deriv(self, x, u) -> np.ndarray:

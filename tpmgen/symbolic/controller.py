@@ -21,10 +21,10 @@ import math
 from dataclasses import dataclass, field
 from typing import Callable
 
-import numpy as np
 import sympy as sp
 
 from tpmgen.symbolic import fuzzy as sf
+from tpmgen.symbolic import numeric
 from tpmgen.symbolic import pneumatics as pn
 
 # --------------------------------------------------------------------------- symbols
@@ -150,28 +150,6 @@ V_min, V_max, V_c = sp.symbols("V_min V_max V_c", real=True)
 # --------------------------------------------------------------------------- Formula
 
 
-def _exp_scalar(v: float) -> float:
-    try:
-        return math.exp(v)
-    except OverflowError:
-        return math.inf          # as numpy's exp and C's exp
-
-
-_exp_elementwise = np.vectorize(_exp_scalar, otypes=[np.float64])
-
-
-def libm_exp(x):
-    """exp of a number or array with the C library's exp (math.exp), element by element."""
-    return _exp_elementwise(np.asarray(x, dtype=np.float64))[()]
-
-
-# Modules of the formulas' numerical functions (Formula.function, the reference's
-# memberships): numpy, except exp. numpy's exp is its own SIMD loop (AVX-512 in numpy 2.x),
-# 1 ulp away from libm's exp on a few percent of inputs; the firmware calls libm's exp, so
-# the reference does too, and the double firmware stays bit-identical to it.
-LAMBDIFY_MODULES = ({"exp": libm_exp}, "numpy")
-
-
 @dataclass(frozen=True)
 class Formula:
     """Ordered assignments ``steps`` computing ``outputs`` from ``inputs`` and ``gains``."""
@@ -200,15 +178,16 @@ class Formula:
 
     def function(self) -> Callable[..., tuple[float, ...]]:
         """A numpy function f(*inputs, *gains) -> outputs, evaluating the steps in order
-        (each step lambdified on its own, so the intermediates are the printed ones; exp is
-        libm's, see LAMBDIFY_MODULES)."""
+        (each step lambdified on its own, so the intermediates are the printed ones) with the
+        printed C's operations: powers as products, the C library's exp (see
+        tpmgen.symbolic.numeric)."""
         if not self._fns:
             known = list(self.inputs) + list(self.gains) + [c for c, _ in self.constants]
             for name, expr in self.steps:
                 free = expr.free_symbols - set(known)
                 if free:  # pragma: no cover - a formula definition bug
                     raise AssertionError(f"{self.name}: {name} uses undefined {free}")
-                self._fns.append((name, tuple(known), sp.lambdify(tuple(known), expr, list(LAMBDIFY_MODULES))))
+                self._fns.append((name, tuple(known), numeric.lambdify(tuple(known), expr)))
                 known.append(name)
         fns = self._fns
         n_in = len(self.inputs) + len(self.gains)

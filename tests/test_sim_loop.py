@@ -207,11 +207,8 @@ def test_robustness_sweep_parallel_matches_serial(rig, short_path):
 @pytest.mark.parametrize("name", ["square", "star"])
 def test_default_rig_meets_the_tracking_targets(rig, name):
     """Issue 5's accuracy targets on the default rig (firmware loop, seed 0): per-axis RMSE
-    <= 0.5 mm, end-effector error <= 2 mm, at least 2x below the PID, and a valve command
-    about as calm as the tuning's limit on seed 0, the seed it was tuned on (RMS change per
-    step 0.2 V; 0.205 V on the star's axis A once the gains were rounded to 5 digits for the
-    rig file; other noise seeds reach 0.233 V: bench/bench_seed_scatter.py). The SMC, tuned
-    with the same objective and limit, is 1.9-2.5x less accurate per axis on seed 0
+    <= 0.5 mm, end-effector error <= 2 mm, at least 2x below the PID. The SMC, tuned with
+    the same objective and limit, is 1.6-2.3x less accurate per axis over seeds 0-9
     (docs/benchmarks.md)."""
     path = tr.builtin(name)
     runs = {law: loop.run(path, rig, controller=law, backend="firmware", seed=0)
@@ -221,7 +218,19 @@ def test_default_rig_meets_the_tracking_targets(rig, name):
     assert np.max(ours.rmse_axis_m) <= 0.5e-3
     assert ours.max_ee_error_m <= 2.0e-3
     assert np.min(m["pid"].rmse_axis_m) >= 2.0 * np.max(ours.rmse_axis_m)
-    assert np.max(ours.command_step_rms_v) <= 0.21
+
+
+@pytest.mark.parametrize("name", ["square", "star"])
+def test_default_valve_command_keeps_the_tuning_limit_on_held_out_seeds(rig, name):
+    """The gains were tuned with a 0.2 V limit on the worst-axis RMS change of the valve
+    command per step, pooled over pressure-noise seeds 101-105 (tpmgen.sim.tuning). On the
+    benchmark's seeds 0-9, which the tuning did not see, the pooled figure stays within 5 %
+    of it (one seed alone scatters by +-20 %: bench/bench_seed_scatter.py)."""
+    path = tr.builtin(name)
+    steps = [np.max(metrics.compute(loop.run(path, rig, controller="ait2fc-stfsmc", backend="firmware",
+                                             seed=seed), rig).command_step_rms_v) for seed in range(10)]
+    assert np.sqrt(np.mean(np.square(steps))) <= 0.21
+    assert np.ptp(steps) > 0.0          # the seeds do differ
 
 
 def test_firmware_backend_runs_the_rigs_own_firmware(short_path):

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from tpmgen import protocol as pr
@@ -39,6 +39,7 @@ def state_without_counters(motion) -> bytes:
 
 
 @given(seq=st.integers(0, 2**32 - 1), target=inside, duration=durations, grip=st.booleans())
+@example(seq=0, target=(0.0, 0.0, -0.6), duration=16.890625, grip=False)   # float: 1.13e-7 off
 @HS
 def test_c_decodes_what_python_encodes(fw, seq, target, duration, grip):
     msg = pr.encode_move(seq, target, duration, grip)
@@ -46,7 +47,9 @@ def test_c_decodes_what_python_encodes(fw, seq, target, duration, grip):
     assert status == "TPM_OK"
     ref = pr.decode(msg)
     assert cmd["seq"] == ref.seq and cmd["kind"] == pr.TYPE_MOVE and cmd["gripper"] == int(ref.gripper)
-    tol = 1e-15 if fw.precision == "double" else 1e-7
+    # Float: (float)n * 1e-6F rounds three times (n above 2^24, the constant, the product),
+    # each by at most 2^-24 relative: 2 float epsilons bound it (1e-7 was below one ulp).
+    tol = 1e-15 if fw.precision == "double" else 2.0 * float(np.finfo(np.float32).eps)
     assert np.allclose(cmd["target_m"], ref.target_m, rtol=tol, atol=tol)
     assert cmd["duration_s"] == pytest.approx(ref.duration_s, rel=tol)
 

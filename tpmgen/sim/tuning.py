@@ -5,7 +5,7 @@ Every evaluation runs the whole loop in the generated C with runtime gains
 ``draws`` perturbed plants (+-30 %, as ``tpmgen robustness`` but from seed 7, so the
 benchmark's 200 draws of seed 0 are not tuned on) and on nine corner plants at the bounds of that spread.
 The nominal runs use the pressure-noise seeds ``nominal_seeds`` (default 0, the benchmark's, as
-the third round was tuned; the fourth used 101-103, held out from the benchmark's 0-9): per
+the third round was tuned; the fourth, the defaults, 101-105, held out from the benchmark's 0-9): per
 experiment, the RMS over the seeds of the worst-axis RMSE and of the command's step (as one
 longer run), and the worst end-effector error. The score is a soft maximum (log-sum-exp, weight 8) of
   worst-axis RMSE / 0.5 mm and max end-effector error / 2 mm, per experiment;

@@ -75,7 +75,8 @@ def main(argv=None) -> int:
         best["w_l"] = loop.gains(best).w_l
     # The rig file holds 5 significant digits, and the objective is sensitive to them: what
     # the rounded lines give is evaluated and reported too.
-    rounded = tuning.rounded(best)
+    digits = 5 if args.rig_digits is None else args.rig_digits
+    rounded = tuning.rounded(best, digits)
     ev_rounded = loop.evaluate(args.law, rounded, args.command_limit)
     out = {"machine": machine_info(), "law": args.law, "seed": args.seed, "evaluations": args.evaluations,
            "command_limit_v": args.command_limit, "draws": args.draws,
@@ -87,7 +88,7 @@ def main(argv=None) -> int:
     if args.out:
         Path(args.out).write_text(json.dumps(out, indent=1), encoding="utf-8")
     print(json.dumps({"evaluation": ev, "rounded_evaluation": ev_rounded}, indent=1))
-    print("\n".join(tuning.rig_lines(best)))
+    print("\n".join(tuning.rig_lines(best, digits)))
     return 0
 
 

@@ -88,10 +88,11 @@ def test_widths_do_not_square_exactly_with_pow():
     """libm's pow (Python's **) is not correctly rounded: pow(w, 2) is 1 ulp off w*w for
     about 1 width in 1200, and for each width here. The C squares with w*w; so does the
     reference (its formulas print w^2 as (w*w)), so the comparisons below are exact anyway."""
-    for w in (SIGMA_UPPER, SIGMA_LOWER, *RUNTIME_SIGMAS):
-        assert math.pow(w, 2) != w * w and w**2 != w * w, w
     source = _source(sc.memberships("gaussian"))
     assert "(w_u*w_u)" in source and "(w_l*w_l)" in source and "**" not in source
+    exact = [w for w in (SIGMA_UPPER, SIGMA_LOWER, *RUNTIME_SIGMAS) if math.pow(w, 2) == w * w or w**2 == w * w]
+    if exact:      # glibc's pow is 1 ulp off for each of them; another libm may not be
+        pytest.skip(f"this platform's pow(w, 2) is w*w for {exact}")
 
 
 def test_the_generated_c_evaluates_gaussian_memberships(gaussian_c):

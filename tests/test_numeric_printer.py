@@ -135,9 +135,10 @@ def test_sympys_lambdify_is_not_bit_identical(compiled):
         if not np.array_equal(np.asarray(plain(xs, ys, ws), dtype=float), want):
             differing.append(str(expr))
     assert len(differing) >= 2, differing
-    width = 0.20156533436117424            # libm's pow(w, 2) is 1 ulp off w*w here
-    assert sp.lambdify(w, w**2, "math")(width) != width * width
+    width = 0.20156533436117424            # glibc's pow(w, 2) is 1 ulp off w*w here
     assert numeric.lambdify(w, w**2, scalar=True)(width) == width * width
+    if sp.lambdify(w, w**2, "math")(width) == width * width:
+        pytest.skip("this platform's pow(w, 2) is w*w for the example width")
 
 
 def test_min_max_keep_the_earlier_of_equal_arguments():
@@ -175,6 +176,10 @@ def test_functions_without_a_libm_twin_are_refused():
         numeric.lambdify(ARGS, hypot(x, y))
     with pytest.raises(NotImplementedError, match="erf"):
         numeric.lambdify(ARGS, sp.erf(x), scalar=True)
+    for expr in (sp.Mod(x, 3), sp.sinc(x)):       # fmod truncates; numpy.sinc is sin(pi x) / (pi x)
+        for scalar in (False, True):
+            with pytest.raises(NotImplementedError, match=type(expr).__name__):
+                numeric.lambdify(ARGS, expr, scalar=scalar)
 
 
 def _sources(fn) -> str:

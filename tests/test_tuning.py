@@ -70,10 +70,23 @@ def test_rig_digits_evaluate_what_the_rig_file_holds(rig):
     the rig file's rounded line would set it."""
     exact = tuning.ClosedLoop(rig, draws=0)
     five = tuning.ClosedLoop(rig, draws=0, rig_digits=5)
-    values = {"c1": 2054.312345, "w_u": 0.287057}
+    ratio = exact.defaults.w_l / exact.defaults.w_u
+    values = {"c1": 2054.312345, "w_u": 0.287051}
     g = five.gains(values)
-    assert g.c1 == 2054.3 and g.w_u == 0.28706
-    assert g.w_l == float(f"{0.28706 * exact.defaults.w_l / exact.defaults.w_u:.5g}")
+    assert g.c1 == 2054.3 and g.w_u == 0.28705
+    # 0.28705 x the rig's ratio needs a sixth digit: the derived width is rounded too
+    assert 0.28705 * ratio != float(f"{0.28705 * ratio:.5g}")
+    assert g.w_l == float(f"{0.28705 * ratio:.5g}")
     assert exact.gains(values).c1 == 2054.312345
-    assert five.run("ait2fc-stfsmc", values, "star") == exact.run("ait2fc-stfsmc", tuning.rounded(
-        {**values, "w_l": 0.28706 * exact.defaults.w_l / exact.defaults.w_u}), "star")
+    want = exact.gains(tuning.rounded(values))
+    want.w_l = float(f"{0.28705 * ratio:.5g}")
+    assert bytes(g) == bytes(want)
+
+
+@pytest.mark.parametrize("kwargs", [dict(rig_digits=0), dict(rig_digits=True), dict(rig_digits=5.0),
+                                    dict(nominal_seeds="12"), dict(nominal_seeds=(1, -2)),
+                                    dict(nominal_seeds=(1.5,))])
+def test_closed_loop_refuses_bad_arguments(rig, kwargs):
+    name = next(iter(kwargs))
+    with pytest.raises(TpmError, match=name):
+        tuning.ClosedLoop(rig, draws=0, **kwargs)

@@ -6,8 +6,8 @@ Every evaluation runs the whole loop in the generated C with runtime gains
 benchmark's 200 draws of seed 0 are not tuned on) and on nine corner plants at the bounds of that spread.
 The nominal runs use the pressure-noise seeds ``nominal_seeds`` (default 0, the benchmark's, as
 the third round was tuned; the fourth, the defaults, 101-105, held out from the benchmark's 0-9): per
-experiment, the RMS over the seeds of the worst-axis RMSE and of the command's step (as one
-longer run), and the worst end-effector error. The score is a soft maximum (log-sum-exp, weight 8) of
+experiment, the RMS over the seeds of each seed's worst-axis RMSE and worst-axis command step
+(at least the worst axis of the pooled runs), and the worst end-effector error. The score is a soft maximum (log-sum-exp, weight 8) of
   worst-axis RMSE / 0.5 mm and max end-effector error / 2 mm, per experiment;
   the 95th percentile of the draws' worst-axis RMSE / 1 mm;
   the worst corner's RMSE / 1.5 mm;
@@ -68,7 +68,13 @@ class ClosedLoop:
         # With rig_digits, every gain is evaluated as the rig file would hold it (rounded to
         # that many significant digits): the objective is noisy enough in the gains that a
         # search's best point and its rounded lines can differ (tuning-round3/README.md).
+        if rig_digits is not None and (isinstance(rig_digits, bool) or not isinstance(rig_digits, int)
+                                       or not 1 <= rig_digits <= 17):
+            raise TpmError(f"tuning: rig_digits: expected None or 1-17 significant digits, got {rig_digits!r}")
         self.rig_digits = rig_digits
+        if isinstance(nominal_seeds, (str, bytes)) or not all(
+                isinstance(v, int) and not isinstance(v, bool) and v >= 0 for v in nominal_seeds):
+            raise TpmError(f"tuning: nominal_seeds: expected non-negative integer seeds, got {nominal_seeds!r}")
         self.nominal_seeds = tuple(int(v) for v in nominal_seeds)
         if not self.nominal_seeds:
             raise TpmError("tuning: nominal_seeds is empty; give at least one pressure-noise seed")
@@ -175,12 +181,12 @@ def search(loop: ClosedLoop, law: str, start: dict, evaluations: int, seed: int 
 
 
 def rounded(values: dict, digits: int = 5) -> dict:
-    """The gains as the rig file holds them: 5 significant digits."""
+    """The gains rounded to ``digits`` significant digits (5: as the rig file holds them)."""
     return {k: float(f"{v:.{digits}g}") for k, v in values.items()}
 
 
-def rig_lines(values: dict) -> list[str]:
+def rig_lines(values: dict, digits: int = 5) -> list[str]:
     """``table.key = value`` lines for the rig file (:func:`rounded`)."""
     from tpmgen.symbolic.controller import GAIN_KEYS
 
-    return [f"{GAIN_KEYS[k]} = {v:.5g}" for k, v in rounded(values).items()]
+    return [f"{GAIN_KEYS[k]} = {v:.{digits}g}" for k, v in rounded(values, digits).items()]

@@ -53,7 +53,10 @@ _LIBM_NAMES = {
 _LIBM_NAMES = {k: v for k, v in _LIBM_NAMES.items() if hasattr(math, v)}
 # C99 functions the C printer can print whose Python versions are not libm's (math.hypot,
 # math.lgamma, math.gamma are CPython's own; math.fma is 3.13+): refused.
-_REFUSED = ("hypot", "loggamma", "gamma", "erf", "erfc", "fma")
+_REFUSED = ("hypot", "loggamma", "gamma", "erf", "erfc", "fma",
+            # Mod: C's fmod truncates, Python's % and numpy.mod floor; sinc: numpy.sinc is
+            # sin(pi x) / (pi x), not the C printer's sin(x) / x.
+            "Mod", "sinc")
 
 
 def _scalar_libm(fn, fallback):

@@ -10,6 +10,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from tpmgen import protocol as pr
+from tpmgen import trajectory
 from tpmgen.trajectory import Path, Segment
 
 HS = settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
@@ -44,6 +45,43 @@ def test_segment_eval_rejects_bad_input(fw):
         fw.segment_eval((0, 0, float("nan")), (1, 0, 0), 1.0, 0.1)
 
 
+def assert_ik_rates_match(fw, got, want):
+    """tpm_ik_rates' [x1, x1', x1'', x1'''] per actuator against the reference's: equal in
+    double; in float within the queue test's tolerances (2e-5 m, x10 per derivative)."""
+    if fw.precision == "double":
+        np.testing.assert_array_equal(got, want)
+        return
+    for k in range(4):
+        assert np.allclose(got[..., k], want[..., k], atol=2e-5 * 10**k, rtol=0), k
+
+
+@pytest.mark.parametrize("name", ["square", "star"])
+def test_ik_rates_are_the_reference_joint_rates(fw, rig, name):
+    """tpm_ik_rates at every sample of a built-in path against Path.joint_references: bit for
+    bit in double (the reference evaluates the firmware's ik_rates blocks, numeric.py)."""
+    from tpmgen.sim.loop import sample_times
+
+    path = trajectory.builtin(name)
+    t = sample_times(path, rig)
+    p, v, a, j = path.cartesian(t)
+    got = np.array([fw.ik_rates(p[k], v[k], a[k], j[k]) for k in range(len(t))])
+    assert_ik_rates_match(fw, got, path.joint_references(rig, t))
+
+
+def test_ik_rates_at_random_states_are_the_reference_joint_rates(fw, rig):
+    """The same at random reachable poses with large random rates (every term of the jerk)."""
+    rng = np.random.default_rng(11)
+    n = 600
+    p = np.array(rig.geometry.home_m) + rng.uniform(-1, 1, (n, 3)) * [0.12, 0.12, 0.06]
+    v, a, j = (rng.normal(0.0, s, (n, 3)) for s in (0.2, 2.0, 20.0))
+    want = trajectory._joint_rates(rig)(p, v, a, j)
+    stroke = rig.geometry.stroke_m
+    inside = np.all(np.isfinite(want), axis=(1, 2)) & np.all((want[..., 0] >= 0) & (want[..., 0] <= stroke), axis=1)
+    assert inside.sum() > n // 2
+    got = np.array([fw.ik_rates(p[k], v[k], a[k], j[k]) for k in np.nonzero(inside)[0]])
+    assert_ik_rates_match(fw, got, want[inside])
+
+
 def queued(fw, points=POINTS):
     motion = fw.motion(START)
     for i, (target, duration, grip) in enumerate(points):
@@ -76,6 +114,11 @@ def test_queue_references_match_the_python_path(fw, rig):
     assert np.allclose(refs[away, :, 0], want_refs[away, :, 0], atol=tol)
     assert np.allclose(refs[away, :, 1], want_refs[away, :, 1], atol=10 * tol)
     assert np.allclose(refs[away, :, 2], want_refs[away, :, 2], atol=100 * tol)
+    # tpm_ik_rates of the queue's own p, v, a, j (every tick, boundaries included): the
+    # reference's joint rates evaluate its blocks with its operations, so in double the same
+    # bits (the comparison above is to the C clock's and quintic's rounding, ~1e-15 in p).
+    at_cart = trajectory._joint_rates(rig)(cart[:, 0], cart[:, 1], cart[:, 2], cart[:, 3])
+    assert_ik_rates_match(fw, refs, at_cart)
     # The gripper follows the segment being executed, and holds after the queue empties.
     seg = np.clip(np.searchsorted(starts, times + 1e-9, side="right") - 1, 0, len(POINTS) - 1)
     want_grip = np.array([int(POINTS[s][2]) for s in seg])

@@ -8,7 +8,10 @@ then also start and end each segment at rest with zero acceleration, as section 
 paper asks of "each RPA". Jerk is not continuous at the segment joints.
 
 Joint references come from the symbolic layer's differentiated inverse kinematics
-(``tpmgen.symbolic.kinematics.inverse_rates``), lambdified with the rig's constants.
+(``tpmgen.symbolic.kinematics.inverse_rates``) with the rig's constants, as the firmware's
+tpm_ik_rates blocks (``tpmgen.codegen.model_blocks.kinematics_blocks``) evaluated with the
+printed C's operations (``tpmgen.symbolic.numeric.block_function``): the double firmware's
+values to the last bit.
 
 Times before 0 hold the start; times after ``duration_s`` hold the final point (rates 0).
 At a joint between segments the later segment is used (right-continuous).
@@ -20,17 +23,16 @@ second ``[[segment]]`` table), as the paper numbers them.
 
 from __future__ import annotations
 
-import functools
 import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path as FsPath
 
 import numpy as np
-import sympy as sp
 
 from tpmgen.errors import TrajectoryError
 from tpmgen.symbolic import kinematics as sk
+from tpmgen.symbolic import numeric
 
 # Check density: Cartesian spacing between samples at the segment's fastest point. The
 # piston position as a function of distance along a line has |d2q/dlambda2| of order
@@ -335,30 +337,43 @@ def _duration(value, file: str, key: str) -> float:
 # --------------------------------------------------------------------------- joint rates
 
 
-@functools.lru_cache(maxsize=8)
-def _rates_function(angles_deg: tuple, consts_key: tuple):
-    consts = dict(zip((sk.R1, sk.R2, sk.D_OFFSET), consts_key))
-    rates = sk.inverse_rates(angles_deg)
-    d1 = [r[0] for r in sk.pose_rates]
-    d2 = [r[1] for r in sk.pose_rates]
-    d3 = [r[2] for r in sk.pose_rates]
-    args = (*sk.POSE, *d1, *d2, *d3)
-    exprs = [e.subs(consts) for per in rates for e in per]
-    return sp.lambdify(args, exprs, "numpy", cse=True)
+# The rate functions of a rig's kinematics, by the actuator angles and sk.constants: the
+# tuning and the robustness sweeps evaluate many rigs that differ only in the plant.
+_RATES_CACHE_SIZE = 8
+_rates_cache: dict[tuple, tuple] = {}
+
+
+def _rates_functions(rig) -> tuple:
+    """tpm_ik_rates' blocks (tpmgen.codegen.model_blocks.kinematics_blocks, ik_rates_expr_1
+    to _3, one per actuator: U^2 - V, then x1 and its first three rates), each evaluated with
+    the printed C's operations and common subexpressions (numeric.block_function): the
+    double firmware's values to the last bit."""
+    consts = sk.constants(rig)
+    key = (tuple(float(a) for a in rig.geometry.actuator_angles_deg),
+           tuple(float(consts[s]) for s in sorted(consts, key=str)))
+    fns = _rates_cache.get(key)
+    if fns is None:
+        from tpmgen.codegen.model_blocks import kinematics_blocks
+
+        blocks = {b.name: b for b in kinematics_blocks(rig)}
+        fns = tuple(numeric.block_function(blocks[f"ik_rates_expr_{i}"]) for i in (1, 2, 3))
+        if len(_rates_cache) >= _RATES_CACHE_SIZE:
+            _rates_cache.pop(next(iter(_rates_cache)))
+        _rates_cache[key] = fns
+    return fns
 
 
 def _joint_rates(rig):
-    consts = sk.constants(rig)
-    fn = _rates_function(tuple(rig.geometry.actuator_angles_deg),
-                         (consts[sk.R1], consts[sk.R2], consts[sk.D_OFFSET]))
+    fns = _rates_functions(rig)
 
     def evaluate(p, v, a, j):
+        # The blocks' inputs in tpm_ik_rates' order: p, v, a, j (x, y, z each).
         cols = [p[..., i] for i in range(3)] + [v[..., i] for i in range(3)] + \
                [a[..., i] for i in range(3)] + [j[..., i] for i in range(3)]
-        with np.errstate(invalid="ignore"):
-            out = fn(*cols)
         shape = p.shape[:-1]
-        arr = np.stack([np.broadcast_to(np.asarray(o, dtype=float), shape) for o in out], axis=-1)
+        with np.errstate(invalid="ignore"):     # an unreachable pose: sqrt, pow of < 0
+            outs = [o for fn in fns for o in fn(*cols)[1:]]     # per actuator x1, x1', x1'', x1'''
+        arr = np.stack([np.broadcast_to(np.asarray(o, dtype=float), shape) for o in outs], axis=-1)
         return arr.reshape(shape + (3, 4))
 
     return evaluate

@@ -47,6 +47,25 @@ FLOAT = Precision("float", "float", "F", 9)
 PRECISIONS = {"double": DOUBLE, "float": FLOAT}
 
 
+def print_power(printer, expr, one: str, sqrt: str, pow_: str, max_multiply: int) -> str:
+    """x**e as the firmware evaluates it, for this printer and for the reference's
+    (tpmgen.symbolic.numeric): 0 < e <= max_multiply as (x*x*...), left to right; a
+    negative integer e down to -max_multiply as (one/(x*x...)); e = 1/2 as sqrt(x), -1/2 as
+    (one/sqrt(x)); any other e as pow(x, e). ``one``, ``sqrt``, ``pow_``: the printer's own
+    spellings of the literal 1 and of the two functions."""
+    base, exp = expr.base, expr.exp
+    b = printer.parenthesize(base, sp.printing.precedence.PRECEDENCE["Mul"] + 1)
+    if exp.is_Integer and 0 < int(exp) <= max_multiply:
+        return "(" + "*".join([b] * int(exp)) + ")"
+    if exp.is_Integer and -max_multiply <= int(exp) < 0:
+        return f"({one}/(" + "*".join([b] * -int(exp)) + "))"
+    if exp == sp.Rational(1, 2):
+        return f"{sqrt}({printer._print(base)})"
+    if exp == sp.Rational(-1, 2):
+        return f"({one}/{sqrt}({printer._print(base)}))"
+    return f"{pow_}({printer._print(base)}, {printer._print(exp)})"
+
+
 class FirmwarePrinter(C99CodePrinter):
     """Prints real-valued sympy expressions as C for one precision."""
 
@@ -157,17 +176,8 @@ class FirmwarePrinter(C99CodePrinter):
         return name + ("f" if self.precision.name == "float" else "")
 
     def _print_Pow(self, expr):
-        base, exp = expr.base, expr.exp
-        b = self.parenthesize(base, sp.printing.precedence.PRECEDENCE["Mul"] + 1)
-        if exp.is_Integer and 0 < int(exp) <= self.MAX_MULTIPLY_POWER:
-            return "(" + "*".join([b] * int(exp)) + ")"
-        if exp.is_Integer and -self.MAX_MULTIPLY_POWER <= int(exp) < 0:
-            return f"({self.precision.literal(1.0)}/(" + "*".join([b] * -int(exp)) + "))"
-        if exp == sp.Rational(1, 2):
-            return f"{self._fn('sqrt')}({self._print(base)})"
-        if exp == sp.Rational(-1, 2):
-            return f"({self.precision.literal(1.0)}/{self._fn('sqrt')}({self._print(base)}))"
-        return f"{self._fn('pow')}({self._print(base)}, {self._print(exp)})"
+        return print_power(self, expr, self.precision.literal(1.0), self._fn("sqrt"), self._fn("pow"),
+                           self.MAX_MULTIPLY_POWER)
 
     def _print_sign(self, expr):
         a = self._print(expr.args[0])

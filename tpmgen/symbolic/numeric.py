@@ -15,11 +15,11 @@ percent of inputs, and prints a Float with its decimal precision. The printed C
 
 The printers here print the same operations: products and quotients in the same order
 (sympy's CodePrinter._print_Mul and StrPrinter._print_Add, shared with the C printer),
-powers by the rules above, numbers as the same doubles, transcendental functions through
+powers by the rules above (one function for both, tpmgen.codegen.printer.print_power), numbers as the same doubles, transcendental functions through
 Python's math module (the platform's libm, as the C links), applied element by element to
 arrays. Exact operations stay numpy's: sqrt (correctly rounded, IEEE), abs, floor, sign
 (numpy.sign(-0.0) is +0.0, as the C's ternary), comparisons and select. A C function without
-a libm-identical Python counterpart (hypot, lgamma, tgamma, erf, erfc, fma) is refused rather
+a libm-identical Python counterpart (hypot, lgamma, tgamma, erf, erfc, fma; Mod, sinc) is refused rather
 than evaluated differently.
 
 Two printers: :class:`ArrayPrinter` (numpy arrays, the controller's formulas over the three
@@ -35,10 +35,9 @@ import math
 import numpy as np
 import sympy as sp
 from sympy.printing.numpy import NumPyPrinter
-from sympy.printing.precedence import PRECEDENCE
 from sympy.printing.pycode import PythonCodePrinter, _print_known_func
 
-from tpmgen.codegen.printer import FirmwarePrinter
+from tpmgen.codegen.printer import FirmwarePrinter, print_power
 
 MAX_MULTIPLY_POWER = FirmwarePrinter.MAX_MULTIPLY_POWER
 
@@ -146,17 +145,8 @@ class _FirmwareArithmetic:
     _pow = "math.pow"
 
     def _print_Pow(self, expr, rational=False):
-        base, exp = expr.base, expr.exp
-        b = self.parenthesize(base, PRECEDENCE["Mul"] + 1)
-        if exp.is_Integer and 0 < int(exp) <= MAX_MULTIPLY_POWER:
-            return "(" + "*".join([b] * int(exp)) + ")"
-        if exp.is_Integer and -MAX_MULTIPLY_POWER <= int(exp) < 0:
-            return "(1.0/(" + "*".join([b] * -int(exp)) + "))"
-        if exp == sp.Rational(1, 2):
-            return f"{self._module_format(self._sqrt)}({self._print(base)})"
-        if exp == sp.Rational(-1, 2):
-            return f"(1.0/{self._module_format(self._sqrt)}({self._print(base)}))"
-        return f"{self._module_format(self._pow)}({self._print(base)}, {self._print(exp)})"
+        return print_power(self, expr, "1.0", self._module_format(self._sqrt),
+                           self._module_format(self._pow), MAX_MULTIPLY_POWER)
 
     def _print_Float(self, expr):
         value = float(expr)

@@ -108,7 +108,7 @@ def _gains_for(fw, rig):
 def test_controller_step_signals_match(fw, rig, law):
     """Both controllers see the same measurements (of the reference plant driven by the
     reference controller); every recorded signal agrees."""
-    _compare_steps(fw, rig, law)
+    compare_steps(fw, rig, law)
 
 
 FEEDFORWARD_VARIANTS = {
@@ -136,14 +136,14 @@ def test_feedforward_variants_match(fw, variant):
         text, n = re.subn(rf"^{key} = \S+", f"{key} = {value}", text, flags=re.M)
         assert n == 1, key
     rig = config.parse_rig(text, "<feed-forward variant>")
-    u_ff, a_model = _compare_steps(fw, rig, "ait2fc-stfsmc", _gains_for(fw, rig))
+    u_ff, a_model, _ = compare_steps(fw, rig, "ait2fc-stfsmc", _gains_for(fw, rig))
     if variant == "plain":
         assert np.all(u_ff == 0.0) and np.all(a_model == 0.0)
     else:
         assert np.max(np.abs(u_ff)) > 1e-3 and np.max(np.abs(a_model)) > 0.1
 
 
-def _compare_steps(fw, rig, law, gains=None):
+def compare_steps(fw, rig, law, gains=None):
     ref_ctrl = Controller(rig, law)
     fw_ctrl = fw.controller(law, gains)
     q0 = kinematics(rig).ik(np.asarray(rig.geometry.home_m))
@@ -171,11 +171,7 @@ def _compare_steps(fw, rig, law, gains=None):
         if "u_ff" in last:
             u_ff_log.append(np.array(last["u_ff"]))
         a_model_log.append(np.array(last["a_model"]))
-        for name, value in ref_ctrl.last.items():
-            if name in last:
-                scale = max(1.0, float(np.max(np.abs(value))))
-                worst[name] = max(worst.get(name, 0.0), float(np.max(np.abs(last[name] - value))) / scale)
-        worst["volts"] = max(worst.get("volts", 0.0), float(np.max(np.abs(v_fw - v_ref))))
+        record_worst(ref_ctrl, fw_ctrl, v_ref, v_fw, worst)
         plant.step(v_ref)
     bad = {k: v for k, v in worst.items() if v > tols.get(k, tol)}
     assert not bad, bad
@@ -183,7 +179,20 @@ def _compare_steps(fw, rig, law, gains=None):
         # The model F and G too (the SMC's, the feed-forward's): the reference evaluates the
         # firmware's block with its operations (tpmgen.symbolic.numeric).
         assert not {k: v for k, v in worst.items() if v != 0.0}, "same formulas, same order: bit-identical"
-    return np.array(u_ff_log), np.array(a_model_log)
+        if law == "ait2fc-stfsmc":          # the adapted consequents too
+            assert np.array_equal(fw_ctrl.alpha_l, ref_ctrl.alpha_l)
+            assert np.array_equal(fw_ctrl.alpha_r, ref_ctrl.alpha_r)
+    return np.array(u_ff_log), np.array(a_model_log), fw_ctrl
+
+
+def record_worst(ref_ctrl, fw_ctrl, v_ref, v_fw, worst: dict) -> None:
+    """Update ``worst`` with this step's largest difference of every signal both controllers
+    record (relative to the value above 1) and of the volts."""
+    for name, value in ref_ctrl.last.items():
+        if name in fw_ctrl.last:
+            scale = max(1.0, float(np.max(np.abs(value))))
+            worst[name] = max(worst.get(name, 0.0), float(np.max(np.abs(fw_ctrl.last[name] - value))) / scale)
+    worst["volts"] = max(worst.get("volts", 0.0), float(np.max(np.abs(v_fw - v_ref))))
 
 
 def test_controller_rejects_bad_measurements(fw_double, rig):

@@ -143,6 +143,14 @@ class _FirmwareArithmetic:
 
     _sqrt = "math.sqrt"
     _pow = "math.pow"
+    _libm_prefix = "math."       # how the printed code names the C library's functions
+
+    def __init__(self, settings=None):
+        super().__init__(settings)
+        user = (settings or {}).get("user_functions", {})
+        for name, c in _LIBM_NAMES.items():
+            if name not in user:
+                self.known_functions[name] = self._libm_prefix + c
 
     def _print_Pow(self, expr, rational=False):
         return print_power(self, expr, "1.0", self._module_format(self._sqrt),
@@ -164,13 +172,7 @@ class ArrayPrinter(_FirmwareArithmetic, NumPyPrinter):
 
     _sqrt = "numpy.sqrt"
     _pow = "libm_pow"
-
-    def __init__(self, settings=None):
-        super().__init__(settings)
-        user = (settings or {}).get("user_functions", {})
-        for name, c in _LIBM_NAMES.items():
-            if name not in user:
-                self.known_functions[name] = f"libm_{c}"
+    _libm_prefix = "libm_"
 
     def _print_Min(self, expr):
         return f"c_min({', '.join(self._print(a) for a in expr.args)})"
@@ -184,21 +186,13 @@ class ScalarPrinter(_FirmwareArithmetic, PythonCodePrinter):
     library's, raising on a domain error as Python does), Python's min/max (the C's
     ternaries: ties keep the earlier argument), a Piecewise as a conditional expression."""
 
-    def __init__(self, settings=None):
-        super().__init__(settings)
-        user = (settings or {}).get("user_functions", {})
-        for name, c in _LIBM_NAMES.items():
-            if name not in user:
-                self.known_functions[name] = f"math.{c}"
 
-
-for _name in _LIBM_NAMES:
-    setattr(ArrayPrinter, f"_print_{_name}", _print_known_func)
-    setattr(ScalarPrinter, f"_print_{_name}", _print_known_func)
-for _name in _REFUSED:
-    setattr(ArrayPrinter, f"_print_{_name}", _refuse)
-    setattr(ScalarPrinter, f"_print_{_name}", _refuse)
-del _name
+for _cls in (ArrayPrinter, ScalarPrinter):
+    for _name in _LIBM_NAMES:
+        setattr(_cls, f"_print_{_name}", _print_known_func)
+    for _name in _REFUSED:
+        setattr(_cls, f"_print_{_name}", _refuse)
+del _cls, _name
 
 
 def lambdify(args, expr, *, scalar: bool = False, functions: dict | None = None, cse=False):

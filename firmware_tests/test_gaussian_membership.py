@@ -20,9 +20,12 @@ from tpmgen import config
 from tpmgen.reference import fuzzy as rf
 from tpmgen.reference.controller import Controller
 from tpmgen.reference.kinematics import kinematics
-from tpmgen.reference.plant import Plant
 from tpmgen.symbolic import controller as sc
 from tpmgen.symbolic import numeric
+
+# A sibling module of firmware_tests/ (on sys.path through its conftest): the shared
+# closed-loop comparison.
+from test_equivalence_controller import compare_steps, record_worst
 
 # Sigmas in scaled-input units (centres 1/3 apart): a rule's upper grade is about 0.7 half a
 # spacing away, 0.25 one spacing away, so 3-4 rules carry weight at every input. libm's
@@ -72,16 +75,6 @@ def fw(request, gaussian_c):
 
 def _symbols(rig):
     return {str(k): k for k in sc.gain_values(rig)}
-
-
-def _worst(ref_ctrl, fw_ctrl, v_ref, v_fw, worst):
-    """Largest difference of every signal both record (relative above 1, as in
-    test_equivalence_controller), and of the volts."""
-    for name, value in ref_ctrl.last.items():
-        if name in fw_ctrl.last:
-            scale = max(1.0, float(np.max(np.abs(value))))
-            worst[name] = max(worst.get(name, 0.0), float(np.max(np.abs(fw_ctrl.last[name] - value))) / scale)
-    worst["volts"] = max(worst.get("volts", 0.0), float(np.max(np.abs(v_fw - v_ref))))
 
 
 def test_widths_do_not_square_exactly_with_pow():
@@ -160,7 +153,7 @@ def test_every_signal_matches_across_the_input_range(fw, gaussian_rig, sigmas):
         meas[:, 0] = q0 - e * np.array([1.0, 0.5, -0.25])
         v_ref = ref_ctrl.step(ref, meas)
         v_fw = fw_ctrl.step(ref, meas)
-        _worst(ref_ctrl, fw_ctrl, v_ref, v_fw, worst)
+        record_worst(ref_ctrl, fw_ctrl, v_ref, v_fw, worst)
         x_seen.extend(ref_ctrl.last["x_fz"])
         weighted.extend(np.sum(ref_ctrl.last["xi_l"] > 1e-3, axis=1))
         u_ff.extend(ref_ctrl.last["u_ff"])
@@ -175,38 +168,9 @@ def test_every_signal_matches_across_the_input_range(fw, gaussian_rig, sigmas):
 
 
 def test_controller_step_signals_match(fw, gaussian_rig):
-    """Closed on the reference plant (as test_controller_step_signals_match): both
+    """Closed on the reference plant (test_equivalence_controller's compare_steps): both
     controllers see the same measurements, adapt their consequents, and agree on every
-    signal, the model feed-forward's included, bit for bit in double."""
-    rig = gaussian_rig
-    ref_ctrl = Controller(rig, "ait2fc-stfsmc")
-    fw_ctrl = fw.controller("ait2fc-stfsmc")
-    q0 = kinematics(rig).ik(np.asarray(rig.geometry.home_m))
-    plant = Plant(rig, seed=5)
-    tols = {}
-    if fw.precision == "float":
-        # As in test_equivalence_controller: float positions differenced twice give S to
-        # ~1e-3 m/s^2, and u_fs(S / Phi) has a slope below 2.
-        tols["u_fs"] = 2 * 1e-3 / rig.controller.sliding.boundary_layer_m_per_s2
-    worst: dict[str, float] = {}
-    u_ff = []
-    for k in range(120):
-        t = k * rig.control_period_s
-        ref = np.zeros((3, 4))
-        ref[:, 0] = q0 + 0.03 * np.sin(2 * t) * np.array([1.0, -1.0, 0.5])
-        ref[:, 1] = 0.06 * np.cos(2 * t) * np.array([1.0, -1.0, 0.5])
-        ref[:, 2] = -0.12 * np.sin(2 * t) * np.array([1.0, -1.0, 0.5])
-        meas = plant.measure()
-        v_ref = ref_ctrl.step(ref, meas)
-        v_fw = fw_ctrl.step(ref, meas)
-        _worst(ref_ctrl, fw_ctrl, v_ref, v_fw, worst)
-        u_ff.append(ref_ctrl.last["u_ff"])
-        plant.step(v_ref)
-    assert not np.array_equal(ref_ctrl.alpha_l, Controller(rig, "ait2fc-stfsmc").alpha_l)   # adapted
+    signal, the model feed-forward's and the consequents included, bit for bit in double."""
+    u_ff, _, fw_ctrl = compare_steps(fw, gaussian_rig, "ait2fc-stfsmc")
+    assert not np.array_equal(fw_ctrl.alpha_l, fw.controller("ait2fc-stfsmc").alpha_l)   # adapted
     assert np.max(np.abs(u_ff)) > 1e-3                       # the model feed-forward acts
-    if fw.precision == "double":
-        assert not {k: v for k, v in worst.items() if v != 0.0}, "same formulas, same order: bit-identical"
-        assert np.array_equal(fw_ctrl.alpha_l, ref_ctrl.alpha_l) and np.array_equal(fw_ctrl.alpha_r, ref_ctrl.alpha_r)
-    else:
-        bad = {k: v for k, v in worst.items() if v > tols.get(k, 1e-3)}
-        assert not bad, bad

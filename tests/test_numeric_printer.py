@@ -43,6 +43,7 @@ VALUE_EXPRESSIONS = TEXT_EXPRESSIONS + [
     sp.Piecewise((x**2, x > y), (w * y, y < 0), (w**2, True)),
     sp.Abs(y) * sp.sign(y - sp.Rational(1, 2)),
     sf.floor_small(3 * x),
+    2 * x / sp.pi + sp.log(2) * y + w / sp.sqrt(2) + sp.pi / 2 - sp.log(10),   # sympy's math macros
 ]
 
 
@@ -206,3 +207,15 @@ def test_every_reference_formula_prints_the_cs_operations(rig):
         assert "**" not in text, text
         calls = set(re.findall(r"([A-Za-z_][\w.]*)\(", text))
         assert calls <= allowed, (calls - allowed, text)
+
+
+@pytest.mark.parametrize("precision", ["double", "float"])
+def test_c_printer_prints_no_math_macros(precision):
+    """sympy's C printers print 2/pi as M_2_PI, log(2) as M_LN2...: not C99, and double
+    constants in float code. The firmware's printer prints the constants' operations."""
+    from tpmgen.codegen.printer import PRECISIONS
+
+    printer = FirmwarePrinter(PRECISIONS[precision])
+    for expr in (2 / sp.pi, 1 / sp.sqrt(2), sp.log(2), sp.log(10), sp.pi / 2, sp.pi / 4, 1 / sp.pi,
+                 2 / sp.sqrt(sp.pi), sp.sqrt(2), sp.E, sp.log(sp.E), 2 * x / sp.pi):
+        assert "M_" not in printer.doprint(expr), expr

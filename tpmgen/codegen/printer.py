@@ -2,7 +2,8 @@
 
 Differences from sympy's C99 printer, each for a rule of the firmware:
 - literals carry the precision's suffix and are printed exactly (repr digits), rationals
-  as one correctly rounded literal; pi and E as literals (``M_PI`` is not C99);
+  as one correctly rounded literal; pi and E as literals, and no math macros (``M_PI``,
+  ``M_2_PI``, ``M_LN2``... are not C99, and double in float code);
 - small integer powers are multiplications, x^(1/2) is sqrt, x^-1 a division
   (no ``pow(x, 2)``);
 - sign() is a ternary on real literals (sympy prints an int expression, which
@@ -74,7 +75,8 @@ class FirmwarePrinter(C99CodePrinter):
     def __init__(self, precision: Precision, symbol_names: dict[str, str] | None = None,
                  hoisted: dict[sp.Expr, str] | None = None):
         alias = float32 if precision.name == "float" else float64
-        super().__init__(settings={"type_aliases": {real: alias}})
+        # No math macros: sympy would print 2/pi as M_2_PI, which is neither C99 nor float.
+        super().__init__(settings={"type_aliases": {real: alias}, "math_macros": {}})
         self.precision = precision
         # C text for symbols, applied only when printing so that sympy's term order (which
         # depends on names) stays the one the reference evaluates.

@@ -360,3 +360,48 @@ def test_every_membership_window_matches_the_reference(fw, rig, upper_width):
         assert set(range(n_rules - km_window + 1)) <= firsts and max(firsts) > n_rules - km_window, sorted(firsts)
     else:
         assert max(spans) >= km_window     # wider than the compiled window: the loop over lo..hi
+
+
+_BLENDS = {"ait2fc-stfsmc": "u_blend", "pid": "u_blend_pid", "smc": "u_blend_smc"}
+
+
+@pytest.mark.parametrize("law", sorted(_BLENDS))
+def test_each_law_runs_its_own_dead_zone_blend(fw, rig, law):
+    """Every law maps its opening to a voltage with its own blend (u_blend, u_blend_pid,
+    u_blend_smc), in the C as in the reference: the others' blends change nothing."""
+    from tpmgen.symbolic import controller as sc
+
+    q0 = kinematics(rig).ik(np.asarray(rig.geometry.home_m))
+
+    def run(blends):
+        g = fw.default_gains()
+        for name, value in blends.items():
+            setattr(g, name, value)
+        fw_ctrl = fw.controller(law, g)
+        ref_ctrl = Controller(rig, law)
+        ref_ctrl.set_gains({getattr(sc, name): value for name, value in blends.items()})
+        plant = Plant(rig, seed=3)
+        volts = []
+        for k in range(80):
+            t = k * rig.control_period_s
+            ref = np.zeros((3, 4))
+            ref[:, 0] = q0 + 0.01 * np.sin(3 * t) * np.array([1.0, -1.0, 0.5])
+            ref[:, 1] = 0.03 * np.cos(3 * t) * np.array([1.0, -1.0, 0.5])
+            meas = plant.measure()
+            v_ref = ref_ctrl.step(ref, meas)
+            v_fw = fw_ctrl.step(ref, meas)
+            if fw.precision == "double":
+                assert np.array_equal(v_fw, v_ref)
+            else:
+                assert np.max(np.abs(v_fw - v_ref)) <= 1e-3
+            plant.step(v_ref)
+            volts.append(v_fw)
+        return np.array(volts)
+
+    own = _BLENDS[law]
+    base = run({"u_blend": 0.3, "u_blend_pid": 0.2, "u_blend_smc": 0.1})
+    others = run({name: (0.05 if name != own else value) for name, value in
+                  {"u_blend": 0.3, "u_blend_pid": 0.2, "u_blend_smc": 0.1}.items()})
+    assert np.array_equal(base, others)
+    mine = run({"u_blend": 0.3, "u_blend_pid": 0.2, "u_blend_smc": 0.1, own: 0.5})
+    assert not np.array_equal(base, mine)

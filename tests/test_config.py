@@ -110,3 +110,23 @@ def test_singular_home_is_rejected(rig_text):
 def test_default_toml_is_plain_toml(rig_text):
     data = tomllib.loads(rig_text)
     assert set(data) == {"rig", "geometry", "pneumatics", "valve", "sensors", "sampling", "controller"}
+
+
+def test_keys_added_later_default_to_the_value_they_replaced(rig_text):
+    """A rig file written before the PID and SMC had their own dead-zone blend loads, with
+    the blend every law ran with then (0.02); a given value is read and checked like any other."""
+    old = edit_rig(edit_rig(rig_text, "controller.pid", "dead_zone_blend", None),
+                   "controller.smc", "dead_zone_blend", None)
+    assert "[controller.smc]" in old and "[controller.pid]" in old
+    r = parse_rig(old)
+    assert r.controller.pid.dead_zone_blend == 0.02 and r.controller.smc.dead_zone_blend == 0.02
+    assert r.controller.output.dead_zone_blend == parse_rig(rig_text).controller.output.dead_zone_blend
+    given = parse_rig(edit_rig(old, "controller.smc", "dead_zone_blend", "0.05"))
+    assert given.controller.smc.dead_zone_blend == 0.05 and given.hash != r.hash
+    with pytest.raises(ConfigError) as info:
+        parse_rig(edit_rig(old, "controller.smc", "dead_zone_blend", "0.0"), file="rig.toml")
+    assert info.value.key == "controller.smc.dead_zone_blend"
+    # the other keys stay required
+    with pytest.raises(ConfigError, match="missing key") as info:
+        parse_rig(edit_rig(old, "controller.smc", "eta_per_s", None))
+    assert info.value.key == "controller.smc.eta_per_s"

@@ -219,16 +219,16 @@ def test_valve_voltage_inverts_the_plants_dead_zone(rig):
     consts = spn.constants(rig)
     opening = sp.lambdify(spn.volts, spn.valve_opening(spn.spool_command(spn.volts)).subs(consts), "numpy")
     u = np.concatenate([np.linspace(-1, -blend, 200), np.linspace(blend, 1, 200)])
-    (V,) = fn(u, dz, blend)
+    (V,) = fn(u, blend, dz)
     assert np.allclose(opening(V), u, atol=1e-12, rtol=0)
-    assert fn(0.0, dz, blend)[0] == rig.valve.voltage_centre_v
-    assert fn(1.0, dz, blend)[0] == rig.valve.voltage_max_v and fn(-1.0, dz, blend)[0] == rig.valve.voltage_min_v
+    assert fn(0.0, blend, dz)[0] == rig.valve.voltage_centre_v
+    assert fn(1.0, blend, dz)[0] == rig.valve.voltage_max_v and fn(-1.0, blend, dz)[0] == rig.valve.voltage_min_v
     # continuous through the blend
     uu = np.linspace(-0.05, 0.05, 10001)
-    (VV,) = fn(uu, dz, blend)
+    (VV,) = fn(uu, blend, dz)
     assert np.max(np.abs(np.diff(VV))) < 0.01
     # without compensation: linear, centre to the ends
-    (V0,) = fn(u, 0.0, blend)
+    (V0,) = fn(u, blend, 0.0)
     assert np.allclose(V0, rig.valve.voltage_centre_v + 5.0 * u, atol=1e-12)
 
 

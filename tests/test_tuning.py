@@ -85,8 +85,22 @@ def test_rig_digits_evaluate_what_the_rig_file_holds(rig):
 
 @pytest.mark.parametrize("kwargs", [dict(rig_digits=0), dict(rig_digits=True), dict(rig_digits=5.0),
                                     dict(nominal_seeds="12"), dict(nominal_seeds=(1, -2)),
-                                    dict(nominal_seeds=(1.5,))])
+                                    dict(nominal_seeds=(1.5,)), dict(nominal_weight=-0.1),
+                                    dict(nominal_weight=True), dict(nominal_weight=float("nan")),
+                                    dict(nominal_weight="0.5")])
 def test_closed_loop_refuses_bad_arguments(rig, kwargs):
     name = next(iter(kwargs))
     with pytest.raises(TpmError, match=name):
         tuning.ClosedLoop(rig, draws=0, **kwargs)
+
+
+def test_nominal_weight_adds_the_mean_of_the_nominal_terms(rig, closed_loop):
+    """The fifth round's objective: the soft maximum plus nominal_weight times the mean of
+    the four nominal terms (worst-axis RMSE / 0.5 mm, max end-effector error / 2 mm)."""
+    weighted = tuning.ClosedLoop(rig, draws=2, nominal_weight=0.5)
+    plain = closed_loop.evaluate("smc", {}, command_limit_v=0.2)
+    got = weighted.evaluate("smc", {}, command_limit_v=0.2)
+    terms = [r["rmse_m"] / 0.5e-3 for r in plain["nominal"].values()] + \
+            [r["max_ee_error_m"] / 2e-3 for r in plain["nominal"].values()]
+    assert got["score"] == pytest.approx(plain["score"] + 0.5 * float(np.mean(terms)), rel=1e-12)
+    assert got["nominal"] == plain["nominal"]

@@ -207,6 +207,9 @@ def _build(cls: type, table: dict[str, Any], file: str, prefix: str) -> Any:
     for f in fields:
         path = f"{prefix}.{f.name}" if prefix else f.name
         tp = hints[f.name]
+        if f.name not in table and f.default is not dataclasses.MISSING:
+            values[f.name] = f.default
+            continue
         if f.name not in table:
             what = "a table" if dataclasses.is_dataclass(tp) else _type_name(tp)
             unit = f.metadata.get("unit")

@@ -62,7 +62,8 @@ class OutputStage:
     command_limit: float = spec("", "u is saturated to [-limit, limit] before the voltage mapping",
                                 in_range(0.0, 1.0, lo_open=True))
     dead_zone_compensation: bool = spec("", "add the valve's dead zone (valve.dead_zone_v) to non-zero commands")
-    dead_zone_blend: float = spec("", "|u| over which the dead-zone compensation ramps in (keeps V continuous)",
+    dead_zone_blend: float = spec("", "|u| over which the dead-zone compensation ramps in (keeps V continuous); "
+                                  "AIT2FC-STFSMC's (the PID and SMC have their own)",
                                   in_range(0.0, 1.0, lo_open=True))
 
 
@@ -73,6 +74,8 @@ class PID:
     kd_s_per_m: float = spec("s/m", "derivative gain on e' = x_d' - v (v from the eq 53 path)", nonnegative)
     kff_s_per_m: float = spec("s/m", "reference-velocity feed-forward, u per m/s of x_d'", nonnegative)
     integrator_limit: float = spec("", "anti-windup clamp on the integral term's contribution to u", positive)
+    dead_zone_blend: float = spec("", "the PID's own controller.output.dead_zone_blend (0.02 when absent, "
+                                  "the value before the key existed)", in_range(0.0, 1.0, lo_open=True), default=0.02)
 
 
 @dataclass(frozen=True)
@@ -82,6 +85,8 @@ class SMC:
     c1_per_s2: float = spec("1/s^2", "c1 of the SMC's own sliding surface", positive)
     c2_per_s: float = spec("1/s", "c2 of the SMC's own sliding surface", positive)
     boundary_layer_m_per_s2: float = spec("m/s^2", "Phi of the SMC's own sliding surface", positive)
+    dead_zone_blend: float = spec("", "the SMC's own controller.output.dead_zone_blend (0.02 when absent, "
+                                  "the value before the key existed)", in_range(0.0, 1.0, lo_open=True), default=0.02)
 
 
 @dataclass(frozen=True)

@@ -2,15 +2,17 @@
 
 from __future__ import annotations
 
-from dataclasses import field
+from dataclasses import MISSING, field
 from typing import Any, Callable
 
 Check = Callable[[Any], "str | None"]
 
 
-def spec(unit: str, doc: str, *checks: Check, length: int | None = None) -> Any:
-    """A required rig field with its unit, a one-line description and value checks."""
-    return field(metadata={"unit": unit, "doc": doc, "checks": checks, "length": length})
+def spec(unit: str, doc: str, *checks: Check, length: int | None = None, default: Any = MISSING) -> Any:
+    """A rig field with its unit, a one-line description and value checks; required unless it
+    has a ``default`` (for keys added after rig files were written: those files keep loading,
+    with the value they ran with before the key existed)."""
+    return field(default=default, metadata={"unit": unit, "doc": doc, "checks": checks, "length": length})
 
 
 def positive(v: Any) -> str | None:

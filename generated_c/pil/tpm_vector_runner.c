@@ -20,7 +20,7 @@
 
 #define RUNNER_PROTOCOL 1u
 #define RUNNER_QUIT 0xFFFFFFFFu
-#define RUNNER_ABI_SIGNATURE "73628d6f65c73831"
+#define RUNNER_ABI_SIGNATURE "2c0c957dc9de0edc"
 #define RUNNER_EXIT_PROTOCOL 3 /* malformed or truncated request */
 
 #ifdef TPM_SEMIHOSTING
@@ -157,6 +157,8 @@ static int get_tpm_gains(tpm_gains *s)
     ok = ok && get(&s->u_max, sizeof s->u_max);
     ok = ok && get(&s->dz_frac, sizeof s->dz_frac);
     ok = ok && get(&s->u_blend, sizeof s->u_blend);
+    ok = ok && get(&s->u_blend_pid, sizeof s->u_blend_pid);
+    ok = ok && get(&s->u_blend_smc, sizeof s->u_blend_smc);
     ok = ok && get(&s->kp, sizeof s->kp);
     ok = ok && get(&s->ki, sizeof s->ki);
     ok = ok && get(&s->kd, sizeof s->kd);
@@ -209,6 +211,8 @@ static void put_tpm_gains(const tpm_gains *s)
     put(&s->u_max, sizeof s->u_max);
     put(&s->dz_frac, sizeof s->dz_frac);
     put(&s->u_blend, sizeof s->u_blend);
+    put(&s->u_blend_pid, sizeof s->u_blend_pid);
+    put(&s->u_blend_smc, sizeof s->u_blend_smc);
     put(&s->kp, sizeof s->kp);
     put(&s->ki, sizeof s->ki);
     put(&s->kd, sizeof s->kd);

@@ -30,6 +30,10 @@ LAW_SIGNALS = {
 RULE_SIGNALS = ("xi_l", "xi_r", "alpha_l", "alpha_r")   # (steps, 3, M), AIT2FC only
 
 
+# Each law's dead-zone blend (docs/controller.md, "Valve voltage").
+_BLEND = {"ait2fc-stfsmc": sc.u_blend, "pid": sc.u_blend_pid, "smc": sc.u_blend_smc}
+
+
 class _Bound:
     """A formula's numpy function with its gains bound: call with the inputs only."""
 
@@ -188,7 +192,7 @@ class Controller:
             u = self._smc_step(meas, v, e, e1, e2, ref[:, 3], sig)
 
         # 4. Voltage (sec 2, 6).
-        volts = np.asarray(self._voltage(u), dtype=float)
+        volts = np.asarray(self._voltage(u, self.gains[_BLEND[self.law]]), dtype=float)
         sig.update(u=np.asarray(u, dtype=float), V=volts)
         self.steps += 1
         self.last = {k: np.array(val, dtype=float) for k, val in sig.items()}

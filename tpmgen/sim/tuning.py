@@ -11,6 +11,9 @@ experiment, the RMS over the seeds of each seed's worst-axis RMSE and worst-axis
   worst-axis RMSE / 0.5 mm and max end-effector error / 2 mm, per experiment;
   the 95th percentile of the draws' worst-axis RMSE / 1 mm;
   the worst corner's RMSE / 1.5 mm;
+plus ``nominal_weight`` (default 0, the fourth round; the fifth, the defaults, 0.5) times the mean
+of the four nominal terms (worst-axis RMSE and max end-effector error, both experiments), so that
+nominal accuracy counts where a robustness term binds the soft maximum;
 plus, with a command limit L > 0, 10 (a / L - 1) when the worst-axis RMS change of the valve
 command per control step a (nominal experiments) exceeds L.
 The search moves 1-3 gains at a time by log-uniform factors from the best point, the moves
@@ -44,20 +47,21 @@ DRAW_SEED = 7
 # acceleration estimate's four are shared by the sliding-mode laws.
 ESTIMATE = {"lam_pa": 1.0, "k_pa": 2.0, "v_stick": 2.0, "kappa_pa": 1.2}
 SEARCH = {
-    "ait2fc-stfsmc": {"c1": 2.0, "c2": 2.0, "phi": 2.0, "g_s": 2.0, "w_u": 1.3, "alpha_slope": 2.0,
+    "ait2fc-stfsmc": {"u_blend": 3.0, "c1": 2.0, "c2": 2.0, "phi": 2.0, "g_s": 2.0, "w_u": 1.3, "alpha_slope": 2.0,
                       "eta1": 10.0, "eta2": 4.0, "rho_max": 4.0, "M2": 4.0, "k_ffv": 1.5, "k_ffa": 3.0,
                       "tau_ff": 3.0, **ESTIMATE},
-    "smc": {"eta": 2.0, "k_switch": 2.0, "c1_smc": 2.0, "c2_smc": 2.0, "phi_smc": 2.0},
+    "smc": {"u_blend_smc": 3.0, "eta": 2.0, "k_switch": 2.0, "c1_smc": 2.0, "c2_smc": 2.0, "phi_smc": 2.0},
     "pid": {"kp": 2.0, "ki": 2.0, "kd": 2.0, "kff": 2.0, "i_max": 2.0},
 }
-BOUNDS = {"lam_pa": (0.0, 0.98), "kappa_pa": (0.0, 1.5), "k_pa": (0.0, 2.0)}
+BOUNDS = {"lam_pa": (0.0, 0.98), "kappa_pa": (0.0, 1.5), "k_pa": (0.0, 2.0),
+          "u_blend": (1e-4, 1.0), "u_blend_smc": (1e-4, 1.0)}
 
 
 class ClosedLoop:
     """The generated rig's firmware loop with runtime gains, on the experiments of the objective."""
 
     def __init__(self, rig, draws: int = 20, precision: str = "double", nominal_seeds=(0,),
-                 rig_digits: int | None = None):
+                 rig_digits: int | None = None, nominal_weight: float = 0.0):
         from tpmgen.firmware import Firmware, generated_dir_for
         from tpmgen.sim import robustness
         from tpmgen.sim.loop import sample_times
@@ -72,6 +76,10 @@ class ClosedLoop:
                                        or not 1 <= rig_digits <= 17):
             raise TpmError(f"tuning: rig_digits: expected None or 1-17 significant digits, got {rig_digits!r}")
         self.rig_digits = rig_digits
+        if (isinstance(nominal_weight, bool) or not isinstance(nominal_weight, (int, float))
+                or not 0.0 <= nominal_weight < float("inf")):
+            raise TpmError(f"tuning: nominal_weight: expected a finite number >= 0, got {nominal_weight!r}")
+        self.nominal_weight = float(nominal_weight)
         if isinstance(nominal_seeds, (str, bytes)) or not all(
                 isinstance(v, int) and not isinstance(v, bool) and v >= 0 for v in nominal_seeds):
             raise TpmError(f"tuning: nominal_seeds: expected non-negative integer seeds, got {nominal_seeds!r}")
@@ -144,6 +152,9 @@ class ClosedLoop:
         terms.append(max(corners) / 1.5e-3)
         t = np.minimum(np.array(terms), 50.0)
         score = float(np.log(np.sum(np.exp(8.0 * t))) / 8.0)
+        # The soft maximum follows the binding term alone: the nominal terms (the first four)
+        # would be left free wherever another term binds. nominal_weight adds their mean.
+        score += self.nominal_weight * float(np.mean(t[:4]))
         activity = max(r["command_step_rms_v"] for r in nominal.values())
         if command_limit_v > 0.0 and activity > command_limit_v:
             score += 10.0 * (activity / command_limit_v - 1.0)

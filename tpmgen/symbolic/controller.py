@@ -75,6 +75,8 @@ eta2, rho_max = _sym("eta2", positive=True), _sym("rho_max", positive=True)
 M0, M2 = _sym("M0", positive=True), _sym("M2", nonnegative=True)
 u_max = _sym("u_max", positive=True)
 dz_frac, u_blend = _sym("dz_frac", nonnegative=True), _sym("u_blend", positive=True)
+u_blend_pid, u_blend_smc = _sym("u_blend_pid", positive=True), _sym("u_blend_smc", positive=True)
+blend = _sym("blend", positive=True)   # the running law's u_blend, u_blend_pid or u_blend_smc
 kp, ki, kd, kff = (_sym(n, nonnegative=True) for n in ("kp", "ki", "kd", "kff"))
 i_max = _sym("i_max", positive=True)
 eta_smc, k_switch = _sym("eta", positive=True), _sym("k_switch", nonnegative=True)
@@ -113,6 +115,8 @@ GAIN_KEYS: dict[str, str] = {
     "u_max": "controller.output.command_limit",
     "dz_frac": "derived: valve.dead_zone_v / half span if controller.output.dead_zone_compensation else 0",
     "u_blend": "controller.output.dead_zone_blend",
+    "u_blend_pid": "controller.pid.dead_zone_blend",
+    "u_blend_smc": "controller.smc.dead_zone_blend",
     "kp": "controller.pid.kp_per_m",
     "ki": "controller.pid.ki_per_m_s",
     "kd": "controller.pid.kd_s_per_m",
@@ -429,10 +433,11 @@ def control_sum() -> Formula:
 
 def valve_voltage() -> Formula:
     """Opening u -> spool command (inverse of the valve's dead zone, blended in over
-    |u| < u_blend so the command stays continuous) -> voltage, then clamped to the range."""
-    s_cmd = (1 - dz_frac) * u + dz_frac * _sat(u / u_blend, 1)
+    |u| < blend so the command stays continuous) -> voltage, then clamped to the range.
+    blend is an input: each law has its own (u_blend, u_blend_pid, u_blend_smc)."""
+    s_cmd = (1 - dz_frac) * u + dz_frac * _sat(u / blend, 1)
     v_raw = _sym("V_raw")
-    return Formula("valve_voltage", (u,), (dz_frac, u_blend),
+    return Formula("valve_voltage", (u, blend), (dz_frac,),
                    ((spool, s_cmd),
                     (v_raw, sp.Piecewise((V_c + spool * (V_max - V_c), spool >= 0), (V_c + spool * (V_c - V_min), True))),
                     (volts, sp.Min(V_max, sp.Max(V_min, v_raw)))),
@@ -566,6 +571,7 @@ def gain_values(rig) -> dict[sp.Symbol, float]:
         u_max: c.output.command_limit,
         dz_frac: dead_zone_fraction(rig) if c.output.dead_zone_compensation else 0.0,
         u_blend: c.output.dead_zone_blend,
+        u_blend_pid: c.pid.dead_zone_blend, u_blend_smc: c.smc.dead_zone_blend,
         kp: c.pid.kp_per_m, ki: c.pid.ki_per_m_s, kd: c.pid.kd_s_per_m, kff: c.pid.kff_s_per_m,
         i_max: c.pid.integrator_limit,
         eta_smc: c.smc.eta_per_s, k_switch: c.smc.switching_gain_m_per_s3,

@@ -230,7 +230,8 @@ def test_controller_step_finiteness_check(fw):
 @pytest.mark.slow
 @pytest.mark.parametrize("path_name", ["square", "star"])
 def test_closed_loop_experiment_matches_reference(rig, fw_double, path_name):
-    """The whole experiment: firmware loop (C controller and plant) vs the Python loop."""
+    """The whole experiment: firmware loop (C controller and plant) vs the Python loop, bit
+    for bit in double (the plant's parameters reach both as run-time values)."""
     from tpmgen.sim.loop import run
     from tpmgen.trajectory import builtin
 
@@ -238,8 +239,9 @@ def test_closed_loop_experiment_matches_reference(rig, fw_double, path_name):
     a = run(path, rig, "ait2fc-stfsmc", backend="firmware", seed=0)
     b = run(path, rig, "ait2fc-stfsmc", backend="reference", seed=0)
     assert a.state.shape == b.state.shape
-    assert np.max(np.abs(a.state[..., 0] - b.state[..., 0])) <= 1e-9
-    assert np.max(np.abs(a.meas[..., 0] - b.meas[..., 0])) <= 1e-9
+    np.testing.assert_array_equal(a.state, b.state)
+    np.testing.assert_array_equal(a.meas, b.meas)
+    np.testing.assert_array_equal(a.volts, b.volts)
 
 
 def test_controller_init_rejects_lower_membership_outside_the_upper(fw_double):

@@ -30,15 +30,16 @@ def test_every_signal_within_its_tolerance(results):
 
 
 def test_double_kinematics_to_the_last_bits(results):
-    """The reference evaluates the firmware's kinematics and actuator blocks with its
-    operations (tpmgen.symbolic.numeric): the same bits in double. The plant's parameters
-    are runtime values in the C and folded constants in the reference: to rounding."""
+    """The reference evaluates the firmware's kinematics, actuator and plant blocks with its
+    operations (tpmgen.symbolic.numeric), the plant's parameters passed at run time as the
+    C passes them: the same bits in double, plant events and noise included."""
     precision, by_signal = results
     if precision != "double":
         pytest.skip("double only")
-    for signal in ("ik_m", "fk_m", "flow", "rpa_deriv", "rpa_F", "rpa_G"):
+    for signal in ("ik_m", "fk_m", "flow", "rpa_deriv", "rpa_F", "rpa_G", "plant_position_m",
+                   "plant_velocity_m_s", "plant_pressure_pa", "plant_spool", "plant_perturbed_position_m",
+                   "measured_pressure_pa", "encoder_m"):
         assert by_signal[signal].max_abs_err == 0.0, signal
-    assert by_signal["plant_position_m"].max_abs_err < 1e-12
 
 
 UNREACHABLE_POSES = [
@@ -129,9 +130,8 @@ def test_plant_params_default_are_the_rigs(fw, rig):
 
 
 def test_perturbed_plant_equals_the_reference_of_the_perturbed_rig(fw_double, rig):
-    """One firmware, another plant: the C plant with a perturbed rig's parameters follows the
-    reference plant lambdified with that rig to rounding, events included, and is far from
-    the nominal plant."""
+    """One firmware, another plant: the C plant with a perturbed rig's parameters is the
+    reference plant of that rig bit for bit, events included, and far from the nominal plant."""
     from tpmgen.codegen.verify import perturbed_plant_rig
     from tpmgen.reference.plant import Plant
 
@@ -144,9 +144,8 @@ def test_perturbed_plant_equals_the_reference_of_the_perturbed_rig(fw_double, ri
         ref.step(v)
         c.step(v)
         nominal.step(v)
-        np.testing.assert_array_equal(c.measure()[:, 1:].round(6), ref.measure()[:, 1:].round(6))
-    assert np.abs(c.state[:, 0] - ref.state[:, 0]).max() <= 1e-12
-    assert np.abs(c.state[:, 2:4] - ref.state[:, 2:4]).max() <= 1e-6
+        np.testing.assert_array_equal(c.measure(), ref.measure())
+        np.testing.assert_array_equal(c.state, ref.state)
     assert c.events == ref.events and c.events["friction"] >= 3 and c.events["valve"] >= 3
     assert c.edge_fallbacks == ref.edge_fallbacks
     assert np.abs(nominal.state[:, 0] - ref.state[:, 0]).max() > 1e-3
@@ -170,7 +169,7 @@ def test_plant_rejects_parameters_out_of_range(fw, rig):
 
 def test_firmware_loop_runs_a_perturbed_plant(rig):
     """tpmgen.sim.loop's firmware backend with plant_rig: the nominal controller against the
-    perturbed plant, as the reference backend computes it."""
+    perturbed plant, as the reference backend computes it, bit for bit."""
     from tpmgen import trajectory as tr
     from tpmgen.codegen.verify import perturbed_plant_rig
     from tpmgen.sim import loop
@@ -180,7 +179,8 @@ def test_firmware_loop_runs_a_perturbed_plant(rig):
     f = loop.run(path, rig, backend="firmware", seed=5, plant_rig=other)
     r = loop.run(path, rig, backend="reference", seed=5, plant_rig=other)
     nominal = loop.run(path, rig, backend="firmware", seed=5)
-    np.testing.assert_allclose(f.state, r.state, rtol=1e-9, atol=1e-9)
+    np.testing.assert_array_equal(f.state, r.state)
+    np.testing.assert_array_equal(f.volts, r.volts)
     assert np.abs(nominal.state[:, :, 0] - f.state[:, :, 0]).max() > 1e-5
     import dataclasses
 

@@ -201,9 +201,12 @@ def test_spool_polynomial_is_rk4s_spool(rig):
         along = [float(v) for v in p._edges_along_fn(h, s[4], k1[4])]
         spool = p._rk4(s, k1, volts, sigma, h)[4]
         assert along[0] == pytest.approx(spool - d, abs=1e-15) and along[1] == pytest.approx(spool + d, abs=1e-15)
-        dh = 1e-7 * p.dt_s
-        ahead = p._rk4(s, k1, volts, sigma, h + dh)[4]
-        assert along[2] == along[3] == pytest.approx((ahead - spool) / dh, rel=1e-6, abs=1e-6)
+        # A central difference: a forward one over 1e-7 of a step has a rounding error of
+        # about 2 ulp(s_v) / dh = 4e-6, above the bound (it passed or failed on rounding).
+        # Here truncation (~1e-8) and rounding (~1e-9) are far below it.
+        dh = 1e-4 * p.dt_s
+        ahead, behind = p._rk4(s, k1, volts, sigma, h + dh)[4], p._rk4(s, k1, volts, sigma, h - dh)[4]
+        assert along[2] == along[3] == pytest.approx((ahead - behind) / (2 * dh), rel=1e-6, abs=1e-6)
 
 
 def test_edge_root_is_where_regula_falsi_finds_the_edge(rig):

@@ -26,9 +26,11 @@ that left [0, stroke] is put back on the end and its speed into the end is rever
 Measurements: the encoder rounds x1 to its resolution (halves up); pressures get seeded
 Gaussian noise (tpmgen.reference.noise, reproduced bit for bit by the C plant).
 The generated C plant (templates/tpm_plant.c.j2) runs this algorithm operation for operation;
-the formulas here are the symbolic layer's, lambdified for scalars with the C's operations
-(tpmgen.symbolic.numeric.ScalarPrinter: math's functions, the platform's libm, as the C
-uses; powers as the C prints them; only the taken branch of a Piecewise is evaluated).
+the formulas here are the C plant's own blocks (tpmgen.codegen.model_blocks.plant_blocks),
+lambdified for scalars with the C's operations (tpmgen.symbolic.numeric.ScalarPrinter:
+math's functions, the platform's libm, as the C uses; powers as the C prints them; only the
+taken branch of a Piecewise is evaluated), with the rig's parameters passed at run time as
+the C passes tpm_plant_params: in double the two plants give the same bits.
 """
 
 from __future__ import annotations
@@ -138,20 +140,31 @@ def initial_state(rig, pistons_m=None) -> np.ndarray:
 
 @functools.lru_cache(maxsize=16)
 def _functions(rig):
-    """The mode rates, stick margin, breakaway direction and dead-zone edges of a rig."""
-    values = {sym: sp.Float(v, 17) for sym, v in pn.constants(rig).items()}   # 17 digits, as Pneumatics
+    """The mode rates, stick margin, breakaway direction and dead-zone edges of a rig: the C
+    plant's own blocks (tpmgen.codegen.model_blocks.plant_blocks), evaluated with its
+    operations, and the rig's physical parameters passed as the C passes tpm_plant_params,
+    so that the double C plant gives the same bits."""
+    from tpmgen.codegen.blocks import block_cse
+    from tpmgen.codegen.model_blocks import actuator_blocks, plant_blocks, plant_parameter_values
 
-    def fn(args, exprs, functions=None):
-        return numeric.lambdify(args, [sp.sympify(e).xreplace(values) for e in exprs], scalar=True,
-                                functions=functions)
+    blocks = {b.name: b for b in plant_blocks(rig)}
+    subsonic = numeric.block_function({b.name: b for b in actuator_blocks(rig)}["flow_subsonic_expr"], scalar=True)
+    called = {pn.flow_subsonic_fn.__name__: lambda p: subsonic(p)[0]}
+    by_name = plant_parameter_values(rig)
 
-    # The subsonic flow as the C evaluates it: a function of the pressure ratio, called.
-    subsonic = numeric.lambdify((pn.pr,), pn.flow_subsonic(pn.pr).xreplace(values), scalar=True)
-    rates = [pn.opaque_subsonic(e) for e in mode_derivative()]
-    return (fn((*pn.PLANT_STATE, pn.volts, SIGMA), rates, {pn.flow_subsonic_fn.__name__: subsonic}),
-            fn((pn.x3, pn.x4), (pn.stick_margin(), breakaway_direction())),
-            fn((pn.spool,), dead_zone_edges()),
-            fn((STEP, pn.spool, SPOOL_RATE), spool_edges_along_step()))
+    def fn(name, n_args, functions=None):
+        # The parameters first, bound by partial (faster than a wrapper); the same outputs and
+        # the same common-subexpression pass as block_function, so the same operations.
+        block = blocks[name]
+        params, args = block.inputs[n_args:], block.inputs[:n_args]
+        f = numeric.lambdify((*params, *args), list(block.outputs), scalar=True, functions=functions,
+                             cse=block_cse if block.cse else False)
+        return functools.partial(f, *(by_name[sym.name] for sym in params))
+
+    return (fn("plant_mode_rates_expr", len(pn.PLANT_STATE) + 2, called),
+            fn("plant_stick_expr", 2),
+            fn("plant_dead_zone_edges_expr", 1),
+            fn("plant_spool_edges_along_expr", 3))
 
 
 class Plant:

@@ -45,8 +45,10 @@ def main(argv=None) -> int:
     ap.add_argument("--rig", default=None)
     ap.add_argument("--out", default=None, help="write the best gains and their evaluation here")
     args = ap.parse_args(argv)
-    if args.evaluations < 0 or args.draws < 0 or args.command_limit < 0.0 or not args.nominal_weight >= 0.0:
-        ap.error("--evaluations, --draws, --command-limit and --nominal-weight must be >= 0")
+    if args.evaluations < 0 or args.draws < 0 or args.command_limit < 0.0:
+        ap.error("--evaluations, --draws and --command-limit must be >= 0")
+    if not 0.0 <= args.nominal_weight < float("inf"):
+        ap.error(f"--nominal-weight: expected a finite number >= 0, got {args.nominal_weight}")
     if args.rig_digits is not None and not 1 <= args.rig_digits <= 17:
         ap.error(f"--rig-digits: expected 1-17 significant digits, got {args.rig_digits}")
     names = list(tuning.SEARCH[args.law])

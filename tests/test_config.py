@@ -130,3 +130,16 @@ def test_keys_added_later_default_to_the_value_they_replaced(rig_text):
     with pytest.raises(ConfigError, match="missing key") as info:
         parse_rig(edit_rig(old, "controller.smc", "eta_per_s", None))
     assert info.value.key == "controller.smc.eta_per_s"
+
+
+def test_defaults_pass_the_fields_checks(monkeypatch, rig_text):
+    """A defaulted key is coerced and checked like a given one: a schema default outside
+    its own range is a ConfigError naming the key, not a silently bad rig."""
+    import tpmgen.controller_config as cc
+
+    old = edit_rig(rig_text, "controller.smc", "dead_zone_blend", None)
+    fields = {f.name: f for f in dataclasses.fields(cc.SMC)}
+    monkeypatch.setattr(fields["dead_zone_blend"], "default", 0.0)
+    with pytest.raises(ConfigError) as info:
+        parse_rig(old)
+    assert info.value.key == "controller.smc.dead_zone_blend"

@@ -382,3 +382,18 @@ def test_membership_window_holds_every_rule_that_fires(rig):
             last = np.where(fires.any(axis=1), m - 1 - fires[:, ::-1].argmax(axis=1), hi)
             assert np.all(first - lo <= 1) and np.all(hi - last <= 1)
             assert np.all((lo >= 0) & (hi <= m - 1) & (lo <= hi))
+
+
+def test_each_blend_gain_is_its_own_rig_key(rig_text):
+    """u_blend, u_blend_pid and u_blend_smc come from their own keys (the default rig has two
+    of them equal, so a swap would not show there)."""
+    from rigtext import edit_rig
+
+    from tpmgen.config import parse_rig
+
+    text = edit_rig(edit_rig(edit_rig(rig_text, "controller.output", "dead_zone_blend", "0.031"),
+                             "controller.pid", "dead_zone_blend", "0.042"), "controller.smc", "dead_zone_blend", "0.053")
+    g = sc.gain_values(parse_rig(text))
+    assert (g[sc.u_blend], g[sc.u_blend_pid], g[sc.u_blend_smc]) == (0.031, 0.042, 0.053)
+    for sym in (sc.u_blend, sc.u_blend_pid, sc.u_blend_smc):
+        assert sc.GAIN_KEYS[str(sym)].endswith("dead_zone_blend")

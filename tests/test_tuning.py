@@ -87,6 +87,7 @@ def test_rig_digits_evaluate_what_the_rig_file_holds(rig):
                                     dict(nominal_seeds="12"), dict(nominal_seeds=(1, -2)),
                                     dict(nominal_seeds=(1.5,)), dict(nominal_weight=-0.1),
                                     dict(nominal_weight=True), dict(nominal_weight=float("nan")),
+                                    dict(nominal_weight=float("inf")),
                                     dict(nominal_weight="0.5")])
 def test_closed_loop_refuses_bad_arguments(rig, kwargs):
     name = next(iter(kwargs))
@@ -104,3 +105,4 @@ def test_nominal_weight_adds_the_mean_of_the_nominal_terms(rig, closed_loop):
             [r["max_ee_error_m"] / 2e-3 for r in plain["nominal"].values()]
     assert got["score"] == pytest.approx(plain["score"] + 0.5 * float(np.mean(terms)), rel=1e-12)
     assert got["nominal"] == plain["nominal"]
+    assert tuning.ClosedLoop(rig, draws=0, nominal_weight=np.float64(0.5)).nominal_weight == 0.5

@@ -207,23 +207,22 @@ def _build(cls: type, table: dict[str, Any], file: str, prefix: str) -> Any:
     for f in fields:
         path = f"{prefix}.{f.name}" if prefix else f.name
         tp = hints[f.name]
-        if f.name not in table and f.default is not dataclasses.MISSING:
-            values[f.name] = f.default
-            continue
-        if f.name not in table:
+        defaulted = f.name not in table and f.default is not dataclasses.MISSING
+        if f.name not in table and not defaulted:
             what = "a table" if dataclasses.is_dataclass(tp) else _type_name(tp)
             unit = f.metadata.get("unit")
             unit_txt = f" in {unit}" if unit else ""
             doc = f.metadata.get("doc")
             doc_txt = f" ({doc})" if doc else ""
             raise ConfigError(f"missing key; expected {what}{unit_txt}{doc_txt}", file=file, key=path)
-        value = _coerce(table[f.name], tp, f.metadata.get("length"), file, path)
-        for check in f.metadata.get("checks", ()):
+        given = f.default if defaulted else table[f.name]
+        value = _coerce(given, tp, f.metadata.get("length"), file, path)
+        for check in f.metadata.get("checks", ()):   # a default passes the same checks
             problem = check(value)
             if problem:
                 unit = f.metadata.get("unit")
                 unit_txt = f" {unit}" if unit else ""
-                raise ConfigError(f"got {table[f.name]!r}{unit_txt}; expected {problem}", file=file, key=path)
+                raise ConfigError(f"got {given!r}{unit_txt}; expected {problem}", file=file, key=path)
         values[f.name] = value
     return cls(**values)
 

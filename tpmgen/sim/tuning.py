@@ -22,6 +22,8 @@ halved after half the budget, seeded.
 
 from __future__ import annotations
 
+import numbers
+
 import numpy as np
 
 from tpmgen.errors import TpmError
@@ -76,7 +78,7 @@ class ClosedLoop:
                                        or not 1 <= rig_digits <= 17):
             raise TpmError(f"tuning: rig_digits: expected None or 1-17 significant digits, got {rig_digits!r}")
         self.rig_digits = rig_digits
-        if (isinstance(nominal_weight, bool) or not isinstance(nominal_weight, (int, float))
+        if (isinstance(nominal_weight, (bool, np.bool_)) or not isinstance(nominal_weight, numbers.Real)
                 or not 0.0 <= nominal_weight < float("inf")):
             raise TpmError(f"tuning: nominal_weight: expected a finite number >= 0, got {nominal_weight!r}")
         self.nominal_weight = float(nominal_weight)

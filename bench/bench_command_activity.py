@@ -40,13 +40,14 @@ from tpmgen.errors import TpmError  # noqa: E402
 from tpmgen.sim import robustness, tuning  # noqa: E402
 
 # Gains each law's search may move, with the factor of its widest log-uniform move (the
-# tuning's, less the feed-forward's lead time, with the estimate's gains free for each law).
+# tuning's, less the feed-forward's lead time, with the estimate's gains free for each law;
+# each law's own dead-zone blend since the fifth round).
 ESTIMATE = tuning.ESTIMATE
 SEARCH = {
-    "ait2fc-stfsmc": {"c1": 2.0, "c2": 2.0, "phi": 2.0, "g_s": 2.0, "w_u": 1.3, "alpha_slope": 2.0,
+    "ait2fc-stfsmc": {"u_blend": 3.0, "c1": 2.0, "c2": 2.0, "phi": 2.0, "g_s": 2.0, "w_u": 1.3, "alpha_slope": 2.0,
                       "eta1": 10.0, "eta2": 4.0, "rho_max": 4.0, "M2": 4.0, "k_ffv": 1.5, "k_ffa": 3.0,
                       **ESTIMATE},
-    "smc": {"eta": 2.0, "k_switch": 2.0, "c1_smc": 2.0, "c2_smc": 2.0, "phi_smc": 2.0, **ESTIMATE},
+    "smc": {"u_blend_smc": 3.0, "eta": 2.0, "k_switch": 2.0, "c1_smc": 2.0, "c2_smc": 2.0, "phi_smc": 2.0, **ESTIMATE},
 }
 BOUNDS = tuning.BOUNDS
 

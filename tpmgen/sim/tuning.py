@@ -53,10 +53,10 @@ SEARCH = {
                       "eta1": 10.0, "eta2": 4.0, "rho_max": 4.0, "M2": 4.0, "k_ffv": 1.5, "k_ffa": 3.0,
                       "tau_ff": 3.0, **ESTIMATE},
     "smc": {"u_blend_smc": 3.0, "eta": 2.0, "k_switch": 2.0, "c1_smc": 2.0, "c2_smc": 2.0, "phi_smc": 2.0},
-    "pid": {"kp": 2.0, "ki": 2.0, "kd": 2.0, "kff": 2.0, "i_max": 2.0},
+    "pid": {"u_blend_pid": 3.0, "kp": 2.0, "ki": 2.0, "kd": 2.0, "kff": 2.0, "i_max": 2.0},
 }
 BOUNDS = {"lam_pa": (0.0, 0.98), "kappa_pa": (0.0, 1.5), "k_pa": (0.0, 2.0),
-          "u_blend": (1e-4, 1.0), "u_blend_smc": (1e-4, 1.0)}
+          "u_blend": (1e-4, 1.0), "u_blend_smc": (1e-4, 1.0), "u_blend_pid": (1e-4, 1.0)}
 
 
 class ClosedLoop:

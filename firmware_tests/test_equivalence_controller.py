@@ -14,6 +14,15 @@ from tpmgen.reference.kinematics import kinematics
 from tpmgen.reference.plant import Plant
 
 
+def sine_reference(q0, t):
+    """Per actuator [x_d, x_d', x_d'', 0] at t: 30 mm sines at 2 rad/s about the pistons q0."""
+    ref = np.zeros((3, 4))
+    ref[:, 0] = q0 + 0.03 * np.sin(2 * t) * np.array([1.0, -1.0, 0.5])
+    ref[:, 1] = 0.06 * np.cos(2 * t) * np.array([1.0, -1.0, 0.5])
+    ref[:, 2] = -0.12 * np.sin(2 * t) * np.array([1.0, -1.0, 0.5])
+    return ref
+
+
 def _breakpoint_grid():
     k = np.linspace(-1.5, 1.5, 6001)
     edges = np.array([-1, -2 / 3, -1 / 3, 0, 1 / 3, 2 / 3, 1])
@@ -160,10 +169,7 @@ def compare_steps(fw, rig, law, gains=None):
     a_model_log = []
     for k in range(200):
         t = k * rig.control_period_s
-        ref = np.zeros((3, 4))
-        ref[:, 0] = q0 + 0.03 * np.sin(2 * t) * np.array([1.0, -1.0, 0.5])
-        ref[:, 1] = 0.06 * np.cos(2 * t) * np.array([1.0, -1.0, 0.5])
-        ref[:, 2] = -0.12 * np.sin(2 * t) * np.array([1.0, -1.0, 0.5])
+        ref = sine_reference(q0, t)
         meas = plant.measure()
         v_ref = ref_ctrl.step(ref, meas)
         v_fw = fw_ctrl.step(ref, meas)
@@ -273,10 +279,7 @@ def test_set_gains_keeps_the_state_and_matches_the_reference(fw, rig):
     differed = False
     for k in range(240):
         t = k * rig.control_period_s
-        ref = np.zeros((3, 4))
-        ref[:, 0] = q0 + 0.03 * np.sin(2 * t) * np.array([1.0, -1.0, 0.5])
-        ref[:, 1] = 0.06 * np.cos(2 * t) * np.array([1.0, -1.0, 0.5])
-        ref[:, 2] = -0.12 * np.sin(2 * t) * np.array([1.0, -1.0, 0.5])
+        ref = sine_reference(q0, t)
         if k == 120:
             g = fw.default_gains()
             for sym, value in changed.items():
@@ -386,9 +389,7 @@ def test_each_law_runs_its_own_dead_zone_blend(fw, rig, law):
         volts = []
         for k in range(80):
             t = k * rig.control_period_s
-            ref = np.zeros((3, 4))
-            ref[:, 0] = q0 + 0.01 * np.sin(3 * t) * np.array([1.0, -1.0, 0.5])
-            ref[:, 1] = 0.03 * np.cos(3 * t) * np.array([1.0, -1.0, 0.5])
+            ref = sine_reference(q0, t)
             meas = plant.measure()
             v_ref = ref_ctrl.step(ref, meas)
             v_fw = fw_ctrl.step(ref, meas)

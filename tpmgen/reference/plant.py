@@ -144,27 +144,18 @@ def _functions(rig):
     plant's own blocks (tpmgen.codegen.model_blocks.plant_blocks), evaluated with its
     operations, and the rig's physical parameters passed as the C passes tpm_plant_params,
     so that the double C plant gives the same bits."""
-    from tpmgen.codegen.blocks import block_cse
     from tpmgen.codegen.model_blocks import actuator_blocks, plant_blocks, plant_parameter_values
 
     blocks = {b.name: b for b in plant_blocks(rig)}
     subsonic = numeric.block_function({b.name: b for b in actuator_blocks(rig)}["flow_subsonic_expr"], scalar=True)
     called = {pn.flow_subsonic_fn.__name__: lambda p: subsonic(p)[0]}
-    by_name = plant_parameter_values(rig)
+    params = plant_parameter_values(rig)
 
-    def fn(name, n_args, functions=None):
-        # The parameters first, bound by partial (faster than a wrapper); the same outputs and
-        # the same common-subexpression pass as block_function, so the same operations.
-        block = blocks[name]
-        params, args = block.inputs[n_args:], block.inputs[:n_args]
-        f = numeric.lambdify((*params, *args), list(block.outputs), scalar=True, functions=functions,
-                             cse=block_cse if block.cse else False)
-        return functools.partial(f, *(by_name[sym.name] for sym in params))
+    def fn(name, functions=None):
+        return numeric.block_function(blocks[name], scalar=True, functions=functions, bound=params)
 
-    return (fn("plant_mode_rates_expr", len(pn.PLANT_STATE) + 2, called),
-            fn("plant_stick_expr", 2),
-            fn("plant_dead_zone_edges_expr", 1),
-            fn("plant_spool_edges_along_expr", 3))
+    return (fn("plant_mode_rates_expr", called), fn("plant_stick_expr"), fn("plant_dead_zone_edges_expr"),
+            fn("plant_spool_edges_along_expr"))
 
 
 class Plant:

@@ -207,11 +207,18 @@ def lambdify(args, expr, *, scalar: bool = False, functions: dict | None = None,
     return sp.lambdify(args, expr, modules, printer=printer, cse=cse)
 
 
-def block_function(block, *, scalar: bool = False, functions: dict | None = None):
+def block_function(block, *, scalar: bool = False, functions: dict | None = None, bound: dict | None = None):
     """A tpmgen.codegen.blocks.Block's outputs as one function of its inputs, evaluating the
     printed C's operations: the same common-subexpression pass (blocks.block_cse) when the
-    block has one. Returns a list of outputs."""
+    block has one. Returns a list of outputs. ``bound`` (input name -> value): those inputs
+    are fixed (the C's run-time parameters), and the function takes the others, in order."""
+    import functools
+
     from tpmgen.codegen.blocks import block_cse
 
-    return lambdify(tuple(block.inputs), list(block.outputs), scalar=scalar, functions=functions,
-                    cse=block_cse if block.cse else False)
+    bound = bound or {}
+    fixed = tuple(sym for sym in block.inputs if sym.name in bound)
+    free = tuple(sym for sym in block.inputs if sym.name not in bound)
+    f = lambdify((*fixed, *free), list(block.outputs), scalar=scalar, functions=functions,
+                 cse=block_cse if block.cse else False)
+    return functools.partial(f, *(bound[sym.name] for sym in fixed)) if fixed else f

@@ -2,7 +2,8 @@
 
     .venv/bin/python bench/tune_gains.py --law ait2fc-stfsmc [--evaluations N] [--seed S]
         [--command-limit V] [--start GAINS.json] [--keys k ...] [--draws 20]
-        [--nominal-seeds 0 ...] [--rig-digits 5] [--nominal-weight W] [--out FILE.json]
+        [--nominal-seeds 0 ...] [--rig-digits 5] [--nominal-weight W] [--objective soft-max|accuracy]
+        [--out FILE.json]
 
 Starts from the rig's gains (or GAINS.json: gain name -> value, or a bench_command_activity
 row's "gains"; gains in it that the law's search does not move, such as the acceleration
@@ -42,6 +43,9 @@ def main(argv=None) -> int:
                     help="evaluate every candidate rounded to this many significant digits (5: the rig file's)")
     ap.add_argument("--nominal-weight", type=float, default=0.0,
                     help="weight of the mean nominal term added to the soft maximum (0: the fourth round's objective)")
+    ap.add_argument("--objective", choices=tuning.OBJECTIVES, default="soft-max",
+                    help="soft-max (the rounds so far) or accuracy (nominal RMSE; robustness and "
+                         "end-effector error as constraints, tuning.ACCURACY_LIMITS)")
     ap.add_argument("--rig", default=None)
     ap.add_argument("--out", default=None, help="write the best gains and their evaluation here")
     args = ap.parse_args(argv)
@@ -49,6 +53,8 @@ def main(argv=None) -> int:
         ap.error("--evaluations, --draws and --command-limit must be >= 0")
     if not 0.0 <= args.nominal_weight < float("inf"):
         ap.error(f"--nominal-weight: expected a finite number >= 0, got {args.nominal_weight}")
+    if args.objective == "accuracy" and args.nominal_weight != 0.0:
+        ap.error("--nominal-weight belongs to the soft-max objective; the accuracy objective scores the nominal RMSE alone")
     if args.rig_digits is not None and not 1 <= args.rig_digits <= 17:
         ap.error(f"--rig-digits: expected 1-17 significant digits, got {args.rig_digits}")
     names = list(tuning.SEARCH[args.law])
@@ -56,7 +62,8 @@ def main(argv=None) -> int:
         ap.error(f"--keys: expected some of the {args.law} search's gains ({', '.join(names)}), got {args.keys}")
     rig = config.load_rig(args.rig)
     loop = tuning.ClosedLoop(rig, draws=args.draws, nominal_seeds=args.nominal_seeds,
-                              rig_digits=args.rig_digits, nominal_weight=args.nominal_weight)
+                              rig_digits=args.rig_digits, nominal_weight=args.nominal_weight,
+                              objective=args.objective)
     start = {k: getattr(loop.defaults, k) for k in names}
     if args.start:
         given = json.loads(Path(args.start).read_text(encoding="utf-8"))
@@ -85,7 +92,7 @@ def main(argv=None) -> int:
     out = {"machine": machine_info(), "law": args.law, "seed": args.seed, "evaluations": args.evaluations,
            "command_limit_v": args.command_limit, "draws": args.draws,
            "nominal_seeds": args.nominal_seeds, "rig_digits": args.rig_digits,
-           "nominal_weight": args.nominal_weight, "start": start, "gains": best,
+           "nominal_weight": args.nominal_weight, "objective": args.objective, "start": start, "gains": best,
            "evaluation": ev, "rounded_gains": rounded, "rounded_evaluation": ev_rounded,
            "closed_loop_runs": loop.runs,
            "wall_s": time.perf_counter() - t0,

@@ -164,6 +164,19 @@ def compare_steps(fw, rig, law, gains=None):
         # bound it at 1e-3 m/s^2. u_fs(k = S / Phi) has a slope below 2, so its bound is
         # 2e-3 / Phi: large for Phi = 0.1 m/s^2, but u_comp = -(k_c + rho) u_fs stays small.
         tols["u_fs"] = 2 * 1e-3 / rig.controller.sliding.boundary_layer_m_per_s2
+        if law == "smc":
+            # The SMC's surface S' is as accurate as S (1e-3 m/s^2); inside its boundary layer
+            # the switching term k_switch sat(S' / Phi') turns that error into k_switch / Phi'
+            # per unit of S' in N, u = N / G with G >= M0, and the output stage maps u to
+            # volts with a slope of at most (V_max - V_c)(1 - d + d / b).
+            from tpmgen.symbolic.controller import dead_zone_fraction
+
+            smc, va = rig.controller.smc, rig.valve
+            d = dead_zone_fraction(rig) if rig.controller.output.dead_zone_compensation else 0.0
+            volts_per_u = max(va.voltage_max_v - va.voltage_centre_v, va.voltage_centre_v - va.voltage_min_v) \
+                * (1.0 - d + d / smc.dead_zone_blend)
+            tols["volts"] = 1e-3 * (smc.switching_gain_m_per_s3 / smc.boundary_layer_m_per_s2 + smc.eta_per_s) \
+                / rig.controller.stfsmc.m0_m_per_s3 * volts_per_u
     worst = {}
     u_ff_log = []
     a_model_log = []

@@ -106,3 +106,28 @@ def test_nominal_weight_adds_the_mean_of_the_nominal_terms(rig, closed_loop):
     assert got["score"] == pytest.approx(plain["score"] + 0.5 * float(np.mean(terms)), rel=1e-12)
     assert got["nominal"] == plain["nominal"]
     assert tuning.ClosedLoop(rig, draws=0, nominal_weight=np.float64(0.5)).nominal_weight == 0.5
+
+
+def test_accuracy_objective_scores_the_nominal_rmse_under_constraints(rig, closed_loop, monkeypatch):
+    """objective="accuracy": the mean nominal worst-axis RMSE / 0.5 mm while every
+    constraint holds; each constraint exceeded adds 10 (value / limit - 1)."""
+    accuracy = tuning.ClosedLoop(rig, draws=2, objective="accuracy")
+    plain = closed_loop.evaluate("ait2fc-stfsmc", {}, command_limit_v=0.0)
+    got = accuracy.evaluate("ait2fc-stfsmc", {}, command_limit_v=0.0)
+    assert got["nominal"] == plain["nominal"] and got["draws_p95_m"] == plain["draws_p95_m"]
+    want = float(np.mean([r["rmse_m"] / 0.5e-3 for r in plain["nominal"].values()]))
+    for key, limit in tuning.ACCURACY_LIMITS.items():
+        value = got[key] if key != "max_ee_error_m" else max(r[key] for r in got["nominal"].values())
+        assert value <= limit, key
+    assert got["score"] == pytest.approx(want, rel=1e-12)
+    # Tighten one limit to half the measured value: exactly one penalty of 10 (2 - 1).
+    monkeypatch.setitem(tuning.ACCURACY_LIMITS, "draws_p95_m", 0.5 * got["draws_p95_m"])
+    tight = accuracy.evaluate("ait2fc-stfsmc", {}, command_limit_v=0.0)
+    assert tight["score"] == pytest.approx(want + 10.0, rel=1e-12)
+
+
+@pytest.mark.parametrize("kwargs", [dict(objective="softmax"), dict(objective=None),
+                                    dict(objective="accuracy", nominal_weight=0.5)])
+def test_closed_loop_refuses_a_bad_objective(rig, kwargs):
+    with pytest.raises(TpmError, match="objective|nominal_weight"):
+        tuning.ClosedLoop(rig, draws=0, **kwargs)

@@ -16,6 +16,10 @@ of the four nominal terms (worst-axis RMSE and max end-effector error, both expe
 nominal accuracy counts where a robustness term binds the soft maximum;
 plus, with a command limit L > 0, 10 (a / L - 1) when the worst-axis RMS change of the valve
 command per control step a (nominal experiments) exceeds L.
+``objective="accuracy"`` scores instead the mean over the two experiments of the nominal
+worst-axis RMSE / 0.5 mm, with the other terms as constraints (ACCURACY_LIMITS): 10 (v / limit - 1)
+for each that exceeds its limit, and the command limit as above. This is the issue's
+comparison (nominal RMSE) with its robustness and end-effector targets as constraints.
 The search moves 1-3 gains at a time by log-uniform factors from the best point, the moves
 halved after half the budget, seeded.
 """
@@ -45,6 +49,13 @@ CORNERS = (
 )
 DRAW_SEED = 7
 
+OBJECTIVES = ("soft-max", "accuracy")
+# Constraints of the "accuracy" objective: the issue's targets (max end-effector error 2 mm,
+# 95th percentile over 200 draws 1 mm) with a 20 % margin, since the objective sees other
+# draws (20, from DRAW_SEED) and other noise seeds than the benchmark; the corners keep the
+# soft maximum's 1.5 mm scale as a guard against losing stability at the spread's bounds.
+ACCURACY_LIMITS = {"max_ee_error_m": 1.6e-3, "draws_p95_m": 0.8e-3, "corners_worst_m": 1.5e-3}
+
 # Gains each law's search moves, with the factor of its widest log-uniform move. The
 # acceleration estimate's four are shared by the sliding-mode laws.
 ESTIMATE = {"lam_pa": 1.0, "k_pa": 2.0, "v_stick": 2.0, "kappa_pa": 1.2}
@@ -63,7 +74,7 @@ class ClosedLoop:
     """The generated rig's firmware loop with runtime gains, on the experiments of the objective."""
 
     def __init__(self, rig, draws: int = 20, precision: str = "double", nominal_seeds=(0,),
-                 rig_digits: int | None = None, nominal_weight: float = 0.0):
+                 rig_digits: int | None = None, nominal_weight: float = 0.0, objective: str = "soft-max"):
         from tpmgen.firmware import Firmware, generated_dir_for
         from tpmgen.sim import robustness
         from tpmgen.sim.loop import sample_times
@@ -82,6 +93,12 @@ class ClosedLoop:
                 or not 0.0 <= nominal_weight < float("inf")):
             raise TpmError(f"tuning: nominal_weight: expected a finite number >= 0, got {nominal_weight!r}")
         self.nominal_weight = float(nominal_weight)
+        if objective not in OBJECTIVES:
+            raise TpmError(f"tuning: objective: expected one of {', '.join(OBJECTIVES)}, got {objective!r}")
+        if objective == "accuracy" and self.nominal_weight != 0.0:
+            raise TpmError("tuning: nominal_weight belongs to the soft-max objective; the accuracy objective "
+                           "scores the nominal RMSE alone")
+        self.objective = objective
         if isinstance(nominal_seeds, (str, bytes)) or not all(
                 isinstance(v, int) and not isinstance(v, bool) and v >= 0 for v in nominal_seeds):
             raise TpmError(f"tuning: nominal_seeds: expected non-negative integer seeds, got {nominal_seeds!r}")
@@ -153,14 +170,23 @@ class ClosedLoop:
             terms.append(float(np.percentile(draws, 95)) / 1e-3)
         terms.append(max(corners) / 1.5e-3)
         t = np.minimum(np.array(terms), 50.0)
-        score = float(np.log(np.sum(np.exp(8.0 * t))) / 8.0)
-        # The soft maximum follows the binding term alone: the nominal terms (the first four)
-        # would be left free wherever another term binds. nominal_weight adds their mean.
-        score += self.nominal_weight * float(np.mean(t[:4]))
+        draws_p95 = float(np.percentile(draws, 95)) if draws else None
+        if self.objective == "accuracy":
+            score = float(np.mean(t[:2]))
+            measured = {"max_ee_error_m": max(r["max_ee_error_m"] for r in nominal.values()),
+                        "draws_p95_m": draws_p95, "corners_worst_m": max(corners)}
+            for key, limit in ACCURACY_LIMITS.items():
+                if measured[key] is not None:
+                    score += 10.0 * max(0.0, min(measured[key] / limit, 50.0) - 1.0)
+        else:
+            score = float(np.log(np.sum(np.exp(8.0 * t))) / 8.0)
+            # The soft maximum follows the binding term alone: the nominal terms (the first four)
+            # would be left free wherever another term binds. nominal_weight adds their mean.
+            score += self.nominal_weight * float(np.mean(t[:4]))
         activity = max(r["command_step_rms_v"] for r in nominal.values())
         if command_limit_v > 0.0 and activity > command_limit_v:
             score += 10.0 * (activity / command_limit_v - 1.0)
-        return {"score": score, "nominal": nominal, "draws_p95_m": float(np.percentile(draws, 95)) if draws else None,
+        return {"score": score, "nominal": nominal, "draws_p95_m": draws_p95,
                 "corners_worst_m": max(corners), "command_step_rms_v": activity}
 
 

@@ -5,13 +5,13 @@ Every evaluation runs the whole loop in the generated C with runtime gains
 ``draws`` perturbed plants (+-30 %, as ``tpmgen robustness`` but from seed 7, so the
 benchmark's 200 draws of seed 0 are not tuned on) and on nine corner plants at the bounds of that spread.
 The nominal runs use the pressure-noise seeds ``nominal_seeds`` (default 0, the benchmark's, as
-the third round was tuned; the fourth, the defaults, 101-105, held out from the benchmark's 0-9): per
+the third round was tuned; the fourth to the sixth, the defaults, 101-105, held out from the benchmark's 0-9): per
 experiment, the RMS over the seeds of each seed's worst-axis RMSE and worst-axis command step
 (at least the worst axis of the pooled runs), and the worst end-effector error. The score is a soft maximum (log-sum-exp, weight 8) of
   worst-axis RMSE / 0.5 mm and max end-effector error / 2 mm, per experiment;
   the 95th percentile of the draws' worst-axis RMSE / 1 mm;
   the worst corner's RMSE / 1.5 mm;
-plus ``nominal_weight`` (default 0, the fourth round; the fifth, the defaults, 0.5) times the mean
+plus ``nominal_weight`` (default 0, the fourth round; the fifth 0.5) times the mean
 of the four nominal terms (worst-axis RMSE and max end-effector error, both experiments), so that
 nominal accuracy counts where a robustness term binds the soft maximum;
 plus, with a command limit L > 0, 10 (a / L - 1) when the worst-axis RMS change of the valve
@@ -19,7 +19,8 @@ command per control step a (nominal experiments) exceeds L.
 ``objective="accuracy"`` scores instead the mean over the two experiments of the nominal
 worst-axis RMSE / 0.5 mm, with the other terms as constraints (ACCURACY_LIMITS): 10 (v / limit - 1)
 for each that exceeds its limit, and the command limit as above. This is the issue's
-comparison (nominal RMSE) with its robustness and end-effector targets as constraints.
+comparison (nominal RMSE) with its robustness and end-effector targets as constraints; the
+sixth round, the defaults' for AIT2FC-STFSMC and the SMC, used it (the PID keeps the fifth's).
 The search moves 1-3 gains at a time by log-uniform factors from the best point, the moves
 halved after half the budget, seeded.
 """

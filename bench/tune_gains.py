@@ -44,7 +44,7 @@ def main(argv=None) -> int:
     ap.add_argument("--nominal-weight", type=float, default=0.0,
                     help="weight of the mean nominal term added to the soft maximum (0: the fourth round's objective)")
     ap.add_argument("--objective", choices=tuning.OBJECTIVES, default="soft-max",
-                    help="soft-max (the rounds so far) or accuracy (nominal RMSE; robustness and "
+                    help="soft-max (rounds 1-5) or accuracy (nominal RMSE; robustness and "
                          "end-effector error as constraints, tuning.ACCURACY_LIMITS)")
     ap.add_argument("--rig", default=None)
     ap.add_argument("--out", default=None, help="write the best gains and their evaluation here")
@@ -53,6 +53,8 @@ def main(argv=None) -> int:
         ap.error("--evaluations, --draws and --command-limit must be >= 0")
     if not 0.0 <= args.nominal_weight < float("inf"):
         ap.error(f"--nominal-weight: expected a finite number >= 0, got {args.nominal_weight}")
+    if args.objective == "accuracy" and args.draws < 1:
+        ap.error("--objective accuracy constrains the draws' 95th percentile: give --draws >= 1")
     if args.objective == "accuracy" and args.nominal_weight != 0.0:
         ap.error("--nominal-weight belongs to the soft-max objective; the accuracy objective scores the nominal RMSE alone")
     if args.rig_digits is not None and not 1 <= args.rig_digits <= 17:
@@ -92,7 +94,8 @@ def main(argv=None) -> int:
     out = {"machine": machine_info(), "law": args.law, "seed": args.seed, "evaluations": args.evaluations,
            "command_limit_v": args.command_limit, "draws": args.draws,
            "nominal_seeds": args.nominal_seeds, "rig_digits": args.rig_digits,
-           "nominal_weight": args.nominal_weight, "objective": args.objective, "start": start, "gains": best,
+           "nominal_weight": args.nominal_weight, "objective": args.objective,
+           "accuracy_limits": dict(tuning.ACCURACY_LIMITS) if args.objective == "accuracy" else None, "start": start, "gains": best,
            "evaluation": ev, "rounded_gains": rounded, "rounded_evaluation": ev_rounded,
            "closed_loop_runs": loop.runs,
            "wall_s": time.perf_counter() - t0,

@@ -165,10 +165,11 @@ def compare_steps(fw, rig, law, gains=None):
         # 2e-3 / Phi: large for Phi = 0.1 m/s^2, but u_comp = -(k_c + rho) u_fs stays small.
         tols["u_fs"] = 2 * 1e-3 / rig.controller.sliding.boundary_layer_m_per_s2
         if law == "smc":
-            # The SMC's surface S' is as accurate as S (1e-3 m/s^2); inside its boundary layer
-            # the switching term k_switch sat(S' / Phi') turns that error into k_switch / Phi'
-            # per unit of S' in N, u = N / G with G >= M0, and the output stage maps u to
-            # volts with a slope of at most (V_max - V_c)(1 - d + d / b).
+            # The SMC's surface S' is as accurate as S (1e-3 m/s^2). N's slope in S' is
+            # k_switch / Phi' inside its boundary layer (the switching term) and eta outside
+            # (eta S'_delta); their sum bounds both. u = N / G with G >= M0, and the output
+            # stage maps u to volts with a slope of at most (V_max - V_c)(1 - d + d / b).
+            # Measured at the sixth round's gains: 1.4e-3 V against this bound's 4.2e-2 V.
             from tpmgen.symbolic.controller import dead_zone_fraction
 
             smc, va = rig.controller.smc, rig.valve

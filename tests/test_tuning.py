@@ -120,14 +120,27 @@ def test_accuracy_objective_scores_the_nominal_rmse_under_constraints(rig, close
         value = got[key] if key != "max_ee_error_m" else max(r[key] for r in got["nominal"].values())
         assert value <= limit, key
     assert got["score"] == pytest.approx(want, rel=1e-12)
-    # Tighten one limit to half the measured value: exactly one penalty of 10 (2 - 1).
-    monkeypatch.setitem(tuning.ACCURACY_LIMITS, "draws_p95_m", 0.5 * got["draws_p95_m"])
-    tight = accuracy.evaluate("ait2fc-stfsmc", {}, command_limit_v=0.0)
-    assert tight["score"] == pytest.approx(want + 10.0, rel=1e-12)
+    # Tighten each limit in turn to half the measured value: exactly one penalty of 10 (2 - 1).
+    measured = {"max_ee_error_m": max(r["max_ee_error_m"] for r in got["nominal"].values()),
+                "draws_p95_m": got["draws_p95_m"], "corners_worst_m": got["corners_worst_m"]}
+    for key in tuning.ACCURACY_LIMITS:
+        with monkeypatch.context() as m:
+            m.setitem(tuning.ACCURACY_LIMITS, key, 0.5 * measured[key])
+            tight = accuracy.evaluate("ait2fc-stfsmc", {}, command_limit_v=0.0)
+        assert tight["score"] == pytest.approx(want + 10.0, rel=1e-12), key
+    # Far over a limit, the penalty stops at the cap of 50 (10 (50 - 1)).
+    monkeypatch.setitem(tuning.ACCURACY_LIMITS, "corners_worst_m", measured["corners_worst_m"] / 1000.0)
+    assert accuracy.evaluate("ait2fc-stfsmc", {})["score"] == pytest.approx(want + 490.0, rel=1e-12)
 
 
 @pytest.mark.parametrize("kwargs", [dict(objective="softmax"), dict(objective=None),
                                     dict(objective="accuracy", nominal_weight=0.5)])
 def test_closed_loop_refuses_a_bad_objective(rig, kwargs):
     with pytest.raises(TpmError, match="objective|nominal_weight"):
-        tuning.ClosedLoop(rig, draws=0, **kwargs)
+        tuning.ClosedLoop(rig, draws=1, **kwargs)
+
+
+def test_accuracy_objective_needs_draws(rig):
+    """Its p95 constraint would otherwise be dropped without a word."""
+    with pytest.raises(TpmError, match="draws >= 1"):
+        tuning.ClosedLoop(rig, draws=0, objective="accuracy")

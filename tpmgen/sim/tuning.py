@@ -18,7 +18,8 @@ plus, with a command limit L > 0, 10 (a / L - 1) when the worst-axis RMS change 
 command per control step a (nominal experiments) exceeds L.
 ``objective="accuracy"`` scores instead the mean over the two experiments of the nominal
 worst-axis RMSE / 0.5 mm, with the other terms as constraints (ACCURACY_LIMITS): 10 (v / limit - 1)
-for each that exceeds its limit, and the command limit as above. This is the issue's
+for each that exceeds its limit, v / limit capped at 50 like the terms (a value that is not
+finite counts as the cap), and the command limit as above; it needs draws >= 1. This is the issue's
 comparison (nominal RMSE) with its robustness and end-effector targets as constraints; the
 sixth round, the defaults' for AIT2FC-STFSMC and the SMC, used it (the PID keeps the fifth's).
 The search moves 1-3 gains at a time by log-uniform factors from the best point, the moves
@@ -96,6 +97,9 @@ class ClosedLoop:
         self.nominal_weight = float(nominal_weight)
         if objective not in OBJECTIVES:
             raise TpmError(f"tuning: objective: expected one of {', '.join(OBJECTIVES)}, got {objective!r}")
+        if objective == "accuracy" and draws < 1:
+            raise TpmError("tuning: objective: the accuracy objective constrains the draws' 95th percentile; "
+                           f"give draws >= 1, got {draws!r}")
         if objective == "accuracy" and self.nominal_weight != 0.0:
             raise TpmError("tuning: nominal_weight belongs to the soft-max objective; the accuracy objective "
                            "scores the nominal RMSE alone")
@@ -177,8 +181,8 @@ class ClosedLoop:
             measured = {"max_ee_error_m": max(r["max_ee_error_m"] for r in nominal.values()),
                         "draws_p95_m": draws_p95, "corners_worst_m": max(corners)}
             for key, limit in ACCURACY_LIMITS.items():
-                if measured[key] is not None:
-                    score += 10.0 * max(0.0, min(measured[key] / limit, 50.0) - 1.0)
+                ratio = measured[key] / limit
+                score += 10.0 * (min(ratio, 50.0) - 1.0 if ratio > 1.0 or not np.isfinite(ratio) else 0.0)
         else:
             score = float(np.log(np.sum(np.exp(8.0 * t))) / 8.0)
             # The soft maximum follows the binding term alone: the nominal terms (the first four)

@@ -170,12 +170,12 @@ def compare_steps(fw, rig, law, gains=None):
             # (eta S'_delta); their sum bounds both. u = N / G with G >= M0, and the output
             # stage maps u to volts with a slope of at most (V_max - V_c)(1 - d + d / b).
             # Measured at the sixth round's gains: 1.4e-3 V against this bound's 4.2e-2 V.
-            from tpmgen.symbolic.controller import dead_zone_fraction
+            from tpmgen.symbolic.controller import dz_frac, gain_values, u_blend_smc
 
-            smc, va = rig.controller.smc, rig.valve
-            d = dead_zone_fraction(rig) if rig.controller.output.dead_zone_compensation else 0.0
+            smc, va, gains = rig.controller.smc, rig.valve, gain_values(rig)
+            d = gains[dz_frac]
             volts_per_u = max(va.voltage_max_v - va.voltage_centre_v, va.voltage_centre_v - va.voltage_min_v) \
-                * (1.0 - d + d / smc.dead_zone_blend)
+                * (1.0 - d + d / gains[u_blend_smc])
             tols["volts"] = 1e-3 * (smc.switching_gain_m_per_s3 / smc.boundary_layer_m_per_s2 + smc.eta_per_s) \
                 / rig.controller.stfsmc.m0_m_per_s3 * volts_per_u
     worst = {}

@@ -116,13 +116,12 @@ def test_accuracy_objective_scores_the_nominal_rmse_under_constraints(rig, close
     got = accuracy.evaluate("ait2fc-stfsmc", {}, command_limit_v=0.0)
     assert got["nominal"] == plain["nominal"] and got["draws_p95_m"] == plain["draws_p95_m"]
     want = float(np.mean([r["rmse_m"] / 0.5e-3 for r in plain["nominal"].values()]))
-    for key, limit in tuning.ACCURACY_LIMITS.items():
-        value = got[key] if key != "max_ee_error_m" else max(r[key] for r in got["nominal"].values())
-        assert value <= limit, key
-    assert got["score"] == pytest.approx(want, rel=1e-12)
-    # Tighten each limit in turn to half the measured value: exactly one penalty of 10 (2 - 1).
     measured = {"max_ee_error_m": max(r["max_ee_error_m"] for r in got["nominal"].values()),
                 "draws_p95_m": got["draws_p95_m"], "corners_worst_m": got["corners_worst_m"]}
+    for key, limit in tuning.ACCURACY_LIMITS.items():
+        assert measured[key] <= limit, key
+    assert got["score"] == pytest.approx(want, rel=1e-12)
+    # Tighten each limit in turn to half the measured value: exactly one penalty of 10 (2 - 1).
     for key in tuning.ACCURACY_LIMITS:
         with monkeypatch.context() as m:
             m.setitem(tuning.ACCURACY_LIMITS, key, 0.5 * measured[key])

@@ -171,11 +171,11 @@ class ClosedLoop:
         except TpmError:
             return {"score": np.inf}
         terms = [r["rmse_m"] / 0.5e-3 for r in nominal.values()] + [r["max_ee_error_m"] / 2e-3 for r in nominal.values()]
+        draws_p95 = float(np.percentile(draws, 95)) if draws else None
         if draws:
-            terms.append(float(np.percentile(draws, 95)) / 1e-3)
+            terms.append(draws_p95 / 1e-3)
         terms.append(max(corners) / 1.5e-3)
         t = np.minimum(np.array(terms), 50.0)
-        draws_p95 = float(np.percentile(draws, 95)) if draws else None
         if self.objective == "accuracy":
             score = float(np.mean(t[:2]))
             measured = {"max_ee_error_m": max(r["max_ee_error_m"] for r in nominal.values()),

@@ -121,13 +121,16 @@ def test_controller_step_signals_match(fw, rig, law):
 
 
 FEEDFORWARD_VARIANTS = {
-    # every feed-forward weight 0: the paper's eq 36 as printed
-    # and the eq 53 acceleration alone: the paper's measurement path
+    # every feed-forward weight 0: the paper's eq 36 as printed, the eq 53 acceleration
+    # alone (the paper's measurement path) and no breakaway preload (the paper's output stage)
     "plain": {"model_weight": "0.0", "friction_weight": "0.0", "velocity_gain_s_per_m": "0.0",
-              "acceleration_gain_s2_per_m": "0.0", "lead_time_s": "0.0", "pressure_weight": "0.0"},
-    # every feed-forward term on at once, with a lead, and a partial pressure-acceleration blend
+              "acceleration_gain_s2_per_m": "0.0", "lead_time_s": "0.0", "pressure_weight": "0.0",
+              "gain_per_n": "0.0"},
+    # every feed-forward term on at once, with a lead, a partial pressure-acceleration blend
+    # and a stronger preload
     "all": {"model_weight": "0.4", "friction_weight": "0.6", "velocity_gain_s_per_m": "0.25",
-            "acceleration_gain_s2_per_m": "0.01", "lead_time_s": "0.004", "pressure_weight": "0.6"},
+            "acceleration_gain_s2_per_m": "0.01", "lead_time_s": "0.004", "pressure_weight": "0.6",
+            "gain_per_n": "0.006"},
 }
 
 
@@ -152,7 +155,48 @@ def test_feedforward_variants_match(fw, variant):
         assert np.max(np.abs(u_ff)) > 1e-3 and np.max(np.abs(a_model)) > 0.1
 
 
+# The float firmware against the double reference. u (in [-1, 1]) agrees to 1e-3 for every
+# law but the SMC, whose bound is derived below; measured at the seventh round's gains:
+# 2.0e-4 for AIT2FC-STFSMC and the SMC, 5e-7 for the PID. AIT2FC-STFSMC's largest is the
+# breakaway preload's: its slope in v is k_st |F_t - F_p| / v_win, and v is off by up to
+# ~1.4e-6 m/s in float (positions with a float ulp of 3e-8 m differenced over 5 ms).
+FLOAT_U_BOUND = 1e-3
+# The output stage in float on the same u: V in [0, 10] V from a few float operations.
+FLOAT_MAP_BOUND_V = 1e-5
+_BLEND_SYMBOL = {"ait2fc-stfsmc": "u_blend", "pid": "u_blend_pid", "smc": "u_blend_smc"}
+
+
+def float_u_bound(rig, law: str) -> float:
+    """The bound on |u_float - u_double| for a law."""
+    if law != "smc":
+        return FLOAT_U_BOUND
+    # The SMC's surface S' is as accurate as S (1e-3 m/s^2). N's slope in S' is k_switch /
+    # Phi' inside its boundary layer (the switching term) and eta outside (eta S'_delta);
+    # their sum bounds both, and u = N / G with G >= M0.
+    smc = rig.controller.smc
+    return 1e-3 * (smc.switching_gain_m_per_s3 / smc.boundary_layer_m_per_s2 + smc.eta_per_s) \
+        / rig.controller.stfsmc.m0_m_per_s3
+
+
+def float_volts_bound(rig, law: str) -> float:
+    """The bound on |V_float - V_double|: u's bound times the output stage's steepest slope,
+    (V_max - V_c)(1 - d + d / b) inside the law's dead-zone blend b, where the compensation
+    ramps in (155 V per unit of u for AIT2FC-STFSMC's b = 0.0010), plus the map's own
+    rounding. Measured at the seventh round's gains, on compare_steps' sine: 9.7e-4 V
+    (AIT2FC-STFSMC), 6e-6 V (PID), 1.1e-3 V (SMC)."""
+    from tpmgen.symbolic import controller as sc
+
+    gains, va = sc.gain_values(rig), rig.valve
+    d = gains[sc.dz_frac]
+    blend = gains[getattr(sc, _BLEND_SYMBOL[law])]
+    volts_per_u = max(va.voltage_max_v - va.voltage_centre_v, va.voltage_centre_v - va.voltage_min_v) \
+        * (1.0 - d + d / blend)
+    return float_u_bound(rig, law) * volts_per_u + FLOAT_MAP_BOUND_V
+
+
 def compare_steps(fw, rig, law, gains=None):
+    from tpmgen.symbolic import controller as sc
+
     ref_ctrl = Controller(rig, law)
     fw_ctrl = fw.controller(law, gains)
     q0 = kinematics(rig).ik(np.asarray(rig.geometry.home_m))
@@ -164,20 +208,8 @@ def compare_steps(fw, rig, law, gains=None):
         # bound it at 1e-3 m/s^2. u_fs(k = S / Phi) has a slope below 2, so its bound is
         # 2e-3 / Phi: large for Phi = 0.1 m/s^2, but u_comp = -(k_c + rho) u_fs stays small.
         tols["u_fs"] = 2 * 1e-3 / rig.controller.sliding.boundary_layer_m_per_s2
-        if law == "smc":
-            # The SMC's surface S' is as accurate as S (1e-3 m/s^2). N's slope in S' is
-            # k_switch / Phi' inside its boundary layer (the switching term) and eta outside
-            # (eta S'_delta); their sum bounds both. u = N / G with G >= M0, and the output
-            # stage maps u to volts with a slope of at most (V_max - V_c)(1 - d + d / b).
-            # Measured at the sixth round's gains: 1.4e-3 V against this bound's 4.2e-2 V.
-            from tpmgen.symbolic.controller import dz_frac, gain_values, u_blend_smc
-
-            smc, va, gains = rig.controller.smc, rig.valve, gain_values(rig)
-            d = gains[dz_frac]
-            volts_per_u = max(va.voltage_max_v - va.voltage_centre_v, va.voltage_centre_v - va.voltage_min_v) \
-                * (1.0 - d + d / gains[u_blend_smc])
-            tols["volts"] = 1e-3 * (smc.switching_gain_m_per_s3 / smc.boundary_layer_m_per_s2 + smc.eta_per_s) \
-                / rig.controller.stfsmc.m0_m_per_s3 * volts_per_u
+        tols["u"] = float_u_bound(rig, law)
+        tols["volts"] = float_volts_bound(rig, law)
     worst = {}
     u_ff_log = []
     a_model_log = []
@@ -188,6 +220,12 @@ def compare_steps(fw, rig, law, gains=None):
         v_ref = ref_ctrl.step(ref, meas)
         v_fw = fw_ctrl.step(ref, meas)
         last = fw_ctrl.last
+        if fw.precision == "float":
+            # The output stage on the firmware's own u: only its float rounding is left.
+            v_map = np.asarray(ref_ctrl._voltage(np.asarray(last["u"], dtype=float),
+                                                 ref_ctrl.gains[getattr(sc, _BLEND_SYMBOL[law])]), dtype=float)
+            worst["volts_map"] = max(worst.get("volts_map", 0.0), float(np.max(np.abs(v_fw - v_map))))
+            tols["volts_map"] = FLOAT_MAP_BOUND_V
         if "u_ff" in last:
             u_ff_log.append(np.array(last["u_ff"]))
         a_model_log.append(np.array(last["a_model"]))
@@ -287,7 +325,7 @@ def test_set_gains_keeps_the_state_and_matches_the_reference(fw, rig):
     same = fw.controller("ait2fc-stfsmc")
     q0 = kinematics(rig).ik(np.asarray(rig.geometry.home_m))
     plant = Plant(rig, seed=9)
-    tol = 1e-12 if fw.precision == "double" else 1e-3
+    tol = 1e-12 if fw.precision == "double" else float_volts_bound(rig, "ait2fc-stfsmc")
     changed = {sc.c1: 1.3 * sc.gain_values(rig)[sc.c1], sc.phi: 0.7 * sc.gain_values(rig)[sc.phi]}
     worst = 0.0
     differed = False
@@ -422,3 +460,50 @@ def test_each_law_runs_its_own_dead_zone_blend(fw, rig, law):
     assert np.array_equal(base, others)
     mine = run({"u_blend": 0.3, "u_blend_pid": 0.2, "u_blend_smc": 0.1, own: 0.5})
     assert not np.array_equal(base, mine)
+
+
+_STICTION_GAINS = {"ait2fc-stfsmc": "k_st", "pid": "k_st_pid", "smc": "k_st_smc"}
+
+
+@pytest.mark.parametrize("law", sorted(_STICTION_GAINS))
+def test_each_law_runs_its_own_stiction_preload(fw, rig, law):
+    """The breakaway preload (step 5d) in the C as in the reference, closed loop on a slow
+    reversing reference where the piston sticks: each law reads its own gain (k_st,
+    k_st_pid, k_st_smc) and the others' change nothing."""
+    from tpmgen.symbolic import controller as sc
+
+    q0 = kinematics(rig).ik(np.asarray(rig.geometry.home_m))
+
+    def run(gains):
+        g = fw.default_gains()
+        for name, value in gains.items():
+            setattr(g, name, value)
+        fw_ctrl = fw.controller(law, g)
+        ref_ctrl = Controller(rig, law)
+        ref_ctrl.set_gains({getattr(sc, name): value for name, value in gains.items()})
+        plant = Plant(rig, seed=4, pistons_m=q0)
+        volts = []
+        for k in range(160):
+            t = k * rig.control_period_s
+            ref = np.zeros((3, 4))
+            ref[:, 0] = q0 + 0.0015 * np.sin(4 * t) * np.array([1.0, -1.0, 0.5])
+            ref[:, 1] = 0.006 * np.cos(4 * t) * np.array([1.0, -1.0, 0.5])
+            ref[:, 2] = -0.024 * np.sin(4 * t) * np.array([1.0, -1.0, 0.5])
+            meas = plant.measure()
+            v_ref = ref_ctrl.step(ref, meas)
+            v_fw = fw_ctrl.step(ref, meas)
+            if fw.precision == "double":
+                assert np.array_equal(v_fw, v_ref)
+            else:
+                assert np.max(np.abs(v_fw - v_ref)) <= float_volts_bound(rig, law)
+            plant.step(v_ref)
+            volts.append(v_fw)
+        return np.array(volts)
+
+    own = _STICTION_GAINS[law]
+    gains = {"k_st": 0.004, "k_st_pid": 0.003, "k_st_smc": 0.002}
+    base = run(gains)
+    others = run({name: (0.0 if name != own else value) for name, value in gains.items()})
+    assert np.array_equal(base, others)
+    off = run({**gains, own: 0.0})
+    assert not np.array_equal(base, off)

@@ -11,7 +11,7 @@ def edit_rig(text: str, table: str, key: str, value: str | None) -> str:
             if current == table and not done and value is not None:
                 out.append(f"{key} = {value}")
                 done = True
-            current = stripped.strip("[]")
+            current = stripped.split("#")[0].strip().strip("[]")
         elif current == table and stripped.split("=")[0].strip() == key and "=" in stripped:
             done = True
             if value is not None:
@@ -29,7 +29,7 @@ def drop_table(text: str, table: str) -> str:
     for line in text.splitlines():
         stripped = line.strip()
         if stripped.startswith("["):
-            skipping = stripped.strip("[]") == table
+            skipping = stripped.split("#")[0].strip().strip("[]") == table
         if not skipping:
             out.append(line)
     return "\n".join(out) + "\n"

@@ -143,3 +143,34 @@ def test_defaults_pass_the_fields_checks(monkeypatch, rig_text):
     with pytest.raises(ConfigError) as info:
         parse_rig(old)
     assert info.value.key == "controller.smc.dead_zone_blend"
+
+
+def test_a_rig_without_the_stiction_preload_loads_with_it_off(rig_text):
+    """The breakaway preload's keys came later: a rig file without [controller.stiction] or
+    the PID's and SMC's own gains loads with every gain 0 (off, as it ran before); a given
+    value is read and checked like any other, naming its key."""
+    from rigtext import drop_table
+
+    old = drop_table(rig_text, "controller.stiction")
+    for law in ("controller.pid", "controller.smc"):
+        old = edit_rig(old, law, "stiction_gain_per_n", None)
+    assert "[controller.stiction]" not in old and "stiction_gain_per_n" not in old
+    r = parse_rig(old)
+    st = r.controller.stiction
+    assert st.gain_per_n == 0.0 and r.controller.pid.stiction_gain_per_n == 0.0
+    assert r.controller.smc.stiction_gain_per_n == 0.0
+    assert st.reference_speed_m_per_s > 0.0 and st.velocity_window_m_per_s > 0.0
+    given = parse_rig(old + "\n[controller.stiction]\ngain_per_n = 0.002\n")
+    assert given.controller.stiction.gain_per_n == 0.002 and given.hash != r.hash
+    assert given.controller.stiction.velocity_window_m_per_s == st.velocity_window_m_per_s
+    for key, bad in (("gain_per_n", "-0.001"), ("reference_speed_m_per_s", "0.0"),
+                     ("velocity_window_m_per_s", "-1e-4")):
+        with pytest.raises(ConfigError) as info:
+            parse_rig(old + f"\n[controller.stiction]\n{key} = {bad}\n", file="rig.toml")
+        assert info.value.key == f"controller.stiction.{key}"
+    with pytest.raises(ConfigError, match="unknown key") as info:
+        parse_rig(old + "\n[controller.stiction]\ngain = 0.002\n")
+    assert info.value.key == "controller.stiction.gain"
+    with pytest.raises(ConfigError) as info:
+        parse_rig(edit_rig(old, "controller.smc", "stiction_gain_per_n", "-1.0"))
+    assert info.value.key == "controller.smc.stiction_gain_per_n"

@@ -397,3 +397,77 @@ def test_each_blend_gain_is_its_own_rig_key(rig_text):
     assert (g[sc.u_blend], g[sc.u_blend_pid], g[sc.u_blend_smc]) == (0.031, 0.042, 0.053)
     for sym in (sc.u_blend, sc.u_blend_pid, sc.u_blend_smc):
         assert sc.GAIN_KEYS[str(sym)].endswith("dead_zone_blend")
+
+
+def test_stiction_preload_formula(rig):
+    """Step 5d, evaluated by the formula the C prints: the opening grows by k_st times the
+    pressure force missing to kappa K_s in the reference's direction, only while the piston
+    is at rest and that force falls short, fading out linearly in |v|; gain 0 or a reference
+    at rest leave u unchanged bit for bit."""
+    fn = formulas(rig)["stiction_preload"].function()
+    g = sc.gain_values(rig)
+    v_st, v_win = 0.003, 0.0005
+    f_b = g[sc.kappa_pa] * g[sc.fs_est]
+    area = g[sc.area_est]
+    u_max = g[sc.u_max]
+
+    def pre(u, xd1, v, pa, pb, k):
+        return fn(u, xd1, v, pa, pb, k, v_st, v_win, g[sc.fs_est], g[sc.kappa_pa], area, u_max)[0]
+
+    p = 3.5e5
+    k = 0.004
+    assert pre(0.01, 0.02, 0.0, p, p, 0.0) == 0.01                     # gain 0
+    assert pre(0.01, 0.0, 0.0, p, p, k) == 0.01                        # reference at rest
+    assert pre(0.01, 0.02, v_win, p, p, k) == 0.01                     # moving: faded out
+    assert pre(0.01, 0.02, -2 * v_win, p, p, k) == 0.01
+    # at rest, no pressure force, the reference moving on: the whole breakaway force
+    assert pre(0.01, 0.02, 0.0, p, p, k) == pytest.approx(0.01 + k * f_b, rel=1e-12)
+    assert pre(0.01, -0.02, 0.0, p, p, k) == pytest.approx(0.01 - k * f_b, rel=1e-12)
+    # the target scales with x_d' / v_st below v_st
+    assert pre(0.0, v_st / 4, 0.0, p, p, k) == pytest.approx(k * f_b / 4, rel=1e-12)
+    # half of it half-way through the velocity window
+    assert pre(0.0, 0.02, v_win / 2, p, p, k) == pytest.approx(k * f_b / 2, rel=1e-12)
+    # the pressure force counts: half the breakaway force already there, half is missing
+    dp = 0.5 * f_b / area
+    assert pre(0.0, 0.02, 0.0, p + dp, p, k) == pytest.approx(k * f_b / 2, rel=1e-9)
+    # force beyond the target in its direction: nothing (the piston is about to move)
+    assert pre(0.02, 0.02, 0.0, p + 2 * f_b / area, p, k) == 0.02
+    # force the other way (a reversal): the whole swing is asked for
+    assert pre(0.0, -0.02, 0.0, p + dp, p, k) == pytest.approx(-k * 1.5 * f_b, rel=1e-9)
+    # saturated like the law's output
+    assert pre(0.9, 0.02, 0.0, p, p, 1.0) == u_max and pre(-0.9, -0.02, 0.0, p, p, 1.0) == -u_max
+
+
+@pytest.mark.parametrize("law", LAWS)
+def test_stiction_preload_breaks_the_piston_away_sooner(rig, law):
+    """Closed loop on the default plant: a reference leaving rest at 5 mm/s. With the law's
+    preload gain the piston starts to move earlier than without (the law's own gains
+    otherwise), and the other laws' preload gains change nothing."""
+    from tpmgen.reference.kinematics import kinematics
+    from tpmgen.reference.plant import Plant
+
+    q0 = kinematics(rig).ik(np.asarray(rig.geometry.home_m))
+    own = {"ait2fc-stfsmc": sc.k_st, "pid": sc.k_st_pid, "smc": sc.k_st_smc}[law]
+
+    def first_motion(gains):
+        ctrl = Controller(rig, law)
+        ctrl.set_gains(gains)
+        plant = Plant(rig, seed=1, pistons_m=q0)
+        volts = []
+        for n in range(120):
+            t = n * rig.control_period_s
+            ref = np.zeros((3, 4))
+            ref[:, 0] = q0 + 0.005 * t
+            ref[:, 1] = 0.005
+            volts.append(ctrl.step(ref, plant.measure()))
+            plant.step(volts[-1])
+            if plant.state[0, 0] - q0[0] > 20e-6:
+                return n, np.array(volts)
+        return 120, np.array(volts)
+
+    off = {sc.k_st: 0.0, sc.k_st_pid: 0.0, sc.k_st_smc: 0.0}
+    n_off, v_off = first_motion(off)
+    n_on, _ = first_motion({**off, own: 0.005})
+    assert n_on < n_off, (n_on, n_off)
+    n_others, v_others = first_motion({**{s: 0.005 for s in off}, own: 0.0})
+    assert n_others == n_off and np.array_equal(v_others, v_off)

@@ -207,7 +207,8 @@ def _build(cls: type, table: dict[str, Any], file: str, prefix: str) -> Any:
     for f in fields:
         path = f"{prefix}.{f.name}" if prefix else f.name
         tp = hints[f.name]
-        defaulted = f.name not in table and f.default is not dataclasses.MISSING
+        defaulted = f.name not in table and (f.default is not dataclasses.MISSING
+                                             or f.default_factory is not dataclasses.MISSING)
         if f.name not in table and not defaulted:
             what = "a table" if dataclasses.is_dataclass(tp) else _type_name(tp)
             unit = f.metadata.get("unit")
@@ -216,6 +217,8 @@ def _build(cls: type, table: dict[str, Any], file: str, prefix: str) -> Any:
             doc_txt = f" ({doc})" if doc else ""
             raise ConfigError(f"missing key; expected {what}{unit_txt}{doc_txt}", file=file, key=path)
         given = f.default if defaulted else table[f.name]
+        if defaulted and dataclasses.is_dataclass(tp):
+            given = {}    # an optional table: built from its own fields' defaults
         value = _coerce(given, tp, f.metadata.get("length"), file, path)
         for check in f.metadata.get("checks", ()):   # a default passes the same checks
             problem = check(value)

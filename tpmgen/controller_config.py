@@ -9,6 +9,7 @@ in V. docs/controller.md describes the controller these values parameterise.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 from tpmgen.errors import ConfigError
@@ -76,6 +77,8 @@ class PID:
     integrator_limit: float = spec("", "anti-windup clamp on the integral term's contribution to u", positive)
     dead_zone_blend: float = spec("", "the PID's own controller.output.dead_zone_blend (0.02 when absent, "
                                   "the value before the key existed)", in_range(0.0, 1.0, lo_open=True), default=0.02)
+    stiction_gain_per_n: float = spec("1/N", "the PID's own controller.stiction.gain_per_n (0, off, when absent)",
+                                      nonnegative, default=0.0)
 
 
 @dataclass(frozen=True)
@@ -87,6 +90,8 @@ class SMC:
     boundary_layer_m_per_s2: float = spec("m/s^2", "Phi of the SMC's own sliding surface", positive)
     dead_zone_blend: float = spec("", "the SMC's own controller.output.dead_zone_blend (0.02 when absent, "
                                   "the value before the key existed)", in_range(0.0, 1.0, lo_open=True), default=0.02)
+    stiction_gain_per_n: float = spec("1/N", "the SMC's own controller.stiction.gain_per_n (0, off, when absent)",
+                                      nonnegative, default=0.0)
 
 
 @dataclass(frozen=True)
@@ -123,6 +128,22 @@ class AccelerationEstimate:
 
 
 @dataclass(frozen=True)
+class StictionPreload:
+    """Breakaway preload (docs/controller.md, step 5d): while the piston is at rest and the
+    reference moves, the valve is opened further in proportion to the pressure force still
+    missing to the static friction in the reference's direction. Every key has the value a
+    rig file without the table ran with (gain 0: off)."""
+    gain_per_n: float = spec("1/N", "k_st: u per newton of pressure force short of the breakaway force, "
+                             "AIT2FC-STFSMC's (the PID and SMC have their own); 0 = off", nonnegative, default=0.0)
+    reference_speed_m_per_s: float = spec(
+        "m/s", "v_st: the target force is kappa K_s sat(x_d' / v_st) (kappa: "
+        "controller.acceleration.friction_scale)", positive, default=0.003)
+    velocity_window_m_per_s: float = spec(
+        "m/s", "v_win: the preload fades out as max(0, 1 - |v| / v_win) with the velocity estimate v",
+        positive, default=0.0005)
+
+
+@dataclass(frozen=True)
 class ControllerConfig:
     sliding: SlidingSurface
     filter: DerivativeFilter
@@ -133,6 +154,7 @@ class ControllerConfig:
     smc: SMC
     feedforward: FeedForward
     acceleration: AccelerationEstimate
+    stiction: StictionPreload = dataclasses.field(default_factory=StictionPreload)   # optional table
 
 
 def validate_controller(ctrl: ControllerConfig, file: str) -> None:

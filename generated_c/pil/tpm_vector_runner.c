@@ -20,7 +20,7 @@
 
 #define RUNNER_PROTOCOL 1u
 #define RUNNER_QUIT 0xFFFFFFFFu
-#define RUNNER_ABI_SIGNATURE "2c0c957dc9de0edc"
+#define RUNNER_ABI_SIGNATURE "cb27860758497fab"
 #define RUNNER_EXIT_PROTOCOL 3 /* malformed or truncated request */
 
 #ifdef TPM_SEMIHOSTING
@@ -186,6 +186,11 @@ static int get_tpm_gains(tpm_gains *s)
     ok = ok && get(&s->fc_est, sizeof s->fc_est);
     ok = ok && get(&s->fs_est, sizeof s->fs_est);
     ok = ok && get(&s->a_fric, sizeof s->a_fric);
+    ok = ok && get(&s->k_st, sizeof s->k_st);
+    ok = ok && get(&s->k_st_pid, sizeof s->k_st_pid);
+    ok = ok && get(&s->k_st_smc, sizeof s->k_st_smc);
+    ok = ok && get(&s->v_st, sizeof s->v_st);
+    ok = ok && get(&s->v_win, sizeof s->v_win);
     return ok;
 }
 
@@ -240,6 +245,11 @@ static void put_tpm_gains(const tpm_gains *s)
     put(&s->fc_est, sizeof s->fc_est);
     put(&s->fs_est, sizeof s->fs_est);
     put(&s->a_fric, sizeof s->a_fric);
+    put(&s->k_st, sizeof s->k_st);
+    put(&s->k_st_pid, sizeof s->k_st_pid);
+    put(&s->k_st_smc, sizeof s->k_st_smc);
+    put(&s->v_st, sizeof s->v_st);
+    put(&s->v_win, sizeof s->v_win);
 }
 
 static int get_tpm_signals(tpm_signals *s)

@@ -21,7 +21,7 @@ worst-axis RMSE / 0.5 mm, with the other terms as constraints (ACCURACY_LIMITS):
 for each that exceeds its limit, v / limit capped at 50 like the terms (a value that is not
 finite counts as the cap), and the command limit as above; it needs draws >= 1. This is the issue's
 comparison (nominal RMSE) with its robustness and end-effector targets as constraints; the
-sixth round, the defaults' for AIT2FC-STFSMC and the SMC, used it (the PID keeps the fifth's).
+sixth and seventh rounds (the defaults' for AIT2FC-STFSMC and the SMC) used it (the PID keeps the fifth's).
 The search moves 1-3 gains at a time by log-uniform factors from the best point, the moves
 halved after half the budget, seeded.
 """
@@ -64,9 +64,10 @@ ESTIMATE = {"lam_pa": 1.0, "k_pa": 2.0, "v_stick": 2.0, "kappa_pa": 1.2}
 SEARCH = {
     "ait2fc-stfsmc": {"u_blend": 3.0, "c1": 2.0, "c2": 2.0, "phi": 2.0, "g_s": 2.0, "w_u": 1.3, "alpha_slope": 2.0,
                       "eta1": 10.0, "eta2": 4.0, "rho_max": 4.0, "M2": 4.0, "k_ffv": 1.5, "k_ffa": 3.0,
-                      "tau_ff": 3.0, **ESTIMATE},
-    "smc": {"u_blend_smc": 3.0, "eta": 2.0, "k_switch": 2.0, "c1_smc": 2.0, "c2_smc": 2.0, "phi_smc": 2.0},
-    "pid": {"u_blend_pid": 3.0, "kp": 2.0, "ki": 2.0, "kd": 2.0, "kff": 2.0, "i_max": 2.0},
+                      "tau_ff": 3.0, "k_st": 3.0, **ESTIMATE},
+    "smc": {"u_blend_smc": 3.0, "eta": 2.0, "k_switch": 2.0, "c1_smc": 2.0, "c2_smc": 2.0, "phi_smc": 2.0,
+            "k_st_smc": 3.0},
+    "pid": {"u_blend_pid": 3.0, "kp": 2.0, "ki": 2.0, "kd": 2.0, "kff": 2.0, "i_max": 2.0, "k_st_pid": 3.0},
 }
 BOUNDS = {"lam_pa": (0.0, 0.98), "kappa_pa": (0.0, 1.5), "k_pa": (0.0, 2.0),
           "u_blend": (1e-4, 1.0), "u_blend_smc": (1e-4, 1.0), "u_blend_pid": (1e-4, 1.0)}

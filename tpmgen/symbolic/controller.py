@@ -93,6 +93,11 @@ kappa_pa, v_stick = _sym("kappa_pa", nonnegative=True), _sym("v_stick", nonnegat
 area_est, m_est = _sym("area_est", positive=True), _sym("m_est", positive=True)
 fv_est, fc_est, fs_est = (_sym(n, nonnegative=True) for n in ("fv_est", "fc_est", "fs_est"))
 p_a_meas, p_b_meas = _sym("P_a", positive=True), _sym("P_b", positive=True)
+# Breakaway preload (docs/controller.md, step 5d): each law's gain, as with the blend; the
+# target's reference speed scale and the velocity window are shared.
+k_st, k_st_pid, k_st_smc = (_sym(n, nonnegative=True) for n in ("k_st", "k_st_pid", "k_st_smc"))
+st_gain = _sym("st_gain", nonnegative=True)   # the running law's k_st, k_st_pid or k_st_smc
+v_st, v_win = _sym("v_st", positive=True), _sym("v_win", positive=True)
 
 GAIN_KEYS: dict[str, str] = {
     "c1": "controller.sliding.c1_per_s2",
@@ -144,6 +149,11 @@ GAIN_KEYS: dict[str, str] = {
     "fc_est": "derived: pneumatics.coulomb_friction_n",
     "fs_est": "derived: pneumatics.static_friction_n",
     "a_fric": "derived: pneumatics.coulomb_friction_n / pneumatics.moving_mass_kg",
+    "k_st": "controller.stiction.gain_per_n",
+    "k_st_pid": "controller.pid.stiction_gain_per_n",
+    "k_st_smc": "controller.smc.stiction_gain_per_n",
+    "v_st": "controller.stiction.reference_speed_m_per_s",
+    "v_win": "controller.stiction.velocity_window_m_per_s",
 }
 
 # Rig constants; controller_formulas(rig) attaches their values.
@@ -428,6 +438,28 @@ def control_sum() -> Formula:
                    "eq 36", "u = sat(u_fz + u_comp + u_ff) on [-u_max, u_max] (u_ff = 0: eq 36 as printed)")
 
 
+def stiction_preload() -> Formula:
+    """Breakaway preload, after any law: while the piston is at rest (v within v_win) and
+    the reference moves, the opening grows with the pressure force still missing to the
+    breakaway force in the reference's direction, F_t = kappa K_s sat(x_d' / v_st). A piston
+    held by static friction does not move until |A (P_a - P_b)| passes K_s, and the law's
+    own output, driven by a tracking error that the slow reference builds up slowly, takes
+    long to build that force (docs/controller.md). It acts only while the pressure force
+    falls short of F_t in the target's direction; it fades out as the piston moves; and
+    st_gain = 0 leaves u unchanged (the C then evaluates nothing of it)."""
+    f_p, f_t, f_e, w_v, u_out = _sym("F_p"), _sym("F_t"), _sym("F_e"), _sym("w_v"), _sym("u_st")
+    return Formula(
+        "stiction_preload", (u, xd1, vel, p_a_meas, p_b_meas, st_gain), (v_st, v_win, fs_est, kappa_pa, area_est, u_max),
+        ((f_p, pn.applied_force().xreplace({pn.A: area_est, pn.x3: p_a_meas, pn.x4: p_b_meas})),
+         (f_t, fs_est * kappa_pa * _sat(xd1 / v_st, 1)),
+         (f_e, f_t - f_p),
+         (w_v, sp.Max(0, 1 - sp.Abs(vel) / v_win)),
+         (u_out, sp.Piecewise((_sat(u + st_gain * w_v * f_e, u_max), f_e * f_t > 0), (u, True)))),
+        (u_out,), "friction (eq 24), output stage",
+        "u + k_st max(0, 1 - |v|/v_win) (F_t - A (P_a - P_b)) while that pushes towards "
+        "F_t = kappa K_s sat(x_d'/v_st), saturated; else u")
+
+
 # --------------------------------------------------------------------------- output stage
 
 
@@ -520,7 +552,7 @@ def derived_gains(n_rules: int) -> tuple[tuple[str, sp.Expr], ...]:
 
 ALL = (difference, filter53, pressure_acceleration, acceleration_blend, tracking_errors, sliding_surface, boundary_layer, fuzzy_input,
        fuzzy_output, initial_consequents, alpha_update, stfsmc_ratio, stfsmc_ufs, compensation_gain,
-       rho_update, stfsmc_output, feedforward_lead, feedforward, feedforward_kinematic, control_sum, valve_voltage, pid_law, smc_law)
+       rho_update, stfsmc_output, feedforward_lead, feedforward, feedforward_kinematic, control_sum, stiction_preload, valve_voltage, pid_law, smc_law)
 
 
 def rig_constants(rig) -> dict[sp.Symbol, float]:
@@ -586,4 +618,6 @@ def gain_values(rig) -> dict[sp.Symbol, float]:
         fv_est: rig.pneumatics.viscous_friction_n_s_per_m, fc_est: rig.pneumatics.coulomb_friction_n,
         fs_est: rig.pneumatics.static_friction_n,
         a_fric: rig.pneumatics.coulomb_friction_n / rig.pneumatics.moving_mass_kg,
+        k_st: c.stiction.gain_per_n, k_st_pid: c.pid.stiction_gain_per_n, k_st_smc: c.smc.stiction_gain_per_n,
+        v_st: c.stiction.reference_speed_m_per_s, v_win: c.stiction.velocity_window_m_per_s,
     }

@@ -155,43 +155,63 @@ def test_feedforward_variants_match(fw, variant):
         assert np.max(np.abs(u_ff)) > 1e-3 and np.max(np.abs(a_model)) > 0.1
 
 
-# The float firmware against the double reference. u (in [-1, 1]) agrees to 1e-3 for every
-# law but the SMC, whose bound is derived below; measured at the seventh round's gains:
-# 2.0e-4 for AIT2FC-STFSMC and the SMC, 5e-7 for the PID. AIT2FC-STFSMC's largest is the
-# breakaway preload's: its slope in v is k_st |F_t - F_p| / v_win, and v is off by up to
-# ~1.4e-6 m/s in float (positions with a float ulp of 3e-8 m differenced over 5 ms).
-FLOAT_U_BOUND = 1e-3
-# The output stage in float on the same u: V in [0, 10] V from a few float operations.
-FLOAT_MAP_BOUND_V = 1e-5
+# The float firmware against the double reference, at the seventh round's gains on
+# compare_steps' sine (measured): u to 2.0e-4 (AIT2FC-STFSMC, SMC) and 5e-7 (PID); the output
+# stage on the firmware's own u to 3e-7 V; the volts to 9.7e-4 V, 1.1e-3 V and 6e-6 V.
+FLOAT_U_BOUND = 1e-3            # the laws' own part (S to 1e-3 m/s^2 and what follows from it)
+FLOAT_MAP_BOUND_V = 1e-5        # the output stage in float on the same u: V in [0, 10] V, a few operations
 _BLEND_SYMBOL = {"ait2fc-stfsmc": "u_blend", "pid": "u_blend_pid", "smc": "u_blend_smc"}
+_STICTION_SYMBOL = {"ait2fc-stfsmc": "k_st", "pid": "k_st_pid", "smc": "k_st_smc"}
 
 
-def float_u_bound(rig, law: str) -> float:
-    """The bound on |u_float - u_double| for a law."""
-    if law != "smc":
-        return FLOAT_U_BOUND
-    # The SMC's surface S' is as accurate as S (1e-3 m/s^2). N's slope in S' is k_switch /
-    # Phi' inside its boundary layer (the switching term) and eta outside (eta S'_delta);
-    # their sum bounds both, and u = N / G with G >= M0.
-    smc = rig.controller.smc
-    return 1e-3 * (smc.switching_gain_m_per_s3 / smc.boundary_layer_m_per_s2 + smc.eta_per_s) \
-        / rig.controller.stfsmc.m0_m_per_s3
-
-
-def float_volts_bound(rig, law: str) -> float:
-    """The bound on |V_float - V_double|: u's bound times the output stage's steepest slope,
-    (V_max - V_c)(1 - d + d / b) inside the law's dead-zone blend b, where the compensation
-    ramps in (155 V per unit of u for AIT2FC-STFSMC's b = 0.0010), plus the map's own
-    rounding. Measured at the seventh round's gains, on compare_steps' sine: 9.7e-4 V
-    (AIT2FC-STFSMC), 6e-6 V (PID), 1.1e-3 V (SMC)."""
+def float_u_bound(rig, law: str, gains: dict | None = None) -> float:
+    """The bound on |u_float - u_double| for a law (``gains``: symbol name -> value over the rig's)."""
     from tpmgen.symbolic import controller as sc
 
-    gains, va = sc.gain_values(rig), rig.valve
-    d = gains[sc.dz_frac]
-    blend = gains[getattr(sc, _BLEND_SYMBOL[law])]
+    g = {str(k): v for k, v in sc.gain_values(rig).items()}
+    g.update(gains or {})
+    bound = FLOAT_U_BOUND
+    if law == "smc":
+        # The SMC's surface S' is as accurate as S (1e-3 m/s^2). N's slope in S' is k_switch /
+        # Phi' inside its boundary layer (the switching term) and eta outside (eta S'_delta);
+        # their sum bounds both, and u = N / G with G >= M0.
+        bound = 1e-3 * (g["k_switch"] / g["phi_smc"] + g["eta"]) / g["M0"]
+    # The breakaway preload's slope in the velocity estimate is k |F_t - F_p| / v_win, with
+    # |F_t - F_p| <= (1 + kappa) K_s while the piston is held; v = (x - x_prev) / T in float is
+    # off by up to two half-ulps of a position within the stroke over T.
+    half_ulp = 2.0 ** -25 * 2.0 ** np.ceil(np.log2(rig.geometry.stroke_m))
+    dv = 2 * half_ulp / rig.control_period_s
+    bound += g[_STICTION_SYMBOL[law]] * (1 + g["kappa_pa"]) * g["fs_est"] * dv / g["v_win"]
+    return float(bound)
+
+
+def float_volts_bound(rig, law: str, gains: dict | None = None) -> float:
+    """The bound on |V_float - V_double|: u's bound times the output stage's steepest slope,
+    (V_max - V_c)(1 - d + d / b) inside the law's dead-zone blend b, where the compensation
+    ramps in (153 V per unit of u for AIT2FC-STFSMC's b = 0.0010), plus the map's own rounding.
+    Loose where b is small; the tight checks are u's and the output stage's on the firmware's
+    own u (assert_float_agreement)."""
+    from tpmgen.symbolic import controller as sc
+
+    g = {str(k): v for k, v in sc.gain_values(rig).items()}
+    g.update(gains or {})
+    va = rig.valve
+    d = g["dz_frac"]
     volts_per_u = max(va.voltage_max_v - va.voltage_centre_v, va.voltage_centre_v - va.voltage_min_v) \
-        * (1.0 - d + d / blend)
-    return float_u_bound(rig, law) * volts_per_u + FLOAT_MAP_BOUND_V
+        * (1.0 - d + d / g[_BLEND_SYMBOL[law]])
+    return float_u_bound(rig, law, gains) * volts_per_u + FLOAT_MAP_BOUND_V
+
+
+def assert_float_agreement(rig, law, ref_ctrl, fw_ctrl, v_ref, v_fw, gains: dict | None = None) -> None:
+    """One step of the float firmware against the reference: u, the output stage on the
+    firmware's own u, and the volts, each within its bound."""
+    from tpmgen.symbolic import controller as sc
+
+    u_fw = np.asarray(fw_ctrl.last["u"], dtype=float)
+    assert np.max(np.abs(u_fw - ref_ctrl.last["u"])) <= float_u_bound(rig, law, gains)
+    v_map = np.asarray(ref_ctrl._voltage(u_fw, ref_ctrl.gains[getattr(sc, _BLEND_SYMBOL[law])]), dtype=float)
+    assert np.max(np.abs(v_fw - v_map)) <= FLOAT_MAP_BOUND_V
+    assert np.max(np.abs(v_fw - v_ref)) <= float_volts_bound(rig, law, gains)
 
 
 def compare_steps(fw, rig, law, gains=None):
@@ -210,6 +230,7 @@ def compare_steps(fw, rig, law, gains=None):
         tols["u_fs"] = 2 * 1e-3 / rig.controller.sliding.boundary_layer_m_per_s2
         tols["u"] = float_u_bound(rig, law)
         tols["volts"] = float_volts_bound(rig, law)
+        tols["volts_map"] = FLOAT_MAP_BOUND_V
     worst = {}
     u_ff_log = []
     a_model_log = []
@@ -225,7 +246,6 @@ def compare_steps(fw, rig, law, gains=None):
             v_map = np.asarray(ref_ctrl._voltage(np.asarray(last["u"], dtype=float),
                                                  ref_ctrl.gains[getattr(sc, _BLEND_SYMBOL[law])]), dtype=float)
             worst["volts_map"] = max(worst.get("volts_map", 0.0), float(np.max(np.abs(v_fw - v_map))))
-            tols["volts_map"] = FLOAT_MAP_BOUND_V
         if "u_ff" in last:
             u_ff_log.append(np.array(last["u_ff"]))
         a_model_log.append(np.array(last["a_model"]))
@@ -325,7 +345,6 @@ def test_set_gains_keeps_the_state_and_matches_the_reference(fw, rig):
     same = fw.controller("ait2fc-stfsmc")
     q0 = kinematics(rig).ik(np.asarray(rig.geometry.home_m))
     plant = Plant(rig, seed=9)
-    tol = 1e-12 if fw.precision == "double" else float_volts_bound(rig, "ait2fc-stfsmc")
     changed = {sc.c1: 1.3 * sc.gain_values(rig)[sc.c1], sc.phi: 0.7 * sc.gain_values(rig)[sc.phi]}
     worst = 0.0
     differed = False
@@ -350,13 +369,14 @@ def test_set_gains_keeps_the_state_and_matches_the_reference(fw, rig):
         v_fw = fw_ctrl.step(ref, meas)
         v_same = same.step(ref, meas)
         worst = max(worst, float(np.max(np.abs(v_fw - v_ref))))
+        if fw.precision == "float":
+            assert_float_agreement(rig, "ait2fc-stfsmc", ref_ctrl, fw_ctrl, v_ref, v_fw)
         plant.step(v_ref)
         if k < 120:
             assert np.array_equal(v_same, v_fw)
         else:
             differed = differed or not np.array_equal(v_same, v_fw)
     assert differed                      # the new gains act
-    assert worst <= tol, worst
     if fw.precision == "double":
         assert worst == 0.0, "same formulas, same order: bit-identical"
     with pytest.raises(InputError, match="unknown"):
@@ -495,7 +515,7 @@ def test_each_law_runs_its_own_stiction_preload(fw, rig, law):
             if fw.precision == "double":
                 assert np.array_equal(v_fw, v_ref)
             else:
-                assert np.max(np.abs(v_fw - v_ref)) <= float_volts_bound(rig, law)
+                assert_float_agreement(rig, law, ref_ctrl, fw_ctrl, v_ref, v_fw, gains)
             plant.step(v_ref)
             volts.append(v_fw)
         return np.array(volts)
@@ -507,3 +527,24 @@ def test_each_law_runs_its_own_stiction_preload(fw, rig, law):
     assert np.array_equal(base, others)
     off = run({**gains, own: 0.0})
     assert not np.array_equal(base, off)
+
+
+@pytest.mark.parametrize("name, value", [("k_st", -1e-3), ("k_st_pid", -1e-3), ("k_st_smc", -1e-3),
+                                         ("v_st", 0.0), ("v_win", 0.0), ("v_win", -1e-4)])
+def test_controller_rejects_bad_stiction_gains(fw_double, name, value):
+    """The C's gains check covers the preload's: negative gains and non-positive speeds are
+    refused at init and by set_gains, which leaves the controller as it was."""
+    from tpmgen.errors import TpmError
+
+    bad = fw_double.default_gains()
+    setattr(bad, name, value)
+    with pytest.raises(TpmError):
+        fw_double.controller("ait2fc-stfsmc", bad)
+    ctrl, fresh = fw_double.controller("smc"), fw_double.controller("smc")
+    with pytest.raises(TpmError):
+        ctrl.set_gains(bad)
+    ref = np.zeros((3, 4))
+    ref[:, 0], ref[:, 1] = 0.146, 0.01
+    meas = np.array([[0.145, 3.5e5, 3.5e5]] * 3)
+    for _ in range(5):
+        assert np.array_equal(ctrl.step(ref, meas), fresh.step(ref, meas))

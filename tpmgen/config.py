@@ -216,9 +216,12 @@ def _build(cls: type, table: dict[str, Any], file: str, prefix: str) -> Any:
             doc = f.metadata.get("doc")
             doc_txt = f" ({doc})" if doc else ""
             raise ConfigError(f"missing key; expected {what}{unit_txt}{doc_txt}", file=file, key=path)
-        given = f.default if defaulted else table[f.name]
-        if defaulted and dataclasses.is_dataclass(tp):
+        if not defaulted:
+            given = table[f.name]
+        elif dataclasses.is_dataclass(tp):
             given = {}    # an optional table: built from its own fields' defaults
+        else:
+            given = f.default if f.default is not dataclasses.MISSING else f.default_factory()
         value = _coerce(given, tp, f.metadata.get("length"), file, path)
         for check in f.metadata.get("checks", ()):   # a default passes the same checks
             problem = check(value)

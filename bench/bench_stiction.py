@@ -30,10 +30,11 @@ import numpy as np  # noqa: E402
 from tpmgen import config, trajectory  # noqa: E402
 from tpmgen.benchmark import machine_info  # noqa: E402
 from tpmgen.sim import tuning  # noqa: E402
+from tpmgen.reference.controller import STICTION_GAIN  # noqa: E402
 from tpmgen.sim.loop import sample_times  # noqa: E402
 
-# Each law's preload gain (tpmgen.reference.controller._STICTION).
-PRELOAD_GAIN = {"ait2fc-stfsmc": "k_st", "smc": "k_st_smc", "pid": "k_st_pid"}
+# Each law's preload gain, by its name in the firmware's gain struct; the table's order.
+PRELOAD_GAIN = {law: str(STICTION_GAIN[law]) for law in ("ait2fc-stfsmc", "smc", "pid")}
 MOVING_REFERENCE_M_PER_S = 1e-3
 
 

@@ -9,17 +9,19 @@ import pytest
 
 from tpmgen.errors import InputError
 from tpmgen.reference import fuzzy as rf
-from tpmgen.reference.controller import Controller
+from tpmgen.reference.controller import BLEND_GAIN, STICTION_GAIN, Controller
 from tpmgen.reference.kinematics import kinematics
 from tpmgen.reference.plant import Plant
 
 
-def sine_reference(q0, t):
-    """Per actuator [x_d, x_d', x_d'', 0] at t: 30 mm sines at 2 rad/s about the pistons q0."""
+def sine_reference(q0, t, amplitude_m=0.03, omega=2.0):
+    """Per actuator [x_d, x_d', x_d'', 0] at t: sines about the pistons q0 (default 30 mm at
+    2 rad/s), scaled 1, -1, 0.5 over the actuators."""
     ref = np.zeros((3, 4))
-    ref[:, 0] = q0 + 0.03 * np.sin(2 * t) * np.array([1.0, -1.0, 0.5])
-    ref[:, 1] = 0.06 * np.cos(2 * t) * np.array([1.0, -1.0, 0.5])
-    ref[:, 2] = -0.12 * np.sin(2 * t) * np.array([1.0, -1.0, 0.5])
+    scale = np.array([1.0, -1.0, 0.5])
+    ref[:, 0] = q0 + amplitude_m * np.sin(omega * t) * scale
+    ref[:, 1] = amplitude_m * omega * np.cos(omega * t) * scale
+    ref[:, 2] = -amplitude_m * omega**2 * np.sin(omega * t) * scale
     return ref
 
 
@@ -160,8 +162,6 @@ def test_feedforward_variants_match(fw, variant):
 # stage on the firmware's own u to 3e-7 V; the volts to 9.7e-4 V, 1.1e-3 V and 6e-6 V.
 FLOAT_U_BOUND = 1e-3            # the laws' own part (S to 1e-3 m/s^2 and what follows from it)
 FLOAT_MAP_BOUND_V = 1e-5        # the output stage in float on the same u: V in [0, 10] V, a few operations
-_BLEND_SYMBOL = {"ait2fc-stfsmc": "u_blend", "pid": "u_blend_pid", "smc": "u_blend_smc"}
-_STICTION_SYMBOL = {"ait2fc-stfsmc": "k_st", "pid": "k_st_pid", "smc": "k_st_smc"}
 
 
 def float_u_bound(rig, law: str, gains: dict | None = None) -> float:
@@ -181,7 +181,7 @@ def float_u_bound(rig, law: str, gains: dict | None = None) -> float:
     # off by up to two half-ulps of a position within the stroke over T.
     half_ulp = 2.0 ** -25 * 2.0 ** np.ceil(np.log2(rig.geometry.stroke_m))
     dv = 2 * half_ulp / rig.control_period_s
-    bound += g[_STICTION_SYMBOL[law]] * (1 + g["kappa_pa"]) * g["fs_est"] * dv / g["v_win"]
+    bound += g[str(STICTION_GAIN[law])] * (1 + g["kappa_pa"]) * g["fs_est"] * dv / g["v_win"]
     return float(bound)
 
 
@@ -198,25 +198,21 @@ def float_volts_bound(rig, law: str, gains: dict | None = None) -> float:
     va = rig.valve
     d = g["dz_frac"]
     volts_per_u = max(va.voltage_max_v - va.voltage_centre_v, va.voltage_centre_v - va.voltage_min_v) \
-        * (1.0 - d + d / g[_BLEND_SYMBOL[law]])
+        * (1.0 - d + d / g[str(BLEND_GAIN[law])])
     return float_u_bound(rig, law, gains) * volts_per_u + FLOAT_MAP_BOUND_V
 
 
 def assert_float_agreement(rig, law, ref_ctrl, fw_ctrl, v_ref, v_fw, gains: dict | None = None) -> None:
     """One step of the float firmware against the reference: u, the output stage on the
     firmware's own u, and the volts, each within its bound."""
-    from tpmgen.symbolic import controller as sc
-
     u_fw = np.asarray(fw_ctrl.last["u"], dtype=float)
     assert np.max(np.abs(u_fw - ref_ctrl.last["u"])) <= float_u_bound(rig, law, gains)
-    v_map = np.asarray(ref_ctrl._voltage(u_fw, ref_ctrl.gains[getattr(sc, _BLEND_SYMBOL[law])]), dtype=float)
+    v_map = np.asarray(ref_ctrl._voltage(u_fw, ref_ctrl.gains[BLEND_GAIN[law]]), dtype=float)
     assert np.max(np.abs(v_fw - v_map)) <= FLOAT_MAP_BOUND_V
     assert np.max(np.abs(v_fw - v_ref)) <= float_volts_bound(rig, law, gains)
 
 
 def compare_steps(fw, rig, law, gains=None):
-    from tpmgen.symbolic import controller as sc
-
     ref_ctrl = Controller(rig, law)
     fw_ctrl = fw.controller(law, gains)
     q0 = kinematics(rig).ik(np.asarray(rig.geometry.home_m))
@@ -244,7 +240,7 @@ def compare_steps(fw, rig, law, gains=None):
         if fw.precision == "float":
             # The output stage on the firmware's own u: only its float rounding is left.
             v_map = np.asarray(ref_ctrl._voltage(np.asarray(last["u"], dtype=float),
-                                                 ref_ctrl.gains[getattr(sc, _BLEND_SYMBOL[law])]), dtype=float)
+                                                 ref_ctrl.gains[BLEND_GAIN[law]]), dtype=float)
             worst["volts_map"] = max(worst.get("volts_map", 0.0), float(np.max(np.abs(v_fw - v_map))))
         if "u_ff" in last:
             u_ff_log.append(np.array(last["u_ff"]))
@@ -439,41 +435,48 @@ def test_every_membership_window_matches_the_reference(fw, rig, upper_width):
         assert max(spans) >= km_window     # wider than the compiled window: the loop over lo..hi
 
 
-_BLENDS = {"ait2fc-stfsmc": "u_blend", "pid": "u_blend_pid", "smc": "u_blend_smc"}
+def run_law_with_gains(fw, rig, law, gains, steps, plant, reference, float_check):
+    """The law in the C and in the reference side by side on ``plant`` (driven by the
+    reference's volts), with ``gains`` (gain struct name -> value) in both; every step's
+    volts bit-identical in double, ``float_check(ref_ctrl, fw_ctrl, v_ref, v_fw)`` in float.
+    Returns the firmware's volts, (steps, 3)."""
+    from tpmgen.symbolic import controller as sc
+
+    g = fw.default_gains()
+    for name, value in gains.items():
+        setattr(g, name, value)
+    fw_ctrl = fw.controller(law, g)
+    ref_ctrl = Controller(rig, law)
+    ref_ctrl.set_gains({getattr(sc, name): value for name, value in gains.items()})
+    volts = []
+    for k in range(steps):
+        ref = reference(k * rig.control_period_s)
+        meas = plant.measure()
+        v_ref = ref_ctrl.step(ref, meas)
+        v_fw = fw_ctrl.step(ref, meas)
+        if fw.precision == "double":
+            assert np.array_equal(v_fw, v_ref)
+        else:
+            float_check(ref_ctrl, fw_ctrl, v_ref, v_fw)
+        plant.step(v_ref)
+        volts.append(v_fw)
+    return np.array(volts)
 
 
-@pytest.mark.parametrize("law", sorted(_BLENDS))
+@pytest.mark.parametrize("law", sorted(BLEND_GAIN))
 def test_each_law_runs_its_own_dead_zone_blend(fw, rig, law):
     """Every law maps its opening to a voltage with its own blend (u_blend, u_blend_pid,
     u_blend_smc), in the C as in the reference: the others' blends change nothing."""
-    from tpmgen.symbolic import controller as sc
-
     q0 = kinematics(rig).ik(np.asarray(rig.geometry.home_m))
 
-    def run(blends):
-        g = fw.default_gains()
-        for name, value in blends.items():
-            setattr(g, name, value)
-        fw_ctrl = fw.controller(law, g)
-        ref_ctrl = Controller(rig, law)
-        ref_ctrl.set_gains({getattr(sc, name): value for name, value in blends.items()})
-        plant = Plant(rig, seed=3)
-        volts = []
-        for k in range(80):
-            t = k * rig.control_period_s
-            ref = sine_reference(q0, t)
-            meas = plant.measure()
-            v_ref = ref_ctrl.step(ref, meas)
-            v_fw = fw_ctrl.step(ref, meas)
-            if fw.precision == "double":
-                assert np.array_equal(v_fw, v_ref)
-            else:
-                assert np.max(np.abs(v_fw - v_ref)) <= 1e-3
-            plant.step(v_ref)
-            volts.append(v_fw)
-        return np.array(volts)
+    def float_check(ref_ctrl, fw_ctrl, v_ref, v_fw):
+        assert np.max(np.abs(v_fw - v_ref)) <= 1e-3
 
-    own = _BLENDS[law]
+    def run(blends):
+        return run_law_with_gains(fw, rig, law, blends, 80, Plant(rig, seed=3), lambda t: sine_reference(q0, t),
+                                  float_check)
+
+    own = str(BLEND_GAIN[law])
     base = run({"u_blend": 0.3, "u_blend_pid": 0.2, "u_blend_smc": 0.1})
     others = run({name: (0.05 if name != own else value) for name, value in
                   {"u_blend": 0.3, "u_blend_pid": 0.2, "u_blend_smc": 0.1}.items()})
@@ -482,45 +485,21 @@ def test_each_law_runs_its_own_dead_zone_blend(fw, rig, law):
     assert not np.array_equal(base, mine)
 
 
-_STICTION_GAINS = {"ait2fc-stfsmc": "k_st", "pid": "k_st_pid", "smc": "k_st_smc"}
-
-
-@pytest.mark.parametrize("law", sorted(_STICTION_GAINS))
+@pytest.mark.parametrize("law", sorted(STICTION_GAIN))
 def test_each_law_runs_its_own_stiction_preload(fw, rig, law):
     """The breakaway preload (step 5d) in the C as in the reference, closed loop on a slow
     reversing reference where the piston sticks: each law reads its own gain (k_st,
     k_st_pid, k_st_smc) and the others' change nothing."""
-    from tpmgen.symbolic import controller as sc
-
     q0 = kinematics(rig).ik(np.asarray(rig.geometry.home_m))
 
     def run(gains):
-        g = fw.default_gains()
-        for name, value in gains.items():
-            setattr(g, name, value)
-        fw_ctrl = fw.controller(law, g)
-        ref_ctrl = Controller(rig, law)
-        ref_ctrl.set_gains({getattr(sc, name): value for name, value in gains.items()})
-        plant = Plant(rig, seed=4, pistons_m=q0)
-        volts = []
-        for k in range(160):
-            t = k * rig.control_period_s
-            ref = np.zeros((3, 4))
-            ref[:, 0] = q0 + 0.0015 * np.sin(4 * t) * np.array([1.0, -1.0, 0.5])
-            ref[:, 1] = 0.006 * np.cos(4 * t) * np.array([1.0, -1.0, 0.5])
-            ref[:, 2] = -0.024 * np.sin(4 * t) * np.array([1.0, -1.0, 0.5])
-            meas = plant.measure()
-            v_ref = ref_ctrl.step(ref, meas)
-            v_fw = fw_ctrl.step(ref, meas)
-            if fw.precision == "double":
-                assert np.array_equal(v_fw, v_ref)
-            else:
-                assert_float_agreement(rig, law, ref_ctrl, fw_ctrl, v_ref, v_fw, gains)
-            plant.step(v_ref)
-            volts.append(v_fw)
-        return np.array(volts)
+        def float_check(ref_ctrl, fw_ctrl, v_ref, v_fw):
+            assert_float_agreement(rig, law, ref_ctrl, fw_ctrl, v_ref, v_fw, gains)
 
-    own = _STICTION_GAINS[law]
+        return run_law_with_gains(fw, rig, law, gains, 160, Plant(rig, seed=4, pistons_m=q0),
+                                  lambda t: sine_reference(q0, t, amplitude_m=0.0015, omega=4.0), float_check)
+
+    own = str(STICTION_GAIN[law])
     gains = {"k_st": 0.004, "k_st_pid": 0.003, "k_st_smc": 0.002}
     base = run(gains)
     others = run({name: (0.0 if name != own else value) for name, value in gains.items()})

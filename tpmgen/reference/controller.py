@@ -31,9 +31,9 @@ RULE_SIGNALS = ("xi_l", "xi_r", "alpha_l", "alpha_r")   # (steps, 3, M), AIT2FC 
 
 
 # Each law's dead-zone blend (docs/controller.md, "Valve voltage").
-_BLEND = {"ait2fc-stfsmc": sc.u_blend, "pid": sc.u_blend_pid, "smc": sc.u_blend_smc}
+BLEND_GAIN = {"ait2fc-stfsmc": sc.u_blend, "pid": sc.u_blend_pid, "smc": sc.u_blend_smc}
 # Each law's breakaway-preload gain (docs/controller.md, step 5d).
-_STICTION = {"ait2fc-stfsmc": sc.k_st, "pid": sc.k_st_pid, "smc": sc.k_st_smc}
+STICTION_GAIN = {"ait2fc-stfsmc": sc.k_st, "pid": sc.k_st_pid, "smc": sc.k_st_smc}
 
 
 class _Bound:
@@ -195,12 +195,12 @@ class Controller:
             u = self._smc_step(meas, v, e, e1, e2, ref[:, 3], sig)
 
         # 3b. Breakaway preload, as the C: nothing with the law's gain 0.
-        k_st = self.gains[_STICTION[self.law]]
+        k_st = self.gains[STICTION_GAIN[self.law]]
         if k_st != 0.0:
             u = np.asarray(self._preload(u, ref[:, 1], v, meas[:, 1], meas[:, 2], k_st), dtype=float)
 
         # 4. Voltage (sec 2, 6).
-        volts = np.asarray(self._voltage(u, self.gains[_BLEND[self.law]]), dtype=float)
+        volts = np.asarray(self._voltage(u, self.gains[BLEND_GAIN[self.law]]), dtype=float)
         sig.update(u=np.asarray(u, dtype=float), V=volts)
         self.steps += 1
         self.last = {k: np.array(val, dtype=float) for k, val in sig.items()}

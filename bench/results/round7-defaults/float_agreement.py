@@ -16,10 +16,9 @@ import numpy as np  # noqa: E402
 import test_equivalence_controller as t  # noqa: E402
 from tpmgen.config import load_rig  # noqa: E402
 from tpmgen.firmware import Firmware  # noqa: E402
-from tpmgen.reference.controller import Controller  # noqa: E402
+from tpmgen.reference.controller import BLEND_GAIN, Controller  # noqa: E402
 from tpmgen.reference.kinematics import kinematics  # noqa: E402
 from tpmgen.reference.plant import Plant  # noqa: E402
-from tpmgen.symbolic import controller as sc  # noqa: E402
 
 rig = load_rig()
 fw = Firmware.load("float")
@@ -32,7 +31,7 @@ for law in ("ait2fc-stfsmc", "pid", "smc"):
         meas = plant.measure()
         v_ref, v_fw = ref_ctrl.step(ref, meas), fw_ctrl.step(ref, meas)
         u_fw = np.asarray(fw_ctrl.last["u"], dtype=float)
-        v_map = np.asarray(ref_ctrl._voltage(u_fw, ref_ctrl.gains[getattr(sc, t._BLEND_SYMBOL[law])]), dtype=float)
+        v_map = np.asarray(ref_ctrl._voltage(u_fw, ref_ctrl.gains[BLEND_GAIN[law]]), dtype=float)
         du = max(du, float(np.max(np.abs(u_fw - ref_ctrl.last["u"]))))
         dmap = max(dmap, float(np.max(np.abs(v_fw - v_map))))
         dv = max(dv, float(np.max(np.abs(v_fw - v_ref))))

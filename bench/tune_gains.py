@@ -23,6 +23,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from tpmgen import config  # noqa: E402
 from tpmgen.benchmark import machine_info  # noqa: E402
+from tpmgen.errors import TpmError  # noqa: E402
 from tpmgen.sim import tuning  # noqa: E402
 from tpmgen.symbolic.controller import GAIN_KEYS  # noqa: E402
 
@@ -82,8 +83,11 @@ def main(argv=None) -> int:
               f"corners {ev['corners_worst_m'] * 1e3:.3f} mm step {ev['command_step_rms_v']:.3f} V",
               file=sys.stderr, flush=True)
 
-    best, ev = tuning.search(loop, args.law, start, args.evaluations, args.seed, args.command_limit,
-                             args.keys, log)
+    try:
+        best, ev = tuning.search(loop, args.law, start, args.evaluations, args.seed, args.command_limit,
+                                 args.keys, log)
+    except TpmError as err:
+        ap.error(str(err))
     if "w_u" in best:            # the search keeps the rig's ratio of the lower to the upper width
         best["w_l"] = loop.gains(best).w_l
     # The rig file holds 5 significant digits, and the objective is sensitive to them: what

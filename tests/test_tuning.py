@@ -45,6 +45,58 @@ def test_search_never_returns_worse_than_its_start(closed_loop):
     assert set(best) == set(start)
 
 
+class _ScoreLoop:
+    """A stand-in for ClosedLoop whose score only rewards a larger value of one gain."""
+
+    def __init__(self, key):
+        self.key, self.candidates = key, []
+
+    def evaluate(self, law, values, command_limit_v=0.0):
+        self.candidates.append(dict(values))
+        return {"score": -values[self.key]}
+
+
+def test_search_moves_a_preload_gain_off_zero():
+    """The PID's preload is off (0) on the default rig; its search must still move it."""
+    fake = _ScoreLoop("k_st_pid")
+    best, _ = tuning.search(fake, "pid", {"k_st_pid": 0.0}, evaluations=4, seed=0, keys=["k_st_pid"])
+    moved = [c["k_st_pid"] for c in fake.candidates[1:]]
+    span = tuning.SEARCH["pid"]["k_st_pid"]
+    assert len(moved) == 4 and all(v > 0.0 for v in moved)
+    first = moved[0]
+    assert tuning.ZERO_ENTRY["k_st_pid"] / span <= first <= tuning.ZERO_ENTRY["k_st_pid"] * span
+    assert best["k_st_pid"] == max(moved)
+
+
+def test_search_refuses_a_gain_it_cannot_move_off_zero():
+    fake = _ScoreLoop("kp")
+    with pytest.raises(TpmError, match="kp start at 0"):
+        tuning.search(fake, "pid", {"kp": 0.0, "ki": 1.0}, evaluations=2, keys=["kp", "ki"])
+    assert fake.candidates == []
+
+
+def test_search_path_from_nonzero_gains_is_the_recorded_one():
+    """Records of earlier searches reproduce: from a start without zeros the candidates are
+    the seeded draws the search has always made (1-3 keys, a log-uniform factor each)."""
+    start = {"kp": 1.3, "ki": 160.0, "kd": 0.35}
+    fake = _ScoreLoop("kp")
+    fake.evaluate = lambda law, values, command_limit_v=0.0: (fake.candidates.append(dict(values)),
+                                                              {"score": 1.0})[1]
+    tuning.search(fake, "pid", start, evaluations=6, seed=3, keys=list(start))
+    rng = np.random.default_rng([3, 3])
+    names = list(tuning.SEARCH["pid"])
+    names = [k for k in names if k in start]
+    expected = [dict(start)]
+    for it in range(6):
+        cand = dict(start)
+        shrink = 1.0 if it < 3 else 0.5
+        for k in rng.choice(names, size=int(rng.integers(1, 4)), replace=False):
+            half_width = np.log(tuning.SEARCH["pid"][k]) * shrink
+            cand[k] = start[k] * float(np.exp(rng.uniform(-half_width, half_width)))
+        expected.append(cand)
+    assert fake.candidates == expected
+
+
 def test_rig_lines_name_rig_keys():
     lines = tuning.rig_lines({"c1": 2579.9, "eta": 730.12})
     assert lines == [f"{GAIN_KEYS['c1']} = 2579.9", f"{GAIN_KEYS['eta']} = 730.12"]

@@ -23,7 +23,8 @@ finite counts as the cap), and the command limit as above; it needs draws >= 1. 
 comparison (nominal RMSE) with its robustness and end-effector targets as constraints; the
 sixth and seventh rounds (the defaults' for AIT2FC-STFSMC and the SMC) used it (the PID keeps the fifth's).
 The search moves 1-3 gains at a time by log-uniform factors from the best point, the moves
-halved after half the budget, seeded.
+halved after half the budget, seeded; a preload gain that starts at 0 (off) moves from
+``ZERO_ENTRY``, and any other gain at 0 is refused.
 """
 
 from __future__ import annotations
@@ -71,6 +72,10 @@ SEARCH = {
 }
 BOUNDS = {"lam_pa": (0.0, 0.98), "kappa_pa": (0.0, 1.5), "k_pa": (0.0, 2.0),
           "u_blend": (1e-4, 1.0), "u_blend_smc": (1e-4, 1.0), "u_blend_pid": (1e-4, 1.0)}
+# A log-uniform move cannot leave 0. The preload gains are 0 when the preload is off (the
+# PID's default), so a search that starts there moves them from this value (1/N, the order
+# of the tuned gains) instead; any other gain that starts at 0 is refused by search().
+ZERO_ENTRY = {"k_st": 1e-3, "k_st_pid": 1e-3, "k_st_smc": 1e-3}
 
 
 class ClosedLoop:
@@ -203,6 +208,10 @@ def search(loop: ClosedLoop, law: str, start: dict, evaluations: int, seed: int 
     names = list(spans)
     if not names:
         raise TpmError(f"tuning: none of {sorted(keys)} is a gain of the {law} search ({', '.join(SEARCH[law])})")
+    stuck = [k for k in names if k != "lam_pa" and k not in ZERO_ENTRY and start.get(k) == 0.0]
+    if stuck:
+        raise TpmError(f"tuning: {', '.join(stuck)} start at 0, which a log-uniform move cannot leave; "
+                       "give a nonzero start or leave them out of the keys")
     rng = np.random.default_rng([int(seed), len(names)])
     best = dict(start)
     best_ev = loop.evaluate(law, best, command_limit_v)
@@ -215,7 +224,7 @@ def search(loop: ClosedLoop, law: str, start: dict, evaluations: int, seed: int 
             if k == "lam_pa":          # a pole in [0, 1): moved additively
                 v = best[k] + rng.uniform(-0.15, 0.15) * shrink
             else:
-                v = best[k] * float(np.exp(rng.uniform(-s, s)))
+                v = (best[k] or ZERO_ENTRY.get(k, 0.0)) * float(np.exp(rng.uniform(-s, s)))
             cand[k] = float(np.clip(v, lo, hi))
         ev = loop.evaluate(law, cand, command_limit_v)
         if ev["score"] < best_ev["score"]:

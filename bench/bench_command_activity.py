@@ -1,7 +1,7 @@
 """Accuracy at equal valve command activity: AIT2FC-STFSMC against the SMC, each searched again.
 
     .venv/bin/python bench/bench_command_activity.py [--limits 0.1 0.25 0.5 1.0 0] [--evaluations N]
-        [--seed S] [--robustness-runs R] [--json]
+        [--seed S] [--noise-seed N] [--robustness-runs R] [--json]
 
 The second round's default gains were tuned for accuracy and robustness alone, and both
 sliding-mode laws found their accuracy with a valve command that turned at about every other
@@ -9,7 +9,8 @@ sample with RMS steps of 1-2 V (docs/controller.md, "Third round"). This asks wh
 can do when the command must be calmer. For every limit L on the command's RMS change per
 control step (worst axis, both experiments; 0 = no limit) and for each law, a seeded random
 search over the law's own gains and the acceleration estimate's (the same freedom for both;
-no limit first, then each tighter limit starting from the looser one's best point) minimises the worst-axis RMSE of the square and the star on the nominal plant, a point above
+no limit first, then each tighter limit starting from the looser one's best point) minimises the worst-axis RMSE of the square and the star on the nominal plant (pressure-noise
+seed --noise-seed, default 0, the benchmark's), a point above
 the limit ranking behind every point within it. The best point of each search is then run on
 --robustness-runs perturbed plants (+-30 %, as `tpmgen robustness`, seed 0) for its 95th
 percentile, which was not in the search. The whole loop runs in the generated C (runtime
@@ -39,15 +40,17 @@ from tpmgen.benchmark import machine_info  # noqa: E402
 from tpmgen.errors import TpmError  # noqa: E402
 from tpmgen.sim import robustness, tuning  # noqa: E402
 
-# Gains each law's search may move, with the factor of its widest log-uniform move (the
-# tuning's, less the feed-forward's lead time, with the estimate's gains free for each law;
-# each law's own dead-zone blend since the fifth round).
+# Gains each law's search may move, with the factor of its widest log-uniform move: the
+# tuning's, less the feed-forward's lead time, with each law's acceleration-estimate gains
+# (the SMC's own keys since the eighth round; each search moved its law's copy before),
+# its own dead-zone blend since the fifth round and its own preload gain since the seventh.
 ESTIMATE = tuning.ESTIMATE
 SEARCH = {
     "ait2fc-stfsmc": {"u_blend": 3.0, "c1": 2.0, "c2": 2.0, "phi": 2.0, "g_s": 2.0, "w_u": 1.3, "alpha_slope": 2.0,
                       "eta1": 10.0, "eta2": 4.0, "rho_max": 4.0, "M2": 4.0, "k_ffv": 1.5, "k_ffa": 3.0,
-                      **ESTIMATE},
-    "smc": {"u_blend_smc": 3.0, "eta": 2.0, "k_switch": 2.0, "c1_smc": 2.0, "c2_smc": 2.0, "phi_smc": 2.0, **ESTIMATE},
+                      "k_st": 3.0, **ESTIMATE},
+    "smc": {"u_blend_smc": 3.0, "eta": 2.0, "k_switch": 2.0, "c1_smc": 2.0, "c2_smc": 2.0, "phi_smc": 2.0,
+            "k_st_smc": 3.0, **tuning.ESTIMATE_SMC},
 }
 BOUNDS = tuning.BOUNDS
 
@@ -55,8 +58,9 @@ BOUNDS = tuning.BOUNDS
 class Study:
     """The objective's closed loop (tpmgen.sim.tuning.ClosedLoop) on the nominal plant only."""
 
-    def __init__(self, rig):
+    def __init__(self, rig, noise_seed: int = 0):
         self.loop = tuning.ClosedLoop(rig, draws=0)
+        self.noise_seed = noise_seed
         self.rig = rig
         self.fw = self.loop.fw
         self.defaults = self.loop.defaults
@@ -65,9 +69,9 @@ class Study:
     def runs(self) -> int:
         return self.loop.runs
 
-    def run(self, law, values, name="square", seed=0, plant=None):
+    def run(self, law, values, name="square", seed=None, plant=None):
         """Worst-axis RMSE (m) and worst-axis command RMS step (V) of one experiment."""
-        r = self.loop.run(law, values, name, seed, plant)
+        r = self.loop.run(law, values, name, self.noise_seed if seed is None else seed, plant)
         return r["rmse_m"], r["command_step_rms_v"]
 
     def nominal(self, law, values):
@@ -127,13 +131,15 @@ def main(argv=None) -> int:
                     help="limits on the worst-axis RMS command change per step, V (0: none)")
     ap.add_argument("--evaluations", type=int, default=400, help="search evaluations per law and limit")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--noise-seed", type=int, default=0,
+                    help="pressure-noise seed of the nominal runs (0: the benchmark's)")
     ap.add_argument("--robustness-runs", type=int, default=50)
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
-    if any(v < 0.0 for v in args.limits) or args.evaluations < 0:
-        ap.error("limits and evaluations must be >= 0")
+    if any(v < 0.0 for v in args.limits) or args.evaluations < 0 or args.noise_seed < 0:
+        ap.error("limits, evaluations and the noise seed must be >= 0")
     rig = config.load_rig()
-    study = Study(rig)
+    study = Study(rig, args.noise_seed)
     t0 = time.perf_counter()
     rows = []
     defaults = {}
@@ -156,7 +162,8 @@ def main(argv=None) -> int:
         rows.append(row)
         print(f"limit {limit:g} V done ({time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)
     out = {"machine": machine_info(), "rig": rig.name, "rig_hash": rig.hash, "defaults": defaults,
-           "evaluations": args.evaluations, "seed": args.seed, "robustness_runs": args.robustness_runs,
+           "evaluations": args.evaluations, "seed": args.seed, "noise_seed": args.noise_seed,
+           "robustness_runs": args.robustness_runs,
            "closed_loop_runs": study.runs, "wall_s": time.perf_counter() - t0, "rows": rows,
            "command": " ".join([Path(sys.argv[0]).name, *(argv if argv is not None else sys.argv[1:])])}
     if args.json:

@@ -508,6 +508,45 @@ def test_each_law_runs_its_own_stiction_preload(fw, rig, law):
     assert not np.array_equal(base, off)
 
 
+SHARED_ESTIMATE = {"lam_pa": 0.3, "k_pa": 0.8, "v_stick": 1.5e-4, "kappa_pa": 0.9}
+SMC_ESTIMATE = {"lam_pa_smc": 0.7, "k_pa_smc": 0.2, "v_stick_smc": 4e-4, "kappa_pa_smc": 0.6}
+
+
+@pytest.mark.parametrize("law", ["ait2fc-stfsmc", "smc"])
+def test_the_smc_runs_its_own_acceleration_estimate(fw, rig, law):
+    """The SMC's acceleration estimate and preload read its own gains (lam_pa_smc, k_pa_smc,
+    v_stick_smc, kappa_pa_smc), AIT2FC-STFSMC the shared ones, in the C as in the reference,
+    closed loop on a slow reversing reference where the piston sticks: the other law's set
+    changes nothing and the law's own set changes the run."""
+    q0 = kinematics(rig).ik(np.asarray(rig.geometry.home_m))
+    preload = {"k_st": 0.004, "k_st_smc": 0.004}
+
+    def run(gains):
+        gains = {**preload, **gains}
+
+        def float_check(ref_ctrl, fw_ctrl, v_ref, v_fw):
+            assert_float_agreement(rig, law, ref_ctrl, fw_ctrl, v_ref, v_fw, gains)
+
+        return run_law_with_gains(fw, rig, law, gains, 160, Plant(rig, seed=4, pistons_m=q0),
+                                  lambda t: sine_reference(q0, t, amplitude_m=0.0015, omega=4.0), float_check)
+
+    own, other = (SHARED_ESTIMATE, SMC_ESTIMATE) if law == "ait2fc-stfsmc" else (SMC_ESTIMATE, SHARED_ESTIMATE)
+    base = run({**own, **other})
+    moved_other = {k: (v * 0.5 if not k.startswith("lam") else 0.9) for k, v in other.items()}
+    assert np.array_equal(base, run({**own, **moved_other}))
+    moved_own = {k: (v * 0.5 if not k.startswith("lam") else 0.9) for k, v in own.items()}
+    assert not np.array_equal(base, run({**moved_own, **other}))
+
+
+def test_controller_rejects_the_smc_estimate_pole_out_of_range(fw_double):
+    from tpmgen.errors import TpmError
+
+    bad = fw_double.default_gains()
+    bad.lam_pa_smc = 1.0
+    with pytest.raises(TpmError):
+        fw_double.controller("smc", bad)
+
+
 @pytest.mark.parametrize("name, value", [("k_st", -1e-3), ("k_st_pid", -1e-3), ("k_st_smc", -1e-3),
                                          ("v_st", 0.0), ("v_win", 0.0), ("v_win", -1e-4)])
 def test_controller_rejects_bad_stiction_gains(fw_double, name, value):

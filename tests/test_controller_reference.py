@@ -269,12 +269,23 @@ def test_every_formula_names_its_equation_and_uses_only_declared_symbols(rig):
 
 
 def test_gain_keys_name_real_rig_fields(rig):
-    data = rig.to_dict()
+    """Every rig key a gain names is a field of the rig schema, an optional table's (the
+    SMC's own acceleration estimate, absent from the default rig) included."""
+    import types
+    import typing
+
     for key in sc.GAIN_KEYS.values():
         if key.startswith("derived:"):
             continue
-        top, section, name = key.split(".")
-        assert name in data[top][section], key
+        tp = type(rig)
+        for part in key.split("."):
+            assert dataclasses.is_dataclass(tp), key
+            hints = typing.get_type_hints(tp)
+            assert part in hints, key
+            tp = hints[part]
+            if isinstance(tp, types.UnionType):          # X | None: an optional table
+                (tp,) = [t for t in typing.get_args(tp) if t is not type(None)]
+        assert tp is float, key
 
 
 def test_cross_field_checks(rig):
@@ -397,6 +408,37 @@ def test_each_blend_gain_is_its_own_rig_key(rig_text):
     assert (g[sc.u_blend], g[sc.u_blend_pid], g[sc.u_blend_smc]) == (0.031, 0.042, 0.053)
     for sym in (sc.u_blend, sc.u_blend_pid, sc.u_blend_smc):
         assert sc.GAIN_KEYS[str(sym)].endswith("dead_zone_blend")
+
+
+SMC_ESTIMATE_TABLE = """
+[controller.smc.acceleration]
+pressure_weight = 0.9
+correction_pole = 0.25
+correction_gain = 0.75
+friction_scale = 0.8
+stick_velocity_m_per_s = 0.0003
+"""
+
+
+def test_the_smc_estimate_table_is_optional(rig_text):
+    """Without [controller.smc.acceleration] the SMC's estimate gains are the shared ones;
+    with it, its own; a partial table or a value out of range is refused, naming the key."""
+    from tpmgen.config import parse_rig
+    from tpmgen.errors import ConfigError
+
+    plain = sc.gain_values(parse_rig(rig_text))
+    for shared, own in sc.SMC_ESTIMATE.items():
+        assert plain[own] == plain[shared]
+    g = sc.gain_values(parse_rig(rig_text + SMC_ESTIMATE_TABLE))
+    assert [g[own] for own in sc.SMC_ESTIMATE.values()] == [0.9, 0.25, 0.75, 0.8, 0.0003]
+    assert [g[shared] for shared in sc.SMC_ESTIMATE] == [plain[shared] for shared in sc.SMC_ESTIMATE]
+    partial = SMC_ESTIMATE_TABLE.replace("correction_pole = 0.25\n", "")
+    with pytest.raises(ConfigError, match="controller.smc.acceleration.correction_pole"):
+        parse_rig(rig_text + partial)
+    with pytest.raises(ConfigError, match="controller.smc.acceleration.correction_pole"):
+        parse_rig(rig_text + SMC_ESTIMATE_TABLE.replace("correction_pole = 0.25", "correction_pole = 1.0"))
+    with pytest.raises(ConfigError, match="controller.smc.acceleration"):
+        parse_rig(rig_text.replace("[controller.smc]\n", "[controller.smc]\nacceleration = 3.0\n", 1))
 
 
 def test_stiction_preload_formula(rig):

@@ -18,6 +18,7 @@ import json
 import math
 import tomllib
 import typing
+import types
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -158,6 +159,11 @@ def _type_name(tp: Any) -> str:
 
 def _coerce(value: Any, tp: Any, length: int | None, file: str, key: str) -> Any:
     origin = typing.get_origin(tp)
+    if origin in (typing.Union, types.UnionType):     # an optional table: X | None
+        if value is None:
+            return None
+        (inner,) = [a for a in typing.get_args(tp) if a is not type(None)]
+        return _coerce(value, inner, length, file, key)
     if dataclasses.is_dataclass(tp):
         if not isinstance(value, dict):
             raise ConfigError(f"got {value!r}; expected a table", file=file, key=key)

@@ -92,6 +92,9 @@ class SMC:
                                   "the value before the key existed)", in_range(0.0, 1.0, lo_open=True), default=0.02)
     stiction_gain_per_n: float = spec("1/N", "the SMC's own controller.stiction.gain_per_n (0, off, when absent)",
                                       nonnegative, default=0.0)
+    acceleration: AccelerationEstimate | None = spec(
+        "", "the SMC's own acceleration estimate, the keys of controller.acceleration (that table's "
+        "values when absent)", default=None)
 
 
 @dataclass(frozen=True)

@@ -20,7 +20,7 @@
 
 #define RUNNER_PROTOCOL 1u
 #define RUNNER_QUIT 0xFFFFFFFFu
-#define RUNNER_ABI_SIGNATURE "cb27860758497fab"
+#define RUNNER_ABI_SIGNATURE "f9c426387806c66b"
 #define RUNNER_EXIT_PROTOCOL 3 /* malformed or truncated request */
 
 #ifdef TPM_SEMIHOSTING
@@ -180,6 +180,11 @@ static int get_tpm_gains(tpm_gains *s)
     ok = ok && get(&s->k_pa, sizeof s->k_pa);
     ok = ok && get(&s->kappa_pa, sizeof s->kappa_pa);
     ok = ok && get(&s->v_stick, sizeof s->v_stick);
+    ok = ok && get(&s->w_pa_smc, sizeof s->w_pa_smc);
+    ok = ok && get(&s->lam_pa_smc, sizeof s->lam_pa_smc);
+    ok = ok && get(&s->k_pa_smc, sizeof s->k_pa_smc);
+    ok = ok && get(&s->kappa_pa_smc, sizeof s->kappa_pa_smc);
+    ok = ok && get(&s->v_stick_smc, sizeof s->v_stick_smc);
     ok = ok && get(&s->area_est, sizeof s->area_est);
     ok = ok && get(&s->m_est, sizeof s->m_est);
     ok = ok && get(&s->fv_est, sizeof s->fv_est);
@@ -239,6 +244,11 @@ static void put_tpm_gains(const tpm_gains *s)
     put(&s->k_pa, sizeof s->k_pa);
     put(&s->kappa_pa, sizeof s->kappa_pa);
     put(&s->v_stick, sizeof s->v_stick);
+    put(&s->w_pa_smc, sizeof s->w_pa_smc);
+    put(&s->lam_pa_smc, sizeof s->lam_pa_smc);
+    put(&s->k_pa_smc, sizeof s->k_pa_smc);
+    put(&s->kappa_pa_smc, sizeof s->kappa_pa_smc);
+    put(&s->v_stick_smc, sizeof s->v_stick_smc);
     put(&s->area_est, sizeof s->area_est);
     put(&s->m_est, sizeof s->m_est);
     put(&s->fv_est, sizeof s->fv_est);

@@ -190,6 +190,7 @@ def controller_constants(rig) -> dict:
         "centres": [float(c) for c in sf.rule_centres(a.rules)],
         "gains": [{"name": g.name, "value": float(v), "key": sc.GAIN_KEYS.get(g.name, "")}
                   for g, v in gains.items()],
+        "smc_estimate": [{"shared": a.name, "own": b.name} for a, b in sc.SMC_ESTIMATE.items()],
     }
 
 

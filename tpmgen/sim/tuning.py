@@ -60,17 +60,21 @@ OBJECTIVES = ("soft-max", "accuracy")
 ACCURACY_LIMITS = {"max_ee_error_m": 1.6e-3, "draws_p95_m": 0.8e-3, "corners_worst_m": 1.5e-3}
 
 # Gains each law's search moves, with the factor of its widest log-uniform move. The
-# acceleration estimate's four are shared by the sliding-mode laws.
+# acceleration estimate's four are AIT2FC-STFSMC's (and the PID's preload reads kappa_pa);
+# the SMC has its own since the eighth round (ESTIMATE_SMC).
 ESTIMATE = {"lam_pa": 1.0, "k_pa": 2.0, "v_stick": 2.0, "kappa_pa": 1.2}
+ESTIMATE_SMC = {f"{k}_smc": v for k, v in ESTIMATE.items()}
+POLES = ("lam_pa", "lam_pa_smc")      # poles in [0, 1): moved additively
 SEARCH = {
     "ait2fc-stfsmc": {"u_blend": 3.0, "c1": 2.0, "c2": 2.0, "phi": 2.0, "g_s": 2.0, "w_u": 1.3, "alpha_slope": 2.0,
                       "eta1": 10.0, "eta2": 4.0, "rho_max": 4.0, "M2": 4.0, "k_ffv": 1.5, "k_ffa": 3.0,
                       "tau_ff": 3.0, "k_st": 3.0, **ESTIMATE},
     "smc": {"u_blend_smc": 3.0, "eta": 2.0, "k_switch": 2.0, "c1_smc": 2.0, "c2_smc": 2.0, "phi_smc": 2.0,
-            "k_st_smc": 3.0},
+            "k_st_smc": 3.0, **ESTIMATE_SMC},
     "pid": {"u_blend_pid": 3.0, "kp": 2.0, "ki": 2.0, "kd": 2.0, "kff": 2.0, "i_max": 2.0, "k_st_pid": 3.0},
 }
 BOUNDS = {"lam_pa": (0.0, 0.98), "kappa_pa": (0.0, 1.5), "k_pa": (0.0, 2.0),
+          "lam_pa_smc": (0.0, 0.98), "kappa_pa_smc": (0.0, 1.5), "k_pa_smc": (0.0, 2.0),
           "u_blend": (1e-4, 1.0), "u_blend_smc": (1e-4, 1.0), "u_blend_pid": (1e-4, 1.0)}
 # A log-uniform move cannot leave 0. The preload gains are 0 when the preload is off (the
 # PID's default), so a search that starts there moves them from this value (1/N, the order
@@ -208,7 +212,7 @@ def search(loop: ClosedLoop, law: str, start: dict, evaluations: int, seed: int 
     names = list(spans)
     if not names:
         raise TpmError(f"tuning: none of {sorted(keys)} is a gain of the {law} search ({', '.join(SEARCH[law])})")
-    stuck = [k for k in names if k != "lam_pa" and k not in ZERO_ENTRY and start.get(k) == 0.0]
+    stuck = [k for k in names if k not in POLES and k not in ZERO_ENTRY and start.get(k) == 0.0]
     if stuck:
         raise TpmError(f"tuning: {', '.join(stuck)} start at 0, which a log-uniform move cannot leave; "
                        "give a nonzero start or leave them out of the keys")
@@ -221,7 +225,7 @@ def search(loop: ClosedLoop, law: str, start: dict, evaluations: int, seed: int 
         for k in rng.choice(names, size=int(rng.integers(1, min(3, len(names)) + 1)), replace=False):
             s = np.log(spans[k]) * shrink
             lo, hi = BOUNDS.get(k, (0.0, np.inf))
-            if k == "lam_pa":          # a pole in [0, 1): moved additively
+            if k in POLES:             # a pole in [0, 1): moved additively
                 v = best[k] + rng.uniform(-0.15, 0.15) * shrink
             else:
                 v = (best[k] or ZERO_ENTRY.get(k, 0.0)) * float(np.exp(rng.uniform(-s, s)))

@@ -90,6 +90,12 @@ k_ffv, k_ffa = _sym("k_ffv", nonnegative=True), _sym("k_ffa", nonnegative=True)
 # stick velocity; the model values are the rig's (derived gains, adjustable on the target).
 w_pa, lam_pa, k_pa = _sym("w_pa", nonnegative=True), _sym("lam_pa", nonnegative=True), _sym("k_pa", nonnegative=True)
 kappa_pa, v_stick = _sym("kappa_pa", nonnegative=True), _sym("v_stick", nonnegative=True)
+# The SMC's own estimate gains (``[controller.smc.acceleration]``; the shared ones when the
+# table is absent): applied in place of the shared five while the SMC runs, as each law has
+# its own blend (SMC_ESTIMATE maps each shared gain to the SMC's).
+w_pa_smc, lam_pa_smc, k_pa_smc, kappa_pa_smc, v_stick_smc = (
+    _sym(n, nonnegative=True) for n in ("w_pa_smc", "lam_pa_smc", "k_pa_smc", "kappa_pa_smc", "v_stick_smc"))
+SMC_ESTIMATE = {w_pa: w_pa_smc, lam_pa: lam_pa_smc, k_pa: k_pa_smc, kappa_pa: kappa_pa_smc, v_stick: v_stick_smc}
 area_est, m_est = _sym("area_est", positive=True), _sym("m_est", positive=True)
 fv_est, fc_est, fs_est = (_sym(n, nonnegative=True) for n in ("fv_est", "fc_est", "fs_est"))
 p_a_meas, p_b_meas = _sym("P_a", positive=True), _sym("P_b", positive=True)
@@ -143,6 +149,11 @@ GAIN_KEYS: dict[str, str] = {
     "k_pa": "controller.acceleration.correction_gain",
     "kappa_pa": "controller.acceleration.friction_scale",
     "v_stick": "controller.acceleration.stick_velocity_m_per_s",
+    "w_pa_smc": "controller.smc.acceleration.pressure_weight",
+    "lam_pa_smc": "controller.smc.acceleration.correction_pole",
+    "k_pa_smc": "controller.smc.acceleration.correction_gain",
+    "kappa_pa_smc": "controller.smc.acceleration.friction_scale",
+    "v_stick_smc": "controller.smc.acceleration.stick_velocity_m_per_s",
     "area_est": "derived: pi pneumatics.bore_m^2 / 4",
     "m_est": "derived: pneumatics.moving_mass_kg",
     "fv_est": "derived: pneumatics.viscous_friction_n_s_per_m",
@@ -591,6 +602,7 @@ def dead_zone_fraction(rig) -> float:
 def gain_values(rig) -> dict[sp.Symbol, float]:
     """Default value of every runtime gain symbol for a rig (GAIN_KEYS names the keys)."""
     c = rig.controller
+    est_smc = c.smc.acceleration if c.smc.acceleration is not None else c.acceleration
     return {
         c1: c.sliding.c1_per_s2, c2: c.sliding.c2_per_s, phi: c.sliding.boundary_layer_m_per_s2,
         filter_pole: c.filter.pole,
@@ -614,6 +626,9 @@ def gain_values(rig) -> dict[sp.Symbol, float]:
         w_pa: c.acceleration.pressure_weight, lam_pa: c.acceleration.correction_pole,
         k_pa: c.acceleration.correction_gain, kappa_pa: c.acceleration.friction_scale,
         v_stick: c.acceleration.stick_velocity_m_per_s,
+        w_pa_smc: est_smc.pressure_weight, lam_pa_smc: est_smc.correction_pole,
+        k_pa_smc: est_smc.correction_gain, kappa_pa_smc: est_smc.friction_scale,
+        v_stick_smc: est_smc.stick_velocity_m_per_s,
         area_est: math.pi * rig.pneumatics.bore_m**2 / 4, m_est: rig.pneumatics.moving_mass_kg,
         fv_est: rig.pneumatics.viscous_friction_n_s_per_m, fc_est: rig.pneumatics.coulomb_friction_n,
         fs_est: rig.pneumatics.static_friction_n,

@@ -136,6 +136,9 @@ FEEDFORWARD_VARIANTS = {
 }
 
 
+VARIANT_TABLES = {"pressure_weight": "controller.acceleration", "gain_per_n": "controller.stiction"}
+
+
 @pytest.mark.parametrize("variant", sorted(FEEDFORWARD_VARIANTS))
 def test_feedforward_variants_match(fw, variant):
     """Runtime feed-forward and acceleration-estimate gains in the C against a reference
@@ -146,9 +149,14 @@ def test_feedforward_variants_match(fw, variant):
 
     text = config.default_rig_text()
     for key, value in FEEDFORWARD_VARIANTS[variant].items():
-        # each key appears once in the default rig
-        text, n = re.subn(rf"^{key} = \S+", f"{key} = {value}", text, flags=re.M)
+        # each key once in its table (pressure_weight: the shared estimate's, AIT2FC-STFSMC's,
+        # not the SMC's own table's)
+        table = VARIANT_TABLES.get(key, "controller.feedforward")
+        block = re.search(rf"^\[{re.escape(table)}\][^\n]*\n(?:(?!\[).*\n)*", text, flags=re.M)
+        assert block is not None, table
+        edited, n = re.subn(rf"^{key} = \S+", f"{key} = {value}", block.group(0), flags=re.M)
         assert n == 1, key
+        text = text[:block.start()] + edited + text[block.end():]
     rig = config.parse_rig(text, "<feed-forward variant>")
     u_ff, a_model, _ = compare_steps(fw, rig, "ait2fc-stfsmc", _gains_for(fw, rig))
     if variant == "plain":
@@ -157,9 +165,9 @@ def test_feedforward_variants_match(fw, variant):
         assert np.max(np.abs(u_ff)) > 1e-3 and np.max(np.abs(a_model)) > 0.1
 
 
-# The float firmware against the double reference, at the seventh round's gains on
-# compare_steps' sine (measured): u to 2.0e-4 (AIT2FC-STFSMC, SMC) and 5e-7 (PID); the output
-# stage on the firmware's own u to 3e-7 V; the volts to 9.7e-4 V, 1.1e-3 V and 6e-6 V.
+# The float firmware against the double reference, at the eighth round's gains on
+# compare_steps' sine (measured): u to 1.2e-4 (AIT2FC-STFSMC, SMC) and 1.2e-6 (PID); the
+# output stage on the firmware's own u to 3e-7 V; the volts to 5.8e-4 V, 7.1e-4 V and 2.4e-5 V.
 FLOAT_U_BOUND = 1e-3            # the laws' own part (S to 1e-3 m/s^2 and what follows from it)
 FLOAT_MAP_BOUND_V = 1e-5        # the output stage in float on the same u: V in [0, 10] V, a few operations
 

@@ -423,9 +423,12 @@ stick_velocity_m_per_s = 0.0003
 def test_the_smc_estimate_table_is_optional(rig_text):
     """Without [controller.smc.acceleration] the SMC's estimate gains are the shared ones;
     with it, its own; a partial table or a value out of range is refused, naming the key."""
+    from rigtext import drop_table
+
     from tpmgen.config import parse_rig
     from tpmgen.errors import ConfigError
 
+    rig_text = drop_table(rig_text, "controller.smc.acceleration")
     plain = sc.gain_values(parse_rig(rig_text))
     for shared, own in sc.SMC_ESTIMATE.items():
         assert plain[own] == plain[shared]

@@ -118,6 +118,8 @@ def _fmt(value) -> str:
         return f"{value:.6g}"
     if isinstance(value, (list, tuple)):
         return "[" + ", ".join(_fmt(v) for v in value) + "]"
+    if value is None:                  # an optional table the rig file leaves out
+        return "(absent)"
     return str(value)
 
 

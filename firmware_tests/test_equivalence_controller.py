@@ -196,7 +196,7 @@ def float_u_bound(rig, law: str, gains: dict | None = None) -> float:
 def float_volts_bound(rig, law: str, gains: dict | None = None) -> float:
     """The bound on |V_float - V_double|: u's bound times the output stage's steepest slope,
     (V_max - V_c)(1 - d + d / b) inside the law's dead-zone blend b, where the compensation
-    ramps in (58 V per unit of u for AIT2FC-STFSMC's default b = 0.0028), plus the map's own rounding.
+    ramps in (82 V per unit of u for AIT2FC-STFSMC's default b = 0.0019), plus the map's own rounding.
     Loose where b is small; the tight checks are u's and the output stage's on the firmware's
     own u (assert_float_agreement)."""
     from tpmgen.symbolic import controller as sc

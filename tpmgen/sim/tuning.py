@@ -21,7 +21,8 @@ worst-axis RMSE / 0.5 mm, with the other terms as constraints (ACCURACY_LIMITS):
 for each that exceeds its limit, v / limit capped at 50 like the terms (a value that is not
 finite counts as the cap), and the command limit as above; it needs draws >= 1. This is the issue's
 comparison (nominal RMSE) with its robustness and end-effector targets as constraints; the
-sixth and seventh rounds (the defaults' for AIT2FC-STFSMC and the SMC) used it (the PID keeps the fifth's).
+sixth to eighth rounds (the defaults' for AIT2FC-STFSMC and the SMC) used it (the PID's searches use the fifth's soft
+maximum with nominal_weight 0.5).
 The search moves 1-3 gains at a time by log-uniform factors from the best point, the moves
 halved after half the budget, seeded; a preload gain that starts at 0 (off) moves from
 ``ZERO_ENTRY``, and any other gain at 0 is refused.

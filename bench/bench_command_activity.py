@@ -17,10 +17,10 @@ percentile, which was not in the search. The whole loop runs in the generated C 
 gains through `Firmware.simulate`), about 10 ms per experiment.
 
 This is a study, not the rig's tuning (tpmgen.sim.tuning, bench/tune_gains.py): its
-objective is the nominal RMSE alone, and its search moves the acceleration estimate's gains
-for each law (the defaults share one estimate) but not the feed-forward's lead time. Run at
-the second round's defaults, its rows gave the third round its starting points
-(bench/results/tuning-round3/).
+objective is the nominal RMSE alone, and its search moves each law's acceleration-estimate
+gains but not the feed-forward's lead time. Run at the second round's defaults, its rows
+gave the third round its starting points (bench/results/tuning-round3/); run on noise seed
+101 at the seventh round's, the eighth round's (bench/results/tuning-round8/).
 """
 
 from __future__ import annotations

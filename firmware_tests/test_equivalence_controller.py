@@ -185,11 +185,13 @@ def float_u_bound(rig, law: str, gains: dict | None = None) -> float:
         # their sum bounds both, and u = N / G with G >= M0.
         bound = 1e-3 * (g["k_switch"] / g["phi_smc"] + g["eta"]) / g["M0"]
     # The breakaway preload's slope in the velocity estimate is k |F_t - F_p| / v_win, with
-    # |F_t - F_p| <= (1 + kappa) K_s while the piston is held; v = (x - x_prev) / T in float is
-    # off by up to two half-ulps of a position within the stroke over T.
+    # |F_t - F_p| <= (1 + kappa) K_s while the piston is held (kappa: the law's estimate's,
+    # the SMC's own); v = (x - x_prev) / T in float is off by up to two half-ulps of a
+    # position within the stroke over T.
     half_ulp = 2.0 ** -25 * 2.0 ** np.ceil(np.log2(rig.geometry.stroke_m))
     dv = 2 * half_ulp / rig.control_period_s
-    bound += g[str(STICTION_GAIN[law])] * (1 + g["kappa_pa"]) * g["fs_est"] * dv / g["v_win"]
+    kappa = g["kappa_pa_smc"] if law == "smc" else g["kappa_pa"]
+    bound += g[str(STICTION_GAIN[law])] * (1 + kappa) * g["fs_est"] * dv / g["v_win"]
     return float(bound)
 
 
@@ -544,6 +546,42 @@ def test_the_smc_runs_its_own_acceleration_estimate(fw, rig, law):
     assert np.array_equal(base, run({**own, **moved_other}))
     moved_own = {k: (v * 0.5 if not k.startswith("lam") else 0.9) for k, v in own.items()}
     assert not np.array_equal(base, run({**moved_own, **other}))
+
+
+def test_set_gains_moves_the_smc_to_its_new_estimate(fw, rig):
+    """tpm_controller_set_gains on a running SMC applies its own new estimate gains in the
+    shared ones' places, as init does, and the reference follows: C and reference agree
+    after the change, and the run differs from one without it."""
+    from tpmgen.symbolic import controller as sc
+
+    q0 = kinematics(rig).ik(np.asarray(rig.geometry.home_m))
+    new = {"lam_pa_smc": 0.2, "k_pa_smc": 1.1, "v_stick_smc": 5e-4, "kappa_pa_smc": 0.7, "w_pa_smc": 0.8}
+
+    def run(change):
+        ref_ctrl, fw_ctrl = Controller(rig, "smc"), fw.controller("smc")
+        plant = Plant(rig, seed=4, pistons_m=q0)
+        volts = []
+        for k in range(160):
+            if k == 80 and change:
+                g = fw.default_gains()
+                for name, value in new.items():
+                    setattr(g, name, value)
+                fw_ctrl.set_gains(g)
+                ref_ctrl.set_gains({getattr(sc, name): value for name, value in new.items()})
+            ref = sine_reference(q0, k * rig.control_period_s, amplitude_m=0.0015, omega=4.0)
+            meas = plant.measure()
+            v_ref, v_fw = ref_ctrl.step(ref, meas), fw_ctrl.step(ref, meas)
+            if fw.precision == "double":
+                assert np.array_equal(v_fw, v_ref)
+            else:
+                assert_float_agreement(rig, "smc", ref_ctrl, fw_ctrl, v_ref, v_fw, new)
+            plant.step(v_ref)
+            volts.append(v_fw)
+        return np.array(volts)
+
+    changed, kept = run(True), run(False)
+    assert np.array_equal(changed[:80], kept[:80])
+    assert not np.array_equal(changed[80:], kept[80:])
 
 
 def test_controller_rejects_the_smc_estimate_pole_out_of_range(fw_double):

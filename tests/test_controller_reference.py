@@ -270,7 +270,7 @@ def test_every_formula_names_its_equation_and_uses_only_declared_symbols(rig):
 
 def test_gain_keys_name_real_rig_fields(rig):
     """Every rig key a gain names is a field of the rig schema, an optional table's (the
-    SMC's own acceleration estimate, absent from the default rig) included."""
+    SMC's own acceleration estimate, which a rig file may leave out) included."""
     import types
     import typing
 

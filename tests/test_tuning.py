@@ -76,8 +76,10 @@ def test_search_refuses_a_gain_it_cannot_move_off_zero():
 
 
 def test_search_path_from_nonzero_gains_is_the_recorded_one():
-    """Records of earlier searches reproduce: from a start without zeros the candidates are
-    the seeded draws the search has always made (1-3 keys, a log-uniform factor each)."""
+    """From a start without zeros the candidates are the seeded draws the search has always
+    made (1-3 keys, a log-uniform factor each): the zero entry changes no other path. (The
+    draws depend on the number of keys, so a law whose search gained keys reproduces its
+    earlier records only with their --keys or at their commits.)"""
     start = {"kp": 1.3, "ki": 160.0, "kd": 0.35}
     fake = _ScoreLoop("kp")
     fake.evaluate = lambda law, values, command_limit_v=0.0: (fake.candidates.append(dict(values)),

@@ -139,8 +139,8 @@ class StictionPreload:
     gain_per_n: float = spec("1/N", "k_st: u per newton of pressure force short of the breakaway force, "
                              "AIT2FC-STFSMC's (the PID and SMC have their own); 0 = off", nonnegative, default=0.0)
     reference_speed_m_per_s: float = spec(
-        "m/s", "v_st: the target force is kappa K_s sat(x_d' / v_st) (kappa: "
-        "controller.acceleration.friction_scale)", positive, default=0.003)
+        "m/s", "v_st: the target force is kappa K_s sat(x_d' / v_st) (kappa: the running law's "
+        "estimate's friction_scale, the SMC's own)", positive, default=0.003)
     velocity_window_m_per_s: float = spec(
         "m/s", "v_win: the preload fades out as max(0, 1 - |v| / v_win) with the velocity estimate v",
         positive, default=0.0005)

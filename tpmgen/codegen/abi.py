@@ -217,7 +217,8 @@ STRUCTS: tuple[Struct, ...] = (
     Struct("tpm_gains_derived", "Values computed from the gains by tpm_controller_init, used by every step.",
            _derived_gain_fields()),
     Struct("tpm_controller", "State of one controller for the three actuators.", (
-        Field("gains", "tpm_gains"),
+        Field("gains", "tpm_gains", (), "", "the gains in use: the caller's, with the SMC's own estimate gains in "
+              "the shared slots while the SMC runs (pass the caller's struct, not this one, to another law)"),
         Field("derived", "tpm_gains_derived"),
         Field("law", "i32", (), "", "TPM_LAW_*"),
         Field("steps", "u32"),
@@ -292,7 +293,8 @@ def c_param(arg: Arg) -> str:
 
 def c_field(f: Field) -> str:
     dims = "".join(f"[{d}]" for d in f.shape)
-    return f"{c_type(f.ctype)} {f.name}{dims};"
+    note = f" /* {f.doc} */" if f.doc else ""
+    return f"{c_type(f.ctype)} {f.name}{dims};{note}"
 
 
 def prototype(fn: Function) -> str:

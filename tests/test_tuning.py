@@ -46,14 +46,15 @@ def test_search_never_returns_worse_than_its_start(closed_loop):
 
 
 class _ScoreLoop:
-    """A stand-in for ClosedLoop whose score only rewards a larger value of one gain."""
+    """A stand-in for ClosedLoop that records its candidates and whose score only rewards a
+    larger value of one gain (``key``), or is constant (``key`` None)."""
 
-    def __init__(self, key):
+    def __init__(self, key=None):
         self.key, self.candidates = key, []
 
     def evaluate(self, law, values, command_limit_v=0.0):
         self.candidates.append(dict(values))
-        return {"score": -values[self.key]}
+        return {"score": 1.0 if self.key is None else -values[self.key]}
 
 
 def test_search_moves_a_preload_gain_off_zero():
@@ -81,9 +82,7 @@ def test_search_path_from_nonzero_gains_is_the_recorded_one():
     draws depend on the number of keys, so a law whose search gained keys reproduces its
     earlier records only with their --keys or at their commits.)"""
     start = {"kp": 1.3, "ki": 160.0, "kd": 0.35}
-    fake = _ScoreLoop("kp")
-    fake.evaluate = lambda law, values, command_limit_v=0.0: (fake.candidates.append(dict(values)),
-                                                              {"score": 1.0})[1]
+    fake = _ScoreLoop()
     tuning.search(fake, "pid", start, evaluations=6, seed=3, keys=list(start))
     rng = np.random.default_rng([3, 3])
     names = list(tuning.SEARCH["pid"])

@@ -95,7 +95,7 @@ class Controller:
         cfg = self.rig.controller
         law = self.law
         f = sc.controller_formulas(self.rig)
-        g = self._law_gains()
+        g = self._bound_gains = self._law_gains()
         self._difference = _Bound(f["difference"], g)
         self._filter = _Bound(f["filter53"], g)
         self._pressure_acc = _Bound(f["pressure_acceleration"], g)
@@ -178,7 +178,7 @@ class Controller:
         self.x_prev, self.v_raw_prev, self.v_prev = x, v_raw, v
         self.a_raw_prev, self.a_prev = a_raw, acc
         # 1.7 Pressure-based acceleration (skipped with weight 0, as in the C: eq 53 alone).
-        if self._law_gains()[sc.w_pa] != 0.0:
+        if self._bound_gains[sc.w_pa] != 0.0:
             a_model = np.asarray(self._pressure_acc(meas[:, 1], meas[:, 2], v), dtype=float)
             c_next, acc = self._acc_blend(acc, a_model, self.a_corr)
             self.a_corr = np.asarray(c_next, dtype=float)

@@ -66,6 +66,7 @@ ACCURACY_LIMITS = {"max_ee_error_m": 1.6e-3, "draws_p95_m": 0.8e-3, "corners_wor
 ESTIMATE = {"lam_pa": 1.0, "k_pa": 2.0, "v_stick": 2.0, "kappa_pa": 1.2}
 ESTIMATE_SMC = {f"{k}_smc": v for k, v in ESTIMATE.items()}
 POLES = ("lam_pa", "lam_pa_smc")      # poles in [0, 1): moved additively
+_ESTIMATE_BOUNDS = {"lam_pa": (0.0, 0.98), "kappa_pa": (0.0, 1.5), "k_pa": (0.0, 2.0)}
 SEARCH = {
     "ait2fc-stfsmc": {"u_blend": 3.0, "c1": 2.0, "c2": 2.0, "phi": 2.0, "g_s": 2.0, "w_u": 1.3, "alpha_slope": 2.0,
                       "eta1": 10.0, "eta2": 4.0, "rho_max": 4.0, "M2": 4.0, "k_ffv": 1.5, "k_ffa": 3.0,
@@ -74,8 +75,7 @@ SEARCH = {
             "k_st_smc": 3.0, **ESTIMATE_SMC},
     "pid": {"u_blend_pid": 3.0, "kp": 2.0, "ki": 2.0, "kd": 2.0, "kff": 2.0, "i_max": 2.0, "k_st_pid": 3.0},
 }
-BOUNDS = {"lam_pa": (0.0, 0.98), "kappa_pa": (0.0, 1.5), "k_pa": (0.0, 2.0),
-          "lam_pa_smc": (0.0, 0.98), "kappa_pa_smc": (0.0, 1.5), "k_pa_smc": (0.0, 2.0),
+BOUNDS = {**_ESTIMATE_BOUNDS, **{f"{k}_smc": b for k, b in _ESTIMATE_BOUNDS.items()},
           "u_blend": (1e-4, 1.0), "u_blend_smc": (1e-4, 1.0), "u_blend_pid": (1e-4, 1.0)}
 # A log-uniform move cannot leave 0. The preload gains are 0 when the preload is off (the
 # PID's default), so a search that starts there moves them from this value (1/N, the order

@@ -2,12 +2,15 @@
 the largest differences of u, of the output stage on the firmware's own u and of the volts,
 per law, beside the test's bounds.
 
-    .venv/bin/python bench/results/round7-defaults/float_agreement.py
+    .venv/bin/python bench/bench_float_agreement.py
+
+Its output at each round's defaults is kept beside that round's records
+(bench/results/round*-defaults/float_agreement.txt).
 """
 import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[3]
+ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "firmware_tests"))
 

@@ -26,9 +26,9 @@ GENERATED = REPO / "generated_c"
 sys.path.insert(0, str(REPO))
 
 from tpmgen import config  # noqa: E402
-from tpmgen.codegen import static_analysis as sa  # noqa: E402
-from tpmgen.codegen import targets, toolchains  # noqa: E402
-from tpmgen.codegen.build import STRICT_FLAGS  # noqa: E402
+from tpmgen.targets import static_analysis as sa  # noqa: E402
+from tpmgen.targets import build as targets, toolchains  # noqa: E402
+from tpmgen.codegen.target_table import STRICT_FLAGS  # noqa: E402
 
 PROBE = r"""
 #include "tpm.h"
@@ -113,8 +113,8 @@ def stack_and_misra(work: Path) -> dict:
 
 def instructions(steps: int, work: Path) -> dict:
     """Callgrind Ir per call of a few functions, the closed loop driven through the host runner."""
-    from tpmgen.codegen.build import compile_shared
-    from tpmgen.codegen.pil import TargetFirmware
+    from tpmgen.hostbuild import compile_shared
+    from tpmgen.targets.pil import TargetFirmware
     from tpmgen.firmware import _read_int_macros
 
     rig = config.load_rig()

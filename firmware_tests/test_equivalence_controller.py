@@ -261,7 +261,7 @@ def compare_steps(fw, rig, law, gains=None):
     assert not bad, bad
     if fw.precision == "double":
         # The model F and G too (the SMC's, the feed-forward's): the reference evaluates the
-        # firmware's block with its operations (tpmgen.symbolic.numeric).
+        # firmware's block with its operations (tpmgen.model.numeric).
         assert not {k: v for k, v in worst.items() if v != 0.0}, "same formulas, same order: bit-identical"
         if law == "ait2fc-stfsmc":          # the adapted consequents too
             assert np.array_equal(fw_ctrl.alpha_l, ref_ctrl.alpha_l)

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from tpmgen.codegen.verify import TOLERANCES, verify_host
+from tpmgen.targets.verify import TOLERANCES, verify_host
 from tpmgen.errors import InputError, SingularError, UnreachableError
 from tpmgen.reference.kinematics import kinematics
 from tpmgen.reference.pneumatics import pneumatics
@@ -31,7 +31,7 @@ def test_every_signal_within_its_tolerance(results):
 
 def test_double_kinematics_to_the_last_bits(results):
     """The reference evaluates the firmware's kinematics, actuator and plant blocks with its
-    operations (tpmgen.symbolic.numeric), the plant's parameters passed at run time as the
+    operations (tpmgen.model.numeric), the plant's parameters passed at run time as the
     C passes them: the same bits in double, plant events and noise included."""
     precision, by_signal = results
     if precision != "double":
@@ -120,7 +120,7 @@ def test_plant_rejects_nonfinite_voltage(fw, rig):
 # The plant with runtime parameters (tpm_plant_params) ---------------------------------------
 
 def test_plant_params_default_are_the_rigs(fw, rig):
-    from tpmgen.codegen.model_blocks import plant_parameter_values
+    from tpmgen.model.formulas import plant_parameter_values
 
     got = fw.plant(kinematics(rig).ik(np.asarray(rig.geometry.home_m))).params
     want = plant_parameter_values(rig)
@@ -132,7 +132,7 @@ def test_plant_params_default_are_the_rigs(fw, rig):
 def test_perturbed_plant_equals_the_reference_of_the_perturbed_rig(fw_double, rig):
     """One firmware, another plant: the C plant with a perturbed rig's parameters is the
     reference plant of that rig bit for bit, events included, and far from the nominal plant."""
-    from tpmgen.codegen.verify import perturbed_plant_rig
+    from tpmgen.targets.verify import perturbed_plant_rig
     from tpmgen.reference.plant import Plant
 
     other = perturbed_plant_rig(rig)
@@ -171,7 +171,7 @@ def test_firmware_loop_runs_a_perturbed_plant(rig):
     """tpmgen.sim.loop's firmware backend with plant_rig: the nominal controller against the
     perturbed plant, as the reference backend computes it, bit for bit."""
     from tpmgen import trajectory as tr
-    from tpmgen.codegen.verify import perturbed_plant_rig
+    from tpmgen.targets.verify import perturbed_plant_rig
     from tpmgen.sim import loop
 
     path = tr.Path((0.0, 0.0, -0.666), (tr.Segment((0.02, -0.01, -0.65), 0.4),), name="short")

@@ -2,7 +2,7 @@
 feed-forward on: the generated C against the reference, bit for bit in double, within the
 float tolerances of firmware_tests/test_equivalence_controller.py in float.
 
-The reference evaluates the C's operations (tpmgen.symbolic.numeric): libm's exp, not
+The reference evaluates the C's operations (tpmgen.model.numeric): libm's exp, not
 numpy's SIMD exp (1 ulp away on a few percent of inputs); w^2 as w*w, not libm's pow (not
 correctly rounded: the widths here are ones where pow(w, 2) != w*w); the feed-forward's model
 F, G from the firmware's block with libm's expm1 and log1p and the same common
@@ -21,7 +21,8 @@ from tpmgen.reference import fuzzy as rf
 from tpmgen.reference.controller import Controller
 from tpmgen.reference.kinematics import kinematics
 from tpmgen.symbolic import controller as sc
-from tpmgen.symbolic import numeric
+from tpmgen.model import numeric
+from tpmgen.model.numeric import formula_function
 
 # A sibling module of firmware_tests/ (on sys.path through its conftest): the shared
 # closed-loop comparison.
@@ -100,7 +101,7 @@ def test_the_generated_c_evaluates_gaussian_memberships(gaussian_c):
 def _source(formula) -> str:
     import inspect
 
-    formula.function()
+    formula_function(formula)
     return "\n".join(inspect.getsource(fn) for _, _, fn in formula._fns)
 
 
@@ -110,7 +111,7 @@ def test_reference_grades_use_libm_exp():
     overflows to inf."""
     hl = 0.8
     ant = rf.Antecedents(7, "gaussian", SIGMA_UPPER, SIGMA_LOWER, hl)
-    formula = sc.memberships("gaussian").function()
+    formula = formula_function(sc.memberships("gaussian"))
     for x in np.linspace(-1.0, 1.0, 301):
         lower, upper = ant.grades(x)
         want_u = [math.exp(-0.5 * ((x - c) * (x - c)) / (SIGMA_UPPER * SIGMA_UPPER)) for c in ant.centres]

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from tpmgen.codegen import render
-from tpmgen.codegen.build import STRICT_FLAGS
+from tpmgen.codegen.target_table import STRICT_FLAGS
 
 REPO = Path(__file__).resolve().parents[1]
 GENERATED = REPO / "generated_c"
@@ -158,7 +158,7 @@ def test_derived_gains_print_in_place_of_their_sub_expressions(rig):
     init's printed sub-expression gives back the formulas printed without derived gains
     (up to parentheses around the replaced text): the same operations in the same order."""
     from tpmgen.codegen.blocks import print_step_block
-    from tpmgen.codegen.model_blocks import controller_step_blocks
+    from tpmgen.model.formulas import controller_step_blocks
     from tpmgen.codegen.printer import DOUBLE
     import dataclasses
 

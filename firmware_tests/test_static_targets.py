@@ -8,9 +8,9 @@ from pathlib import Path
 
 import pytest
 
-from tpmgen.codegen import static_analysis as sa
-from tpmgen.codegen import toolchains
-from tpmgen.codegen.build import STRICT_FLAGS
+from tpmgen.targets import static_analysis as sa
+from tpmgen.targets import toolchains
+from tpmgen.codegen.target_table import STRICT_FLAGS
 
 REPO = Path(__file__).resolve().parents[1]
 GENERATED = REPO / "generated_c"

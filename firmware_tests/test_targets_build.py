@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from tpmgen.codegen import targets, toolchains
+from tpmgen.targets import build as targets, toolchains
 from tpmgen.errors import ToolchainError
 
 REPO = Path(__file__).resolve().parents[1]

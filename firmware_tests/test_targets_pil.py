@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tpmgen.codegen import pil, targets, toolchains
-from tpmgen.codegen.verify import TARGET_TOLERANCES, verify_host
+from tpmgen.targets import build as targets, pil, toolchains
+from tpmgen.targets.verify import TARGET_TOLERANCES, verify_host
 from tpmgen.errors import TpmError
 
 REPO = Path(__file__).resolve().parents[1]
@@ -31,7 +31,7 @@ def host_runner(precision: str, max_n: int = 2000) -> Path:
 
 
 def open_host(precision: str, argv=None, **kw) -> pil.TargetFirmware:
-    from tpmgen.codegen.build import compile_shared
+    from tpmgen.hostbuild import compile_shared
     from tpmgen.firmware import _read_int_macros
 
     header = GENERATED / precision / "tpm.h"

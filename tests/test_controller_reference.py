@@ -10,6 +10,7 @@ import sympy as sp
 
 from tpmgen.config import load_rig
 from tpmgen.errors import InputError
+from tpmgen.model.numeric import formula_function
 from tpmgen.reference.controller import LAWS, Controller
 from tpmgen.symbolic import controller as sc
 from tpmgen.symbolic import pneumatics as spn
@@ -158,7 +159,7 @@ def gains_for(rig, f):
 
 def test_boundary_layer_properties_are_exact(rig):
     f = formulas(rig)["boundary_layer"]
-    fn = f.function()
+    fn = formula_function(f)
     phi = rig.controller.sliding.boundary_layer_m_per_s2
     S = np.linspace(-3 * phi, 3 * phi, 601)
     (Sd,) = fn(S, phi)
@@ -171,7 +172,7 @@ def test_boundary_layer_properties_are_exact(rig):
 def test_boundary_layer_is_max_plus_min_bit_for_bit(rig):
     """The Piecewise form gives the same doubles (sign of zero included) as
     max(S - Phi, 0) + min(S + Phi, 0), the form it replaced, at and next to both edges."""
-    fn = formulas(rig)["boundary_layer"].function()
+    fn = formula_function(formulas(rig)["boundary_layer"])
     rng = np.random.default_rng(5)
     for phi in (rig.controller.sliding.boundary_layer_m_per_s2, 1e-300, 0.3, 7.0e5):
         edges = np.array([-phi, phi, 0.0, -0.0])
@@ -211,7 +212,7 @@ def test_lambda_s_makes_s_dot_equal_eq34():
 
 def test_valve_voltage_inverts_the_plants_dead_zone(rig):
     f = formulas(rig)["valve_voltage"]
-    fn = f.function()
+    fn = formula_function(f)
     g = sc.gain_values(rig)
     dz, blend = g[sc.dz_frac], g[sc.u_blend]
     assert dz > 0   # compensation on in the default rig
@@ -234,7 +235,7 @@ def test_valve_voltage_inverts_the_plants_dead_zone(rig):
 
 def test_pid_anti_windup_and_clamp(rig):
     f = formulas(rig)["pid_law"]
-    fn = f.function()
+    fn = formula_function(f)
     kp, ki, kd, kff, i_max, u_max = 20.0, 10.0, 1.0, 0.0, 0.3, 1.0
     # Saturated by a large error: the integral does not grow.
     u, I_next = fn(0.2, 0.0, 0.0, 0.1, kp, ki, kd, kff, i_max, u_max)
@@ -248,7 +249,7 @@ def test_pid_anti_windup_and_clamp(rig):
 
 def test_smc_uses_the_branch_its_numerator_selects(rig):
     f = formulas(rig)["smc_law"]
-    fn = f.function()
+    fn = formula_function(f)
     gains = (10.0, 400.0, 40.0, 0.0, 0.05, 1.0, 1000.0)
     (u_pos,) = fn(0.0, 0.001, 0.0, 0.0, 0.0, 4000.0, 2000.0, *gains)
     (u_neg,) = fn(0.0, -0.001, 0.0, 0.0, 0.0, 4000.0, 2000.0, *gains)
@@ -312,7 +313,7 @@ def test_pressure_acceleration_is_the_plants_acceleration_while_sliding(rig):
     f = formulas(rig)["pressure_acceleration"]
     g = dict(sc.gain_values(rig))
     g[sc.kappa_pa] = 1.0
-    fn = f.function()
+    fn = formula_function(f)
     rng = np.random.default_rng(3)
     n = 2000
     v = rng.uniform(-0.8, 0.8, n)
@@ -329,7 +330,7 @@ def test_pressure_acceleration_below_the_stick_velocity(rig):
     against kappa K_c in the force's direction."""
     f = formulas(rig)["pressure_acceleration"]
     g = sc.gain_values(rig)
-    fn = f.function()
+    fn = formula_function(f)
     pn = rig.pneumatics
     area = np.pi * pn.bore_m**2 / 4
     kappa = g[sc.kappa_pa]
@@ -365,8 +366,8 @@ def test_membership_window_holds_every_rule_that_fires(rig):
     from tpmgen.symbolic import fuzzy as sf
 
     m = rig.controller.ait2fc.rules
-    window = formulas(rig)["membership_window_triangular"].function()
-    grade = formulas(rig)["memberships_triangular"].function()
+    window = formula_function(formulas(rig)["membership_window_triangular"])
+    grade = formula_function(formulas(rig)["memberships_triangular"])
     centres = np.array([float(c) for c in sf.rule_centres(m)])
     a = rig.controller.ait2fc
     rng = np.random.default_rng(4)
@@ -449,7 +450,7 @@ def test_stiction_preload_formula(rig):
     pressure force missing to kappa K_s in the reference's direction, only while the piston
     is at rest and that force falls short, fading out linearly in |v|; gain 0 or a reference
     at rest leave u unchanged bit for bit."""
-    fn = formulas(rig)["stiction_preload"].function()
+    fn = formula_function(formulas(rig)["stiction_preload"])
     g = sc.gain_values(rig)
     v_st, v_win = 0.003, 0.0005
     f_b = g[sc.kappa_pa] * g[sc.fs_est]

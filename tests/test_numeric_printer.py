@@ -1,4 +1,4 @@
-"""The reference's lambdify (tpmgen.symbolic.numeric) evaluates the operations the C printer
+"""The reference's lambdify (tpmgen.model.numeric) evaluates the operations the C printer
 (tpmgen.codegen.printer.FirmwarePrinter) prints: the same text up to names, and the same
 bits as the compiled C on awkward inputs, where sympy's own lambdify is not."""
 
@@ -16,7 +16,8 @@ from sympy.codegen.cfunctions import expm1, log1p
 
 from tpmgen.codegen.printer import DOUBLE, FirmwarePrinter, print_expr
 from tpmgen.symbolic import fuzzy as sf
-from tpmgen.symbolic import numeric
+from tpmgen.model import numeric
+from tpmgen.model.numeric import formula_function
 
 x, y, w = sp.symbols("x y w", real=True)
 ARGS = (x, y, w)
@@ -83,8 +84,8 @@ def test_powers_follow_the_c_printers_rules():
 @pytest.fixture(scope="module")
 def compiled(tmp_path_factory):
     """Every VALUE_EXPRESSIONS entry printed by the C printer, compiled with the firmware's
-    flags (tpmgen.codegen.build): double tpm_t<i>(double x, double y, double w)."""
-    from tpmgen.codegen.build import compile_shared
+    flags (tpmgen.hostbuild): double tpm_t<i>(double x, double y, double w)."""
+    from tpmgen.hostbuild import compile_shared
 
     src = tmp_path_factory.mktemp("printed")
     lines = ["#include <math.h>", "#include <stdint.h>", ""]
@@ -191,12 +192,12 @@ def test_every_reference_formula_prints_the_cs_operations(rig):
     """No Python power and no numpy transcendental in any controller formula or firmware
     block the reference evaluates: only products, the libm_* functions and exact numpy
     operations."""
-    from tpmgen.codegen import model_blocks as mb
+    from tpmgen.model import formulas as mb
     from tpmgen.symbolic import controller as sc
 
     sources = []
     for f in sc.controller_formulas(rig).values():
-        f.function()
+        formula_function(f)
         sources += [_sources(fn) for _, _, fn in f._fns]
     for block in (*mb.actuator_blocks(rig), *mb.position_kinematics_blocks(rig)):
         sources.append(_sources(numeric.block_function(block)))

@@ -252,7 +252,7 @@ def test_subsonic_branch_called_is_the_same_model(rig):
     inline rates, value for value, on states in every flow regime."""
     from sympy.codegen.cfunctions import expm1
 
-    from tpmgen.reference import plant as rp
+    from tpmgen.model import plant as rp
 
     values = {s: sp.Float(v, 17) for s, v in pn.constants(rig).items()}
     args = (*pn.PLANT_STATE, pn.volts, rp.SIGMA)
@@ -272,7 +272,8 @@ def test_subsonic_branch_called_is_the_same_model(rig):
 
 
 def test_a_returning_block_is_printed_as_a_call():
-    from tpmgen.codegen.blocks import Block, print_block
+    from tpmgen.codegen.blocks import print_block
+    from tpmgen.model.block import Block
     from tpmgen.codegen.printer import PRECISIONS
 
     blk = Block("flow_expr", "eq 21", "", (pn.pr,), (pn.opaque_subsonic(pn.flow_function(pn.pr)).subs(pn.k, 1.4),))

@@ -70,8 +70,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_rig_commands(sub)
     from tpmgen.vision.commands import register as register_vision
     register_vision(sub)
-    from tpmgen.codegen import commands as codegen_commands
-    codegen_commands.register(sub)
+    from tpmgen.targets import commands as target_commands
+    target_commands.register(sub)
     bench = sub.add_parser("bench", help="firmware cost beside the reference (instructions, time, closed loop)")
     bench.add_argument("--json", action="store_true")
     bench.set_defaults(handler=_cmd_bench)

@@ -25,8 +25,12 @@ from pathlib import Path
 from typing import Any
 
 from tpmgen.errors import ConfigError
-
 from tpmgen.schema import in_range, nonempty, nonnegative, positive, spec
+
+# Forward kinematics is singular when |S| = |Q1Q2 + Q2Q3 + Q1Q3| <= this times (Q1^2 + Q2^2 +
+# Q3^2 + R1^2). R1^2 keeps the scale finite where every Q_i -> 0 (links hanging straight
+# down), a singular point that a scale of sum Q_i^2 alone would never flag.
+SINGULAR_RELATIVE_TOLERANCE = 1e-9
 
 
 # --------------------------------------------------------------------------- sections
@@ -289,10 +293,8 @@ def _cross_checks(rig: Rig, file: str) -> None:
             "(1 / (sampling.control_rate_hz * sampling.plant_substeps)) so that the simulated spool "
             "lag stays stable", file=file, key="valve.time_constant_s")
     validate_controller(rig.controller, file)
-    # Home must be reachable and inside the stroke; kinematics lives in the reference layer.
-    from tpmgen.reference.kinematics import home_check
-
-    problem = home_check(rig)
+    # Home must be reachable and inside the stroke.
+    problem = home_problem(geo)
     if problem:
         raise ConfigError(f"got {list(geo.home_m)!r} m; expected a pose that every link reaches with "
                           f"each piston inside its stroke, but the {problem}", file=file, key="geometry.home_m")
@@ -337,6 +339,19 @@ def load_rig(path: str | Path | None = None) -> Rig:
     return parse_rig(text, file=str(p))
 
 
+def as_rig(rig: "Rig | str | Path | None" = None) -> Rig:
+    """A rig given as a loaded Rig, the path of a rig file, or None for the embedded default
+    rig: the one spelling every public API accepts (``rig=PATH_OR_RIG``)."""
+    if rig is None:
+        return load_rig()
+    if isinstance(rig, Rig):
+        return rig
+    if isinstance(rig, (str, Path)):
+        return load_rig(rig)
+    raise ConfigError(f"rig: got a {type(rig).__name__}; expected a Rig, the path of a rig TOML file, or None "
+                      "for the default rig")
+
+
 def iter_fields(obj: Any, prefix: str = ""):
     """Yields (key path, value, unit, doc) for every leaf of a rig section, in schema order."""
     for f in dataclasses.fields(obj):
@@ -348,3 +363,36 @@ def iter_fields(obj: Any, prefix: str = ""):
             yield from iter_fields(value, path)
         else:
             yield path, value, f.metadata.get("unit", ""), f.metadata.get("doc", "")
+
+
+def home_problem(geometry: "Geometry") -> str | None:
+    """None when the home pose is reachable (eq 9), inside every stroke and not singular for
+    forward kinematics (S = Q1Q2 + Q2Q3 + Q1Q3 != 0), else what is wrong.
+
+    Written here in plain floating point from eq 6-9 and 13, so that checking a rig needs
+    neither sympy nor the formula blocks; tests/test_config.py compares it with the
+    reference kinematics (tpmgen.reference.kinematics.home_check) over random geometries."""
+    x, y, z = (float(v) for v in geometry.home_m)
+    r1, r2 = geometry.link_length_m, geometry.platform_radius_m
+    q = []
+    for i, angle in enumerate(geometry.actuator_angles_deg):
+        c, s = math.cos(math.radians(angle)), math.sin(math.radians(angle))
+        bx, by = x + r2 * c, y + r2 * s
+        u = bx * c + by * s                                  # eq 6
+        # U^2 - V of eq 6-7 without its cancellation (c^2 + s^2 = 1): exact where the links
+        # hang straight, the edge case of a reachable pose.
+        lateral = bx * s - by * c
+        disc = r1 * r1 - z * z - lateral * lateral
+        if disc < 0:
+            return (f"pose {[x, y, z]} m is outside the workspace: actuator {i + 1}'s link cannot reach "
+                    f"(U^2 - V = {disc:.3g} m^2 < 0, eq 9)")
+        d = u + math.sqrt(disc)                              # eq 9, + root
+        piston = d - geometry.joint_offset_m
+        if not 0.0 <= piston <= geometry.stroke_m:
+            return (f"pose {[x, y, z]} m needs actuator {i + 1} at {piston * 1e3:.1f} mm, outside its "
+                    f"stroke [0, {geometry.stroke_m * 1e3:.0f}] mm")
+        q.append(d - r2)                                     # eq 13/14: Q_i = D_i - R2
+    S = q[0] * q[1] + q[1] * q[2] + q[0] * q[2]
+    if abs(S) <= SINGULAR_RELATIVE_TOLERANCE * (q[0] ** 2 + q[1] ** 2 + q[2] ** 2 + r1 * r1):
+        return f"pose {[x, y, z]} m is a singular configuration (S = Q1Q2 + Q2Q3 + Q1Q3 = 0)"
+    return None

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from tpmgen.codegen import abi
-from tpmgen.codegen.build import compile_shared
+from tpmgen.hostbuild import compile_shared
 from tpmgen.errors import InputError, SingularError, TpmError, UnreachableError
 
 _SCALARS = {"u64": ctypes.c_uint64, "i32": ctypes.c_int32, "u32": ctypes.c_uint32, "u8": ctypes.c_uint8}
@@ -72,10 +72,21 @@ class Firmware:
     # ---------------------------------------------------------------- loading
     @classmethod
     def load(cls, precision: str = "double", source_dir: str | Path | None = None,
-             cc: str | None = None) -> "Firmware":
-        """Builds (cached by content hash) and binds the firmware of one precision."""
+             cc: str | None = None, rig=None) -> "Firmware":
+        """Builds (cached by content hash) and binds the firmware of one precision.
+
+        ``rig``: a loaded Rig or the path of a rig file (as ``Reference(rig=...)``); its
+        firmware is generated into the cache by the rig's hash unless the checkout's
+        generated_c/ was rendered from it. Without it, ``source_dir`` or the checkout's
+        generated_c/ (the default rig)."""
         if precision not in ("double", "float"):
             raise InputError(f"precision: expected 'double' or 'float', got {precision!r}")
+        if rig is not None:
+            if source_dir is not None:
+                raise InputError("Firmware.load: give rig or source_dir, not both")
+            from tpmgen import config
+
+            source_dir = generated_dir_for(config.as_rig(rig)) / precision
         if source_dir is None:
             root = repo_generated_dir()
             if root is None:
@@ -180,7 +191,7 @@ class Firmware:
 
         Only the parameters are taken from ``rig``: the gas (k, R), the plant step and the
         encoder stay those compiled in (tpmgen.sim.loop checks that they agree)."""
-        from tpmgen.codegen import model_blocks as mb
+        from tpmgen.model import formulas as mb
 
         params = self.structs["tpm_plant_params"]()
         self._checked("tpm_plant_params_default", params)
@@ -346,7 +357,7 @@ def generated_dir_for(rig) -> Path:
     this rig (same TPM_RIG_HASH), else a rendering cached under the rig's hash."""
     import re
 
-    from tpmgen.codegen.build import cache_root
+    from tpmgen.hostbuild import cache_root
     from tpmgen.codegen.render import generate
 
     root = repo_generated_dir()

@@ -9,8 +9,8 @@ paper asks of "each RPA". Jerk is not continuous at the segment joints.
 
 Joint references come from the symbolic layer's differentiated inverse kinematics
 (``tpmgen.symbolic.kinematics.inverse_rates``) with the rig's constants, as the firmware's
-tpm_ik_rates blocks (``tpmgen.codegen.model_blocks.kinematics_blocks``) evaluated with the
-printed C's operations (``tpmgen.symbolic.numeric.block_function``): the double firmware's
+tpm_ik_rates blocks (``tpmgen.model.formulas.kinematics_blocks``) evaluated with the
+printed C's operations (``tpmgen.model.numeric.block_function``): the double firmware's
 values to the last bit.
 
 Times before 0 hold the start; times after ``duration_s`` hold the final point (rates 0).
@@ -32,7 +32,7 @@ import numpy as np
 
 from tpmgen.errors import TrajectoryError
 from tpmgen.symbolic import kinematics as sk
-from tpmgen.symbolic import numeric
+from tpmgen.model import numeric
 
 # Check density: Cartesian spacing between samples at the segment's fastest point. The
 # piston position as a function of distance along a line has |d2q/dlambda2| of order
@@ -344,7 +344,7 @@ _rates_cache: dict[tuple, tuple] = {}
 
 
 def _rates_functions(rig) -> tuple:
-    """tpm_ik_rates' blocks (tpmgen.codegen.model_blocks.kinematics_blocks, ik_rates_expr_1
+    """tpm_ik_rates' blocks (tpmgen.model.formulas.kinematics_blocks, ik_rates_expr_1
     to _3, one per actuator: U^2 - V, then x1 and its first three rates), each evaluated with
     the printed C's operations and common subexpressions (numeric.block_function): the
     double firmware's values to the last bit."""
@@ -353,7 +353,7 @@ def _rates_functions(rig) -> tuple:
            tuple(float(consts[s]) for s in sorted(consts, key=str)))
     fns = _rates_cache.get(key)
     if fns is None:
-        from tpmgen.codegen.model_blocks import kinematics_blocks
+        from tpmgen.model.formulas import kinematics_blocks
 
         blocks = {b.name: b for b in kinematics_blocks(rig)}
         fns = tuple(numeric.block_function(blocks[f"ik_rates_expr_{i}"]) for i in (1, 2, 3))

@@ -181,7 +181,7 @@ def _derived_gain_fields() -> tuple[Field, ...]:
 
 
 def _plant_param_fields() -> tuple[Field, ...]:
-    from tpmgen.codegen.model_blocks import PLANT_EXTRA_PARAMETERS, PLANT_PARAMETERS
+    from tpmgen.model.formulas import PLANT_EXTRA_PARAMETERS, PLANT_PARAMETERS
 
     return (tuple(Field(sym.name, "real", (), unit, doc) for sym, unit, doc in PLANT_PARAMETERS)
             + tuple(Field(name, "real", (), unit, doc) for name, unit, doc in PLANT_EXTRA_PARAMETERS))

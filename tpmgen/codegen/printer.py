@@ -20,6 +20,8 @@ import sympy as sp
 from sympy.codegen.ast import float32, float64, real
 from sympy.printing.c import C99CodePrinter
 
+from tpmgen.model.arithmetic import MAX_MULTIPLY_POWER, print_power
+
 
 @dataclass(frozen=True)
 class Precision:
@@ -48,29 +50,10 @@ FLOAT = Precision("float", "float", "F", 9)
 PRECISIONS = {"double": DOUBLE, "float": FLOAT}
 
 
-def print_power(printer, expr, one: str, sqrt: str, pow_: str, max_multiply: int) -> str:
-    """x**e as the firmware evaluates it, for this printer and for the reference's
-    (tpmgen.symbolic.numeric): 0 < e <= max_multiply as (x*x*...), left to right; a
-    negative integer e down to -max_multiply as (one/(x*x...)); e = 1/2 as sqrt(x), -1/2 as
-    (one/sqrt(x)); any other e as pow(x, e). ``one``, ``sqrt``, ``pow_``: the printer's own
-    spellings of the literal 1 and of the two functions."""
-    base, exp = expr.base, expr.exp
-    b = printer.parenthesize(base, sp.printing.precedence.PRECEDENCE["Mul"] + 1)
-    if exp.is_Integer and 0 < int(exp) <= max_multiply:
-        return "(" + "*".join([b] * int(exp)) + ")"
-    if exp.is_Integer and -max_multiply <= int(exp) < 0:
-        return f"({one}/(" + "*".join([b] * -int(exp)) + "))"
-    if exp == sp.Rational(1, 2):
-        return f"{sqrt}({printer._print(base)})"
-    if exp == sp.Rational(-1, 2):
-        return f"({one}/{sqrt}({printer._print(base)}))"
-    return f"{pow_}({printer._print(base)}, {printer._print(exp)})"
-
-
 class FirmwarePrinter(C99CodePrinter):
     """Prints real-valued sympy expressions as C for one precision."""
 
-    MAX_MULTIPLY_POWER = 4
+    MAX_MULTIPLY_POWER = MAX_MULTIPLY_POWER
 
     def __init__(self, precision: Precision, symbol_names: dict[str, str] | None = None,
                  hoisted: dict[sp.Expr, str] | None = None):
@@ -188,7 +171,7 @@ class FirmwarePrinter(C99CodePrinter):
 
     def _print_Function(self, expr):
         # An undefined function f(...) is the call of the returning block tpm__f_expr
-        # (tpmgen.codegen.blocks.Block.returns), defined earlier in tpm_formulas.h.
+        # (tpmgen.model.block.Block.returns), defined earlier in tpm_formulas.h.
         if isinstance(expr.func, sp.core.function.UndefinedFunction):
             return f"tpm__{expr.func.__name__}_expr({', '.join(self._print(a) for a in expr.args)})"
         return super()._print_Function(expr)

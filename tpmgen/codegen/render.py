@@ -12,6 +12,7 @@ from pathlib import Path
 import jinja2
 
 from tpmgen.codegen.printer import PRECISIONS
+from tpmgen.codegen.root_files import root_context
 from tpmgen.codegen.spec import build_spec
 from tpmgen.errors import TpmError
 
@@ -92,8 +93,6 @@ def render_tree(rig, precision_option: str, dest: Path) -> list[Path]:
             path.write_text(_normalise(text), encoding="utf-8")
             written.append(path)
     env = environment("double")
-    from tpmgen.codegen.toolchains import root_context
-
     extra = root_context(rig, specs, PRECISION_FILES)
     for template, name in ROOT_FILES:
         text = env.get_template(template).render(specs=specs, spec=next(iter(specs.values())), **extra)

@@ -13,7 +13,7 @@ import json
 from tpmgen import __version__
 from tpmgen.codegen import abi
 from tpmgen.codegen.blocks import print_block, print_step_block
-from tpmgen.codegen.model_blocks import (all_blocks, constants_for_header, controller_constants,
+from tpmgen.model.formulas import (all_blocks, constants_for_header, controller_constants,
                                          controller_step_blocks, integer_constants)
 from tpmgen.codegen.printer import PRECISIONS
 

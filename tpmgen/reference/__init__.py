@@ -12,26 +12,35 @@ from tpmgen.errors import InputError
 
 
 class Reference:
-    """The reference implementation of one rig (default: the embedded default rig)."""
+    """The reference implementation of one rig.
+
+    ``rig``: a loaded ``tpmgen.config.Rig``, the path of a rig TOML file, or None for the
+    embedded default rig (as ``Firmware.load(rig=...)``). A bad path or file raises
+    ``tpmgen.ConfigError``."""
 
     def __init__(self, rig=None):
         from tpmgen import config
 
-        self.rig = config.load_rig() if rig is None else rig
+        self.rig = config.as_rig(rig)
 
     # Kinematics (eq 1-19) ----------------------------------------------------
     def ik(self, p) -> np.ndarray:
+        """Platform centre p (3,) or (N, 3) in m -> piston positions (m); raises
+        UnreachableError outside the workspace or the stroke."""
         from tpmgen.reference.kinematics import kinematics
 
         return kinematics(self.rig).ik(p)
 
     def fk(self, q) -> np.ndarray:
+        """Piston positions q (3,) or (N, 3) in m -> platform centre (m); raises SingularError
+        or UnreachableError."""
         from tpmgen.reference.kinematics import kinematics
 
         return kinematics(self.rig).fk(q)
 
     # Actuator (eq 20-30) -----------------------------------------------------
     def flow_function(self, pressure_ratio) -> float:
+        """f~(pr) of eq 21 for a pressure ratio pr >= 0 (dimensionless)."""
         from tpmgen.reference.pneumatics import pneumatics
 
         if not np.isfinite(pressure_ratio) or pressure_ratio < 0:
@@ -39,33 +48,43 @@ class Reference:
         return float(pneumatics(self.rig).flow_function(float(pressure_ratio)))
 
     def rpa_deriv(self, x, u) -> np.ndarray:
+        """eq 20, 24 of one actuator: x = [x1 (m), x2 (m/s), Pa (Pa), Pb (Pa)], u in [-1, 1]
+        (spool opening) -> [x1', x2', Pa', Pb'] in m/s, m/s^2, Pa/s, Pa/s."""
         from tpmgen.reference.pneumatics import pneumatics
 
         return pneumatics(self.rig).rpa_deriv(x, u)
 
     def rpa_FG(self, x, u) -> tuple[float, float]:
+        """eq 29-30: F (m/s^3) and G (m/s^3 per unit opening) of x''' = F + G u at state x."""
         from tpmgen.reference.pneumatics import pneumatics
 
         return pneumatics(self.rig).rpa_FG(x, u)
 
     # Fuzzy (eq 38-46) --------------------------------------------------------
     def stfsmc_ufs(self, k) -> float:
+        """u_fs(k) of eq 45-46 (dimensionless; k is saturated to [-1, 1])."""
         from tpmgen.reference.fuzzy import stfsmc_ufs
 
         return stfsmc_ufs(k)
 
     def it2_reduce(self, lower, upper, alpha) -> tuple[float, float]:
+        """Exact Karnik-Mendel type reduction (eq 40) of the rule firings ``lower`` <=
+        ``upper`` with consequents ``alpha``: (y_l, y_r)."""
         from tpmgen.reference.fuzzy import it2_reduce
 
         return it2_reduce(lower, upper, alpha)
 
     # Controller and plant ----------------------------------------------------
     def controller(self, law: str = "ait2fc-stfsmc", record: bool = False):
+        """A controller of ``law`` (ait2fc-stfsmc, pid, smc) with the rig's gains;
+        ``.step(ref (3, 4), meas (3, 3)) -> volts (3,)``."""
         from tpmgen.reference.controller import Controller
 
         return Controller(self.rig, law=law, record=record)
 
     def plant(self, pistons_m=None, seed: int = 0):
+        """The simulated manipulator, starting at rest at ``pistons_m`` (m; default: home),
+        with sensor noise seeded by ``seed``."""
         from tpmgen.reference.plant import Plant
 
         return Plant(self.rig, seed=seed, pistons_m=pistons_m)

@@ -15,6 +15,7 @@ import numpy as np
 from tpmgen.errors import InputError
 from tpmgen.reference import fuzzy as rf
 from tpmgen.symbolic import controller as sc
+from tpmgen.model.numeric import formula_function
 from tpmgen.symbolic import fuzzy as sf
 
 N_ACTUATORS = 3
@@ -40,7 +41,7 @@ class _Bound:
     """A formula's numpy function with its gains bound: call with the inputs only."""
 
     def __init__(self, formula: sc.Formula, gains: dict):
-        self.fn = formula.function()
+        self.fn = formula_function(formula)
         self.gains = tuple(gains[g] for g in formula.gains)
         self.n_out = len(formula.outputs)
 

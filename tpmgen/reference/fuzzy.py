@@ -21,7 +21,8 @@ import numpy as np
 from tpmgen.errors import InputError
 from tpmgen.symbolic import controller as sc
 from tpmgen.symbolic import fuzzy as sf
-from tpmgen.symbolic import numeric
+from tpmgen.model import numeric
+from tpmgen.model.numeric import formula_function
 
 
 # --------------------------------------------------------------------------- input checks
@@ -189,7 +190,7 @@ def it2_reduce(lower, upper, alpha) -> tuple[float, float]:
 
 @lru_cache(maxsize=None)
 def _membership_functions(shape: str):
-    # The firmware's operations (tpmgen.symbolic.numeric): w^2 as w*w, libm's exp.
+    # The firmware's operations (tpmgen.model.numeric): w^2 as w*w, libm's exp.
     upper, lower = sf.membership_pair(shape)
     return (numeric.lambdify(sf.MEMBERSHIP_ARGS, upper), numeric.lambdify(sf.MEMBERSHIP_ARGS, lower))
 
@@ -224,7 +225,7 @@ class Antecedents:
 
 @lru_cache(maxsize=None)
 def _ufs_function():
-    return sc.stfsmc_ufs().function()
+    return formula_function(sc.stfsmc_ufs())
 
 
 def stfsmc_ufs(k) -> float:

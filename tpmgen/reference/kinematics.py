@@ -7,12 +7,9 @@ import functools
 import numpy as np
 
 from tpmgen.errors import InputError, SingularError, UnreachableError
-from tpmgen.symbolic import numeric
-
-# Forward kinematics is singular when |S| = |Q1Q2 + Q2Q3 + Q1Q3| <= this times (Q1^2 + Q2^2 +
-# Q3^2 + R1^2). R1^2 keeps the scale finite where every Q_i -> 0 (links hanging straight
-# down), a singular point that a scale of sum Q_i^2 alone would never flag.
-SINGULAR_RELATIVE_TOLERANCE = 1e-9
+from tpmgen.model import numeric
+from tpmgen.config import SINGULAR_RELATIVE_TOLERANCE
+from tpmgen.model.formulas import position_kinematics_blocks
 
 
 def as_vector3(value, name: str) -> np.ndarray:
@@ -32,12 +29,10 @@ class Kinematics:
     """IK (eq 9) and dependency-free FK (eq 17-19) of one rig, vectorised over poses."""
 
     def __init__(self, rig):
-        from tpmgen.codegen.model_blocks import position_kinematics_blocks
-
         self.rig = rig
         self.stroke_m = rig.geometry.stroke_m
         # The firmware's blocks (tpm_ik, tpm_fk): the same expressions and common
-        # subexpressions, with its operations (tpmgen.symbolic.numeric).
+        # subexpressions, with its operations (tpmgen.model.numeric).
         ik_block, fk_block = position_kinematics_blocks(rig)
         self._ik = numeric.block_function(ik_block)     # U^2 - V (3), then x1 (3)
         self._fk = numeric.block_function(fk_block)     # S, scale, eq 19 radicand, x, y, z

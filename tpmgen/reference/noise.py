@@ -46,7 +46,8 @@ class GaussianNoise:
 
 
 def _make_normal_pair():
-    from tpmgen.symbolic import numeric, sensors
+    from tpmgen.model import numeric
+    from tpmgen.symbolic import sensors
 
     # Scalar libm calls (math's), as the C firmware makes them.
     return numeric.lambdify((sensors.uniform_1, sensors.uniform_2), sensors.box_muller(), scalar=True)

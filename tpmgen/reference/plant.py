@@ -26,8 +26,8 @@ that left [0, stroke] is put back on the end and its speed into the end is rever
 Measurements: the encoder rounds x1 to its resolution (halves up); pressures get seeded
 Gaussian noise (tpmgen.reference.noise, reproduced bit for bit by the C plant).
 The generated C plant (templates/tpm_plant.c.j2) runs this algorithm operation for operation;
-the formulas here are the C plant's own blocks (tpmgen.codegen.model_blocks.plant_blocks),
-lambdified for scalars with the C's operations (tpmgen.symbolic.numeric.ScalarPrinter:
+the formulas here are the C plant's own blocks (tpmgen.model.formulas.plant_blocks),
+lambdified for scalars with the C's operations (tpmgen.model.numeric.ScalarPrinter:
 math's functions, the platform's libm, as the C uses; powers as the C prints them; only the
 taken branch of a Piecewise is evaluated), with the rig's parameters passed at run time as
 the C passes tpm_plant_params: in double the two plants give the same bits.
@@ -38,91 +38,14 @@ from __future__ import annotations
 import functools
 
 import numpy as np
-import sympy as sp
 
 from tpmgen.errors import InputError
+from tpmgen.model import numeric
+from tpmgen.model.plant import EVENT_ITERATIONS, EVENT_TIME_TOLERANCE, MAX_EVENTS, N_ACTUATORS, N_PLANT_STATES
 from tpmgen.reference.kinematics import kinematics
 from tpmgen.reference.noise import GaussianNoise
-from tpmgen.symbolic import numeric
 from tpmgen.symbolic import pneumatics as pn
 from tpmgen.symbolic import sensors
-
-N_ACTUATORS = 3
-N_PLANT_STATES = 5
-MAX_EVENTS = 6              # per actuator and sub-step (friction and valve kinks together)
-EVENT_ITERATIONS = 30       # Illinois steps per event; typically < 10 reach the tolerance
-EVENT_TIME_TOLERANCE = 1e-12   # bracket width, as a fraction of the sub-step
-
-
-def event_time_tolerance(precision: str = "double") -> float:
-    """EVENT_TIME_TOLERANCE, or 16 ulps of the sub-step where the precision cannot resolve it
-    (float: 1e-12 of a step is below an event time's resolution, so a bracket could never
-    shrink to it and the point just past an edge's root would round back onto the root)."""
-    eps = float(np.finfo(np.float32 if precision == "float" else np.float64).eps)
-    return max(EVENT_TIME_TOLERANCE, 16.0 * eps)
-
-SIGMA = sp.Symbol("sigma", real=True)   # friction mode: +-1 moving that way, 0 stuck
-
-
-def mode_derivative() -> tuple[sp.Expr, ...]:
-    """plant_derivative() in one friction mode of eq 24, held over an integration.
-
-    sigma = +-1: moving, sign(x2) replaced by sigma and the x2 = 0 branches dropped (at
-    x2 = 0 this is the breakaway acceleration when sigma = sign(A (P_a - P_b)));
-    sigma = 0: stuck, x1' = x2' = 0 and the pressures and spool at x2 = 0."""
-    x2 = pn.x2
-    full = pn.plant_derivative()
-    moving = [e.replace(lambda q: isinstance(q, sp.Equality) and x2 in q.free_symbols, lambda q: sp.false)
-              .subs(sp.sign(x2), SIGMA) for e in full]
-    if any(e.has(sp.Eq) or e.has(sp.sign(x2)) for e in moving) or not moving[1].has(SIGMA):
-        raise InputError("mode_derivative: plant_derivative() no longer has the sign(x2) / Eq(x2, 0) form")
-    stuck = [sp.Integer(0), sp.Integer(0)] + [e.xreplace({x2: sp.Integer(0)}) for e in full[2:]]
-    return tuple(m if m == s else sp.Piecewise((s, sp.Eq(SIGMA, 0)), (m, True)) for m, s in zip(moving, stuck))
-
-
-def breakaway_direction() -> sp.Expr:
-    """sign(A (P_a - P_b)): the direction a stuck piston breaks away in (eq 24)."""
-    return sp.sign(pn.applied_force())
-
-
-def dead_zone_edges() -> tuple[sp.Expr, sp.Expr]:
-    """s_v - d and s_v + d: zero where the spool is on an edge of the valve's dead zone (the
-    opening's kinks; with d = 0 both are the valve branch switch at s_v = 0)."""
-    d = pn.dead_zone_fraction()
-    return pn.spool - d, pn.spool + d
-
-
-STEP = sp.Symbol("h", positive=True)          # time into an RK4 step from its start
-SPOOL_RATE = sp.Symbol("k1_s", real=True)      # the spool's rate at the step's start (RK4's k1)
-
-
-def spool_edges_along_step() -> tuple[sp.Expr, ...]:
-    """dead_zone_edges() at the spool that an RK4 step of length h from s_v gives, both edges,
-    then their slopes in h.
-
-    s_v' is affine in s_v while the voltage is held (spool_rate: the lag), so RK4's stages
-    give the spool as a polynomial in h (quartic; the exact lag's Taylor polynomial) with the
-    start's rate k1_s as its only input: an edge crossing is a root of it, found by Newton's
-    method without RK4 partial steps of the whole state."""
-    rate = pn.spool_rate(pn.volts, pn.spool)
-    slope = sp.diff(rate, pn.spool)
-    if slope.free_symbols & {pn.spool, pn.volts, *pn.STATE}:
-        raise InputError("spool_edges_along_step: the spool rate is no longer affine in the spool")
-    s0 = pn.spool
-
-    def f(s):
-        return SPOOL_RATE + slope * (s - s0)
-
-    k1 = f(s0)
-    k2 = f(s0 + STEP / 2 * k1)
-    k3 = f(s0 + STEP / 2 * k2)
-    k4 = f(s0 + STEP * k3)
-    spool_h = s0 + sp.horner(sp.expand(STEP / 6 * (k1 + 2 * k2 + 2 * k3 + k4)), STEP)
-    edges = [e.subs(pn.spool, spool_h) for e in dead_zone_edges()]
-    return (*edges, *[sp.diff(e, STEP) for e in edges])
-
-
-REST_PRESSURE = (pn.P_s + pn.P_e) / 2     # both chambers at rest (initial_state)
 
 
 def initial_state(rig, pistons_m=None) -> np.ndarray:
@@ -141,10 +64,10 @@ def initial_state(rig, pistons_m=None) -> np.ndarray:
 @functools.lru_cache(maxsize=16)
 def _functions(rig):
     """The mode rates, stick margin, breakaway direction and dead-zone edges of a rig: the C
-    plant's own blocks (tpmgen.codegen.model_blocks.plant_blocks), evaluated with its
+    plant's own blocks (tpmgen.model.formulas.plant_blocks), evaluated with its
     operations, and the rig's physical parameters passed as the C passes tpm_plant_params,
     so that the double C plant gives the same bits."""
-    from tpmgen.codegen.model_blocks import actuator_blocks, plant_blocks, plant_parameter_values
+    from tpmgen.model.formulas import actuator_blocks, plant_blocks, plant_parameter_values
 
     blocks = {b.name: b for b in plant_blocks(rig)}
     subsonic = numeric.block_function({b.name: b for b in actuator_blocks(rig)}["flow_subsonic_expr"], scalar=True)

@@ -8,7 +8,7 @@ import numpy as np
 import sympy as sp
 
 from tpmgen.errors import InputError
-from tpmgen.symbolic import numeric
+from tpmgen.model import numeric
 from tpmgen.symbolic import pneumatics as sp_pn
 
 
@@ -51,14 +51,14 @@ class Pneumatics:
     """eq 20-30 of one rig, lambdified from the symbolic layer."""
 
     def __init__(self, rig):
-        from tpmgen.codegen.model_blocks import actuator_blocks
+        from tpmgen.model.formulas import actuator_blocks
 
         self.rig = rig
         consts = sp_pn.constants(rig)
         self.constants = consts
         # The flow function, eq 20 and F, G: the firmware's blocks of these formulas (the same
         # expressions, constants and common subexpressions), with its operations
-        # (tpmgen.symbolic.numeric): tpm_flow_function, tpm_rpa_deriv, tpm_rpa_FG and the
+        # (tpmgen.model.numeric): tpm_flow_function, tpm_rpa_deriv, tpm_rpa_FG and the
         # controller's model F, G give the same numbers in double.
         blocks = {b.name: b for b in actuator_blocks(rig)}
         subsonic = numeric.block_function(blocks["flow_subsonic_expr"])

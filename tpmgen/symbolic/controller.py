@@ -19,12 +19,10 @@ from __future__ import annotations
 import math
 
 from dataclasses import dataclass, field
-from typing import Callable
 
 import sympy as sp
 
 from tpmgen.symbolic import fuzzy as sf
-from tpmgen.symbolic import numeric
 from tpmgen.symbolic import pneumatics as pn
 
 # --------------------------------------------------------------------------- symbols
@@ -200,36 +198,6 @@ class Formula:
         if bake:
             out = {o: ex.subs(dict(self.constants)) for o, ex in out.items()}
         return out
-
-    def function(self) -> Callable[..., tuple[float, ...]]:
-        """A numpy function f(*inputs, *gains) -> outputs, evaluating the steps in order
-        (each step lambdified on its own, so the intermediates are the printed ones) with the
-        printed C's operations: powers as products, the C library's exp (see
-        tpmgen.symbolic.numeric)."""
-        if not self._fns:
-            known = list(self.inputs) + list(self.gains) + [c for c, _ in self.constants]
-            for name, expr in self.steps:
-                free = expr.free_symbols - set(known)
-                if free:  # pragma: no cover - a formula definition bug
-                    raise AssertionError(f"{self.name}: {name} uses undefined {free}")
-                self._fns.append((name, tuple(known), numeric.lambdify(tuple(known), expr)))
-                known.append(name)
-        fns = self._fns
-        n_in = len(self.inputs) + len(self.gains)
-        all_names = list(self.inputs) + list(self.gains)
-        outputs = self.outputs
-        consts = dict(self.constants)
-
-        def evaluate(*args):
-            if len(args) != n_in:
-                raise TypeError(f"{self.name}: expected {n_in} arguments, got {len(args)}")
-            env = dict(zip(all_names, args))
-            env.update(consts)
-            for name, known, fn in fns:
-                env[name] = fn(*(env[s] for s in known))
-            return tuple(env[o] for o in outputs)
-
-        return evaluate
 
 
 def _sat(v: sp.Expr, lim: sp.Expr) -> sp.Expr:

@@ -200,12 +200,6 @@ class Camera:
         x2, y2 = self.pixel_to_world(u0, v0 + 1.0, height_m)
         return float(np.sqrt(abs((x1 - x0) * (y2 - y0) - (y1 - y0) * (x2 - x0))))
 
-    def render(self, scene, t_s: float = 0.0, rng=None) -> np.ndarray:
-        """Renders a ``tpmgen.vision.scene.Scene`` as this camera sees it at time ``t_s``."""
-        from tpmgen.vision.scene import render_scene
-
-        return render_scene(self, scene, t_s=t_s, rng=rng)
-
     # -- serialisation --------------------------------------------------------------------
     def to_dict(self) -> dict:
         return {

@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import sympy as sp
 
-from tpmgen.codegen.blocks import Block, StepBlock
+from tpmgen.config import SINGULAR_RELATIVE_TOLERANCE
+from tpmgen.model import plant as rp
+from tpmgen.model.block import Block, StepBlock
+from tpmgen.model.plant import EVENT_ITERATIONS, MAX_EVENTS, event_time_tolerance
 from tpmgen.symbolic import kinematics as sk
 from tpmgen.symbolic import linearization as sl
 from tpmgen.symbolic import pneumatics as pn
@@ -116,10 +119,8 @@ def plant_parameter_values(rig) -> dict[str, float]:
 
 
 def plant_blocks(rig) -> list[Block]:
-    """The fixed-step plant's formulas (tpmgen.reference.plant), with its physical parameters
+    """The fixed-step plant's formulas (tpmgen.model.plant), with its physical parameters
     as inputs (the template passes the fields of tpm_plant_params) and the gas baked in."""
-    from tpmgen.reference import plant as rp
-
     consts = pn.constants(rig)
     baked = {s: consts[s] for s in PLANT_BAKED}
     # The subsonic flow called (flow_subsonic_expr, which shares its expm1), not printed inline.
@@ -210,7 +211,6 @@ def all_blocks(rig) -> list[Block]:
 
 def constants_for_header(rig, precision: str = "double") -> list[tuple[str, float, str, str]]:
     """Rig constants the templates need as numbers: (macro, value, unit, doc)."""
-    from tpmgen.reference.kinematics import SINGULAR_RELATIVE_TOLERANCE
 
     return [
         ("TPM_STROKE_M", rig.geometry.stroke_m, "m", "usable stroke of each actuator"),
@@ -228,8 +228,7 @@ def constants_for_header(rig, precision: str = "double") -> list[tuple[str, floa
 
 def plant_default_constants(rig, precision: str = "double") -> list[tuple[str, float, str, str]]:
     """TPM_PLANT_<FIELD>: the rig's tpm_plant_params (tpm_plant_params_default), and the
-    event search's tolerance (tpmgen.reference.plant.event_time_tolerance for the precision)."""
-    from tpmgen.reference.plant import event_time_tolerance
+    event search's tolerance (tpmgen.model.plant.event_time_tolerance for the precision)."""
 
     units = {sym.name: (unit, doc) for sym, unit, doc in PLANT_PARAMETERS}
     units.update({name: (unit, doc) for name, unit, doc in PLANT_EXTRA_PARAMETERS})
@@ -240,7 +239,6 @@ def plant_default_constants(rig, precision: str = "double") -> list[tuple[str, f
 
 
 def _plant_limits() -> tuple[int, int]:
-    from tpmgen.reference.plant import EVENT_ITERATIONS, MAX_EVENTS
 
     return MAX_EVENTS, EVENT_ITERATIONS
 

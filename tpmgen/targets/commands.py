@@ -47,7 +47,8 @@ def _cmd_generate(args: argparse.Namespace) -> int:
 
 
 def _cmd_build(args: argparse.Namespace) -> int:
-    from tpmgen.codegen import render, targets
+    from tpmgen.codegen import render
+    from tpmgen.targets import build as targets
     from tpmgen.output import emit_json
 
     src = Path(args.source) if args.source else _default_out()
@@ -64,7 +65,8 @@ def _cmd_build(args: argparse.Namespace) -> int:
 
 def _cmd_verify(args: argparse.Namespace) -> int:
     from tpmgen import config
-    from tpmgen.codegen import render, targets
+    from tpmgen.codegen import render
+    from tpmgen.targets import build as targets
     from tpmgen.output import emit_json, table
 
     rig = config.load_rig(args.rig)

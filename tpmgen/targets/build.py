@@ -20,7 +20,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from tpmgen.codegen import toolchains
+from tpmgen.targets import toolchains
 from tpmgen.errors import TpmError, ToolchainError
 
 TARGETS = ("host", "crio", "cortex-m4f")
@@ -75,7 +75,7 @@ def _check_source(src_root: Path, precision: str) -> None:
 
 def cross_build(target: str, src_root: Path, precision: str, runner_max_n: int = 2000) -> CrossBuild:
     """Configures and builds the generated CMake project for a target (cached by content)."""
-    from tpmgen.codegen.build import cache_root
+    from tpmgen.hostbuild import cache_root
 
     _check_args(target, precision)
     src_root = Path(src_root).resolve()
@@ -134,7 +134,7 @@ def _run(cmd: list[str], what: str) -> None:
 
 
 def build(target: str, src_root: Path, precision: str, out_dir: Path | None) -> dict:
-    from tpmgen.codegen.build import compile_shared
+    from tpmgen.hostbuild import compile_shared
 
     _check_args(target, precision)
     if target == "host":
@@ -162,7 +162,7 @@ def build(target: str, src_root: Path, precision: str, out_dir: Path | None) -> 
 def source_for(rig) -> Path:
     """The generated folder for this rig: the checkout's generated_c/ when it is that rig's,
     else a rendering into the cache."""
-    from tpmgen.codegen.build import cache_root
+    from tpmgen.hostbuild import cache_root
     from tpmgen.codegen.render import generate
     from tpmgen.firmware import repo_generated_dir
 
@@ -196,8 +196,8 @@ def _spec_hash(header: Path) -> str:
 
 def open_target(target: str, rig, precision: str, compare_host: bool = True, src_root: Path | None = None):
     """A TargetFirmware running on the target's emulator (use it as a context manager)."""
-    from tpmgen.codegen.build import compile_shared
-    from tpmgen.codegen.pil import TargetFirmware, little_endian_host
+    from tpmgen.hostbuild import compile_shared
+    from tpmgen.targets.pil import TargetFirmware, little_endian_host
     from tpmgen.firmware import _read_int_macros
 
     _check_args(target, precision)
@@ -214,7 +214,7 @@ def open_target(target: str, rig, precision: str, compare_host: bool = True, src
 
 
 def verify(target: str, rig, precision: str, cases: int = 10000) -> dict:
-    from tpmgen.codegen.verify import judge_agreement, verify_host
+    from tpmgen.targets.verify import judge_agreement, verify_host
 
     if cases < 1:
         raise TpmError(f"--cases: got {cases}; expected at least 1")

@@ -9,14 +9,9 @@ import subprocess
 import tempfile
 from pathlib import Path
 
+from tpmgen.codegen.target_table import STRICT_FLAGS
 from tpmgen.errors import ToolchainError
 
-# The firmware's warning policy (ARCHITECTURE.md); -ffp-contract=off keeps a*b+c unfused,
-# as the numpy reference computes it.
-STRICT_FLAGS = (
-    "-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Wconversion", "-Wdouble-promotion",
-    "-Wfloat-conversion", "-Werror", "-ffp-contract=off",
-)
 HOST_FLAGS = ("-O2", "-fPIC", "-shared")
 
 

@@ -11,8 +11,8 @@ import subprocess
 from dataclasses import dataclass
 from pathlib import Path
 
-from tpmgen.codegen import toolchains
-from tpmgen.codegen.build import STRICT_FLAGS
+from tpmgen.targets import toolchains
+from tpmgen.codegen.target_table import STRICT_FLAGS
 from tpmgen.errors import ToolchainError
 
 HEAP = frozenset({"malloc", "calloc", "realloc", "free", "aligned_alloc", "posix_memalign", "memalign",

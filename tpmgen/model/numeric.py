@@ -15,7 +15,7 @@ percent of inputs, and prints a Float with its decimal precision. The printed C
 
 The printers here print the same operations: products and quotients in the same order
 (sympy's CodePrinter._print_Mul and StrPrinter._print_Add, shared with the C printer),
-powers by the rules above (one function for both, tpmgen.codegen.printer.print_power), numbers as the same doubles, transcendental functions through
+powers by the rules above (one function for both, tpmgen.model.arithmetic.print_power), numbers as the same doubles, transcendental functions through
 Python's math module (the platform's libm, as the C links), applied element by element to
 arrays. Exact operations stay numpy's: sqrt (correctly rounded, IEEE), abs, floor, sign
 (numpy.sign(-0.0) is +0.0, as the C's ternary), comparisons and select. A C function without
@@ -31,15 +31,15 @@ the plant's right-hand sides).
 from __future__ import annotations
 
 import math
+from typing import Callable
 
 import numpy as np
 import sympy as sp
 from sympy.printing.numpy import NumPyPrinter
 from sympy.printing.pycode import PythonCodePrinter, _print_known_func
 
-from tpmgen.codegen.printer import FirmwarePrinter, print_power
+from tpmgen.model.arithmetic import MAX_MULTIPLY_POWER, print_power
 
-MAX_MULTIPLY_POWER = FirmwarePrinter.MAX_MULTIPLY_POWER
 
 # sympy function (class name) -> the C library function the firmware calls, through math.
 # exp2 and cbrt are in math from Python 3.11 on.
@@ -133,7 +133,7 @@ NAMESPACE: dict[str, object] = {**LIBM_FUNCTIONS, "c_max": c_max, "c_min": c_min
 
 def _refuse(self, expr):
     raise NotImplementedError(f"{type(expr).__name__}: no evaluation identical to the C library's "
-                              "(tpmgen.symbolic.numeric)")
+                              "(tpmgen.model.numeric)")
 
 
 class _FirmwareArithmetic:
@@ -208,13 +208,13 @@ def lambdify(args, expr, *, scalar: bool = False, functions: dict | None = None,
 
 
 def block_function(block, *, scalar: bool = False, functions: dict | None = None, bound: dict | None = None):
-    """A tpmgen.codegen.blocks.Block's outputs as one function of its inputs, evaluating the
+    """A tpmgen.model.block.Block's outputs as one function of its inputs, evaluating the
     printed C's operations: the same common-subexpression pass (blocks.block_cse) when the
     block has one. Returns a list of outputs. ``bound`` (input name -> value): those inputs
     are fixed (the C's run-time parameters), and the function takes the others, in order."""
     import functools
 
-    from tpmgen.codegen.blocks import block_cse
+    from tpmgen.model.block import block_cse
 
     bound = bound or {}
     fixed = tuple(sym for sym in block.inputs if sym.name in bound)
@@ -222,3 +222,33 @@ def block_function(block, *, scalar: bool = False, functions: dict | None = None
     f = lambdify((*fixed, *free), list(block.outputs), scalar=scalar, functions=functions,
                  cse=block_cse if block.cse else False)
     return functools.partial(f, *(bound[sym.name] for sym in fixed)) if fixed else f
+
+
+def formula_function(formula) -> Callable[..., tuple[float, ...]]:
+    """A tpmgen.symbolic.controller.Formula as a numpy function f(*inputs, *gains) -> outputs,
+    evaluating the steps in order (each step lambdified on its own, so the intermediates are
+    the printed ones) with the printed C's operations. Cached on the formula."""
+    if not formula._fns:
+        known = list(formula.inputs) + list(formula.gains) + [c for c, _ in formula.constants]
+        for name, expr in formula.steps:
+            free = expr.free_symbols - set(known)
+            if free:  # pragma: no cover - a formula definition bug
+                raise AssertionError(f"{formula.name}: {name} uses undefined {free}")
+            formula._fns.append((name, tuple(known), lambdify(tuple(known), expr)))
+            known.append(name)
+    fns = formula._fns
+    n_in = len(formula.inputs) + len(formula.gains)
+    all_names = list(formula.inputs) + list(formula.gains)
+    outputs = formula.outputs
+    consts = dict(formula.constants)
+
+    def evaluate(*args):
+        if len(args) != n_in:
+            raise TypeError(f"{formula.name}: expected {n_in} arguments, got {len(args)}")
+        env = dict(zip(all_names, args))
+        env.update(consts)
+        for name, known, fn in fns:
+            env[name] = fn(*(env[s] for s in known))
+        return tuple(env[o] for o in outputs)
+
+    return evaluate

@@ -1,0 +1,1 @@
+"""Builds, toolchains, emulated-target runs, verification and static checks of generated C."""

@@ -28,7 +28,7 @@ sys.path.insert(0, str(REPO))
 from tpmgen import config  # noqa: E402
 from tpmgen.targets import static_analysis as sa  # noqa: E402
 from tpmgen.targets import build as targets, toolchains  # noqa: E402
-from tpmgen.codegen.target_table import STRICT_FLAGS  # noqa: E402
+from tpmgen.codegen.target_table import STRICT_FLAGS, release_optimisation  # noqa: E402
 
 PROBE = r"""
 #include "tpm.h"
@@ -69,7 +69,7 @@ def m4f_sizes(work: Path) -> dict:
     probe_c.write_text(PROBE)
     elf, mapfile = work / "probe.elf", work / "probe.map"
     tc = toolchains.toolchain("cortex-m4f")
-    cmd = [tc.cc, *tc.flags, *STRICT_FLAGS, toolchains.release_optimisation("cortex-m4f"), "-ffunction-sections", "-fdata-sections", "-nostartfiles",
+    cmd = [tc.cc, *tc.flags, *STRICT_FLAGS, release_optimisation("cortex-m4f"), "-ffunction-sections", "-fdata-sections", "-nostartfiles",
            "-I", str(GENERATED / "float"), str(probe_c), str(GENERATED / "cortex-m4f" / "startup_mps2_an386.c"),
            str(cb.static_library), "-lm", f"-T{GENERATED / 'cortex-m4f' / 'mps2_an386.ld'}",
            "-Wl,--gc-sections", f"-Wl,-Map={mapfile}", "-o", str(elf)]

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from tpmgen.targets import toolchains
-from tpmgen.codegen.target_table import STRICT_FLAGS
+from tpmgen.codegen.target_table import STRICT_FLAGS, release_optimisation
 from tpmgen.errors import ToolchainError
 
 HEAP = frozenset({"malloc", "calloc", "realloc", "free", "aligned_alloc", "posix_memalign", "memalign",
@@ -43,7 +43,7 @@ def compile_objects(target: str, src_dir: Path, out_dir: Path, extra: tuple[str,
     objs = []
     for c_file in sorted(Path(src_dir).glob("*.c")):
         obj = out_dir / (c_file.stem + ".o")
-        cmd = [cc, *flags, *STRICT_FLAGS, toolchains.release_optimisation(target), *extra, "-I", str(src_dir), "-c", str(c_file),
+        cmd = [cc, *flags, *STRICT_FLAGS, release_optimisation(target), *extra, "-I", str(src_dir), "-c", str(c_file),
                "-o", str(obj)]
         proc = subprocess.run(cmd, capture_output=True, text=True, cwd=out_dir)
         if proc.returncode != 0 or proc.stderr.strip():

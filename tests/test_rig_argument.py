@@ -90,3 +90,30 @@ def test_unreachable_home_names_the_key():
     text = edit_rig(load_rig_text(), "geometry", "home_m", "[0.0, 0.0, -0.2]")
     with pytest.raises(ConfigError, match="geometry.home_m"):
         parse_rig(text, file="x.toml")
+
+
+def test_every_public_method_says_what_it_does():
+    import inspect
+
+    from tpmgen import firmware
+    from tpmgen.reference.controller import Controller
+    from tpmgen.reference.plant import Plant
+
+    missing = [f"{cls.__name__}.{name}"
+               for cls in (firmware.Firmware, firmware.FirmwareController, firmware.FirmwarePlant,
+                           firmware.FirmwareMotion, Reference, Controller, Plant)
+               for name, fn in inspect.getmembers(cls, predicate=inspect.isfunction)
+               if not name.startswith("_") and not (fn.__doc__ or "").strip()]
+    assert not missing, missing
+
+
+def test_firmware_and_reference_take_the_same_batches():
+    from tpmgen.firmware import Firmware
+
+    fw, ref = Firmware.load("double"), Reference()
+    poses = np.array([[0.0, 0.0, -0.666], [0.05, -0.03, -0.62], [-0.1, 0.08, -0.6]])
+    q = fw.ik(poses)
+    assert q.shape == (3, 3)
+    assert np.array_equal(q, ref.ik(poses))
+    assert np.array_equal(fw.fk(q), ref.fk(q))
+    assert np.array_equal(fw.ik(poses[1]), ref.ik(poses[1]))

@@ -158,26 +158,43 @@ class Firmware:
 
     # ---------------------------------------------------------------- contract API
     def ik(self, p) -> np.ndarray:
-        (q,) = self._checked("tpm_ik", _vec(p, 3, "p"))
-        return q
+        """Platform centre p (3,) or (N, 3) in m -> piston positions (m), as
+        Reference.ik; raises UnreachableError outside the workspace or the stroke."""
+        return self._rows(p, lambda row: self._checked("tpm_ik", _vec(row, 3, "p"))[0], "p")
 
     def fk(self, q) -> np.ndarray:
-        (p,) = self._checked("tpm_fk", _vec(q, 3, "q"))
-        return p
+        """Piston positions q (3,) or (N, 3) in m -> platform centre (m), as Reference.fk;
+        raises SingularError or UnreachableError."""
+        return self._rows(q, lambda row: self._checked("tpm_fk", _vec(row, 3, "q"))[0], "q")
+
+    @staticmethod
+    def _rows(value, one, name: str) -> np.ndarray:
+        """``one`` applied to a vector (3,) or to each row of (N, 3), as the reference's
+        vectorised kinematics takes them."""
+        arr = np.asarray(value)
+        if arr.ndim == 2 and arr.shape[1:] == (3,):
+            return np.array([one(row) for row in arr]).reshape(arr.shape)
+        return one(value)
 
     def ik_rates(self, p, v, a, j) -> np.ndarray:
+        """Joint references (3, 4): per actuator x1 (m) and its first three rates (m/s, m/s^2,
+        m/s^3) from the platform's position p (m), velocity v, acceleration a and jerk j (3,)."""
         (ref,) = self._checked("tpm_ik_rates", _vec(p, 3, "p"), _vec(v, 3, "v"), _vec(a, 3, "a"), _vec(j, 3, "j"))
         return ref
 
     def flow_function(self, pressure_ratio) -> float:
+        """f~(pr) of eq 21 for a pressure ratio pr >= 0 (dimensionless)."""
         (f,) = self._checked("tpm_flow_function", float(pressure_ratio))
         return f
 
     def rpa_deriv(self, x, u) -> np.ndarray:
+        """eq 20, 24 of one actuator: x = [x1 (m), x2 (m/s), Pa (Pa), Pb (Pa)], u in [-1, 1]
+        (spool opening) -> [x1', x2', Pa', Pb'] in m/s, m/s^2, Pa/s, Pa/s."""
         (dx,) = self._checked("tpm_rpa_deriv", _vec(x, 4, "x"), float(u))
         return dx
 
     def rpa_FG(self, x, u) -> tuple[float, float]:
+        """eq 29-30: F (m/s^3) and G (m/s^3 per unit opening) of x''' = F + G u at state x."""
         F, G = self._checked("tpm_rpa_FG", _vec(x, 4, "x"), float(u))
         return F, G
 
@@ -201,10 +218,13 @@ class Firmware:
         return params
 
     def stfsmc_ufs(self, k) -> float:
+        """u_fs(k) of eq 45-46 (dimensionless; k is saturated to [-1, 1])."""
         (ufs,) = self._checked("tpm_stfsmc_ufs", float(k))
         return ufs
 
     def it2_reduce(self, lower, upper, alpha) -> tuple[float, float]:
+        """Exact Karnik-Mendel type reduction (eq 40) of TPM_N_RULES rule firings ``lower`` <=
+        ``upper`` with consequents ``alpha``: (y_l, y_r)."""
         m = self.macros["TPM_N_RULES"]
         a = np.asarray(alpha, dtype=float)
         if a.ndim == 1:
@@ -215,11 +235,14 @@ class Firmware:
         return y_l, y_r
 
     def default_gains(self):
+        """The rig's default gains (struct tpm_gains, SI units as the rig file's keys)."""
         g = self.structs["tpm_gains"]()
         self._checked("tpm_gains_default", g)
         return g
 
     def controller(self, law: str = "ait2fc-stfsmc", gains=None) -> "FirmwareController":
+        """A controller of ``law`` (ait2fc-stfsmc, pid, smc) with ``gains`` (default: the
+        rig's); ``.step(ref (3, 4), meas (3, 3)) -> volts (3,)``."""
         return FirmwareController(self, law, gains)
 
     def simulate(self, references, seed: int = 0, pistons_m=None, law: str = "ait2fc-stfsmc",
@@ -256,6 +279,7 @@ class FirmwareController:
         self.reset()
 
     def reset(self) -> None:
+        """Reinitialises the controller state with the gains in use."""
         self.fw._checked("tpm_controller_init", self.struct, self.gains, LAW_CODES[self.law])
 
     def set_gains(self, gains) -> None:
@@ -265,6 +289,8 @@ class FirmwareController:
         self.gains = gains
 
     def step(self, ref, meas) -> np.ndarray:
+        """One control period: ref (3, 4) per actuator x_d (m) and its first three rates,
+        meas (3, 3) per actuator position (m), Pa and Pb (Pa) -> valve voltages (3,) in V."""
         ref = np.asarray(ref, dtype=float)
         meas = np.asarray(meas, dtype=float)
         if ref.shape != (3, 4) or meas.shape != (3, 3):
@@ -318,9 +344,11 @@ class FirmwarePlant:
         return int(self.struct.edge_fallbacks)
 
     def step(self, volts) -> None:
+        """Integrates the plant over one control period with the valve voltages (3,) in V held."""
         self.fw._checked("tpm_plant_step", self.struct, _vec(volts, 3, "volts"))
 
     def measure(self) -> np.ndarray:
+        """The sensors now (3, 3): per actuator encoder position (m), Pa and Pb (Pa)."""
         (meas,) = self.fw._checked("tpm_plant_measure", self.struct)
         return meas
 
@@ -412,6 +440,8 @@ class FirmwareMotion:
         fw._checked("tpm_motion_init", self.struct, _vec(p_m, 3, "p_m"))
 
     def submit(self, message: bytes) -> str:
+        """Hands one command message (tpmgen.protocol) to the on-target decoder; returns its
+        status name."""
         data = bytes(message)
         buf = (ctypes.c_uint8 * max(1, len(data))).from_buffer_copy(data or b"\0")
         _, cfn = self.fw.functions["tpm_motion_submit"]

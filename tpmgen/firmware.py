@@ -118,7 +118,10 @@ class Firmware:
 
     # ---------------------------------------------------------------- calling
     def call(self, name: str, *values):
-        """Calls a firmware function: arrays in, a tuple of output arrays/scalars back."""
+        """Calls a firmware function by its ABI entry: scalars and arrays in (arrays of any
+        ABI type: tpm_real, u8, u32, i32...), a status and the list of outputs back (arrays
+        shaped as the ABI says, scalar outputs as Python numbers). Omitted trailing outputs
+        are allocated; a struct argument is a ctypes instance of ``self.structs``."""
         fn, cfn = self.functions[name]
         c_args, outputs = [], []
         padded = values + (None,) * (len(fn.args) - len(values))
@@ -132,20 +135,25 @@ class Firmware:
             if a.direction == "in" and not a.shape:
                 c_args.append(v)
                 continue
+            ctype = self.real if a.ctype == "real" else _SCALARS[a.ctype]
+            dtype = self.np_real if a.ctype == "real" else np.dtype(ctype)
             dims = _shape_dims(a.shape, self.macros, by_name) if a.shape else ()
             size = int(np.prod(dims)) if dims else 1
             if a.direction == "in":
-                arr = np.ascontiguousarray(v, dtype=self.np_real).reshape(-1)
+                arr = np.ascontiguousarray(v, dtype=dtype).reshape(-1)
                 if arr.size != size:
                     raise InputError(f"{name}: {a.name} needs {size} values, got {arr.size}")
+                if size == 0:
+                    arr = np.zeros(1, dtype=dtype)   # a valid pointer for an empty input
             else:
-                arr = np.zeros(size, dtype=self.np_real) if v is None else np.ascontiguousarray(v, dtype=self.np_real)
+                arr = np.zeros(size, dtype=dtype) if v is None else np.ascontiguousarray(v, dtype=dtype)
                 outputs.append((a, arr, dims))
-            c_args.append(arr.ctypes.data_as(ctypes.POINTER(self.real)))
+            c_args.append(arr.ctypes.data_as(ctypes.POINTER(ctype)))
         status = cfn(*c_args)
         results = []
         for a, arr, dims in outputs:
-            results.append(arr.reshape(dims).astype(float) if a.shape else float(arr[0]))
+            as_python = arr.astype(float) if a.ctype == "real" else arr.astype(int)
+            results.append(as_python.reshape(dims) if a.shape else as_python[0].item())
         return status, results
 
     def _checked(self, name: str, *values):
@@ -442,23 +450,14 @@ class FirmwareMotion:
     def submit(self, message: bytes) -> str:
         """Hands one command message (tpmgen.protocol) to the on-target decoder; returns its
         status name."""
-        data = bytes(message)
-        buf = (ctypes.c_uint8 * max(1, len(data))).from_buffer_copy(data or b"\0")
-        _, cfn = self.fw.functions["tpm_motion_submit"]
-        status = cfn(ctypes.byref(self.struct), buf, ctypes.c_uint32(len(data)))
+        data = np.frombuffer(bytes(message), dtype=np.uint8)
+        status, _ = self.fw.call("tpm_motion_submit", self.struct, data, len(data))
         return self.fw.status_names.get(status, f"status {status}")
 
     def step(self) -> tuple[np.ndarray, np.ndarray, int]:
         """One control period: Cartesian reference (4, 3), joint references (3, 4), gripper."""
-        cart = np.zeros(12, dtype=self.fw.np_real)
-        ref = np.zeros(12, dtype=self.fw.np_real)
-        grip = ctypes.c_int32(0)
-        _, cfn = self.fw.functions["tpm_motion_step"]
-        ptr = ctypes.POINTER(self.fw.real)
-        status = cfn(ctypes.byref(self.struct), cart.ctypes.data_as(ptr), ref.ctypes.data_as(ptr), ctypes.byref(grip))
-        if status != 0:
-            raise FirmwareError(f"tpm_motion_step: {self.fw.status_names.get(status, status)}")
-        return cart.reshape(4, 3).astype(float), ref.reshape(3, 4).astype(float), int(grip.value)
+        cart, ref, grip = self.fw._checked("tpm_motion_step", self.struct)
+        return cart, ref, int(grip)
 
     def snapshot(self) -> bytes:
         """The struct's bytes: two equal snapshots mean nothing changed."""
@@ -492,11 +491,9 @@ class FirmwareMotion:
 
 def _decode_command(self: Firmware, message: bytes) -> tuple[str, dict | None]:
     """tpm_command_decode: the status name and, when TPM_OK, the decoded fields."""
-    data = bytes(message)
-    buf = (ctypes.c_uint8 * max(1, len(data))).from_buffer_copy(data or b"\0")
+    data = np.frombuffer(bytes(message), dtype=np.uint8)
     cmd = self.structs["tpm_command"]()
-    _, cfn = self.functions["tpm_command_decode"]
-    status = cfn(buf, ctypes.c_uint32(len(data)), ctypes.byref(cmd))
+    status, _ = self.call("tpm_command_decode", data, len(data), cmd)
     name = self.status_names.get(status, f"status {status}")
     if status != 0:
         return name, None
@@ -521,21 +518,8 @@ def _cell_run(self: Firmware, ctrl: FirmwareController, plant: FirmwarePlant, mo
     n = int(n)
     if n < 1:
         raise InputError(f"n: expected at least 1 control step, got {n}")
-    real = self.np_real
-    state = np.zeros((n, 3, 5), dtype=real)
-    meas = np.zeros((n, 3, 3), dtype=real)
-    volts = np.zeros((n, 3), dtype=real)
-    pose = np.zeros((n, 3), dtype=real)
-    grip = np.zeros(n, dtype=np.int32)
-    ptr = ctypes.POINTER(self.real)
-    _, cfn = self.functions["tpm_cell_run"]
-    status = cfn(ctypes.byref(ctrl.struct), ctypes.byref(plant.struct), ctypes.byref(motion.struct),
-                 ctypes.c_uint32(n), state.ctypes.data_as(ptr), meas.ctypes.data_as(ptr), volts.ctypes.data_as(ptr),
-                 pose.ctypes.data_as(ptr), grip.ctypes.data_as(ctypes.POINTER(ctypes.c_int32)))
-    if status != 0:
-        raise FirmwareError(f"tpm_cell_run: {self.status_names.get(status, status)}")
-    return {"state": state.astype(float), "meas": meas.astype(float), "volts": volts.astype(float),
-            "pose": pose.astype(float), "gripper": grip.astype(int)}
+    state, meas, volts, pose, grip = self._checked("tpm_cell_run", ctrl.struct, plant.struct, motion.struct, n)
+    return {"state": state, "meas": meas, "volts": volts, "pose": pose, "gripper": grip}
 
 
 Firmware.decode_command = _decode_command

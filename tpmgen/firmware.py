@@ -118,7 +118,10 @@ class Firmware:
 
     # ---------------------------------------------------------------- calling
     def call(self, name: str, *values):
-        """Calls a firmware function: arrays in, a tuple of output arrays/scalars back."""
+        """Calls a firmware function by its ABI entry: scalars and arrays in (arrays of any
+        ABI type: tpm_real, u8, u32, i32...), a status and the list of outputs back (arrays
+        shaped as the ABI says, scalar outputs as Python numbers). Omitted trailing outputs
+        are allocated; a struct argument is a ctypes instance of ``self.structs``."""
         fn, cfn = self.functions[name]
         c_args, outputs = [], []
         padded = values + (None,) * (len(fn.args) - len(values))
@@ -132,20 +135,25 @@ class Firmware:
             if a.direction == "in" and not a.shape:
                 c_args.append(v)
                 continue
+            ctype = self.real if a.ctype == "real" else _SCALARS[a.ctype]
+            dtype = self.np_real if a.ctype == "real" else np.dtype(ctype)
             dims = _shape_dims(a.shape, self.macros, by_name) if a.shape else ()
             size = int(np.prod(dims)) if dims else 1
             if a.direction == "in":
-                arr = np.ascontiguousarray(v, dtype=self.np_real).reshape(-1)
+                arr = np.ascontiguousarray(v, dtype=dtype).reshape(-1)
                 if arr.size != size:
                     raise InputError(f"{name}: {a.name} needs {size} values, got {arr.size}")
+                if size == 0:
+                    arr = np.zeros(1, dtype=dtype)   # a valid pointer for an empty input
             else:
-                arr = np.zeros(size, dtype=self.np_real) if v is None else np.ascontiguousarray(v, dtype=self.np_real)
+                arr = np.zeros(size, dtype=dtype) if v is None else np.ascontiguousarray(v, dtype=dtype)
                 outputs.append((a, arr, dims))
-            c_args.append(arr.ctypes.data_as(ctypes.POINTER(self.real)))
+            c_args.append(arr.ctypes.data_as(ctypes.POINTER(ctype)))
         status = cfn(*c_args)
         results = []
         for a, arr, dims in outputs:
-            results.append(arr.reshape(dims).astype(float) if a.shape else float(arr[0]))
+            as_python = arr.astype(float) if a.ctype == "real" else arr.astype(int)
+            results.append(as_python.reshape(dims) if a.shape else as_python[0].item())
         return status, results
 
     def _checked(self, name: str, *values):
@@ -158,26 +166,43 @@ class Firmware:
 
     # ---------------------------------------------------------------- contract API
     def ik(self, p) -> np.ndarray:
-        (q,) = self._checked("tpm_ik", _vec(p, 3, "p"))
-        return q
+        """Platform centre p (3,) or (N, 3) in m -> piston positions (m), as
+        Reference.ik; raises UnreachableError outside the workspace or the stroke."""
+        return self._rows(p, lambda row: self._checked("tpm_ik", _vec(row, 3, "p"))[0], "p")
 
     def fk(self, q) -> np.ndarray:
-        (p,) = self._checked("tpm_fk", _vec(q, 3, "q"))
-        return p
+        """Piston positions q (3,) or (N, 3) in m -> platform centre (m), as Reference.fk;
+        raises SingularError or UnreachableError."""
+        return self._rows(q, lambda row: self._checked("tpm_fk", _vec(row, 3, "q"))[0], "q")
+
+    @staticmethod
+    def _rows(value, one, name: str) -> np.ndarray:
+        """``one`` applied to a vector (3,) or to each row of (N, 3), as the reference's
+        vectorised kinematics takes them."""
+        arr = np.asarray(value)
+        if arr.ndim == 2 and arr.shape[1:] == (3,):
+            return np.array([one(row) for row in arr]).reshape(arr.shape)
+        return one(value)
 
     def ik_rates(self, p, v, a, j) -> np.ndarray:
+        """Joint references (3, 4): per actuator x1 (m) and its first three rates (m/s, m/s^2,
+        m/s^3) from the platform's position p (m), velocity v, acceleration a and jerk j (3,)."""
         (ref,) = self._checked("tpm_ik_rates", _vec(p, 3, "p"), _vec(v, 3, "v"), _vec(a, 3, "a"), _vec(j, 3, "j"))
         return ref
 
     def flow_function(self, pressure_ratio) -> float:
+        """f~(pr) of eq 21 for a pressure ratio pr >= 0 (dimensionless)."""
         (f,) = self._checked("tpm_flow_function", float(pressure_ratio))
         return f
 
     def rpa_deriv(self, x, u) -> np.ndarray:
+        """eq 20, 24 of one actuator: x = [x1 (m), x2 (m/s), Pa (Pa), Pb (Pa)], u in [-1, 1]
+        (spool opening) -> [x1', x2', Pa', Pb'] in m/s, m/s^2, Pa/s, Pa/s."""
         (dx,) = self._checked("tpm_rpa_deriv", _vec(x, 4, "x"), float(u))
         return dx
 
     def rpa_FG(self, x, u) -> tuple[float, float]:
+        """eq 29-30: F (m/s^3) and G (m/s^3 per unit opening) of x''' = F + G u at state x."""
         F, G = self._checked("tpm_rpa_FG", _vec(x, 4, "x"), float(u))
         return F, G
 
@@ -201,10 +226,13 @@ class Firmware:
         return params
 
     def stfsmc_ufs(self, k) -> float:
+        """u_fs(k) of eq 45-46 (dimensionless; k is saturated to [-1, 1])."""
         (ufs,) = self._checked("tpm_stfsmc_ufs", float(k))
         return ufs
 
     def it2_reduce(self, lower, upper, alpha) -> tuple[float, float]:
+        """Exact Karnik-Mendel type reduction (eq 40) of TPM_N_RULES rule firings ``lower`` <=
+        ``upper`` with consequents ``alpha``: (y_l, y_r)."""
         m = self.macros["TPM_N_RULES"]
         a = np.asarray(alpha, dtype=float)
         if a.ndim == 1:
@@ -215,11 +243,14 @@ class Firmware:
         return y_l, y_r
 
     def default_gains(self):
+        """The rig's default gains (struct tpm_gains, SI units as the rig file's keys)."""
         g = self.structs["tpm_gains"]()
         self._checked("tpm_gains_default", g)
         return g
 
     def controller(self, law: str = "ait2fc-stfsmc", gains=None) -> "FirmwareController":
+        """A controller of ``law`` (ait2fc-stfsmc, pid, smc) with ``gains`` (default: the
+        rig's); ``.step(ref (3, 4), meas (3, 3)) -> volts (3,)``."""
         return FirmwareController(self, law, gains)
 
     def simulate(self, references, seed: int = 0, pistons_m=None, law: str = "ait2fc-stfsmc",
@@ -256,6 +287,7 @@ class FirmwareController:
         self.reset()
 
     def reset(self) -> None:
+        """Reinitialises the controller state with the gains in use."""
         self.fw._checked("tpm_controller_init", self.struct, self.gains, LAW_CODES[self.law])
 
     def set_gains(self, gains) -> None:
@@ -265,6 +297,8 @@ class FirmwareController:
         self.gains = gains
 
     def step(self, ref, meas) -> np.ndarray:
+        """One control period: ref (3, 4) per actuator x_d (m) and its first three rates,
+        meas (3, 3) per actuator position (m), Pa and Pb (Pa) -> valve voltages (3,) in V."""
         ref = np.asarray(ref, dtype=float)
         meas = np.asarray(meas, dtype=float)
         if ref.shape != (3, 4) or meas.shape != (3, 3):
@@ -318,9 +352,11 @@ class FirmwarePlant:
         return int(self.struct.edge_fallbacks)
 
     def step(self, volts) -> None:
+        """Integrates the plant over one control period with the valve voltages (3,) in V held."""
         self.fw._checked("tpm_plant_step", self.struct, _vec(volts, 3, "volts"))
 
     def measure(self) -> np.ndarray:
+        """The sensors now (3, 3): per actuator encoder position (m), Pa and Pb (Pa)."""
         (meas,) = self.fw._checked("tpm_plant_measure", self.struct)
         return meas
 
@@ -412,23 +448,16 @@ class FirmwareMotion:
         fw._checked("tpm_motion_init", self.struct, _vec(p_m, 3, "p_m"))
 
     def submit(self, message: bytes) -> str:
-        data = bytes(message)
-        buf = (ctypes.c_uint8 * max(1, len(data))).from_buffer_copy(data or b"\0")
-        _, cfn = self.fw.functions["tpm_motion_submit"]
-        status = cfn(ctypes.byref(self.struct), buf, ctypes.c_uint32(len(data)))
+        """Hands one command message (tpmgen.protocol) to the on-target decoder; returns its
+        status name."""
+        data = np.frombuffer(bytes(message), dtype=np.uint8)
+        status, _ = self.fw.call("tpm_motion_submit", self.struct, data, len(data))
         return self.fw.status_names.get(status, f"status {status}")
 
     def step(self) -> tuple[np.ndarray, np.ndarray, int]:
         """One control period: Cartesian reference (4, 3), joint references (3, 4), gripper."""
-        cart = np.zeros(12, dtype=self.fw.np_real)
-        ref = np.zeros(12, dtype=self.fw.np_real)
-        grip = ctypes.c_int32(0)
-        _, cfn = self.fw.functions["tpm_motion_step"]
-        ptr = ctypes.POINTER(self.fw.real)
-        status = cfn(ctypes.byref(self.struct), cart.ctypes.data_as(ptr), ref.ctypes.data_as(ptr), ctypes.byref(grip))
-        if status != 0:
-            raise FirmwareError(f"tpm_motion_step: {self.fw.status_names.get(status, status)}")
-        return cart.reshape(4, 3).astype(float), ref.reshape(3, 4).astype(float), int(grip.value)
+        cart, ref, grip = self.fw._checked("tpm_motion_step", self.struct)
+        return cart, ref, int(grip)
 
     def snapshot(self) -> bytes:
         """The struct's bytes: two equal snapshots mean nothing changed."""
@@ -462,11 +491,9 @@ class FirmwareMotion:
 
 def _decode_command(self: Firmware, message: bytes) -> tuple[str, dict | None]:
     """tpm_command_decode: the status name and, when TPM_OK, the decoded fields."""
-    data = bytes(message)
-    buf = (ctypes.c_uint8 * max(1, len(data))).from_buffer_copy(data or b"\0")
+    data = np.frombuffer(bytes(message), dtype=np.uint8)
     cmd = self.structs["tpm_command"]()
-    _, cfn = self.functions["tpm_command_decode"]
-    status = cfn(buf, ctypes.c_uint32(len(data)), ctypes.byref(cmd))
+    status, _ = self.call("tpm_command_decode", data, len(data), cmd)
     name = self.status_names.get(status, f"status {status}")
     if status != 0:
         return name, None
@@ -491,21 +518,8 @@ def _cell_run(self: Firmware, ctrl: FirmwareController, plant: FirmwarePlant, mo
     n = int(n)
     if n < 1:
         raise InputError(f"n: expected at least 1 control step, got {n}")
-    real = self.np_real
-    state = np.zeros((n, 3, 5), dtype=real)
-    meas = np.zeros((n, 3, 3), dtype=real)
-    volts = np.zeros((n, 3), dtype=real)
-    pose = np.zeros((n, 3), dtype=real)
-    grip = np.zeros(n, dtype=np.int32)
-    ptr = ctypes.POINTER(self.real)
-    _, cfn = self.functions["tpm_cell_run"]
-    status = cfn(ctypes.byref(ctrl.struct), ctypes.byref(plant.struct), ctypes.byref(motion.struct),
-                 ctypes.c_uint32(n), state.ctypes.data_as(ptr), meas.ctypes.data_as(ptr), volts.ctypes.data_as(ptr),
-                 pose.ctypes.data_as(ptr), grip.ctypes.data_as(ctypes.POINTER(ctypes.c_int32)))
-    if status != 0:
-        raise FirmwareError(f"tpm_cell_run: {self.status_names.get(status, status)}")
-    return {"state": state.astype(float), "meas": meas.astype(float), "volts": volts.astype(float),
-            "pose": pose.astype(float), "gripper": grip.astype(int)}
+    state, meas, volts, pose, grip = self._checked("tpm_cell_run", ctrl.struct, plant.struct, motion.struct, n)
+    return {"state": state, "meas": meas, "volts": volts, "pose": pose, "gripper": grip}
 
 
 Firmware.decode_command = _decode_command

@@ -509,6 +509,7 @@ def _segment_eval(self: Firmware, p0_m, d_m, duration_s: float, t_s: float) -> n
 
 
 def _motion(self: Firmware, p_m) -> FirmwareMotion:
+    """The command link and segment queue (tpm_motion), at rest at the platform centre p_m (m)."""
     return FirmwareMotion(self, p_m)
 
 

@@ -20,7 +20,7 @@ This is a study, not the rig's tuning (tpmgen.sim.tuning, bench/tune_gains.py): 
 objective is the nominal RMSE alone, and its search moves each law's acceleration-estimate
 gains but not the feed-forward's lead time. Run at the second round's defaults, its rows
 gave the third round its starting points (bench/results/tuning-round3/); run on noise seed
-101 at the seventh round's, the eighth round's (bench/results/tuning-round8/).
+101 at the seventh round's, the eighth round's (bench/results/tuning/).
 """
 
 from __future__ import annotations

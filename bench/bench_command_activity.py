@@ -3,10 +3,9 @@
     .venv/bin/python bench/bench_command_activity.py [--limits 0.1 0.25 0.5 1.0 0] [--evaluations N]
         [--seed S] [--noise-seed N] [--robustness-runs R] [--json]
 
-The second round's default gains were tuned for accuracy and robustness alone, and both
-sliding-mode laws found their accuracy with a valve command that turned at about every other
-sample with RMS steps of 1-2 V (docs/controller.md, "Third round"). This asks what each law
-can do when the command must be calmer. For every limit L on the command's RMS change per
+Gains tuned for accuracy and robustness alone find their accuracy with a valve command that
+turns at about every other sample with RMS steps of 1-2 V. This asks what each law can do
+when the command must be calmer. For every limit L on the command's RMS change per
 control step (worst axis, both experiments; 0 = no limit) and for each law, a seeded random
 search over the law's own gains and the acceleration estimate's (the same freedom for both;
 no limit first, then each tighter limit starting from the looser one's best point) minimises the worst-axis RMSE of the square and the star on the nominal plant (pressure-noise
@@ -18,9 +17,8 @@ gains through `Firmware.simulate`), about 10 ms per experiment.
 
 This is a study, not the rig's tuning (tpmgen.sim.tuning, bench/tune_gains.py): its
 objective is the nominal RMSE alone, and its search moves each law's acceleration-estimate
-gains but not the feed-forward's lead time. Run at the second round's defaults, its rows
-gave the third round its starting points (bench/results/tuning-round3/); run on noise seed
-101 at the seventh round's, the eighth round's (bench/results/tuning/).
+gains but not the feed-forward's lead time. Run on noise seed 101, its 0.2 V row gave the
+current defaults' search its start (bench/results/tuning/).
 """
 
 from __future__ import annotations
@@ -42,8 +40,7 @@ from tpmgen.sim import robustness, tuning  # noqa: E402
 
 # Gains each law's search may move, with the factor of its widest log-uniform move: the
 # tuning's, less the feed-forward's lead time, with each law's acceleration-estimate gains
-# (the SMC's own keys since the eighth round; each search moved its law's copy before),
-# its own dead-zone blend since the fifth round and its own preload gain since the seventh.
+# (the SMC's own keys), its own dead-zone blend and its own preload gain.
 ESTIMATE = tuning.ESTIMATE
 SEARCH = {
     "ait2fc-stfsmc": {"u_blend": 3.0, "c1": 2.0, "c2": 2.0, "phi": 2.0, "g_s": 2.0, "w_u": 1.3, "alpha_slope": 2.0,

@@ -5,7 +5,7 @@
 
 Each run: rendered 1280x720 frames -> locate -> track -> intercept -> plan -> command messages ->
 firmware queue, on-target references, controller and simulated plant -> grip check against
-the exact truth (tpmgen.pickplace.run). Targets (issue 8): 100 % success, p95 grip position
+the exact truth (tpmgen.pickplace.run). Targets: 100 % success, p95 grip position
 error <= 3 mm. Prints the numbers docs/benchmarks.md quotes; --out writes the full JSON.
 """
 

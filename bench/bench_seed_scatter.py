@@ -2,8 +2,8 @@
 
     .venv/bin/python bench/bench_seed_scatter.py [--seeds N] [--json]
 
-The tables of docs/benchmarks.md are for seed 0, which the fourth round's tuning held
-out (it tuned on seeds 101-105, tpmgen.sim.tuning). This runs the square and the star on seeds 0..N-1 (firmware loop,
+The tables of docs/benchmarks.md are for seed 0, which the tuning holds out (it tunes on
+seeds 101-105, tpmgen.sim.tuning). This runs the square and the star on seeds 0..N-1 (firmware loop,
 default rig) and prints, per path and seed, the SMC / AIT2FC-STFSMC RMSE ratio per axis,
 how many axes reach 2, the ratio of the worst axes, the SMC's best axis over ours' worst,
 and each law's worst-axis RMS command change per step.

@@ -43,7 +43,7 @@ def main(argv=None) -> int:
     ap.add_argument("--rig-digits", type=int, default=None,
                     help="evaluate every candidate rounded to this many significant digits (5: the rig file's)")
     ap.add_argument("--nominal-weight", type=float, default=0.0,
-                    help="weight of the mean nominal term added to the soft maximum (0: the fourth round's objective)")
+                    help="weight of the mean nominal term added to the soft maximum (0: the soft maximum alone)")
     ap.add_argument("--objective", choices=tuning.OBJECTIVES, default="soft-max",
                     help="soft-max (rounds 1-5) or accuracy (nominal RMSE; robustness and "
                          "end-effector error as constraints, tuning.ACCURACY_LIMITS)")

@@ -165,7 +165,7 @@ def test_feedforward_variants_match(fw, variant):
         assert np.max(np.abs(u_ff)) > 1e-3 and np.max(np.abs(a_model)) > 0.1
 
 
-# The float firmware against the double reference, at the eighth round's gains on
+# The float firmware against the double reference, at the default rig's gains on
 # compare_steps' sine (measured): u to 1.2e-4 (AIT2FC-STFSMC, SMC) and 1.2e-6 (PID); the
 # output stage on the firmware's own u to 3e-7 V; the volts to 5.8e-4 V, 7.1e-4 V and 2.4e-5 V.
 FLOAT_U_BOUND = 1e-3            # the laws' own part (S to 1e-3 m/s^2 and what follows from it)

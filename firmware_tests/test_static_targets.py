@@ -14,7 +14,7 @@ from tpmgen.codegen.build import STRICT_FLAGS
 
 REPO = Path(__file__).resolve().parents[1]
 GENERATED = REPO / "generated_c"
-STACK_LIMIT = 512   # bytes per function frame (the bound)
+STACK_LIMIT = 512   # bytes per function frame (the target)
 CROSS = [("crio", "double"), ("crio", "float"), ("cortex-m4f", "float"), ("cortex-m4f", "double")]
 
 

@@ -149,7 +149,7 @@ def test_closed_loop_refuses_bad_arguments(rig, kwargs):
 
 
 def test_nominal_weight_adds_the_mean_of_the_nominal_terms(rig, closed_loop):
-    """The fifth round's objective: the soft maximum plus nominal_weight times the mean of
+    """The soft-maximum objective with nominal_weight: the soft maximum plus nominal_weight times the mean of
     the four nominal terms (worst-axis RMSE / 0.5 mm, max end-effector error / 2 mm)."""
     weighted = tuning.ClosedLoop(rig, draws=2, nominal_weight=0.5)
     plain = closed_loop.evaluate("smc", {}, command_limit_v=0.2)

@@ -218,7 +218,7 @@ _FLOAT_LIBM = ("Float arithmetic is identical (IEEE single, no contraction); pow
 
 TARGET_TOLERANCES: dict[str, dict[str, AgreementBound]] = {
     "crio": {
-        # The issue's bound: bit-identical to the host build or within 1e-12 relative.
+        # The target: bit-identical to the host build or within 1e-12 relative.
         "double": AgreementBound(max_rel=1e-12, why=_SAME_LIBC),
         "float": AgreementBound(max_ulp=8, why=_SAME_LIBC),
     },

@@ -4,14 +4,14 @@ Every evaluation runs the whole loop in the generated C with runtime gains
 (``Firmware.simulate``): the square and the star on the nominal plant, the square on
 ``draws`` perturbed plants (+-30 %, as ``tpmgen robustness`` but from seed 7, so the
 benchmark's 200 draws of seed 0 are not tuned on) and on nine corner plants at the bounds of that spread.
-The nominal runs use the pressure-noise seeds ``nominal_seeds`` (default 0, the benchmark's, as
-the third round was tuned; the fourth to the sixth, the defaults, 101-105, held out from the benchmark's 0-9): per
+The nominal runs use the pressure-noise seeds ``nominal_seeds`` (default 0, the benchmark's; the
+defaults were tuned on 101-105, held out from the benchmark's 0-9): per
 experiment, the RMS over the seeds of each seed's worst-axis RMSE and worst-axis command step
 (at least the worst axis of the pooled runs), and the worst end-effector error. The score is a soft maximum (log-sum-exp, weight 8) of
   worst-axis RMSE / 0.5 mm and max end-effector error / 2 mm, per experiment;
   the 95th percentile of the draws' worst-axis RMSE / 1 mm;
   the worst corner's RMSE / 1.5 mm;
-plus ``nominal_weight`` (default 0, the fourth round; the fifth 0.5) times the mean
+plus ``nominal_weight`` (default 0; the PID's search uses 0.5) times the mean
 of the four nominal terms (worst-axis RMSE and max end-effector error, both experiments), so that
 nominal accuracy counts where a robustness term binds the soft maximum;
 plus, with a command limit L > 0, 10 (a / L - 1) when the worst-axis RMS change of the valve
@@ -19,10 +19,10 @@ command per control step a (nominal experiments) exceeds L.
 ``objective="accuracy"`` scores instead the mean over the two experiments of the nominal
 worst-axis RMSE / 0.5 mm, with the other terms as constraints (ACCURACY_LIMITS): 10 (v / limit - 1)
 for each that exceeds its limit, v / limit capped at 50 like the terms (a value that is not
-finite counts as the cap), and the command limit as above; it needs draws >= 1. This is the issue's
-comparison (nominal RMSE) with its robustness and end-effector targets as constraints; the
-sixth to eighth rounds (the defaults' for AIT2FC-STFSMC and the SMC) used it (the PID's searches use the fifth's soft
-maximum with nominal_weight 0.5).
+finite counts as the cap), and the command limit as above; it needs draws >= 1. This is the targets'
+comparison (nominal RMSE) with the robustness and end-effector targets as constraints; the
+defaults of AIT2FC-STFSMC and the SMC were tuned with it (the PID's with the soft maximum and
+nominal_weight 0.5).
 The search moves 1-3 gains at a time by log-uniform factors from the best point, the moves
 halved after half the budget, seeded; a preload gain that starts at 0 (off) moves from
 ``ZERO_ENTRY``, and any other gain at 0 is refused.
@@ -54,7 +54,7 @@ CORNERS = (
 DRAW_SEED = 7
 
 OBJECTIVES = ("soft-max", "accuracy")
-# Constraints of the "accuracy" objective: the issue's targets (max end-effector error 2 mm,
+# Constraints of the "accuracy" objective: the targets (max end-effector error 2 mm,
 # 95th percentile over 200 draws 1 mm) with a 20 % margin, since the objective sees other
 # draws (20, from DRAW_SEED) and other noise seeds than the benchmark; the corners keep the
 # soft maximum's 1.5 mm scale as a guard against losing stability at the spread's bounds.
@@ -62,7 +62,7 @@ ACCURACY_LIMITS = {"max_ee_error_m": 1.6e-3, "draws_p95_m": 0.8e-3, "corners_wor
 
 # Gains each law's search moves, with the factor of its widest log-uniform move. The
 # acceleration estimate's four are AIT2FC-STFSMC's (and the PID's preload reads kappa_pa);
-# the SMC has its own since the eighth round (ESTIMATE_SMC).
+# the SMC has its own (ESTIMATE_SMC).
 ESTIMATE = {"lam_pa": 1.0, "k_pa": 2.0, "v_stick": 2.0, "kappa_pa": 1.2}
 ESTIMATE_SMC = {f"{k}_smc": v for k, v in ESTIMATE.items()}
 POLES = ("lam_pa", "lam_pa_smc")      # poles in [0, 1): moved additively
@@ -97,7 +97,7 @@ class ClosedLoop:
         self.rig = rig
         # With rig_digits, every gain is evaluated as the rig file would hold it (rounded to
         # that many significant digits): the objective is noisy enough in the gains that a
-        # search's best point and its rounded lines can differ (tuning-round3/README.md).
+        # search's best point and its rounded lines can differ (bench/results/tuning-round3/README.md).
         if rig_digits is not None and (isinstance(rig_digits, bool) or not isinstance(rig_digits, int)
                                        or not 1 <= rig_digits <= 17):
             raise TpmError(f"tuning: rig_digits: expected None or 1-17 significant digits, got {rig_digits!r}")

@@ -34,7 +34,7 @@ PAPER_TABLE1 = {"max_err_x_cm": 0.051186, "max_err_y_cm": 0.078865, "max_err_ang
                 "var_err_x": 0.014741, "var_err_y": 0.022723, "var_err_angle": 0.024787}
 #: Section 6.3.2: belt speed, travel, and the error of the predicted position.
 PAPER_MOVING = {"speed_cm_s": 2.1, "travel_cm": 20.0, "pred_err_cm": 0.1}
-#: tpmgen's targets (issue 7).
+#: tpmgen's targets.
 TARGETS = {"max_err_xy_m": 0.0002, "max_err_angle_deg": 0.05, "moving_pred_err_m": 0.0005}
 
 REACH_M = 0.15  # trials stay within the manipulator's +-15 cm (the paper's 30 cm square)

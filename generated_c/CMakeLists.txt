@@ -2,7 +2,8 @@
 # Do not edit: regenerate with `tpmgen generate`. Needs no Python:
 #   cmake -S . -B build                                            # host
 #   cmake -S . -B build-crio -DCMAKE_TOOLCHAIN_FILE=toolchains/crio.cmake
-#   cmake -S . -B build-m4f  -DCMAKE_TOOLCHAIN_FILE=toolchains/cortex-m4f.cmake -DTPM_PRECISIONS=float
+#   cmake -S . -B build-m4f  -DCMAKE_TOOLCHAIN_FILE=toolchains/cortex-m4f.cmake \
+#         -DTPM_PRECISIONS=float
 #   cmake --build build-crio
 cmake_minimum_required(VERSION 3.13)
 project(tpm_firmware VERSION 0.1.0 LANGUAGES C)
@@ -12,9 +13,31 @@ option(TPM_BUILD_RUNNER "build the processor-in-the-loop test-vector runner" ON)
 option(TPM_BUILD_EXAMPLES "build the 200 Hz real-time loop example (Linux targets)" ON)
 set(TPM_RUNNER_MAX_N 2000 CACHE STRING "capacity of caller-sized arrays in the vector runner")
 
-set(TPM_SOURCES tpm_formulas.c tpm_util.c tpm_kinematics.c tpm_pneumatics.c tpm_plant.c tpm_fuzzy.c tpm_controller.c tpm_sim.c tpm_command.c tpm_trajectory.c)
-# The firmware's warning policy; -ffp-contract=off keeps a*b+c unfused, as the reference computes it.
-set(TPM_STRICT_FLAGS -std=c99 -Wall -Wextra -Wpedantic -Wconversion -Wdouble-promotion -Wfloat-conversion -Werror -ffp-contract=off)
+set(TPM_SOURCES
+    tpm_formulas.c
+    tpm_util.c
+    tpm_kinematics.c
+    tpm_pneumatics.c
+    tpm_plant.c
+    tpm_fuzzy.c
+    tpm_controller.c
+    tpm_sim.c
+    tpm_command.c
+    tpm_trajectory.c
+)
+# The firmware's warning policy; -ffp-contract=off keeps a*b+c unfused, as the reference
+# computes it.
+set(TPM_STRICT_FLAGS
+    -std=c99
+    -Wall
+    -Wextra
+    -Wpedantic
+    -Wconversion
+    -Wdouble-promotion
+    -Wfloat-conversion
+    -Werror
+    -ffp-contract=off
+)
 
 if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
   set(CMAKE_BUILD_TYPE Release CACHE STRING "build type" FORCE)
@@ -63,7 +86,8 @@ foreach(prec IN LISTS TPM_PRECISIONS)
   if(TPM_BUILD_RUNNER)
     add_executable(tpm_vector_runner_${prec} pil/tpm_vector_runner.c)
     target_compile_options(tpm_vector_runner_${prec} PRIVATE ${TPM_WARNINGS})
-    target_compile_definitions(tpm_vector_runner_${prec} PRIVATE TPM_RUNNER_MAX_N=${TPM_RUNNER_MAX_N})
+    target_compile_definitions(tpm_vector_runner_${prec}
+      PRIVATE TPM_RUNNER_MAX_N=${TPM_RUNNER_MAX_N})
     target_link_libraries(tpm_vector_runner_${prec} PRIVATE tpm_${prec})
     if(TPM_BARE_METAL)
       # MPS2-AN386 startup, linker script and newlib's semihosting (rdimon) for stdin/stdout.

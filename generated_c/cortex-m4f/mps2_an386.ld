@@ -55,5 +55,6 @@ SECTIONS
     __end__ = .;
     __stack_top = ORIGIN(RAM) + LENGTH(RAM);
     __stack_size_min = 0x4000;
-    ASSERT(__bss_end + __stack_size_min <= __stack_top, "RAM overflow: data and bss leave no room for the stack")
+    ASSERT(__bss_end + __stack_size_min <= __stack_top,
+           "RAM overflow: data and bss leave no room for the stack")
 }

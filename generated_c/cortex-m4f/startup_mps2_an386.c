@@ -30,15 +30,13 @@ typedef union {
 #define TPM_CPACR_CP10_CP11_FULL (0xFUL << 20)
 #define TPM_N_VECTORS 48 /* 16 system exceptions + 32 interrupts of the AN386 */
 
-__attribute__((section(".vectors"), used))
-static const tpm_vector vectors[TPM_N_VECTORS] = {
-    {.stack = &__stack_top},
-    {.handler = tpm_reset_handler},
-    {.handler = tpm_default_handler}, /* NMI */
-    {.handler = tpm_default_handler}, /* HardFault */
-    {.handler = tpm_default_handler}, /* MemManage */
-    {.handler = tpm_default_handler}, /* BusFault */
-    {.handler = tpm_default_handler}, /* UsageFault */
+__attribute__((section(".vectors"), used)) static const tpm_vector vectors[TPM_N_VECTORS] = {
+    { .stack = &__stack_top },          { .handler = tpm_reset_handler },
+    { .handler = tpm_default_handler }, /* NMI */
+    { .handler = tpm_default_handler }, /* HardFault */
+    { .handler = tpm_default_handler }, /* MemManage */
+    { .handler = tpm_default_handler }, /* BusFault */
+    { .handler = tpm_default_handler }, /* UsageFault */
     /* The remaining entries stay NULL: nothing enables them. */
 };
 

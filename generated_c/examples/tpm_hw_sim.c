@@ -8,7 +8,7 @@
 #include "tpm_hw.h"
 
 /* Home pose of the rig, m: where the simulated platform starts. */
-static const tpm_real home_m[3] = {(tpm_real)0.0, (tpm_real)0.0, (tpm_real)-0.666};
+static const tpm_real home_m[3] = { (tpm_real)0.0, (tpm_real)0.0, (tpm_real)-0.666 };
 
 static tpm_plant plant;
 static tpm_real last_meas[TPM_N_ACTUATORS][3];

@@ -61,7 +61,8 @@ static int parse(int argc, char **argv, options *o)
         }
     }
     if (!(o->seconds > 0.0 && o->seconds < 1e6) || !(o->radius_m >= 0.0 && o->radius_m < 0.2)) {
-        (void)fprintf(stderr, "tpm_rt_loop: --seconds must be in (0, 1e6), --radius in [0, 0.2) m\n");
+        (void)fprintf(stderr,
+                      "tpm_rt_loop: --seconds must be in (0, 1e6), --radius in [0, 0.2) m\n");
         return -1;
     }
     return 0;
@@ -77,7 +78,8 @@ static void go_real_time(int priority)
         (void)fprintf(stderr, "tpm_rt_loop: warning: mlockall: %s\n", strerror(errno));
     }
     if (sched_setscheduler(0, SCHED_FIFO, &sp) != 0) {
-        (void)fprintf(stderr, "tpm_rt_loop: warning: SCHED_FIFO %d: %s; running at normal priority\n",
+        (void)fprintf(stderr,
+                      "tpm_rt_loop: warning: SCHED_FIFO %d: %s; running at normal priority\n",
                       priority, strerror(errno));
     }
 }
@@ -98,8 +100,8 @@ static long diff_ns(const struct timespec *a, const struct timespec *b)
 
 /* Platform centre on a circle through the start point p0, angle on a quintic from 0 to 2 pi
  * over circle_s seconds (zero speed, acceleration and jerk at both ends), then held. */
-static void circle(const tpm_real p0[3], double r, double period, double t,
-                   tpm_real p[3], tpm_real v[3], tpm_real a[3], tpm_real j[3])
+static void circle(const tpm_real p0[3], double r, double period, double t, tpm_real p[3],
+                   tpm_real v[3], tpm_real a[3], tpm_real j[3])
 {
     const double two_pi = 6.283185307179586;
     double tau = t / period;
@@ -154,7 +156,7 @@ int main(int argc, char **argv)
     long k;
     long overruns = 0;
     long worst_ns = 0;
-    double max_err_m[TPM_N_ACTUATORS] = {0.0, 0.0, 0.0};
+    double max_err_m[TPM_N_ACTUATORS] = { 0.0, 0.0, 0.0 };
     int i;
     int failed = 0;
 
@@ -167,8 +169,8 @@ int main(int argc, char **argv)
         tpm_hw_safe();
         return 1;
     }
-    if (tpm_fk(x, p0) != TPM_OK || tpm_gains_default(&gains) != TPM_OK
-        || tpm_controller_init(&ctrl, &gains, TPM_LAW_AIT2FC_STFSMC) != TPM_OK) {
+    if (tpm_fk(x, p0) != TPM_OK || tpm_gains_default(&gains) != TPM_OK ||
+        tpm_controller_init(&ctrl, &gains, TPM_LAW_AIT2FC_STFSMC) != TPM_OK) {
         (void)fprintf(stderr, "tpm_rt_loop: the start pose or the controller is invalid\n");
         tpm_hw_safe();
         return 1;
@@ -199,8 +201,9 @@ int main(int argc, char **argv)
                 max_err_m[i] = err;
             }
         }
-        if (tpm_controller_step(&ctrl, (const tpm_real (*)[4])ref, (const tpm_real (*)[3])meas, volts) != TPM_OK
-            || tpm_hw_write_valves(volts) != 0) {
+        if (tpm_controller_step(&ctrl, (const tpm_real(*)[4])ref, (const tpm_real(*)[3])meas,
+                                volts) != TPM_OK ||
+            tpm_hw_write_valves(volts) != 0) {
             failed = 1;
             break;
         }
@@ -223,10 +226,12 @@ int main(int argc, char **argv)
     }
     tpm_hw_safe();
     tpm_hw_close();
-    (void)printf("steps %ld of %ld\noverruns %ld\nworst_step_us %.1f\n", k, steps, overruns, (double)worst_ns / 1e3);
+    (void)printf("steps %ld of %ld\noverruns %ld\nworst_step_us %.1f\n", k, steps, overruns,
+                 (double)worst_ns / 1e3);
     (void)printf("max_piston_error_m %.9f %.9f %.9f\n", max_err_m[0], max_err_m[1], max_err_m[2]);
     if (failed) {
-        (void)fprintf(stderr, "tpm_rt_loop: stopped at step %ld (I/O or firmware error); valves safe\n", k);
+        (void)fprintf(stderr,
+                      "tpm_rt_loop: stopped at step %ld (I/O or firmware error); valves safe\n", k);
         return 1;
     }
     return 0;

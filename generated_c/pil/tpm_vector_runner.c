@@ -617,7 +617,8 @@ static int call_tpm_it2_reduce(void)
     if (!get(a2_alpha, sizeof a2_alpha)) {
         return 0;
     }
-    status = (int32_t)tpm_it2_reduce(a0_lower, a1_upper, (const tpm_real (*)[2])a2_alpha, &a3_y_l, &a4_y_r);
+    status = (int32_t)tpm_it2_reduce(a0_lower, a1_upper, (const tpm_real(*)[2])a2_alpha, &a3_y_l,
+                                     &a4_y_r);
     put(&status, sizeof status);
     put(&a3_y_l, sizeof a3_y_l);
     put(&a4_y_r, sizeof a4_y_r);
@@ -696,7 +697,8 @@ static int call_tpm_controller_step(void)
     if (!get(a2_meas, sizeof a2_meas)) {
         return 0;
     }
-    status = (int32_t)tpm_controller_step(&a0_ctrl, (const tpm_real (*)[4])a1_ref, (const tpm_real (*)[3])a2_meas, a3_volts);
+    status = (int32_t)tpm_controller_step(&a0_ctrl, (const tpm_real(*)[4])a1_ref,
+                                          (const tpm_real(*)[3])a2_meas, a3_volts);
     put(&status, sizeof status);
     put_tpm_controller(&a0_ctrl);
     put(a3_volts, sizeof a3_volts);
@@ -732,7 +734,9 @@ static int call_tpm_sim_run(void)
     if (!get(a2_refs, (size_t)a3_n * sizeof a2_refs[0])) {
         return 0;
     }
-    status = (int32_t)tpm_sim_run(&a0_ctrl, &a1_plant, (const tpm_real (*)[TPM_N_ACTUATORS][4])a2_refs, a3_n, a4_state_log, a5_meas_log, a6_volts_log);
+    status =
+        (int32_t)tpm_sim_run(&a0_ctrl, &a1_plant, (const tpm_real(*)[TPM_N_ACTUATORS][4])a2_refs,
+                             a3_n, a4_state_log, a5_meas_log, a6_volts_log);
     put(&status, sizeof status);
     put_tpm_controller(&a0_ctrl);
     put_tpm_plant(&a1_plant);
@@ -991,7 +995,8 @@ static int call_tpm_cell_run(void)
     if (!get_tpm_motion(&a2_motion)) {
         return 0;
     }
-    status = (int32_t)tpm_cell_run(&a0_ctrl, &a1_plant, &a2_motion, a3_n, a4_state_log, a5_meas_log, a6_volts_log, a7_pose_log, a8_gripper_log);
+    status = (int32_t)tpm_cell_run(&a0_ctrl, &a1_plant, &a2_motion, a3_n, a4_state_log, a5_meas_log,
+                                   a6_volts_log, a7_pose_log, a8_gripper_log);
     put(&status, sizeof status);
     put_tpm_controller(&a0_ctrl);
     put_tpm_plant(&a1_plant);
@@ -1111,7 +1116,8 @@ int main(void)
             break;
         }
         if (!ok) {
-            (void)fprintf(stderr, "tpm_vector_runner: malformed request (operation %lu)\n", (unsigned long)op);
+            (void)fprintf(stderr, "tpm_vector_runner: malformed request (operation %lu)\n",
+                          (unsigned long)op);
             return RUNNER_EXIT_PROTOCOL;
         }
         (void)fflush(stdout);

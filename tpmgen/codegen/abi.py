@@ -79,7 +79,8 @@ FUNCTIONS: tuple[Function, ...] = (
     Function("tpm_fk", "eq 17-19", "Forward kinematics: piston positions -> platform centre.",
              (_r("q_m", (3,), unit="m"), _r("p_m", (3,), "out", "m")), "kinematics"),
     Function("tpm_flow_function", "eq 21", "Normalised mass-flow function f~(pr), guarded for pr > 1.",
-             (_r("pressure_ratio"), _r("flow", (), "out")), "pneumatics"),
+             (_r("pressure_ratio", unit="1", doc="downstream over upstream pressure"),
+              _r("flow", (), "out", "1", "f~(pr)")), "pneumatics"),
     Function("tpm_rpa_deriv", "eq 20, 24", "One actuator's state derivative.",
              (_r("x", (4,), unit="m, m/s, Pa, Pa"), _r("u", unit="1", doc="valve opening in [-1, 1]"),
               _r("dx", (4,), "out", "m/s, m/s^2, Pa/s, Pa/s")), "pneumatics"),
@@ -87,16 +88,17 @@ FUNCTIONS: tuple[Function, ...] = (
              (_r("x", (4,), unit="m, m/s, Pa, Pa"), _r("u", unit="1"),
               _r("F", (), "out", "m/s^3"), _r("G", (), "out", "m/s^3")), "pneumatics"),
     Function("tpm_stfsmc_ufs", "eq 44-46", "Closed-form self-tuning fuzzy sliding-mode output u_fs(k), k = S/Phi.",
-             (_r("k"), _r("ufs", (), "out")), "fuzzy"),
+             (_r("k", unit="1", doc="S / Phi"), _r("ufs", (), "out", "1", "u_fs(k)")), "fuzzy"),
     Function("tpm_it2_reduce", "eq 38-40", "Exact Karnik-Mendel type reduction of TPM_N_RULES rules.",
-             (_r("lower", ("TPM_N_RULES",)), _r("upper", ("TPM_N_RULES",)),
+             (_r("lower", ("TPM_N_RULES",), unit="1", doc="lower membership grades per rule"),
+              _r("upper", ("TPM_N_RULES",), unit="1", doc="upper membership grades per rule"),
               _r("alpha", ("TPM_N_RULES", 2), doc="[left, right] consequent end points per rule"),
-              _r("y_l", (), "out"), _r("y_r", (), "out")), "fuzzy"),
+              _r("y_l", (), "out", "1", "left end point"), _r("y_r", (), "out", "1", "right end point")), "fuzzy"),
     Function("tpm_gains_default", "", "The rig's default gains.", (Arg("gains", "tpm_gains", (), "out"),),
              "controller"),
     Function("tpm_controller_init", "", "Resets a controller with the given gains and law (TPM_LAW_*).",
              (Arg("ctrl", "tpm_controller", (), "out"), Arg("gains", "tpm_gains", (), "in"),
-              Arg("law", "i32", (), "in")), "controller"),
+              Arg("law", "i32", (), "in", "", "TPM_LAW_*")), "controller"),
     Function("tpm_controller_set_gains", "", "Changes a running controller's gains (checked as by "
              "tpm_controller_init) and the values derived from them; its state (filters, adaptive "
              "consequents, rho, integral) is kept.",
@@ -111,8 +113,9 @@ FUNCTIONS: tuple[Function, ...] = (
              (Arg("ctrl", "tpm_controller", (), "inout"), Arg("plant", "tpm_plant", (), "inout"),
               _r("refs", ("n", "TPM_N_ACTUATORS", 4), unit="m, m/s, m/s^2, m/s^3", doc="references per step"),
               Arg("n", "u32", (), "in", "", "number of control steps"),
-              _r("state_log", ("n", "TPM_N_ACTUATORS", "TPM_N_PLANT_STATES"), "out"),
-              _r("meas_log", ("n", "TPM_N_ACTUATORS", 3), "out"),
+              _r("state_log", ("n", "TPM_N_ACTUATORS", "TPM_N_PLANT_STATES"), "out", "m, m/s, Pa, Pa, 1",
+                 "plant state per step, before the plant advances"),
+              _r("meas_log", ("n", "TPM_N_ACTUATORS", 3), "out", "m, Pa, Pa", "measurements per step"),
               _r("volts_log", ("n", 3), "out", "V")), "sim"),
     Function("tpm_plant_params_default", "", "The rig's plant parameters.",
              (Arg("params", "tpm_plant_params", (), "out"),), "plant"),
@@ -141,7 +144,7 @@ FUNCTIONS: tuple[Function, ...] = (
              "Checks one command message (format, sequence, ranges, reach along the whole segment) and queues "
              "it; a rejected message changes nothing but the reject counter and last status.",
              (Arg("motion", "tpm_motion", (), "inout"), Arg("msg", "u8", ("n",), "in", "bytes"),
-              Arg("n", "u32", (), "in")), "command"),
+              Arg("n", "u32", (), "in", "", "its length in bytes")), "command"),
     Function("tpm_segment_eval", "section 6 (quintic time scaling)",
              "Position, velocity, acceleration and jerk at t on the straight quintic segment p0 -> p0 + d of duration T.",
              (_r("p0_m", (3,), unit="m"), _r("d_m", (3,), unit="m"), _r("duration_s", unit="s"), _r("t_s", unit="s"),
@@ -159,8 +162,9 @@ FUNCTIONS: tuple[Function, ...] = (
              "submitted between calls.",
              (Arg("ctrl", "tpm_controller", (), "inout"), Arg("plant", "tpm_plant", (), "inout"),
               Arg("motion", "tpm_motion", (), "inout"), Arg("n", "u32", (), "in", "", "number of control steps"),
-              _r("state_log", ("n", "TPM_N_ACTUATORS", "TPM_N_PLANT_STATES"), "out"),
-              _r("meas_log", ("n", "TPM_N_ACTUATORS", 3), "out"),
+              _r("state_log", ("n", "TPM_N_ACTUATORS", "TPM_N_PLANT_STATES"), "out", "m, m/s, Pa, Pa, 1",
+                 "plant state per step, before the plant advances"),
+              _r("meas_log", ("n", "TPM_N_ACTUATORS", 3), "out", "m, Pa, Pa", "measurements per step"),
               _r("volts_log", ("n", 3), "out", "V"),
               _r("pose_log", ("n", 3), "out", "m", "Cartesian reference of the platform centre"),
               Arg("gripper_log", "i32", ("n",), "out", "", "gripper command per step")), "trajectory"),
@@ -191,6 +195,34 @@ def _plant_param_fields() -> tuple[Field, ...]:
 SIGNAL_NAMES = ("x", "v", "a", "a_model", "e", "e_dot", "e_ddot", "S", "S_delta", "u", "V",
                 "x_fz", "y_l", "y_r", "u_fz", "u_fs", "k_c", "rho_hat", "u_comp", "u_ff", "I", "F", "G")
 RULE_SIGNAL_NAMES = ("xi_l", "xi_r")
+# Unit and meaning of each signal, for the header.
+SIGNAL_DOCS = {
+    "x": ("m", "encoder position"),
+    "v": ("m/s", "filtered velocity (eq 53)"),
+    "a": ("m/s^2", "acceleration used in e'' (eq 53, or blended with the pressure-based estimate)"),
+    "a_model": ("m/s^2", "pressure-based acceleration estimate (0 when w_pa = 0)"),
+    "e": ("m", "x_d - x (eq 31)"),
+    "e_dot": ("m/s", "x_d' - v (eq 31)"),
+    "e_ddot": ("m/s^2", "x_d'' - a (eq 31)"),
+    "S": ("m/s^2", "sliding surface (eq 32)"),
+    "S_delta": ("m/s^2", "distance of S outside the boundary layer (eq 33)"),
+    "u": ("1", "valve opening after saturation and the breakaway preload"),
+    "V": ("V", "valve command voltage"),
+    "x_fz": ("1", "fuzzy input sat(g_s S)"),
+    "y_l": ("1", "left end point of the type-reduced set (eq 40)"),
+    "y_r": ("1", "right end point of the type-reduced set (eq 40)"),
+    "u_fz": ("1", "fuzzy output (eq 38)"),
+    "u_fs": ("1", "self-tuning fuzzy sliding-mode output (eq 44-46)"),
+    "k_c": ("1", "compensation gain M2 |S_delta| / (2 M0^2) (eq 48)"),
+    "rho_hat": ("1", "STFSMC bound used in this step (eq 49)"),
+    "u_comp": ("1", "compensation -(k_c + rho) u_fs (eq 47)"),
+    "u_ff": ("1", "reference feed-forward"),
+    "I": ("1", "PID integral, its contribution to u, after this step"),
+    "F": ("m/s^3", "model F of the SMC (eq 28-30)"),
+    "G": ("m/s^3", "model G of the selected valve branch, per unit opening (eq 28-30)"),
+    "xi_l": ("1", "Karnik-Mendel weights of the left end point, per rule (eq 39-40)"),
+    "xi_r": ("1", "Karnik-Mendel weights of the right end point, per rule (eq 39-40)"),
+}
 
 LAW_CODES = (("TPM_LAW_AIT2FC_STFSMC", 0, "ait2fc-stfsmc"), ("TPM_LAW_PID", 1, "pid"), ("TPM_LAW_SMC", 2, "smc"))
 
@@ -198,66 +230,69 @@ STRUCTS: tuple[Struct, ...] = (
     Struct("tpm_plant_params", "Physical parameters of the simulated plant; tpm_plant_params_default() fills the "
            "rig's values.", _plant_param_fields()),
     Struct("tpm_plant", "Simulated plant: three actuators, pressure-noise generator.", (
-        Field("params", "tpm_plant_params"),
+        Field("params", "tpm_plant_params", (), "", "physical parameters in use"),
         Field("state", "real", ("TPM_N_ACTUATORS", "TPM_N_PLANT_STATES"), "m, m/s, Pa, Pa, 1",
               "x1, x2, P_a, P_b, spool position"),
         Field("friction_events", "u32", (), "", "located stick, reversal and breakaway events"),
         Field("valve_events", "u32", (), "", "located dead-zone edge crossings"),
         Field("edge_fallbacks", "u32", (), "", "edge crossings Newton's root left to regula falsi"),
-        Field("time_s", "real", (), "s"),
-        Field("rng_state", "u64", ()),
-        Field("spare_normal", "real", ()),
-        Field("has_spare", "i32", ()),
+        Field("time_s", "real", (), "s", "simulated time"),
+        Field("rng_state", "u64", (), "", "state of the pressure-noise generator"),
+        Field("spare_normal", "real", (), "1", "the second normal deviate of the last Box-Muller pair"),
+        Field("has_spare", "i32", (), "", "1 while spare_normal is unused"),
     )),
     Struct("tpm_gains", "Runtime gains of the controllers; tpm_gains_default() fills the rig's values.",
            _gain_fields()),
     Struct("tpm_signals", "Every internal signal of the latest controller step, per actuator.",
-           tuple(Field(n, "real", ("TPM_N_ACTUATORS",)) for n in SIGNAL_NAMES)
-           + tuple(Field(n, "real", ("TPM_N_ACTUATORS", "TPM_N_RULES")) for n in RULE_SIGNAL_NAMES)),
+           tuple(Field(n, "real", ("TPM_N_ACTUATORS",), *SIGNAL_DOCS[n]) for n in SIGNAL_NAMES)
+           + tuple(Field(n, "real", ("TPM_N_ACTUATORS", "TPM_N_RULES"), *SIGNAL_DOCS[n])
+                   for n in RULE_SIGNAL_NAMES)),
     Struct("tpm_gains_derived", "Values computed from the gains by tpm_controller_init, used by every step.",
            _derived_gain_fields()),
     Struct("tpm_controller", "State of one controller for the three actuators.", (
         Field("gains", "tpm_gains", (), "", "the gains in use: the caller's, with the SMC's own estimate gains in "
               "the shared slots while the SMC runs (pass the caller's struct, not this one, to another law)"),
-        Field("derived", "tpm_gains_derived"),
+        Field("derived", "tpm_gains_derived", (), "", "values derived from the gains by tpm_controller_init"),
         Field("law", "i32", (), "", "TPM_LAW_*"),
-        Field("steps", "u32"),
-        Field("x_prev", "real", ("TPM_N_ACTUATORS",), "m"),
-        Field("v_raw_prev", "real", ("TPM_N_ACTUATORS",), "m/s"),
-        Field("v_prev", "real", ("TPM_N_ACTUATORS",), "m/s"),
-        Field("a_raw_prev", "real", ("TPM_N_ACTUATORS",), "m/s^2"),
-        Field("a_prev", "real", ("TPM_N_ACTUATORS",), "m/s^2"),
-        Field("alpha_l", "real", ("TPM_N_ACTUATORS", "TPM_N_RULES")),
-        Field("alpha_r", "real", ("TPM_N_ACTUATORS", "TPM_N_RULES")),
-        Field("rho", "real", ("TPM_N_ACTUATORS",)),
-        Field("integral", "real", ("TPM_N_ACTUATORS",)),
+        Field("steps", "u32", (), "", "control steps since tpm_controller_init"),
+        Field("x_prev", "real", ("TPM_N_ACTUATORS",), "m", "previous encoder reading"),
+        Field("v_raw_prev", "real", ("TPM_N_ACTUATORS",), "m/s", "previous differenced velocity"),
+        Field("v_prev", "real", ("TPM_N_ACTUATORS",), "m/s", "previous filtered velocity (eq 53)"),
+        Field("a_raw_prev", "real", ("TPM_N_ACTUATORS",), "m/s^2", "previous differenced acceleration"),
+        Field("a_prev", "real", ("TPM_N_ACTUATORS",), "m/s^2", "previous filtered acceleration (eq 53)"),
+        Field("alpha_l", "real", ("TPM_N_ACTUATORS", "TPM_N_RULES"), "1",
+              "left end points of the adaptive consequents (eq 41)"),
+        Field("alpha_r", "real", ("TPM_N_ACTUATORS", "TPM_N_RULES"), "1",
+              "right end points of the adaptive consequents (eq 41)"),
+        Field("rho", "real", ("TPM_N_ACTUATORS",), "1", "adaptive STFSMC bound (eq 49)"),
+        Field("integral", "real", ("TPM_N_ACTUATORS",), "1", "PID integral, its contribution to u"),
         Field("a_corr", "real", ("TPM_N_ACTUATORS",), "m/s^2", "correction of the pressure-based acceleration"),
-        Field("last", "tpm_signals"),
+        Field("last", "tpm_signals", (), "", "every internal signal of the latest step"),
     )),
     # -- command link and on-target trajectory (pick-and-place): new structs below --
     Struct("tpm_command", "One decoded command message (docs/protocol.md).", (
         Field("seq", "u32", (), "", "sequence number"),
         Field("kind", "u32", (), "", "message type (1: move)"),
         Field("target_m", "real", (3,), "m", "platform centre at the segment's end"),
-        Field("duration_s", "real", (), "s"),
+        Field("duration_s", "real", (), "s", "duration of the segment"),
         Field("gripper", "i32", (), "", "1 closed, 0 open, during the segment"),
     )),
     Struct("tpm_motion", "Command link, segment queue (16 entries, a ring) and on-target trajectory clock.", (
-        Field("seg_start_m", "real", (16, 3), "m"),
-        Field("seg_delta_m", "real", (16, 3), "m"),
-        Field("seg_duration_s", "real", (16,), "s"),
-        Field("seg_gripper", "i32", (16,)),
-        Field("seg_seq", "u32", (16,)),
+        Field("seg_start_m", "real", (16, 3), "m", "platform centre at each queued segment's start"),
+        Field("seg_delta_m", "real", (16, 3), "m", "each queued segment's displacement"),
+        Field("seg_duration_s", "real", (16,), "s", "each queued segment's duration"),
+        Field("seg_gripper", "i32", (16,), "", "each queued segment's gripper command"),
+        Field("seg_seq", "u32", (16,), "", "each queued segment's sequence number"),
         Field("head", "u32", (), "", "index of the segment being executed"),
         Field("count", "u32", (), "", "queued segments, the executing one included"),
         Field("next_seq", "u32", (), "", "sequence number the link accepts next"),
         Field("tail_m", "real", (3,), "m", "end point of the last queued segment (where the next one starts)"),
         Field("hold_m", "real", (3,), "m", "where the platform rests while the queue is empty"),
-        Field("t_in_segment_s", "real", (), "s"),
+        Field("t_in_segment_s", "real", (), "s", "time into the executing segment"),
         Field("time_s", "real", (), "s", "periods stepped times the period"),
         Field("gripper", "i32", (), "", "current gripper command"),
-        Field("accepted", "u32"),
-        Field("rejected", "u32"),
+        Field("accepted", "u32", (), "", "messages accepted"),
+        Field("rejected", "u32", (), "", "messages rejected"),
         Field("completed", "u32", (), "", "segments finished"),
         Field("last_status", "i32", (), "", "tpm_status of the latest submit"),
     )),
@@ -293,8 +328,12 @@ def c_param(arg: Arg) -> str:
 
 def c_field(f: Field) -> str:
     dims = "".join(f"[{d}]" for d in f.shape)
-    note = f" /* {f.doc} */" if f.doc else ""
-    return f"{c_type(f.ctype)} {f.name}{dims};{note}"
+    return f"{c_type(f.ctype)} {f.name}{dims};"
+
+
+def field_doc(f: Field) -> str:
+    """The header's comment on a field: its unit, as the constants' ("1": dimensionless), and its doc."""
+    return f"{f.unit}: {f.doc}" if f.unit and f.unit != "1" else f.doc
 
 
 def prototype(fn: Function) -> str:

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import jinja2
 
+from tpmgen.codegen.format import format_c_files
 from tpmgen.codegen.printer import PRECISIONS
 from tpmgen.codegen.spec import build_spec
 from tpmgen.errors import TpmError
@@ -101,6 +102,7 @@ def render_tree(rig, precision_option: str, dest: Path) -> list[Path]:
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(_normalise(text), encoding="utf-8")
         written.append(path)
+    format_c_files(written)
     return written
 
 

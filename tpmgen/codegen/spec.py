@@ -43,7 +43,8 @@ def build_spec(rig, precision: str) -> dict:
         ],
         "integer_constants": [{"name": n, "value": v, "doc": d} for n, v, d in integer_constants(rig)],
         "status_codes": [{"name": n, "value": v, "doc": d} for n, v, d in abi.STATUS_CODES],
-        "structs": [dict(_plain(st), c_fields=[abi.c_field(f) for f in st.fields]) for st in abi.STRUCTS],
+        "structs": [dict(_plain(st), c_fields=[dict(decl=abi.c_field(f), doc=abi.field_doc(f)) for f in st.fields])
+                    for st in abi.STRUCTS],
         "functions": [dict(_plain(fn), prototype=abi.prototype(fn)) for fn in abi.FUNCTIONS],
         "blocks": {b["name"]: b for b in blocks},
         "formulas": {b["name"]: b for b in (print_step_block(f, prec) for f in controller_step_blocks(rig))},

@@ -51,10 +51,11 @@ InsertNewlineAtEOF: true
 """
 
 
-@functools.lru_cache(maxsize=1)
-def executable() -> str:
-    """The pinned clang-format's path; a missing or different one is a ToolchainError."""
-    hint = f"install it with pip install clang-format=={CLANG_FORMAT_VERSION} (make setup does)"
+@functools.lru_cache(maxsize=None)
+def executable(version: str = CLANG_FORMAT_VERSION) -> str:
+    """The path of the clang-format of ``version`` (the pinned one); a missing or different
+    one is a ToolchainError."""
+    hint = f"install it with pip install clang-format=={version} (make setup does)"
     try:
         import clang_format
     except ImportError:
@@ -65,8 +66,8 @@ def executable() -> str:
     out = subprocess.run([str(path), "--version"], capture_output=True, text=True, check=False).stdout
     m = re.search(r"clang-format version (\S+)", out)
     found = m.group(1) if m else out.strip() or "nothing"
-    if found != CLANG_FORMAT_VERSION:
-        raise ToolchainError(f"clang-format: {path}: got version {found}; expected {CLANG_FORMAT_VERSION}, "
+    if found != version:
+        raise ToolchainError(f"clang-format: {path}: got version {found}; expected {version}, "
                        f"the one the committed firmware was formatted with; {hint}")
     return str(path)
 

@@ -45,7 +45,7 @@ def main(argv=None) -> int:
     ap.add_argument("--nominal-weight", type=float, default=0.0,
                     help="weight of the mean nominal term added to the soft maximum (0: the soft maximum alone)")
     ap.add_argument("--objective", choices=tuning.OBJECTIVES, default="soft-max",
-                    help="soft-max (rounds 1-5) or accuracy (nominal RMSE; robustness and "
+                    help="soft-max (the PID's) or accuracy (nominal RMSE; robustness and "
                          "end-effector error as constraints, tuning.ACCURACY_LIMITS)")
     ap.add_argument("--rig", default=None)
     ap.add_argument("--out", default=None, help="write the best gains and their evaluation here")

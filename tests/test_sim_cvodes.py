@@ -190,7 +190,7 @@ def experiments(rig):
 @pytest.mark.slow
 @pytest.mark.parametrize("name", ["square", "star"])
 def test_experiment_plants_match_cvodes(rig, experiments, name):
-    """Issue 5 item 4: <= 1e-6 m between the fixed-step plant and CVODES on the voltages the
+    """The plant target: <= 1e-6 m between the fixed-step plant and CVODES on the voltages the
     default controller commands in the closed-loop experiment, for the reference plant and
     the generated C plant (measured: 1.9e-7 m on the square, 6.6e-8 m on the star, 47 and 70 events of eq 24)."""
     run, cv, ev = experiments(name)

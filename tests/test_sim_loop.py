@@ -206,7 +206,7 @@ def test_robustness_sweep_parallel_matches_serial(rig, short_path):
 
 @pytest.mark.parametrize("name", ["square", "star"])
 def test_default_rig_meets_the_tracking_targets(rig, name):
-    """Issue 5's accuracy targets on the default rig (firmware loop, seed 0): per-axis RMSE
+    """The accuracy targets on the default rig (firmware loop, seed 0): per-axis RMSE
     <= 0.5 mm, end-effector error <= 2 mm, at least 2x below the PID. The SMC, tuned with
     the same objective and limit, is 1.6-2.4x less accurate per axis over seeds 0-9
     (docs/benchmarks.md)."""

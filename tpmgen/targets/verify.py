@@ -185,7 +185,7 @@ def verify_host(rig, fw, cases: int = 10000, seed: int = 1) -> list[SignalResult
 
 
 # ================================================================ targets (crio, cortex-m4f)
-# Owned by tpmgen/codegen/targets.py. On a cross target, verify_host above runs unchanged
+# Owned by tpmgen/targets/build.py. On a cross target, verify_host above runs unchanged
 # (the same vectors, the same TOLERANCES against the reference); in addition every call is
 # made on the host build too, from the same inputs and struct states, and each output of
 # each function is compared value by value (pil.Agreement). TARGET_TOLERANCES bounds that
@@ -218,7 +218,7 @@ _FLOAT_LIBM = ("Float arithmetic is identical (IEEE single, no contraction); pow
 
 TARGET_TOLERANCES: dict[str, dict[str, AgreementBound]] = {
     "crio": {
-        # The issue's bound: bit-identical to the host build or within 1e-12 relative.
+        # The target: bit-identical to the host build or within 1e-12 relative.
         "double": AgreementBound(max_rel=1e-12, why=_SAME_LIBC),
         "float": AgreementBound(max_ulp=8, why=_SAME_LIBC),
     },

@@ -1,0 +1,1 @@
+"""Export of the firmware to other tools: FMI co-simulation units (tpmgen.export.fmu)."""

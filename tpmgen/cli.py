@@ -79,6 +79,8 @@ def build_parser() -> argparse.ArgumentParser:
     sim_commands.register(sub)
     from tpmgen.pickplace.commands import register as register_pick_place
     register_pick_place(sub)
+    from tpmgen.export.commands import register as register_export
+    register_export(sub)
     return parser
 
 

@@ -420,3 +420,25 @@ def test_unreachable_trajectory_file_exits_2(tmp_path, capsys):
     assert code == 2 and len(err.strip().splitlines()) == 1 and "far.toml" in err, err
     assert not (tmp_path / "far.fmu").exists()
     assert re.search(r"unreachable|stroke", err)
+
+
+def test_the_fmu_rebuilds_from_its_sources_with_fmpy(fmus, square_run, rig, tmp_path, monkeypatch):
+    """sources/ is complete: FMPy's CMake project builds the binary again from it alone (as a user
+    would for another platform), and that binary runs the same closed loop to the last bit."""
+    import sys
+
+    from fmpy.build import build_platform_binary
+
+    monkeypatch.setenv("PATH", f"{Path(sys.executable).parent}:{__import__('os').environ.get('PATH', '')}")
+    unzipped = tmp_path / "unzipped"
+    with zipfile.ZipFile(fmus["closed-loop"][0]) as zf:
+        zf.extractall(unzipped)
+    binary = unzipped / "binaries" / "linux64" / "tpm_closed_loop.so"
+    binary.unlink()
+    (tmp_path / "build").mkdir()
+    build_platform_binary(unzipped, build_dir=tmp_path / "build",
+                          cmake_options={"CMAKE_C_FLAGS:STRING": "-ffp-contract=off"})
+    assert binary.exists()
+    res = simulate_fmu(str(unzipped), output=VOLTS, step_size=rig.control_period_s,
+                       output_interval=rig.control_period_s, stop_time=2.0)
+    np.testing.assert_array_equal(_rows(res, VOLTS, res.size), square_run.volts[: res.size])

@@ -442,3 +442,40 @@ def test_the_fmu_rebuilds_from_its_sources_with_fmpy(fmus, square_run, rig, tmp_
     res = simulate_fmu(str(unzipped), output=VOLTS, step_size=rig.control_period_s,
                        output_interval=rig.control_period_s, stop_time=2.0)
     np.testing.assert_array_equal(_rows(res, VOLTS, res.size), square_run.volts[: res.size])
+
+
+def test_struct_fields_of_any_shape_become_parameters(monkeypatch):
+    """A per-axis array or an integer field added to a firmware struct becomes one FMU
+    parameter per element, with the C slot of that element."""
+    from types import SimpleNamespace
+
+    from tpmgen.codegen import abi
+
+    struct = abi.Struct("tpm_plant_params", "", (
+        abi.Field("K_c", "real", (), "N", "Coulomb friction"),
+        abi.Field("K_axis", "real", ("TPM_N_ACTUATORS",), "N s/m", "per-axis friction"),
+        abi.Field("delay", "i32", (), "", "latency in plant steps")))
+    monkeypatch.setattr(ex, "_abi_struct", lambda name: struct)
+    fw = SimpleNamespace(macros={"TPM_N_ACTUATORS": 3},
+                         plant_params=lambda: SimpleNamespace(K_c=25.0, K_axis=[1.0, 2.0, 3.0], delay=4))
+    got = {v.name: v for v in ex._plant_param_vars(fw)}
+    assert list(got) == ["plant.K_c", "plant.K_axis[1]", "plant.K_axis[2]", "plant.K_axis[3]", "plant.delay"]
+    assert got["plant.K_axis[2]"].slot == "params.K_axis[1]" and got["plant.K_axis[2]"].start == 2.0
+    assert got["plant.K_axis[3]"].unit_name == "N.s/m"
+    assert got["plant.delay"].type == "Integer" and got["plant.delay"].start == 4 and got["plant.delay"].unit is None
+
+
+@pytest.mark.parametrize("what", ex.WHATS)
+def test_a_second_fmi_checker_finds_no_problem(fmus, what):
+    """FMU Manipulation Toolbox's checks (the FMI 2.0 XSD and its semantic rules), independent of FMPy."""
+    import subprocess
+    import sys
+
+    tool = Path(sys.executable).parent / "fmutool"
+    if not tool.exists():
+        pytest.skip("fmu-manipulation-toolbox is not installed")
+    proc = subprocess.run([str(tool), "-input", str(fmus[what][0]), "-check"], capture_output=True, text=True)
+    log = proc.stdout + proc.stderr
+    assert proc.returncode == 0, log
+    assert "compliant with FMI-2.0" in log and "No semantic error" in log, log
+    assert "ERROR" not in log and "WARNING" not in log, log

@@ -151,22 +151,45 @@ def controller_has_fault() -> bool:
     return any(f.name == "fault" for f in _abi_struct("tpm_controller").fields)
 
 
-def _gain_vars(fw) -> list[Var]:
-    gains = fw.default_gains()
+def _indices(shape, macros) -> list[tuple[int, ...]]:
+    """Every index of a field's shape (sizes may name TPM_ macros), () for a scalar."""
+    dims = [macros[d] if isinstance(d, str) else int(d) for d in shape]
+    return [tuple(int(i) for i in idx) for idx in np.ndindex(*dims)] if dims else [()]
+
+
+def _struct_vars(fw, struct: str, prefix: str, slot: str, values, variability: str, describe, unit_of) -> list[Var]:
+    """One FMU parameter per element of every field of a firmware struct (tpm_gains,
+    tpm_plant_params), named ``prefix.field`` or ``prefix.field[i]``, started at ``values``."""
     out = []
-    for f in _abi_struct("tpm_gains").fields:
-        doc = f.doc.removeprefix("rig key ")
-        out.append(Var(f"gains.{f.name}", "Real", "parameter", "tunable",
-                       f"controller gain {f.name} ({doc}); tunable while running", f"gains.{f.name}",
-                       gain_unit(f.name, f.doc), float(getattr(gains, f.name))))
+    for f in _abi_struct(struct).fields:
+        if f.ctype not in ("real", "i32"):
+            from tpmgen.output import progress
+
+            progress(f"export fmu: {struct}.{f.name} ({f.ctype}) has no FMI type here; left at its default")
+            continue
+        value = getattr(values, f.name)
+        for idx in _indices(f.shape, fw.macros):
+            suffix = "[" + ",".join(str(i + 1) for i in idx) + "]" if idx else ""
+            element = value
+            for i in idx:
+                element = element[i]
+            c_index = "".join(f"[{i}]" for i in idx)
+            real = f.ctype == "real"
+            out.append(Var(f"{prefix}.{f.name}{suffix}", "Real" if real else "Integer", "parameter", variability,
+                           describe(f), f"{slot}.{f.name}{c_index}", unit_of(f) if real else None,
+                           float(element) if real else int(element)))
     return out
 
 
+def _gain_vars(fw) -> list[Var]:
+    return _struct_vars(fw, "tpm_gains", "gains", "gains", fw.default_gains(), "tunable",
+                        lambda f: f"controller gain {f.name} ({f.doc.removeprefix('rig key ')}); tunable while running",
+                        lambda f: gain_unit(f.name, f.doc))
+
+
 def _plant_param_vars(fw) -> list[Var]:
-    params = fw.plant_params()
-    return [Var(f"plant.{f.name}", "Real", "parameter", "fixed", f"plant parameter: {f.doc}",
-                f"params.{f.name}", f.unit or "1", float(getattr(params, f.name)))
-            for f in _abi_struct("tpm_plant_params").fields]
+    return _struct_vars(fw, "tpm_plant_params", "plant", "params", fw.plant_params(), "fixed",
+                        lambda f: f"plant parameter: {f.doc}", lambda f: f.unit or "1")
 
 
 def _law_var(default: str) -> Var:
@@ -180,12 +203,28 @@ def _seed_var() -> Var:
                start=0, min=0, max=2**31 - 1, c_default=True)
 
 
-def _state_vars(n_states: int, prefix: str = "") -> list[Var]:
+def _state_names(n_states: int) -> list[tuple[str, str, str]]:
+    """(name, unit, description) of each plant state: the ABI's list of the state field
+    ("x1, x2, P_a, P_b, spool position" with units "m, m/s, Pa, Pa, 1"), known ones renamed."""
+    f = next(x for x in _abi_struct("tpm_plant").fields if x.name == "state")
+    docs = [d.strip() for d in f.doc.split(",")]
+    unit_list = [u.strip() for u in f.unit.split(",")]
+    known = {d: (n, u, text) for d, (n, u, text) in zip(("x1", "x2", "P_a", "P_b", "spool position"), STATE_NAMES)}
+    if len(docs) != n_states or len(unit_list) != n_states:
+        return [STATE_NAMES[j] if j < len(STATE_NAMES) else (f"state{j + 1}", "1", f"plant state {j + 1}")
+                for j in range(n_states)]
     out = []
-    for j in range(n_states):
-        name, unit, doc = STATE_NAMES[j] if j < len(STATE_NAMES) else (f"state{j + 1}", "1", f"plant state {j + 1}")
+    for doc, unit in zip(docs, unit_list):
+        name = known[doc][0] if doc in known else "".join(ch if ch.isalnum() else "_" for ch in doc)
+        out.append((name, unit or "1", known[doc][2] if doc in known else f"plant state {doc}"))
+    return out
+
+
+def _state_vars(n_states: int) -> list[Var]:
+    out = []
+    for j, (name, unit, doc) in enumerate(_state_names(n_states)):
         for i in AXES:
-            out.append(Var(f"{prefix}{name}[{i}]", "Real", "output", "discrete",
+            out.append(Var(f"{name}[{i}]", "Real", "output", "discrete",
                            f"true {doc}, actuator {i}", f"plant.state[{i - 1}][{j}]", unit))
     return out
 

@@ -479,3 +479,25 @@ def test_a_second_fmi_checker_finds_no_problem(fmus, what):
     assert proc.returncode == 0, log
     assert "compliant with FMI-2.0" in log and "No semantic error" in log, log
     assert "ERROR" not in log and "WARNING" not in log, log
+
+
+def test_closed_loop_with_a_trajectory_file(tmp_path, capsys, rig):
+    """--trajectory FILE: the file's path built in as the default (index 3), bit-identical to
+    `simulate FILE`; square and star stay selectable."""
+    path = tmp_path / "zigzag.toml"
+    path.write_text("start = [0.0, 0.0, -0.666]\n"
+                    "[[segment]]\nto = [0.08, -0.05, -0.63]\nduration_s = 1.2\n"
+                    "[[segment]]\nto = [-0.06, 0.07, -0.65]\nduration_s = 0.9\n")
+    out = tmp_path / "zigzag.fmu"
+    res = _export(capsys, "closed-loop", out, "--trajectory", str(path), "--controller", "smc")
+    assert res["paths"] == ["square", "star", "zigzag.toml"]
+    md = read_model_description(str(out))
+    assert next(v for v in md.modelVariables if v.name == "trajectory").start == "3"
+    assert next(v for v in md.modelVariables if v.name == "law").start == "2"
+    assert float(md.defaultExperiment.stopTime) == pytest.approx(2.1)
+    r = loop.run(trajectory.load(str(path)), rig, controller="smc", backend="firmware")
+    sim = simulate_fmu(str(out), output=VOLTS + ["x_ref[2]"], step_size=rig.control_period_s,
+                       output_interval=rig.control_period_s)
+    assert sim.size == r.t.size
+    np.testing.assert_array_equal(_rows(sim, VOLTS, r.t.size), r.volts)
+    np.testing.assert_array_equal(sim["x_ref[2]"], r.ref[:, 1, 0])

@@ -256,9 +256,7 @@ def _status_vars() -> list[Var]:
 
 
 def controller_variables(fw, rig, law: str) -> list[Var]:
-    from tpmgen.reference import Reference
-
-    x_home = Reference(rig=rig).ik(rig.geometry.home_m)
+    x_home = fw.ik(rig.geometry.home_m)
     p_mid = 0.5 * (rig.pneumatics.supply_pressure_pa + rig.pneumatics.exhaust_pressure_pa)
     out = []
     for k, (name, unit, doc) in enumerate((("x_ref", "m", "reference piston position x_d"),
@@ -280,9 +278,7 @@ def controller_variables(fw, rig, law: str) -> list[Var]:
 
 
 def plant_variables(fw, rig) -> list[Var]:
-    from tpmgen.reference import Reference
-
-    x_home = Reference(rig=rig).ik(rig.geometry.home_m)
+    x_home = fw.ik(rig.geometry.home_m)
     out = _volts_vars("input", "volts_in")
     out += _state_vars(fw.macros["TPM_N_PLANT_STATES"]) + _meas_vars("output", "meas")
     out += [Var(f"x0[{i}]", "Real", "parameter", "fixed", f"initial piston position, actuator {i} (at rest)",

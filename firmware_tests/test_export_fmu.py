@@ -337,6 +337,13 @@ def test_bad_inputs_and_parameters_are_fmi_errors(fmus):
     p.set(["plant.M"], [-1.0])
     with pytest.raises(FMICallException):
         p.start()
+    p = Slave(fmus["plant"][0], "fixed-after-start")
+    p.start()
+    with pytest.raises(FMICallException):   # a fixed parameter, once running
+        p.set(["plant.M"], [3.5])
+    with pytest.raises(FMICallException):   # an output
+        p.set(["x[1]"], [0.1])
+    p.close()
 
 
 def test_fault_output_follows_the_firmware_supervisor_when_it_has_one():
@@ -501,3 +508,18 @@ def test_closed_loop_with_a_trajectory_file(tmp_path, capsys, rig):
     assert sim.size == r.t.size
     np.testing.assert_array_equal(_rows(sim, VOLTS, r.t.size), r.volts)
     np.testing.assert_array_equal(sim["x_ref[2]"], r.ref[:, 1, 0])
+
+
+def test_the_wrapper_builds_with_clang_too(tmp_path, square_run, rig):
+    """The wrapper meets the firmware's warning policy under clang as well (-Werror), and the
+    clang-built closed loop is the same loop."""
+    import shutil
+
+    cc = shutil.which("clang-14") or shutil.which("clang")
+    if cc is None:
+        pytest.skip("no clang")
+    out = tmp_path / "clang.fmu"
+    ex.export_fmu("closed-loop", out, cc=cc)
+    res = simulate_fmu(str(out), output=VOLTS, step_size=rig.control_period_s,
+                       output_interval=rig.control_period_s, stop_time=2.0)
+    np.testing.assert_array_equal(_rows(res, VOLTS, res.size), square_run.volts[: res.size])

@@ -38,7 +38,7 @@ def _export(capsys, what, out, *extra):
 
 @pytest.fixture(scope="module")
 def fmus(tmp_path_factory):
-    """The three FMUs of the default rig, exported through the command line."""
+    """The three FMUs of the default rig (export_fmu; the command line is tested below)."""
     out = tmp_path_factory.mktemp("fmu")
     summaries = {}
     for what in ex.WHATS:

@@ -349,7 +349,7 @@ def test_bad_inputs_and_parameters_are_fmi_errors(fmus):
 def test_fault_output_follows_the_firmware_supervisor_when_it_has_one():
     """0 while the controller struct has no fault field; ctrl->fault once it has one."""
     env = ex._environment()
-    ctx = dict(what="controller", version="x", rig_name="r", model_identifier="m", reals=[], integers=[], paths=[],
+    ctx = dict(what="controller", fmi=2, version="x", rig_name="r", model_identifier="m", reals=[], integers=[], paths=[],
                guid="g")
     with_fault = env.get_template("fmu/tpm_fmu.c.j2").render(has_fault=True, **ctx)
     without = env.get_template("fmu/tpm_fmu.c.j2").render(has_fault=False, **ctx)

@@ -451,7 +451,7 @@ def export_fmu(what: str, out, rig_path=None, fmi: str = "2", trajectory: str | 
         progress(f"export fmu: no unit known for {', '.join(missing)}")
 
     env = _environment()
-    ctx = dict(what=what, version=__version__, rig_name=rig.name, model_identifier=model_id, reals=reals,
+    ctx = dict(what=what, fmi=int(fmi), version=__version__, rig_name=rig.name, model_identifier=model_id, reals=reals,
                integers=integers, has_fault=controller_has_fault(), paths=paths)
     firmware_files = sorted(p for p in src.iterdir() if p.suffix in (".c", ".h"))
     wrapper_files = {"tpm_fmu.c": "fmu/tpm_fmu.c.j2"}

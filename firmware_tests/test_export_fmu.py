@@ -49,6 +49,13 @@ def fmus(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
+def fmus3(tmp_path_factory):
+    """The three FMUs of the default rig as FMI 3.0 co-simulation units."""
+    out = tmp_path_factory.mktemp("fmu3")
+    return {what: (out / f"{what}.fmu", ex.export_fmu(what, out / f"{what}.fmu", fmi="3")) for what in ex.WHATS}
+
+
+@pytest.fixture(scope="module")
 def square_run(rig):
     return loop.run(trajectory.builtin("square"), rig, backend="firmware")
 
@@ -380,7 +387,7 @@ def test_closed_loop_for_another_rig_is_bit_identical_to_simulate(tmp_path, caps
 
 @pytest.mark.parametrize("args, needle", [
     (["--what", "gearbox"], "--what"),
-    (["--what", "plant", "--fmi", "3"], "--fmi"),
+    (["--what", "plant", "--fmi", "4"], "--fmi"),
     (["--what", "plant", "--fmi", "1"], "--fmi"),
     (["--what", "plant", "--out-name"], "unrecognized"),
     (["--what", "plant", "--trajectory", "star"], "--trajectory"),
@@ -472,19 +479,21 @@ def test_struct_fields_of_any_shape_become_parameters(monkeypatch):
     assert got["plant.delay"].type == "Integer" and got["plant.delay"].start == 4 and got["plant.delay"].unit is None
 
 
+@pytest.mark.parametrize("fmi", ["2", "3"])
 @pytest.mark.parametrize("what", ex.WHATS)
-def test_a_second_fmi_checker_finds_no_problem(fmus, what):
-    """FMU Manipulation Toolbox's checks (the FMI 2.0 XSD and its semantic rules), independent of FMPy."""
+def test_a_second_fmi_checker_finds_no_problem(fmus, fmus3, what, fmi):
+    """FMU Manipulation Toolbox's checks (the FMI XSD and its semantic rules), independent of FMPy."""
     import subprocess
     import sys
 
     tool = Path(sys.executable).parent / "fmutool"
     if not tool.exists():
         pytest.skip("fmu-manipulation-toolbox is not installed")
-    proc = subprocess.run([str(tool), "-input", str(fmus[what][0]), "-check"], capture_output=True, text=True)
+    path = (fmus if fmi == "2" else fmus3)[what][0]
+    proc = subprocess.run([str(tool), "-input", str(path), "-check"], capture_output=True, text=True)
     log = proc.stdout + proc.stderr
     assert proc.returncode == 0, log
-    assert "compliant with FMI-2.0" in log and "No semantic error" in log, log
+    assert f"compliant with FMI-{fmi}.0" in log and "No semantic error" in log, log
     assert "ERROR" not in log and "WARNING" not in log, log
 
 
@@ -523,3 +532,74 @@ def test_the_wrapper_builds_with_clang_too(tmp_path, square_run, rig):
     res = simulate_fmu(str(out), output=VOLTS, step_size=rig.control_period_s,
                        output_interval=rig.control_period_s, stop_time=2.0)
     np.testing.assert_array_equal(_rows(res, VOLTS, res.size), square_run.volts[: res.size])
+
+
+
+# --------------------------------------------------------------------------- FMI 3.0
+
+
+@pytest.mark.parametrize("what", ex.WHATS)
+def test_fmi3_fmus_validate_and_export_the_whole_api(fmus3, what):
+    import ctypes
+
+    path, res = fmus3[what]
+    assert validate_fmu(str(path)) == []
+    md = read_model_description(str(path))
+    assert md.fmiVersion == "3.0" and md.instantiationToken == res["guid"]
+    assert [v.name for v in md.modelVariables if v.causality == "independent"] == ["time"]
+    assert len({v.valueReference for v in md.modelVariables}) == len(md.modelVariables)
+    with zipfile.ZipFile(path) as zf:
+        build = zf.read("sources/buildDescription.xml").decode()
+        for name in re.findall(r'<SourceFile name="([^"]+)"', build):
+            assert f"sources/{name}" in zf.namelist()
+    lib = ctypes.CDLL(str(Path(extract(str(path))) / "binaries" / "x86_64-linux" / f"{res['model_identifier']}.so"))
+    header = (ex.fmi_headers() / "fmi3FunctionTypes.h").read_text()
+    names = set(re.findall(r"\b(fmi3\w+)TYPE\s*\(", header))
+    assert len(names) > 60 and all(hasattr(lib, n) for n in names), sorted(n for n in names if not hasattr(lib, n))
+
+
+def test_fmi3_closed_loop_is_bit_identical_to_simulate(fmus3, square_run, rig):
+    r = square_run
+    n = r.t.size
+    res = simulate_fmu(str(fmus3["closed-loop"][0]), output=VOLTS + [f"e[{i}]" for i in AXES] + ["fault"],
+                       step_size=rig.control_period_s, output_interval=rig.control_period_s)
+    assert res.size == n
+    np.testing.assert_array_equal(_rows(res, VOLTS, n), r.volts)
+    np.testing.assert_array_equal(_rows(res, [f"e[{i}]" for i in AXES], n), r.ref[:, :, 0] - r.meas[:, :, 0])
+    assert np.all(res["fault"] == 0)
+
+
+def test_fmi3_controller_and_plant_connected_reproduce_the_closed_loop(fmus3, square_run, rig):
+    from fmpy.fmi3 import FMU3Slave
+
+    r, ts = square_run, rig.control_period_s
+
+    def slave(path, name):
+        md = read_model_description(str(path))
+        s = FMU3Slave(guid=md.guid, unzipDirectory=extract(str(path)),
+                      modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+        s.instantiate()
+        s.enterInitializationMode()
+        return s, {v.name: v.valueReference for v in md.modelVariables}
+
+    c, cv = slave(fmus3["controller"][0], "controller")
+    p, pv = slave(fmus3["plant"][0], "plant")
+    p.setFloat64([pv[f"x0[{i}]"] for i in AXES], list(r.ref[0, :, 0]))
+    c.setInt32([cv["law"]], [0])
+    c.exitInitializationMode()
+    p.exitInitializationMode()
+    n = 600
+    volts = np.empty((n, 3))
+    for k in range(n):
+        m = p.getFloat64([pv[x] for x in MEAS])
+        c.setFloat64([cv[x] for x in MEAS], m)
+        c.setFloat64([cv[x] for x in REFS], list(r.ref[k].reshape(-1)))
+        volts[k] = c.getFloat64([cv[x] for x in VOLTS])
+        p.setFloat64([pv[x] for x in VOLTS], list(volts[k]))
+        c.doStep(k * ts, ts)
+        p.doStep(k * ts, ts)
+    assert c.getInt32([cv["fault"]]) == [0]
+    for s in (c, p):
+        s.terminate()
+        s.freeInstance()
+    np.testing.assert_array_equal(volts, r.volts[:n])

@@ -46,15 +46,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     export_sub = export.add_subparsers(dest="export_command", required=True, metavar="{fmu}",
                                        parser_class=_OneLineParser)
     fmu = export_sub.add_parser(
-        "fmu", help="an FMI 2.0 co-simulation FMU (linux64 binary and C sources)",
-        description="An FMI 2.0 co-simulation FMU holding the generated firmware C (generated_c/, or a "
+        "fmu", help="an FMI 2.0 or 3.0 co-simulation FMU (linux binary and C sources)",
+        description="An FMI 2.0 (or, with --fmi 3, 3.0) co-simulation FMU holding the generated firmware C (generated_c/, or a "
         "rendering for --rig) and a wrapper that calls it: the controller (references and measurements in, "
         "command volts and fault code out, gains tunable), the simulated plant (command volts in, positions, "
         "velocities, pressures and readings out), or the closed loop (built-in paths as a parameter; tracking "
         "errors and command out). docs/fmu.md shows their use in FMPy, OpenModelica and Simulink.")
     fmu.add_argument("--what", required=True, choices=WHATS, help="which unit to export")
     fmu.add_argument("--rig", metavar="FILE", help="rig file (default: the embedded default rig)")
-    fmu.add_argument("--fmi", default="2", metavar="2|3", help="FMI version (default 2; only 2 is exported)")
+    fmu.add_argument("--fmi", default="2", metavar="2|3", help="FMI version: 2 (default) or 3")
     fmu.add_argument("--trajectory", metavar="TRAJECTORY", default=None,
                      help="closed-loop: the default path, square | star | a trajectory file (default square; "
                           "square and star are always built in)")

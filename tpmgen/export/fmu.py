@@ -1,8 +1,8 @@
-"""FMI 2.0 co-simulation units of the firmware: the controller, the plant, the closed loop.
+"""FMI co-simulation units (2.0, or 3.0) of the firmware: the controller, the plant, the closed loop.
 
 Each FMU holds the generated C of the firmware (generated_c/double, or a rendering for the
 given rig, as `tpmgen simulate` uses) and a wrapper rendered from templates/fmu/ that only
-calls the firmware's public functions. The binary is built for linux64 with the firmware's
+calls the firmware's public functions. The binary is built for Linux x86-64 with the firmware's
 flags (gcc, -ffp-contract=off); the sources go into the FMU's sources/ folder. The GUID is a
 digest of the FMU's content (sources and model description), so identical content gives
 the same GUID.
@@ -33,9 +33,9 @@ from tpmgen.errors import InputError, ToolchainError, TpmError
 from tpmgen.export import units as un
 
 WHATS = ("controller", "plant", "closed-loop")
-FMI_VERSIONS = ("2",)
+FMI_VERSIONS = ("2", "3")
 MODEL_IDENTIFIERS = {"controller": "tpm_controller", "plant": "tpm_plant", "closed-loop": "tpm_closed_loop"}
-PLATFORM = "linux64"
+PLATFORMS = {"2": "linux64", "3": "x86_64-linux"}   # the binaries/ folder of each FMI version
 AXES = (1, 2, 3)
 CARTESIAN = ("x", "y", "z")
 LAWS = ("ait2fc-stfsmc", "pid", "smc")
@@ -65,7 +65,8 @@ class Var:
     min: int | None = None
     max: int | None = None
     c_default: bool = False   # the wrapper sets the start value itself (else a firmware default)
-    vr: int = 0
+    vr: int = 0               # per type (the wrapper's index; FMI 2's value reference)
+    vr3: int = 0              # FMI 3: unique over all variables, 0 being time
 
     @property
     def kind(self) -> str:
@@ -391,6 +392,42 @@ def _guid(parts: list[bytes]) -> str:
     return "{" + f"{d[:8]}-{d[8:12]}-{d[12:16]}-{d[16:20]}-{d[20:32]}" + "}"
 
 
+# FMI 3.0 functions the wrapper implements; fmi3_stubs() gives every other one of the header.
+FMI3_IMPLEMENTED = frozenset({
+    "fmi3GetVersion", "fmi3SetDebugLogging", "fmi3InstantiateCoSimulation", "fmi3FreeInstance",
+    "fmi3EnterInitializationMode", "fmi3ExitInitializationMode", "fmi3EnterStepMode", "fmi3Terminate", "fmi3Reset",
+    "fmi3GetFloat64", "fmi3SetFloat64", "fmi3GetInt32", "fmi3SetInt32", "fmi3DoStep"})
+
+
+def fmi3_stubs(headers: Path) -> list[str]:
+    """A definition for every other function type of fmi3FunctionTypes.h that returns an error
+    (or NULL, or nothing), so that the binary exports the whole FMI 3.0 API."""
+    import re
+
+    text = (headers / "fmi3FunctionTypes.h").read_text()
+    text = re.sub(r"/\*.*?\*/", " ", text, flags=re.S)
+    out = []
+    for m in re.finditer(r"typedef\s+([\w\s\*]+?)\s*\b(fmi3\w+)TYPE\s*\(([^;]*?)\)\s*;", text):
+        ret, name, args = " ".join(m.group(1).split()), m.group(2), " ".join(m.group(3).split())
+        if name in FMI3_IMPLEMENTED:
+            continue
+        params = [] if args in ("", "void") else [a.strip() for a in args.split(",")]
+        names = [re.findall(r"(\w+)\s*(?:\[\s*\])?$", a)[0] for a in params]
+        body = "".join(f"    (void){n};\n" for n in names)
+        if ret == "void":
+            pass
+        elif ret == "fmi3Status":
+            body += "    return fmi3Error;\n"
+        elif ret == "fmi3Instance":
+            body += "    return NULL;\n"
+        else:
+            raise ExportError(f"fmi3FunctionTypes.h: {name} returns {ret!r}, which the stubs do not cover")
+        out.append(f"{ret} {name}({', '.join(params) or 'void'})\n{{\n{body}}}")
+    if len(out) < 40:
+        raise ExportError(f"fmi3FunctionTypes.h: found only {len(out)} other functions; is this FMI 3.0?")
+    return out
+
+
 GUID_PLACEHOLDER = "{00000000-0000-0000-0000-000000000000}"
 
 
@@ -404,7 +441,7 @@ def export_fmu(what: str, out, rig_path=None, fmi: str = "2", trajectory: str | 
     if what not in WHATS:
         raise InputError(f"--what: got {what!r}; expected one of {', '.join(WHATS)}")
     if str(fmi) not in FMI_VERSIONS:
-        raise InputError(f"--fmi: got {fmi!r}; this tpmgen exports FMI {', '.join(FMI_VERSIONS)} only")
+        raise InputError(f"--fmi: got {fmi!r}; expected one of {', '.join(FMI_VERSIONS)}")
     if law not in LAWS:
         raise InputError(f"--controller: got {law!r}; expected one of {', '.join(LAWS)}")
     out = Path(out)
@@ -442,6 +479,8 @@ def export_fmu(what: str, out, rig_path=None, fmi: str = "2", trajectory: str | 
     for kind in ("Real", "Integer"):
         for vr, v in enumerate(x for x in variables if x.type == kind):
             v.vr = vr
+    for vr3, v in enumerate(sorted(variables, key=lambda x: x.type != "Real"), start=1):
+        v.vr3 = vr3
     reals = [v for v in variables if v.type == "Real"]
     integers = [v for v in variables if v.type == "Integer"]
     missing = [v.name for v in reals if not v.unit]
@@ -450,8 +489,9 @@ def export_fmu(what: str, out, rig_path=None, fmi: str = "2", trajectory: str | 
 
         progress(f"export fmu: no unit known for {', '.join(missing)}")
 
+    fmi = str(fmi)
     env = _environment()
-    ctx = dict(what=what, fmi=int(fmi), version=__version__, rig_name=rig.name, model_identifier=model_id, reals=reals,
+    ctx = dict(what=what, fmi=int(fmi), fmi3_stubs=fmi3_stubs(headers) if fmi == "3" else [], version=__version__, rig_name=rig.name, model_identifier=model_id, reals=reals,
                integers=integers, has_fault=controller_has_fault(), paths=paths)
     firmware_files = sorted(p for p in src.iterdir() if p.suffix in (".c", ".h"))
     wrapper_files = {"tpm_fmu.c": "fmu/tpm_fmu.c.j2"}
@@ -465,12 +505,16 @@ def export_fmu(what: str, out, rig_path=None, fmi: str = "2", trajectory: str | 
                   source_files=source_names, unit_definitions=un.definitions(v.unit for v in reals if v.unit),
                   stop_time=repr(float(stop_time)), step_size=repr(float(rig.control_period_s)),
                   variables=variables, output_indices=[index[id(v)] for v in variables if v.causality == "output"],
-                  feedthrough=what == "controller")
+                  outputs=[v for v in variables if v.causality == "output"], feedthrough=what == "controller")
+    if fmi == "3":
+        md_ctx["unit_definitions"] = un.definitions([*(v.unit for v in reals if v.unit), "s"])
 
     def render_all(guid: str) -> dict[str, bytes]:
         files = {name: env.get_template(t).render(guid=guid, **ctx).encode() for name, t in wrapper_files.items()}
-        files["modelDescription.xml"] = env.get_template("fmu/modelDescription.xml.j2").render(
-            guid=guid, **md_ctx).encode()
+        md_template = "fmu/modelDescription3.xml.j2" if fmi == "3" else "fmu/modelDescription.xml.j2"
+        files["modelDescription.xml"] = env.get_template(md_template).render(guid=guid, **md_ctx).encode()
+        if fmi == "3":
+            files["buildDescription.xml"] = env.get_template("fmu/buildDescription.xml.j2").render(**md_ctx).encode()
         return files
 
     draft = render_all(GUID_PLACEHOLDER)
@@ -486,15 +530,18 @@ def export_fmu(what: str, out, rig_path=None, fmi: str = "2", trajectory: str | 
             shutil.copyfile(p, sources / p.name)
         for name in wrapper_files:
             (sources / name).write_bytes(rendered[name])
-        binary = tmp / "binaries" / PLATFORM / f"{model_id}.so"
+        if "buildDescription.xml" in rendered:
+            (sources / "buildDescription.xml").write_bytes(rendered["buildDescription.xml"])
+        platform = PLATFORMS[fmi]
+        binary = tmp / "binaries" / platform / f"{model_id}.so"
         binary.parent.mkdir(parents=True)
         _compile(sources, [sources / n for n in source_names], headers, binary, cc)
         entries = {"modelDescription.xml": rendered["modelDescription.xml"],
-                   f"binaries/{PLATFORM}/{model_id}.so": binary.read_bytes()}
+                   f"binaries/{platform}/{model_id}.so": binary.read_bytes()}
         for p in sorted(sources.iterdir()):
             entries[f"sources/{p.name}"] = p.read_bytes()
         _write_zip(out, entries)
-    return {"what": what, "fmi": str(fmi), "out": str(out), "guid": guid, "model_identifier": model_id,
+    return {"what": what, "fmi": fmi, "out": str(out), "guid": guid, "model_identifier": model_id,
             "rig": rig.name, "rig_hash": rig.hash, "variables": len(variables),
             "paths": [p["name"] for p in paths], "bytes": out.stat().st_size,
             "export_s": time.perf_counter() - t0}

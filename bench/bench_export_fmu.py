@@ -1,6 +1,6 @@
 """Time to export each FMU (tpmgen export fmu), for docs/fmu.md and docs/benchmarks.md.
 
-    .venv/bin/python bench/bench_export_fmu.py [--repeat N] [--json]
+    .venv/bin/python bench/bench_export_fmu.py [--repeat N] [--fmi 2|3] [--json]
 
 Runs the command line in a subprocess, --repeat times per FMU, and reports wall and CPU
 seconds (the child's user + system). Two cases:
@@ -28,10 +28,10 @@ TPMGEN = [sys.executable, "-m", "tpmgen.cli"]
 WHATS = ("controller", "plant", "closed-loop")
 
 
-def run_export(what: str, out: Path, env: dict, rig: Path | None = None) -> dict:
+def run_export(what: str, out: Path, env: dict, rig: Path | None = None, fmi: str = "2") -> dict:
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
-    cmd = [*TPMGEN, "export", "fmu", "--what", what, "--out", str(out), "--json"]
+    cmd = [*TPMGEN, "export", "fmu", "--what", what, "--fmi", fmi, "--out", str(out), "--json"]
     if rig is not None:
         cmd += ["--rig", str(rig)]
     proc = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=REPO)
@@ -46,6 +46,7 @@ def run_export(what: str, out: Path, env: dict, rig: Path | None = None) -> dict
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--fmi", choices=("2", "3"), default="2")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     env = dict(os.environ)
@@ -56,7 +57,7 @@ def main() -> int:
         run_export("plant", tmp / "warmup.fmu", env)
         for what in WHATS:
             for k in range(args.repeat):
-                rows.append({"case": "default rig", **run_export(what, tmp / f"{what}-{k}.fmu", env)})
+                rows.append({"case": "default rig", **run_export(what, tmp / f"{what}-{k}.fmu", env, fmi=args.fmi)})
         # cold: a new rig, an empty cache
         from tpmgen import config
 
@@ -65,7 +66,7 @@ def main() -> int:
         rig.write_text(text)
         for what in WHATS:
             cold = dict(env, TPMGEN_CACHE_DIR=str(tmp / f"cache-{what}"))
-            rows.append({"case": "new rig, empty cache", **run_export(what, tmp / f"new-{what}.fmu", cold, rig)})
+            rows.append({"case": "new rig, empty cache", **run_export(what, tmp / f"new-{what}.fmu", cold, rig, args.fmi)})
     summary = {}
     for r in rows:
         key = f"{r['case']}: {r['what']}"
@@ -73,14 +74,14 @@ def main() -> int:
                                      "bytes": r["bytes"]})
         s["wall_s"].append(r["wall_s"])
         s["cpu_s"].append(r["cpu_s"])
-    result = {"machine": f"{platform.machine()} {os.cpu_count()} cores, {platform.python_implementation()} "
+    result = {"fmi": args.fmi, "machine": f"{platform.machine()} {os.cpu_count()} cores, {platform.python_implementation()} "
                          f"{platform.python_version()}", "repeat": args.repeat,
               "exports": [{**s, "max_wall_s": max(s["wall_s"]), "max_cpu_s": max(s["cpu_s"])}
                           for s in summary.values()]}
     if args.json:
         print(json.dumps(result, indent=1))
     else:
-        print(f"{result['machine']}, {args.repeat} exports per FMU of the default rig")
+        print(f"{result['machine']}, FMI {args.fmi}, {args.repeat} exports per FMU of the default rig")
         print(f"{'case':22s} {'FMU':12s} {'max wall s':>10s} {'max CPU s':>10s} {'size kB':>8s}")
         for s in result["exports"]:
             print(f"{s['case']:22s} {s['what']:12s} {s['max_wall_s']:10.1f} {s['max_cpu_s']:10.1f} "

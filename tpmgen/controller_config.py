@@ -15,6 +15,10 @@ from dataclasses import dataclass
 from tpmgen.errors import ConfigError
 from tpmgen.schema import in_range, nonnegative, one_of, positive, spec
 
+# The controller laws, by the names the command line and the APIs take, in the order of their
+# codes in the C (TPM_LAW_*, tpmgen.codegen.abi.LAW_CODES).
+LAWS = ("ait2fc-stfsmc", "pid", "smc")
+
 
 @dataclass(frozen=True)
 class SlidingSurface:

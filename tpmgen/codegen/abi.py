@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from tpmgen.controller_config import LAWS
+
 # Status codes of every public function.
 STATUS_CODES = (
     ("TPM_OK", 0, "success"),
@@ -224,7 +226,7 @@ SIGNAL_DOCS = {
     "xi_r": ("1", "Karnik-Mendel weights of the right end point, per rule (eq 39-40)"),
 }
 
-LAW_CODES = (("TPM_LAW_AIT2FC_STFSMC", 0, "ait2fc-stfsmc"), ("TPM_LAW_PID", 1, "pid"), ("TPM_LAW_SMC", 2, "smc"))
+LAW_CODES = tuple(("TPM_LAW_" + law.upper().replace("-", "_"), code, law) for code, law in enumerate(LAWS))
 
 STRUCTS: tuple[Struct, ...] = (
     Struct("tpm_plant_params", "Physical parameters of the simulated plant; tpm_plant_params_default() fills the "

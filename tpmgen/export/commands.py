@@ -6,6 +6,9 @@ import argparse
 import sys
 import types
 
+from tpmgen.controller_config import LAWS
+from tpmgen.export import WHATS
+
 
 def _one_line_error(self: argparse.ArgumentParser, message: str):
     """Bad usage: one line on stderr, exit 2 (no usage block)."""
@@ -39,8 +42,6 @@ def _cmd_export_fmu(args: argparse.Namespace) -> int:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from tpmgen.export.fmu import LAWS, WHATS
-
     export = sub.add_parser("export", help="package the firmware for other tools (FMI co-simulation units)")
     export.error = types.MethodType(_one_line_error, export)
     export_sub = export.add_subparsers(dest="export_command", required=True, metavar="{fmu}",

@@ -29,16 +29,16 @@ import jinja2
 import numpy as np
 
 from tpmgen import __version__
+from tpmgen.controller_config import LAWS
 from tpmgen.errors import InputError, ToolchainError, TpmError
+from tpmgen.export import WHATS
 from tpmgen.export import units as un
 
-WHATS = ("controller", "plant", "closed-loop")
 FMI_VERSIONS = ("2", "3")
 MODEL_IDENTIFIERS = {"controller": "tpm_controller", "plant": "tpm_plant", "closed-loop": "tpm_closed_loop"}
 PLATFORMS = {"2": "linux64", "3": "x86_64-linux"}   # the binaries/ folder of each FMI version
 AXES = (1, 2, 3)
 CARTESIAN = ("x", "y", "z")
-LAWS = ("ait2fc-stfsmc", "pid", "smc")
 
 # Gains whose rig key is a derivation rather than one rig value: their units.
 DERIVED_GAIN_UNITS = {"area_est": "m^2", "dz_frac": "1", "a_fric": "m/s^2"}

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from tpmgen.controller_config import LAWS
 from tpmgen.errors import InputError
 from tpmgen.reference import fuzzy as rf
 from tpmgen.symbolic import controller as sc
@@ -19,7 +20,6 @@ from tpmgen.model.numeric import formula_function
 from tpmgen.symbolic import fuzzy as sf
 
 N_ACTUATORS = 3
-LAWS = ("ait2fc-stfsmc", "pid", "smc")
 
 # Signals every law records, and those of each law (docs/controller.md, "Observability").
 COMMON_SIGNALS = ("x", "v", "a", "e", "e_dot", "e_ddot", "S", "S_delta", "u", "V")

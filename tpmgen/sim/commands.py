@@ -5,7 +5,8 @@ from __future__ import annotations
 import argparse
 import sys
 
-from tpmgen.sim.loop import BACKENDS, CONTROLLERS
+from tpmgen.controller_config import LAWS as CONTROLLERS
+from tpmgen.sim import BACKENDS
 
 DEFAULT_BACKEND = "firmware"          # simulate: the generated C closed loop
 ROBUSTNESS_BACKEND = "reference"      # until the firmware loop takes perturbed plant parameters

@@ -22,10 +22,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from tpmgen.controller_config import LAWS
 from tpmgen.errors import TpmError
+from tpmgen.sim import BACKENDS
 
-BACKENDS = ("reference", "firmware")
-CONTROLLERS = ("ait2fc-stfsmc", "pid", "smc")
+CONTROLLERS = LAWS
 
 
 @dataclass

@@ -17,7 +17,7 @@ from dataclasses import asdict, dataclass, field
 import cv2
 import numpy as np
 
-from tpmgen.vision.align import AlignLevel, align, smooth
+from tpmgen.vision.align import AlignLevel, _sample, align, smooth
 from tpmgen.vision.edges import EdgeModel
 from tpmgen.vision.errors import VisionInputError
 from tpmgen.vision.grayscale import LazyGray
@@ -28,6 +28,11 @@ MIN_TOP_RADIUS_PX = 7.0  # template radius at the top pyramid level
 MAX_LEVELS = 4
 ABANDON_SCORE = 0.5  # a candidate correlating less than this at a coarse level is dropped
 COARSE_MARGIN = 0.12  # refine coarse peaks within this of the best coarse score
+AMBIGUITY_MARGIN = 0.05  # a distinct second match within this of the best's score: ambiguous
+DISTINCT_ANGLE_DEG = 3.0  # matches this far apart in angle (mod the period) are distinct...
+DISTINCT_FRACTION = 0.25  # ...or this far apart in position (times the template's radius)
+SCALE_PROBE = 0.04  # the scale check evaluates eq 52 at 1 -+ this
+SCALE_TOLERANCE = 0.03  # a match whose best scale is further than this from 1 is implausible
 
 
 def symmetrized(image: np.ndarray, feats):
@@ -72,6 +77,10 @@ class Detection:
     mode: str = "full"  # "full" search or "track" (near a prediction)
     t_s: float | None = None  # the frame's capture time
     period_deg: float = 360.0
+    quality: str = "ok"  # "ok", "weak" (score below min_score), "ambiguous", "implausible"
+    reason: str = ""  # why it was not found (empty when found)
+    second_score: float | None = None  # eq 52 of the best distinct other match (full search)
+    scale: float | None = None  # the template scale that fits best (1: as the calibration predicts)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -96,6 +105,7 @@ class _Candidate:
     angle: float  # rad
     score: float
     window: tuple | None = field(default=None, repr=False)  # level-0 (image, valid, origin) it was refined in
+    alt_angle: float | None = None  # a second angle the coarse sweep found at this place (rad)
 
 
 class Matcher:
@@ -128,7 +138,7 @@ class Matcher:
             image, feats = symmetrized(image, feats)
         self.features = feats
         # straight outline edges refine the angle (None: not an object with straight edges)
-        self.edges = EdgeModel.from_template(image, feats) if edge_refine else None
+        self.edges = EdgeModel.from_template(image, feats) if edge_refine and feats.uniform else None
         self.period = 2 * math.pi / feats.symmetry
         self.radius = feats.radius_px
         top = 0
@@ -157,7 +167,10 @@ class Matcher:
         support = (feats.support > 0).astype(np.float32)
         sup_vals = image[feats.support > 0]
         fill = float(np.median(sup_vals))
-        if feats.kind == "object":
+        if feats.kind == "object" and feats.coverage is not None and np.any((feats.support > 0) & (feats.coverage < 0.05)):
+            # background level: the support's band outside the object
+            fill = float(np.median(image[(feats.support > 0) & (feats.coverage < 0.05)]))
+        elif feats.kind == "object":
             band = cv2.dilate(feats.support, np.ones((3, 3), np.uint8)) > 0
             outline = band & ~(cv2.erode(feats.support, np.ones((7, 7), np.uint8)) > 0)
             vals = image[outline]
@@ -180,12 +193,13 @@ class Matcher:
             guess = self._guess(predicted)
             cand = self._track(gray, guess)
             if cand is not None and cand.score >= self.min_score:
-                return self._detection(self._edge_refined(cand, gray), "track", t_s)
+                return self._checked(self._edge_refined(cand, gray), "track", t_s, gray)
             if not self.fallback:
                 return self._detection(cand, "track", t_s, found=False)
         cands = self._refined_candidates(gray, self.max_candidates)
         best = max(cands, key=lambda c: c.score) if cands else None
-        return self._detection(self._edge_refined(best, gray), "full", t_s)
+        second = self._second(best, cands)
+        return self._checked(self._edge_refined(best, gray), "full", t_s, gray, second)
 
     def locate_all(self, frame, max_count: int = 10) -> list[Detection]:
         """Every match scoring at least ``min_score``, best first (distinct objects)."""
@@ -200,6 +214,76 @@ class Matcher:
             if len(kept) == max_count:
                 break
         return [self._detection(self._edge_refined(c, gray), "full", t_s) for c in kept]
+
+    # -- confidence -----------------------------------------------------------------------
+    def _distinct(self, a: _Candidate, b: _Candidate) -> bool:
+        d_ang = abs((b.angle - a.angle + self.period / 2) % self.period - self.period / 2)
+        return (math.hypot(a.x - b.x, a.y - b.y) > DISTINCT_FRACTION * self.radius
+                or d_ang > math.radians(DISTINCT_ANGLE_DEG))
+
+    def _second(self, best: _Candidate | None, cands: list) -> _Candidate | None:
+        """The best refined candidate distinct from ``best`` (another place or angle)."""
+        if best is None:
+            return None
+        others = [c for c in cands if c is not best and self._distinct(best, c)]
+        return max(others, key=lambda c: c.score) if others else None
+
+    def scale_fit(self, cand: _Candidate) -> float | None:
+        """The template scale that fits the match best: eq 52 over the support at scales
+        1 - SCALE_PROBE, 1 and 1 + SCALE_PROBE about the reference point, the peak of the parabola
+        through the three. On the calibrated plane it should be 1; None if not measurable."""
+        if cand is None or cand.window is None:
+            return None
+        win, valid, (x0, y0) = cand.window
+        lv = self.levels[0]
+        rel, tv = lv.score_rel, lv.score_values
+        c, s = math.cos(cand.angle), math.sin(cand.angle)
+        scores = []
+        for k in (1.0 - SCALE_PROBE, 1.0, 1.0 + SCALE_PROBE):
+            xs = (cand.x - x0) + k * (c * rel[:, 0] - s * rel[:, 1])
+            ys = (cand.y - y0) + k * (s * rel[:, 0] + c * rel[:, 1])
+            vals = _sample(win, xs, ys, cv2.INTER_CUBIC)
+            ok = _sample(valid, xs, ys, cv2.INTER_NEAREST) > 0.5
+            if np.count_nonzero(ok) < 0.8 * ok.size:
+                return None
+            a, b = vals[ok] - vals[ok].mean(), tv[ok] - tv[ok].mean()
+            den = math.sqrt(float(a @ a) * float(b @ b))
+            scores.append(float(a @ b) / den if den > 0 else 0.0)
+        lo, mid, hi = scores
+        curv = lo - 2.0 * mid + hi
+        if curv >= 0:  # no peak between the probes: the scale is off by more than a probe
+            return 1.0 - 2 * SCALE_PROBE if lo > hi else 1.0 + 2 * SCALE_PROBE
+        return 1.0 + SCALE_PROBE * 0.5 * (lo - hi) / curv
+
+    def _checked(self, cand, mode, t_s, gray, second: _Candidate | None = None) -> Detection:
+        """The detection of ``cand``, refused (found False, with a quality and a reason) if the
+        score is weak, a distinct second match scores nearly as well, or its scale does not fit
+        the calibration."""
+        det = self._detection(cand, mode, t_s)
+        if cand is None:
+            det.quality, det.reason = "weak", "no candidate match in the frame"
+            return det
+        if second is not None:
+            det.second_score = float(second.score)
+        if cand.score < self.min_score:
+            det.quality, det.reason = "weak", f"best score {cand.score:.4f} is below {self.min_score}"
+            return det
+        if second is not None and second.score >= self.min_score and second.score >= cand.score - AMBIGUITY_MARGIN:
+            u2, v2 = self.space.to_pixel(second.x, second.y)
+            det.found, det.quality = False, "ambiguous"
+            det.reason = (f"ambiguous: a second match at image ({float(u2):.1f}, {float(v2):.1f}) px, angle "
+                          f"{math.degrees(second.angle) % det.period_deg:.2f} deg scores {second.score:.4f}, within "
+                          f"{AMBIGUITY_MARGIN} of the best {cand.score:.4f}")
+            return det
+        if self.space.calibrated:
+            scale = self.scale_fit(cand)
+            det.scale = scale
+            if scale is not None and abs(scale - 1.0) > SCALE_TOLERANCE:
+                det.found, det.quality = False, "implausible"
+                det.reason = (f"implausible: the object appears {100 * (scale - 1):+.1f} % larger than the "
+                              f"template on the calibrated plane (tolerance {100 * SCALE_TOLERANCE:g} %): "
+                              f"another object, or a wrong object height")
+        return det
 
     # -- internals ------------------------------------------------------------------------
     def _gray(self, frame):
@@ -228,14 +312,21 @@ class Matcher:
             raise VisionInputError("predicted position is not finite")
         return x, y, (None if ang is None else math.radians(ang))
 
-    def _coarse_peaks(self, image_l: np.ndarray, angle_idx, count: int, origin=(0.0, 0.0)) -> list[_Candidate]:
+    def _coarse_peaks(self, image_l: np.ndarray, angle_idx, count: int, origin=(0.0, 0.0),
+                      alternatives: bool = False) -> list[_Candidate]:
+        """The best ``count`` peaks over position (each at its best angle). ``alternatives``: a
+        peak whose angle profile has a second maximum, distinct and within COARSE_MARGIN of
+        its best, is followed by a candidate at the same place with that angle."""
         best = None
         best_idx = None
+        maps = {}
         for k in angle_idx:
             tpl, _ = self.rotated[k]
             if tpl.shape[0] > image_l.shape[0] or tpl.shape[1] > image_l.shape[1]:
                 continue
             res = cv2.matchTemplate(image_l, tpl, cv2.TM_CCOEFF_NORMED)
+            if alternatives:
+                maps[k] = res
             if best is None:
                 best, best_idx = res, np.full(res.shape, k, np.int32)
             else:
@@ -266,7 +357,30 @@ class Matcher:
             xl, yl = x + c + dx + origin[0], y + c + dy + origin[1]
             out.append(_Candidate(level0_coord(xl, self.top), level0_coord(yl, self.top),
                                   float(self.angles[best_idx[y, x]]), float(best[y, x])))
+            if alternatives and len(maps) >= 4:
+                alt = self._alternative_angle(maps, y, x, int(best_idx[y, x]), float(best[y, x]))
+                if alt is not None:
+                    out.append(_Candidate(out[-1].x, out[-1].y, float(self.angles[alt[0]]), alt[1]))
         return out
+
+    def _alternative_angle(self, maps: dict, y: int, x: int, k_best: int, s_best: float):
+        """(angle index, score) of the best other local maximum of the angle profile at (x, y),
+        if it is at least DISTINCT_ANGLE_DEG from the best and within COARSE_MARGIN of it."""
+        ks = sorted(maps)
+        y0, y1, x0, x1 = max(y - 1, 0), y + 2, max(x - 1, 0), x + 2
+        prof = np.array([float(np.max(maps[k][y0:y1, x0:x1])) for k in ks])
+        n = len(ks)
+        step = self.period / len(self.angles)
+        far = max(2, int(math.ceil(math.radians(DISTINCT_ANGLE_DEG) / step)))
+        ib = ks.index(k_best)
+        best = None
+        for i in range(n):
+            dist = min((i - ib) % n, (ib - i) % n)
+            if dist < far or prof[i] < prof[(i - 1) % n] or prof[i] < prof[(i + 1) % n]:
+                continue
+            if prof[i] >= s_best - COARSE_MARGIN and (best is None or prof[i] > best[1]):
+                best = (ks[i], float(prof[i]))
+        return best
 
     def _refine(self, gray: np.ndarray, cand: _Candidate, window=None, start_level: int | None = None) -> _Candidate:
         """Aligns ``cand`` level by level from ``start_level`` (default: the top) to full resolution.
@@ -324,7 +438,7 @@ class Matcher:
 
     def _refined_candidates(self, gray: np.ndarray, count: int) -> list[_Candidate]:
         image_l = self.space.coarse(gray, self.top)
-        peaks = self._coarse_peaks(image_l, range(len(self.angles)), count)
+        peaks = self._coarse_peaks(image_l, range(len(self.angles)), count, alternatives=True)
         if peaks and count <= self.max_candidates:
             peaks = [p for p in peaks if p.score >= peaks[0].score - COARSE_MARGIN]
         return [self._refine(gray, c) for c in peaks]
@@ -363,4 +477,8 @@ class Matcher:
         angle = math.degrees(cand.angle) % period_deg
         if angle >= period_deg - 1e-9:
             angle = 0.0
-        return Detection(bool(ok), float(u), float(v), xm, ym, angle, float(cand.score), mode, t_s, period_deg)
+        det = Detection(bool(ok), float(u), float(v), xm, ym, angle, float(cand.score), mode, t_s, period_deg)
+        if not ok:
+            det.quality = "weak"
+            det.reason = f"best score {cand.score:.4f} is below {self.min_score}"
+        return det

@@ -126,8 +126,12 @@ def composite(camera: Camera, radiance: np.ndarray, surfaces, supersample: int =
         )
         region = radiance[v0:v1, u0:u1]
         colors = np.asarray(surf.colors, dtype=np.float64)
+        shade = getattr(surf, "shade", None)  # a surface whose colour varies over it (a print)
         solid = (~edge) & (centre_cls > 0)
-        region[solid] = colors[centre_cls[solid] - 1]
+        if shade is None:
+            region[solid] = colors[centre_cls[solid] - 1]
+        elif np.any(solid):
+            region[solid] = shade(camera, centre_rays[solid], centre_cls[solid])
         ey, ex = np.nonzero(edge)
         if ey.size == 0:
             continue
@@ -139,8 +143,15 @@ def composite(camera: Camera, radiance: np.ndarray, surfaces, supersample: int =
             samples = np.einsum("sk,nkd->nsd", weights, c4[sl])  # (n, S*S, 2)
             cls = surf.classify(camera, camera.normalized_rays(samples[..., 0], samples[..., 1]))
             behind = region[ey[sl], ex[sl]]  # what the surface does not cover
-            table = np.vstack([np.zeros((1, 3)), colors])
-            col = table[cls]  # (n, S*S, 3)
+            if shade is None:
+                table = np.vstack([np.zeros((1, 3)), colors])
+                col = table[cls]  # (n, S*S, 3)
+            else:
+                rays = camera.normalized_rays(samples[..., 0], samples[..., 1])
+                col = np.zeros(cls.shape + (3,))
+                hit = cls > 0
+                if np.any(hit):
+                    col[hit] = shade(camera, rays[hit], cls[hit])
             miss = (cls == 0).mean(axis=1)[:, None]
             region[ey[sl], ex[sl]] = col.sum(axis=1) / cls.shape[1] + miss * behind
     return radiance

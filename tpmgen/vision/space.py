@@ -18,7 +18,7 @@ import numpy as np
 from tpmgen.vision.camera import Camera
 from tpmgen.vision.errors import VisionInputError
 from tpmgen.vision.grayscale import LazyGray
-from tpmgen.vision.template import Template, analyze
+from tpmgen.vision.template import Template
 
 
 def pyr_down(image: np.ndarray, levels: int) -> np.ndarray:
@@ -234,8 +234,37 @@ class PlaneSpace:
         xm, ym = self.camera.pixel_to_world(u, v, self.height_m)
         return self.from_world(xm, ym)
 
+    def template_reference_m(self, template: Template) -> tuple[float, float]:
+        """The template's reference point on this plane (metres, grid frame), from what the
+        template records: a patch's is the plane point of its reference pixel (the ROI centre);
+        an object's is its area centroid on the plane, its coverage weighted by each pixel's
+        area on the plane (perspective and lens distortion change that area across the
+        object, so the image centroid does not map to the plane centroid)."""
+        f = template.features
+        rx, ry, rw, rh = template.roi
+        if f.kind != "object" or f.coverage is None:
+            return self.camera.pixel_to_world(rx + float(f.reference_px[0]), ry + float(f.reference_px[1]),
+                                              self.height_m)
+        us, vs = np.meshgrid(rx - 0.5 + np.arange(rw + 1, dtype=np.float64),
+                             ry - 0.5 + np.arange(rh + 1, dtype=np.float64))
+        x, y = self.camera.pixel_to_world(us.ravel(), vs.ravel(), self.height_m)
+        x, y = x.reshape(us.shape), y.reshape(us.shape)
+        # each pixel's quadrilateral on the plane: area from its diagonals, centre from its corners
+        area = 0.5 * np.abs((x[1:, 1:] - x[:-1, :-1]) * (y[1:, :-1] - y[:-1, 1:])
+                            - (x[1:, :-1] - x[:-1, 1:]) * (y[1:, 1:] - y[:-1, :-1]))
+        cx = 0.25 * (x[:-1, :-1] + x[:-1, 1:] + x[1:, :-1] + x[1:, 1:])
+        cy = 0.25 * (y[:-1, :-1] + y[:-1, 1:] + y[1:, :-1] + y[1:, 1:])
+        wgt = f.coverage.astype(np.float64) * area
+        total = float(wgt.sum())
+        return float((wgt * cx).sum() / total), float((wgt * cy).sum() / total)
+
     def prepare_template(self, template: Template):
-        """The template resampled onto this plane (it was cut from a camera image)."""
+        """The template resampled onto this plane (it was cut from a camera image), with its
+        features carried over: the kind, polarity and symmetry as recorded, the support and
+        coverage resampled, and the reference point mapped (``template_reference_m``). Nothing
+        is decided again here. Also sets ``self.template_mapping`` (what the mapping was)."""
+        from dataclasses import replace
+
         if template.source_size and tuple(template.source_size) != (self.camera.width, self.camera.height):
             raise VisionInputError(
                 f"template was cut from a {template.source_size[0]}x{template.source_size[1]} image, "
@@ -254,5 +283,24 @@ class PlaneSpace:
         mu, mv = (u - rx).astype(np.float32), (v - ry).astype(np.float32)
         img = cv2.remap(template.image.astype(np.float32), mu, mv, cv2.INTER_LANCZOS4, borderMode=cv2.BORDER_REPLICATE)
         valid = (mu >= 1) & (mv >= 1) & (mu <= rw - 2) & (mv <= rh - 2)
-        feats = analyze(img, valid, symmetry=template.features.symmetry)
+        f = template.features
+        support = cv2.remap((f.support > 0).astype(np.float32), mu, mv, cv2.INTER_LINEAR,
+                            borderMode=cv2.BORDER_CONSTANT, borderValue=0) > 0.5
+        support &= valid
+        coverage = None
+        if f.coverage is not None:
+            coverage = cv2.remap(f.coverage.astype(np.float32), mu, mv, cv2.INTER_LINEAR,
+                                 borderMode=cv2.BORDER_CONSTANT, borderValue=0) * valid
+        xm, ym = self.template_reference_m(template)
+        ref = ((xm - self.x0) / self.res - i0, (ym - self.y0) / self.res - j0)
+        if np.count_nonzero(support) < 50:
+            raise VisionInputError("template has too few usable pixels on the plane (make the ROI larger)")
+        sy, sx = np.nonzero(support)
+        radius = float(np.max(np.hypot(sx - ref[0], sy - ref[1])))
+        feats = replace(f, reference_px=(float(ref[0]), float(ref[1])), support=support.astype(np.uint8) * 255,
+                        radius_px=radius, coverage=coverage)
+        self.template_mapping = {"height_m": self.height_m, "resolution_m": self.res,
+                                 "reference_m": [float(xm), float(ym)],
+                                 "template_origin_m": [self.x0 + self.res * i0, self.y0 + self.res * j0],
+                                 "size_px": [int(img.shape[1]), int(img.shape[0])]}
         return img * valid, feats

@@ -29,7 +29,8 @@ from tpmgen.vision.errors import VisionError, VisionInputError
 from tpmgen.vision.grayscale import to_gray
 
 FORMAT = "tpmgen-vision-template"
-VERSION = 1
+VERSION = 2
+READABLE_VERSIONS = (1, 2)
 SYMMETRY_CANDIDATES = (12, 8, 6, 5, 4, 3, 2)
 SUPPORT_BAND_PX = 3
 MIN_SIZE_PX = 12
@@ -43,6 +44,9 @@ class TemplateFeatures:
     symmetry: int
     polarity: int  # +1: object brighter than background, -1 darker, 0 for a patch
     radius_px: float  # farthest support pixel from the reference point
+    reason: str = ""  # why this kind (what the segmentation found)
+    coverage: np.ndarray | None = field(default=None, repr=False)  # object: sub-pixel coverage 0..1
+    uniform: bool = True  # object: a plain face (its outline's edges are clean steps)
 
     @property
     def period_deg(self) -> float:
@@ -133,53 +137,244 @@ def _coverage(img, blob, valid, xx, yy) -> np.ndarray:
     return alpha
 
 
-def analyze(image: np.ndarray, valid: np.ndarray | None = None, symmetry: int | None = None) -> TemplateFeatures:
-    """Features of a grey template (see the module docstring); ``valid`` masks usable pixels."""
+BORDER_MIN_PX = 3
+BORDER_FRAC = 0.04  # border strip width as a fraction of the ROI's smaller side
+RING_BACKGROUND_MIN = 0.9  # share of the ring around an object that must look like the border
+MIN_OBJECT_FRAC, MAX_OBJECT_FRAC = 0.02, 0.9
+KINDS = ("auto", "object", "patch")
+
+
+@dataclass
+class Segmentation:
+    """The outcome of looking for an object in a template: a mask, or why there is none."""
+
+    blob: np.ndarray | None  # bool, template shape: the object (holes filled), None if none
+    reason: str
+    polarity: int = 0  # +1 brighter than the background, -1 darker, 0 about the same grey
+    background: np.ndarray | None = field(default=None, repr=False)  # bool: pixels like the border
+
+
+def _border_strip(h: int, w: int, valid: np.ndarray, width: int) -> np.ndarray:
+    strip = np.zeros((h, w), bool)
+    strip[:width, :] = strip[-width:, :] = strip[:, :width] = strip[:, -width:] = True
+    # pixels next to invalid ones (outside the camera image) count as border as well
+    strip |= cv2.dilate((~valid).astype(np.uint8), np.ones((2 * width + 1, 2 * width + 1), np.uint8)) > 0
+    return strip
+
+
+def _outside_range(values: np.ndarray, ref: np.ndarray, floor: float) -> np.ndarray:
+    """True where ``values`` lie outside the 0.5-99.5 % range of ``ref`` widened by a margin."""
+    lo, hi = np.quantile(ref, [0.005, 0.995])
+    margin = max(floor, 0.2 * float(hi - lo))
+    return (values < lo - margin) | (values > hi + margin)
+
+
+def _uneven_border(resid: np.ndarray, strip: np.ndarray, segments: int = 8) -> str:
+    """Why the border strip is not one background (empty if it is): its parts along the
+    perimeter differ in grey level by more than three times their own spread (a photograph's
+    edge, several surfaces), with the light's gradient removed."""
+    h, w = resid.shape
+    ys, xs = np.nonzero(strip)
+    ang = np.arctan2(ys - (h - 1) / 2.0, xs - (w - 1) / 2.0)
+    part = ((ang + np.pi) / (2 * np.pi) * segments).astype(int) % segments
+    vals = resid[ys, xs]
+    meds, iqrs = [], []
+    for k in range(segments):
+        v = vals[part == k]
+        if v.size < 16:
+            continue
+        q1, q2, q3 = np.quantile(v, [0.25, 0.5, 0.75])
+        meds.append(q2)
+        iqrs.append(q3 - q1)
+    if len(meds) < 4:
+        return ""
+    spread = float(max(meds) - min(meds))
+    limit = 3.0 * float(np.mean(iqrs)) + 6.0
+    return "" if spread <= limit else f"its parts differ by {spread:.0f} grey levels, their own spread allows {limit:.0f}"
+
+
+def segment(image: np.ndarray, valid: np.ndarray | None = None) -> Segmentation:
+    """Looks for the whole object in a template: everything that does not look like the
+    background at the ROI's border, in grey level (relative to a plane fitted to the border,
+    so that a light gradient does not count) or in texture (local high-pass energy). The
+    foreground of both polarities is one class; its largest connected part, with its holes
+    filled, is the object if it is clear of the border, fills 2-90 % of the ROI, and the ring
+    around it looks like the border (at least 90 % of the ring's pixels in the border's range).
+    Otherwise there is no object, and the reason says why."""
     img = image.astype(np.float32)
     h, w = img.shape
     valid = np.ones((h, w), bool) if valid is None else valid.astype(bool)
-    smooth = cv2.GaussianBlur(img, (0, 0), 1.0)
-    u8 = np.clip(smooth, 0, 255).astype(np.uint8)
-    vals = u8[valid]
-    kind, polarity, reference, support = "patch", 0, None, None
-    if vals.size >= 64 and float(vals.std()) > 3.0:
-        thr, _ = cv2.threshold(vals.reshape(-1, 1), 0, 255, cv2.THRESH_BINARY | cv2.THRESH_OTSU)
-        bright = (smooth > thr) & valid
-        dark = (smooth <= thr) & valid
-        border = np.zeros((h, w), bool)
-        border[:2, :] = border[-2:, :] = border[:, :2] = border[:, -2:] = True
-        border |= cv2.dilate((~valid).astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
-        for cls, pol in sorted(((bright, 1), (dark, -1)), key=lambda c: np.count_nonzero(c[0] & border)):
-            n, labels, stats, _ = cv2.connectedComponentsWithStats(cls.astype(np.uint8), connectivity=8)
-            if n < 2:
-                continue
-            comp = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
-            blob = labels == comp
-            frac = np.count_nonzero(blob) / float(np.count_nonzero(valid))
-            if np.any(blob & border) or not 0.03 <= frac <= 0.9:
-                break  # the less border-touching class is not a clean object: a patch
-            # fill holes: everything not reachable from the border through the background
-            inv = (~blob).astype(np.uint8)
-            n2, lab2 = cv2.connectedComponents(inv, connectivity=4)
-            outside = set(np.unique(lab2[border & ~blob]).tolist())
-            holes = (inv > 0) & ~np.isin(lab2, list(outside))
-            blob |= holes
-            fg = float(np.median(img[blob]))
-            ring = (cv2.dilate(blob.astype(np.uint8), np.ones((7, 7), np.uint8)) > 0) & ~blob & valid
-            bg = float(np.median(img[ring])) if np.any(ring) else float(np.median(img[~blob & valid]))
-            if abs(fg - bg) < 5.0:
-                break
-            yy, xx = np.mgrid[0:h, 0:w]
-            alpha = _coverage(img, blob, valid, xx, yy)
-            total = float(alpha.sum())
-            reference = (float((alpha * xx).sum() / total), float((alpha * yy).sum() / total))
-            band = 2 * SUPPORT_BAND_PX + 1
-            support = (cv2.dilate(blob.astype(np.uint8), np.ones((band, band), np.uint8)) > 0) & valid
-            kind, polarity = "object", pol
-            break
+    bw = max(BORDER_MIN_PX, int(round(BORDER_FRAC * min(h, w))))
+    strip = _border_strip(h, w, valid, bw) & valid
+    if np.count_nonzero(strip) < 64 or np.count_nonzero(valid) < 256:
+        return Segmentation(None, "the ROI is too small to tell an object from its background")
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float64)
+    g = cv2.GaussianBlur(img, (0, 0), 1.2).astype(np.float64)
+    keep = strip.copy()
+    for _ in range(3):  # a plane for the background's light, fitted robustly to the border
+        coef = _plane_fit(g[keep], xx[keep], yy[keep])
+        resid = g - (coef[0] + coef[1] * xx + coef[2] * yy)
+        r = resid[strip]
+        mad = 1.4826 * float(np.median(np.abs(r - np.median(r)))) + 0.5
+        keep = strip & (np.abs(resid - np.median(r)) < 3.0 * mad)
+    level = max(float(coef[0] + coef[1] * (w - 1) / 2.0 + coef[2] * (h - 1) / 2.0), 20.0)
+    change = abs(float(coef[1])) * (w - 1) + abs(float(coef[2])) * (h - 1)
+    if change > 0.3 * level:  # light does not change this much across an ROI; surfaces do
+        return Segmentation(None, f"the ROI's border is not one background (its grey level changes by "
+                            f"{change:.0f} across the ROI, {100 * change / level:.0f} % of its level)")
+    uneven = _uneven_border(resid, strip)
+    if uneven:
+        return Segmentation(None, f"the ROI's border is not one background ({uneven})")
+    hp = img - cv2.GaussianBlur(img, (0, 0), 2.0)
+    energy = np.log(np.sqrt(cv2.GaussianBlur(hp * hp, (0, 0), 3.0)) + 1.0).astype(np.float64)
+    # the energy is a 3-px blur of a high-pass: an edge of any kind raises it for about 5 px on
+    # either side, so a texture flag is trimmed by that much (it marks textured faces, not edges)
+    textured = _outside_range(energy, energy[strip], 0.15).astype(np.uint8)
+    textured = cv2.erode(textured, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (11, 11))) > 0
+    fg = (_outside_range(resid, resid[strip], 4.0) | textured) & valid
+    background = ~fg & valid
+    fg = cv2.morphologyEx(fg.astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+    k = max(5, int(0.03 * min(h, w)) | 1)
+    fg = cv2.morphologyEx(fg, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))) > 0
+    fg &= valid
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(fg.astype(np.uint8), connectivity=8)
+    if n < 2:
+        return Segmentation(None, "nothing in the ROI differs from the background at its border", 0, background)
+    comp = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    blob = labels == comp
+    edge = np.zeros((h, w), bool)
+    edge[:2, :] = edge[-2:, :] = edge[:, :2] = edge[:, -2:] = True
+    edge |= cv2.dilate((~valid).astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
+    if np.any(blob & edge):
+        return Segmentation(None, "the region that differs from the background reaches the ROI border "
+                            "(the object is cut by the ROI, or the border is not background)", 0, background)
+    inv = (~blob).astype(np.uint8)  # fill holes: what the border cannot reach through the background
+    _, lab2 = cv2.connectedComponents(inv, connectivity=4)
+    outside = np.unique(lab2[edge & ~blob])
+    blob |= (inv > 0) & ~np.isin(lab2, outside)
+    frac = np.count_nonzero(blob) / float(np.count_nonzero(valid))
+    if not MIN_OBJECT_FRAC <= frac <= MAX_OBJECT_FRAC:
+        return Segmentation(None, f"the region that differs from the background fills {100 * frac:.1f} % of "
+                            f"the ROI (an object fills {100 * MIN_OBJECT_FRAC:g}-{100 * MAX_OBJECT_FRAC:g} %)",
+                            0, background)
+    rw = max(4, bw)
+    ring = (cv2.dilate(blob.astype(np.uint8), np.ones((2 * rw + 5, 2 * rw + 5), np.uint8)) > 0)
+    ring &= ~(cv2.dilate(blob.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0) & valid
+    if np.count_nonzero(ring) < 32:
+        return Segmentation(None, "no background left around the object in the ROI", 0, background)
+    ring_bg = np.count_nonzero(ring & background) / float(np.count_nonzero(ring))
+    if ring_bg < RING_BACKGROUND_MIN:
+        return Segmentation(None, f"only {100 * ring_bg:.0f} % of the ring around the candidate object looks like "
+                            f"the background at the ROI border (needs {100 * RING_BACKGROUND_MIN:g} %)",
+                            0, background)
+    inner = cv2.erode(blob.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
+    d = float(np.median(resid[inner])) - float(np.median(resid[ring]))
+    lo, hi = np.quantile(resid[strip], [0.005, 0.995])
+    polarity = 1 if d > 0.5 * (hi - lo) + 4.0 else (-1 if d < -(0.5 * (hi - lo) + 4.0) else 0)
+    return Segmentation(blob, f"an object clear of the ROI border fills {100 * frac:.1f} % of the ROI, "
+                        f"{100 * ring_bg:.0f} % of the ring around it looks like the border's background",
+                        polarity, background)
+
+
+def _local_coverage(img: np.ndarray, blob: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """Sub-pixel coverage for an object whose face is not uniform (a print, a texture): across
+    the outline, the grey level between the face's and the background's local levels, measured
+    4-7 px inside and outside; where the two are too alike to tell, the mask itself."""
+    b8 = blob.astype(np.uint8)
+    near = (cv2.dilate(b8, np.ones((7, 7), np.uint8)) > 0) & ~(cv2.erode(b8, np.ones((7, 7), np.uint8)) > 0)
+    ib = (cv2.erode(b8, np.ones((9, 9), np.uint8)) > 0) & ~(cv2.erode(b8, np.ones((15, 15), np.uint8)) > 0)
+    ob = (cv2.dilate(b8, np.ones((15, 15), np.uint8)) > 0) & ~(cv2.dilate(b8, np.ones((9, 9), np.uint8)) > 0) & valid
+
+    def local(mask):
+        m = mask.astype(np.float32)
+        num = cv2.GaussianBlur(img * m, (0, 0), 5.0)
+        den = cv2.GaussianBlur(m, (0, 0), 5.0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return num / den, den
+
+    fg, fden = local(ib)
+    bg, bden = local(ob)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        alpha = np.clip((img - bg) / (fg - bg), 0.0, 1.0)
+    usable = near & (fden > 0.02) & (bden > 0.02) & (np.abs(fg - bg) > 12.0)
+    return np.where(usable, np.nan_to_num(alpha), blob.astype(np.float64)).astype(np.float64)
+
+
+def _filled(mask: np.ndarray) -> np.ndarray:
+    """The largest connected part of ``mask`` with its holes filled."""
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
+    if n < 2:
+        return mask.astype(bool)
+    blob = labels == 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    inv = (~blob).astype(np.uint8)
+    _, lab = cv2.connectedComponents(inv, connectivity=4)
+    h, w = mask.shape
+    edge_labels = np.unique(np.concatenate([lab[0], lab[-1], lab[:, 0], lab[:, -1]]))
+    return blob | ((inv > 0) & ~np.isin(lab, edge_labels))
+
+
+def _mid_level_blob(img: np.ndarray, blob: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """A plain object's mask at the level half way between its face and its surroundings (the
+    segmentation's mask runs out to where the background's range ends, beyond the edge)."""
+    b8 = blob.astype(np.uint8)
+    face = cv2.erode(b8, np.ones((9, 9), np.uint8)) > 0
+    ring = (cv2.dilate(b8, np.ones((15, 15), np.uint8)) > 0) & ~(cv2.dilate(b8, np.ones((5, 5), np.uint8)) > 0) & valid
+    if np.count_nonzero(face) < 10 or np.count_nonzero(ring) < 10:
+        return blob
+    fg, bg = float(np.median(img[face])), float(np.median(img[ring]))
+    sm = cv2.GaussianBlur(img, (0, 0), 1.0)
+    mid = (sm > 0.5 * (fg + bg)) if fg > bg else (sm < 0.5 * (fg + bg))
+    return _filled(mid & (cv2.dilate(b8, np.ones((5, 5), np.uint8)) > 0) & valid)
+
+
+def _uniform_face(img: np.ndarray, blob: np.ndarray, xx, yy) -> bool:
+    """True if the object's face is one grey level up to a light gradient (a plain object)."""
+    core = cv2.erode(blob.astype(np.uint8), np.ones((15, 15), np.uint8)) > 0  # clear of the blurred edge
+    if np.count_nonzero(core) < 30:
+        return False
+    v = img[core].astype(np.float64)
+    coef = _plane_fit(v, xx[core], yy[core])
+    resid = v - (coef[0] + coef[1] * xx[core] + coef[2] * yy[core])
+    return float(resid.std()) < 4.0
+
+
+def analyze(image: np.ndarray, valid: np.ndarray | None = None, symmetry: int | None = None,
+            kind: str = "auto") -> TemplateFeatures:
+    """Features of a grey template (see the module docstring); ``valid`` masks usable pixels.
+
+    ``kind``: "auto" takes an object if ``segment`` finds one and a patch otherwise; "object"
+    insists on an object (an error with the reason if there is none); "patch" takes a patch."""
+    if kind not in KINDS:
+        raise VisionInputError(f"template kind must be one of {', '.join(KINDS)}, got {kind!r}")
+    img = image.astype(np.float32)
+    h, w = img.shape
+    valid = np.ones((h, w), bool) if valid is None else valid.astype(bool)
+    yy, xx = np.mgrid[0:h, 0:w]
+    coverage, uniform, polarity = None, True, 0
     if kind == "patch":
+        seg = Segmentation(None, "a patch was asked for (--kind patch)")
+    else:
+        seg = segment(img, valid)
+        if seg.blob is None and kind == "object":
+            raise VisionInputError(f"no object in the template: {seg.reason}; use --kind patch or auto")
+    if seg.blob is not None:
+        blob = seg.blob
+        uniform = _uniform_face(img, blob, xx, yy)
+        if uniform:
+            coverage = _coverage(img, _mid_level_blob(img, blob, valid), valid, xx, yy)
+        else:
+            coverage = _local_coverage(img, blob, valid)
+            coverage = _local_coverage(img, _filled(coverage > 0.5), valid)  # bands about the half level
+        total = float(coverage.sum())
+        reference = (float((coverage * xx).sum() / total), float((coverage * yy).sum() / total))
+        band = 2 * SUPPORT_BAND_PX + 1
+        support = (cv2.dilate(blob.astype(np.uint8), np.ones((band, band), np.uint8)) > 0) & valid
+        kind_used, polarity = "object", seg.polarity
+        reason = seg.reason + (", a plain face" if uniform else ", a printed or textured face")
+    else:
+        kind_used = "patch"
+        reason = seg.reason if kind == "patch" else f"a patch (reference: the ROI centre), because {seg.reason}"
         reference = ((w - 1) / 2.0, (h - 1) / 2.0)
-        yy, xx = np.mgrid[0:h, 0:w]
         rad = min(w, h) / 2.0 - 1.0
         support = ((xx - reference[0]) ** 2 + (yy - reference[1]) ** 2 <= rad * rad) & valid
     support_u8 = support.astype(np.uint8) * 255
@@ -191,7 +386,8 @@ def analyze(image: np.ndarray, valid: np.ndarray | None = None, symmetry: int | 
         raise VisionInputError(f"symmetry must be a positive divisor of 360, got {symmetry}")
     ys, xs = np.nonzero(support)
     radius = float(np.max(np.hypot(xs - reference[0], ys - reference[1])))
-    return TemplateFeatures(kind, reference, support_u8, int(symmetry), polarity, radius)
+    return TemplateFeatures(kind_used, reference, support_u8, int(symmetry), polarity, radius, reason,
+                            None if coverage is None else coverage.astype(np.float32), uniform)
 
 
 def parse_roi(text: str) -> tuple[int, int, int, int]:
@@ -212,9 +408,22 @@ class Template:
     features: TemplateFeatures
     source: str | None = None
     source_size: tuple[int, int] | None = None  # (w, h) of the source image
+    plane_view: dict | None = None  # the mapping onto a calibrated plane, if recorded (``record_plane_view``)
+
+    def record_plane_view(self, calibration, height_m: float = 0.0) -> dict:
+        """Records how this template maps onto the calibrated plane at ``height_m``: the
+        reference point in metres, the resolution, the template's origin on the plane.
+        ``locate`` reports it beside its own, which it computes the same way."""
+        from tpmgen.vision.space import PlaneSpace
+
+        space = PlaneSpace(calibration.camera, height_m)
+        space.prepare_template(self)
+        self.plane_view = dict(space.template_mapping)
+        return self.plane_view
 
     @classmethod
-    def from_image(cls, image, roi, source: str | None = None, symmetry: int | None = None) -> "Template":
+    def from_image(cls, image, roi, source: str | None = None, symmetry: int | None = None,
+                   kind: str = "auto") -> "Template":
         """Cuts the template at ``roi`` = (x, y, w, h) from a colour or grey image."""
         gray = to_gray(image)
         ih, iw = gray.shape
@@ -229,21 +438,27 @@ class Template:
         patch = gray[y : y + h, x : x + w].copy()
         if float(patch.std()) < 2.0:
             raise VisionInputError(f"roi {x},{y},{w},{h} is flat (no pattern to match)")
-        return cls(patch, (x, y, w, h), analyze(patch, symmetry=symmetry), source, (iw, ih))
+        return cls(patch, (x, y, w, h), analyze(patch, symmetry=symmetry, kind=kind), source, (iw, ih))
 
     def summary(self) -> dict:
         f = self.features
-        return {"kind": f.kind, "roi": list(self.roi), "size_px": [self.image.shape[1], self.image.shape[0]],
+        out = {"kind": f.kind, "kind_reason": f.reason, "plain_face": f.uniform, "roi": list(self.roi), "size_px": [self.image.shape[1], self.image.shape[0]],
                 "reference_px": list(f.reference_px),
                 "reference_in_source_px": [self.roi[0] + f.reference_px[0], self.roi[1] + f.reference_px[1]],
                 "symmetry": f.symmetry, "period_deg": f.period_deg, "polarity": f.polarity,
                 "radius_px": f.radius_px, "source": self.source}
+        if self.plane_view is not None:
+            out["plane_view"] = self.plane_view
+        return out
 
     def save(self, path) -> str:
         path = os.fspath(path)
         try:
             os.makedirs(path, exist_ok=True)
-            for name, img in (("template.png", self.image), ("support.png", self.features.support)):
+            files = [("template.png", self.image), ("support.png", self.features.support)]
+            if self.features.coverage is not None:  # 16 bits: the centroid needs more than 8
+                files.append(("coverage.png", np.rint(np.clip(self.features.coverage, 0, 1) * 65535).astype(np.uint16)))
+            for name, img in files:
                 if not cv2.imwrite(os.path.join(path, name), img):
                     raise VisionError(f"{path}: cannot write {name}")
             meta = {"format": FORMAT, "version": VERSION, "source_size": list(self.source_size or []),
@@ -268,17 +483,29 @@ class Template:
             raise VisionInputError(f"{meta_path}: template metadata missing") from None
         except (OSError, json.JSONDecodeError, UnicodeDecodeError) as exc:
             raise VisionInputError(f"{meta_path}: unreadable template metadata: {exc}") from None
-        if not isinstance(meta, dict) or meta.get("format") != FORMAT or meta.get("version") != VERSION:
+        if not isinstance(meta, dict) or meta.get("format") != FORMAT or meta.get("version") not in READABLE_VERSIONS:
             raise VisionInputError(f"{meta_path}: not a tpmgen vision template (format {FORMAT!r} v{VERSION})")
         image = cv2.imread(os.path.join(path, "template.png"), cv2.IMREAD_GRAYSCALE)
         support = cv2.imread(os.path.join(path, "support.png"), cv2.IMREAD_GRAYSCALE)
         if image is None or support is None or image.shape != support.shape:
             raise VisionInputError(f"{path}: template.png or support.png missing or unreadable")
+        coverage = None
+        if os.path.exists(os.path.join(path, "coverage.png")):
+            cov = cv2.imread(os.path.join(path, "coverage.png"), cv2.IMREAD_UNCHANGED)
+            if cov is None or cov.shape != image.shape or cov.dtype != np.uint16:
+                raise VisionInputError(f"{path}: coverage.png unreadable or not a 16-bit {image.shape[1]}x"
+                                       f"{image.shape[0]} image")
+            coverage = cov.astype(np.float32) / 65535.0
         try:
-            feats = TemplateFeatures(str(meta["kind"]), tuple(float(v) for v in meta["reference_px"]), support,
-                                     int(meta["symmetry"]), int(meta["polarity"]), float(meta["radius_px"]))
+            kind = str(meta["kind"])
+            if kind not in ("object", "patch"):
+                raise ValueError(f"kind {kind!r} is neither 'object' nor 'patch'")
+            feats = TemplateFeatures(kind, tuple(float(v) for v in meta["reference_px"]), support,
+                                     int(meta["symmetry"]), int(meta["polarity"]), float(meta["radius_px"]),
+                                     str(meta.get("kind_reason", "")), coverage, bool(meta.get("plain_face", True)))
             roi = tuple(int(v) for v in meta["roi"])
             size = tuple(int(v) for v in meta.get("source_size") or []) or None
         except (KeyError, TypeError, ValueError) as exc:
             raise VisionInputError(f"{meta_path}: template metadata incomplete: {exc}") from None
-        return cls(image, roi, feats, meta.get("source"), size)
+        plane_view = meta.get("plane_view") if isinstance(meta.get("plane_view"), dict) else None
+        return cls(image, roi, feats, meta.get("source"), size, plane_view)

@@ -49,7 +49,8 @@ def face_image(kind: str, width_m: float, length_m: float, seed: int = 0) -> np.
 
     kinds: "photo" (a photograph with a 3 mm white margin), "photo-bleed" (a photograph to
     the edge), "label" (printed text and a logo on a white label), "dark" (a plain dark
-    plate), "checker" (a fine grey checker whose mean is the default belt's grey)."""
+    plate), "checker" (a 5 mm grey checker whose mean is the default belt's grey). The image is
+    blurred by one texel (about half a camera pixel), as a lens and a pixel's area would."""
     w = max(8, int(round(width_m / FACE_TEXEL_M)))
     h = max(8, int(round(length_m / FACE_TEXEL_M)))
     if kind in ("photo", "photo-bleed"):
@@ -79,12 +80,12 @@ def face_image(kind: str, width_m: float, length_m: float, seed: int = 0) -> np.
         face = np.full((h, w, 3), (28.0, 30.0, 34.0), np.float32)
     elif kind == "checker":
         yy, xx = np.mgrid[0:h, 0:w]
-        period = max(2, int(round(0.002 / FACE_TEXEL_M)))
+        period = max(2, int(round(0.005 / FACE_TEXEL_M)))
         check = (((xx // period) + (yy // period)) % 2).astype(np.float32) * 2 - 1
         face = np.repeat((64.0 + 38.0 * check)[..., None], 3, axis=2).astype(np.float32)
     else:
         raise VisionInputError(f"unknown card face {kind!r}")
-    return cv2.GaussianBlur(face, (0, 0), 0.5)
+    return cv2.GaussianBlur(face, (0, 0), 1.0)
 
 
 @dataclass(frozen=True)

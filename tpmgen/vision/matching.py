@@ -26,6 +26,7 @@ from tpmgen.vision.template import Template, rotate_about
 
 MIN_TOP_RADIUS_PX = 7.0  # template radius at the top pyramid level
 MAX_LEVELS = 4
+TEXTURE_MAX_LEVEL = 1  # the top level for an object told from the background by texture only
 ABANDON_SCORE = 0.5  # a candidate correlating less than this at a coarse level is dropped
 COARSE_MARGIN = 0.12  # refine coarse peaks within this of the best coarse score
 AMBIGUITY_MARGIN = 0.05  # a distinct second match within this of the best's score: ambiguous
@@ -142,7 +143,10 @@ class Matcher:
         self.period = 2 * math.pi / feats.symmetry
         self.radius = feats.radius_px
         top = 0
-        while top < MAX_LEVELS and self.radius / (1 << (top + 1)) >= MIN_TOP_RADIUS_PX:
+        # an object of the background's grey stands out by its texture alone, which the coarse
+        # levels average away: its sweep stays at a level that keeps the texture
+        max_levels = MAX_LEVELS if feats.kind != "object" or feats.polarity != 0 else TEXTURE_MAX_LEVEL
+        while top < max_levels and self.radius / (1 << (top + 1)) >= MIN_TOP_RADIUS_PX:
             top += 1
         self.top = top
         ref = feats.reference_px

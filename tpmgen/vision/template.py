@@ -46,7 +46,7 @@ class TemplateFeatures:
     radius_px: float  # farthest support pixel from the reference point
     reason: str = ""  # why this kind (what the segmentation found)
     coverage: np.ndarray | None = field(default=None, repr=False)  # object: sub-pixel coverage 0..1
-    uniform: bool = True  # object: a plain face (its outline's edges are clean steps)
+    uniform: bool = True  # object: a plain face, perhaps with a highlight (its outline's edges are clean steps)
 
     @property
     def period_deg(self) -> float:
@@ -62,6 +62,21 @@ def _masked_ncc(a: np.ndarray, b: np.ndarray, mask: np.ndarray) -> float:
     y -= y.mean()
     den = math.sqrt(float(x @ x) * float(y @ y))
     return float(x @ y) / den if den > 0 else -1.0
+
+
+def _trimmed_ncc(a: np.ndarray, b: np.ndarray, mask: np.ndarray, trim: float = 0.1) -> float:
+    """``_masked_ncc`` without the ``trim`` share of pixels that differ most: a highlight or
+    a small mark that does not turn with the object does not hide the shape's symmetry."""
+    x = a[mask].astype(np.float64)
+    y = b[mask].astype(np.float64)
+    if x.size < 8:
+        return -1.0
+    sx, sy = x.std(), y.std()
+    if sx <= 0 or sy <= 0:
+        return -1.0
+    d = np.abs((x - x.mean()) / sx - (y - y.mean()) / sy)
+    keep = d <= np.quantile(d, 1.0 - trim)
+    return _masked_ncc(x[keep], y[keep], np.ones(int(keep.sum()), bool))
 
 
 def rotate_about(image: np.ndarray, centre, angle_deg: float, out_size=None, out_centre=None, interp=cv2.INTER_LINEAR):
@@ -95,7 +110,7 @@ def symmetry_order(image: np.ndarray, support: np.ndarray, reference) -> int:
     def score(angle):
         rot = rotate_about(img, ref, angle)
         rmask = rotate_about(inner.astype(np.uint8), ref, angle, interp=cv2.INTER_NEAREST) > 0
-        return _masked_ncc(img, rot, inner & rmask)
+        return _trimmed_ncc(img, rot, inner & rmask)
 
     angles = np.arange(0, 360, 3)
     profile = np.array([score(a) for a in angles])
@@ -141,6 +156,8 @@ BORDER_MIN_PX = 3
 BORDER_FRAC = 0.04  # border strip width as a fraction of the ROI's smaller side
 RING_BACKGROUND_MIN = 0.9  # share of the ring around an object that must look like the border
 MIN_OBJECT_FRAC, MAX_OBJECT_FRAC = 0.02, 0.9
+MIN_SOLIDITY = 0.93  # an object's area over its convex hull's: below, the outline is not trusted
+MAX_LIGHT_CHANGE = 0.6  # the most the border's light may change across the ROI (share of its level)
 KINDS = ("auto", "object", "patch")
 
 
@@ -219,7 +236,7 @@ def segment(image: np.ndarray, valid: np.ndarray | None = None) -> Segmentation:
         keep = strip & (np.abs(resid - np.median(r)) < 3.0 * mad)
     level = max(float(coef[0] + coef[1] * (w - 1) / 2.0 + coef[2] * (h - 1) / 2.0), 20.0)
     change = abs(float(coef[1])) * (w - 1) + abs(float(coef[2])) * (h - 1)
-    if change > 0.3 * level:  # light does not change this much across an ROI; surfaces do
+    if change > MAX_LIGHT_CHANGE * level:  # light does not change this much across an ROI; surfaces do
         return Segmentation(None, f"the ROI's border is not one background (its grey level changes by "
                             f"{change:.0f} across the ROI, {100 * change / level:.0f} % of its level)")
     uneven = _uneven_border(resid, strip)
@@ -257,6 +274,13 @@ def segment(image: np.ndarray, valid: np.ndarray | None = None) -> Segmentation:
         return Segmentation(None, f"the region that differs from the background fills {100 * frac:.1f} % of "
                             f"the ROI (an object fills {100 * MIN_OBJECT_FRAC:g}-{100 * MAX_OBJECT_FRAC:g} %)",
                             0, background)
+    cnts, _ = cv2.findContours(blob.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    hull_area = cv2.contourArea(cv2.convexHull(max(cnts, key=cv2.contourArea)))
+    solidity = np.count_nonzero(blob) / max(hull_area, 1.0)
+    if solidity < MIN_SOLIDITY:
+        return Segmentation(None, f"the outline is not closed: the region fills only {100 * solidity:.0f} % of its "
+                            f"convex hull (parts of the object look like the background, or the object is "
+                            f"concave)", 0, background)
     rw = max(4, bw)
     ring = (cv2.dilate(blob.astype(np.uint8), np.ones((2 * rw + 5, 2 * rw + 5), np.uint8)) > 0)
     ring &= ~(cv2.dilate(blob.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0) & valid
@@ -279,25 +303,34 @@ def segment(image: np.ndarray, valid: np.ndarray | None = None) -> Segmentation:
 def _local_coverage(img: np.ndarray, blob: np.ndarray, valid: np.ndarray) -> np.ndarray:
     """Sub-pixel coverage for an object whose face is not uniform (a print, a texture): across
     the outline, the grey level between the face's and the background's local levels, measured
-    4-7 px inside and outside; where the two are too alike to tell, the mask itself."""
+    3-5 px inside and outside; where the two are too alike to tell, the mask itself."""
     b8 = blob.astype(np.uint8)
-    near = (cv2.dilate(b8, np.ones((7, 7), np.uint8)) > 0) & ~(cv2.erode(b8, np.ones((7, 7), np.uint8)) > 0)
-    ib = (cv2.erode(b8, np.ones((9, 9), np.uint8)) > 0) & ~(cv2.erode(b8, np.ones((15, 15), np.uint8)) > 0)
-    ob = (cv2.dilate(b8, np.ones((15, 15), np.uint8)) > 0) & ~(cv2.dilate(b8, np.ones((9, 9), np.uint8)) > 0) & valid
+    disc = lambda d: cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (d, d))  # noqa: E731
+    near = (cv2.dilate(b8, disc(7)) > 0) & ~(cv2.erode(b8, disc(7)) > 0)
+    # the levels just beyond the blurred step (a print's margin may be only a few pixels wide)
+    ib = (cv2.erode(b8, disc(7)) > 0) & ~(cv2.erode(b8, disc(11)) > 0)
+    ob = (cv2.dilate(b8, disc(11)) > 0) & ~(cv2.dilate(b8, disc(7)) > 0) & valid
 
-    def local(mask):
+    def local(mask, sigma):
         m = mask.astype(np.float32)
-        num = cv2.GaussianBlur(img * m, (0, 0), 5.0)
-        den = cv2.GaussianBlur(m, (0, 0), 5.0)
+        num = cv2.GaussianBlur(img * m, (0, 0), sigma)
+        den = cv2.GaussianBlur(m, (0, 0), sigma)
         with np.errstate(divide="ignore", invalid="ignore"):
             return num / den, den
 
-    fg, fden = local(ib)
-    bg, bden = local(ob)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        alpha = np.clip((img - bg) / (fg - bg), 0.0, 1.0)
-    usable = near & (fden > 0.02) & (bden > 0.02) & (np.abs(fg - bg) > 12.0)
-    return np.where(usable, np.nan_to_num(alpha), blob.astype(np.float64)).astype(np.float64)
+    out = blob.astype(np.float64)
+    done = ~near
+    # levels averaged along 4 px of the edge; where they are alike (a fine print whose mean is
+    # the background's grey), the levels of the face's pattern right next to each pixel
+    for sigma in (4.0, 1.5):
+        fg, fden = local(ib, sigma)
+        bg, bden = local(ob, sigma)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            alpha = np.clip((img - bg) / (fg - bg), 0.0, 1.0)
+        usable = ~done & (fden > 0.02) & (bden > 0.02) & (np.abs(fg - bg) > 12.0)
+        out[usable] = np.nan_to_num(alpha[usable])
+        done |= usable
+    return out
 
 
 def _filled(mask: np.ndarray) -> np.ndarray:
@@ -336,6 +369,27 @@ def _uniform_face(img: np.ndarray, blob: np.ndarray, xx, yy) -> bool:
     coef = _plane_fit(v, xx[core], yy[core])
     resid = v - (coef[0] + coef[1] * xx[core] + coef[2] * yy[core])
     return float(resid.std()) < 4.0
+
+
+def _plain_but_for_highlights(img: np.ndarray, coverage: np.ndarray | None) -> bool:
+    """True if at least 85 % of the object's face lies within 4 MAD (+3 grey levels) of a
+    plane fitted robustly to it: one grey under a light gradient, except for bright or dark
+    spots such as a specular highlight (which stays with the lamp, not with the object)."""
+    if coverage is None:
+        return False
+    face = coverage > 0.99
+    if np.count_nonzero(face) < 50:
+        return False
+    h, w = img.shape
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float64)
+    keep = face.copy()
+    for _ in range(3):
+        coef = _plane_fit(img[keep].astype(np.float64), xx[keep], yy[keep])
+        resid = img - (coef[0] + coef[1] * xx + coef[2] * yy)
+        r = resid[face]
+        mad = 1.4826 * float(np.median(np.abs(r - np.median(r))))
+        keep = face & (np.abs(resid) <= 4.0 * mad + 3.0)
+    return mad <= 6.0 and np.count_nonzero(keep) >= 0.85 * np.count_nonzero(face)
 
 
 def analyze(image: np.ndarray, valid: np.ndarray | None = None, symmetry: int | None = None,
@@ -380,14 +434,18 @@ def analyze(image: np.ndarray, valid: np.ndarray | None = None, symmetry: int | 
     support_u8 = support.astype(np.uint8) * 255
     if np.count_nonzero(support) < 50:
         raise VisionInputError("template has too few usable pixels (make the ROI larger)")
+    # a plain face's symmetry is its outline's: a highlight on it does not turn with it
+    plain = kind_used == "object" and (uniform or _plain_but_for_highlights(img, coverage))
     if symmetry is None:
-        symmetry = symmetry_order(img, support_u8, reference)
+        symmetry = symmetry_order(coverage.astype(np.float32) * 255.0 if plain else img, support_u8, reference)
     elif int(symmetry) < 1 or 360 % int(symmetry):
         raise VisionInputError(f"symmetry must be a positive divisor of 360, got {symmetry}")
     ys, xs = np.nonzero(support)
     radius = float(np.max(np.hypot(xs - reference[0], ys - reference[1])))
+    if plain and not uniform:
+        reason = reason.replace("a printed or textured face", "a plain face with a highlight")
     return TemplateFeatures(kind_used, reference, support_u8, int(symmetry), polarity, radius, reason,
-                            None if coverage is None else coverage.astype(np.float32), uniform)
+                            None if coverage is None else coverage.astype(np.float32), bool(plain))
 
 
 def parse_roi(text: str) -> tuple[int, int, int, int]:

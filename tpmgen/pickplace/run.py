@@ -17,6 +17,7 @@ One run, on the shared simulated cell (camera calibrated once from rendered grid
 
 from __future__ import annotations
 
+import logging
 import math
 import time
 from dataclasses import dataclass, field
@@ -74,6 +75,7 @@ class RunResult:
     prediction_error_m: float = float("nan")  # vision's predicted grip point vs truth
     velocity_m_s: tuple = ()
     rejected: int = 0
+    skipped: bool = False                   # vision refused the object (ambiguous or implausible match)
     trace: dict = field(default_factory=dict, repr=False)
 
     def summary(self) -> dict:
@@ -81,7 +83,7 @@ class RunResult:
                 "grip_error_m": self.grip_error_m, "grip_error_z_m": self.grip_error_z_m,
                 "strict_ok": self.strict_ok, "t_grip_s": self.t_grip_s, "cycle_time_s": self.cycle_time_s,
                 "prediction_error_m": self.prediction_error_m, "velocity_m_s": list(self.velocity_m_s),
-                "rejected_commands": self.rejected}
+                "rejected_commands": self.rejected, "skipped": self.skipped}
 
 
 def _teach(cell: Cell, radius_m: float, rng):
@@ -129,6 +131,12 @@ def run_once(cell: Cell, index: int, rng: np.random.Generator, keep_trace: bool 
         image = cell.vision.render([obj.at(t_frame)], t_s=t_frame, rng=rng, belt_speed_m_s=cfg.belt_speed_m_s)
         stamp = t_frame + float(rng.normal(0.0, cfg.timestamp_jitter_s))
         det = matcher.locate(image, predicted=tracker.predict(stamp) if len(tracker) else None)
+        if not det.found and getattr(det, "quality", "weak") in ("ambiguous", "implausible"):
+            # a refused match is never acted on: the object is left on the belt, and logged
+            result.skipped = True
+            result.reason = f"skipped: vision refused the object at frame {k}: {det.reason}"
+            logging.getLogger(__name__).warning("run %d: %s", index, result.reason)
+            return result
         if not det.found:
             result.reason = f"vision lost the object at frame {k} (score {det.score:.3f})"
             return result
@@ -249,6 +257,7 @@ def summarize(results: list[RunResult], cfg: CellConfig, seed: int, wall_s: floa
         "cycle_time_s": float(cycles.mean()) if cycles.size else None,
         "cycle_time_max_s": float(cycles.max()) if cycles.size else None,
         "strict_successes": sum(r.strict_ok and r.success for r in results),
+        "skipped": sum(r.skipped for r in results),
         "capture_tolerance_m": cfg.gripper.capture_tolerance_m,
         "vertical_tolerance_m": cfg.gripper.vertical_tolerance_m(cfg.object_height_m),
         "belt_speed_m_s": cfg.belt_speed_m_s, "seed": seed, "precision": cfg.precision,

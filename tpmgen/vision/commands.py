@@ -67,8 +67,21 @@ def _cmd_template(args: argparse.Namespace) -> int:
     from tpmgen.vision.template import Template, parse_roi
 
     roi = parse_roi(args.roi)
+    if args.height_mm < 0 or not math.isfinite(args.height_mm):
+        from tpmgen.vision.errors import VisionInputError
+
+        raise VisionInputError(f"--height-mm must be a non-negative number, got {args.height_mm}")
+    cal = None
+    if args.calib:
+        from tpmgen.vision.calibration import Calibration
+
+        cal = Calibration.load(args.calib)
     image = read_image(args.image)
-    tpl = Template.from_image(image, roi, source=os.path.abspath(args.image), symmetry=args.symmetry)
+    tpl = Template.from_image(image, roi, source=os.path.abspath(args.image), symmetry=args.symmetry,
+                              kind=args.kind)
+    if cal is not None:
+        tpl.record_plane_view(cal, args.height_mm / 1e3)
+        tpl.plane_view["calibration"] = os.path.abspath(args.calib)
     out = args.out or os.path.splitext(os.path.basename(args.image))[0] + ".template"
     tpl.save(out)
     info = {"out": out, **tpl.summary()}
@@ -78,6 +91,7 @@ def _cmd_template(args: argparse.Namespace) -> int:
         rx, ry = info["reference_in_source_px"]
         print(f"template {info['size_px'][0]}x{info['size_px'][1]} px ({info['kind']}), reference point "
               f"({rx:.2f}, {ry:.2f}) px, symmetry {info['symmetry']} (angles mod {info['period_deg']:g} deg)")
+        print(f"kind: {info['kind']} ({info['kind_reason']})")
         print(f"saved to {out}")
     return 0
 
@@ -98,14 +112,26 @@ def _cmd_locate(args: argparse.Namespace) -> int:
     image = read_image(args.image)
     matcher = Matcher(tpl, cal, height_m=args.height_mm / 1e3, min_score=args.min_score)
     det = matcher.locate(image)
+    mapping = matcher.space.template_mapping
+    info = {"template_kind": tpl.features.kind, "template_kind_reason": tpl.features.reason,
+            "reference_m": mapping["reference_m"]}
+    if tpl.plane_view and abs(float(tpl.plane_view.get("height_m", -1)) - args.height_mm / 1e3) < 1e-12:
+        info["recorded_reference_m"] = tpl.plane_view.get("reference_m")
     if args.json:
         emit_json({**det.to_dict(), "image": args.image, "height_m": args.height_mm / 1e3,
-                   "min_score": args.min_score})
+                   "min_score": args.min_score, **info})
     elif det.found:
         print(f"found: x {det.x_m * 1e3:.3f} mm, y {det.y_m * 1e3:.3f} mm, angle {det.angle_deg:.3f} deg "
-              f"(mod {det.period_deg:g}), score {det.score:.4f}; image ({det.u_px:.2f}, {det.v_px:.2f}) px")
+              f"(mod {det.period_deg:g}), score {det.score:.4f}, quality {det.quality}; "
+              f"image ({det.u_px:.2f}, {det.v_px:.2f}) px; {tpl.features.kind} template")
+    elif det.quality == "weak":
+        print(f"not found: {det.reason}")
     else:
-        print(f"not found: best score {det.score:.4f} is below {args.min_score}")
+        print(f"refused: {det.reason}")
+    if not det.found and det.quality in ("ambiguous", "implausible"):
+        from tpmgen.output import progress
+
+        progress(f"{args.image}: refused, {det.reason}")
     return 0 if det.found else 1
 
 
@@ -170,6 +196,14 @@ def register(subparsers) -> None:
     tpl.add_argument("--out", metavar="PATH", help="template directory (default: IMAGE's name + .template)")
     tpl.add_argument("--symmetry", type=int, default=None, metavar="N",
                      help="rotational symmetry order (default: detected)")
+    tpl.add_argument("--kind", choices=("auto", "object", "patch"), default="auto",
+                     help="object: the whole object in the ROI, its reference its area centroid; patch: the "
+                          "ROI as it is, its reference the ROI centre; auto (default): an object if one stands "
+                          "out from the background at the ROI border, else a patch")
+    tpl.add_argument("--calib", metavar="FILE", default=None,
+                     help="also record the template's mapping onto this calibration's plane")
+    tpl.add_argument("--height-mm", type=float, default=0.0, metavar="H",
+                     help="with --calib: height of the object's top above the working plane (mm)")
     tpl.add_argument("--json", action="store_true", help="print one JSON object")
     tpl.set_defaults(handler=_cmd_template)
 

@@ -32,7 +32,7 @@ COARSE_MARGIN = 0.12  # refine coarse peaks within this of the best coarse score
 AMBIGUITY_MARGIN = 0.05  # a distinct second match within this of the best's score: ambiguous
 DISTINCT_ANGLE_DEG = 3.0  # matches this far apart in angle (mod the period) are distinct...
 DISTINCT_FRACTION = 0.25  # ...or this far apart in position (times the template's radius)
-SCALE_PROBE = 0.04  # the scale check evaluates eq 52 at 1 -+ this
+SCALE_PROBE = 0.04  # the scale check evaluates eq 52 at 1 + k this, k = -2..2
 SCALE_TOLERANCE = 0.03  # a match whose best scale is further than this from 1 is implausible
 
 
@@ -234,16 +234,17 @@ class Matcher:
 
     def scale_fit(self, cand: _Candidate) -> float | None:
         """The template scale that fits the match best: eq 52 over the support at scales
-        1 - SCALE_PROBE, 1 and 1 + SCALE_PROBE about the reference point, the peak of the parabola
-        through the three. On the calibrated plane it should be 1; None if not measurable."""
+        1 + k SCALE_PROBE (k = -2..2) about the reference point, the peak of the parabola through
+        the best and its neighbours. On the calibrated plane it should be 1; None if not measurable."""
         if cand is None or cand.window is None:
             return None
         win, valid, (x0, y0) = cand.window
         lv = self.levels[0]
         rel, tv = lv.score_rel, lv.score_values
         c, s = math.cos(cand.angle), math.sin(cand.angle)
+        ks = 1.0 + SCALE_PROBE * np.arange(-2, 3)
         scores = []
-        for k in (1.0 - SCALE_PROBE, 1.0, 1.0 + SCALE_PROBE):
+        for k in ks:
             xs = (cand.x - x0) + k * (c * rel[:, 0] - s * rel[:, 1])
             ys = (cand.y - y0) + k * (s * rel[:, 0] + c * rel[:, 1])
             vals = _sample(win, xs, ys, cv2.INTER_CUBIC)
@@ -253,11 +254,12 @@ class Matcher:
             a, b = vals[ok] - vals[ok].mean(), tv[ok] - tv[ok].mean()
             den = math.sqrt(float(a @ a) * float(b @ b))
             scores.append(float(a @ b) / den if den > 0 else 0.0)
-        lo, mid, hi = scores
+        i = int(np.argmax(scores))
+        if i in (0, len(ks) - 1):  # the peak is beyond the probes: at least that far off
+            return float(ks[i])
+        lo, mid, hi = scores[i - 1], scores[i], scores[i + 1]
         curv = lo - 2.0 * mid + hi
-        if curv >= 0:  # no peak between the probes: the scale is off by more than a probe
-            return 1.0 - 2 * SCALE_PROBE if lo > hi else 1.0 + 2 * SCALE_PROBE
-        return 1.0 + SCALE_PROBE * 0.5 * (lo - hi) / curv
+        return float(ks[i]) + (SCALE_PROBE * 0.5 * (lo - hi) / curv if curv < 0 else 0.0)
 
     def _checked(self, cand, mode, t_s, gray, second: _Candidate | None = None) -> Detection:
         """The detection of ``cand``, refused (found False, with a quality and a reason) if the
@@ -284,9 +286,9 @@ class Matcher:
             det.scale = scale
             if scale is not None and abs(scale - 1.0) > SCALE_TOLERANCE:
                 det.found, det.quality = False, "implausible"
-                det.reason = (f"implausible: the object appears {100 * (scale - 1):+.1f} % larger than the "
-                              f"template on the calibrated plane (tolerance {100 * SCALE_TOLERANCE:g} %): "
-                              f"another object, or a wrong object height")
+                det.reason = (f"implausible: the object appears {100 * abs(scale - 1):.1f} % "
+                              f"{'larger' if scale > 1 else 'smaller'} than the template on the calibrated plane "
+                              f"(tolerance {100 * SCALE_TOLERANCE:g} %): another object, or a wrong object height")
         return det
 
     # -- internals ------------------------------------------------------------------------
@@ -438,7 +440,7 @@ class Matcher:
                                            sampler=self.space.sampler(gray, x0, y0))
         if corr is None:
             return cand
-        return _Candidate(cand.x, cand.y, cand.angle + corr, cand.score)
+        return _Candidate(cand.x, cand.y, cand.angle + corr, cand.score, cand.window)
 
     def _refined_candidates(self, gray: np.ndarray, count: int) -> list[_Candidate]:
         image_l = self.space.coarse(gray, self.top)

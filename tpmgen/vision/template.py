@@ -1,18 +1,21 @@
 """Template patterns: a grey ROI cut from an image, its features, and their storage.
 
-Features (computed from the grey template, eq 50):
-- kind "object": an object stands out from its background inside the ROI (Otsu split,
-  the class that touches the ROI border less, one connected blob clear of the border).
-  The reference point is the object's sub-pixel centroid (coverage-weighted), the support
-  (the pixels matching uses) is the object plus a 3-pixel band around its outline.
-- kind "patch": anything else (texture, a photograph). The reference point is the ROI
-  centre, the support the largest disc inside the ROI.
+What a template is gets decided once, here, and recorded (``locate`` never decides it again):
+- kind "object": the whole object in the ROI (``segment``): everything that does not look
+  like the background at the ROI's border, in grey level or texture, both polarities as one
+  class, its largest part with holes filled; accepted only if the border is one background,
+  the part is clear of the border, fills 2-90 % of the ROI and 93 % of its convex hull, and
+  the ring around it looks like the border's background. The reference point is its sub-pixel
+  area centroid (coverage-weighted), the support the object plus a 3-pixel band.
+- kind "patch": anything else (a texture, a photograph, an object cut by the ROI, or asked
+  for). The reference point is the ROI centre, the support the largest disc inside the ROI.
 - symmetry order n: the largest n in (12, 8, 6, 5, 4, 3, 2) such that the template matches
   itself rotated by every multiple of 360/n deg (1 if none); angles are reported mod 360/n.
 
 Storage: a directory holding ``template.png`` (the grey ROI, lossless), ``support.png``
-(the support mask) and ``template.json`` (format "tpmgen-vision-template", version 1:
-ROI, source image, reference point, kind, symmetry). See docs/vision.md.
+(the support mask), for an object ``coverage.png`` (16-bit coverage) and ``template.json``
+(format "tpmgen-vision-template", version 2, version 1 read too: ROI, source image, kind and
+why, reference point, symmetry, and the plane mapping if recorded). See docs/vision.md.
 """
 
 from __future__ import annotations

@@ -32,7 +32,8 @@ COARSE_MARGIN = 0.12  # refine coarse peaks within this of the best coarse score
 AMBIGUITY_MARGIN = 0.05  # a distinct second match within this of the best's score: ambiguous
 DISTINCT_ANGLE_DEG = 3.0  # matches this far apart in angle (mod the period) are distinct...
 DISTINCT_FRACTION = 0.25  # ...or this far apart in position (times the template's radius)
-SCALE_PROBE = 0.04  # the scale check evaluates eq 52 at 1 + k this, k = -2..2
+SCALE_PROBE = 0.04  # the scale check evaluates eq 52 at 1 + k this (k = -1, 0, 1 and on to the best)
+SCALE_POINTS = 3000  # support points it uses (an even subset)
 SCALE_TOLERANCE = 0.03  # a match whose best scale is further than this from 1 is implausible
 
 
@@ -233,33 +234,45 @@ class Matcher:
         return max(others, key=lambda c: c.score) if others else None
 
     def scale_fit(self, cand: _Candidate) -> float | None:
-        """The template scale that fits the match best: eq 52 over the support at scales
-        1 + k SCALE_PROBE (k = -2..2) about the reference point, the peak of the parabola through
-        the best and its neighbours. On the calibrated plane it should be 1; None if not measurable."""
+        """The template scale that fits the match best: eq 52 over (an even subset of) the support
+        at scales 1 + k SCALE_PROBE about the reference point, k = -1, 0, 1 and on towards the
+        best, and the peak of the parabola through the best and its neighbours. On the
+        calibrated plane it should be 1; None if not measurable."""
         if cand is None or cand.window is None:
             return None
         win, valid, (x0, y0) = cand.window
         lv = self.levels[0]
-        rel, tv = lv.score_rel, lv.score_values
+        if getattr(self, "_scale_points", None) is None:  # an even subset of the support, for speed
+            idx = np.unique(np.linspace(0, lv.score_rel.shape[0] - 1, min(lv.score_rel.shape[0], SCALE_POINTS)).astype(int))
+            self._scale_points = (lv.score_rel[idx], lv.score_values[idx])
+        rel, tv = self._scale_points
         c, s = math.cos(cand.angle), math.sin(cand.angle)
-        ks = 1.0 + SCALE_PROBE * np.arange(-2, 3)
-        scores = []
-        for k in ks:
-            xs = (cand.x - x0) + k * (c * rel[:, 0] - s * rel[:, 1])
-            ys = (cand.y - y0) + k * (s * rel[:, 0] + c * rel[:, 1])
-            vals = _sample(win, xs, ys, cv2.INTER_CUBIC)
-            ok = _sample(valid, xs, ys, cv2.INTER_NEAREST) > 0.5
-            if np.count_nonzero(ok) < 0.8 * ok.size:
+        rx, ry = c * rel[:, 0] - s * rel[:, 1], s * rel[:, 0] + c * rel[:, 1]
+        cache = {}
+
+        def score(k: int):  # eq 52 at scale 1 + k SCALE_PROBE
+            if k not in cache:
+                xs, ys = (cand.x - x0) + (1 + k * SCALE_PROBE) * rx, (cand.y - y0) + (1 + k * SCALE_PROBE) * ry
+                vals = _sample(win, xs, ys, cv2.INTER_LINEAR)
+                ok = _sample(valid, xs, ys, cv2.INTER_NEAREST) > 0.5
+                if np.count_nonzero(ok) < 0.8 * ok.size:
+                    cache[k] = None
+                else:
+                    a, b = vals[ok] - vals[ok].mean(), tv[ok] - tv[ok].mean()
+                    den = math.sqrt(float(a @ a) * float(b @ b))
+                    cache[k] = float(a @ b) / den if den > 0 else 0.0
+            return cache[k]
+
+        k = 0
+        for _ in range(4):  # climb to the best probe (rarely more than one step from 1)
+            lo, mid, hi = score(k - 1), score(k), score(k + 1)
+            if lo is None or mid is None or hi is None:
                 return None
-            a, b = vals[ok] - vals[ok].mean(), tv[ok] - tv[ok].mean()
-            den = math.sqrt(float(a @ a) * float(b @ b))
-            scores.append(float(a @ b) / den if den > 0 else 0.0)
-        i = int(np.argmax(scores))
-        if i in (0, len(ks) - 1):  # the peak is beyond the probes: at least that far off
-            return float(ks[i])
-        lo, mid, hi = scores[i - 1], scores[i], scores[i + 1]
-        curv = lo - 2.0 * mid + hi
-        return float(ks[i]) + (SCALE_PROBE * 0.5 * (lo - hi) / curv if curv < 0 else 0.0)
+            if mid >= lo and mid >= hi:
+                curv = lo - 2.0 * mid + hi
+                return 1.0 + SCALE_PROBE * (k + (0.5 * (lo - hi) / curv if curv < 0 else 0.0))
+            k += 1 if hi > lo else -1
+        return 1.0 + SCALE_PROBE * k  # at least this far off
 
     def _checked(self, cand, mode, t_s, gray, second: _Candidate | None = None) -> Detection:
         """The detection of ``cand``, refused (found False, with a quality and a reason) if the

@@ -17,7 +17,7 @@ with a reason, which counts as not found), no find on an empty belt.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -131,7 +131,6 @@ def run_class(cell, name: str, trials: int, rng, empty_frames: int = 1) -> dict:
     for k in range(trials):
         obj = sc.make(float(rng.uniform(-REACH_X_M, REACH_X_M)), float(rng.uniform(*REACH_Y_M)),
                       float(rng.uniform(0, 360)))
-        obj = replace(obj, highlight=obj.highlight)
         det = taught.matcher.locate(render(cell, sc, obj, rng))
         xt, yt, at = taught.truth(cell, obj.obj)
         row = {"found": det.found, "quality": det.quality, "score": det.score, "reason": det.reason}

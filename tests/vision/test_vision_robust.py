@@ -86,8 +86,8 @@ def test_locate_never_re_derives_the_template(cell, tmp_path, monkeypatch):
 
 # Scene classes whose targets are met (2 random poses each, one empty frame).
 MET = ["photo-card", "label", "dark-belt", "darker-than-belt", "cut-by-roi", "uneven-light"]
-# Measured shortfalls on these 2 poses (seed 7; 5-pose figures in docs/vision.md, "Regression scenes"): the targets stay,
-# the tests are expected to fail until the cause is fixed.
+# Measured shortfalls on these 2 poses (seed 7; the 5-pose figures are in docs/vision.md,
+# "Regression scenes"): the targets stay, the tests are expected to fail until the cause is fixed.
 SHORT = {
     "glossy": "angle 0.054 deg: the highlight, fixed under the lamp, pulls eq 52 and the edges",
     "striped-belt": "angle 0.064 deg: stripes crossing the card's edges pull the angle",

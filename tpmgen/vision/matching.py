@@ -172,9 +172,10 @@ class Matcher:
         support = (feats.support > 0).astype(np.float32)
         sup_vals = image[feats.support > 0]
         fill = float(np.median(sup_vals))
-        if feats.kind == "object" and feats.coverage is not None and np.any((feats.support > 0) & (feats.coverage < 0.05)):
+        band_out = None if feats.coverage is None else (feats.support > 0) & (feats.coverage < 0.05)
+        if feats.kind == "object" and band_out is not None and np.any(band_out):
             # background level: the support's band outside the object
-            fill = float(np.median(image[(feats.support > 0) & (feats.coverage < 0.05)]))
+            fill = float(np.median(image[band_out]))
         elif feats.kind == "object":
             band = cv2.dilate(feats.support, np.ones((3, 3), np.uint8)) > 0
             outline = band & ~(cv2.erode(feats.support, np.ones((7, 7), np.uint8)) > 0)
@@ -243,7 +244,8 @@ class Matcher:
         win, valid, (x0, y0) = cand.window
         lv = self.levels[0]
         if getattr(self, "_scale_points", None) is None:  # an even subset of the support, for speed
-            idx = np.unique(np.linspace(0, lv.score_rel.shape[0] - 1, min(lv.score_rel.shape[0], SCALE_POINTS)).astype(int))
+            m = lv.score_rel.shape[0]
+            idx = np.unique(np.linspace(0, m - 1, min(m, SCALE_POINTS)).astype(int))
             self._scale_points = (lv.score_rel[idx], lv.score_values[idx])
         rel, tv = self._scale_points
         c, s = math.cos(cand.angle), math.sin(cand.angle)

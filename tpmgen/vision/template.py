@@ -503,11 +503,12 @@ class Template:
 
     def summary(self) -> dict:
         f = self.features
-        out = {"kind": f.kind, "kind_reason": f.reason, "plain_face": f.uniform, "roi": list(self.roi), "size_px": [self.image.shape[1], self.image.shape[0]],
-                "reference_px": list(f.reference_px),
-                "reference_in_source_px": [self.roi[0] + f.reference_px[0], self.roi[1] + f.reference_px[1]],
-                "symmetry": f.symmetry, "period_deg": f.period_deg, "polarity": f.polarity,
-                "radius_px": f.radius_px, "source": self.source}
+        out = {"kind": f.kind, "kind_reason": f.reason, "plain_face": f.uniform, "roi": list(self.roi),
+               "size_px": [self.image.shape[1], self.image.shape[0]],
+               "reference_px": list(f.reference_px),
+               "reference_in_source_px": [self.roi[0] + f.reference_px[0], self.roi[1] + f.reference_px[1]],
+               "symmetry": f.symmetry, "period_deg": f.period_deg, "polarity": f.polarity,
+               "radius_px": f.radius_px, "source": self.source}
         if self.plane_view is not None:
             out["plane_view"] = self.plane_view
         return out

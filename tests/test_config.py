@@ -87,7 +87,7 @@ def test_config_error_carries_file_and_key(rig_text):
         parse_rig(edit_rig(rig_text, "geometry", "stroke_m", "-0.5"), file="rig.toml")
     err = info.value
     assert err.file == "rig.toml" and err.key == "geometry.stroke_m"
-    assert str(err) == "rig.toml: geometry.stroke_m: got -0.5 m; expected a value > 0"
+    assert str(err) == "rig.toml: geometry.stroke_m: got -0.5 m; expected a value in [0.001, 10.0]"
 
 
 def test_load_rig_from_path(tmp_path, rig_text):

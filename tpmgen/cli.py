@@ -1,7 +1,9 @@
 """The ``tpmgen`` command line.
 
 Exit codes: 0 success; 1 a check or verification failed; 2 bad usage, bad input or
-bad config. ``--json`` prints one JSON object on stdout and nothing else there.
+bad config (one line on stderr); 70 an internal error (one line on stderr naming the file
+the traceback was saved to); 130 interrupted; 143 terminated (SIGTERM).
+``--json`` prints one JSON object on stdout and nothing else there.
 Heavy modules are imported inside the handlers so that ``tpmgen --help`` stays fast.
 """
 
@@ -28,8 +30,19 @@ def _cmd_rig_show(args: argparse.Namespace) -> int:
 
 def _cmd_rig_check(args: argparse.Namespace) -> int:
     from tpmgen import config
+    from tpmgen.output import emit_json
 
-    rig = config.load_rig(args.file)
+    problems = config.rig_file_problems(args.file)
+    rig = None if problems else config.load_rig(args.file)
+    if args.json:
+        emit_json({"file": args.file, "ok": not problems,
+                   "problems": [{"key": p.key, "message": p.message, "text": str(p)} for p in problems],
+                   "rig": rig.name if rig else None, "hash": rig.hash if rig else None})
+        return 2 if problems else 0
+    if problems:
+        more = f" (and {len(problems) - 1} more: rig check --json lists every problem)" if len(problems) > 1 else ""
+        print(f"tpmgen: error: {_one_line(problems[0])}{more}", file=sys.stderr)
+        return 2
     print(f"{args.file}: ok (rig '{rig.name}', hash {rig.hash[:12]})")
     return 0
 
@@ -56,6 +69,7 @@ def _add_rig_commands(sub: argparse._SubParsersAction) -> None:
     show.set_defaults(handler=_cmd_rig_show)
     check = rig_sub.add_parser("check", help="validate a rig file (exit 0 or 2)")
     check.add_argument("file", metavar="FILE")
+    check.add_argument("--json", action="store_true", help="print one JSON object listing every problem")
     check.set_defaults(handler=_cmd_rig_check)
 
 
@@ -82,17 +96,87 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+EXIT_INTERNAL = 70          # EX_SOFTWARE of sysexits.h
+MAX_MESSAGE_CHARS = 1000
+
+
+class Terminated(BaseException):
+    """SIGTERM arrived: unwinds like KeyboardInterrupt, so that temporary files are removed."""
+
+
+def _on_sigterm(signum, frame):
+    raise Terminated()
+
+
+def _one_line(text: str) -> str:
+    text = " ".join(str(text).split())
+    if len(text) > MAX_MESSAGE_CHARS:
+        text = text[:MAX_MESSAGE_CHARS - 3] + "..."
+    return text
+
+
+def _save_traceback() -> str:
+    """Writes the current exception's traceback to a file; returns its path (or why not)."""
+    import os
+    import tempfile
+    import time
+    import traceback
+
+    text = (f"tpmgen {__version__}, argv {sys.argv!r}\n" + traceback.format_exc())
+    base = os.environ.get("TPMGEN_CRASH_DIR") or os.path.join(
+        os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache"), "tpmgen", "crashes")
+    for folder in (base, tempfile.gettempdir()):
+        try:
+            os.makedirs(folder, exist_ok=True)
+            fd, path = tempfile.mkstemp(prefix=time.strftime("crash-%Y%m%d-%H%M%S-"), suffix=".txt", dir=folder)
+            with os.fdopen(fd, "w", encoding="utf-8") as fh:
+                fh.write(text)
+            return path
+        except OSError:
+            continue
+    return "nowhere (no writable folder)"
+
+
+def _internal_error(exc: BaseException) -> int:
+    path = _save_traceback()
+    print(f"tpmgen: internal error: {_one_line(f'{type(exc).__name__}: {exc}')} "
+          f"(traceback saved to {path})", file=sys.stderr)
+    return EXIT_INTERNAL
+
+
 def main(argv: list[str] | None = None) -> int:
+    import signal
+
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
+        previous = signal.signal(signal.SIGTERM, _on_sigterm)
+    except ValueError:            # not the main thread: leave SIGTERM alone
+        previous = None
+    try:
         return int(args.handler(args))
     except TpmError as exc:
-        print(f"tpmgen: error: {exc}", file=sys.stderr)
+        print(f"tpmgen: error: {_one_line(exc)}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        if exc.filename is None:
+            return _internal_error(exc)
+        # A path the user gave that cannot be read or written (read-only, a file where a
+        # folder is needed, no space left): a bad input, not a bug.
+        where = exc.filename if exc.filename2 is None else f"{exc.filename} -> {exc.filename2}"
+        print(f"tpmgen: error: {_one_line(f'{where}: {exc.strerror or exc}')}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("tpmgen: interrupted", file=sys.stderr)
         return 130
+    except Terminated:
+        print("tpmgen: terminated", file=sys.stderr)
+        return 143
+    except Exception as exc:      # a bug: one line and where the traceback is
+        return _internal_error(exc)
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -26,7 +26,7 @@ from typing import Any
 
 from tpmgen.errors import ConfigError
 
-from tpmgen.schema import in_range, nonempty, nonnegative, positive, spec
+from tpmgen.schema import in_range, nonnegative_upto, positive_upto, spec, text_length  # noqa: F401
 
 
 # --------------------------------------------------------------------------- sections
@@ -34,39 +34,39 @@ from tpmgen.schema import in_range, nonempty, nonnegative, positive, spec
 
 @dataclass(frozen=True)
 class RigInfo:
-    name: str = spec("", "short name of the rig", nonempty)
-    description: str = spec("", "what this rig describes")
+    name: str = spec("", "short name of the rig", text_length(1, 200))
+    description: str = spec("", "what this rig describes", text_length(0, 2000))
 
 
 @dataclass(frozen=True)
 class Geometry:
-    link_length_m: float = spec("m", "R1: length of each parallel link A_i B_i (eq 1)", positive)
-    platform_radius_m: float = spec("m", "R2: distance from platform centre P to each joint B_i (eq 1)", positive)
+    link_length_m: float = spec("m", "R1: length of each parallel link A_i B_i (eq 1)", in_range(1e-3, 10.0))
+    platform_radius_m: float = spec("m", "R2: distance from platform centre P to each joint B_i (eq 1)", in_range(1e-3, 5.0))
     actuator_angles_deg: tuple[float, ...] = spec(
-        "deg", "beta_i = gamma_i: direction of each actuator in the base plane (eq 2-3)", length=3
+        "deg", "beta_i = gamma_i: direction of each actuator in the base plane (eq 2-3)", in_range(-360.0, 360.0), length=3
     )
     joint_offset_m: float = spec(
         "m", "D_i = joint_offset_m + x1_i: joint A_i's distance from the base centre at piston position 0",
-        positive,
+        in_range(1e-3, 10.0),
     )
-    stroke_m: float = spec("m", "l: usable stroke of each rodless actuator (DGC-25-500: 0.5 m)", positive)
-    home_m: tuple[float, ...] = spec("m", "home pose of the platform centre (x, y, z); z < 0 below the base", length=3)
+    stroke_m: float = spec("m", "l: usable stroke of each rodless actuator (DGC-25-500: 0.5 m)", in_range(1e-3, 10.0))
+    home_m: tuple[float, ...] = spec("m", "home pose of the platform centre (x, y, z); z < 0 below the base", in_range(-10.0, 10.0), length=3)
 
 
 @dataclass(frozen=True)
 class Pneumatics:
-    bore_m: float = spec("m", "piston diameter (DGC-25: 25 mm); area A = pi bore^2 / 4", positive)
-    moving_mass_kg: float = spec("kg", "M: carriage, link share and payload moved by one actuator", positive)
-    viscous_friction_n_s_per_m: float = spec("N s/m", "K_f: viscous friction coefficient (eq 20)", nonnegative)
-    coulomb_friction_n: float = spec("N", "K_c: Coulomb (sliding) friction force (eq 24)", nonnegative)
-    static_friction_n: float = spec("N", "K_s: static (breakaway) friction force (eq 24), >= Coulomb", nonnegative)
-    dead_length_m: float = spec("m", "Delta: residual chamber volume expressed as a length of bore (eq 20)", positive)
-    supply_pressure_pa: float = spec("Pa", "P_s: absolute supply pressure (paper: 6e5)", positive)
-    exhaust_pressure_pa: float = spec("Pa", "P_e: absolute exhaust (atmospheric) pressure (paper: 1e5)", positive)
-    supply_temperature_k: float = spec("K", "T_s: supply air temperature (paper: 293 K)", positive)
-    chamber_temperature_k: float = spec("K", "T_a = T_b: chamber air temperature (eq 22-23)", positive)
+    bore_m: float = spec("m", "piston diameter (DGC-25: 25 mm); area A = pi bore^2 / 4", in_range(1e-3, 0.5))
+    moving_mass_kg: float = spec("kg", "M: carriage, link share and payload moved by one actuator", in_range(1e-3, 1000.0))
+    viscous_friction_n_s_per_m: float = spec("N s/m", "K_f: viscous friction coefficient (eq 20)", nonnegative_upto(1e5))
+    coulomb_friction_n: float = spec("N", "K_c: Coulomb (sliding) friction force (eq 24)", nonnegative_upto(1e5))
+    static_friction_n: float = spec("N", "K_s: static (breakaway) friction force (eq 24), >= Coulomb", nonnegative_upto(1e5))
+    dead_length_m: float = spec("m", "Delta: residual chamber volume expressed as a length of bore (eq 20)", in_range(1e-5, 1.0))
+    supply_pressure_pa: float = spec("Pa", "P_s: absolute supply pressure (paper: 6e5)", in_range(1e4, 1e7))
+    exhaust_pressure_pa: float = spec("Pa", "P_e: absolute exhaust (atmospheric) pressure (paper: 1e5)", in_range(1e3, 1e7))
+    supply_temperature_k: float = spec("K", "T_s: supply air temperature (paper: 293 K)", in_range(150.0, 500.0))
+    chamber_temperature_k: float = spec("K", "T_a = T_b: chamber air temperature (eq 22-23)", in_range(150.0, 500.0))
     specific_heat_ratio: float = spec("", "k: ratio of specific heats of air (paper: 1.4)", in_range(1.0, 2.0, lo_open=True))
-    gas_constant_j_per_kg_k: float = spec("J/(kg K)", "R: specific gas constant of air", positive)
+    gas_constant_j_per_kg_k: float = spec("J/(kg K)", "R: specific gas constant of air", in_range(100.0, 5000.0))
     discharge_coefficient: float = spec("", "C_d: valve discharge coefficient (paper: 0.8)", in_range(0.0, 1.0, lo_open=True))
     end_stop_restitution: float = spec("", "fraction of speed kept (reversed) when the piston hits a stroke end", in_range(0.0, 1.0))
 
@@ -74,25 +74,25 @@ class Pneumatics:
 @dataclass(frozen=True)
 class Valve:
     full_open_area_m2: float = spec(
-        "m^2", "w x_max: geometric orifice area at full spool travel (C_d times it is the effective area)", positive
+        "m^2", "w x_max: geometric orifice area at full spool travel (C_d times it is the effective area)", in_range(1e-9, 1e-2)
     )
-    time_constant_s: float = spec("s", "first-order lag of the spool (MPYE: a few ms)", positive)
-    dead_zone_v: float = spec("V", "half-width of the dead zone around the centre voltage", nonnegative)
-    voltage_min_v: float = spec("V", "lowest command voltage", )
-    voltage_max_v: float = spec("V", "highest command voltage")
-    voltage_centre_v: float = spec("V", "voltage at which the spool is centred (closed)")
+    time_constant_s: float = spec("s", "first-order lag of the spool (MPYE: a few ms)", in_range(1e-6, 1.0))
+    dead_zone_v: float = spec("V", "half-width of the dead zone around the centre voltage", nonnegative_upto(100.0))
+    voltage_min_v: float = spec("V", "lowest command voltage", in_range(-100.0, 100.0), )
+    voltage_max_v: float = spec("V", "highest command voltage", in_range(-100.0, 100.0))
+    voltage_centre_v: float = spec("V", "voltage at which the spool is centred (closed)", in_range(-100.0, 100.0))
 
 
 @dataclass(frozen=True)
 class Sensors:
-    encoder_resolution_m: float = spec("m", "linear encoder quantum (paper: 1 um)", positive)
-    pressure_noise_std_pa: float = spec("Pa", "standard deviation of the chamber pressure sensor noise", nonnegative)
-    pressure_resolution_pa: float = spec("Pa", "step of the converted pressure reading (span / 2^bits)", positive)
+    encoder_resolution_m: float = spec("m", "linear encoder quantum (paper: 1 um)", in_range(1e-10, 1e-2))
+    pressure_noise_std_pa: float = spec("Pa", "standard deviation of the chamber pressure sensor noise", nonnegative_upto(1e6))
+    pressure_resolution_pa: float = spec("Pa", "step of the converted pressure reading (span / 2^bits)", in_range(1e-6, 1e6))
 
 
 @dataclass(frozen=True)
 class Sampling:
-    control_rate_hz: float = spec("Hz", "controller sample rate (paper: 200 Hz)", positive)
+    control_rate_hz: float = spec("Hz", "controller sample rate (paper: 200 Hz)", in_range(1.0, 1e5))
     plant_substeps: int = spec("", "plant integration steps per control period (>= 10)", in_range(10, 10000))
 
 
@@ -157,58 +157,62 @@ def _type_name(tp: Any) -> str:
     return str(tp)
 
 
-def _coerce(value: Any, tp: Any, length: int | None, file: str, key: str) -> Any:
+def _coerce(value: Any, tp: Any, length: int | None, file: str, key: str, problems: list | None = None) -> Any:
     origin = typing.get_origin(tp)
     if origin in (typing.Union, types.UnionType):     # an optional table: X | None
         if value is None:
             return None
         (inner,) = [a for a in typing.get_args(tp) if a is not type(None)]
-        return _coerce(value, inner, length, file, key)
+        return _coerce(value, inner, length, file, key, problems)
     if dataclasses.is_dataclass(tp):
         if not isinstance(value, dict):
-            raise ConfigError(f"got {value!r}; expected a table", file=file, key=key)
-        return _build(tp, value, file, key)
+            raise ConfigError(f"got {_short(value)}; expected a table", file=file, key=key)
+        return _build(tp, value, file, key, problems)
     if origin is tuple:
         (elem_tp, _ellipsis) = typing.get_args(tp)
         if not isinstance(value, list):
-            raise ConfigError(f"got {value!r}; expected an array of {length} numbers", file=file, key=key)
+            raise ConfigError(f"got {_short(value)}; expected an array of {length} numbers", file=file, key=key)
         if length is not None and len(value) != length:
             raise ConfigError(
-                f"got {len(value)} elements {value!r}; expected exactly {length}", file=file, key=key
+                f"got {len(value)} elements; expected exactly {length}", file=file, key=key
             )
         return tuple(_coerce(v, elem_tp, None, file, f"{key}[{i}]") for i, v in enumerate(value))
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError(f"got {value!r}; expected a number", file=file, key=key)
+            raise ConfigError(f"got {_short(value)}; expected a number", file=file, key=key)
         value = float(value)
         if not math.isfinite(value):
-            raise ConfigError(f"got {value!r}; expected a finite number", file=file, key=key)
+            raise ConfigError(f"got {_short(value)}; expected a finite number", file=file, key=key)
         return value
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"got {value!r}; expected an integer", file=file, key=key)
+            raise ConfigError(f"got {_short(value)}; expected an integer", file=file, key=key)
         return value
     if tp is bool:
         if not isinstance(value, bool):
-            raise ConfigError(f"got {value!r}; expected true or false", file=file, key=key)
+            raise ConfigError(f"got {_short(value)}; expected true or false", file=file, key=key)
         return value
     if tp is str:
         if not isinstance(value, str):
-            raise ConfigError(f"got {value!r}; expected a string", file=file, key=key)
+            raise ConfigError(f"got {_short(value)}; expected a string", file=file, key=key)
         return value
     raise TypeError(f"unsupported field type {tp!r}")  # a schema bug, not a user error
 
 
-def _build(cls: type, table: dict[str, Any], file: str, prefix: str) -> Any:
+def _build(cls: type, table: dict[str, Any], file: str, prefix: str, problems: list | None = None) -> Any:
+    """The dataclass ``cls`` from a TOML table. With a ``problems`` list, every problem found
+    is appended to it (and None returned if there was one); without, the first is raised."""
+    own: list[ConfigError] = []
     hints = typing.get_type_hints(cls)
     fields = [f for f in dataclasses.fields(cls) if not f.metadata.get("internal")]
     known = {f.name for f in fields}
     for key in table:
         if key not in known:
             path = f"{prefix}.{key}" if prefix else key
-            raise ConfigError(
-                f"unknown key; expected one of: {', '.join(sorted(known))}", file=file, key=path
-            )
+            own.append(ConfigError(
+                f"unknown key; expected one of: {', '.join(sorted(known))}", file=file, key=path))
+            if problems is None:
+                raise own[0]
     values = {}
     for f in fields:
         path = f"{prefix}.{f.name}" if prefix else f.name
@@ -221,22 +225,54 @@ def _build(cls: type, table: dict[str, Any], file: str, prefix: str) -> Any:
             unit_txt = f" in {unit}" if unit else ""
             doc = f.metadata.get("doc")
             doc_txt = f" ({doc})" if doc else ""
-            raise ConfigError(f"missing key; expected {what}{unit_txt}{doc_txt}", file=file, key=path)
+            own.append(ConfigError(f"missing key; expected {what}{unit_txt}{doc_txt}", file=file, key=path))
+            if problems is None:
+                raise own[-1]
+            continue
         if not defaulted:
             given = table[f.name]
         elif dataclasses.is_dataclass(tp):
             given = {}    # an optional table: built from its own fields' defaults
         else:
             given = f.default if f.default is not dataclasses.MISSING else f.default_factory()
-        value = _coerce(given, tp, f.metadata.get("length"), file, path)
-        for check in f.metadata.get("checks", ()):   # a default passes the same checks
+        try:
+            value = _coerce(given, tp, f.metadata.get("length"), file, path, problems)
+        except ConfigError as exc:
+            if problems is None:
+                raise
+            own.append(exc)
+            continue
+        if value is _INVALID:
+            own.append(None)          # a nested table's problems are already in ``problems``
+            continue
+        failed = False
+        for check in (f.metadata.get("checks", ()) if value is not None else ()):   # a default passes them too
             problem = check(value)
             if problem:
                 unit = f.metadata.get("unit")
                 unit_txt = f" {unit}" if unit else ""
-                raise ConfigError(f"got {given!r}{unit_txt}; expected {problem}", file=file, key=path)
-        values[f.name] = value
+                exc = ConfigError(f"got {_short(given)}{unit_txt}; expected {problem}", file=file, key=path)
+                if problems is None:
+                    raise exc
+                own.append(exc)
+                failed = True
+                break
+        if not failed:
+            values[f.name] = value
+    if problems is not None:
+        problems.extend(p for p in own if p is not None)
+        if own:
+            return _INVALID
     return cls(**values)
+
+
+_INVALID = object()     # a table that had problems (collected, not raised)
+
+
+def _short(value: Any, limit: int = 80) -> str:
+    """repr of a value, cut to ``limit`` characters: an error stays one readable line."""
+    text = repr(value)
+    return text if len(text) <= limit else text[:limit - 3] + "..."
 
 
 def _hash_values(data: dict[str, Any]) -> str:
@@ -244,70 +280,114 @@ def _hash_values(data: dict[str, Any]) -> str:
     return hashlib.sha256(canonical.encode()).hexdigest()
 
 
-def _cross_checks(rig: Rig, file: str) -> None:
-    """Checks that involve several fields."""
+def _raise(exc: ConfigError) -> None:
+    raise exc
+
+
+def _cross_checks(rig: Rig, file: str, report=_raise) -> None:
+    """Checks that involve several fields; each problem goes to ``report`` (default: raised)."""
+    reported = []
+
+    def report(exc: ConfigError, _outer=report) -> None:
+        reported.append(exc)
+        _outer(exc)
+
     pn, va, geo = rig.pneumatics, rig.valve, rig.geometry
     if pn.static_friction_n < pn.coulomb_friction_n:
-        raise ConfigError(
+        report(ConfigError(
             f"got {pn.static_friction_n!r} N; expected >= pneumatics.coulomb_friction_n "
             f"({pn.coulomb_friction_n!r} N): breakaway friction is at least the sliding friction",
-            file=file, key="pneumatics.static_friction_n")
+            file=file, key="pneumatics.static_friction_n"))
     if pn.exhaust_pressure_pa >= pn.supply_pressure_pa:
-        raise ConfigError(
+        report(ConfigError(
             f"got {pn.supply_pressure_pa!r} Pa; expected > pneumatics.exhaust_pressure_pa "
-            f"({pn.exhaust_pressure_pa!r} Pa)", file=file, key="pneumatics.supply_pressure_pa")
+            f"({pn.exhaust_pressure_pa!r} Pa)", file=file, key="pneumatics.supply_pressure_pa"))
     if not (va.voltage_min_v < va.voltage_centre_v < va.voltage_max_v):
-        raise ConfigError(
+        report(ConfigError(
             f"got min {va.voltage_min_v!r} V, centre {va.voltage_centre_v!r} V, max {va.voltage_max_v!r} V; "
-            "expected min < centre < max", file=file, key="valve.voltage_centre_v")
+            "expected min < centre < max", file=file, key="valve.voltage_centre_v"))
     half_span = min(va.voltage_max_v - va.voltage_centre_v, va.voltage_centre_v - va.voltage_min_v)
     if va.dead_zone_v >= half_span:
-        raise ConfigError(
+        report(ConfigError(
             f"got {va.dead_zone_v!r} V; expected less than the half voltage span ({half_span!r} V)",
-            file=file, key="valve.dead_zone_v")
+            file=file, key="valve.dead_zone_v"))
     if geo.platform_radius_m >= geo.link_length_m:
-        raise ConfigError(
+        report(ConfigError(
             f"got {geo.platform_radius_m!r} m; expected < geometry.link_length_m ({geo.link_length_m!r} m)",
-            file=file, key="geometry.platform_radius_m")
+            file=file, key="geometry.platform_radius_m"))
     if geo.home_m[2] >= 0:
-        raise ConfigError(f"got z = {geo.home_m[2]!r} m; expected z < 0 (the platform hangs below the base)",
-                          file=file, key="geometry.home_m")
+        report(ConfigError(f"got z = {geo.home_m[2]!r} m; expected z < 0 (the platform hangs below the base)",
+                          file=file, key="geometry.home_m"))
     offset = geo.actuator_angles_deg[0]
     spacing_ok = all(
         abs(((a - offset - 120.0 * i) + 180.0) % 360.0 - 180.0) < 1e-9
         for i, a in enumerate(geo.actuator_angles_deg))
     if not spacing_ok:
-        raise ConfigError(
+        report(ConfigError(
             f"got {list(geo.actuator_angles_deg)!r} deg; expected three directions 120 deg apart "
             "in counter-clockwise order (theta0, theta0 + 120, theta0 + 240)",
-            file=file, key="geometry.actuator_angles_deg")
+            file=file, key="geometry.actuator_angles_deg"))
     plant_step = 1.0 / (rig.sampling.control_rate_hz * rig.sampling.plant_substeps)
     if va.time_constant_s < plant_step:
         # RK4 on the spool lag is unstable for steps above ~2.8 time constants; keep one.
-        raise ConfigError(
+        report(ConfigError(
             f"got {va.time_constant_s!r} s; expected >= the plant step {plant_step!r} s "
             "(1 / (sampling.control_rate_hz * sampling.plant_substeps)) so that the simulated spool "
-            "lag stays stable", file=file, key="valve.time_constant_s")
-    validate_controller(rig.controller, file)
+            "lag stays stable", file=file, key="valve.time_constant_s"))
+    validate_controller(rig.controller, file, report)
+    if reported:
+        return        # home_check needs a consistent geometry and pneumatics
     # Home must be reachable and inside the stroke; kinematics lives in the reference layer.
     from tpmgen.reference.kinematics import home_check
 
     problem = home_check(rig)
     if problem:
-        raise ConfigError(f"got {list(geo.home_m)!r} m; expected a pose that every link reaches with "
-                          f"each piston inside its stroke, but the {problem}", file=file, key="geometry.home_m")
+        report(ConfigError(f"got {list(geo.home_m)!r} m; expected a pose that every link reaches with "
+                          f"each piston inside its stroke, but the {problem}", file=file, key="geometry.home_m"))
+
+
+def _toml(text: str, file: str) -> dict:
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"not valid TOML: {exc}", file=file) from None
+    except RecursionError:
+        raise ConfigError("not valid TOML: nested too deeply", file=file) from None
 
 
 def parse_rig(text: str, file: str = "<string>") -> Rig:
     """Parses and validates rig TOML text; raises ConfigError naming file and key."""
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"not valid TOML: {exc}", file=file) from None
+    data = _toml(text, file)
     rig = _build(Rig, data, file, "")
     rig = dataclasses.replace(rig, source=file, hash=_hash_values(rig.to_dict()))
     _cross_checks(rig, file)
     return rig
+
+
+def rig_problems(text: str, file: str = "<string>") -> list[ConfigError]:
+    """Every problem of rig TOML text (empty: valid). Field problems come first; the checks
+    between fields run when every field is valid."""
+    try:
+        data = _toml(text, file)
+    except ConfigError as exc:
+        return [exc]
+    problems: list[ConfigError] = []
+    rig = _build(Rig, data, file, "", problems)
+    if problems:
+        return problems
+    _cross_checks(dataclasses.replace(rig, source=file), file, problems.append)
+    return problems
+
+
+def rig_file_problems(path: str | Path) -> list[ConfigError]:
+    """Every problem of a rig file, reading it as load_rig does."""
+    from tpmgen.inputs import read_text
+
+    try:
+        text = read_text(Path(path), "a rig TOML file", error=ConfigError)
+    except ConfigError as exc:
+        return [exc]
+    return rig_problems(text, str(path))
 
 
 DEFAULT_RIG_NAME = "default.toml"
@@ -321,19 +401,10 @@ def load_rig(path: str | Path | None = None) -> Rig:
     """Loads a rig file, or the embedded default rig when ``path`` is None."""
     if path is None:
         return parse_rig(default_rig_text(), file="<default rig>")
+    from tpmgen.inputs import read_text
+
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ConfigError("no such file; expected the path of a rig TOML file", file=str(p)) from None
-    except IsADirectoryError:
-        raise ConfigError("is a directory; expected a rig TOML file", file=str(p)) from None
-    except UnicodeDecodeError as exc:
-        raise ConfigError(f"not UTF-8 text (byte {exc.start}); expected a UTF-8 rig TOML file",
-                          file=str(p)) from None
-    except OSError as exc:
-        raise ConfigError(f"cannot read ({exc.strerror}); expected a readable rig TOML file",
-                          file=str(p)) from None
+    text = read_text(p, "a rig TOML file", error=ConfigError)   # size-capped; no FIFO or device
     return parse_rig(text, file=str(p))
 
 

@@ -13,16 +13,16 @@ import dataclasses
 from dataclasses import dataclass
 
 from tpmgen.errors import ConfigError
-from tpmgen.schema import in_range, nonnegative, one_of, positive, spec
+from tpmgen.schema import in_range, nonnegative_upto, one_of, positive_upto, spec  # noqa: F401
 
 
 @dataclass(frozen=True)
 class SlidingSurface:
-    c1_per_s2: float = spec("1/s^2", "c1 in S = c1 e + c2 e' + e'' (eq 32); s^2 + c2 s + c1 is Hurwitz", positive)
-    c2_per_s: float = spec("1/s", "c2 in S = c1 e + c2 e' + e'' (eq 32)", positive)
+    c1_per_s2: float = spec("1/s^2", "c1 in S = c1 e + c2 e' + e'' (eq 32); s^2 + c2 s + c1 is Hurwitz", positive_upto(1e8))
+    c2_per_s: float = spec("1/s", "c2 in S = c1 e + c2 e' + e'' (eq 32)", positive_upto(1e5))
     boundary_layer_m_per_s2: float = spec(
         "m/s^2", "Phi: boundary layer of S; no adaptation inside it (eq 33, 41, 49) and k = S / Phi (eq 45-46)",
-        positive)
+        positive_upto(1e6))
 
 
 @dataclass(frozen=True)
@@ -36,26 +36,26 @@ class AIT2FC:
     rules: int = spec("", "M: number of rules (eq 37), centres evenly spaced on the scaled input [-1, 1]",
                       in_range(2, 15))
     membership: str = spec("", "antecedent shape: 'triangular' or 'gaussian'", one_of("triangular", "gaussian"))
-    input_scale_s2_per_m: float = spec("s^2/m", "g_s: fuzzy input x = sat(g_s S) on [-1, 1]", positive)
-    output_scale: float = spec("", "g_u: u_fz = g_u (y_l + y_r) / 2 (eq 38)", positive)
+    input_scale_s2_per_m: float = spec("s^2/m", "g_s: fuzzy input x = sat(g_s S) on [-1, 1]", positive_upto(1e4))
+    output_scale: float = spec("", "g_u: u_fz = g_u (y_l + y_r) / 2 (eq 38)", positive_upto(1e3))
     upper_width: float = spec("", "upper membership half-width (triangular) or sigma (gaussian), in input units",
-                              positive)
-    lower_width: float = spec("", "lower membership half-width or sigma, <= upper_width", positive)
+                              positive_upto(10.0))
+    lower_width: float = spec("", "lower membership half-width or sigma, <= upper_width", positive_upto(10.0))
     lower_height: float = spec("", "height of the lower membership functions", in_range(0.0, 1.0, lo_open=True))
-    initial_slope: float = spec("", "initial consequent centre of rule i: initial_slope * c_i (a linear map of x)")
-    consequent_spread: float = spec("", "initial half-width of each interval singleton consequent", nonnegative)
-    learning_rate_s_per_m: float = spec("s/m", "eta1 in alpha' = eta1 S_delta xi (eq 41)", positive)
-    weight_bound: float = spec("", "projection bound: every consequent end point stays in [-bound, bound]", positive)
+    initial_slope: float = spec("", "initial consequent centre of rule i: initial_slope * c_i (a linear map of x)", in_range(-1e3, 1e3))
+    consequent_spread: float = spec("", "initial half-width of each interval singleton consequent", nonnegative_upto(1e3))
+    learning_rate_s_per_m: float = spec("s/m", "eta1 in alpha' = eta1 S_delta xi (eq 41)", positive_upto(1e6))
+    weight_bound: float = spec("", "projection bound: every consequent end point stays in [-bound, bound]", positive_upto(1e3))
 
 
 @dataclass(frozen=True)
 class STFSMC:
-    learning_rate_s_per_m: float = spec("s/m", "eta2 in rho' = eta2 |S_delta| (eq 49)", positive)
-    rho_max: float = spec("", "projection bound: rho-hat stays in [0, rho_max] (rho-hat starts at 0)", positive)
+    learning_rate_s_per_m: float = spec("s/m", "eta2 in rho' = eta2 |S_delta| (eq 49)", positive_upto(1e6))
+    rho_max: float = spec("", "projection bound: rho-hat stays in [0, rho_max] (rho-hat starts at 0)", positive_upto(1e3))
     m0_m_per_s3: float = spec(
-        "m/s^3", "M0 of eq 48: lower bound of G over the operating range (Assumption 3)", positive)
+        "m/s^3", "M0 of eq 48: lower bound of G over the operating range (Assumption 3)", positive_upto(1e9))
     m2_m_per_s4: float = spec(
-        "m/s^4", "M2 of eq 48: bound of |G'| over the operating range (Assumption 3)", nonnegative)
+        "m/s^4", "M2 of eq 48: bound of |G'| over the operating range (Assumption 3)", nonnegative_upto(1e12))
 
 
 @dataclass(frozen=True)
@@ -70,28 +70,28 @@ class OutputStage:
 
 @dataclass(frozen=True)
 class PID:
-    kp_per_m: float = spec("1/m", "proportional gain, position error to u", nonnegative)
-    ki_per_m_s: float = spec("1/(m s)", "integral gain", nonnegative)
-    kd_s_per_m: float = spec("s/m", "derivative gain on e' = x_d' - v (v from the eq 53 path)", nonnegative)
-    kff_s_per_m: float = spec("s/m", "reference-velocity feed-forward, u per m/s of x_d'", nonnegative)
-    integrator_limit: float = spec("", "anti-windup clamp on the integral term's contribution to u", positive)
+    kp_per_m: float = spec("1/m", "proportional gain, position error to u", nonnegative_upto(1e6))
+    ki_per_m_s: float = spec("1/(m s)", "integral gain", nonnegative_upto(1e8))
+    kd_s_per_m: float = spec("s/m", "derivative gain on e' = x_d' - v (v from the eq 53 path)", nonnegative_upto(1e4))
+    kff_s_per_m: float = spec("s/m", "reference-velocity feed-forward, u per m/s of x_d'", nonnegative_upto(1e4))
+    integrator_limit: float = spec("", "anti-windup clamp on the integral term's contribution to u", positive_upto(1e3))
     dead_zone_blend: float = spec("", "the PID's own controller.output.dead_zone_blend (0.02 when absent, "
                                   "the value before the key existed)", in_range(0.0, 1.0, lo_open=True), default=0.02)
     stiction_gain_per_n: float = spec("1/N", "the PID's own controller.stiction.gain_per_n (0, off, when absent)",
-                                      nonnegative, default=0.0)
+                                      nonnegative_upto(1.0), default=0.0)
 
 
 @dataclass(frozen=True)
 class SMC:
-    eta_per_s: float = spec("1/s", "eta in the ideal law (eq 33) with the nominal model's F and G", positive)
-    switching_gain_m_per_s3: float = spec("m/s^3", "robust term k sat(S / Phi) against model error", nonnegative)
-    c1_per_s2: float = spec("1/s^2", "c1 of the SMC's own sliding surface", positive)
-    c2_per_s: float = spec("1/s", "c2 of the SMC's own sliding surface", positive)
-    boundary_layer_m_per_s2: float = spec("m/s^2", "Phi of the SMC's own sliding surface", positive)
+    eta_per_s: float = spec("1/s", "eta in the ideal law (eq 33) with the nominal model's F and G", positive_upto(1e6))
+    switching_gain_m_per_s3: float = spec("m/s^3", "robust term k sat(S / Phi) against model error", nonnegative_upto(1e9))
+    c1_per_s2: float = spec("1/s^2", "c1 of the SMC's own sliding surface", positive_upto(1e8))
+    c2_per_s: float = spec("1/s", "c2 of the SMC's own sliding surface", positive_upto(1e5))
+    boundary_layer_m_per_s2: float = spec("m/s^2", "Phi of the SMC's own sliding surface", positive_upto(1e6))
     dead_zone_blend: float = spec("", "the SMC's own controller.output.dead_zone_blend (0.02 when absent, "
                                   "the value before the key existed)", in_range(0.0, 1.0, lo_open=True), default=0.02)
     stiction_gain_per_n: float = spec("1/N", "the SMC's own controller.stiction.gain_per_n (0, off, when absent)",
-                                      nonnegative, default=0.0)
+                                      nonnegative_upto(1.0), default=0.0)
     acceleration: AccelerationEstimate | None = spec(
         "", "the SMC's own acceleration estimate, the keys of controller.acceleration (that table's "
         "values when absent)", default=None)
@@ -106,13 +106,13 @@ class FeedForward:
         "", "w_fric: weight of the Coulomb-friction feed-forward (known part of d(x) in eq 33); 0 = off",
         in_range(0.0, 1.0))
     friction_velocity_m_per_s: float = spec(
-        "m/s", "v_fric: the friction feed-forward follows Fc sat(x_d' / v_fric)", positive)
+        "m/s", "v_fric: the friction feed-forward follows Fc sat(x_d' / v_fric)", positive_upto(10.0))
     lead_time_s: float = spec(
         "s", "tau_ff: the feed-forward uses the reference tau_ff ahead (hold and valve delay)", in_range(0.0, 0.05))
     velocity_gain_s_per_m: float = spec(
-        "s/m", "k_ffv: opening per unit reference velocity (~ 1 / full-open speed); 0 = off", nonnegative)
+        "s/m", "k_ffv: opening per unit reference velocity (~ 1 / full-open speed); 0 = off", nonnegative_upto(1e3))
     acceleration_gain_s2_per_m: float = spec(
-        "s^2/m", "k_ffa: opening per unit reference acceleration; 0 = off", nonnegative)
+        "s^2/m", "k_ffa: opening per unit reference acceleration; 0 = off", nonnegative_upto(1e3))
 
 
 @dataclass(frozen=True)
@@ -127,7 +127,7 @@ class AccelerationEstimate:
     friction_scale: float = spec(
         "", "kappa: fraction of the rig's Coulomb and static friction the estimate subtracts", in_range(0.0, 2.0))
     stick_velocity_m_per_s: float = spec(
-        "m/s", "v_stick: below this velocity estimate the piston may be stuck", nonnegative)
+        "m/s", "v_stick: below this velocity estimate the piston may be stuck", nonnegative_upto(10.0))
 
 
 @dataclass(frozen=True)
@@ -137,13 +137,13 @@ class StictionPreload:
     missing to the static friction in the reference's direction. Every key has the value a
     rig file without the table ran with (gain 0: off)."""
     gain_per_n: float = spec("1/N", "k_st: u per newton of pressure force short of the breakaway force, "
-                             "AIT2FC-STFSMC's (the PID and SMC have their own); 0 = off", nonnegative, default=0.0)
+                             "AIT2FC-STFSMC's (the PID and SMC have their own); 0 = off", nonnegative_upto(1.0), default=0.0)
     reference_speed_m_per_s: float = spec(
         "m/s", "v_st: the target force is kappa K_s sat(x_d' / v_st) (kappa: the running law's "
-        "estimate's friction_scale, the SMC's own)", positive, default=0.003)
+        "estimate's friction_scale, the SMC's own)", positive_upto(10.0), default=0.003)
     velocity_window_m_per_s: float = spec(
         "m/s", "v_win: the preload fades out as max(0, 1 - |v| / v_win) with the velocity estimate v",
-        positive, default=0.0005)
+        positive_upto(10.0), default=0.0005)
 
 
 @dataclass(frozen=True)
@@ -160,25 +160,29 @@ class ControllerConfig:
     stiction: StictionPreload = dataclasses.field(default_factory=StictionPreload)   # optional table
 
 
-def validate_controller(ctrl: ControllerConfig, file: str) -> None:
-    """Cross-field checks of the controller section."""
+def _raise(exc: ConfigError) -> None:
+    raise exc
+
+
+def validate_controller(ctrl: ControllerConfig, file: str, report=_raise) -> None:
+    """Cross-field checks of the controller section; each problem goes to ``report`` (default: raised)."""
     s = ctrl.sliding
     if not (s.c1_per_s2 > 0 and s.c2_per_s > 0):
-        raise ConfigError(
+        report(ConfigError(
             f"got c1 = {s.c1_per_s2!r} 1/s^2, c2 = {s.c2_per_s!r} 1/s; expected both > 0 so that "
-            "s^2 + c2 s + c1 is Hurwitz", file=file, key="controller.sliding")
+            "s^2 + c2 s + c1 is Hurwitz", file=file, key="controller.sliding"))
     a = ctrl.ait2fc
     if a.lower_width > a.upper_width:
-        raise ConfigError(
+        report(ConfigError(
             f"got {a.lower_width!r}; expected <= controller.ait2fc.upper_width ({a.upper_width!r}): "
-            "the lower membership lies inside the upper", file=file, key="controller.ait2fc.lower_width")
+            "the lower membership lies inside the upper", file=file, key="controller.ait2fc.lower_width"))
     half_spacing = 1.0 / (a.rules - 1)
     if a.membership == "triangular" and a.upper_width <= half_spacing:
-        raise ConfigError(
+        report(ConfigError(
             f"got {a.upper_width!r}; expected > {half_spacing!r} (half the spacing of {a.rules} centres on "
-            "[-1, 1]) so that some rule fires for every input", file=file, key="controller.ait2fc.upper_width")
+            "[-1, 1]) so that some rule fires for every input", file=file, key="controller.ait2fc.upper_width"))
     reach = abs(a.initial_slope) + a.consequent_spread
     if reach > a.weight_bound:
-        raise ConfigError(
+        report(ConfigError(
             f"got {a.weight_bound!r}; expected >= |initial_slope| + consequent_spread ({reach!r}) so that the "
-            "initial consequents lie inside the projection bound", file=file, key="controller.ait2fc.weight_bound")
+            "initial consequents lie inside the projection bound", file=file, key="controller.ait2fc.weight_bound"))

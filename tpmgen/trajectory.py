@@ -105,6 +105,11 @@ class Path:
         start = _vector3(self.start, self.name, "start")
         if not self.segments:
             raise TrajectoryError(f"{self.name}: segment: no segments; expected at least one")
+        from tpmgen.limits import MAX_TRAJECTORY_DURATION_S, MAX_TRAJECTORY_SEGMENTS
+
+        if len(self.segments) > MAX_TRAJECTORY_SEGMENTS:
+            raise TrajectoryError(f"{self.name}: segment: {len(self.segments)} segments; expected at most "
+                                  f"{MAX_TRAJECTORY_SEGMENTS}")
         segs = []
         for i, seg in enumerate(self.segments, start=1):
             to = _vector3(seg.to, self.name, f"segment[{i}].to")
@@ -115,20 +120,20 @@ class Path:
         pts = np.array([start] + [s.to for s in segs], dtype=float)
         object.__setattr__(self, "_points", pts)
         object.__setattr__(self, "_t0", np.concatenate([[0.0], np.cumsum([s.duration_s for s in segs])]))
+        if self._t0[-1] > MAX_TRAJECTORY_DURATION_S:
+            raise TrajectoryError(f"{self.name}: segment: the durations add up to {self._t0[-1]:.6g} s; expected "
+                                  f"at most {MAX_TRAJECTORY_DURATION_S} s in all")
 
     # ---------------------------------------------------------------- construction
 
     @classmethod
     def from_file(cls, path) -> "Path":
         """Reads and validates a trajectory file; TrajectoryError names the file, key and value."""
+        from tpmgen.inputs import read_bytes
+
         name = str(path)
-        try:
-            text = FsPath(path).read_bytes()
-        except FileNotFoundError:
-            raise TrajectoryError(f"{name}: no such file; expected a trajectory file "
-                                  f"(or one of {', '.join(BUILTIN_NAMES)})") from None
-        except OSError as exc:
-            raise TrajectoryError(f"{name}: cannot read: {exc.strerror}") from None
+        text = read_bytes(FsPath(path), f"a trajectory TOML file (or one of {', '.join(BUILTIN_NAMES)})",
+                          error=TrajectoryError)      # size-capped; no FIFO or device
         try:
             data = tomllib.loads(text.decode("utf-8"))
         except UnicodeDecodeError as exc:
@@ -153,6 +158,10 @@ class Path:
             raise TrajectoryError(f"{name}: segment: got {raw!r}; expected [[segment]] tables")
         if not raw:
             raise TrajectoryError(f"{name}: segment: no segments; expected at least one [[segment]] table")
+        from tpmgen.limits import MAX_TRAJECTORY_SEGMENTS
+
+        if len(raw) > MAX_TRAJECTORY_SEGMENTS:
+            raise TrajectoryError(f"{name}: segment: {len(raw)} segments; expected at most {MAX_TRAJECTORY_SEGMENTS}")
         segs = []
         for i, s in enumerate(raw, start=1):
             key = f"segment[{i}]"
@@ -331,6 +340,11 @@ def _duration(value, file: str, key: str) -> float:
         raise TrajectoryError(f"{file}: {key}: got {value!r}; expected a finite number of seconds > 0")
     if value <= 0:
         raise TrajectoryError(f"{file}: {key}: got {value!r}; expected a duration > 0 s")
+    from tpmgen.limits import MAX_TRAJECTORY_DURATION_S, MIN_SEGMENT_DURATION_S
+
+    if not MIN_SEGMENT_DURATION_S <= value <= MAX_TRAJECTORY_DURATION_S:
+        raise TrajectoryError(f"{file}: {key}: got {value!r} s; expected a duration in "
+                              f"[{MIN_SEGMENT_DURATION_S}, {MAX_TRAJECTORY_DURATION_S}] s")
     return float(value)
 
 

@@ -7,6 +7,8 @@ import sys
 import time
 from pathlib import Path
 
+from tpmgen import limits
+
 DEFAULT_OUT = "generated_c"
 
 
@@ -51,6 +53,10 @@ def _cmd_build(args: argparse.Namespace) -> int:
     from tpmgen.output import emit_json
 
     src = Path(args.source) if args.source else _default_out()
+    if args.out:
+        from tpmgen.inputs import writable_dir
+
+        writable_dir(args.out, "--out")
     results = []
     for precision in render.precisions_for(args.precision):
         results.append(targets.build(args.target, src, precision, Path(args.out) if args.out else None))
@@ -111,6 +117,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     ver.add_argument("--target", default="host", choices=("host", "crio", "cortex-m4f"))
     ver.add_argument("--precision", default="both", choices=("double", "float", "both"))
     ver.add_argument("--rig", metavar="FILE")
-    ver.add_argument("--cases", type=int, default=10000, help="random vectors per function (default 10000)")
+    ver.add_argument("--cases", type=limits.verify_cases, default=10000,
+                     help=f"random vectors per function (default 10000, at most {limits.MAX_VERIFY_CASES})")
     ver.add_argument("--json", action="store_true")
     ver.set_defaults(handler=_cmd_verify)

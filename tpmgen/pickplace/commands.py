@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from tpmgen import limits
+
 
 def _positive_int(text: str) -> int:
     try:
@@ -21,6 +23,10 @@ def _cmd_pick_place(args: argparse.Namespace) -> int:
     from tpmgen.pickplace.cell import CellConfig
     from tpmgen.pickplace.run import run_many
 
+    if args.plot:
+        from tpmgen.inputs import writable_dir
+
+        writable_dir(args.plot, "--plot")
     cfg = CellConfig(belt_speed_m_s=args.belt_speed, precision=args.precision)
     say = None if args.quiet else (lambda msg: print(f"pick-place: {msg}", file=sys.stderr, flush=True))
     out = run_many(args.runs, args.seed, cfg, progress=say, keep_traces=1 if args.plot else 0)
@@ -61,9 +67,9 @@ def format_report(out: dict) -> str:
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("pick-place", help="vision-guided pick-and-place of moving objects (Experiment 3)")
-    p.add_argument("--runs", type=_positive_int, default=10, help="randomized objects (default 10)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the cell and the objects")
-    p.add_argument("--belt-speed", type=float, default=0.021, metavar="M_S",
+    p.add_argument("--runs", type=limits.runs, default=10, help="randomized objects (default 10)")
+    p.add_argument("--seed", type=limits.seed, default=0, help="seed of the cell and the objects")
+    p.add_argument("--belt-speed", type=limits.float_range(0.0, 1.0, "a speed in m/s"), default=0.021, metavar="M_S",
                    help="conveyor speed in m/s (default 0.021, the paper's 2.1 cm/s)")
     p.add_argument("--precision", choices=("double", "float"), default="double", help="firmware build")
     p.add_argument("--plot", metavar="DIR", help="write a top-view figure and an animated GIF of the first run")

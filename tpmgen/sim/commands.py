@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from tpmgen import limits
+
 from tpmgen.sim.loop import BACKENDS, CONTROLLERS
 
 DEFAULT_BACKEND = "firmware"          # simulate: the generated C closed loop
@@ -20,6 +22,10 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     from tpmgen.sim.progress import Progress
 
     t0 = time.perf_counter()
+    if args.plot:
+        from tpmgen.inputs import writable_dir
+
+        writable_dir(args.plot, "--plot")
     rig = config.load_rig(args.rig)
     path = trajectory.load(args.trajectory)
     margins = path.check(rig)          # every point, before anything runs
@@ -91,7 +97,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                      help=f"firmware: the whole loop in the generated C; reference: in Python "
                           f"(default {DEFAULT_BACKEND})")
     sim.add_argument("--rig", metavar="FILE", help="rig file (default: the embedded default rig)")
-    sim.add_argument("--seed", type=int, default=0, help="pressure-noise seed (default 0)")
+    sim.add_argument("--seed", type=limits.seed, default=0, help="pressure-noise seed (default 0)")
     sim.add_argument("--plot", metavar="DIR", help="write PNG figures like the paper's Figures 9-12 / 14-17")
     sim.add_argument("--json", action="store_true", help="print one JSON object")
     sim.add_argument("--quiet", action="store_true", help="no progress on stderr")
@@ -100,10 +106,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     rob = sub.add_parser("robustness", help="Monte Carlo over the plant's parameters",
                          description="Closed-loop runs with mass, friction, dead volume, supply pressure and "
                          "valve lag each scaled by 1 + F U(-1, 1); reports the RMSE distribution.")
-    rob.add_argument("--runs", type=int, default=200, metavar="N", help="number of runs (default 200)")
-    rob.add_argument("--spread", type=float, default=0.3, metavar="F", help="relative spread (default 0.3)")
-    rob.add_argument("--jobs", type=int, default=None, metavar="J", help="parallel processes (default: all cores)")
-    rob.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the draws (default 0)")
+    rob.add_argument("--runs", type=limits.runs, default=200, metavar="N", help="number of runs (default 200)")
+    rob.add_argument("--spread", type=limits.float_range(0.0, 0.95, "a fraction"), default=0.3, metavar="F", help="relative spread (default 0.3)")
+    rob.add_argument("--jobs", type=limits.jobs, default=None, metavar="J", help="parallel processes (default: all cores)")
+    rob.add_argument("--seed", type=limits.seed, default=0, metavar="S", help="seed of the draws (default 0)")
     rob.add_argument("--trajectory", default="square", metavar="TRAJECTORY",
                      help="square | star | a trajectory file (default square)")
     rob.add_argument("--controller", choices=CONTROLLERS, default="ait2fc-stfsmc")

@@ -192,19 +192,14 @@ class Calibration:
     @classmethod
     def load(cls, path) -> "Calibration":
         path = os.fspath(path)
-        try:
-            with open(path, encoding="utf-8") as fh:
-                data = json.load(fh)
-        except FileNotFoundError:
-            raise VisionInputError(f"{path}: calibration file not found") from None
-        except (OSError, UnicodeDecodeError) as exc:
-            raise VisionInputError(f"{path}: cannot read calibration: {exc}") from None
-        except json.JSONDecodeError as exc:
-            raise VisionInputError(f"{path}: not a calibration file (invalid JSON at line {exc.lineno})") from None
+        from tpmgen.inputs import check_calibration_data, read_json
+
+        data = read_json(path, "a calibration file from 'vision calibrate' (JSON)", error=VisionInputError)
         if not isinstance(data, dict) or data.get("format") != FORMAT:
             raise VisionInputError(f"{path}: not a tpmgen vision calibration (format must be {FORMAT!r})")
         if data.get("version") != VERSION:
             raise VisionInputError(f"{path}: calibration version {data.get('version')!r} is not supported")
+        check_calibration_data(data, path, error=VisionInputError)
         try:
             camera = Camera.from_dict(data["camera"])
             return cls(camera=camera, grid=tuple(data["grid"]), pitch_m=float(data["pitch_m"]),
@@ -218,13 +213,9 @@ class Calibration:
 def _load_image(item, name: str) -> np.ndarray:
     if isinstance(item, np.ndarray):
         return item
-    path = os.fspath(item)
-    if not os.path.exists(path):
-        raise VisionInputError(f"{path}: image file not found")
-    img = cv2.imread(path, cv2.IMREAD_COLOR)
-    if img is None:
-        raise VisionInputError(f"{path}: not a readable image")
-    return img
+    from tpmgen.inputs import read_image_file
+
+    return read_image_file(item, error=VisionInputError)      # size- and header-checked
 
 
 def calibrate(images, grid, pitch_m: float, names=None, progress=None, min_views: int = MIN_VIEWS) -> Calibration:

@@ -9,6 +9,8 @@ import argparse
 import math
 import os
 
+from tpmgen import limits
+
 
 def _parse_grid(text: str):
     from tpmgen.vision.errors import VisionInputError
@@ -18,8 +20,8 @@ def _parse_grid(text: str):
         cols, rows = (int(p) for p in parts)
     except ValueError:
         raise VisionInputError(f"--grid must be COLSxROWS (e.g. 11x8), got {text!r}") from None
-    if cols < 2 or rows < 2:
-        raise VisionInputError(f"--grid needs at least 2 dots each way, got {text!r}")
+    if cols < 2 or rows < 2 or cols > 1000 or rows > 1000:
+        raise VisionInputError(f"--grid needs 2 to 1000 dots each way, got {text!r}")
     return cols, rows
 
 
@@ -29,6 +31,17 @@ def _positive(value: float, name: str) -> float:
     if not (math.isfinite(value) and value > 0):
         raise VisionInputError(f"{name} must be a positive number, got {value}")
     return value
+
+
+def _output_file(text: str) -> str:
+    from tpmgen.inputs import writable_file
+    from tpmgen.errors import TpmError
+
+    try:
+        writable_file(text, "--out")
+    except TpmError as exc:
+        raise argparse.ArgumentTypeError(str(exc).removeprefix("--out: ")) from None
+    return text
 
 
 def _cmd_calibrate(args: argparse.Namespace) -> int:
@@ -67,6 +80,10 @@ def _cmd_template(args: argparse.Namespace) -> int:
     from tpmgen.vision.template import Template, parse_roi
 
     roi = parse_roi(args.roi)
+    if args.out:
+        from tpmgen.inputs import writable_dir
+
+        writable_dir(os.path.dirname(os.path.abspath(args.out)), "--out")
     image = read_image(args.image)
     tpl = Template.from_image(image, roi, source=os.path.abspath(args.image), symmetry=args.symmetry)
     out = args.out or os.path.splitext(os.path.basename(args.image))[0] + ".template"
@@ -113,10 +130,10 @@ def _cmd_repeatability(args: argparse.Namespace) -> int:
     from tpmgen.output import emit_json, progress, table
     from tpmgen.vision.repeatability import PAPER_TABLE1, TARGETS, run_repeatability
 
-    if args.trials < 1:
+    if not 1 <= args.trials <= limits.MAX_TRIALS:
         from tpmgen.vision.errors import VisionInputError
 
-        raise VisionInputError(f"--trials must be at least 1, got {args.trials}")
+        raise VisionInputError(f"--trials must be 1 to {limits.MAX_TRIALS}, got {args.trials}")
     res = run_repeatability(args.trials, args.seed, moving=not args.no_moving, progress=progress)
     if args.json:
         emit_json(res)
@@ -157,8 +174,9 @@ def register(subparsers) -> None:
     cal.add_argument("images", nargs="+", metavar="IMAGE",
                      help="dot-grid images; the first shows the grid on the working plane (defines the world frame)")
     cal.add_argument("--grid", required=True, metavar="COLSxROWS", help="dots per row x dots per column, e.g. 11x8")
-    cal.add_argument("--pitch-mm", required=True, type=float, metavar="P", help="dot spacing in mm")
-    cal.add_argument("--out", default="calibration.json", metavar="FILE", help="calibration file (JSON)")
+    cal.add_argument("--pitch-mm", required=True, type=limits.float_range(0.01, 1000.0, "a dot spacing in mm",
+                                                                            lo_open=True), metavar="P", help="dot spacing in mm")
+    cal.add_argument("--out", default="calibration.json", type=_output_file, metavar="FILE", help="calibration file (JSON)")
     cal.add_argument("--max-rms-px", type=float, default=None, metavar="PX",
                      help="exit 1 if the reprojection rms exceeds this")
     cal.add_argument("--json", action="store_true", help="print one JSON object")
@@ -168,7 +186,7 @@ def register(subparsers) -> None:
     tpl.add_argument("image", metavar="IMAGE")
     tpl.add_argument("--roi", required=True, metavar="X,Y,W,H", help="region of interest in pixels")
     tpl.add_argument("--out", metavar="PATH", help="template directory (default: IMAGE's name + .template)")
-    tpl.add_argument("--symmetry", type=int, default=None, metavar="N",
+    tpl.add_argument("--symmetry", type=limits.int_range(1, 360, "a symmetry order"), default=None, metavar="N",
                      help="rotational symmetry order (default: detected)")
     tpl.add_argument("--json", action="store_true", help="print one JSON object")
     tpl.set_defaults(handler=_cmd_template)
@@ -177,15 +195,15 @@ def register(subparsers) -> None:
     loc.add_argument("image", metavar="IMAGE")
     loc.add_argument("--calib", required=True, metavar="FILE", help="calibration file from 'vision calibrate'")
     loc.add_argument("--template", required=True, metavar="PATH", help="template from 'vision template'")
-    loc.add_argument("--height-mm", type=float, default=0.0, metavar="H",
+    loc.add_argument("--height-mm", type=limits.float_range(0.0, 10000.0, "a height in mm"), default=0.0, metavar="H",
                      help="height of the object's top above the working plane (mm)")
-    loc.add_argument("--min-score", type=float, default=0.8, metavar="S", help="eq 52 score threshold")
+    loc.add_argument("--min-score", type=limits.float_range(0.0, 1.0, "a score"), default=0.8, metavar="S", help="eq 52 score threshold")
     loc.add_argument("--json", action="store_true", help="print one JSON object")
     loc.set_defaults(handler=_cmd_locate)
 
     rep = sub.add_parser("repeatability", help="the paper's Table 1 and moving-object test on rendered frames")
     rep.add_argument("--trials", type=int, default=10, metavar="N")
-    rep.add_argument("--seed", type=int, default=0, metavar="S")
+    rep.add_argument("--seed", type=limits.seed, default=0, metavar="S")
     rep.add_argument("--no-moving", action="store_true", help="skip the moving-object test")
     rep.add_argument("--json", action="store_true", help="print one JSON object")
     rep.set_defaults(handler=_cmd_repeatability)

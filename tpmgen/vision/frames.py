@@ -128,13 +128,9 @@ class ImageFileFrames:
 
 def read_image(path) -> np.ndarray:
     """Reads an image file as OpenCV does (BGR), with an error that names the file."""
-    path = os.fspath(path)
-    if not os.path.exists(path):
-        raise VisionInputError(f"{path}: image file not found")
-    image = cv2.imread(path, cv2.IMREAD_COLOR)
-    if image is None:
-        raise VisionInputError(f"{path}: not a readable image")
-    return image
+    from tpmgen.inputs import read_image_file
+
+    return read_image_file(path, error=VisionInputError)      # size- and header-checked
 
 
 def open_frames(source, **kwargs):

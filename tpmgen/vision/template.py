@@ -261,17 +261,13 @@ class Template:
         meta_path = os.path.join(path, "template.json")
         if not os.path.isdir(path):
             raise VisionInputError(f"{path}: template not found (expected a directory made by 'vision template')")
-        try:
-            with open(meta_path, encoding="utf-8") as fh:
-                meta = json.load(fh)
-        except FileNotFoundError:
-            raise VisionInputError(f"{meta_path}: template metadata missing") from None
-        except (OSError, json.JSONDecodeError, UnicodeDecodeError) as exc:
-            raise VisionInputError(f"{meta_path}: unreadable template metadata: {exc}") from None
+        from tpmgen.inputs import read_image_file, read_json
+
+        meta = read_json(meta_path, "template metadata (JSON) made by 'vision template'", error=VisionInputError)
         if not isinstance(meta, dict) or meta.get("format") != FORMAT or meta.get("version") != VERSION:
             raise VisionInputError(f"{meta_path}: not a tpmgen vision template (format {FORMAT!r} v{VERSION})")
-        image = cv2.imread(os.path.join(path, "template.png"), cv2.IMREAD_GRAYSCALE)
-        support = cv2.imread(os.path.join(path, "support.png"), cv2.IMREAD_GRAYSCALE)
+        image = read_image_file(os.path.join(path, "template.png"), cv2.IMREAD_GRAYSCALE, error=VisionInputError)
+        support = read_image_file(os.path.join(path, "support.png"), cv2.IMREAD_GRAYSCALE, error=VisionInputError)
         if image is None or support is None or image.shape != support.shape:
             raise VisionInputError(f"{path}: template.png or support.png missing or unreadable")
         try:

@@ -139,10 +139,14 @@ def _absurd_literal(path: str, value) -> str:
 
 
 RIG_VALUE_CASES = [(p, _absurd_literal(p, v)) for p, v in _rig_numeric_keys()]
-# Tiny but positive: a length, mass or time of 1e-300 is as absurd as 1e308.
-RIG_TINY_CASES = [p for p, v in _rig_numeric_keys()
-                  if isinstance(v, float) and v > 0 and any(p.endswith(s) for s in ("_m", "_kg", "_pa", "_k", "_hz", "_s"))
-                  and not p.endswith("_per_m") and not p.endswith("_per_s")]
+# Tiny but positive: a length, mass, pressure, temperature, area, lag or rate of 1e-300 is as
+# absurd as 1e308 (keys where 0 is a valid value, such as a noise level or a gain, are not here).
+RIG_TINY_CASES = ["geometry.link_length_m", "geometry.platform_radius_m", "geometry.joint_offset_m",
+                  "geometry.stroke_m", "pneumatics.bore_m", "pneumatics.moving_mass_kg", "pneumatics.dead_length_m",
+                  "pneumatics.supply_pressure_pa", "pneumatics.exhaust_pressure_pa",
+                  "pneumatics.supply_temperature_k", "pneumatics.chamber_temperature_k",
+                  "pneumatics.gas_constant_j_per_kg_k", "valve.full_open_area_m2", "valve.time_constant_s",
+                  "sensors.encoder_resolution_m", "sensors.pressure_resolution_pa", "sampling.control_rate_hz"]
 
 TRAJ_LONG = "start = [0.0, 0.0, -0.666]\n[[segment]]\nto = [0.0, 0.0, -0.6]\nduration_s = 1e9\n"
 TRAJ_MANY = "start = [0.0, 0.0, -0.666]\n" + "".join(

@@ -12,6 +12,7 @@ The limits are documented in docs/cli.md.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import stat
@@ -202,13 +203,34 @@ def read_image_file(path, flags: int | None = None, error: type[TpmError] = TpmE
     data = read_bytes(path, what, MAX_IMAGE_BYTES, error)
     check_image_bytes(data, name, error)
     _quiet_opencv()
-    image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR if flags is None else flags)
+    with _native_stderr_silenced():       # libpng and libjpeg print their complaints on fd 2
+        image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR if flags is None else flags)
     if image is None or image.size == 0:
         raise _fail(error, f"{name}: not a readable image; expected {what}")
     if image.shape[0] * image.shape[1] > MAX_IMAGE_PIXELS:
         raise _fail(error, f"{name}: {image.shape[1]} x {image.shape[0]} pixels; expected at most "
                            f"{MAX_IMAGE_PIXELS}")
     return image
+
+
+@contextlib.contextmanager
+def _native_stderr_silenced():
+    import sys
+
+    try:
+        sys.stderr.flush()
+        saved = os.dup(2)
+    except (OSError, ValueError):
+        yield
+        return
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 2)
+        yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+        os.close(devnull)
 
 
 def _quiet_opencv() -> None:

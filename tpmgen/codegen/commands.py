@@ -73,10 +73,21 @@ def _cmd_verify(args: argparse.Namespace) -> int:
     from tpmgen.codegen import render, targets
     from tpmgen.output import emit_json, table
 
+    from tpmgen.output import progress
+
     rig = config.load_rig(args.rig)
     summaries = []
     for precision in render.precisions_for(args.precision):
-        summaries.append(targets.verify(args.target, rig, precision, cases=args.cases))
+        label = f"verify {args.target} {precision}"
+        if not args.json:
+            progress(f"{label}: building and loading the firmware, then {args.cases} vectors per function")
+        t0 = time.perf_counter()
+
+        def step(done, total, stage, label=label, t0=t0):
+            progress(f"{label}: {stage} ({done}/{total} stages, {time.perf_counter() - t0:.1f} s)")
+
+        summaries.append(targets.verify(args.target, rig, precision, cases=args.cases,
+                                        progress=None if args.json else step))
     ok = all(s["passed"] for s in summaries)
     if args.json:
         if len(summaries) == 1:

@@ -213,7 +213,7 @@ def open_target(target: str, rig, precision: str, compare_host: bool = True, src
                           _spec_hash(header), compare_host=compare_host)
 
 
-def verify(target: str, rig, precision: str, cases: int = 10000) -> dict:
+def verify(target: str, rig, precision: str, cases: int = 10000, progress=None) -> dict:
     from tpmgen.codegen.verify import judge_agreement, verify_host
 
     if cases < 1:
@@ -224,11 +224,11 @@ def verify(target: str, rig, precision: str, cases: int = 10000) -> dict:
         from tpmgen.firmware import Firmware, generated_dir_for
 
         fw = Firmware.load(precision, source_dir=generated_dir_for(rig) / precision)
-        results = verify_host(rig, fw, cases=cases)
+        results = verify_host(rig, fw, cases=cases, progress=progress)
         agreement, host_ok, exit_code = [], True, 0
     else:
         with open_target(target, rig, precision) as fw:
-            results = verify_host(rig, fw, cases=cases)
+            results = verify_host(rig, fw, cases=cases, progress=progress)
             report = fw.agreement_report()
             calls, target_s = fw.runner.calls, fw.target_seconds
             exit_code = fw.close()

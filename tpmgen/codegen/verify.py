@@ -133,8 +133,11 @@ def _plant_runs(rig, ref_plant, fw_plant, seconds: float):
     return np.array(states_ref), np.array(states_fw), np.array(meas_ref), np.array(meas_fw)
 
 
-def verify_host(rig, fw, cases: int = 10000, seed: int = 1) -> list[SignalResult]:
-    """Every public pure function on `cases` random vectors, and the plant over 2 s."""
+def verify_host(rig, fw, cases: int = 10000, seed: int = 1, progress=None) -> list[SignalResult]:
+    """Every public pure function on `cases` random vectors, and the plant over 2 s.
+
+    ``progress(done, total, stage)``, if given, is called before each of the stages."""
+    stage = (lambda i, name: progress(i, 6, name)) if progress else (lambda i, name: None)
     from tpmgen.reference.kinematics import kinematics
     from tpmgen.reference.plant import Plant
     from tpmgen.reference.pneumatics import pneumatics
@@ -146,23 +149,28 @@ def verify_host(rig, fw, cases: int = 10000, seed: int = 1) -> list[SignalResult
     kin, pnm = kinematics(rig), pneumatics(rig)
     results = []
 
+    stage(0, "ik")
     poses = random_poses(rig, cases, rng)
     q_ref = kin.ik(poses)
     q_fw = np.array([fw.ik(p) for p in poses])
     results.append(compare("ik_m", q_ref, q_fw, tol["ik_m"]))
+    stage(1, "fk")
     p_ref = kin.fk(q_ref)
     p_fw = np.array([fw.fk(q) for q in q_ref])
     results.append(compare("fk_m", p_ref, p_fw, tol["fk_m"]))
 
+    stage(2, "flow")
     pr = np.concatenate([rng.uniform(0, 1.2, cases - 4), [0.0, 1.0, 0.5282817877171742, 2.0]])
     f_ref = pnm.flow_function(pr)
     f_fw = np.array([fw.flow_function(r) for r in pr])
     results.append(compare("flow", f_ref, f_fw, tol["flow"]))
 
+    stage(3, "rpa_deriv")
     x, u = random_actuator_states(rig, cases, rng)
     d_ref = pnm.rpa_deriv(x, u)
     d_fw = np.array([fw.rpa_deriv(xi, ui) for xi, ui in zip(x, u)])
     results.append(compare("rpa_deriv", d_ref, d_fw, tol["rpa_deriv"]))
+    stage(4, "rpa_FG")
     F_ref, G_ref = pnm.rpa_FG(x, u)
     FG_fw = np.array([fw.rpa_FG(xi, ui) for xi, ui in zip(x, u)])
     results.append(compare("rpa_F", F_ref, FG_fw[:, 0], tol["rpa_F"]))
@@ -170,6 +178,7 @@ def verify_host(rig, fw, cases: int = 10000, seed: int = 1) -> list[SignalResult
 
     # The plant over 2 s of a varying voltage profile, noise on; then a perturbed plant
     # (tpm_plant_params) over 1 s against the reference plant built from the perturbed rig.
+    stage(5, "plant")
     q0 = kin.ik(np.asarray(rig.geometry.home_m))
     sr, sf, mr, mf = _plant_runs(rig, Plant(rig, seed=seed), fw.plant(q0, seed=seed), 2.0)
     other = perturbed_plant_rig(rig)
@@ -181,6 +190,8 @@ def verify_host(rig, fw, cases: int = 10000, seed: int = 1) -> list[SignalResult
     results.append(compare("plant_perturbed_position_m", pr_[..., 0], pf_[..., 0], tol["plant_perturbed_position_m"]))
     results.append(compare("encoder_m", mr[..., 0], mf[..., 0], tol["encoder_m"]))
     results.append(compare("measured_pressure_pa", mr[..., 1:], mf[..., 1:], tol["plant_pressure_pa"]))
+    if progress:
+        progress(6, 6, "done")
     return results
 
 

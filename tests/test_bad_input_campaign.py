@@ -378,6 +378,15 @@ def contract_problems(r: dict) -> list[str]:
     return problems
 
 
+def _log(case_id: str, r: dict, problems: list[str]) -> None:
+    """With TPMGEN_CAMPAIGN_LOG set, appends one JSON line per case (for the record of a run)."""
+    path = os.environ.get("TPMGEN_CAMPAIGN_LOG")
+    if path:
+        with open(path, "a", encoding="utf-8") as fh:
+            fh.write(json.dumps({"case": case_id, "rc": r["rc"], "rss_mb": r["rss"] / 2**20, "wall_s": r["wall"],
+                                 "problems": problems, "stderr_tail": r["err"][-300:]}) + "\n")
+
+
 def _prepare_child_files(d: Path) -> None:
     rig = default_rig_text()
     (d / "rig_bore.toml").write_text(_with(rig, "pneumatics.bore_m", "1e308"))
@@ -393,6 +402,7 @@ def test_rejected_in_child(work, case_id, argv):
     _prepare_child_files(work)
     r = run_child([a.replace("{d}", str(work)) for a in argv], work)
     problems = contract_problems(r)
+    _log(case_id, r, problems)
     assert not problems, f"{case_id}: {problems}\nstderr:\n{r['err'][-2000:]}"
 
 
@@ -414,6 +424,7 @@ def test_rejected_in_process(work, case, capsys):
         argv = ["vision", "locate", str(work / "good.png"), "--calib", str(f), "--template", str(work / "bad.template")]
     r = run_in_process(argv, capsys)
     problems = contract_problems(r)
+    _log(f"{kind}:{argv[-1] if kind == 'rig-value' else argv[4]}", r, problems)
     if kind == "calibration" and not problems:
         assert "cal_" in r["err"], r["err"]          # the message names the calibration file
     assert not problems, f"{problems}\nstderr:\n{r['err'][-2000:]}"

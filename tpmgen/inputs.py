@@ -42,7 +42,7 @@ def regular_file(path, what: str, error: type[TpmError] = TpmError) -> Path:
     try:
         st = p.stat()
     except FileNotFoundError:
-        raise _fail(error, f"{p}: no such file; expected {what}") from None
+        raise _fail(error, f"{p}: no such file (not found); expected {what}") from None
     except NotADirectoryError:
         raise _fail(error, f"{p}: a parent of it is not a folder; expected {what}") from None
     except OSError as exc:

@@ -110,7 +110,14 @@ def work():
     from tpmgen.cli import main
 
     assert main(["vision", "template", str(d / "good.png"), "--roi", "30,30,60,60", "--out", str(d / "good.template")]) == 0
+    (d / "immutable").mkdir()
+    (d / "immutable_out").mkdir()
+    (d / "immutable_out" / "x.txt").write_text("x\n")
+    immutable = subprocess.run(["chattr", "+i", str(d / "immutable"), str(d / "immutable_out")],
+                               capture_output=True).returncode == 0
     yield d
+    if immutable:
+        subprocess.run(["chattr", "-i", str(d / "immutable"), str(d / "immutable_out")], capture_output=True)
 
 
 # --------------------------------------------------------------------------- cases
@@ -169,6 +176,16 @@ CHILD_CASES = [
     ("pp-plot-parent-file", ["pick-place", "--runs", "1", "--plot", "{d}/regular_file/p"]),
     ("tpl-out-parent-file", ["vision", "template", "{d}/good.png", "--roi", "30,30,60,60", "--out",
                              "{d}/regular_file/t"]),
+    # immutable folders (chattr +i; the case fails if chattr is unavailable, as the folder is then writable)
+    ("gen-out-in-immutable", ["generate", "--out", "{d}/immutable/out", "--precision", "double"]),
+    ("gen-out-immutable-itself", ["generate", "--out", "{d}/immutable_out", "--precision", "double"]),
+    ("build-out-immutable", ["build", "--out", "{d}/immutable", "--precision", "double"]),
+    ("sim-plot-immutable", ["simulate", "square", "--backend", "reference", "--plot", "{d}/immutable"]),
+    ("pp-plot-in-immutable", ["pick-place", "--runs", "1", "--plot", "{d}/immutable/p"]),
+    ("tpl-out-in-immutable", ["vision", "template", "{d}/good.png", "--roi", "30,30,60,60", "--out",
+                              "{d}/immutable/t"]),
+    ("cal-out-in-immutable", ["vision", "calibrate", "{d}/good.png", "--grid", "11x8", "--pitch-mm", "30",
+                              "--out", "{d}/immutable/c.json"]),
     # absurd rig values through generate and simulate
     ("gen-rig-bore-1e308", ["generate", "--rig", "{d}/rig_bore.toml", "--out", "{d}/gen1", "--precision", "double"]),
     ("gen-rig-rate-1e308", ["generate", "--rig", "{d}/rig_rate.toml", "--out", "{d}/gen2", "--precision", "double"]),
@@ -388,6 +405,14 @@ def _log(case_id: str, r: dict, problems: list[str]) -> None:
 
 
 def _prepare_child_files(d: Path) -> None:
+    """(Re)writes the files the child cases name: a case that wrongly replaced one (a user's
+    file turned into a folder) must not change what the next case tests."""
+    import shutil
+
+    blocker = d / "regular_file"
+    if blocker.is_dir() and not blocker.is_symlink():
+        shutil.rmtree(blocker)
+    blocker.write_text("not a folder\n")
     rig = default_rig_text()
     (d / "rig_bore.toml").write_text(_with(rig, "pneumatics.bore_m", "1e308"))
     (d / "rig_rate.toml").write_text(_with(rig, "sampling.control_rate_hz", "1e308"))
@@ -402,6 +427,8 @@ def test_rejected_in_child(work, case_id, argv):
     _prepare_child_files(work)
     r = run_child([a.replace("{d}", str(work)) for a in argv], work)
     problems = contract_problems(r)
+    if (work / "regular_file").read_bytes() != b"not a folder\n" if (work / "regular_file").is_file() else True:
+        problems.append("the file given as an output folder was replaced or removed")
     _log(case_id, r, problems)
     assert not problems, f"{case_id}: {problems}\nstderr:\n{r['err'][-2000:]}"
 

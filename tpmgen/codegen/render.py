@@ -282,6 +282,11 @@ def _output_folder(out_dir: Path) -> Path:
         out.parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise TpmError(f"--out: cannot create {out.parent} ({exc.strerror}); expected a writable folder") from None
+    for folder in ([out.parent, out] if out.is_dir() else [out.parent]):
+        try:                      # read-only, immutable, /proc: refused before rendering
+            os.rmdir(tempfile.mkdtemp(prefix=".tpmgen-probe-", dir=folder))
+        except OSError as exc:
+            raise TpmError(f"--out: cannot write in {folder} ({exc.strerror}); expected a writable folder") from None
     return out
 
 

@@ -8,16 +8,6 @@ import sys
 from tpmgen import limits
 
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected at least 1, got {value}")
-    return value
-
-
 def _cmd_pick_place(args: argparse.Namespace) -> int:
     from tpmgen.output import emit_json
     from tpmgen.pickplace.cell import CellConfig

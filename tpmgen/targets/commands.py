@@ -7,6 +7,8 @@ import sys
 import time
 from pathlib import Path
 
+from tpmgen import limits
+
 DEFAULT_OUT = "generated_c"
 
 
@@ -52,6 +54,10 @@ def _cmd_build(args: argparse.Namespace) -> int:
     from tpmgen.output import emit_json
 
     src = Path(args.source) if args.source else _default_out()
+    if args.out:
+        from tpmgen.inputs import writable_dir
+
+        writable_dir(args.out, "--out")
     results = []
     for precision in render.precisions_for(args.precision):
         results.append(targets.build(args.target, src, precision, Path(args.out) if args.out else None))
@@ -69,10 +75,21 @@ def _cmd_verify(args: argparse.Namespace) -> int:
     from tpmgen.targets import build as targets
     from tpmgen.output import emit_json, table
 
+    from tpmgen.output import progress
+
     rig = config.load_rig(args.rig)
     summaries = []
     for precision in render.precisions_for(args.precision):
-        summaries.append(targets.verify(args.target, rig, precision, cases=args.cases))
+        label = f"verify {args.target} {precision}"
+        if not args.json:
+            progress(f"{label}: building and loading the firmware, then {args.cases} vectors per function")
+        t0 = time.perf_counter()
+
+        def step(done, total, stage, label=label, t0=t0):
+            progress(f"{label}: {stage} ({done}/{total} stages, {time.perf_counter() - t0:.1f} s)")
+
+        summaries.append(targets.verify(args.target, rig, precision, cases=args.cases,
+                                        progress=None if args.json else step))
     ok = all(s["passed"] for s in summaries)
     if args.json:
         if len(summaries) == 1:
@@ -113,6 +130,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     ver.add_argument("--target", default="host", choices=("host", "crio", "cortex-m4f"))
     ver.add_argument("--precision", default="both", choices=("double", "float", "both"))
     ver.add_argument("--rig", metavar="FILE")
-    ver.add_argument("--cases", type=int, default=10000, help="random vectors per function (default 10000)")
+    ver.add_argument("--cases", type=limits.verify_cases, default=10000,
+                     help=f"random vectors per function (default 10000, at most {limits.MAX_VERIFY_CASES})")
     ver.add_argument("--json", action="store_true")
     ver.set_defaults(handler=_cmd_verify)

@@ -19,7 +19,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "tpmgen"
 # layers that share a rank are siblings and may not import each other.
 LAYERS = (
     (0, "config", ("tpmgen", "tpmgen.errors", "tpmgen.schema", "tpmgen.controller_config",
-                   "tpmgen.config", "tpmgen.output")),
+                   "tpmgen.config", "tpmgen.output", "tpmgen.limits", "tpmgen.inputs")),
     (1, "symbolic", ("tpmgen.symbolic",)),
     (2, "model", ("tpmgen.model",)),
     (3, "reference", ("tpmgen.reference", "tpmgen.trajectory")),
@@ -32,7 +32,7 @@ LAYERS = (
     (7, "cli", ("tpmgen.cli",)),
 )
 # Host vision imports only the config layer and itself (it never needs the firmware).
-VISION_ALLOWED = ("tpmgen.vision", "tpmgen.errors", "tpmgen.output", "tpmgen")
+VISION_ALLOWED = ("tpmgen.vision", "tpmgen.errors", "tpmgen.output", "tpmgen.limits", "tpmgen.inputs")
 
 
 def module_name(path: Path) -> str:
@@ -75,7 +75,8 @@ def layer_of(name: str) -> tuple[int, str] | None:
     best = None
     for rank, layer, prefixes in LAYERS:
         for prefix in prefixes:
-            if name == prefix or name.startswith(prefix + "."):
+            # "tpmgen" is the package's own __init__ only, not a catch-all.
+            if name == prefix or (prefix != "tpmgen" and name.startswith(prefix + ".")):
                 if best is None or len(prefix) > best[0]:
                     best = (len(prefix), (rank, layer))
     return best[1] if best else None
@@ -106,7 +107,7 @@ def test_imports_run_one_way():
 
 def test_vision_stays_host_only():
     bad = [f"{s} imports {t}" for s, ts in graph().items() if s.startswith("tpmgen.vision")
-           for t in ts if not any(t == p or t.startswith(p + ".") for p in VISION_ALLOWED)]
+           for t in ts if t != "tpmgen" and not any(t == p or t.startswith(p + ".") for p in VISION_ALLOWED)]
     assert not bad, bad
 
 
@@ -147,6 +148,7 @@ def test_the_checks_catch_what_they_look_for():
     assert layer_of("tpmgen.reference.plant") == (3, "reference")
     assert layer_of("tpmgen.codegen.abi") == (3, "codegen")
     assert layer_of("tpmgen.config") == (0, "config")
+    assert layer_of("tpmgen.unplaced_module") is None
 
 
 def test_rig_check_loads_neither_sympy_nor_codegen():

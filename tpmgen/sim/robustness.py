@@ -1,6 +1,6 @@
 """Monte Carlo over the plant's parameters: how the tracking error spreads.
 
-Run i draws, from ``numpy.random.default_rng([seed, i])``, independent factors
+Run i draws, from child i of ``numpy.random.SeedSequence(seed)`` (its ``spawn``), independent factors
 f = 1 + spread U(-1, 1) for: moving mass, viscous friction, Coulomb and static friction
 (one factor for both, so breakaway stays above sliding), dead volume, supply pressure and
 the valve's time constant, plus the pressure-noise seed. Only the simulated plant changes;
@@ -34,8 +34,12 @@ PARAMETERS = (
 
 
 def draw(seed: int, index: int, spread: float) -> tuple[dict[str, float], int]:
-    """The parameter factors and the noise seed of run ``index``."""
-    rng = np.random.default_rng([int(seed), int(index)])
+    """The parameter factors and the noise seed of run ``index``: child ``index`` of
+    SeedSequence(seed), as ``SeedSequence(seed).spawn(index + 1)[index]`` (the seed padded to
+    the pool before the spawn key, so no (seed, i) shares a stream with another (seed', j))."""
+    if int(seed) < 0 or int(index) < 0:
+        raise TpmError(f"robustness: seed and run index must be >= 0, got seed {seed}, index {index}")
+    rng = np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(int(index),)))
     factors = {name: float(1.0 + spread * rng.uniform(-1.0, 1.0)) for name, _, _ in PARAMETERS}
     noise_seed = int(rng.integers(0, 2**62))
     return factors, noise_seed

@@ -34,12 +34,19 @@ def test_double_kinematics_to_the_last_bits(results):
     operations (tpmgen.symbolic.numeric), the plant's parameters passed at run time as the
     C passes them: the same bits in double, plant events and noise included."""
     precision, by_signal = results
-    if precision != "double":
-        pytest.skip("double only")
-    for signal in ("ik_m", "fk_m", "flow", "rpa_deriv", "rpa_F", "rpa_G", "plant_position_m",
-                   "plant_velocity_m_s", "plant_pressure_pa", "plant_spool", "plant_perturbed_position_m",
-                   "measured_pressure_pa", "encoder_m"):
-        assert by_signal[signal].max_abs_err == 0.0, signal
+    signals = ("ik_m", "fk_m", "flow", "rpa_deriv", "rpa_F", "rpa_G", "plant_position_m",
+               "plant_velocity_m_s", "plant_pressure_pa", "plant_spool", "plant_perturbed_position_m",
+               "measured_pressure_pa", "encoder_m")
+    if precision == "double":
+        for signal in signals:
+            assert by_signal[signal].max_abs_err == 0.0, signal
+    else:
+        # The float build really computes in single precision (a build that fell back to
+        # double would be bit-identical here) and stays inside its bounds.
+        for signal in ("ik_m", "fk_m", "rpa_deriv", "rpa_F", "rpa_G", "plant_position_m", "plant_pressure_pa"):
+            assert by_signal[signal].max_abs_err > 0.0, signal
+        for signal in signals:
+            assert by_signal[signal].worst_ratio <= 1.0, signal
 
 
 UNREACHABLE_POSES = [
@@ -88,9 +95,18 @@ def test_fk_singular_where_all_q_vanish(tmp_path, rig_text_singular):
 
 
 def test_flow_function_guards(fw, rig):
+    """Double: the reference's value bit for bit (verify holds 1e-12 and sees 0). Float: its
+    bound from TOLERANCES, wide only near pr = 1 where eq 21's square root amplifies rounding."""
     pnm = pneumatics(rig)
-    for pr in (0.0, 0.3, 0.5282817877171742, 0.9, 0.999999, 1.0, 1.5):
-        assert fw.flow_function(pr) == pytest.approx(float(pnm.flow_function(pr)), abs=2e-3)
+    tol = TOLERANCES[fw.precision]["flow"]
+    for pr in (0.0, 0.3, 0.5282817877171742, 0.6, 0.9, 0.99, 0.999999, 1.0, 1.5):
+        want = float(pnm.flow_function(pr))
+        if fw.precision == "double":
+            assert fw.flow_function(pr) == want, pr
+        else:
+            assert abs(fw.flow_function(pr) - want) <= tol.abs_tol + tol.rel_tol * abs(want), pr
+            if pr <= 0.9:      # away from pr = 1 single precision's rounding, not the bound
+                assert fw.flow_function(pr) == pytest.approx(want, rel=1e-6, abs=1e-7), pr
     assert fw.flow_function(1.0) == 0.0
     assert fw.flow_function(7.0) == 0.0
     assert fw.flow_function(0.0) == 1.0

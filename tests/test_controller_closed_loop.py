@@ -44,9 +44,12 @@ def ait2fc_run():
 def test_follows_a_quintic_move(ait2fc_run):
     err, sig = ait2fc_run
     rmse = np.sqrt(np.mean(err[:, 0] ** 2))
-    # Measured on the default rig: see docs/controller.md ("Tuning"). A controller that did
-    # not follow (piston left at rest) would give rmse ~ 13 mm and a final error of 30 mm.
-    assert rmse < 0.004
-    assert abs(err[-1, 0]) < 0.002
+    # Measured on the default rig: rmse 0.111 mm, final error 0.039 mm, peak 0.247 mm. A
+    # controller that did not follow (piston left at rest) gives rmse ~ 13 mm and a final
+    # error of 30 mm; the PID baseline 1.6 mm and 3.7 mm. The bounds sit near 3x the
+    # measured values, so a broken law (or one degraded to the PID's accuracy) fails.
+    assert rmse < 0.3e-3
+    assert abs(err[-1, 0]) < 0.15e-3
+    assert np.max(np.abs(err[:, 0])) < 0.6e-3
     assert np.max(np.abs(err[:, 1:])) < 0.001          # the held actuators stay put
     assert np.all((sig["V"] >= 0) & (sig["V"] <= 10))

@@ -196,6 +196,7 @@ def test_filter53_is_the_papers_filter_with_unit_dc_gain(rig):
     assert sp.simplify(fixed - c) == 0
 
 
+@pytest.mark.oracle("eq 32-35", by="sympy identity")
 def test_lambda_s_makes_s_dot_equal_eq34():
     # S = c1 e + c2 e' + e'' (n = 3); eq 33-34 need Lambda_s^T e = c1 e' + c2 e'', i.e.
     # Lambda_s = [0, c1, c2] (the paper's last entry c_{n-2} would be c1).
@@ -304,6 +305,7 @@ def test_cross_field_checks(rig):
         validate_controller(bad, "x.toml")
 
 
+@pytest.mark.oracle("f:pressure_acceleration", by="the transcribed plant's acceleration")
 def test_pressure_acceleration_is_the_plants_acceleration_while_sliding(rig):
     """With kappa = 1 the estimate is eq 20's x2' (with eq 24's friction) of the rig itself:
     checked against the reference plant's rates, an independent evaluation of the model."""
@@ -357,6 +359,7 @@ def test_acceleration_blend_weight_zero_is_eq53_and_the_correction_is_unit_dc(ri
     assert sp.simplify(steady - sc.acc) == 0
 
 
+@pytest.mark.oracle("f:membership_window_triangular", by="brute force over the rules")
 def test_membership_window_holds_every_rule_that_fires(rig):
     """The firmware evaluates memberships, type reduction and adaptation only inside the
     window of membership_window_triangular (docs/codegen.md): every rule with a nonzero

@@ -92,11 +92,13 @@ def test_closed_form_equals_numerical_integration_of_eq44():
     assert errs.max() <= 1e-12, ks[errs.argmax()]
 
 
+@pytest.mark.oracle("eq 44-46", "f:stfsmc_ufs", by="scipy quadrature")
 def test_closed_form_equals_adaptive_quadrature():
     for k in np.linspace(-1.1, 1.1, 23):
         assert abs(stfsmc_ufs(k) - centroid_quad(k)) <= 1e-12
 
 
+@pytest.mark.oracle("eq 42-46", "f:stfsmc_ufs", by="scikit-fuzzy")
 def test_closed_form_equals_scikit_fuzzy_centroid():
     for k in np.concatenate([np.linspace(-1.05, 1.05, 85), BREAKPOINTS + 1e-9, BREAKPOINTS - 1e-9]):
         grid = np.unique(np.concatenate([np.linspace(*SUPPORT, 801), kinks(k)]))

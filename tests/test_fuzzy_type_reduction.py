@@ -35,6 +35,7 @@ def random_case(rng: np.random.Generator, n: int):
     return lower, upper, left, right
 
 
+@pytest.mark.oracle("eq 38-40", by="pyit2fls KM and EIASC")
 def test_exact_km_equals_pyit2fls_km_and_eiasc():
     rng = np.random.default_rng(20240601)
     worst_km = worst_eiasc = 0.0
@@ -66,6 +67,7 @@ def brute_force(lower, upper, values, left: bool) -> float:
     return best
 
 
+@pytest.mark.oracle("eq 39", "eq 40", by="brute force over the weight vertices")
 def test_equals_the_definition_on_small_rule_bases():
     rng = np.random.default_rng(7)
     for n in range(300):

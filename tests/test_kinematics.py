@@ -53,6 +53,7 @@ def _reachable_poses(rig, n, seed):
     return P[ok][:n], P[~np.all(disc >= 0, axis=1)]
 
 
+@pytest.mark.oracle("eq 6", "eq 7", "eq 8", "eq 9", "eq 13-19", "b:ik_expr", "b:fk_expr", by="numpy transcription of eq 6-9 and the IK-FK round trip")
 def test_ik_then_fk_round_trip(rig, kin):
     P, _ = _reachable_poses(rig, 20000, seed=1)
     q = kin.ik(P)
@@ -71,6 +72,7 @@ def test_fk_then_ik_round_trip(rig, kin):
     assert np.max(np.abs(kin.ik(P) - q)) < 1e-12
 
 
+@pytest.mark.oracle("eq 1", "eq 2", "eq 3", "eq 4", "eq 13-19", "b:fk_expr", by="casadi rootfinder on the loop closure")
 def test_fk_agrees_with_casadi_rootfinder(rig, kin):
     """Loop closure |A_i B_i|^2 = R1^2 (eq 4) built in casadi SX and solved by Newton."""
     R1, R2, off, stroke, c, s = _geometry(rig)
@@ -93,6 +95,7 @@ def test_fk_agrees_with_casadi_rootfinder(rig, kin):
     assert err < 1e-13, err
 
 
+@pytest.mark.oracle("eq 1-5", "b:ik_expr", by="invariant (loop closure)")
 def test_ik_closes_the_loop_with_links_leaning_outward(rig, kin):
     R1, R2, off, _, c, s = _geometry(rig)
     P, _ = _reachable_poses(rig, 5000, seed=4)
@@ -105,6 +108,7 @@ def test_ik_closes_the_loop_with_links_leaning_outward(rig, kin):
     assert np.all(D >= U)  # eq 9's + root: A_i beyond B_i along the actuator direction
 
 
+@pytest.mark.oracle("eq 17", "eq 18", by="sympy identity with the printed form")
 def test_printed_and_dependency_free_fk_agree():
     printed, free = sk.forward_printed(), sk.forward()
     assert sp.simplify(printed.x - free.x) == 0
@@ -116,6 +120,7 @@ def test_printed_and_dependency_free_fk_agree():
     assert np.max(np.abs(np.array(f_printed(*Q)) - np.array(f_free(*Q)))) < 1e-13
 
 
+@pytest.mark.oracle("eq 14-18", by="sympy identity")
 def test_dependency_free_fk_solves_eq_14_to_16():
     """x_p, y_p from Q alone satisfy eq 14-15 and 14-16 (differences: linear in x_p, y_p)."""
     x, y, z, R1 = sk.x_p, sk.y_p, sk.z_p, sk.R1
@@ -130,6 +135,7 @@ def test_dependency_free_fk_solves_eq_14_to_16():
     assert sp.simplify(eq14.subs(at).subs(z, fk.z)) == 0  # eq 19 closes eq 14
 
 
+@pytest.mark.oracle("eq 10-16", by="sympy derivation")
 def test_q_is_d_minus_r2_not_r_i():
     """eq 13 -> 14-16 holds with Q_i = D_i - R2 (the paper writes D_i - R_i)."""
     x, y, z, R1, R2 = sk.x_p, sk.y_p, sk.z_p, sk.R1, sk.R2
@@ -156,6 +162,7 @@ def test_singularity_is_s_zero():
     assert sp.expand(det - 2 * r3 * sk.forward().S) == 0
 
 
+@pytest.mark.oracle("eq 5", "eq 8", "eq 9", by="sympy identity")
 def test_reachability_is_the_discriminant_of_eq_5():
     D = sp.Symbol("D", real=True)
     ik = sk.inverse()
@@ -230,6 +237,7 @@ def test_home_pistons(rig, kin):
     assert 0.0 < q[0] < rig.geometry.stroke_m
 
 
+@pytest.mark.oracle("eq 9", "b:ik_rates_expr_1", "b:ik_rates_expr_2", "b:ik_rates_expr_3", by="finite differences")
 def test_inverse_rates_match_finite_differences(rig):
     """x1', x1'', x1''' from sk.inverse_rates along a smooth path, vs central differences."""
     values = {k: sp.Float(v) for k, v in sk.constants(rig).items()}

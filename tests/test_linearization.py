@@ -24,6 +24,7 @@ def _rate(rig, branch):
     return sp.lambdify((*pn.STATE, pn.u), sl.G_rate(branch).xreplace(values), "numpy")
 
 
+@pytest.mark.oracle("eq 25-30", by="sympy: Lie derivatives equal the printed eq 29-30")
 @pytest.mark.parametrize("branch", [True, False])
 def test_derived_F_G_equal_eq_29_30(branch):
     lin = sl.linearize(branch, opaque_flows=True)
@@ -32,6 +33,7 @@ def test_derived_F_G_equal_eq_29_30(branch):
     assert sp.simplify(lin.G - sl.printed_G()) == 0
 
 
+@pytest.mark.oracle("eq 25-28", by="sympy")
 def test_relative_degree_three():
     m = pn.actuator(True, opaque_flows=True)
     h = pn.x1
@@ -55,6 +57,7 @@ def _states(rig, n, seed):
     return X, u
 
 
+@pytest.mark.oracle("eq 28-30", "b:rpa_FG_expr", by="finite differences of the transcribed plant")
 def test_F_G_agree_with_finite_differences_of_the_plant(rig, model):
     """y''' = d/dt x2' along the plant's flow, by a central difference in time, at 4000 states;
     the plant keeps Coulomb friction, so F gains K_f K_c sgn(x2) / M^2 (derived above)."""

@@ -22,6 +22,7 @@ def test_initial_state_at_home(rig):
     assert np.allclose(s[:, 0], 0.144883, atol=1e-6) and np.all(s[:, 1] == 0) and np.all(s[:, 4] == 0)
 
 
+@pytest.mark.oracle("eq 24", "b:plant_stick_expr", by="invariant (sticking)")
 def test_stick_holds_the_piston_under_a_small_force(rig):
     A, Ks = rig.piston_area_m2, rig.pneumatics.static_friction_n
     dp = np.array([0.5, 0.9, -0.99]) * Ks / A
@@ -31,6 +32,7 @@ def test_stick_holds_the_piston_under_a_small_force(rig):
     assert np.all(plant.state[:, 0] == 0.25) and np.all(plant.state[:, 1] == 0.0)
 
 
+@pytest.mark.oracle("eq 24", "b:plant_stick_expr", by="invariant (breakaway)")
 def test_breakaway_above_static_friction(rig):
     A, p = rig.piston_area_m2, rig.pneumatics
     force = 1.3 * p.static_friction_n
@@ -57,6 +59,7 @@ def test_end_stops(rig):
     assert plant.state[0, 2] > 5e5 and plant.state[1, 3] > 5e5       # pushing against the ends
 
 
+@pytest.mark.oracle("b:encoder_expr", by="analytic rounding")
 def test_encoder_rounds_to_its_resolution(rig):
     res = rig.sensors.encoder_resolution_m
     plant = Plant(rig, pistons_m=[0.1234564, 0.1234566, 0.2000004])
@@ -88,6 +91,7 @@ def test_seeded_noise_is_reproducible(rig):
     assert 0.5 * std < np.std(a[:, :, 1:] - clean[:, :, 1:]) < 1.5 * std
 
 
+@pytest.mark.oracle("b:normal_pair_expr", by="statistics (mean, std, tails)")
 def test_noise_generator_statistics():
     from tpmgen.reference.noise import GaussianNoise
 
@@ -186,6 +190,7 @@ def test_dead_zone_edges_are_located(rig):
     assert err[10] < 0.05 and err[10] <= err[5] / 8, err
 
 
+@pytest.mark.oracle("b:plant_spool_edges_along_expr", by="RK4's own spool, numerically")
 def test_spool_polynomial_is_rk4s_spool(rig):
     """spool_edges_along_step() is what an RK4 step does to the spool: its edges at h equal
     the edges of _rk4's spool to rounding, and its slopes are the edges' derivatives in h."""

@@ -71,6 +71,7 @@ def test_flow_constants_match_the_paper(rig):
     assert pn.constants(rig)[pn.C0_SYMBOL] == pytest.approx(C0, rel=1e-14)
 
 
+@pytest.mark.oracle("eq 21", by="sympy exact")
 def test_printed_cr_ck_formulas_are_misprints():
     """Next to eq 21 the paper prints Cr = (2/k + 1)^(k/(k+1)), Ck = sqrt(2/(k-1) (k + 1/2)^...):
     they evaluate to 1.68 and 15.3, not the 0.528 and 3.864 it quotes; the corrected ones do."""
@@ -99,6 +100,7 @@ def test_flow_function_continuous_in_value_and_slope_at_cr(k):
     assert abs(slope_right) < 1e-4                           # slope: 0 on both sides (choked side is flat)
 
 
+@pytest.mark.oracle("eq 21", "b:flow_expr", "b:flow_subsonic_expr", by="numpy transcription (eq 21 as printed)")
 def test_flow_function_on_zero_one_and_beyond(model):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
@@ -113,6 +115,7 @@ def test_flow_function_on_zero_one_and_beyond(model):
         assert np.all(np.abs(f - _flow(pr, 1.4)) <= 1e-15 + 4e-16 * 3.864 / np.sqrt(inner))
 
 
+@pytest.mark.oracle("eq 20", "eq 22", "eq 23", by="sympy.physics.units")
 def test_f_hat_units_make_mass_flow_in_kg_per_s():
     """Cd C0 w f-hat with f-hat = P f~ / sqrt(T) (eq 22-23) is a mass flow; eq 20 then gives Pa/s.
     Without the 1/sqrt(T) the flow is in kg sqrt(K)/s: the correction is dimensional."""
@@ -139,6 +142,7 @@ def test_f_hat_units_make_mass_flow_in_kg_per_s():
     assert float(un.convert_to(rate, base).as_coeff_Mul()[0]) > 0
 
 
+@pytest.mark.oracle("eq 20-23", by="datasheet flow")
 def test_valve_reproduces_its_nominal_flow(rig):
     """MPYE-5-1/8-HF: 700 L/min (ANR) at 7 -> 6 bar abs. The model's mass flow through the
     fully open valve there, as litres of air at 1.185 kg/m^3, lands within 5 %."""
@@ -150,6 +154,7 @@ def test_valve_reproduces_its_nominal_flow(rig):
     assert litres_per_min == pytest.approx(700, rel=0.05)
 
 
+@pytest.mark.oracle("eq 20-24", "b:rpa_deriv_expr", by="numpy transcription")
 def test_rpa_deriv_matches_the_paper_equations(rig, model):
     X, u = _random_states(rig, 5000, seed=11)
     X[:500, 1] = 0.0                                   # stuck and breakaway cases of eq 24
@@ -181,6 +186,7 @@ def test_reverse_flow_is_blocked(rig, model):
     assert d[3] == pytest.approx(c["k"] * 0.3 * 0.9e5 / (c["l"] - 0.25 + c["dead"]), rel=1e-14)
 
 
+@pytest.mark.oracle("eq 24", by="invariant (stick and breakaway)")
 def test_stick_slip_friction(rig, model):
     c = _params(rig)
     p0 = 3.5e5

@@ -60,6 +60,7 @@ pressure = st.floats(1.05e5, 5.95e5, allow_nan=False)
 # ----------------------------------------------------------------- measurement path (sec 6, eq 53)
 
 
+@pytest.mark.oracle("f:difference", by="numpy transcription")
 @PROFILE
 @given(y=real, y_prev=real)
 def test_difference_is_the_backward_difference(y, y_prev):
@@ -67,6 +68,7 @@ def test_difference_is_the_backward_difference(y, y_prev):
     close(d, (y - y_prev) / T, scale=1 / T)
 
 
+@pytest.mark.oracle("eq 53", "f:filter53", by="numpy transcription")
 @PROFILE
 @given(x=real, x_prev=real, y_prev=real, a=st.floats(0.01, 0.99))
 def test_filter53(x, x_prev, y_prev, a):
@@ -74,6 +76,7 @@ def test_filter53(x, x_prev, y_prev, a):
     close(y, a * y_prev + (1 - a) / 2 * (x + x_prev), scale=10)
 
 
+@pytest.mark.oracle("eq 53", "f:filter53", by="analytic (DC gain, the paper's b)")
 def test_filter53_has_unit_dc_gain_and_the_papers_coefficients():
     (y,) = evaluate("filter53", {"y_in": 2.0, "y_in_prev": 2.0, "y_out_prev": 2.0}, {"filter_pole": 0.7})
     assert y == pytest.approx(2.0, rel=1e-15)
@@ -88,6 +91,7 @@ ESTIMATE = dict(area_est=RIG.piston_area_m2, m_est=2.3, fv_est=45.0, fc_est=12.0
 @PROFILE
 @given(pa=pressure, pb=pressure, v=st.floats(-1.0, 1.0), kappa=st.floats(0.1, 1.0),
        v_stick=st.floats(1e-4, 0.01))
+@pytest.mark.oracle("f:pressure_acceleration", by="numpy transcription")
 def test_pressure_acceleration(pa, pb, v, kappa, v_stick):
     g = dict(ESTIMATE, kappa_pa=kappa, v_stick=v_stick)
     (a,) = evaluate("pressure_acceleration", {"P_a": pa, "P_b": pb, "v": v}, g)
@@ -104,6 +108,7 @@ def test_pressure_acceleration(pa, pb, v, kappa, v_stick):
 @PROFILE
 @given(acc=real, a_model=real, c_prev=real, w=st.floats(0.05, 1.0), lam=st.floats(0.0, 0.99),
        k=st.floats(0.05, 2.0))
+@pytest.mark.oracle("f:acceleration_blend", by="numpy transcription")
 def test_acceleration_blend(acc, a_model, c_prev, w, lam, k):
     c_next, a_used = evaluate("acceleration_blend", {"a": acc, "a_model": a_model, "c_prev": c_prev},
                               {"w_pa": w, "lam_pa": lam, "k_pa": k})
@@ -115,6 +120,7 @@ def test_acceleration_blend(acc, a_model, c_prev, w, lam, k):
 # ----------------------------------------------------------------- errors, surface, layer (eq 31-33)
 
 
+@pytest.mark.oracle("eq 31", "f:tracking_errors", by="numpy transcription")
 @PROFILE
 @given(xd=small, xd1=small, xd2=real, x=small, v=small, a=real)
 def test_tracking_errors(xd, xd1, xd2, x, v, a):
@@ -122,6 +128,7 @@ def test_tracking_errors(xd, xd1, xd2, x, v, a):
     assert (e, e1, e2) == (xd - x, xd1 - v, xd2 - a)
 
 
+@pytest.mark.oracle("eq 32", "f:sliding_surface", by="numpy transcription")
 @PROFILE
 @given(e=small, e1=small, e2=real, c1=st.floats(1.0, 1e4), c2=st.floats(1.0, 300.0))
 def test_sliding_surface(e, e1, e2, c1, c2):
@@ -129,6 +136,7 @@ def test_sliding_surface(e, e1, e2, c1, c2):
     close(S, c1 * e + c2 * e1 + e2, scale=c1 + c2 + 10)
 
 
+@pytest.mark.oracle("eq 33", "f:boundary_layer", by="numpy transcription and Properties 1-2")
 @PROFILE
 @given(S=real, phi=pos)
 def test_boundary_layer_is_s_minus_phi_sat(S, phi):
@@ -141,6 +149,7 @@ def test_boundary_layer_is_s_minus_phi_sat(S, phi):
 # ----------------------------------------------------------------- AIT2FC (eq 37-41)
 
 
+@pytest.mark.oracle("eq 37", "f:fuzzy_input", by="numpy transcription")
 @PROFILE
 @given(S=real, g_s=st.floats(0.01, 5.0))
 def test_fuzzy_input(S, g_s):
@@ -148,6 +157,7 @@ def test_fuzzy_input(S, g_s):
     close(x, sat(g_s * S, 1.0))
 
 
+@pytest.mark.oracle("eq 38", "f:fuzzy_output", by="numpy transcription")
 @PROFILE
 @given(yl=real, yr=real, g_u=pos)
 def test_fuzzy_output(yl, yr, g_u):
@@ -155,6 +165,7 @@ def test_fuzzy_output(yl, yr, g_u):
     close(u, g_u * (yl + yr) / 2, scale=50)
 
 
+@pytest.mark.oracle("eq 37", "f:initial_consequents", by="numpy transcription")
 @PROFILE
 @given(c=st.floats(-1.0, 1.0), slope=st.floats(-2.0, 2.0), spread=st.floats(0.0, 0.5), amax=st.floats(0.1, 2.0))
 def test_initial_consequents(c, slope, spread, amax):
@@ -168,6 +179,7 @@ def test_initial_consequents(c, slope, spread, amax):
 @PROFILE
 @given(alpha=st.floats(-1.0, 1.0), xi=st.floats(0.0, 1.0), Sd=real, eta1=st.floats(1.0, 1e4),
        amax=st.floats(0.5, 2.0))
+@pytest.mark.oracle("eq 41", "f:alpha_update", by="numpy transcription and the sign of the adaptation")
 def test_alpha_update_is_euler_of_eq41_and_projection(alpha, xi, Sd, eta1, amax):
     (a,) = evaluate("alpha_update", {"alpha": alpha, "xi": xi, "S_delta": Sd}, {"eta1": eta1, "alpha_max": amax})
     close(a, sat(alpha + T * eta1 * Sd * xi / 2, amax), scale=3)
@@ -182,6 +194,7 @@ def triangle(x, centre, half_width, height=1.0):
 @PROFILE
 @given(x=st.floats(-1.0, 1.0), c=st.sampled_from([-1.0, -0.5, 0.0, 0.5, 1.0]), wu=st.floats(0.3, 1.5),
        frac=st.floats(0.2, 1.0), h=st.floats(0.2, 1.0))
+@pytest.mark.oracle("eq 37", "eq 39", "eq 40", "f:memberships_triangular", by="numpy transcription")
 def test_triangular_memberships(x, c, wu, frac, h):
     wl = wu * frac
     mu_u, mu_l = evaluate("memberships_triangular", {"x": x, "c": c}, {"w_u": wu, "w_l": wl, "h_l": h})
@@ -193,6 +206,7 @@ def test_triangular_memberships(x, c, wu, frac, h):
 @PROFILE
 @given(x=st.floats(-1.0, 1.0), c=st.sampled_from([-1.0, 0.0, 0.25, 1.0]), wu=st.floats(0.1, 1.0),
        frac=st.floats(0.2, 1.0), h=st.floats(0.2, 1.0))
+@pytest.mark.oracle("eq 37", "f:memberships_gaussian", by="numpy transcription")
 def test_gaussian_memberships(x, c, wu, frac, h):
     wl = wu * frac
     mu_u, mu_l = evaluate("memberships_gaussian", {"x": x, "c": c}, {"w_u": wu, "w_l": wl, "h_l": h})
@@ -203,6 +217,7 @@ def test_gaussian_memberships(x, c, wu, frac, h):
 # ----------------------------------------------------------------- STFSMC (eq 45-49)
 
 
+@pytest.mark.oracle("eq 45", "eq 46", "f:stfsmc_ratio", by="numpy transcription")
 @PROFILE
 @given(S=real, phi=pos)
 def test_stfsmc_ratio(S, phi):
@@ -210,6 +225,7 @@ def test_stfsmc_ratio(S, phi):
     close(k, S / phi, scale=100)
 
 
+@pytest.mark.oracle("eq 48", "f:compensation_gain", by="numpy transcription")
 @PROFILE
 @given(Sd=real, m0=st.floats(0.5, 50.0), m2=st.floats(0.1, 100.0))
 def test_compensation_gain_is_eq48(Sd, m0, m2):
@@ -218,11 +234,13 @@ def test_compensation_gain_is_eq48(Sd, m0, m2):
     assert kc >= 0.0
 
 
+@pytest.mark.oracle("eq 48", "f:compensation_gain", by="hand-computed value")
 def test_compensation_gain_numbers():
     (kc,) = evaluate("compensation_gain", {"S_delta": -3.0}, {"M0": 2.0, "M2": 5.0})
     assert kc == 5.0 * 3.0 / 8.0
 
 
+@pytest.mark.oracle("eq 49", "f:rho_update", by="numpy transcription")
 @PROFILE
 @given(rho=st.floats(0.0, 1.0), Sd=real, eta2=st.floats(0.1, 1e3), rmax=st.floats(0.1, 2.0))
 def test_rho_update_is_euler_of_eq49_and_projection(rho, Sd, eta2, rmax):
@@ -231,6 +249,7 @@ def test_rho_update_is_euler_of_eq49_and_projection(rho, Sd, eta2, rmax):
     assert r >= min(rho, rmax)                         # rho' >= 0: it never decreases below the bound
 
 
+@pytest.mark.oracle("eq 47", "f:stfsmc_output", by="numpy transcription")
 @PROFILE
 @given(kc=st.floats(0.0, 2.0), rho=st.floats(0.0, 2.0), ufs=st.floats(-1.0, 1.0))
 def test_stfsmc_output_is_eq47(kc, rho, ufs):
@@ -241,6 +260,7 @@ def test_stfsmc_output_is_eq47(kc, rho, ufs):
 # ----------------------------------------------------------------- feed-forward (docs/controller.md 5a.8)
 
 
+@pytest.mark.oracle("f:feedforward_lead", by="numpy transcription")
 @PROFILE
 @given(xd=small, v=small, a=real, j=real, tau=st.floats(1e-4, 0.05))
 def test_feedforward_lead_is_one_taylor_step(xd, v, a, j, tau):
@@ -262,6 +282,7 @@ def feedforward_oracle(vl, al, jerk, F, G_pos, G_neg, w_ff, w_fric, v_fric, a_fr
        F=st.floats(-2000.0, 2000.0), G_pos=st.floats(1.0, 3000.0), G_neg=st.floats(1.0, 3000.0),
        w_ff=st.floats(0.1, 1.0), w_fric=st.floats(0.1, 1.0), v_fric=st.floats(1e-3, 0.05),
        m0=st.floats(0.5, 500.0))
+@pytest.mark.oracle("eq 33", "f:feedforward", by="numpy transcription")
 def test_model_feedforward(vl, al, jerk, F, G_pos, G_neg, w_ff, w_fric, v_fric, m0):
     a_fric = 5.0
     g = {"w_ff": w_ff, "w_fric": w_fric, "v_fric": v_fric, "a_fric": a_fric, "M0": m0}
@@ -270,6 +291,7 @@ def test_model_feedforward(vl, al, jerk, F, G_pos, G_neg, w_ff, w_fric, v_fric, 
     close(uff, want, scale=abs(want) + 1e-9)
 
 
+@pytest.mark.oracle("eq 28", "eq 33", "f:feedforward", by="invariant (F + G u_ff = x_d''')")
 def test_model_feedforward_inverts_the_model():
     """The defining property (eq 28, 33): with w_ff = 1 and no friction term, F + G u_ff is
     the reference jerk, so u_ff has the sign of x_d''' - F (a positive jerk demand with F = 0
@@ -284,6 +306,7 @@ def test_model_feedforward_inverts_the_model():
         assert np.sign(uff) == np.sign(jerk - F)
 
 
+@pytest.mark.oracle("f:feedforward", by="hand-computed values and signs")
 def test_friction_feedforward_sign_follows_the_reference_acceleration():
     """The friction term is the rate of Fc sat(x_d'/v_fric): positive while the reference
     accelerates inside the friction velocity, zero outside it."""
@@ -297,6 +320,7 @@ def test_friction_feedforward_sign_follows_the_reference_acceleration():
     assert uff == 0.0
 
 
+@pytest.mark.oracle("f:feedforward_kinematic", by="numpy transcription")
 @PROFILE
 @given(um=small, vl=small, al=real, kv=st.floats(0.01, 5.0), ka=st.floats(0.001, 0.5))
 def test_kinematic_feedforward(um, vl, al, kv, ka):
@@ -304,6 +328,7 @@ def test_kinematic_feedforward(um, vl, al, kv, ka):
     close(uff, um + kv * vl + ka * al, scale=10)
 
 
+@pytest.mark.oracle("eq 36", "f:control_sum", by="numpy transcription")
 @PROFILE
 @given(ufz=small, uc=small, uff=small, umax=st.floats(0.1, 1.0))
 def test_control_sum_is_eq36_saturated(ufz, uc, uff, umax):
@@ -317,6 +342,7 @@ def test_control_sum_is_eq36_saturated(ufz, uc, uff, umax):
 @PROFILE
 @given(u=st.floats(-0.5, 0.5), xd1=st.floats(-0.05, 0.05), v=st.floats(-0.002, 0.002), pa=pressure, pb=pressure,
        k=st.floats(1e-4, 0.05), v_st=st.floats(1e-3, 0.01), v_win=st.floats(1e-4, 1e-3), kappa=st.floats(0.2, 1.0))
+@pytest.mark.oracle("f:stiction_preload", by="numpy transcription and its sign")
 def test_stiction_preload(u, xd1, v, pa, pb, k, v_st, v_win, kappa):
     area, fs, umax = RIG.piston_area_m2, 20.0, 0.8
     (out,) = evaluate("stiction_preload", {"u": u, "xd_1": xd1, "v": v, "P_a": pa, "P_b": pb, "st_gain": k},
@@ -339,6 +365,7 @@ def voltage_oracle(u, blend, d):
     return min(V_MAX, max(V_MIN, v))
 
 
+@pytest.mark.oracle("f:valve_voltage", by="numpy transcription")
 @PROFILE
 @given(u=st.floats(-1.2, 1.2), blend=st.floats(1e-3, 0.3), d=st.floats(0.0, 0.2))
 def test_valve_voltage_and_dead_zone_compensation(u, blend, d):
@@ -347,6 +374,7 @@ def test_valve_voltage_and_dead_zone_compensation(u, blend, d):
     assert np.sign(v - V_C) == np.sign(u) or v == V_C        # u > 0 raises the voltage above the centre
 
 
+@pytest.mark.oracle("f:valve_voltage", by="invariant (inverts the transcribed dead zone)")
 def test_dead_zone_compensation_lands_on_the_valves_dead_zone_edge():
     """Beyond the blend the compensated spool command is d + (1 - d)|u|: through the valve's
     own dead zone (opening (|s| - d)/(1 - d), docs/model.md) it gives back u exactly. Typed
@@ -366,6 +394,7 @@ def test_dead_zone_compensation_lands_on_the_valves_dead_zone_edge():
 @given(e=st.floats(-0.05, 0.05), e1=st.floats(-0.5, 0.5), xd1=st.floats(-0.5, 0.5), I=st.floats(-0.3, 0.3),
        kp=st.floats(0.1, 50.0), ki=st.floats(0.1, 200.0), kd=st.floats(0.01, 2.0), kff=st.floats(0.01, 3.0),
        imax=st.floats(0.05, 0.5), umax=st.floats(0.2, 1.0))
+@pytest.mark.oracle("f:pid_law", by="numpy transcription")
 def test_pid_law(e, e1, xd1, I, kp, ki, kd, kff, imax, umax):
     u, I_next = evaluate("pid_law", {"e": e, "e_1": e1, "xd_1": xd1, "I": I},
                          {"kp": kp, "ki": ki, "kd": kd, "kff": kff, "i_max": imax, "u_max": umax})
@@ -382,6 +411,7 @@ SMC_GAINS = dict(eta=30.0, c1_smc=900.0, c2_smc=60.0, k_switch=20.0, phi_smc=2.0
 @given(e=st.floats(-0.01, 0.01), e1=st.floats(-0.1, 0.1), e2=st.floats(-5.0, 5.0), j=st.floats(-100.0, 100.0),
        F=st.floats(-2000.0, 2000.0), Gp=st.floats(1.0, 3e4), Gn=st.floats(1.0, 3e4), eta=st.floats(1.0, 100.0),
        ksw=st.floats(0.1, 100.0), phi=st.floats(0.1, 10.0))
+@pytest.mark.oracle("eq 33", "f:smc_law", by="numpy transcription")
 def test_smc_law_is_eq33_with_the_model(e, e1, e2, j, F, Gp, Gn, eta, ksw, phi):
     g = dict(SMC_GAINS, eta=eta, k_switch=ksw, phi_smc=phi)
     (u,) = evaluate("smc_law", {"e": e, "e_1": e1, "e_2": e2, "xd_3": j, "F": F, "G_pos": Gp, "G_neg": Gn}, g)

@@ -27,6 +27,7 @@ def spool_command(volts):
     return min(1.0, max(-1.0, (volts - VA.voltage_centre_v) / span))
 
 
+@pytest.mark.oracle("b:plant_mode_rates_expr", by="analytic first-order step response")
 @pytest.mark.parametrize("volts", [7.5, 2.0, 10.0, 0.0, 5.6, 12.0])
 def test_spool_follows_the_first_order_step_response(volts):
     """s(t) = s_cmd (1 - exp(-t / tau_v)) from a centred spool, at every control period.
@@ -45,6 +46,7 @@ def test_spool_follows_the_first_order_step_response(volts):
         assert np.all(np.abs(plant.state[:, 4] - want) <= bound + 1e-15), (plant.state[:, 4], want, bound)
 
 
+@pytest.mark.oracle("b:plant_mode_rates_expr", by="analytic first-order step response")
 def test_spool_time_constant_from_one_substep():
     """Over one RK4 sub-step h the spool moves by s_cmd (1 - exp(-h/tau)) to RK4's order:
     the time constant itself, not only its long-run effect."""
@@ -58,6 +60,7 @@ def test_spool_time_constant_from_one_substep():
     assert -h / math.log(1.0 - got / spool_command(8.0)) == pytest.approx(tau, rel=1e-4)
 
 
+@pytest.mark.oracle("b:plant_mode_rates_expr", by="invariant (no flow inside the overlap)")
 def test_no_flow_inside_the_dead_zone():
     """A spool held inside the overlap (|s| <= V_dz / half span) passes no air: the piston at
     rest keeps its chamber pressures exactly, while a spool just outside changes them."""
@@ -96,6 +99,7 @@ def _meas(rng):
     return np.column_stack([rng.uniform(0.1, 0.3, 3), rng.uniform(1.5e5, 5.5e5, 3), rng.uniform(1.5e5, 5.5e5, 3)])
 
 
+@pytest.mark.oracle("eq 33", "f:feedforward", "f:feedforward_lead", "f:feedforward_kinematic", by="numpy transcription in the running controller")
 def test_feedforward_in_the_running_controller_is_the_documented_one():
     """The reference controller with every feed-forward gain nonzero: the recorded u_ff is
     step 5a.8 transcribed here, with the lead, F and G of the model at the lead reference and
@@ -122,6 +126,7 @@ def test_feedforward_in_the_running_controller_is_the_documented_one():
             assert ctrl.last["u_ff"][i] == pytest.approx(want, rel=1e-12, abs=1e-15)
 
 
+@pytest.mark.oracle("eq 28", "eq 33", "f:feedforward", by="invariant (F + G u_ff = x_d''')")
 def test_model_feedforward_makes_the_model_follow_the_reference_jerk():
     """With only the model weight on (w_ff = 1, no lead, no friction or kinematic part), u_ff
     inverts eq 28: F + G u_ff = x_d''' at the reference and the measured pressures. A sign

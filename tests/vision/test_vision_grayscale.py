@@ -9,12 +9,14 @@ from tpmgen.vision.grayscale import eq50_float, to_gray
 
 @settings(max_examples=60, deadline=None)
 @given(st.lists(st.tuples(st.integers(0, 255), st.integers(0, 255), st.integers(0, 255)), min_size=1, max_size=64))
+@pytest.mark.oracle("eq 50", by="numpy transcription")
 def test_eq50_within_one_grey_level(pixels):
     bgr = np.array(pixels, dtype=np.uint8).reshape(1, -1, 3)
     gray = to_gray(bgr).astype(float)
     assert np.max(np.abs(gray - eq50_float(bgr))) <= 1.0
 
 
+@pytest.mark.oracle("eq 50", by="analytic (pure channels)")
 def test_eq50_weights_on_pure_channels():
     # pure red, green, blue in BGR order -> 0.299, 0.587, 0.114 of 255
     bgr = np.array([[[0, 0, 255], [0, 255, 0], [255, 0, 0]]], dtype=np.uint8)

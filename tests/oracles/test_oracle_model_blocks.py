@@ -1,0 +1,136 @@
+"""The plant's and the sensors' formula blocks against transcriptions typed from
+docs/model.md and the paper: the blocks are evaluated as the reference evaluates them (the
+C's blocks, tpmgen.symbolic.numeric.block_function), the expected values are plain numpy."""
+
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tpmgen.codegen import model_blocks
+from tpmgen.config import load_rig
+from tpmgen.reference.plant import Plant, initial_state
+from tpmgen.symbolic import numeric
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from test_pneumatics import _eq20, _random_states  # noqa: E402  (eq 20-24 typed from the paper)
+
+RIG = load_rig()
+VA = RIG.valve
+
+
+def _blocks():
+    return {b.name: b for b in model_blocks.all_blocks(RIG)}
+
+
+def _half_span(volts):
+    return (VA.voltage_max_v - VA.voltage_centre_v) if volts >= VA.voltage_centre_v else (VA.voltage_centre_v - VA.voltage_min_v)
+
+
+def _dead_zone_fraction():
+    return VA.dead_zone_v / min(VA.voltage_max_v - VA.voltage_centre_v, VA.voltage_centre_v - VA.voltage_min_v)
+
+
+def _opening(spool):
+    """docs/model.md: zero inside the overlap |s| <= d, then linear to +-1."""
+    d = _dead_zone_fraction()
+    return math.copysign(max(0.0, abs(spool) - d) / (1.0 - d), spool)
+
+
+@pytest.mark.oracle("eq 20", "eq 21", "eq 22", "eq 23", "eq 24", "b:plant_mode_rates_expr", by="numpy transcription")
+def test_plant_rates_are_eq20_through_the_valve_and_the_spool_lag():
+    """The simulated actuator's five rates in its own friction mode: eq 20-24 (typed from the
+    paper in tests/test_pneumatics.py) at the opening the spool gives through the dead zone,
+    and the spool's first-order lag (s_cmd(V) - s)/tau."""
+    plant = Plant(RIG, noise=False)
+    X, _ = _random_states(RIG, 600, seed=41)
+    rng = np.random.default_rng(4)
+    X[:60, 1] = 0.0                                     # stuck and breakaway states
+    spools = rng.uniform(-1.0, 1.0, len(X))
+    spools[:40] = rng.uniform(-1, 1, 40) * _dead_zone_fraction()   # inside the overlap
+    volts = rng.uniform(-0.5, 10.5, len(X))
+    worst = 0.0
+    for x, s, v in zip(X, spools, volts):
+        state = [*x, s]
+        got = np.array(plant._rates(state, v, plant.mode(state)))
+        u = _opening(s)
+        want = _eq20(RIG, x[None, :], np.array([u]))[0]
+        s_cmd = min(1.0, max(-1.0, (v - VA.voltage_centre_v) / _half_span(v)))
+        scale = np.array([abs(x[1]) + 1e-300, 1e3, 1e8, 1e8])
+        worst = max(worst, float(np.max(np.abs(got[:4] - want) / scale)))
+        assert got[4] == pytest.approx((s_cmd - s) / VA.time_constant_s, rel=1e-13, abs=1e-10)
+    assert worst < 1e-12, worst
+
+
+@pytest.mark.oracle("b:plant_dead_zone_edges_expr", by="numpy transcription")
+def test_dead_zone_edges_are_the_spool_minus_and_plus_the_overlap():
+    plant = Plant(RIG, noise=False)
+    d = _dead_zone_fraction()
+    for s in (-0.7, -0.02, 0.0, 0.013, 0.5):
+        lo, hi = (float(e) for e in plant._edges_fn(s))
+        assert lo == pytest.approx(s - d, abs=1e-15) and hi == pytest.approx(s + d, abs=1e-15)
+
+
+@pytest.mark.oracle("b:plant_rest_pressure_expr", by="numpy transcription")
+def test_rest_pressure_is_the_mean_of_supply_and_exhaust():
+    fn = numeric.block_function(_blocks()["plant_rest_pressure_expr"])
+    p = RIG.pneumatics
+    for ps, pe in ((p.supply_pressure_pa, p.exhaust_pressure_pa), (7e5, 1.2e5)):
+        (rest,) = fn(ps, pe)
+        assert float(rest) == 0.5 * (ps + pe)
+    assert np.all(initial_state(RIG)[:, 2:4] == 0.5 * (p.supply_pressure_pa + p.exhaust_pressure_pa))
+
+
+@pytest.mark.oracle("b:plant_stick_expr", "eq 24", by="numpy transcription")
+def test_stick_margin_and_breakaway_direction():
+    fn = numeric.block_function(_blocks()["plant_stick_expr"])
+    area, ks = RIG.piston_area_m2, RIG.pneumatics.static_friction_n
+    for pa, pb in ((3e5, 3e5), (3.2e5, 3e5), (3e5, 4.5e5), (5.9e5, 1.1e5)):
+        margin, direction = (float(v) for v in fn(pa, pb, area, ks))
+        force = area * (pa - pb)
+        assert margin == pytest.approx(ks - abs(force), rel=1e-13, abs=1e-12)
+        assert direction == (np.sign(force) if force != 0 else direction)
+
+
+@pytest.mark.oracle("b:pressure_expr", "b:encoder_expr", by="analytic (rounding to the step)")
+def test_sensor_readings_round_to_their_steps():
+    b = _blocks()
+    enc = numeric.block_function(b["encoder_expr"])
+    prs = numeric.block_function(b["pressure_expr"])
+    res_x, res_p = RIG.sensors.encoder_resolution_m, RIG.sensors.pressure_resolution_pa
+    rng = np.random.default_rng(8)
+    for x in rng.uniform(0.0, 0.5, 200):
+        (r,) = enc(x)
+        assert abs(float(r) - x) <= res_x / 2 * (1 + 1e-9) and float(r) == pytest.approx(round(x / res_x) * res_x, abs=1e-15)
+    for p in rng.uniform(1e5, 6e5, 200):
+        (r,) = prs(p)
+        assert abs(float(r) - p) <= res_p / 2 * (1 + 1e-9)
+        assert float(r) / res_p == pytest.approx(round(float(r) / res_p), abs=1e-6)
+
+
+@pytest.mark.oracle("b:normal_pair_expr", by="numpy transcription (Box-Muller)")
+def test_normal_pair_is_box_muller():
+    fn = numeric.block_function(_blocks()["normal_pair_expr"])
+    for u1, u2 in ((0.3, 0.7), (1e-9, 0.25), (0.999, 0.5)):
+        z0, z1 = (float(v) for v in fn(u1, u2))
+        r = math.sqrt(-2.0 * math.log(u1))
+        assert z0 == pytest.approx(r * math.cos(2 * math.pi * u2), rel=1e-13, abs=1e-15)
+        assert z1 == pytest.approx(r * math.sin(2 * math.pi * u2), rel=1e-13, abs=1e-15)
+
+
+@pytest.mark.oracle("b:quintic_segment_expr", by="numpy transcription (10 s^3 - 15 s^4 + 6 s^5)")
+def test_quintic_segment():
+    fn = numeric.block_function(_blocks()["quintic_segment_expr"])
+    p0, d, T = np.array([0.01, -0.02, -0.6]), np.array([0.1, 0.05, -0.03]), 1.7
+    for t in (0.0, 0.3, 0.85, 1.2, 1.7):
+        out = np.array([float(v) for v in fn(t, T, *p0, *d)]).reshape(4, 3)
+        s = t / T
+        want = (p0 + (10 * s**3 - 15 * s**4 + 6 * s**5) * d,
+                (30 * s**2 - 60 * s**3 + 30 * s**4) / T * d,
+                (60 * s - 180 * s**2 + 120 * s**3) / T**2 * d,
+                (60 - 360 * s + 360 * s**2) / T**3 * d)
+        np.testing.assert_allclose(out, np.array(want), rtol=1e-12, atol=1e-14)

@@ -6,7 +6,7 @@ TPMGEN := $(VENV)/bin/tpmgen
 STAMP := $(VENV)/.tpmgen-installed
 JOBS ?= 2
 
-.PHONY: demo test setup sysdeps generate clean
+.PHONY: demo test setup sysdeps generate clean mutate traceability
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -31,3 +31,12 @@ demo: setup
 
 clean:
 	rm -rf build .pytest_cache
+
+# The full mutation campaign of symbolic/, the model blocks and templates/ (hours on 2 cores;
+# docs/mutation.md). One mutant at a time in a temporary copy of the tree.
+mutate: setup
+	$(PY) scripts/mutate.py --record bench/results/mutation/campaign.json
+
+# docs/traceability.md from the markers in the code and tests; CI checks it with --check.
+traceability: $(STAMP)
+	$(PY) scripts/traceability.py

@@ -13,6 +13,7 @@ magnitudes.
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
 import pytest
@@ -28,7 +29,9 @@ T = RIG.control_period_s
 V_MIN, V_MAX, V_C = RIG.valve.voltage_min_v, RIG.valve.voltage_max_v, RIG.valve.voltage_centre_v
 RTOL = 1e-12          # double: the transcription and the formula differ only in the order of operations
 
-settings.register_profile("oracles", max_examples=150, deadline=None, derandomize=True)
+# TPMGEN_ORACLE_EXAMPLES: fewer examples for the mutation runner's many runs (scripts/mutate.py).
+settings.register_profile("oracles", max_examples=int(os.environ.get("TPMGEN_ORACLE_EXAMPLES", "150")), deadline=None,
+                          derandomize=True)
 PROFILE = settings.get_profile("oracles")
 
 

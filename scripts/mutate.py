@@ -1,0 +1,505 @@
+"""Mutation testing of the model: does the suite catch a wrong formula?
+
+    python scripts/mutate.py --list                      every mutant, by id
+    python scripts/mutate.py                             the full campaign (make mutate)
+    python scripts/mutate.py --sample 4 --seed 1         a seeded sample (the CI test)
+    python scripts/mutate.py --only ID [--only ID ...]   chosen mutants
+
+Each mutant changes one token of one file in MUTABLE (the symbolic layer, the model blocks
+and the C templates): an arithmetic or comparison operator, a number, a unary minus, Min
+for Max, an index. It is applied to a temporary copy of the tree (tracked files only), the
+copy regenerates what depends on it, and the relevant tests run there until one fails:
+
+- a Python mutant (symbolic/, model/) first runs the independent tests (PYTHON_TESTS, no
+  firmware: the reference evaluates the same formulas the C is printed from, so a C built
+  before the mutation would only show that C and reference differ). A survivor is then
+  regenerated (``tpmgen generate``) and the firmware tests (FIRMWARE_TESTS) run on it, for
+  what reaches only the C (derived gains, header constants);
+- a template mutant changes only the C: the copy re-renders generated_c/ from the templates
+  (the printed formulas, which templates cannot change, are computed once per campaign) and
+  the firmware tests run on it.
+
+A mutant is killed when a test fails, survives when all pass, and is "broken" when the
+copy cannot be imported or generated (also a detection: nothing would ship). EQUIVALENT
+lists the mutants that are equivalent by construction, each with the reason; the score is
+killed / (mutants - equivalent). Results go to a JSON record (--record).
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import hashlib
+import io
+import json
+import os
+import random
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+import tokenize
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+
+# What is mutated. Globs, relative to the repository; files that do not exist are skipped,
+# so the list holds today's and tomorrow's places of the model blocks.
+MUTABLE = (
+    "tpmgen/symbolic/*.py",
+    "tpmgen/codegen/model_blocks.py",
+    "tpmgen/model/*.py",
+    "templates/*.c.j2",
+    "templates/*.h.j2",
+    "templates/tpm_km.j2",
+)
+# Functions of the Python files that hold no formula (docs, caches, printing helpers): not mutated.
+SKIP_FUNCTIONS = {"_fixed_factor_rng", "function", "expressions", "__post_init__"}
+
+PYTHON_TESTS = (
+    "tests/oracles",
+    "tests/test_kinematics.py",
+    "tests/test_pneumatics.py",
+    "tests/test_linearization.py",
+    "tests/test_fuzzy_stfsmc.py",
+    "tests/test_fuzzy_type_reduction.py",
+    "tests/test_controller_reference.py",
+    "tests/test_plant.py",
+    "tests/test_trajectory.py",
+    "tests/test_controller_closed_loop.py",
+)
+PYTHON_DESELECT = ("tests/test_plant.py::test_firmware_plant_matches_the_reference",)
+FIRMWARE_TESTS = (
+    "firmware_tests/test_equivalence_model.py",
+    "firmware_tests/test_equivalence_controller.py",
+    "firmware_tests/test_trajectory_c.py",
+    "firmware_tests/test_gaussian_membership.py",
+)
+
+# Hand-written mutants of the classes an operator swap does not make (a factor, a swapped
+# argument, a seed): (path, exact old text, new text, name). Located by their text, so they
+# follow the code as it moves; one that no longer matches is reported and skipped.
+HANDWRITTEN = (
+    ("tpmgen/symbolic/controller.py", "w_ff * (xd3 - F_model)", "w_ff * (xd3 + F_model)", "feed-forward sign of F"),
+    ("tpmgen/symbolic/pneumatics.py", "(spool_command(voltage) - position) / tau_v",
+     "(spool_command(voltage) - position) / (2 * tau_v)", "spool time constant doubled"),
+    ("tpmgen/symbolic/controller.py", "(G_sel, sp.Max(M0, sp.Piecewise((G_pos, N_ff >= 0), (G_neg, True))))",
+     "(G_sel, sp.Max(M0, sp.Piecewise((G_neg, N_ff >= 0), (G_pos, True))))", "feed-forward valve branches swapped"),
+    ("tpmgen/symbolic/controller.py", "(xl, xd + tau_ff * xd1), (vl, xd1 + tau_ff * xd2), (al, xd2 + tau_ff * xd3)",
+     "(xl, xd + tau_ff * xd1), (vl, xd1 + tau_ff * xd2), (al, xd2 + tau_ff * xd2)", "lead: x_d'' advanced by x_d''"),
+    ("tpmgen/symbolic/controller.py", "(k_c, M2 * sp.Abs(S_delta) / (2 * M0**2))", "(k_c, M2 * sp.Abs(S_delta) / (2 * M0))",
+     "eq 48: M0 instead of M0^2"),
+    ("tpmgen/symbolic/controller.py", "(f_t, fs_est * kappa_pa * _sat(xd1 / v_st, 1))", "(f_t, fs_est * _sat(xd1 / v_st, 1))",
+     "preload: friction scale dropped"),
+    ("tpmgen/symbolic/controller.py", "(a_used, (1 - w_pa) * acc + w_pa * (a_model + k_pa * c_next))",
+     "(a_used, (1 - w_pa) * acc + w_pa * (a_model + k_pa * c_prev))", "acceleration blend: previous correction"),
+    ("tpmgen/symbolic/controller.py", "(u_ff, u_model + k_ffv * vl + k_ffa * al)", "(u_ff, u_model + k_ffv * al + k_ffa * vl)",
+     "kinematic feed-forward: gains swapped"),
+    ("tpmgen/symbolic/controller.py", "(u_unsat, kp * e + integ + kd * e1 + kff * xd1)", "(u_unsat, kp * e + integ + kd * e1 + kff * e1)",
+     "PID: feed-forward on e' instead of x_d'"),
+    ("tpmgen/symbolic/controller.py", "num = eta_smc * Sd_s + c1_smc * e1 + c2_smc * e2 - F_model + xd3",
+     "num = eta_smc * Sd_s + c1_smc * e1 + c2_smc * e2 - F_model - xd3", "SMC: reference jerk sign"),
+    ("tpmgen/symbolic/controller.py", "s_cmd = (1 - dz_frac) * u + dz_frac * _sat(u / blend, 1)",
+     "s_cmd = (1 - dz_frac) * u + dz_frac * _sat(u * blend, 1)", "valve: blend multiplied"),
+    ("tpmgen/symbolic/pneumatics.py", "mag = sp.Max(0, sp.Abs(position) - d) / (1 - d)", "mag = sp.Max(0, sp.Abs(position) - d) / (1 + d)",
+     "valve opening: dead-zone scale"),
+)
+
+# Mutants equivalent by construction: id -> reason. Filled from campaigns (docs/mutation.md).
+EQUIVALENT: dict[str, str] = {}
+
+
+@dataclass(frozen=True)
+class Mutant:
+    id: str           # file:line:col:operator
+    path: str
+    line: int
+    col: int
+    old: str
+    new: str
+    kind: str         # "python" or "template"
+
+    def apply(self, text: str) -> str:
+        lines = text.splitlines(keepends=True)
+        ln = lines[self.line - 1]
+        if ln[self.col:self.col + len(self.old)] != self.old:
+            raise ValueError(f"{self.id}: {self.old!r} not at {self.line}:{self.col}")
+        lines[self.line - 1] = ln[:self.col] + self.new + ln[self.col + len(self.old):]
+        return "".join(lines)
+
+
+# --------------------------------------------------------------------------- mutant generation
+
+PY_BINOP = {ast.Add: ("+", "-"), ast.Sub: ("-", "+"), ast.Mult: ("*", "/"), ast.Div: ("/", "*"), ast.Pow: ("**", "*")}
+PY_CMP = {ast.Lt: ("<", "<="), ast.LtE: ("<=", "<"), ast.Gt: (">", ">="), ast.GtE: (">=", ">")}
+PY_NAMES = {"Min": "Max", "Max": "Min", "floor": "ceiling", "expm1": "exp", "log1p": "log"}
+
+
+def _number_variant(value) -> str | None:
+    if isinstance(value, bool):
+        return None
+    if isinstance(value, int):
+        return str(value + 1)
+    if isinstance(value, float):
+        return repr(value * 2 if value != 0 else 1.0)
+    return None
+
+
+def _functions_with_formulas(tree: ast.Module):
+    for node in ast.walk(tree):
+        if isinstance(node, (ast.FunctionDef, ast.Lambda)) and getattr(node, "name", "") not in SKIP_FUNCTIONS:
+            yield node
+
+
+def _docstring_nodes(tree) -> set[int]:
+    out = set()
+    for node in ast.walk(tree):
+        if isinstance(node, (ast.FunctionDef, ast.ClassDef, ast.Module)) and node.body:
+            first = node.body[0]
+            if isinstance(first, ast.Expr) and isinstance(first.value, ast.Constant) and isinstance(first.value.value, str):
+                out.add(id(first.value))
+    return out
+
+
+def python_mutants(rel: str, text: str) -> list[Mutant]:
+    tree = ast.parse(text)
+    lines = text.splitlines(keepends=True)
+    out: dict[tuple, Mutant] = {}
+
+    def add(line, col, old, new, op):
+        if lines[line - 1][col:col + len(old)] != old:
+            return
+        m = Mutant(f"{rel}:{line}:{col}:{op}", rel, line, col, old, new, "python")
+        out.setdefault((line, col), m)
+
+    def op_position(left: ast.AST, right: ast.AST, token: str):
+        """The operator token between two operands (same line only)."""
+        if left.end_lineno != right.lineno:
+            return None
+        seg = lines[left.end_lineno - 1][left.end_col_offset:right.col_offset]
+        i = seg.find(token)
+        # "*" must not be half of "**"
+        while i >= 0 and token == "*" and (seg[i + 1:i + 2] == "*" or seg[i - 1:i] == "*"):
+            i = seg.find(token, i + 2)
+        return None if i < 0 else (left.end_lineno, left.end_col_offset + i)
+
+    for fn in _functions_with_formulas(tree):
+        for node in ast.walk(fn):
+            if isinstance(node, ast.BinOp) and type(node.op) in PY_BINOP:
+                old, new = PY_BINOP[type(node.op)]
+                pos = op_position(node.left, node.right, old)
+                if pos:
+                    add(pos[0], pos[1], old, new, f"{old}->{new}")
+            elif isinstance(node, ast.Compare) and len(node.ops) == 1 and type(node.ops[0]) in PY_CMP:
+                old, new = PY_CMP[type(node.ops[0])]
+                pos = op_position(node.left, node.comparators[0], old)
+                if pos:
+                    add(pos[0], pos[1], old, new, f"{old}->{new}")
+            elif isinstance(node, ast.UnaryOp) and isinstance(node.op, ast.USub):
+                add(node.lineno, node.col_offset, "-", "", "drop-minus")
+            elif isinstance(node, ast.Constant) and _number_variant(node.value) is not None:
+                src = lines[node.lineno - 1][node.col_offset:node.end_col_offset]
+                if node.lineno == node.end_lineno and src:
+                    add(node.lineno, node.col_offset, src, _number_variant(node.value), f"{src}->{_number_variant(node.value)}")
+            elif isinstance(node, ast.Attribute) and node.attr in PY_NAMES and isinstance(node.value, ast.Name):
+                col = node.end_col_offset - len(node.attr)
+                add(node.end_lineno, col, node.attr, PY_NAMES[node.attr], f"{node.attr}->{PY_NAMES[node.attr]}")
+            elif isinstance(node, ast.Subscript) and isinstance(node.slice, ast.Constant) and isinstance(node.slice.value, int) \
+                    and not isinstance(node.slice.value, bool):
+                s = node.slice
+                add(s.lineno, s.col_offset, str(s.value), str(s.value + 1), f"index {s.value}->{s.value + 1}")
+    return sorted(out.values(), key=lambda m: (m.line, m.col))
+
+
+# C text of a template outside jinja tags and C comments: binary operators with spaces
+# around them (the project's style), comparisons, logic, small integer literals.
+C_OPS = ((" + ", " - "), (" - ", " + "), (" * ", " / "), (" / ", " * "), (" < ", " <= "), (" <= ", " < "),
+         (" > ", " >= "), (" >= ", " > "), (" == ", " != "), (" != ", " == "), (" && ", " || "), (" || ", " && "))
+C_NUMBER = re.compile(r"(?<![\w.])([0-9]+)(?![\w.])")
+
+
+def _template_code_mask(text: str) -> list[bool]:
+    """True for characters that are C code (not a jinja tag, expression or comment, and not a C comment)."""
+    mask = [True] * len(text)
+    for pat in (r"\{\{.*?\}\}", r"\{%.*?%\}", r"\{#.*?#\}", r"/\*.*?\*/", r"//[^\n]*", r'"(?:\\.|[^"\\])*"',
+                r"^\s*#[^\n]*"):
+        for m in re.finditer(pat, text, re.DOTALL | re.MULTILINE):
+            for i in range(m.start(), m.end()):
+                mask[i] = False
+    return mask
+
+
+def template_mutants(rel: str, text: str) -> list[Mutant]:
+    mask = _template_code_mask(text)
+    starts = [0]
+    for i, ch in enumerate(text):
+        if ch == "\n":
+            starts.append(i + 1)
+
+    def pos(i):
+        import bisect
+        ln = bisect.bisect_right(starts, i) - 1
+        return ln + 1, i - starts[ln]
+
+    out: dict[tuple, Mutant] = {}
+    for old, new in C_OPS:
+        for m in re.finditer(re.escape(old), text):
+            i = m.start()
+            if all(mask[i:m.end()]) and "\n" not in old:
+                line, col = pos(i)
+                key = (line, col)
+                out.setdefault(key, Mutant(f"{rel}:{line}:{col}:{old.strip()}->{new.strip()}", rel, line, col, old, new,
+                                           "template"))
+    for m in C_NUMBER.finditer(text):
+        i = m.start(1)
+        if mask[i] and int(m.group(1)) < 100:
+            line, col = pos(i)
+            new = str(int(m.group(1)) + 1)
+            out.setdefault((line, col), Mutant(f"{rel}:{line}:{col}:{m.group(1)}->{new}", rel, line, col, m.group(1), new,
+                                               "template"))
+    return sorted(out.values(), key=lambda m: (m.line, m.col))
+
+
+def handwritten_mutants() -> list[Mutant]:
+    out = []
+    for rel, old, new, name in HANDWRITTEN:
+        p = REPO / rel
+        text = p.read_text() if p.is_file() else ""
+        for n, line in enumerate(text.splitlines(keepends=True), 1):
+            col = line.find(old)
+            if col >= 0:
+                out.append(Mutant(f"{rel}:{n}:{col}:{name}", rel, n, col, old, new, "python"))
+                break
+        else:
+            print(f"mutate: hand-written mutant {name!r} no longer matches {rel}; update HANDWRITTEN", file=sys.stderr)
+    return out
+
+
+def mutable_files() -> list[str]:
+    return sorted({str(p.relative_to(REPO)) for g in MUTABLE for p in REPO.glob(g)
+                   if p.is_file() and p.name != "__init__.py"})
+
+
+def all_mutants() -> list[Mutant]:
+    out = []
+    for rel in mutable_files():
+        text = (REPO / rel).read_text()
+        out += template_mutants(rel, text) if rel.endswith(".j2") else python_mutants(rel, text)
+    return handwritten_mutants() + out
+
+
+# --------------------------------------------------------------------------- running
+
+
+def _tracked_files() -> list[str]:
+    run = subprocess.run(["git", "ls-files", "-z"], cwd=REPO, capture_output=True, text=True, check=True)
+    return [f for f in run.stdout.split("\0") if f]
+
+
+class Workspace:
+    """A copy of the tree in which mutants are applied one at a time (and undone)."""
+
+    def __init__(self, root: Path):
+        self.root = root
+        for rel in _tracked_files():
+            src, dst = REPO / rel, root / rel
+            if src.is_file():
+                dst.parent.mkdir(parents=True, exist_ok=True)
+                shutil.copy2(src, dst)
+        # The templates are the package tpmgen._templates (pyproject's package-dir): the same
+        # layout in the copy, so that the copy renders its own templates.
+        (root / "tpmgen" / "_templates").symlink_to(root / "templates", target_is_directory=True)
+        self.env = dict(os.environ, PYTHONPATH=str(root), TPMGEN_CACHE_DIR=str(root / ".cache"),
+                        OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MPLBACKEND="Agg", PYTHONHASHSEED="0",
+                        TPMGEN_ORACLE_EXAMPLES="40")
+        self.env.pop("TPMGEN_NO_SKIP", None)
+        self._spec_cache = root / ".spec-cache.pickle"
+        check = self.python("-c", "import tpmgen, tpmgen._templates as t; print(tpmgen.__file__); print(t.__file__)")
+        if check.returncode != 0 or str(root) not in check.stdout.split("\n")[0] or str(root) not in check.stdout.split("\n")[1]:
+            raise SystemExit(f"mutate: the copy does not import its own tpmgen: {check.stdout} {check.stderr}")
+
+    def python(self, *args, timeout=None) -> subprocess.CompletedProcess:
+        return subprocess.run([sys.executable, *args], cwd=self.root, env=self.env, capture_output=True, text=True,
+                              timeout=timeout)
+
+    def pytest(self, paths, deselect=(), timeout=1800) -> subprocess.CompletedProcess:
+        args = ["-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", "-p", "no:randomly", *paths]
+        for d in deselect:
+            args += ["--deselect", d]
+        return self.python(*args, timeout=timeout)
+
+    def regenerate(self, templates_only: bool) -> subprocess.CompletedProcess:
+        """generated_c/ of the copy from its (mutated) sources. With templates_only the printed
+        formulas come from the campaign's cache (templates cannot change them)."""
+        code = RENDER_SNIPPET.format(cache=str(self._spec_cache), use_cache=templates_only)
+        return self.python("-c", code, timeout=1800)
+
+
+RENDER_SNIPPET = """
+import pickle, os, pathlib
+from tpmgen.config import load_rig
+from tpmgen.codegen import render
+rig = load_rig()
+cache = pathlib.Path({cache!r})
+if {use_cache}:
+    if cache.exists():
+        specs = pickle.loads(cache.read_bytes())
+    else:
+        specs = {{p: render.build_spec(rig, p) for p in ("double", "float")}}
+        cache.write_bytes(pickle.dumps(specs))
+    render.build_spec = lambda rig, precision: specs[precision]
+render.generate(rig, pathlib.Path("generated_c"), "both")
+"""
+
+
+def _tail(proc: subprocess.CompletedProcess, n=6) -> str:
+    text = (proc.stdout or "") + (proc.stderr or "")
+    keep = [ln for ln in text.splitlines() if ln.startswith(("FAILED", "ERROR", "E "))]
+    return "\n".join((keep or text.splitlines())[-n:])
+
+
+def run_mutant(ws: Workspace, m: Mutant) -> dict:
+    path = ws.root / m.path
+    original = path.read_text()
+    t0 = time.time()
+    try:
+        path.write_text(m.apply(original))
+        status, by = _outcome(ws, m)
+    except subprocess.TimeoutExpired:
+        status, by = "killed", "timeout"
+    finally:
+        path.write_text(original)
+        # generated_c/ back to the committed one when this mutant regenerated it
+        committed, gen_dir = REPO / "generated_c", ws.root / "generated_c"
+        if _tree_digest(gen_dir) != _tree_digest(committed):
+            shutil.rmtree(gen_dir)
+            shutil.copytree(committed, gen_dir)
+    return {"id": m.id, "kind": m.kind, "old": m.old, "new": m.new, "status": status, "by": by,
+            "seconds": round(time.time() - t0, 1)}
+
+
+def _outcome(ws: Workspace, m: Mutant) -> tuple[str, str]:
+    if m.kind == "python":
+        imp = ws.python("-c", f"import importlib; importlib.import_module({_module(m.path)!r})", timeout=300)
+        if imp.returncode != 0:
+            return "broken", "import: " + _tail(imp, 2)
+        proc = ws.pytest(PYTHON_TESTS, PYTHON_DESELECT)
+        if proc.returncode != 0:
+            return "killed", _tail(proc)
+        gen = ws.regenerate(templates_only=False)
+    else:
+        gen = ws.regenerate(templates_only=True)
+    if gen.returncode != 0:
+        return "broken", "generate: " + _tail(gen, 3)
+    proc = ws.pytest(FIRMWARE_TESTS)
+    if proc.returncode != 0:
+        return "killed", _tail(proc)
+    return "survived", ""
+
+
+def _module(rel: str) -> str:
+    return rel[:-3].replace("/", ".")
+
+
+def _tree_digest(root: Path) -> str:
+    h = hashlib.sha256()
+    for p in sorted(root.rglob("*")):
+        if p.is_file():
+            h.update(str(p.relative_to(root)).encode())
+            h.update(p.read_bytes())
+    return h.hexdigest()
+
+
+def summarise(results: list[dict]) -> dict:
+    by_package: dict[str, dict] = {}
+    for r in results:
+        pkg = package_of(r["id"])
+        s = by_package.setdefault(pkg, {"mutants": 0, "killed": 0, "broken": 0, "survived": 0, "equivalent": 0})
+        s["mutants"] += 1
+        status = "equivalent" if r["status"] == "survived" and r["id"] in EQUIVALENT else r["status"]
+        s[status] += 1
+    for s in by_package.values():
+        relevant = s["mutants"] - s["equivalent"]
+        s["score"] = round((s["killed"] + s["broken"]) / relevant, 4) if relevant else None
+    total = {k: sum(s[k] for s in by_package.values()) for k in ("mutants", "killed", "broken", "survived", "equivalent")}
+    relevant = total["mutants"] - total["equivalent"]
+    total["score"] = round((total["killed"] + total["broken"]) / relevant, 4) if relevant else None
+    return {"packages": by_package, "total": total}
+
+
+def package_of(mutant_id: str) -> str:
+    path = mutant_id.split(":")[0]
+    if path.startswith("templates/"):
+        return "templates"
+    if path.startswith("tpmgen/symbolic/"):
+        return "symbolic"
+    return "model"
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description="Mutation testing of symbolic/, the model blocks and templates/.")
+    ap.add_argument("--list", action="store_true", help="print every mutant id and exit")
+    ap.add_argument("--sample", type=int, default=0, metavar="N", help="run N mutants drawn with --seed (0: all)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--only", action="append", default=[], metavar="ID", help="run this mutant (repeatable)")
+    ap.add_argument("--kind", choices=("python", "template"), help="only mutants of this kind")
+    ap.add_argument("--handwritten", action="store_true", help="only the hand-written mutants (HANDWRITTEN)")
+    ap.add_argument("--path", action="append", default=[], help="only mutants of files whose path contains this")
+    ap.add_argument("--budget-s", type=float, default=0.0, help="stop starting mutants after this many seconds")
+    ap.add_argument("--record", type=Path, help="write the results here (JSON)")
+    args = ap.parse_args(argv)
+
+    mutants = handwritten_mutants() if args.handwritten else all_mutants()
+    if args.kind:
+        mutants = [m for m in mutants if m.kind == args.kind]
+    if args.path:
+        mutants = [m for m in mutants if any(p in m.path for p in args.path)]
+    if args.list:
+        for m in mutants:
+            print(m.id)
+        print(f"{len(mutants)} mutants", file=sys.stderr)
+        return 0
+    if args.only:
+        known = {m.id: m for m in mutants}
+        missing = [i for i in args.only if i not in known]
+        if missing:
+            print(f"mutate: --only: no mutant {missing[0]!r} (see --list)", file=sys.stderr)
+            return 2
+        mutants = [known[i] for i in args.only]
+    elif args.sample:
+        mutants = random.Random(args.seed).sample(mutants, min(args.sample, len(mutants)))
+    started = time.time()
+    results = []
+    with tempfile.TemporaryDirectory(prefix="tpmgen-mutate-") as tmp:
+        ws = Workspace(Path(tmp) / "tree")
+        for i, m in enumerate(mutants):
+            if args.budget_s and time.time() - started > args.budget_s:
+                print(f"mutate: budget of {args.budget_s:.0f} s spent after {i} of {len(mutants)} mutants", file=sys.stderr)
+                break
+            r = run_mutant(ws, m)
+            results.append(r)
+            print(f"[{i + 1}/{len(mutants)}] {r['status']:9s} {r['seconds']:7.1f} s  {m.id}  "
+                  f"({m.old.strip()!r} -> {m.new.strip()!r})", flush=True)
+    summary = summarise(results)
+    survivors = [r for r in results if r["status"] == "survived"]
+    for r in survivors:
+        note = EQUIVALENT.get(r["id"])
+        print(f"survived: {r['id']}" + (f"  (equivalent: {note})" if note else "  (NOT EXPLAINED)"))
+    t = summary["total"]
+    print(f"{t['mutants']} mutants: {t['killed']} killed, {t['broken']} broken, {t['survived'] - t['equivalent']} "
+          f"survived, {t['equivalent']} equivalent; score {t['score']}  ({time.time() - started:.0f} s)")
+    for pkg, s in sorted(summary["packages"].items()):
+        print(f"  {pkg}: {s}")
+    if args.record:
+        args.record.parent.mkdir(parents=True, exist_ok=True)
+        args.record.write_text(json.dumps({"command": " ".join(sys.argv), "seed": args.seed, "summary": summary,
+                                           "results": results}, indent=1) + "\n")
+    unexplained = [r for r in survivors if r["id"] not in EQUIVALENT]
+    return 1 if unexplained else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -78,6 +78,13 @@ FIRMWARE_TESTS = (
     "firmware_tests/test_trajectory_c.py",
     "firmware_tests/test_gaussian_membership.py",
 )
+# The slowest firmware tests repeat what the step-level ones check (the closed-loop
+# experiments: every step of the square and star, 2 min; a second rig generated for the
+# singular FK): left out of a mutant's run.
+FIRMWARE_DESELECT = (
+    "firmware_tests/test_equivalence_controller.py::test_closed_loop_experiment_matches_reference",
+    "firmware_tests/test_equivalence_model.py::test_fk_singular_where_all_q_vanish",
+)
 
 # Hand-written mutants of the classes an operator swap does not make (a factor, a swapped
 # argument, a seed): (path, exact old text, new text, name). Located by their text, so they
@@ -394,7 +401,7 @@ def _outcome(ws: Workspace, m: Mutant) -> tuple[str, str]:
         gen = ws.regenerate(templates_only=True)
     if gen.returncode != 0:
         return "broken", "generate: " + _tail(gen, 3)
-    proc = ws.pytest(FIRMWARE_TESTS)
+    proc = ws.pytest(FIRMWARE_TESTS, FIRMWARE_DESELECT)
     if proc.returncode != 0:
         return "killed", _tail(proc)
     return "survived", ""

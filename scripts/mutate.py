@@ -332,7 +332,10 @@ class Workspace:
         return subprocess.run([sys.executable, *args], cwd=self.root, env=self.env, capture_output=True, text=True,
                               timeout=timeout)
 
-    def pytest(self, paths, deselect=(), timeout=1800) -> subprocess.CompletedProcess:
+    timeout_s = 900.0   # one test run of one mutant; longer counts as killed ("timeout")
+
+    def pytest(self, paths, deselect=(), timeout=None) -> subprocess.CompletedProcess:
+        timeout = timeout or self.timeout_s
         args = ["-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", "-p", "no:randomly", *paths]
         for d in deselect:
             args += ["--deselect", d]
@@ -457,6 +460,7 @@ def main(argv=None) -> int:
     ap.add_argument("--path", action="append", default=[], help="only mutants of files whose path contains this")
     ap.add_argument("--budget-s", type=float, default=0.0, help="stop starting mutants after this many seconds")
     ap.add_argument("--record", type=Path, help="write the results here (JSON)")
+    ap.add_argument("--timeout-s", type=float, default=900.0, help="per test run of a mutant (longer: killed)")
     args = ap.parse_args(argv)
 
     mutants = handwritten_mutants() if args.handwritten else all_mutants()
@@ -482,6 +486,7 @@ def main(argv=None) -> int:
     results = []
     with tempfile.TemporaryDirectory(prefix="tpmgen-mutate-") as tmp:
         ws = Workspace(Path(tmp) / "tree")
+        ws.timeout_s = args.timeout_s
         for i, m in enumerate(mutants):
             if args.budget_s and time.time() - started > args.budget_s:
                 print(f"mutate: budget of {args.budget_s:.0f} s spent after {i} of {len(mutants)} mutants", file=sys.stderr)

@@ -134,3 +134,26 @@ def test_quintic_segment():
                 (60 * s - 180 * s**2 + 120 * s**3) / T**2 * d,
                 (60 - 360 * s + 360 * s**2) / T**3 * d)
         np.testing.assert_allclose(out, np.array(want), rtol=1e-12, atol=1e-14)
+
+
+@pytest.mark.oracle("eq 13-19", "b:fk_expr", by="numpy transcription (eq 17-19 as printed, the singularity scale)")
+def test_forward_kinematics_block_outputs():
+    """fk_expr's six outputs: S = Q1 Q2 + Q2 Q3 + Q1 Q3, the scale |S| is compared with
+    (Q1^2 + Q2^2 + Q3^2 + R1^2, docs/paper-corrections.md), eq 19's radicand and x_p, y_p,
+    z_p from eq 17-19 as printed (x_p through y_p), Q_i = joint offset + x1_i - R2."""
+    g = RIG.geometry
+    fn = numeric.block_function(_blocks()["fk_expr"])
+    R1, R2 = g.link_length_m, g.platform_radius_m
+    rng = np.random.default_rng(19)
+    for q in rng.uniform(0.0, g.stroke_m, (50, 3)):
+        S_, scale, radicand, x, y, z = (float(v) for v in fn(*q))
+        Q1, Q2, Q3 = g.joint_offset_m + q - R2
+        S = Q1 * Q2 + Q2 * Q3 + Q1 * Q3
+        yp = -((Q3**2 - Q1**2) * (2 * Q1 + Q2) + (Q1**2 - Q2**2) * (2 * Q1 + Q3)) / (2 * math.sqrt(3) * S)
+        xp = (yp * math.sqrt(3) * Q2 + Q1**2 - Q2**2) / (2 * Q1 + Q2)
+        rad = R1**2 - (xp - Q1) ** 2 - yp**2
+        assert S_ == pytest.approx(S, rel=1e-13)
+        assert scale == pytest.approx(Q1**2 + Q2**2 + Q3**2 + R1**2, rel=1e-13)
+        assert radicand == pytest.approx(rad, rel=1e-11, abs=1e-14)
+        assert (x, y) == (pytest.approx(xp, abs=1e-13), pytest.approx(yp, abs=1e-13))
+        assert z == pytest.approx(-math.sqrt(rad), abs=1e-13)

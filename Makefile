@@ -6,7 +6,7 @@ TPMGEN := $(VENV)/bin/tpmgen
 STAMP := $(VENV)/.tpmgen-installed
 JOBS ?= 2
 
-.PHONY: demo test setup sysdeps generate clean
+.PHONY: demo test setup sysdeps generate clean mutate traceability
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -24,10 +24,19 @@ generate: $(STAMP)
 
 # One BLAS thread per test worker: the workers already use both cores.
 test: setup
-	OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MPLBACKEND=Agg $(PY) -m pytest -q -n $(JOBS) -p no:cacheprovider
+	TPMGEN_NO_SKIP=1 OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MPLBACKEND=Agg $(PY) -m pytest -q -n $(JOBS) -p no:cacheprovider
 
 demo: setup
 	MPLBACKEND=Agg bash scripts/demo.sh $(TPMGEN)
 
 clean:
 	rm -rf build .pytest_cache
+
+# The full mutation campaign of symbolic/, the model blocks and templates/ (hours on 2 cores;
+# docs/mutation.md). One mutant at a time in a temporary copy of the tree.
+mutate: setup
+	$(PY) scripts/mutate.py --record bench/results/mutation/campaign.json
+
+# docs/traceability.md from the markers in the code and tests; CI checks it with --check.
+traceability: $(STAMP)
+	$(PY) scripts/traceability.py

@@ -46,18 +46,17 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 
-# What is mutated. Globs, relative to the repository; files that do not exist are skipped,
-# so the list holds today's and tomorrow's places of the model blocks.
+# What is mutated: the symbolic layer, the model layer and the templates (globs, relative to
+# the repository).
 MUTABLE = (
     "tpmgen/symbolic/*.py",
-    "tpmgen/codegen/model_blocks.py",
     "tpmgen/model/*.py",
     "templates/*.c.j2",
     "templates/*.h.j2",
     "templates/tpm_km.j2",
 )
 # Functions of the Python files that hold no formula (docs, caches, printing helpers): not mutated.
-SKIP_FUNCTIONS = {"_fixed_factor_rng", "function", "expressions", "__post_init__"}
+SKIP_FUNCTIONS = {"_fixed_factor_rng", "function", "formula_function", "expressions", "__post_init__"}
 
 PYTHON_TESTS = (
     "tests/oracles",

@@ -38,9 +38,8 @@ N_EQUATIONS = 53
 
 SYMBOLIC_DIR = "tpmgen/symbolic"
 FORMULA_FILE = "tpmgen/symbolic/controller.py"
-# The files that declare the firmware's model blocks (Block(...) calls); moved with the
-# model layer, so listed here once.
-MODEL_FILES = ("tpmgen/codegen/model_blocks.py", "tpmgen/model/blocks.py", "tpmgen/model/model_blocks.py")
+# The files that declare the firmware's model blocks (Block(...) calls).
+MODEL_FILES = ("tpmgen/model/formulas.py",)
 C_DIR = "generated_c/double"
 OTHER_GLOBS = ("tpmgen/vision/*.py", "tpmgen/reference/fuzzy.py", "tpmgen/trajectory.py")
 TEST_DIRS = ("tests",)

@@ -1,6 +1,6 @@
 """The plant's and the sensors' formula blocks against transcriptions typed from
 docs/model.md and the paper: the blocks are evaluated as the reference evaluates them (the
-C's blocks, tpmgen.symbolic.numeric.block_function), the expected values are plain numpy."""
+C's blocks, tpmgen.model.numeric.block_function), the expected values are plain numpy."""
 
 from __future__ import annotations
 

@@ -67,7 +67,7 @@ def test_sigterm_unwinds_to_143(monkeypatch, capsys):
 
 
 def test_verify_progress_on_stderr_and_none_under_json(monkeypatch, capsys):
-    from tpmgen.codegen import targets
+    from tpmgen.targets import build as targets
 
     def fake_verify(target, rig, precision, cases=10000, progress=None):
         for i, stage in enumerate(("ik", "fk", "flow", "rpa_deriv", "rpa_FG", "plant")):

@@ -21,6 +21,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from tpmgen.config import load_rig
+from tpmgen.model.numeric import formula_function
 from tpmgen.symbolic import controller as sc
 
 RIG = load_rig()
@@ -43,7 +44,7 @@ def evaluate(name: str, inputs: dict, gains: dict) -> tuple[float, ...]:
     gs = [gains[s.name] for s in f.gains]
     assert set(inputs) == {s.name for s in f.inputs}, f"{name}: inputs {sorted(inputs)}"
     assert set(gains) == {s.name for s in f.gains}, f"{name}: gains {sorted(gains)}"
-    return tuple(float(v) for v in f.function()(*ins, *gs))
+    return tuple(float(v) for v in formula_function(f)(*ins, *gs))
 
 
 def close(got, want, scale=1.0):

@@ -11,10 +11,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tpmgen.codegen import model_blocks
+from tpmgen.model import formulas as model_blocks
 from tpmgen.config import load_rig
 from tpmgen.reference.plant import Plant, initial_state
-from tpmgen.symbolic import numeric
+from tpmgen.model import numeric
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from test_pneumatics import _eq20, _random_states  # noqa: E402  (eq 20-24 typed from the paper)

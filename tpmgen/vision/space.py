@@ -18,7 +18,6 @@ import numpy as np
 from tpmgen.vision.camera import Camera
 from tpmgen.vision.errors import VisionInputError
 from tpmgen.vision.grayscale import LazyGray
-from tpmgen.vision.template import Template
 
 
 def pyr_down(image: np.ndarray, levels: int) -> np.ndarray:
@@ -88,7 +87,7 @@ class ImageSpace:
     def from_world(self, x_m: float, y_m: float):
         raise VisionInputError("a prediction in metres needs a calibrated matcher")
 
-    def prepare_template(self, template: Template):
+    def prepare_template(self, template: "tpmgen.vision.template.Template"):
         return template.image.astype(np.float32), template.features
 
 
@@ -234,7 +233,7 @@ class PlaneSpace:
         xm, ym = self.camera.pixel_to_world(u, v, self.height_m)
         return self.from_world(xm, ym)
 
-    def template_reference_m(self, template: Template) -> tuple[float, float]:
+    def template_reference_m(self, template: "tpmgen.vision.template.Template") -> tuple[float, float]:
         """The template's reference point on this plane (metres, grid frame), from what the
         template records: a patch's is the plane point of its reference pixel (the ROI centre);
         an object's is its area centroid on the plane, its coverage weighted by each pixel's
@@ -258,7 +257,7 @@ class PlaneSpace:
         total = float(wgt.sum())
         return float((wgt * cx).sum() / total), float((wgt * cy).sum() / total)
 
-    def prepare_template(self, template: Template):
+    def prepare_template(self, template: "tpmgen.vision.template.Template"):
         """The template resampled onto this plane (it was cut from a camera image), with its
         features carried over: the kind, polarity and symmetry as recorded, the support and
         coverage resampled, and the reference point mapped (``template_reference_m``). Nothing

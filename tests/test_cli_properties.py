@@ -158,7 +158,7 @@ def test_calibration_files_give_a_calibration_or_a_tpm_error(edits):
 
     cal = _good_cal()
     for key, value in edits:
-        holder, name = (cal["camera"], key.split(".")[1]) if key.startswith("camera.") else (cal, key)
+        holder, name = (cal.get("camera"), key.split(".")[1]) if key.startswith("camera.") else (cal, key)
         if not isinstance(holder, dict):
             continue
         if value == "<delete>":

@@ -257,6 +257,8 @@ def compare_steps(fw, rig, law, gains=None):
         a_model_log.append(np.array(last["a_model"]))
         record_worst(ref_ctrl, fw_ctrl, v_ref, v_fw, worst)
         plant.step(v_ref)
+    # The comparison means something only with both laws running, not in the safe state.
+    assert ref_ctrl.fault == 0 and fw_ctrl.fault == 0, (ref_ctrl.fault_name, fw_ctrl.fault_name)
     bad = {k: v for k, v in worst.items() if v > tols.get(k, tol)}
     assert not bad, bad
     if fw.precision == "double":
@@ -393,8 +395,8 @@ def test_set_gains_keeps_the_state_and_matches_the_reference(fw, rig):
 def test_every_membership_window_matches_the_reference(fw, rig, upper_width):
     """The step computes the memberships of the type-reduction window from b (unrolled), or
     of lo..hi when a runtime upper width is wider than the compiled window: open-loop
-    tracking errors from -60 to +60 mm take the fuzzy input across [-1, 1], saturation
-    included, so the window starts at every rule (b = 0 .. M - KM_WINDOW, the clamp near
+    tracking errors from -4.9 to +4.9 mm with a reference velocity take the fuzzy input
+    across [-1, 1], saturation included, so the window starts at every rule (b = 0 .. M - KM_WINDOW, the clamp near
     the top included). C and reference agree on every signal (bit for bit in double)."""
     import sympy as sp
 
@@ -422,14 +424,25 @@ def test_every_membership_window_matches_the_reference(fw, rig, upper_width):
     window = sp.lambdify((x_sym, w_sym), sf.triangular_window(x_sym, w_sym, n_rules), "math")
     firsts, spans = set(), set()
     worst = 0.0
-    for e in np.linspace(-0.06, 0.06, 241):
+    # Inside the supervisor's envelope: the tracking bound (5 mm), with the reference's
+    # velocity 20 e and acceleration 1000 e adding to S so that |S| passes the 9.9 m/s^2
+    # that fill the fuzzy input; pressures that change (a frozen reading with the valve open is a fault);
+    # five sweeps, each from a reset, shorter than the longest saturation run allowed.
+    for k, e in enumerate(np.linspace(-0.0049, 0.0049, 241)):
+        if k % 49 == 0:
+            ref_ctrl.reset()
+            fw_ctrl.reset()
         meas[:, 0] = q0 - e * np.array([1.0, 0.5, -0.25])
+        meas[:, 1], meas[:, 2] = 2.75e5 + 40.0 * (k % 5), 2.75e5 - 40.0 * (k % 3)
+        ref[:, 1] = 20.0 * e * np.array([1.0, 0.5, -0.25])
+        ref[:, 2] = 1000.0 * e * np.array([1.0, 0.5, -0.25])
         v_ref = ref_ctrl.step(ref, meas)
         v_fw = fw_ctrl.step(ref, meas)
         for name, value in ref_ctrl.last.items():
             if name in fw_ctrl.last:
                 worst = max(worst, float(np.max(np.abs(fw_ctrl.last[name] - value))) / max(1.0, float(np.max(np.abs(value)))))
         worst = max(worst, float(np.max(np.abs(v_fw - v_ref))))
+        assert ref_ctrl.fault == 0 and fw_ctrl.fault == 0, (ref_ctrl.fault_name, fw_ctrl.fault_name)
         for x in ref_ctrl.last["x_fz"]:
             lo, hi = (int(v) for v in window(x, w_u))
             spans.add(hi - lo)

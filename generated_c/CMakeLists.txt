@@ -12,7 +12,7 @@ option(TPM_BUILD_RUNNER "build the processor-in-the-loop test-vector runner" ON)
 option(TPM_BUILD_EXAMPLES "build the 200 Hz real-time loop example (Linux targets)" ON)
 set(TPM_RUNNER_MAX_N 2000 CACHE STRING "capacity of caller-sized arrays in the vector runner")
 
-set(TPM_SOURCES tpm_formulas.c tpm_util.c tpm_kinematics.c tpm_pneumatics.c tpm_plant.c tpm_fuzzy.c tpm_controller.c tpm_sim.c tpm_command.c tpm_trajectory.c)
+set(TPM_SOURCES tpm_formulas.c tpm_util.c tpm_kinematics.c tpm_pneumatics.c tpm_plant.c tpm_fuzzy.c tpm_controller.c tpm_supervisor.c tpm_sim.c tpm_command.c tpm_trajectory.c)
 # The firmware's warning policy; -ffp-contract=off keeps a*b+c unfused, as the reference computes it.
 set(TPM_STRICT_FLAGS -std=c99 -Wall -Wextra -Wpedantic -Wconversion -Wdouble-promotion -Wfloat-conversion -Werror -ffp-contract=off)
 

@@ -44,7 +44,7 @@ class FirmwareError(TpmError):
 
 _STATUS_EXCEPTIONS = {
     "TPM_E_NULL": InputError, "TPM_E_NONFINITE": InputError, "TPM_E_UNREACHABLE": UnreachableError,
-    "TPM_E_SINGULAR": SingularError, "TPM_E_RANGE": InputError,
+    "TPM_E_SINGULAR": SingularError, "TPM_E_RANGE": InputError, "TPM_E_GAINS": InputError,
 }
 
 
@@ -254,12 +254,53 @@ class FirmwareController:
         self.gains = gains
 
     def step(self, ref, meas) -> np.ndarray:
+        """One control period; returns the volts. A fault of the supervisor returns the safe
+        voltages (``fault`` names it); a NaN/infinite input or a pressure <= 0 raises
+        InputError, with the fault latched too."""
+        status, volts = self.step_status(ref, meas)
+        if status not in ("TPM_OK", "TPM_E_FAULT"):
+            exc = _STATUS_EXCEPTIONS.get(status, FirmwareError)
+            raise exc(f"tpm_controller_step: {status} ({dict((n, d) for n, _, d in abi.STATUS_CODES).get(status, '')}); "
+                      f"fault {self.fault_name} latched")
+        return volts
+
+    def step_status(self, ref, meas) -> tuple[str, np.ndarray]:
+        """tpm_controller_step without raising: the status name and the volts."""
         ref = np.asarray(ref, dtype=float)
         meas = np.asarray(meas, dtype=float)
         if ref.shape != (3, 4) or meas.shape != (3, 3):
             raise InputError(f"ref (3, 4) and meas (3, 3) expected, got {ref.shape} and {meas.shape}")
-        (volts,) = self.fw._checked("tpm_controller_step", self.struct, ref, meas)
-        return volts
+        status, (volts,) = self.fw.call("tpm_controller_step", self.struct, ref, meas)
+        return self.fw.status_names.get(status, f"status {status}"), volts
+
+    def tick(self) -> np.ndarray | None:
+        """The control timer's tick (tpm_controller_tick): None, or the safe volts when a fault
+        is latched (the watchdog's included)."""
+        status, (volts,) = self.fw.call("tpm_controller_tick", self.struct)
+        return volts if self.fw.status_names.get(status) == "TPM_E_FAULT" else None
+
+    def link_alive(self) -> None:
+        """Command-link activity (tpm_controller_link_alive): arms and restarts the link timeout."""
+        self.fw._checked("tpm_controller_link_alive", self.struct)
+
+    @property
+    def fault(self) -> int:
+        """The supervisor's latched fault (TPM_FAULT_*, 0 = none); reset() clears it."""
+        return int(self.struct.supervisor.fault)
+
+    @property
+    def fault_name(self) -> str:
+        from tpmgen.symbolic.supervisor import FAULT_NAMES
+
+        return FAULT_NAMES.get(self.fault, f"fault {self.fault}")
+
+    @property
+    def fault_actuator(self) -> int:
+        return int(self.struct.supervisor.fault_actuator)
+
+    @property
+    def fault_step(self) -> int:
+        return int(self.struct.supervisor.fault_step)
 
     @property
     def last(self) -> dict[str, np.ndarray]:

@@ -20,7 +20,7 @@
 
 #define RUNNER_PROTOCOL 1u
 #define RUNNER_QUIT 0xFFFFFFFFu
-#define RUNNER_ABI_SIGNATURE "f9c426387806c66b"
+#define RUNNER_ABI_SIGNATURE "804a406dbfd489d3"
 #define RUNNER_EXIT_PROTOCOL 3 /* malformed or truncated request */
 
 #ifdef TPM_SEMIHOSTING
@@ -47,6 +47,8 @@ static int get_tpm_signals(tpm_signals *s);
 static void put_tpm_signals(const tpm_signals *s);
 static int get_tpm_gains_derived(tpm_gains_derived *s);
 static void put_tpm_gains_derived(const tpm_gains_derived *s);
+static int get_tpm_supervisor(tpm_supervisor *s);
+static void put_tpm_supervisor(const tpm_supervisor *s);
 static int get_tpm_controller(tpm_controller *s);
 static void put_tpm_controller(const tpm_controller *s);
 static int get_tpm_command(tpm_command *s);
@@ -358,6 +360,42 @@ static void put_tpm_gains_derived(const tpm_gains_derived *s)
     put(&s->ff_friction, sizeof s->ff_friction);
 }
 
+static int get_tpm_supervisor(tpm_supervisor *s)
+{
+    int ok = 1;
+    ok = ok && get(&s->fault, sizeof s->fault);
+    ok = ok && get(&s->fault_actuator, sizeof s->fault_actuator);
+    ok = ok && get(&s->fault_step, sizeof s->fault_step);
+    ok = ok && get(s->frozen_steps, sizeof s->frozen_steps);
+    ok = ok && get(s->ref_frozen_steps, sizeof s->ref_frozen_steps);
+    ok = ok && get(s->p_frozen_steps, sizeof s->p_frozen_steps);
+    ok = ok && get(s->sat_steps, sizeof s->sat_steps);
+    ok = ok && get(s->residual, sizeof s->residual);
+    ok = ok && get(s->p_prev, sizeof s->p_prev);
+    ok = ok && get(&s->ticks, sizeof s->ticks);
+    ok = ok && get(&s->watchdog_armed, sizeof s->watchdog_armed);
+    ok = ok && get(&s->link_steps, sizeof s->link_steps);
+    ok = ok && get(&s->link_armed, sizeof s->link_armed);
+    return ok;
+}
+
+static void put_tpm_supervisor(const tpm_supervisor *s)
+{
+    put(&s->fault, sizeof s->fault);
+    put(&s->fault_actuator, sizeof s->fault_actuator);
+    put(&s->fault_step, sizeof s->fault_step);
+    put(s->frozen_steps, sizeof s->frozen_steps);
+    put(s->ref_frozen_steps, sizeof s->ref_frozen_steps);
+    put(s->p_frozen_steps, sizeof s->p_frozen_steps);
+    put(s->sat_steps, sizeof s->sat_steps);
+    put(s->residual, sizeof s->residual);
+    put(s->p_prev, sizeof s->p_prev);
+    put(&s->ticks, sizeof s->ticks);
+    put(&s->watchdog_armed, sizeof s->watchdog_armed);
+    put(&s->link_steps, sizeof s->link_steps);
+    put(&s->link_armed, sizeof s->link_armed);
+}
+
 static int get_tpm_controller(tpm_controller *s)
 {
     int ok = 1;
@@ -376,6 +414,7 @@ static int get_tpm_controller(tpm_controller *s)
     ok = ok && get(s->integral, sizeof s->integral);
     ok = ok && get(s->a_corr, sizeof s->a_corr);
     ok = ok && get_tpm_signals(&s->last);
+    ok = ok && get_tpm_supervisor(&s->supervisor);
     return ok;
 }
 
@@ -396,6 +435,7 @@ static void put_tpm_controller(const tpm_controller *s)
     put(s->integral, sizeof s->integral);
     put(s->a_corr, sizeof s->a_corr);
     put_tpm_signals(&s->last);
+    put_tpm_supervisor(&s->supervisor);
 }
 
 static int get_tpm_command(tpm_command *s)
@@ -703,7 +743,38 @@ static int call_tpm_controller_step(void)
     return 1;
 }
 
-/* 12: tpm_sim_run */
+/* 12: tpm_controller_tick */
+static int call_tpm_controller_tick(void)
+{
+    static tpm_controller a0_ctrl;
+    static tpm_real a1_volts[3];
+    int32_t status;
+    (void)memset(a1_volts, 0, sizeof a1_volts);
+    if (!get_tpm_controller(&a0_ctrl)) {
+        return 0;
+    }
+    status = (int32_t)tpm_controller_tick(&a0_ctrl, a1_volts);
+    put(&status, sizeof status);
+    put_tpm_controller(&a0_ctrl);
+    put(a1_volts, sizeof a1_volts);
+    return 1;
+}
+
+/* 13: tpm_controller_link_alive */
+static int call_tpm_controller_link_alive(void)
+{
+    static tpm_controller a0_ctrl;
+    int32_t status;
+    if (!get_tpm_controller(&a0_ctrl)) {
+        return 0;
+    }
+    status = (int32_t)tpm_controller_link_alive(&a0_ctrl);
+    put(&status, sizeof status);
+    put_tpm_controller(&a0_ctrl);
+    return 1;
+}
+
+/* 14: tpm_sim_run */
 static int call_tpm_sim_run(void)
 {
     static tpm_controller a0_ctrl;
@@ -742,7 +813,7 @@ static int call_tpm_sim_run(void)
     return 1;
 }
 
-/* 13: tpm_plant_params_default */
+/* 15: tpm_plant_params_default */
 static int call_tpm_plant_params_default(void)
 {
     static tpm_plant_params a0_params;
@@ -756,7 +827,7 @@ static int call_tpm_plant_params_default(void)
     return 1;
 }
 
-/* 14: tpm_plant_init */
+/* 16: tpm_plant_init */
 static int call_tpm_plant_init(void)
 {
     static tpm_plant a0_plant;
@@ -778,7 +849,7 @@ static int call_tpm_plant_init(void)
     return 1;
 }
 
-/* 15: tpm_plant_init_params */
+/* 17: tpm_plant_init_params */
 static int call_tpm_plant_init_params(void)
 {
     static tpm_plant a0_plant;
@@ -804,7 +875,7 @@ static int call_tpm_plant_init_params(void)
     return 1;
 }
 
-/* 16: tpm_plant_step */
+/* 18: tpm_plant_step */
 static int call_tpm_plant_step(void)
 {
     static tpm_plant a0_plant;
@@ -822,7 +893,7 @@ static int call_tpm_plant_step(void)
     return 1;
 }
 
-/* 17: tpm_plant_measure */
+/* 19: tpm_plant_measure */
 static int call_tpm_plant_measure(void)
 {
     static tpm_plant a0_plant;
@@ -839,7 +910,7 @@ static int call_tpm_plant_measure(void)
     return 1;
 }
 
-/* 18: tpm_command_decode */
+/* 20: tpm_command_decode */
 static int call_tpm_command_decode(void)
 {
     static uint8_t a0_msg[TPM_RUNNER_MAX_N];
@@ -864,7 +935,7 @@ static int call_tpm_command_decode(void)
     return 1;
 }
 
-/* 19: tpm_motion_init */
+/* 21: tpm_motion_init */
 static int call_tpm_motion_init(void)
 {
     static tpm_motion a0_motion;
@@ -882,7 +953,7 @@ static int call_tpm_motion_init(void)
     return 1;
 }
 
-/* 20: tpm_motion_submit */
+/* 22: tpm_motion_submit */
 static int call_tpm_motion_submit(void)
 {
     static tpm_motion a0_motion;
@@ -907,7 +978,7 @@ static int call_tpm_motion_submit(void)
     return 1;
 }
 
-/* 21: tpm_segment_eval */
+/* 23: tpm_segment_eval */
 static int call_tpm_segment_eval(void)
 {
     static tpm_real a0_p0_m[3];
@@ -935,7 +1006,7 @@ static int call_tpm_segment_eval(void)
     return 1;
 }
 
-/* 22: tpm_motion_step */
+/* 24: tpm_motion_step */
 static int call_tpm_motion_step(void)
 {
     static tpm_motion a0_motion;
@@ -958,7 +1029,7 @@ static int call_tpm_motion_step(void)
     return 1;
 }
 
-/* 23: tpm_cell_run */
+/* 25: tpm_cell_run */
 static int call_tpm_cell_run(void)
 {
     static tpm_controller a0_ctrl;
@@ -1009,7 +1080,7 @@ static void greet(void)
     const uint32_t protocol = RUNNER_PROTOCOL;
     const uint32_t real_size = (uint32_t)sizeof(tpm_real);
     const tpm_real probe = (tpm_real)1.5;
-    const uint32_t functions = 24U;
+    const uint32_t functions = 26U;
     const uint32_t max_n = (uint32_t)TPM_RUNNER_MAX_N;
     put("TPMR", 4U);
     put(&protocol, sizeof protocol);
@@ -1069,39 +1140,45 @@ int main(void)
             ok = call_tpm_controller_step();
             break;
         case 12U:
-            ok = call_tpm_sim_run();
+            ok = call_tpm_controller_tick();
             break;
         case 13U:
-            ok = call_tpm_plant_params_default();
+            ok = call_tpm_controller_link_alive();
             break;
         case 14U:
-            ok = call_tpm_plant_init();
+            ok = call_tpm_sim_run();
             break;
         case 15U:
-            ok = call_tpm_plant_init_params();
+            ok = call_tpm_plant_params_default();
             break;
         case 16U:
-            ok = call_tpm_plant_step();
+            ok = call_tpm_plant_init();
             break;
         case 17U:
-            ok = call_tpm_plant_measure();
+            ok = call_tpm_plant_init_params();
             break;
         case 18U:
-            ok = call_tpm_command_decode();
+            ok = call_tpm_plant_step();
             break;
         case 19U:
-            ok = call_tpm_motion_init();
+            ok = call_tpm_plant_measure();
             break;
         case 20U:
-            ok = call_tpm_motion_submit();
+            ok = call_tpm_command_decode();
             break;
         case 21U:
-            ok = call_tpm_segment_eval();
+            ok = call_tpm_motion_init();
             break;
         case 22U:
-            ok = call_tpm_motion_step();
+            ok = call_tpm_motion_submit();
             break;
         case 23U:
+            ok = call_tpm_segment_eval();
+            break;
+        case 24U:
+            ok = call_tpm_motion_step();
+            break;
+        case 25U:
             ok = call_tpm_cell_run();
             break;
         case RUNNER_QUIT:

@@ -20,7 +20,16 @@ STATUS_CODES = (
     ("TPM_E_CAPACITY", 6, "a fixed-size buffer or queue is full"),
     ("TPM_E_MESSAGE", 7, "a command message is malformed"),
     ("TPM_E_SEQUENCE", 8, "a command message is out of order"),
+    ("TPM_E_GAINS", 9, "a gain is outside its valid range (the gains table); nothing was changed"),
+    ("TPM_E_FAULT", 10, "the supervisor holds a latched fault (tpm_controller.supervisor.fault): the outputs "
+     "are the safe state until tpm_controller_init"),
 )
+
+
+def _fault_codes():
+    from tpmgen.symbolic.supervisor import FAULT_CODES
+
+    return FAULT_CODES
 
 
 @dataclass(frozen=True)
@@ -106,6 +115,15 @@ FUNCTIONS: tuple[Function, ...] = (
               _r("ref", ("TPM_N_ACTUATORS", 4), unit="m, m/s, m/s^2, m/s^3", doc="x_d and its three rates"),
               _r("meas", ("TPM_N_ACTUATORS", 3), unit="m, Pa, Pa", doc="encoder position, P_a, P_b"),
               _r("volts", (3,), "out", "V", "valve command voltages")), "controller"),
+    Function("tpm_controller_tick", "docs/safety.md",
+             "The control timer's tick, once per period, before the step: arms the missed-tick watchdog. "
+             "TICKS_MAX ticks without a step latch TPM_FAULT_WATCHDOG; then (or with any fault latched) the "
+             "safe voltages are written and TPM_E_FAULT returned.",
+             (Arg("ctrl", "tpm_controller", (), "inout"),
+              _r("volts", (3,), "out", "V", "the safe voltages when a fault is latched, else untouched")), "supervisor"),
+    Function("tpm_controller_link_alive", "docs/safety.md",
+             "Command-link activity (an accepted message or a heartbeat): arms the link timeout and restarts it.",
+             (Arg("ctrl", "tpm_controller", (), "inout"),), "supervisor"),
     Function("tpm_sim_run", "section 6", "The closed loop for n control periods in one call: at each step log the "
              "plant state, measure, run the controller, log the voltages, then advance the plant (not after the last).",
              (Arg("ctrl", "tpm_controller", (), "inout"), Arg("plant", "tpm_plant", (), "inout"),
@@ -216,6 +234,23 @@ STRUCTS: tuple[Struct, ...] = (
            + tuple(Field(n, "real", ("TPM_N_ACTUATORS", "TPM_N_RULES")) for n in RULE_SIGNAL_NAMES)),
     Struct("tpm_gains_derived", "Values computed from the gains by tpm_controller_init, used by every step.",
            _derived_gain_fields()),
+    Struct("tpm_supervisor", "The supervisor of one controller (docs/safety.md): the latched fault and the "
+           "state of its checks.", (
+        Field("fault", "i32", (), "", "TPM_FAULT_* latched (0: none); cleared only by tpm_controller_init"),
+        Field("fault_actuator", "i32", (), "", "the actuator whose sample raised it (-1: not one actuator's)"),
+        Field("fault_step", "u32", (), "", "the step that raised it"),
+        Field("frozen_steps", "u32", ("TPM_N_ACTUATORS",), "", "samples without an encoder change under force"),
+        Field("ref_frozen_steps", "u32", ("TPM_N_ACTUATORS",), "", "samples without one while the reference moves"),
+        Field("p_frozen_steps", "u32", ("TPM_N_ACTUATORS", 2), "", "samples of an identical pressure reading, "
+              "valve open"),
+        Field("sat_steps", "u32", ("TPM_N_ACTUATORS",), "", "length of the current saturation run"),
+        Field("residual", "real", ("TPM_N_ACTUATORS",), "m/s^2", "low-passed force-balance residual"),
+        Field("p_prev", "real", ("TPM_N_ACTUATORS", 2), "Pa", "previous pressure readings"),
+        Field("ticks", "u32", (), "", "ticks since the last step"),
+        Field("watchdog_armed", "i32", (), "", "1 once tpm_controller_tick was called"),
+        Field("link_steps", "u32", (), "", "steps since the last command-link activity"),
+        Field("link_armed", "i32", (), "", "1 once tpm_controller_link_alive was called"),
+    )),
     Struct("tpm_controller", "State of one controller for the three actuators.", (
         Field("gains", "tpm_gains", (), "", "the gains in use: the caller's, with the SMC's own estimate gains in "
               "the shared slots while the SMC runs (pass the caller's struct, not this one, to another law)"),
@@ -233,6 +268,7 @@ STRUCTS: tuple[Struct, ...] = (
         Field("integral", "real", ("TPM_N_ACTUATORS",)),
         Field("a_corr", "real", ("TPM_N_ACTUATORS",), "m/s^2", "correction of the pressure-based acceleration"),
         Field("last", "tpm_signals"),
+        Field("supervisor", "tpm_supervisor", (), "", "the supervisor's latched fault and its counters"),
     )),
     # -- command link and on-target trajectory (pick-and-place): new structs below --
     Struct("tpm_command", "One decoded command message (docs/protocol.md).", (

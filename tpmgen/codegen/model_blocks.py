@@ -161,7 +161,9 @@ def controller_step_blocks(rig) -> list[StepBlock]:
 
     derived = sc.derived_gains(rig.controller.ait2fc.rules)
     out = []
-    for name, f in sorted(sc.controller_formulas(rig).items()):
+    from tpmgen.symbolic.supervisor import supervisor_formulas
+
+    for name, f in sorted({**sc.controller_formulas(rig), **supervisor_formulas(rig)}.items()):
         out.append(StepBlock(f.name, f.equation, f.doc, f.inputs, f.gains, f.steps, f.outputs, f.constants,
                              derived))
     # The derived values themselves, computed by tpm_controller_init (printed without hoisting).

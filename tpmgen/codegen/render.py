@@ -27,6 +27,7 @@ PRECISION_FILES = (
     ("tpm_plant.c.j2", "tpm_plant.c"),
     ("tpm_fuzzy.c.j2", "tpm_fuzzy.c"),
     ("tpm_controller.c.j2", "tpm_controller.c"),
+    ("tpm_supervisor.c.j2", "tpm_supervisor.c"),
     ("tpm_sim.c.j2", "tpm_sim.c"),
     # -- command link and on-target trajectory (pick-and-place): new templates below --
     ("tpm_command.c.j2", "tpm_command.c"),

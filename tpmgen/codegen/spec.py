@@ -53,9 +53,27 @@ def build_spec(rig, precision: str) -> dict:
                                   for g in controller_constants(rig)["gains"]],
                            centres=[prec.literal(c) for c in controller_constants(rig)["centres"]]),
         "laws": [{"name": n, "value": v, "doc": d} for n, v, d in abi.LAW_CODES],
+        "faults": [{"name": n, "value": v, "doc": d} for n, v, d in abi._fault_codes()],
+        "supervisor_limits": _supervisor_limits(rig, prec),
+        "gain_ranges": _gain_ranges(prec),
     }
     spec["spec_hash"] = spec_hash(spec)
     return spec
+
+
+def _supervisor_limits(rig, prec) -> list[dict]:
+    from tpmgen.symbolic.supervisor import limits
+
+    return [{"name": f"TPM_SUP_{lim.name}", "value": f"{int(lim.value)}U" if lim.integer else prec.literal(lim.value),
+             "unit": lim.unit, "doc": lim.doc} for lim in limits(rig)]
+
+
+def _gain_ranges(prec) -> list[dict]:
+    """The gains table's ranges (tpmgen.symbolic.controller.GAIN_RANGES) for gains_valid."""
+    from tpmgen.symbolic.controller import GAIN_RANGES
+
+    return [{"name": n, "lo": prec.literal(lo), "hi": prec.literal(hi), "lo_op": ">" if lo_open else ">=",
+             "hi_op": "<" if hi_open else "<="} for n, (lo, hi, lo_open, hi_open) in GAIN_RANGES.items()]
 
 
 def _km_window(rig) -> int:

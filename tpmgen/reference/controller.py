@@ -16,6 +16,7 @@ from tpmgen.errors import InputError
 from tpmgen.reference import fuzzy as rf
 from tpmgen.symbolic import controller as sc
 from tpmgen.symbolic import fuzzy as sf
+from tpmgen.symbolic.supervisor import FAULT_VALUES
 
 N_ACTUATORS = 3
 LAWS = ("ait2fc-stfsmc", "pid", "smc")
@@ -67,6 +68,12 @@ class Controller:
         self.law = law
         self.record = bool(record)
         self.gains = sc.gain_values(rig)
+        bad = sc.gains_problems(self.gains)
+        if bad:
+            raise InputError(f"gains of rig {rig.name!r}: {'; '.join(bad)}")
+        from tpmgen.reference.supervisor import Supervisor
+
+        self.supervisor = Supervisor(rig)
         self._bind()
         if law != "pid":
             from tpmgen.reference.pneumatics import pneumatics
@@ -80,7 +87,11 @@ class Controller:
         unknown = [str(k) for k in gains if k not in self.gains]
         if unknown:
             raise InputError(f"gains: unknown {', '.join(unknown)}")
-        self.gains = {**self.gains, **{k: float(v) for k, v in gains.items()}}
+        new = {**self.gains, **{k: float(v) for k, v in gains.items()}}
+        bad = sc.gains_problems(new)
+        if bad:      # as TPM_E_GAINS: nothing changes
+            raise InputError(f"gains: {'; '.join(bad)}")
+        self.gains = new
         self._bind()
 
     def _law_gains(self) -> dict:
@@ -149,6 +160,36 @@ class Controller:
             self.integral = np.zeros(n)
         self.last: dict[str, np.ndarray] = {}
         self._log: dict[str, list] = {}
+        self.supervisor.reset()
+
+    # ------------------------------------------------------------------ supervisor
+    @property
+    def fault(self) -> int:
+        """The supervisor's latched fault (tpmgen.symbolic.supervisor.FAULT_CODES, 0 = none)."""
+        return self.supervisor.fault
+
+    @property
+    def fault_name(self) -> str:
+        from tpmgen.symbolic.supervisor import FAULT_NAMES
+
+        return FAULT_NAMES[self.supervisor.fault]
+
+    @property
+    def fault_actuator(self) -> int:
+        return self.supervisor.fault_actuator
+
+    @property
+    def fault_step(self) -> int:
+        return self.supervisor.fault_step
+
+    def tick(self):
+        """The control timer's tick (as tpm_controller_tick): None, or the safe volts when a
+        fault is latched (the watchdog's included)."""
+        return self.supervisor.safe_volts if self.supervisor.tick(self.steps) else None
+
+    def link_alive(self) -> None:
+        """Command-link activity (as tpm_controller_link_alive)."""
+        self.supervisor.link_alive()
 
     @property
     def signals(self) -> dict[str, np.ndarray]:
@@ -161,10 +202,20 @@ class Controller:
 
     def step(self, ref, meas) -> np.ndarray:
         """One control period: measurement path, law, voltage; returns volts (3,)."""
-        ref = _checked(ref, (N_ACTUATORS, 4), "ref")
-        meas = _checked(meas, (N_ACTUATORS, 3), "meas")
+        sup = self.supervisor
+        try:
+            ref = _checked(ref, (N_ACTUATORS, 4), "ref")
+            meas = _checked(meas, (N_ACTUATORS, 3), "meas")
+        except _NonFinite:
+            sup.latch(FAULT_VALUES["TPM_FAULT_NONFINITE"], -1, self.steps)
+            raise
         if np.any(meas[:, 1:] <= 0.0):
+            sup.latch(FAULT_VALUES["TPM_FAULT_PRESSURE_RANGE"], -1, self.steps)
             raise InputError(f"meas: chamber pressures must be > 0 Pa (absolute), got {meas[:, 1:].tolist()}")
+        # The supervisor (docs/safety.md): a latched fault holds the safe state; a sample that
+        # fails a check latches one before anything reaches the state.
+        if sup.fault != 0 or sup.check_inputs(ref, meas, self) != 0:
+            return sup.safe_volts
         sig: dict[str, np.ndarray] = {}
         x = meas[:, 0].copy()
 
@@ -209,6 +260,9 @@ class Controller:
         # 4. Voltage (sec 2, 6).
         volts = np.asarray(self._voltage(u, self.gains[BLEND_GAIN[self.law]]), dtype=float)
         sig.update(u=np.asarray(u, dtype=float), V=volts)
+        sup.last_volts = volts.copy()
+        if sup.check_state(self, volts) != 0:
+            return sup.safe_volts
         self.steps += 1
         self.last = {k: np.array(val, dtype=float) for k, val in sig.items()}
         if self.record:
@@ -275,6 +329,10 @@ class Controller:
         return u
 
 
+class _NonFinite(InputError):
+    """A NaN or infinite input (the supervisor latches TPM_FAULT_NONFINITE)."""
+
+
 def _checked(value, shape: tuple[int, ...], name: str) -> np.ndarray:
     try:
         arr = np.array(value, dtype=float)
@@ -283,5 +341,5 @@ def _checked(value, shape: tuple[int, ...], name: str) -> np.ndarray:
     if arr.shape != shape:
         raise InputError(f"{name}: expected shape {shape}, got {arr.shape}")
     if not np.all(np.isfinite(arr)):
-        raise InputError(f"{name}: contains NaN or Inf: {arr.tolist()!r}")
+        raise _NonFinite(f"{name}: contains NaN or Inf: {arr.tolist()!r}")
     return arr

@@ -80,7 +80,38 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_faults(args: argparse.Namespace) -> int:
+    from tpmgen import config
+    from tpmgen.output import emit_json, progress
+    from tpmgen.sim import faults
+
+    rig = config.load_rig(args.rig)
+    res = faults.campaign(rig, args.scenario, draws=args.draws,
+                          progress=None if args.quiet else progress)
+    if args.json:
+        emit_json(res)
+    else:
+        print(faults.format_campaign(res))
+    return 0
+
+
 def register(sub: argparse._SubParsersAction) -> None:
+    from tpmgen.sim.faults import SCENARIO_NAMES
+
+    flt = sub.add_parser("faults", help="fault campaign: injected faults against the firmware's supervisor",
+                         description="Each scenario injects one fault into the closed loop (firmware controller "
+                         "with its supervisor, firmware plant) and reports detection, latency, fault code, safe "
+                         "state, end-stop speed and final error; false trips are counted over the nominal runs "
+                         "and envelope draws (docs/safety.md).")
+    flt.add_argument("--scenario", default="all", metavar="NAME",
+                     help="all (default) or one of: " + ", ".join(SCENARIO_NAMES))
+    flt.add_argument("--rig", metavar="FILE", help="rig file (default: the embedded default rig)")
+    flt.add_argument("--draws", type=int, default=8, metavar="N",
+                     help="envelope draws for the false-trip count (default 8)")
+    flt.add_argument("--json", action="store_true", help="print one JSON object")
+    flt.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    flt.set_defaults(handler=_cmd_faults)
+
     sim = sub.add_parser("simulate", help="closed-loop simulation of a trajectory (paper section 6)",
                          description="Closed-loop simulation: path -> quintic time scaling -> IK -> controller "
                          "-> plant -> FK. TRAJECTORY is 'square', 'star' or a trajectory file; every point of it "

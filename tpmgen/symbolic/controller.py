@@ -167,6 +167,66 @@ GAIN_KEYS: dict[str, str] = {
     "v_win": "controller.stiction.velocity_window_m_per_s",
 }
 
+# The one table of every runtime gain's valid range: (low, high, low open, high open). The
+# firmware's tpm_controller_init and tpm_controller_set_gains reject a gain outside it
+# (TPM_E_GAINS), the reference's set_gains too, and a rig whose gains leave it does not
+# generate. The bounds hold every tuned and envelope value with room; upper bounds keep every
+# product of the step finite in float, and M0 >= 1 keeps M0^2 (a divisor) away from 0.
+GAIN_RANGES: dict[str, tuple[float, float, bool, bool]] = {
+    "c1": (0.0, 1e6, True, False), "c2": (0.0, 1e4, True, False), "phi": (1e-6, 1e3, False, False),
+    "filter_pole": (0.0, 1.0, False, True),
+    "g_s": (1e-6, 1e3, False, False), "g_u": (1e-6, 1e3, False, False),
+    "w_u": (1e-6, 10.0, False, False), "w_l": (1e-6, 10.0, False, False), "h_l": (1e-6, 1.0, False, False),
+    "alpha_slope": (-1e3, 1e3, False, False), "alpha_spread": (0.0, 1e3, False, False),
+    "eta1": (0.0, 1e3, True, False), "alpha_max": (1e-6, 1e3, False, False),
+    "eta2": (0.0, 1e4, True, False), "rho_max": (0.0, 1e3, True, False),
+    "M0": (1.0, 1e7, False, False), "M2": (0.0, 1e9, False, False),
+    "u_max": (1e-6, 1.0, False, False), "dz_frac": (0.0, 1.0, False, True),
+    "u_blend": (1e-6, 1.0, False, False), "u_blend_pid": (1e-6, 1.0, False, False),
+    "u_blend_smc": (1e-6, 1.0, False, False),
+    "kp": (0.0, 1e6, False, False), "ki": (0.0, 1e6, False, False), "kd": (0.0, 1e6, False, False),
+    "kff": (0.0, 1e6, False, False), "i_max": (1e-9, 1.0, False, False),
+    "eta": (0.0, 1e5, True, False), "k_switch": (0.0, 1e7, False, False),
+    "c1_smc": (0.0, 1e7, True, False), "c2_smc": (0.0, 1e5, True, False), "phi_smc": (1e-6, 1e3, False, False),
+    "w_ff": (0.0, 1.0, False, False), "w_fric": (0.0, 1.0, False, False), "v_fric": (1e-6, 10.0, False, False),
+    "tau_ff": (0.0, 0.05, False, False), "k_ffv": (0.0, 100.0, False, False), "k_ffa": (0.0, 100.0, False, False),
+    "w_pa": (0.0, 1.0, False, False), "lam_pa": (0.0, 1.0, False, True), "k_pa": (0.0, 2.0, False, False),
+    "kappa_pa": (0.0, 2.0, False, False), "v_stick": (0.0, 1.0, False, False),
+    "w_pa_smc": (0.0, 1.0, False, False), "lam_pa_smc": (0.0, 1.0, False, True),
+    "k_pa_smc": (0.0, 2.0, False, False), "kappa_pa_smc": (0.0, 2.0, False, False),
+    "v_stick_smc": (0.0, 1.0, False, False),
+    "area_est": (1e-6, 1.0, False, False), "m_est": (1e-3, 1e3, False, False),
+    "fv_est": (0.0, 1e5, False, False), "fc_est": (0.0, 1e5, False, False), "fs_est": (0.0, 1e5, False, False),
+    "a_fric": (0.0, 1e5, False, False),
+    "k_st": (0.0, 1.0, False, False), "k_st_pid": (0.0, 1.0, False, False), "k_st_smc": (0.0, 1.0, False, False),
+    "v_st": (1e-6, 10.0, False, False), "v_win": (1e-6, 10.0, False, False),
+}
+
+
+def gain_in_range(name: str, value: float) -> bool:
+    """Whether one gain's value lies inside its GAIN_RANGES entry (NaN never does)."""
+    lo, hi, lo_open, hi_open = GAIN_RANGES[name]
+    above = value > lo if lo_open else value >= lo
+    below = value < hi if hi_open else value <= hi
+    return bool(above and below)
+
+
+def gain_range_text(name: str) -> str:
+    lo, hi, lo_open, hi_open = GAIN_RANGES[name]
+    return f"{'(' if lo_open else '['}{lo!r}, {hi!r}{')' if hi_open else ']'}"
+
+
+def gains_problems(values: dict) -> list[str]:
+    """Every gain (symbol or name -> value) outside its range, and the cross-field condition
+    w_l <= w_u (the lower membership inside the upper), as messages."""
+    named = {str(k): float(v) for k, v in values.items()}
+    out = [f"{n} = {v!r}: expected in {gain_range_text(n)} ({GAIN_KEYS[n]})"
+           for n, v in named.items() if n in GAIN_RANGES and not gain_in_range(n, v)]
+    if "w_l" in named and "w_u" in named and not named["w_l"] <= named["w_u"]:
+        out.append(f"w_l = {named['w_l']!r}: expected <= w_u = {named['w_u']!r}")
+    return out
+
+
 # Rig constants; controller_formulas(rig) attaches their values.
 T = sp.Symbol("T", positive=True)                      # control period, s
 V_min, V_max, V_c = sp.symbols("V_min V_max V_c", real=True)

@@ -1,0 +1,150 @@
+"""The reference supervisor (docs/safety.md): the checks of every sample, the latched fault
+and the safe state, in the order templates/tpm_supervisor.c.j2 runs them.
+
+Its quantities come from tpmgen.symbolic.supervisor's formulas (lambdified, not retyped),
+its thresholds from that module's one limits table; only the comparisons and the counters
+are written here. The three actuators are judged together as arrays; the first fault (the
+watchdog's and the link's first, then by actuator, then by check) is the one latched.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from tpmgen.symbolic import supervisor as ss
+from tpmgen.symbolic.supervisor import FAULT_VALUES as F
+
+N_ACTUATORS = 3
+
+
+class Supervisor:
+    """The supervisor of one reference controller; ``reset()`` clears the fault."""
+
+    def __init__(self, rig):
+        self.rig = rig
+        self.lim = ss.limit_values(rig)
+        self._motion = ss.supervisor_formulas(rig)["supervisor_motion"].function()
+        va = rig.valve
+        self.v_centre, self.v_min, self.v_max = va.voltage_centre_v, va.voltage_min_v, va.voltage_max_v
+        self.stroke = rig.geometry.stroke_m
+        self.reset()
+
+    def reset(self) -> None:
+        n = N_ACTUATORS
+        self.fault = 0
+        self.fault_actuator = -1
+        self.fault_step = 0
+        self.frozen_steps = np.zeros(n, dtype=np.int64)
+        self.ref_frozen_steps = np.zeros(n, dtype=np.int64)
+        self.p_frozen_steps = np.zeros((n, 2), dtype=np.int64)
+        self.sat_steps = np.zeros(n, dtype=np.int64)
+        self.residual = np.zeros(n)
+        self.p_prev = np.zeros((n, 2))
+        self.ticks = 0
+        self.watchdog_armed = False
+        self.link_steps = 0
+        self.link_armed = False
+        self.last_volts = np.zeros(n)      # the C's last.V, zero after a reset
+
+    @property
+    def safe_volts(self) -> np.ndarray:
+        return np.full(N_ACTUATORS, float(self.v_centre))
+
+    def latch(self, fault: int, actuator: int, step: int) -> None:
+        if self.fault == 0:
+            self.fault, self.fault_actuator, self.fault_step = int(fault), int(actuator), int(step)
+
+    # ------------------------------------------------------------------ host calls
+    def tick(self, step: int) -> bool:
+        """tpm_controller_tick; True when a fault is latched (the safe volts go out)."""
+        self.watchdog_armed = True
+        if self.ticks < self.lim["TICKS_MAX"]:
+            self.ticks += 1
+        if self.ticks >= self.lim["TICKS_MAX"]:
+            self.latch(F["TPM_FAULT_WATCHDOG"], -1, step)
+        return self.fault != 0
+
+    def link_alive(self) -> None:
+        self.link_armed = True
+        self.link_steps = 0
+
+    # ------------------------------------------------------------------ checks
+    @staticmethod
+    def _run_length(count: np.ndarray, cond: np.ndarray, limit: float) -> np.ndarray:
+        """Counts while cond holds (up to limit), restarts at 0 when not; True at the limit."""
+        count[:] = np.where(cond, np.minimum(count + 1, int(limit)), 0)
+        return count >= limit
+
+    def check_inputs(self, ref: np.ndarray, meas: np.ndarray, ctrl) -> int:
+        """The checks before the law; latches and returns the first fault (0: none)."""
+        L = self.lim
+        fault, where = 0, -1
+        if self.watchdog_armed and self.ticks != 1:
+            fault = F["TPM_FAULT_WATCHDOG"]
+        self.ticks = 0
+        if self.link_armed:
+            if self.link_steps < L["LINK_TIMEOUT_STEPS"] + 1:
+                self.link_steps += 1
+            if fault == 0 and self.link_steps > L["LINK_TIMEOUT_STEPS"]:
+                fault = F["TPM_FAULT_LINK_TIMEOUT"]
+        x, pa, pb = meas[:, 0], meas[:, 1], meas[:, 2]
+        ref_bad = ((ref[:, 0] < 0.0) | (ref[:, 0] > self.stroke) | (np.abs(ref[:, 1]) > L["REF_V_MAX"])
+                   | (np.abs(ref[:, 2]) > L["REF_A_MAX"]) | (np.abs(ref[:, 3]) > L["REF_J_MAX"]))
+        pos_bad = (x < L["X_MIN"]) | (x > L["X_MAX"])
+        p_bad = (pa < L["P_MIN"]) | (pa > L["P_MAX"]) | (pb < L["P_MIN"]) | (pb > L["P_MAX"])
+        codes = np.where(ref_bad, F["TPM_FAULT_REFERENCE_RANGE"],
+                         np.where(pos_bad, F["TPM_FAULT_POSITION_RANGE"],
+                                  np.where(p_bad, F["TPM_FAULT_PRESSURE_RANGE"], 0)))
+        if ctrl.steps > 0:
+            v, a, margin, force, r_next = (np.asarray(o, dtype=float) for o in self._motion(
+                x, ctrl.x_prev, ctrl.v_raw_prev, pa, pb, self.residual))
+            open_v = np.abs(self.last_volts - self.v_centre)
+            still = x == ctrl.x_prev
+            frozen = self._run_length(self.frozen_steps, still & (np.abs(force) > L["FROZEN_FORCE"]),
+                                      L["FROZEN_STEPS"])
+            frozen = frozen | self._run_length(self.ref_frozen_steps, still & (np.abs(ref[:, 1]) > L["REF_MOVE_V"]),
+                                               L["REF_FROZEN_STEPS"])
+            for j in range(2):
+                p = meas[:, 1 + j]
+                away = (p > L["P_FROZEN_LO"]) & (p < L["P_FROZEN_HI"])
+                frozen = frozen | self._run_length(self.p_frozen_steps[:, j],
+                                                   (p == self.p_prev[:, j]) & (open_v > L["VALVE_OPEN_V"]) & away,
+                                                   L["P_FROZEN_STEPS"])
+            saturated = self._run_length(self.sat_steps, open_v >= L["SAT_V"], L["SAT_STEPS"])
+            plaus = np.where((np.abs(v) > L["V_MAX"]) | (np.abs(a) > L["A_MAX"]), F["TPM_FAULT_MOTION_RANGE"],
+                             np.where(margin < 0.0, F["TPM_FAULT_END_STOP_APPROACH"],
+                                      np.where(np.abs(r_next) > L["RESIDUAL_MAX"], F["TPM_FAULT_PRESSURE_INCONSISTENT"],
+                                               np.where(frozen, F["TPM_FAULT_SENSOR_FROZEN"],
+                                                        np.where(saturated, F["TPM_FAULT_SATURATION"], 0)))))
+            codes = np.where(codes == 0, plaus, codes)
+            self.residual = r_next.copy()
+        late = np.where((pa < L["SUPPLY_LOW"]) & (pb < L["SUPPLY_LOW"]), F["TPM_FAULT_SUPPLY_LOW"],
+                        np.where(np.abs(ref[:, 0] - x) > L["E_MAX"], F["TPM_FAULT_TRACKING"], 0))
+        codes = np.where(codes == 0, late, codes)
+        self.p_prev = meas[:, 1:].copy()
+        if fault == 0 and np.any(codes != 0):
+            where = int(np.flatnonzero(codes != 0)[0])
+            fault = int(codes[where])
+        if fault != 0:
+            self.latch(fault, where, ctrl.steps)
+        return fault
+
+    def check_state(self, ctrl, volts: np.ndarray) -> int:
+        """The checks after the law: finite filters and estimates, the output inside the
+        valve's range, each adaptive state inside its projection."""
+        from tpmgen.symbolic import controller as sc
+
+        g = ctrl._bound_gains
+        finite = (np.isfinite(ctrl.v_prev) & np.isfinite(ctrl.a_prev) & np.isfinite(ctrl.a_corr)
+                  & np.isfinite(ctrl.v_raw_prev) & np.isfinite(ctrl.a_raw_prev))
+        ok = finite & (volts >= self.v_min) & (volts <= self.v_max)
+        if ctrl.law == "ait2fc-stfsmc":
+            ok &= (ctrl.rho >= 0.0) & (ctrl.rho <= g[sc.rho_max])
+            ok &= np.all(np.abs(ctrl.alpha_l) <= g[sc.alpha_max], axis=1)
+            ok &= np.all(np.abs(ctrl.alpha_r) <= g[sc.alpha_max], axis=1)
+        elif ctrl.law == "pid":
+            ok &= np.abs(ctrl.integral) <= g[sc.i_max]
+        if not np.all(ok):
+            self.latch(F["TPM_FAULT_STATE"], -1, ctrl.steps)
+            return F["TPM_FAULT_STATE"]
+        return 0

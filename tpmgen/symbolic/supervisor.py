@@ -1,0 +1,183 @@
+"""The supervisor's per-sample formulas and limits (docs/safety.md).
+
+The supervisor runs before the control law in every step: it judges each sample against the
+physics of the rig, and a sample that fails latches a fault and puts out the safe state
+(every valve at its centre voltage) instead of reaching the controller's state. The
+quantities it judges are formulas of one actuator's sample and state, written here once; the
+comparisons with the limits are structure (tpmgen.reference.supervisor, templates/
+tpm_supervisor.c.j2 mirror each other).
+
+``limits(rig)`` is the one table of thresholds, each derived from the rig or fixed with its
+reason; the firmware bakes them in as TPM_SUP_* macros and the reference reads the same table.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import sympy as sp
+
+from tpmgen.symbolic import controller as sc
+
+
+def _sym(name: str, **assumptions) -> sp.Symbol:
+    return sp.Symbol(name, real=True, **assumptions)
+
+
+# Inputs of one actuator's sample and supervisor state.
+x_meas = sc.x_meas                 # encoder position, m
+x_prev = sc.x_prev                 # previous encoder position, m
+v_prev = _sym("v_raw_prev")        # previous raw velocity (x - x_prev) / T, m/s
+p_a, p_b = _sym("P_a"), _sym("P_b")
+r_prev = _sym("r_prev")            # low-passed force-balance residual, m/s^2
+v_meas, a_meas = _sym("v_meas"), _sym("a_meas")
+d_end = _sym("d_end")
+end_margin = _sym("end_margin")
+force = _sym("force")
+r_next = _sym("r_next")
+
+# Rig constants of the formulas (named in the expressions, values attached per rig).
+a_brake = sp.Symbol("a_brake", positive=True)        # deceleration the closed chambers surely give, m/s^2
+d_guard = sp.Symbol("d_guard", positive=True)        # the last part of the stroke, m
+v_creep = sp.Symbol("v_creep", positive=True)        # speed allowed into an end stop, m/s
+stroke = sp.Symbol("l_stroke", positive=True)
+area = sp.Symbol("A_piston", positive=True)
+mass = sp.Symbol("M_moving", positive=True)
+lam_r = sp.Symbol("lam_r", positive=True)            # residual low-pass pole
+
+
+@dataclass(frozen=True)
+class Limit:
+    name: str          # TPM_SUP_<NAME> in the firmware
+    value: float
+    unit: str
+    doc: str
+    integer: bool = False
+
+
+# Fault codes (tpm_fault in tpm.h): value, name, what it means. 0 is no fault.
+FAULT_CODES = (
+    ("TPM_FAULT_NONE", 0, "no fault"),
+    ("TPM_FAULT_NONFINITE", 1, "a reference or measurement value is NaN or infinite"),
+    ("TPM_FAULT_POSITION_RANGE", 2, "an encoder position outside the stroke"),
+    ("TPM_FAULT_PRESSURE_RANGE", 3, "a chamber pressure outside [vacuum limit, supply limit]"),
+    ("TPM_FAULT_MOTION_RANGE", 4, "an encoder step implies a speed or acceleration the rig cannot reach"),
+    ("TPM_FAULT_REFERENCE_RANGE", 5, "a reference outside the stroke or the speed, acceleration or jerk limits"),
+    ("TPM_FAULT_PRESSURE_INCONSISTENT", 6, "the chamber pressures disagree with the motion (force balance)"),
+    ("TPM_FAULT_SUPPLY_LOW", 7, "both chambers far below the supply: supply lost or a chamber vented"),
+    ("TPM_FAULT_SENSOR_FROZEN", 8, "no encoder change under a force or a reference that must move it (frozen "
+     "sensor or jam), or a pressure reading frozen with the valve open"),
+    ("TPM_FAULT_TRACKING", 9, "tracking error beyond its bound"),
+    ("TPM_FAULT_END_STOP_APPROACH", 10, "approaching an end stop faster than the chambers can brake"),
+    ("TPM_FAULT_SATURATION", 11, "the valve command saturated for too long"),
+    ("TPM_FAULT_STATE", 12, "the controller's state (filters, adaptive consequents, rho, integral) or output "
+     "not finite or outside its bounds"),
+    ("TPM_FAULT_WATCHDOG", 13, "a control tick missed, or a step without its tick (overrun)"),
+    ("TPM_FAULT_LINK_TIMEOUT", 14, "no command-link activity within the timeout"),
+)
+FAULT_NAMES = {value: name for name, value, _ in FAULT_CODES}
+FAULT_VALUES = {name: value for name, value, _ in FAULT_CODES}
+
+
+def _rig_values(rig) -> dict:
+    pn = rig.pneumatics
+    return {"A": math.pi * pn.bore_m**2 / 4, "M": pn.moving_mass_kg, "Ps": pn.supply_pressure_pa,
+            "Pe": pn.exhaust_pressure_pa, "Ks": pn.static_friction_n, "Kc": pn.coulomb_friction_n,
+            "Kf": pn.viscous_friction_n_s_per_m, "T": rig.control_period_s, "l": rig.geometry.stroke_m}
+
+
+def limits(rig) -> tuple[Limit, ...]:
+    """The supervisor's thresholds for a rig (docs/safety.md gives each one's reason)."""
+    r = _rig_values(rig)
+    T = r["T"]
+    # The largest acceleration physics allows: the full pressure force and the friction
+    # together, with half again for the model's error.
+    a_phys = 1.5 * (r["A"] * (r["Ps"] - r["Pe"]) + r["Ks"]) / r["M"]
+    span = r["Ps"] - r["Pe"]
+    steps = lambda seconds: max(1, int(round(seconds / T)))   # noqa: E731
+    return (
+        Limit("X_MIN", -0.002, "m", "lowest plausible encoder reading (2 mm outside the stroke)"),
+        Limit("X_MAX", r["l"] + 0.002, "m", "highest plausible encoder reading (2 mm outside the stroke)"),
+        Limit("P_MIN", 0.2 * r["Pe"], "Pa", "lowest plausible chamber pressure (a chamber cannot fall far "
+              "below the exhaust; 0 Pa is vacuum)"),
+        Limit("P_MAX", 1.35 * r["Ps"], "Pa", "highest plausible chamber pressure (the supply plus 35 %, the "
+              "regulator's tolerance of the robustness envelope)"),
+        Limit("V_MAX", 4.0, "m/s", "highest plausible speed (the valve's full opening moves the slide at ~3.5 m/s)"),
+        Limit("A_MAX", a_phys, "m/s^2", "highest plausible acceleration: 1.5 (A (P_s - P_e) + K_s) / M"),
+        Limit("REF_V_MAX", 1.0, "m/s", "reference speed limit"),
+        Limit("REF_A_MAX", 20.0, "m/s^2", "reference acceleration limit"),
+        Limit("REF_J_MAX", 2000.0, "m/s^3", "reference jerk limit"),
+        Limit("E_MAX", 0.005, "m", "tracking-error bound |x_d - x|"),
+        Limit("SUPPLY_LOW", r["Pe"] + 0.15 * span, "Pa", "both chambers below this: the supply is lost"),
+        Limit("FROZEN_FORCE", 3.0 * r["Ks"], "N", "a net pressure force that must move an unjammed piston "
+              "(three times the breakaway force)"),
+        Limit("FROZEN_STEPS", steps(0.02), "samples", "samples without an encoder change under that force",
+              integer=True),
+        Limit("REF_MOVE_V", 0.02, "m/s", "a reference speed that must change the encoder within REF_FROZEN_STEPS"),
+        Limit("REF_FROZEN_STEPS", steps(0.15), "samples", "samples without an encoder change at that reference "
+              "speed", integer=True),
+        Limit("P_FROZEN_STEPS", steps(0.05), "samples", "samples of an identical pressure reading with the valve "
+              "open (and the chamber away from supply and exhaust)", integer=True),
+        Limit("P_FROZEN_LO", r["Pe"] + 0.05 * span, "Pa", "a frozen pressure counts only above this (5 % of the "
+              "span above the exhaust) ..."),
+        Limit("P_FROZEN_HI", r["Ps"] - 0.05 * span, "Pa", "... and below this (5 % below the supply)"),
+        Limit("VALVE_OPEN_V", 0.5, "V", "|V - V_c| that counts as an open valve (beyond the dead zone)"),
+        Limit("RESIDUAL_MAX", 2.0 * (r["Ks"] + r["Kf"] * 1.0) / r["M"] + 10.0, "m/s^2",
+              "bound of the low-passed force-balance residual A (P_a - P_b) / M - a (friction at 1 m/s twice, "
+              "plus 10 m/s^2)"),
+        Limit("SAT_V", 4.5, "V", "|V - V_c| that counts as saturated (as the chatter metric)"),
+        Limit("SAT_STEPS", steps(0.3), "samples", "longest saturation run allowed", integer=True),
+        Limit("TICKS_MAX", 2, "ticks", "ticks without a step that trip the watchdog in tpm_controller_tick",
+              integer=True),
+        Limit("LINK_TIMEOUT_STEPS", steps(0.04), "samples", "steps without command-link activity (once armed)",
+              integer=True),
+    )
+
+
+def limit_values(rig) -> dict[str, float]:
+    return {lim.name: lim.value for lim in limits(rig)}
+
+
+def formula_constants(rig) -> dict[sp.Symbol, float]:
+    r = _rig_values(rig)
+    return {sc.T: r["T"], a_brake: 5.0, d_guard: 0.005, v_creep: 0.05, stroke: r["l"], area: r["A"],
+            mass: r["M"], lam_r: math.exp(-r["T"] / 0.02)}
+
+
+# The constants' reasons, for the docs (docs/safety.md).
+CONSTANT_DOCS = {
+    "a_brake": "5 m/s^2: a deceleration the closed chambers' air springs give at any stroke position",
+    "d_guard": "5 mm: the last part of the stroke, where only creeping is allowed",
+    "v_creep": "0.05 m/s: the speed allowed into an end stop",
+    "lam_r": "exp(-T / 20 ms): the residual's low-pass pole",
+}
+
+
+def supervisor_motion() -> sc.Formula:
+    """One actuator's sample judged against the previous one: the raw velocity and
+    acceleration the encoder step implies, the end-stop margin 2 a_brake max(d_end - d_guard,
+    0) + v_creep^2 - v^2 (negative: too fast to brake before the end in the direction of
+    motion), the net pressure force and the low-passed force-balance residual A (P_a - P_b)/M - a."""
+    steps = (
+        (v_meas, (x_meas - x_prev) / sc.T),
+        (a_meas, (v_meas - v_prev) / sc.T),
+        (d_end, sp.Piecewise((stroke - x_meas, v_meas > 0), (x_meas, True))),
+        (end_margin, 2 * a_brake * sp.Max(d_end - d_guard, 0) + v_creep**2 - v_meas * v_meas),
+        (force, area * (p_a - p_b)),
+        (r_next, lam_r * r_prev + (1 - lam_r) * (force / mass - a_meas)),
+    )
+    return sc.Formula("supervisor_motion", (x_meas, x_prev, v_prev, p_a, p_b, r_prev), (), steps,
+                      (v_meas, a_meas, end_margin, force, r_next), "docs/safety.md",
+                      "raw v and a of the encoder step, end-stop margin, net pressure force, force-balance residual")
+
+
+def supervisor_formulas(rig) -> dict[str, sc.Formula]:
+    consts = formula_constants(rig)
+    out = {}
+    for make in (supervisor_motion,):
+        f = make()
+        used = set().union(*(ex.free_symbols for _, ex in f.steps))
+        pairs = tuple((c, float(v)) for c, v in consts.items() if c in used)
+        out[f.name] = sc.Formula(f.name, f.inputs, f.gains, f.steps, f.outputs, f.equation, f.doc, pairs)
+    return out

@@ -108,7 +108,7 @@ def limits(rig) -> tuple[Limit, ...]:
         Limit("REF_V_MAX", 1.0, "m/s", "reference speed limit"),
         Limit("REF_A_MAX", 20.0, "m/s^2", "reference acceleration limit"),
         Limit("REF_J_MAX", 2000.0, "m/s^3", "reference jerk limit"),
-        Limit("E_MAX", 0.005, "m", "tracking-error bound |x_d - x|"),
+        Limit("E_MAX", 0.02, "m", "tracking-error bound |x_d - x| (the paper's plain law lags 5-10 mm on a fast sine)"),
         Limit("SUPPLY_LOW", r["Pe"] + 0.15 * span, "Pa", "both chambers below this: the supply is lost"),
         Limit("FROZEN_FORCE", 3.0 * r["Ks"], "N", "a net pressure force that must move an unjammed piston "
               "(three times the breakaway force)"),

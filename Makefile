@@ -6,7 +6,7 @@ TPMGEN := $(VENV)/bin/tpmgen
 STAMP := $(VENV)/.tpmgen-installed
 JOBS ?= 2
 
-.PHONY: demo test setup sysdeps generate clean
+.PHONY: demo test setup sysdeps generate clean fuzz
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -28,6 +28,10 @@ test: setup
 
 demo: setup
 	MPLBACKEND=Agg bash scripts/demo.sh $(TPMGEN)
+
+# libFuzzer harnesses under ASan+UBSan, both precisions, 60 s each (firmware_tests/fuzz/).
+fuzz: setup
+	$(PY) firmware_tests/fuzz/run_fuzz.py --seconds $${FUZZ_SECONDS:-60}
 
 clean:
 	rm -rf build .pytest_cache

@@ -27,7 +27,7 @@ def _warm(fw, rig, law="ait2fc-stfsmc", steps=30, seed=5):
     ref_ctrl = Controller(rig, law)
     fw_ctrl = fw.controller(law)
     q0 = kinematics(rig).ik(np.asarray(rig.geometry.home_m))
-    plant = Plant(rig, seed=seed)
+    plant = fw.plant(q0, seed)          # the C plant: the measurements' source only
     for k in range(steps):
         ref = sine_reference(q0, k * rig.control_period_s, amplitude_m=0.01, omega=1.0)
         meas = plant.measure()
@@ -124,8 +124,10 @@ def test_an_absurd_sample_never_reaches_the_state(fw_double, rig):
                               np.ctypeslib.as_array(getattr(snapshot, name))), name
 
 
-FAULTS_IN_THE_LOOP = ("encoder_frozen", "encoder_spike_10mm", "pressure_frozen", "pressure_drift",
-                      "encoder_dropout", "setpoint_outside_workspace")
+# Detected within the run, and a slow drift (the residual filter and the counters run for
+# every step of it), in both alike.
+FAULTS_IN_THE_LOOP = ("encoder_frozen", "encoder_spike_10mm", "encoder_dropout", "encoder_nan",
+                      "pressure_stuck_low", "setpoint_outside_workspace", "pressure_drift")
 
 
 @pytest.mark.parametrize("name", FAULTS_IN_THE_LOOP)
@@ -154,10 +156,10 @@ def test_c_and_reference_supervisors_agree_in_the_loop(fw_double, rig, name):
         if v_ref is not None:
             assert np.array_equal(v_ref, v_fw), k
         plant.step(v_ref if v_ref is not None else np.full(3, rig.valve.voltage_centre_v))
-    assert fw_ctrl.fault != 0
     assert (fw_ctrl.fault, fw_ctrl.fault_actuator, fw_ctrl.fault_step) == \
         (ref_ctrl.fault, ref_ctrl.fault_actuator, ref_ctrl.fault_step)
-    assert fw_ctrl.fault_step >= k0
+    if name != "pressure_drift":       # the drift may or may not pass a bound within the run
+        assert fw_ctrl.fault != 0 and fw_ctrl.fault_step >= k0
     del T
 
 

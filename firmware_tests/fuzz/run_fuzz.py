@@ -1,0 +1,74 @@
+"""Builds the libFuzzer harnesses of this folder against generated_c/ (both precisions, with
+AddressSanitizer and UndefinedBehaviorSanitizer, every finding fatal) and runs each for a
+bounded time or number of runs. Exit 0 when no harness crashed.
+
+    python firmware_tests/fuzz/run_fuzz.py [--seconds S | --runs N] [--out DIR]
+
+`make fuzz` runs it with --seconds 60; firmware_tests/test_fuzz.py with a few thousand runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+REPO = HERE.parents[1]
+HARNESSES = ("controller", "command")
+MAX_LEN = {"controller": 2048, "command": 1024}
+
+
+def compiler() -> str | None:
+    return shutil.which("clang-14") or shutil.which("clang")
+
+
+def build(harness: str, precision: str, out: Path) -> Path:
+    cc = compiler()
+    if cc is None:
+        raise RuntimeError("clang (clang-14) with libFuzzer is needed (scripts/install-system-deps.sh)")
+    src = REPO / "generated_c" / precision
+    exe = out / f"fuzz_{harness}_{precision}"
+    cmd = [cc, "-std=c99", "-O1", "-g", "-ffp-contract=off", "-fsanitize=fuzzer,address,undefined",
+           "-fno-sanitize-recover=all", "-I", str(src), *map(str, sorted(src.glob("*.c"))),
+           str(HERE / f"fuzz_{harness}.c"), "-lm", "-o", str(exe)]
+    subprocess.run(cmd, check=True, capture_output=True, text=True)
+    return exe
+
+
+def run(exe: Path, harness: str, runs: int | None, seconds: int | None, workdir: Path) -> dict:
+    args = [str(exe), f"-max_len={MAX_LEN[harness]}", "-seed=1", f"-artifact_prefix={workdir}/"]
+    args.append(f"-runs={runs}" if runs is not None else f"-max_total_time={seconds}")
+    proc = subprocess.run(args, capture_output=True, text=True, cwd=workdir)
+    done = re.findall(r"Done (\d+) runs", proc.stderr)
+    return {"harness": exe.name, "returncode": proc.returncode, "runs": int(done[-1]) if done else None,
+            "tail": proc.stderr.strip().splitlines()[-5:]}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    g = ap.add_mutually_exclusive_group()
+    g.add_argument("--seconds", type=int, default=None)
+    g.add_argument("--runs", type=int, default=None)
+    ap.add_argument("--out", default=None, help="folder for the builds and any crash artifacts")
+    args = ap.parse_args(argv)
+    seconds = args.seconds if args.runs is None and args.seconds is not None else (None if args.runs else 60)
+    out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="tpm-fuzz-"))
+    out.mkdir(parents=True, exist_ok=True)
+    failed = 0
+    for precision in ("double", "float"):
+        for harness in HARNESSES:
+            res = run(build(harness, precision, out), harness, args.runs, seconds, out)
+            print(f"{res['harness']}: {res['runs']} runs, exit {res['returncode']}")
+            if res["returncode"] != 0:
+                failed += 1
+                print("\n".join(res["tail"]))
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -129,10 +129,10 @@ def test_reference_grades_use_libm_exp():
 @pytest.mark.parametrize("sigmas", [None, RUNTIME_SIGMAS], ids=["compiled", "runtime"])
 def test_every_signal_matches_across_the_input_range(fw, gaussian_rig, sigmas):
     """Open loop (as test_every_membership_window_matches_the_reference): tracking errors
-    from -60 to +60 mm take the fuzzy input across [-1, 1], saturation included; the
-    memberships enter through the type-reduction weights xi_l, xi_r and y_l, y_r, u_fz.
-    Several rules carry weight at every input. The reference is at rest, so u_ff is the
-    model part alone: -w_ff F / G."""
+    within +-4.9 mm with a moving reference take the fuzzy input across [-1, 1],
+    saturation included; the memberships enter through the type-reduction weights xi_l,
+    xi_r and y_l, y_r, u_fz. Several rules carry weight at every input; the model
+    feed-forward acts."""
     rig = gaussian_rig
     ref_ctrl = Controller(rig, "ait2fc-stfsmc")
     fw_ctrl = fw.controller("ait2fc-stfsmc")
@@ -144,15 +144,24 @@ def test_every_signal_matches_across_the_input_range(fw, gaussian_rig, sigmas):
         ref_ctrl.set_gains({sym["w_u"]: sigmas[0], sym["w_l"]: sigmas[1]})
     q0 = kinematics(rig).ik(np.asarray(rig.geometry.home_m))
     meas = np.zeros((3, 3))
-    meas[:, 1], meas[:, 2] = 3.0e5, 2.5e5
     ref = np.zeros((3, 4))
     ref[:, 0] = q0
     worst: dict[str, float] = {}
     x_seen, weighted, u_ff = [], [], []
-    for e in np.linspace(-0.06, 0.06, 121):
+    # Inside the supervisor's envelope, as test_every_membership_window_matches_the_reference:
+    # errors within +-4.9 mm with a reference velocity 20 e and acceleration 1000 e, pressures
+    # that change, five sweeps each from a reset.
+    for k, e in enumerate(np.linspace(-0.0049, 0.0049, 241)):
+        if k % 49 == 0:
+            ref_ctrl.reset()
+            fw_ctrl.reset()
         meas[:, 0] = q0 - e * np.array([1.0, 0.5, -0.25])
+        meas[:, 1], meas[:, 2] = 3.0e5 + 40.0 * (k % 5), 2.5e5 - 40.0 * (k % 3)
+        ref[:, 1] = 20.0 * e * np.array([1.0, 0.5, -0.25])
+        ref[:, 2] = 1000.0 * e * np.array([1.0, 0.5, -0.25])
         v_ref = ref_ctrl.step(ref, meas)
         v_fw = fw_ctrl.step(ref, meas)
+        assert ref_ctrl.fault == 0 and fw_ctrl.fault == 0, (ref_ctrl.fault_name, fw_ctrl.fault_name)
         record_worst(ref_ctrl, fw_ctrl, v_ref, v_fw, worst)
         x_seen.extend(ref_ctrl.last["x_fz"])
         weighted.extend(np.sum(ref_ctrl.last["xi_l"] > 1e-3, axis=1))

@@ -107,7 +107,9 @@ def test_adaptive_parameters_stay_inside_their_bounds_under_sustained_error(rig)
     ctrl = rig.controller
     rig = dataclasses.replace(rig, controller=dataclasses.replace(
         ctrl, ait2fc=dataclasses.replace(ctrl.ait2fc, learning_rate_s_per_m=0.02)))
-    c = Controller(rig, "ait2fc-stfsmc", record=True)
+    # The law alone: a 100 mm error held for 20 s is what its projection is for, and what the
+    # supervisor refuses at the first sample.
+    c = Controller(rig, "ait2fc-stfsmc", record=True, supervised=False)
     bound = rig.controller.ait2fc.weight_bound
     rho_max = rig.controller.stfsmc.rho_max
     # The piston is held 100 mm behind the reference (actuator 1), ahead (actuator 2) and on

@@ -53,20 +53,24 @@ class _Bound:
 class Controller:
     """One controller for the three actuators.
 
-    ``Controller(rig, law="ait2fc-stfsmc" | "pid" | "smc", record=False)``.
+    ``Controller(rig, law="ait2fc-stfsmc" | "pid" | "smc", record=False, supervised=True)``.
     ``step(ref, meas) -> volts (3,)`` with ref (3, 4) = per actuator [x_d m, x_d' m/s,
     x_d'' m/s^2, x_d''' m/s^3] and meas (3, 3) = [x1 m (the encoder reading), P_a Pa, P_b Pa].
-    ``reset()`` returns to the initial state. ``last`` holds every signal of the latest step;
+    ``reset()`` returns to the initial state and clears the supervisor's fault (docs/safety.md:
+    ``fault``, ``tick()``, ``link_alive()``; ``supervised=False`` runs the law alone). ``last`` holds every signal of the latest step;
     with ``record=True`` ``signals`` gives each signal over all steps since the last reset
     (arrays (steps, 3), or (steps, 3, M) for the rule signals).
     """
 
-    def __init__(self, rig, law: str = "ait2fc-stfsmc", record: bool = False):
+    def __init__(self, rig, law: str = "ait2fc-stfsmc", record: bool = False, supervised: bool = True):
         if law not in LAWS:
             raise InputError(f"law: expected one of {', '.join(LAWS)}, got {law!r}")
         self.rig = rig
         self.law = law
         self.record = bool(record)
+        # False: the law alone, for studying it under inputs the supervisor refuses (the
+        # firmware always supervises; the input checks for NaN and pressure stay).
+        self.supervised = bool(supervised)
         self.gains = sc.gain_values(rig)
         bad = sc.gains_problems(self.gains)
         if bad:
@@ -214,7 +218,7 @@ class Controller:
             raise InputError(f"meas: chamber pressures must be > 0 Pa (absolute), got {meas[:, 1:].tolist()}")
         # The supervisor (docs/safety.md): a latched fault holds the safe state; a sample that
         # fails a check latches one before anything reaches the state.
-        if sup.fault != 0 or sup.check_inputs(ref, meas, self) != 0:
+        if self.supervised and (sup.fault != 0 or sup.check_inputs(ref, meas, self) != 0):
             return sup.safe_volts
         sig: dict[str, np.ndarray] = {}
         x = meas[:, 0].copy()
@@ -261,7 +265,7 @@ class Controller:
         volts = np.asarray(self._voltage(u, self.gains[BLEND_GAIN[self.law]]), dtype=float)
         sig.update(u=np.asarray(u, dtype=float), V=volts)
         sup.last_volts = volts.copy()
-        if sup.check_state(self, volts) != 0:
+        if self.supervised and sup.check_state(self, volts) != 0:
             return sup.safe_volts
         self.steps += 1
         self.last = {k: np.array(val, dtype=float) for k, val in sig.items()}

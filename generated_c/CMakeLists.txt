@@ -21,6 +21,7 @@ set(TPM_SOURCES
     tpm_plant.c
     tpm_fuzzy.c
     tpm_controller.c
+    tpm_supervisor.c
     tpm_sim.c
     tpm_command.c
     tpm_trajectory.c

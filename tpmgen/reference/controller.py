@@ -18,6 +18,7 @@ from tpmgen.reference import fuzzy as rf
 from tpmgen.symbolic import controller as sc
 from tpmgen.model.numeric import formula_function
 from tpmgen.symbolic import fuzzy as sf
+from tpmgen.symbolic.supervisor import FAULT_VALUES
 
 N_ACTUATORS = 3
 
@@ -53,21 +54,31 @@ class _Bound:
 class Controller:
     """One controller for the three actuators.
 
-    ``Controller(rig, law="ait2fc-stfsmc" | "pid" | "smc", record=False)``.
+    ``Controller(rig, law="ait2fc-stfsmc" | "pid" | "smc", record=False, supervised=True)``.
     ``step(ref, meas) -> volts (3,)`` with ref (3, 4) = per actuator [x_d m, x_d' m/s,
     x_d'' m/s^2, x_d''' m/s^3] and meas (3, 3) = [x1 m (the encoder reading), P_a Pa, P_b Pa].
-    ``reset()`` returns to the initial state. ``last`` holds every signal of the latest step;
+    ``reset()`` returns to the initial state and clears the supervisor's fault (docs/safety.md:
+    ``fault``, ``tick()``, ``link_alive()``; ``supervised=False`` runs the law alone). ``last`` holds every signal of the latest step;
     with ``record=True`` ``signals`` gives each signal over all steps since the last reset
     (arrays (steps, 3), or (steps, 3, M) for the rule signals).
     """
 
-    def __init__(self, rig, law: str = "ait2fc-stfsmc", record: bool = False):
+    def __init__(self, rig, law: str = "ait2fc-stfsmc", record: bool = False, supervised: bool = True):
         if law not in LAWS:
             raise InputError(f"law: expected one of {', '.join(LAWS)}, got {law!r}")
         self.rig = rig
         self.law = law
         self.record = bool(record)
+        # False: the law alone, for studying it under inputs the supervisor refuses (the
+        # firmware always supervises; the input checks for NaN and pressure stay).
+        self.supervised = bool(supervised)
         self.gains = sc.gain_values(rig)
+        bad = sc.gains_problems(self.gains)
+        if bad:
+            raise InputError(f"gains of rig {rig.name!r}: {'; '.join(bad)}")
+        from tpmgen.reference.supervisor import Supervisor
+
+        self.supervisor = Supervisor(rig)
         self._bind()
         if law != "pid":
             from tpmgen.reference.pneumatics import pneumatics
@@ -81,7 +92,11 @@ class Controller:
         unknown = [str(k) for k in gains if k not in self.gains]
         if unknown:
             raise InputError(f"gains: unknown {', '.join(unknown)}")
-        self.gains = {**self.gains, **{k: float(v) for k, v in gains.items()}}
+        new = {**self.gains, **{k: float(v) for k, v in gains.items()}}
+        bad = sc.gains_problems(new)
+        if bad:      # as TPM_E_GAINS: nothing changes
+            raise InputError(f"gains: {'; '.join(bad)}")
+        self.gains = new
         self._bind()
 
     def _law_gains(self) -> dict:
@@ -150,6 +165,36 @@ class Controller:
             self.integral = np.zeros(n)
         self.last: dict[str, np.ndarray] = {}
         self._log: dict[str, list] = {}
+        self.supervisor.reset()
+
+    # ------------------------------------------------------------------ supervisor
+    @property
+    def fault(self) -> int:
+        """The supervisor's latched fault (tpmgen.symbolic.supervisor.FAULT_CODES, 0 = none)."""
+        return self.supervisor.fault
+
+    @property
+    def fault_name(self) -> str:
+        from tpmgen.symbolic.supervisor import FAULT_NAMES
+
+        return FAULT_NAMES[self.supervisor.fault]
+
+    @property
+    def fault_actuator(self) -> int:
+        return self.supervisor.fault_actuator
+
+    @property
+    def fault_step(self) -> int:
+        return self.supervisor.fault_step
+
+    def tick(self):
+        """The control timer's tick (as tpm_controller_tick): None, or the safe volts when a
+        fault is latched (the watchdog's included)."""
+        return self.supervisor.safe_volts if self.supervisor.tick(self.steps) else None
+
+    def link_alive(self) -> None:
+        """Command-link activity (as tpm_controller_link_alive)."""
+        self.supervisor.link_alive()
 
     @property
     def signals(self) -> dict[str, np.ndarray]:
@@ -162,10 +207,20 @@ class Controller:
 
     def step(self, ref, meas) -> np.ndarray:
         """One control period: measurement path, law, voltage; returns volts (3,)."""
-        ref = _checked(ref, (N_ACTUATORS, 4), "ref")
-        meas = _checked(meas, (N_ACTUATORS, 3), "meas")
+        sup = self.supervisor
+        try:
+            ref = _checked(ref, (N_ACTUATORS, 4), "ref")
+            meas = _checked(meas, (N_ACTUATORS, 3), "meas")
+        except _NonFinite:
+            sup.latch(FAULT_VALUES["TPM_FAULT_NONFINITE"], -1, self.steps)
+            raise
         if np.any(meas[:, 1:] <= 0.0):
+            sup.latch(FAULT_VALUES["TPM_FAULT_PRESSURE_RANGE"], -1, self.steps)
             raise InputError(f"meas: chamber pressures must be > 0 Pa (absolute), got {meas[:, 1:].tolist()}")
+        # The supervisor (docs/safety.md): a latched fault holds the safe state; a sample that
+        # fails a check latches one before anything reaches the state.
+        if self.supervised and (sup.fault != 0 or sup.check_inputs(ref, meas, self) != 0):
+            return sup.safe_volts
         sig: dict[str, np.ndarray] = {}
         x = meas[:, 0].copy()
 
@@ -210,6 +265,9 @@ class Controller:
         # 4. Voltage (sec 2, 6).
         volts = np.asarray(self._voltage(u, self.gains[BLEND_GAIN[self.law]]), dtype=float)
         sig.update(u=np.asarray(u, dtype=float), V=volts)
+        sup.last_volts = volts.copy()
+        if self.supervised and sup.check_state(self, volts) != 0:
+            return sup.safe_volts
         self.steps += 1
         self.last = {k: np.array(val, dtype=float) for k, val in sig.items()}
         if self.record:
@@ -276,6 +334,10 @@ class Controller:
         return u
 
 
+class _NonFinite(InputError):
+    """A NaN or infinite input (the supervisor latches TPM_FAULT_NONFINITE)."""
+
+
 def _checked(value, shape: tuple[int, ...], name: str) -> np.ndarray:
     try:
         arr = np.array(value, dtype=float)
@@ -284,5 +346,5 @@ def _checked(value, shape: tuple[int, ...], name: str) -> np.ndarray:
     if arr.shape != shape:
         raise InputError(f"{name}: expected shape {shape}, got {arr.shape}")
     if not np.all(np.isfinite(arr)):
-        raise InputError(f"{name}: contains NaN or Inf: {arr.tolist()!r}")
+        raise _NonFinite(f"{name}: contains NaN or Inf: {arr.tolist()!r}")
     return arr

@@ -96,6 +96,14 @@ class Sampling:
     plant_substeps: int = spec("", "plant integration steps per control period (>= 10)", in_range(10, 10000))
 
 
+@dataclass(frozen=True)
+class PlantEffects:
+    """Effects of the real rig that the paper's plant leaves out (docs/twin.md); an absent
+    key turns its effect off."""
+    latency_s: float = spec("s", "loop latency from sensor sampling to valve actuation, fractions of a control "
+                            "period included (0: off)", in_range(0.0, 0.1), default=0.0)
+
+
 from tpmgen.controller_config import ControllerConfig, validate_controller  # noqa: E402
 
 
@@ -108,6 +116,8 @@ class Rig:
     sensors: Sensors
     sampling: Sampling
     controller: ControllerConfig
+    plant: PlantEffects = field(default_factory=PlantEffects,
+                                metadata={"unit": "", "doc": "twin effects of the simulated plant", "checks": ()})
     # Not part of the file: where it came from and the hash of its values.
     source: str = field(default="<default>", compare=False, metadata={"internal": True})
     hash: str = field(default="", compare=False, metadata={"internal": True})
@@ -317,10 +327,22 @@ def default_rig_text() -> str:
     return resources.files("tpmgen").joinpath("rigs", DEFAULT_RIG_NAME).read_text(encoding="utf-8")
 
 
+SHIPPED_RIGS = ("default", "ideal")   # tpmgen/rigs/<name>.toml: the twin, and the paper's plant
+
+
+def shipped_rig_text(name: str) -> str:
+    return resources.files("tpmgen").joinpath("rigs", f"{name}.toml").read_text(encoding="utf-8")
+
+
 def load_rig(path: str | Path | None = None) -> Rig:
-    """Loads a rig file, or the embedded default rig when ``path`` is None."""
+    """Loads a rig file, or the embedded default rig when ``path`` is None; a shipped rig's
+    name (``default``, ``ideal``) loads it unless a file of that name exists."""
     if path is None:
         return parse_rig(default_rig_text(), file="<default rig>")
+    if isinstance(path, str) and path in SHIPPED_RIGS and not Path(path).exists():
+        if path == "default":
+            return parse_rig(default_rig_text(), file="<default rig>")
+        return parse_rig(shipped_rig_text(path), file=f"<{path} rig>")
     p = Path(path)
     try:
         text = p.read_text(encoding="utf-8")

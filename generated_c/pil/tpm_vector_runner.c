@@ -20,7 +20,7 @@
 
 #define RUNNER_PROTOCOL 1u
 #define RUNNER_QUIT 0xFFFFFFFFu
-#define RUNNER_ABI_SIGNATURE "f9c426387806c66b"
+#define RUNNER_ABI_SIGNATURE "68b7bad4b5364e68"
 #define RUNNER_EXIT_PROTOCOL 3 /* malformed or truncated request */
 
 #ifdef TPM_SEMIHOSTING
@@ -78,6 +78,7 @@ static int get_tpm_plant_params(tpm_plant_params *s)
     ok = ok && get(&s->tau_v, sizeof s->tau_v);
     ok = ok && get(&s->restitution, sizeof s->restitution);
     ok = ok && get(&s->pressure_noise_pa, sizeof s->pressure_noise_pa);
+    ok = ok && get(&s->latency_s, sizeof s->latency_s);
     return ok;
 }
 
@@ -104,6 +105,7 @@ static void put_tpm_plant_params(const tpm_plant_params *s)
     put(&s->tau_v, sizeof s->tau_v);
     put(&s->restitution, sizeof s->restitution);
     put(&s->pressure_noise_pa, sizeof s->pressure_noise_pa);
+    put(&s->latency_s, sizeof s->latency_s);
 }
 
 static int get_tpm_plant(tpm_plant *s)
@@ -118,6 +120,9 @@ static int get_tpm_plant(tpm_plant *s)
     ok = ok && get(&s->rng_state, sizeof s->rng_state);
     ok = ok && get(&s->spare_normal, sizeof s->spare_normal);
     ok = ok && get(&s->has_spare, sizeof s->has_spare);
+    ok = ok && get(s->commands, sizeof s->commands);
+    ok = ok && get(&s->latency_steps, sizeof s->latency_steps);
+    ok = ok && get(&s->latency_fraction, sizeof s->latency_fraction);
     return ok;
 }
 
@@ -132,6 +137,9 @@ static void put_tpm_plant(const tpm_plant *s)
     put(&s->rng_state, sizeof s->rng_state);
     put(&s->spare_normal, sizeof s->spare_normal);
     put(&s->has_spare, sizeof s->has_spare);
+    put(s->commands, sizeof s->commands);
+    put(&s->latency_steps, sizeof s->latency_steps);
+    put(&s->latency_fraction, sizeof s->latency_fraction);
 }
 
 static int get_tpm_gains(tpm_gains *s)

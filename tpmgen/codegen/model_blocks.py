@@ -9,6 +9,7 @@ from tpmgen.symbolic import kinematics as sk
 from tpmgen.symbolic import linearization as sl
 from tpmgen.symbolic import pneumatics as pn
 from tpmgen.symbolic import sensors as ss
+from tpmgen.symbolic import twin as tw
 
 
 def kinematics_blocks(rig) -> list[Block]:
@@ -102,7 +103,9 @@ PLANT_PARAMETERS = (
 PLANT_EXTRA_PARAMETERS = (
     ("restitution", "1", "speed kept at an end stop (pneumatics.end_stop_restitution)"),
     ("pressure_noise_pa", "Pa", "pressure sensor noise, standard deviation (sensors.pressure_noise_std_pa)"),
+    ("latency_s", "s", "loop latency, sensor sampling to valve actuation (plant.latency_s; 0: off)"),
 )
+MAX_LATENCY_S = 0.1     # the longest loop latency the plant's command queue holds (plant.latency_s's range)
 PLANT_BAKED = (pn.k, pn.R_gas, pn.C0_SYMBOL)
 
 
@@ -112,7 +115,16 @@ def plant_parameter_values(rig) -> dict[str, float]:
     values = {sym.name: float(consts[sym]) for sym, _, _ in PLANT_PARAMETERS}
     values["restitution"] = float(rig.pneumatics.end_stop_restitution)
     values["pressure_noise_pa"] = float(rig.sensors.pressure_noise_std_pa)
+    values["latency_s"] = float(rig.plant.latency_s)
     return values
+
+
+def command_queue_length(rig) -> int:
+    """Commands the plant keeps for its latency: the whole control periods of MAX_LATENCY_S,
+    plus the one being replaced and the one replacing it."""
+    import math
+
+    return int(math.floor(MAX_LATENCY_S * rig.sampling.control_rate_hz + 1e-9)) + 2
 
 
 def plant_blocks(rig) -> list[Block]:
@@ -140,6 +152,9 @@ def plant_blocks(rig) -> list[Block]:
               (rp.STEP, pn.spool, rp.SPOOL_RATE, pn.tau_v, *dead_zone_params), rp.spool_edges_along_step()),
         Block("plant_rest_pressure_expr", "", "chamber pressure of the plant at rest",
               (pn.P_s, pn.P_e), (rp.REST_PRESSURE,)),
+        Block("plant_latency_split_expr", "twin: loop latency",
+              "the latency in plant steps: whole steps, then the fraction of one (near-whole delays snapped)",
+              (tw.latency, tw.substep, tw.tolerance), tw.latency_split()),
     ]
 
 
@@ -234,6 +249,7 @@ def plant_default_constants(rig, precision: str = "double") -> list[tuple[str, f
     units = {sym.name: (unit, doc) for sym, unit, doc in PLANT_PARAMETERS}
     units.update({name: (unit, doc) for name, unit, doc in PLANT_EXTRA_PARAMETERS})
     out = [(f"TPM_PLANT_{name.upper()}", value, *units[name]) for name, value in plant_parameter_values(rig).items()]
+    out.append(("TPM_PLANT_MAX_LATENCY_S", MAX_LATENCY_S, "s", "longest loop latency the command queue holds"))
     out.append(("TPM_PLANT_EVENT_TOLERANCE", event_time_tolerance(precision), "1",
                 "event bracket width as a fraction of the step"))
     return out
@@ -253,5 +269,6 @@ def integer_constants(rig) -> list[tuple[str, int, str]]:
         ("TPM_PLANT_SUBSTEPS", rig.sampling.plant_substeps, "plant steps per control period"),
         ("TPM_PLANT_MAX_EVENTS", _plant_limits()[0], "located plant events per actuator and step, at most"),
         ("TPM_PLANT_EVENT_ITERATIONS", _plant_limits()[1], "regula falsi steps per plant event, at most"),
+        ("TPM_PLANT_COMMAND_QUEUE", command_queue_length(rig), "commands the plant's latency queue holds"),
     ]
 

@@ -155,7 +155,7 @@ def _functions(rig):
         return numeric.block_function(blocks[name], scalar=True, functions=functions, bound=params)
 
     return (fn("plant_mode_rates_expr", called), fn("plant_stick_expr"), fn("plant_dead_zone_edges_expr"),
-            fn("plant_spool_edges_along_expr"))
+            fn("plant_spool_edges_along_expr"), fn("plant_latency_split_expr"))
 
 
 class Plant:
@@ -172,11 +172,28 @@ class Plant:
         self.state = initial_state(rig, pistons_m)
         self._encoder = numeric.lambdify(sensors.position, sensors.encoder_reading().subs(sensors.constants(rig)))
         self._pressure = numeric.lambdify(sensors.pressure, sensors.pressure_reading().subs(sensors.constants(rig)))
-        self._rates_fn, self._stick_fn, self._edges_fn, self._edges_along_fn = _functions(rig)
+        self._rates_fn, self._stick_fn, self._edges_fn, self._edges_along_fn, split_fn = _functions(rig)
+        self._init_latency(rig, split_fn)
         self.noise = GaussianNoise(seed)
         self.time_s = 0.0
         self.events = {"friction": 0, "valve": 0}   # located events so far (all actuators)
         self.edge_fallbacks = 0    # edge crossings Newton's root left to regula falsi
+
+    def _init_latency(self, rig, split_fn) -> None:
+        """The loop latency's queue of commands (valve centred before the first) and its split
+        into whole plant steps and a fraction of one (tpmgen.symbolic.twin.latency_split)."""
+        from tpmgen.codegen.model_blocks import MAX_LATENCY_S, command_queue_length
+
+        latency = float(rig.plant.latency_s)
+        if not (0.0 <= latency <= MAX_LATENCY_S):
+            raise InputError(f"plant.latency_s: got {latency!r} s; expected a value in [0, {MAX_LATENCY_S}]")
+        whole, fraction = split_fn(self.dt_s, event_time_tolerance("double"))   # latency_s: bound
+        self.latency_steps = int(whole)
+        self.latency_fraction = float(fraction)
+        queue = command_queue_length(rig)
+        if not (0 <= self.latency_steps < (queue - 1) * self.substeps):
+            raise InputError(f"plant.latency_s: got {latency!r} s; the command queue holds {queue - 2} periods")
+        self.commands = [[float(rig.valve.voltage_centre_v)] * N_ACTUATORS for _ in range(queue)]
 
     # ------------------------------------------------------------- one actuator, scalars
     def _rates(self, s, volts, sigma):
@@ -310,8 +327,7 @@ class Plant:
                     return tau, at, True
         return (horizon, at, False) if first is not None else None
 
-    def _substep_actuator(self, s, volts):
-        h = self.dt_s
+    def _substep_actuator(self, s, volts, h):
         for n in range(MAX_EVENTS + 1):
             sigma = self.mode(s)
             k1 = self._rates(s, volts, sigma)
@@ -339,21 +355,39 @@ class Plant:
                 end[1] = -self.restitution * end[1]
         return end
 
-    def substep(self, volts: np.ndarray) -> None:
-        """One sub-step of dt_s at held voltages for each actuator: RK4 in its mode with the
-        events located, then the end stops."""
+    def substep(self, volts: np.ndarray, h: float | None = None) -> None:
+        """One sub-step of h (default dt_s) at held voltages at the valves for each actuator:
+        RK4 in its mode with the events located, then the end stops."""
+        h = self.dt_s if h is None else float(h)
         new = np.empty_like(self.state)
         for i in range(N_ACTUATORS):
-            new[i] = self._substep_actuator([float(x) for x in self.state[i]], float(volts[i]))
+            new[i] = self._substep_actuator([float(x) for x in self.state[i]], float(volts[i]), h)
         self.state = new
 
     def step(self, volts) -> None:
-        """Advances one control period with the command voltages (3,) held."""
+        """Advances one control period with the command voltages (3,) sent now: they reach the
+        valves after the loop latency (plant.latency_s), the earlier commands held until then."""
         v = np.asarray(volts, dtype=float)
         if v.shape != (N_ACTUATORS,) or not np.all(np.isfinite(v)):
             raise InputError(f"volts: expected 3 finite voltages, got {volts!r}")
-        for _ in range(self.substeps):
-            self.substep(v)
+        self.commands = [[float(x) for x in v]] + self.commands[:-1]
+        periods, within = divmod(self.latency_steps, self.substeps)
+        h = self.dt_s
+        first = self.latency_fraction * h
+        old, new = self.commands[periods + 1], self.commands[periods]
+        for k in range(self.substeps):
+            state = np.empty_like(self.state)
+            for i in range(N_ACTUATORS):
+                s = [float(x) for x in self.state[i]]
+                if k < within:
+                    s = self._substep_actuator(s, old[i], h)
+                elif k == within and self.latency_fraction > 0.0:
+                    s = self._substep_actuator(s, old[i], first)
+                    s = self._substep_actuator(s, new[i], h - first)
+                else:
+                    s = self._substep_actuator(s, new[i], h)
+                state[i] = s
+            self.state = state
         self.time_s += self.rig.control_period_s
 
     def measure(self) -> np.ndarray:

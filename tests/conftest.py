@@ -16,3 +16,9 @@ def rig():
 def rig_text():
     """The embedded default rig's TOML text."""
     return default_rig_text()
+
+
+@pytest.fixture(scope="session")
+def ideal_rig():
+    """The shipped ideal rig: the paper's plant, every twin effect off."""
+    return load_rig("ideal")

@@ -1,4 +1,4 @@
-"""Closed loop on the reference plant: AIT2FC-STFSMC follows a quintic move on one actuator."""
+"""Closed loop on the reference plant (the ideal rig): AIT2FC-STFSMC follows a quintic move on one actuator."""
 
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ HOLD_S = 0.5
 
 
 def run(law: str):
-    rig = load_rig()
+    rig = load_rig("ideal")   # the paper's plant: this test holds it to its accuracy
     plant = Plant(rig, seed=3)
     ctrl = Controller(rig, law, record=True)
     x0 = plant.state[:, 0].copy()

@@ -9,6 +9,12 @@ from tpmgen.reference.plant import Plant, initial_state
 CENTRE = 5.0
 
 
+@pytest.fixture(scope="module")
+def rig(ideal_rig):
+    """The paper's plant: these tests drive the valve without the twin's loop latency."""
+    return ideal_rig
+
+
 def _plant(rig, pa, pb, x1=0.25, **kw):
     plant = Plant(rig, pistons_m=[x1, x1, x1], **kw)
     plant.state[:, 2] = pa

@@ -21,7 +21,8 @@ duration_s = 0.3
 
 @pytest.fixture(scope="module")
 def rig():
-    return config.load_rig()
+    """The ideal rig: these tests hold the paper's plant to its accuracy (the twin: test_twin_*)."""
+    return config.load_rig("ideal")
 
 
 @pytest.fixture(scope="module")
@@ -205,8 +206,8 @@ def test_robustness_sweep_parallel_matches_serial(rig, short_path):
 
 
 @pytest.mark.parametrize("name", ["square", "star"])
-def test_default_rig_meets_the_tracking_targets(rig, name):
-    """Issue 5's accuracy targets on the default rig (firmware loop, seed 0): per-axis RMSE
+def test_ideal_rig_meets_the_tracking_targets(rig, name):
+    """The accuracy targets on the ideal rig (the paper's plant) (firmware loop, seed 0): per-axis RMSE
     <= 0.5 mm, end-effector error <= 2 mm, at least 2x below the PID. The SMC, tuned with
     the same objective and limit, is 1.6-2.4x less accurate per axis over seeds 0-9
     (docs/benchmarks.md)."""
@@ -221,7 +222,7 @@ def test_default_rig_meets_the_tracking_targets(rig, name):
 
 
 @pytest.mark.parametrize("name", ["square", "star"])
-def test_default_valve_command_keeps_the_tuning_limit_on_held_out_seeds(rig, name):
+def test_ideal_plant_valve_command_keeps_the_tuning_limit_on_held_out_seeds(rig, name):
     """The gains were tuned with a 0.2 V limit on the worst-axis RMS change of the valve
     command per step, pooled over pressure-noise seeds 101-105 (tpmgen.sim.tuning). On the
     benchmark's seeds 0-9, which the tuning did not see, the pooled figure stays within 5 %

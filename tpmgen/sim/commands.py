@@ -23,11 +23,24 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     rig = config.load_rig(args.rig)
     path = trajectory.load(args.trajectory)
     margins = path.check(rig)          # every point, before anything runs
+    if args.log:
+        from pathlib import Path
+
+        from tpmgen.errors import InputError
+
+        parent = Path(args.log).parent
+        if not parent.is_dir():
+            raise InputError(f"--log: {args.log}: the directory {parent} does not exist")
     bar = Progress(f"simulate {path.name} ({args.backend})", path.duration_s, enabled=not args.quiet, unit=" s")
     r = loop.run(path, rig, controller=args.controller, backend=args.backend, seed=args.seed,
                  progress=bar.update, check=False)
     bar.close()
     m = metrics.compute(r, rig)
+    log = None
+    if args.log:
+        from tpmgen.sim import logfile
+
+        log = str(logfile.write(r, args.log))
     plots = []
     if args.plot:
         from tpmgen.sim.plots import write_figures
@@ -41,13 +54,15 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
             **m.as_dict(), "wall_s": r.wall_s, "total_wall_s": time.perf_counter() - t0,
             "real_time_factor": r.duration_s / max(r.wall_s, 1e-12),
             "stroke_margins_m": margins.as_dict(), "paper": metrics.paper_values(r.trajectory),
-            "plots": plots,
+            "plots": plots, "log": log,
         }
         emit_json(out)
     else:
-        print(metrics.report_table(r, m))
+        print(metrics.report_table(r, m, rig.name))
         for p in plots:
             print(f"wrote {p}")
+        if log:
+            print(f"wrote {log}")
     return 0
 
 
@@ -90,9 +105,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     sim.add_argument("--backend", choices=BACKENDS, default=DEFAULT_BACKEND,
                      help=f"firmware: the whole loop in the generated C; reference: in Python "
                           f"(default {DEFAULT_BACKEND})")
-    sim.add_argument("--rig", metavar="FILE", help="rig file (default: the embedded default rig)")
+    sim.add_argument("--rig", metavar="FILE", help="rig file, or 'ideal' (the paper's plant) or 'default' "
+                     "(the twin; the default)")
     sim.add_argument("--seed", type=int, default=0, help="pressure-noise seed (default 0)")
-    sim.add_argument("--plot", metavar="DIR", help="write PNG figures like the paper's Figures 9-12 / 14-17")
+    sim.add_argument("--plot", metavar="DIR", help="write PNG figures like the paper's Figures 9-12 / 14-17, "
+                     "and the valve command's spectrum")
+    sim.add_argument("--log", metavar="FILE.csv", help="write the time series (docs/simulation.md: time; per axis "
+                     "reference, measured position, Pa, Pb, command volts; fault)")
     sim.add_argument("--json", action="store_true", help="print one JSON object")
     sim.add_argument("--quiet", action="store_true", help="no progress on stderr")
     sim.set_defaults(handler=_cmd_simulate)

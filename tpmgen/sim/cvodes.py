@@ -20,6 +20,7 @@ integration restarts anyway; the dead zone is a kink (continuous), which CVODES 
 from __future__ import annotations
 
 import functools
+import math
 
 import numpy as np
 import sympy as sp
@@ -242,9 +243,37 @@ def _bisect(pred, h: float) -> tuple[float, float]:
     return lo, hi
 
 
+def valve_segments(rig, volts: np.ndarray, latency_s: float | None = None):
+    """The voltages at the valves for commands (N, 3) sent at the control instants: per
+    period k, a list of (duration s, volts (3,)) with the loop latency L (plant.latency_s)
+    applied. Written from the definition (the command sent at t_j reaches the valve at
+    t_j + L; before the first, the valve is centred), independently of the plant's split."""
+    volts = np.asarray(volts, dtype=float)
+    ts = rig.control_period_s
+    latency = float(rig.plant.latency_s if latency_s is None else latency_s)
+    whole = int(math.floor(latency / ts + 1e-9))
+    offset = latency - whole * ts
+    if offset < 1e-12:
+        offset = 0.0
+    centre = np.full(3, rig.valve.voltage_centre_v)
+
+    def sent(j):
+        return volts[j] if j >= 0 else centre
+
+    out = []
+    for k in range(volts.shape[0]):
+        if offset > 0.0:
+            out.append([(offset, sent(k - whole - 1)), (ts - offset, sent(k - whole))])
+        else:
+            out.append([(ts, sent(k - whole))])
+    return out
+
+
 def integrate_profile(rig, volts: np.ndarray, initial_state: np.ndarray, detect_s: float | None = None,
-                      rtol=DEFAULT_RTOL, atol=DEFAULT_ATOL, max_step_s=DEFAULT_MAX_STEP_S):
-    """States (N+1, 3, 5) at the control instants for voltages (N, 3) held per period.
+                      rtol=DEFAULT_RTOL, atol=DEFAULT_ATOL, max_step_s=DEFAULT_MAX_STEP_S,
+                      latency_s: float | None = None):
+    """States (N+1, 3, 5) at the control instants for commands (N, 3) sent per period, reaching
+    the valves after the rig's loop latency (valve_segments; ``latency_s`` overrides it).
 
     Returns (states, events, calls): events a list of (time s, actuator, kind), calls the
     number of CVODES integrations."""
@@ -253,6 +282,7 @@ def integrate_profile(rig, volts: np.ndarray, initial_state: np.ndarray, detect_
     detect_s = ts / rig.sampling.plant_substeps if detect_s is None else detect_s
     act = CvodesActuator(rig, rtol, atol, max_step_s)
     n = volts.shape[0]
+    segments = valve_segments(rig, volts, latency_s)
     out = np.empty((n + 1, 3, 5))
     out[0] = initial_state
     events = []
@@ -266,40 +296,43 @@ def integrate_profile(rig, volts: np.ndarray, initial_state: np.ndarray, detect_
             sigma = float(np.sign(s[1]))
         else:
             sigma = None if act.sticks(s) else force_sign(s)
-        m = max(1, int(round(ts / detect_s)))
         for k in range(n):
-            t, end = k * ts, (k + 1) * ts
-            v = volts[k, i]
-            # the whole period in one integration when no event happens in it
-            grid = act.advance_grid(s, v, ts, sigma, m)
-            if sigma is not None:
-                calm = np.all(grid[:, 1] * sigma > 0.0)
-            else:
-                calm = all(act.sticks(g) for g in grid)
-            if calm:
-                s = grid[-1]
-                out[k + 1, i] = s
-                continue
-            while end - t > 1e-15:
-                h = min(detect_s, end - t)
-                new = act.advance(s, v, h, sigma)
-                if sigma is not None and new[1] * sigma <= 0.0:
-                    # velocity reached zero: locate it, then eq 24 decides
-                    lo, _ = _bisect(lambda d: act.advance(s, v, d, sigma)[1] * sigma <= 0.0, h)
-                    s = act.advance(s, v, lo, sigma)
-                    s[1] = 0.0
-                    t += lo
-                    sigma = None if act.sticks(s) else force_sign(s)
-                    events.append((t, i, "stick" if sigma is None else "reversal"))
+            t = k * ts
+            for duration, seg_volts in segments[k]:
+                v = float(seg_volts[i])
+                end = t + duration
+                m = max(1, int(round(duration / detect_s)))
+                # the whole segment in one integration when no event happens in it
+                grid = act.advance_grid(s, v, duration, sigma, m)
+                if sigma is not None:
+                    calm = np.all(grid[:, 1] * sigma > 0.0)
+                else:
+                    calm = all(act.sticks(g) for g in grid)
+                if calm:
+                    s = grid[-1]
+                    t = end
                     continue
-                if sigma is None and not act.sticks(new):
-                    _, hi = _bisect(lambda d: not act.sticks(act.advance(s, v, d, None)), h)
-                    s = act.advance(s, v, hi, None)
-                    t += hi
-                    sigma = force_sign(s)
-                    events.append((t, i, "breakaway"))
-                    continue
-                s = new
-                t += h
+                while end - t > 1e-15:
+                    h = min(detect_s, end - t)
+                    new = act.advance(s, v, h, sigma)
+                    if sigma is not None and new[1] * sigma <= 0.0:
+                        # velocity reached zero: locate it, then eq 24 decides
+                        lo, _ = _bisect(lambda d: act.advance(s, v, d, sigma)[1] * sigma <= 0.0, h)
+                        s = act.advance(s, v, lo, sigma)
+                        s[1] = 0.0
+                        t += lo
+                        sigma = None if act.sticks(s) else force_sign(s)
+                        events.append((t, i, "stick" if sigma is None else "reversal"))
+                        continue
+                    if sigma is None and not act.sticks(new):
+                        _, hi = _bisect(lambda d: not act.sticks(act.advance(s, v, d, None)), h)
+                        s = act.advance(s, v, hi, None)
+                        t += hi
+                        sigma = force_sign(s)
+                        events.append((t, i, "breakaway"))
+                        continue
+                    s = new
+                    t += h
+                t = end
             out[k + 1, i] = s
     return out, events, act.calls

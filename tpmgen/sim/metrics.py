@@ -14,6 +14,10 @@ Valve command activity, per actuator, from the voltages V_i(t_k) sent at the con
 (at most 1 / T = 200 per s at 200 Hz: a turn at every sample). A command that turns at about
 every other sample with steps of a volt is an oscillation the valve spool has to follow:
 accuracy bought with it wears the valve.
+
+Chatter (tpmgen.sim.chatter, the ``"chatter"`` object of every closed-loop JSON): reversals
+counting swings >= 50 mV, total variation, RMS and power share above 20 Hz, the longest
+saturation and a limit-cycle flag, per axis.
 """
 
 from __future__ import annotations
@@ -46,12 +50,13 @@ class Metrics:
     p_meas: np.ndarray           # (N+1, 3) FK of the measured pistons (NaN where FK fails)
     command_step_rms_v: np.ndarray       # (3,) RMS of the valve command's change per control step
     command_reversals_per_s: np.ndarray  # (3,) turns of the valve command per second
+    chatter: dict = None                 # tpmgen.sim.chatter.chatter: per axis lists
 
     def as_dict(self) -> dict:
         return {"rmse_axis_m": self.rmse_axis_m.tolist(), "max_axis_m": self.max_axis_m.tolist(),
                 "max_ee_error_m": self.max_ee_error_m, "t_max_ee_error_s": self.t_max_ee_error_s,
                 "rmse_ee_m": self.rmse_ee_m, "command_step_rms_v": self.command_step_rms_v.tolist(),
-                "command_reversals_per_s": self.command_reversals_per_s.tolist()}
+                "command_reversals_per_s": self.command_reversals_per_s.tolist(), "chatter": self.chatter}
 
 
 def command_activity(volts: np.ndarray, duration_s: float) -> tuple[np.ndarray, np.ndarray]:
@@ -96,29 +101,37 @@ def compute(run, rig) -> Metrics:
     ee_for_max = np.where(np.isfinite(ee), ee, np.inf)
     k = int(np.argmax(ee_for_max))
     step_rms, reversals = command_activity(run.volts, run.duration_s)
+    from tpmgen.sim.chatter import chatter
+
     return Metrics(rmse, mx, ee, float(ee_for_max[k]), float(run.t[k]),
                    float(np.sqrt(np.mean(np.where(np.isfinite(ee), ee, np.inf) ** 2))), p_meas,
-                   step_rms, reversals)
+                   step_rms, reversals, chatter(run.volts, rig.control_period_s, rig.valve.voltage_centre_v))
 
 
 def paper_values(trajectory: str):
     return PAPER.get(trajectory)
 
 
-def report_table(run, m: Metrics) -> str:
+def report_table(run, m: Metrics, rig_name: str = "") -> str:
     """Per actuator RMSE and max error in cm, the paper's RMSE beside ours."""
     from tpmgen.output import table
 
     paper = paper_values(run.trajectory)
-    headers = ["axis", "RMSE cm", "max |e| cm"] + (["paper RMSE cm"] if paper else [])
+    headers = (["axis", "RMSE cm", "max |e| cm"] + (["paper RMSE cm"] if paper else [])
+               + ["reversals/s", "TV V/s", "RMS>20Hz V", "share>20Hz", "longest sat s", "limit cycle"])
     rows = []
+    c = m.chatter
     for i, name in enumerate(AXIS_NAMES):
         row = [f"{name} (actuator {i + 1})", m.rmse_axis_m[i] * 100, m.max_axis_m[i] * 100]
         if paper:
             row.append(paper["rmse_axis_m"][i] * 100)
+        row += [f"{c['reversals_per_s'][i]:.1f}", f"{c['total_variation_v_per_s'][i]:.1f}",
+                f"{c['rms_above_20hz_v'][i]:.3f}", f"{c['power_share_above_20hz'][i]:.3f}",
+                f"{c['longest_saturation_s'][i]:.3f}", "yes" if c["limit_cycle"][i] else "no"]
         rows.append(row)
     lines = [f"{run.trajectory}: controller {run.controller}, backend {run.backend}, "
-             f"{run.duration_s:.3f} s simulated in {run.wall_s:.2f} s "
+             + (f"rig {rig_name}, " if rig_name else "")
+             + f"{run.duration_s:.3f} s simulated in {run.wall_s:.2f} s "
              f"({run.duration_s / max(run.wall_s, 1e-12):.1f}x real time)",
              table(headers, rows, floatfmt="{:.4f}")]
     ee = f"max end-effector error {m.max_ee_error_m * 100:.4f} cm at {m.t_max_ee_error_s:.3f} s"

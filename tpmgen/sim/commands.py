@@ -8,7 +8,7 @@ import sys
 from tpmgen.sim.loop import BACKENDS, CONTROLLERS
 
 DEFAULT_BACKEND = "firmware"          # simulate: the generated C closed loop
-ROBUSTNESS_BACKEND = "reference"      # until the firmware loop takes perturbed plant parameters
+ROBUSTNESS_BACKEND = "firmware"       # the C closed loop with each draw's runtime plant parameters
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
@@ -74,6 +74,12 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
 
     rig = config.load_rig(args.rig)
     path = trajectory.load(args.trajectory)
+    if args.spread is None:
+        return _robustness_envelope(args, rig, path)
+    if args.envelope:
+        from tpmgen.errors import InputError
+
+        raise InputError("--spread and --envelope: give one (--spread is the sweep without an envelope)")
     bar = Progress(f"robustness {path.name} ({args.backend})", args.runs, enabled=not args.quiet, unit=" runs")
     res = robustness.sweep(rig, path, runs=args.runs, spread=args.spread, jobs=args.jobs, seed=args.seed,
                            controller=args.controller, backend=args.backend, progress=bar.update)
@@ -92,6 +98,35 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
     print(table(["", "RMSE worst axis cm", "A cm", "B cm", "C cm", "max EE error cm"], rows, floatfmt="{:.4f}"))
     w = res["worst_run"]
     print(f"worst run {w['index']}: " + ", ".join(f"{k} x{v:.3f}" for k, v in w["factors"].items()))
+    return 0
+
+
+def _robustness_envelope(args, rig, path) -> int:
+    from tpmgen.output import emit_json, table
+    from tpmgen.sim import envelope, robustness
+    from tpmgen.sim.progress import Progress
+
+    env = envelope.load(args.envelope, rig)
+    bar = Progress(f"robustness {path.name} ({args.backend})", args.runs, enabled=not args.quiet, unit=" draws")
+    res = robustness.sweep_envelope(rig, path, env, runs=args.runs, jobs=args.jobs, seed=args.seed,
+                                    controller=args.controller, backend=args.backend, progress=bar.update)
+    bar.close()
+    if args.json:
+        emit_json(res)
+        return 0
+    print(f"{res['trajectory']}: {res['runs']} draws of {res['envelope']}, seed {res['seed']}, controller "
+          f"{res['controller']}, backend {res['backend']}, {res['jobs']} jobs, {res['wall_s']:.1f} s")
+    worst = sorted(res["draws"], key=lambda d: d["worst_axis_rmse_m"])
+    rows = []
+    for label, d in (("best", worst[0]), ("median", worst[len(worst) // 2]), ("worst", worst[-1])):
+        c = d["chatter"]
+        rows.append([f"{label} (draw {d['index']})", d["worst_axis_rmse_m"] * 100, d["max_ee_error_m"] * 100,
+                     f"{max(c['rms_above_20hz_v']):.3f}", f"{max(c['reversals_per_s']):.1f}",
+                     "yes" if any(c["limit_cycle"]) else "no"])
+    print(table(["draw by worst-axis RMSE", "worst axis RMSE cm", "max EE error cm", "max RMS>20Hz V",
+                 "max reversals/s", "limit cycle"], rows, floatfmt="{:.4f}"))
+    print(f"p95 worst-axis RMSE {res['p95_worst_axis_rmse_m'] * 100:.4f} cm; chatter OK in "
+          f"{res['share_chatter_ok'] * 100:.0f} % of draws; limit cycle in {res['share_limit_cycle'] * 100:.0f} %")
     return 0
 
 
@@ -117,10 +152,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     sim.set_defaults(handler=_cmd_simulate)
 
     rob = sub.add_parser("robustness", help="Monte Carlo over the plant's parameters",
-                         description="Closed-loop runs with mass, friction, dead volume, supply pressure and "
-                         "valve lag each scaled by 1 + F U(-1, 1); reports the RMSE distribution.")
-    rob.add_argument("--runs", type=int, default=200, metavar="N", help="number of runs (default 200)")
-    rob.add_argument("--spread", type=float, default=0.3, metavar="F", help="relative spread (default 0.3)")
+                         description="Closed-loop runs on plants drawn from an envelope file ([ranges]: rig key -> "
+                         "[low, high] or {scale = [lo, hi]}; default: the shipped envelope, docs/twin.md), each with "
+                         "its accuracy and chatter. With --spread F instead: mass, friction, dead volume, supply "
+                         "pressure and valve lag each scaled by 1 + F U(-1, 1).")
+    rob.add_argument("--runs", type=int, default=100, metavar="N", help="number of draws (default 100)")
+    rob.add_argument("--envelope", metavar="FILE", help="envelope TOML (default: tpmgen/rigs/envelope.toml)")
+    rob.add_argument("--spread", type=float, default=None, metavar="F",
+                     help="the older sweep: every factor in 1 +- F (no envelope)")
     rob.add_argument("--jobs", type=int, default=None, metavar="J", help="parallel processes (default: all cores)")
     rob.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the draws (default 0)")
     rob.add_argument("--trajectory", default="square", metavar="TRAJECTORY",

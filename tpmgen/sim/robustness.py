@@ -128,3 +128,78 @@ def sweep(rig, path, runs: int = 200, spread: float = 0.3, jobs: int | None = No
         "max_ee_error_m": _summary([r["max_ee_error_m"] for r in results]),
         "worst_run": worst, "wall_s": wall, "runs_detail": results,
     }
+
+
+# ------------------------------------------------------------------ over an envelope file
+
+
+def envelope_run(rig, path, controller: str, backend: str, env, stream, index: int) -> dict:
+    """One draw of the envelope: its plant values, accuracy, chatter and fault."""
+    from tpmgen.sim import chatter as ch
+    from tpmgen.sim import envelope as ev
+    from tpmgen.sim import loop, metrics
+
+    values, noise_seed = ev.draw(env, rig, stream)
+    plant = ev.plant_rig(rig, values, env.source)
+    r = loop.run(path, rig, controller=controller, backend=backend, seed=noise_seed, plant_rig=plant, check=False)
+    m = metrics.compute(r, rig)
+    fault = getattr(r, "fault", None)
+    return {"index": index, "params": values, "noise_seed": noise_seed, "rmse_axis_m": m.rmse_axis_m.tolist(),
+            "worst_axis_rmse_m": float(np.max(m.rmse_axis_m)), "max_ee_error_m": m.max_ee_error_m,
+            "chatter": m.chatter, "chatter_ok": ch.chatter_ok(m.chatter),
+            "fault": int(np.max(fault)) if fault is not None else 0, "wall_s": r.wall_s}
+
+
+def _envelope_job(args):
+    return envelope_run(*args)
+
+
+def sweep_envelope(rig, path, env, runs: int = 100, jobs: int | None = None, seed: int = 0,
+                   controller: str = "ait2fc-stfsmc", backend: str = "firmware", progress=None) -> dict:
+    """Draws ``runs`` plants from the envelope (independent streams, SeedSequence(seed).spawn)."""
+    from tpmgen.sim import envelope as ev
+
+    if runs < 1:
+        raise TpmError(f"--runs: got {runs}; expected at least 1")
+    jobs = jobs or os.cpu_count() or 1
+    if jobs < 1:
+        raise TpmError(f"--jobs: got {jobs}; expected at least 1")
+    path.check(rig)
+    streams = ev.streams(seed, runs)
+    start = time.perf_counter()
+    # draw 0 here: a broken rule or backend fails in this process, and the workers (forked)
+    # inherit its warm caches (the lambdified reference, the loaded firmware)
+    results = [_envelope_job((rig, path, controller, backend, env, streams[0], 0))]
+    if progress:
+        progress(1)
+    tasks = [(rig, path, controller, backend, env, s, i) for i, s in enumerate(streams)][1:]
+    if not tasks:
+        pass
+    elif jobs == 1:
+        for i, task in enumerate(tasks):
+            results.append(_envelope_job(task))
+            if progress:
+                progress(i + 2)
+    else:
+        import multiprocessing as mp
+
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("fork")) as pool:
+            futures = [pool.submit(_envelope_job, task) for task in tasks]
+            for n, fut in enumerate(as_completed(futures), start=2):
+                results.append(fut.result())
+                if progress:
+                    progress(n)
+    wall = time.perf_counter() - start
+    results.sort(key=lambda r: r["index"])
+    worst = np.array([r["worst_axis_rmse_m"] for r in results])
+    return {
+        "trajectory": path.name, "controller": controller, "backend": backend, "runs": runs, "seed": seed,
+        "jobs": jobs, "rig": rig.name, "envelope": env.source, "ranges": env.as_dict(),
+        "p95_worst_axis_rmse_m": float(np.percentile(worst, 95)),
+        "median_worst_axis_rmse_m": float(np.median(worst)),
+        "p95_max_ee_error_m": float(np.percentile([r["max_ee_error_m"] for r in results], 95)),
+        "share_chatter_ok": float(np.mean([r["chatter_ok"] for r in results])),
+        "share_limit_cycle": float(np.mean([any(r["chatter"]["limit_cycle"]) for r in results])),
+        "faults": int(sum(1 for r in results if r["fault"])),
+        "wall_s": wall, "draws": results,
+    }

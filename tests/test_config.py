@@ -8,7 +8,7 @@ import tomllib
 import pytest
 
 from rigtext import edit_rig
-from tpmgen.config import Rig, iter_fields, load_rig, parse_rig
+from tpmgen.config import Rig, iter_fields, load_rig, parse_rig, shipped_rig_text
 from tpmgen.errors import ConfigError
 
 # Name suffix -> the unit the schema must declare for it.
@@ -109,7 +109,8 @@ def test_singular_home_is_rejected(rig_text):
 
 def test_default_toml_is_plain_toml(rig_text):
     data = tomllib.loads(rig_text)
-    assert set(data) == {"rig", "geometry", "pneumatics", "valve", "sensors", "sampling", "controller"}
+    assert set(data) == {"rig", "geometry", "pneumatics", "valve", "sensors", "sampling", "controller", "plant"}
+    assert set(tomllib.loads(shipped_rig_text("ideal"))) == set(data) - {"plant"}   # the paper's plant: no effects
 
 
 def test_keys_added_later_default_to_the_value_they_replaced(rig_text):

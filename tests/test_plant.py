@@ -285,7 +285,7 @@ def test_a_velocity_passing_zero_inside_a_step_is_located(rig):
     p.state[2] = s0
     p.step(volts)
     assert p.state[2, 1] == 0.0 and abs(p.state[2, 0] - s0[0]) < 1e-12
-    c = Firmware.load("double").plant([0.2, 0.2, 0.2], seed=0)
+    c = Firmware.load("double").plant([0.2, 0.2, 0.2], seed=0, params=rig)   # the ideal plant's parameters
     for k, value in enumerate(s0):
         c.struct.state[2][k] = value
     c.step(volts)

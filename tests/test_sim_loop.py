@@ -127,7 +127,7 @@ def test_figures(tmp_path, rig, short_run):
     from tpmgen.sim.plots import write_figures
 
     paths = write_figures(short_run, metrics.compute(short_run, rig), tmp_path / "figs")
-    assert len(paths) == 4
+    assert len(paths) == 5 and paths[-1].name.endswith("command_spectrum.png")
     for p in paths:
         assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and p.stat().st_size > 10_000
 

@@ -37,7 +37,7 @@ def figure_names(run) -> list[str]:
 
 
 def write_figures(run, metrics, out_dir) -> list[Path]:
-    """Writes the four figures of a run to out_dir; returns their paths."""
+    """Writes the four figures of a run and the command spectrum to out_dir; returns their paths."""
     out = Path(out_dir)
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -102,4 +102,35 @@ def write_figures(run, metrics, out_dir) -> list[Path]:
     fig.savefig(p, dpi=110)
     plt.close(fig)
     paths.append(p)
+    paths.append(write_command_spectrum(run, metrics, out, Path(names[3]).name.replace("end_effector", "command_spectrum")
+                                        .replace("_fig12_", "_").replace("_fig17_", "_")))
     return paths
+
+
+def write_command_spectrum(run, metrics, out: Path, name: str) -> Path:
+    """The valve command's amplitude spectrum per actuator (V, one-sided, of V minus its mean),
+    the 20 Hz line of the chatter metrics marked."""
+    from tpmgen.sim.chatter import HIGH_FREQUENCY_HZ
+
+    plt = _pyplot()
+    ts = float(run.t[1] - run.t[0]) if run.t.size > 1 else 1.0
+    fig, ax = plt.subplots(figsize=(9, 4.5))
+    for i in range(3):
+        v = run.volts[:, i] - np.mean(run.volts[:, i])
+        amp = 2.0 * np.abs(np.fft.rfft(v)) / max(v.size, 1)
+        f = np.fft.rfftfreq(v.size, ts)
+        c = metrics.chatter
+        ax.semilogy(f[1:], np.maximum(amp[1:], 1e-6), lw=0.8,
+                    label=f"{AXIS_NAMES[i]}: RMS > 20 Hz {c['rms_above_20hz_v'][i]:.3f} V, "
+                          f"limit cycle {'yes' if c['limit_cycle'][i] else 'no'}")
+    ax.axvline(HIGH_FREQUENCY_HZ, color="k", ls="--", lw=0.8)
+    ax.set_xlabel("frequency, Hz")
+    ax.set_ylabel("command amplitude, V")
+    ax.set_title(f"valve command spectrum: {run.trajectory}, {run.controller}")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    p = out / name
+    fig.savefig(p, dpi=110)
+    plt.close(fig)
+    return p

@@ -104,6 +104,16 @@ class PlantEffects:
                             "period included (0: off)", in_range(0.0, 0.1), default=0.0)
 
 
+@dataclass(frozen=True)
+class Cylinder:
+    """Leakage of the cylinder's seals (docs/twin.md); absent: no leakage."""
+    piston_leak_kg_per_s_pa: float = spec("kg/(s Pa)", "laminar leakage across the piston, chamber a to b, per Pa "
+                                          "of pressure difference (0: off)", in_range(0.0, 1e-8), default=0.0)
+    atmosphere_leak_kg_per_s_pa: float = spec("kg/(s Pa)", "laminar leakage from each chamber to the atmosphere, "
+                                              "per Pa above the exhaust pressure (0: off)", in_range(0.0, 1e-8),
+                                              default=0.0)
+
+
 from tpmgen.controller_config import ControllerConfig, validate_controller  # noqa: E402
 
 
@@ -118,6 +128,8 @@ class Rig:
     controller: ControllerConfig
     plant: PlantEffects = field(default_factory=PlantEffects,
                                 metadata={"unit": "", "doc": "twin effects of the simulated plant", "checks": ()})
+    cylinder: Cylinder = field(default_factory=Cylinder,
+                               metadata={"unit": "", "doc": "the cylinders' seal leakage", "checks": ()})
     # Not part of the file: where it came from and the hash of its values.
     source: str = field(default="<default>", compare=False, metadata={"internal": True})
     hash: str = field(default="", compare=False, metadata={"internal": True})

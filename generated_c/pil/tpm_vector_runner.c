@@ -20,7 +20,7 @@
 
 #define RUNNER_PROTOCOL 1u
 #define RUNNER_QUIT 0xFFFFFFFFu
-#define RUNNER_ABI_SIGNATURE "68b7bad4b5364e68"
+#define RUNNER_ABI_SIGNATURE "aeccc728dd83900c"
 #define RUNNER_EXIT_PROTOCOL 3 /* malformed or truncated request */
 
 #ifdef TPM_SEMIHOSTING
@@ -79,6 +79,8 @@ static int get_tpm_plant_params(tpm_plant_params *s)
     ok = ok && get(&s->restitution, sizeof s->restitution);
     ok = ok && get(&s->pressure_noise_pa, sizeof s->pressure_noise_pa);
     ok = ok && get(&s->latency_s, sizeof s->latency_s);
+    ok = ok && get(&s->K_leak_ab, sizeof s->K_leak_ab);
+    ok = ok && get(&s->K_leak_e, sizeof s->K_leak_e);
     return ok;
 }
 
@@ -106,6 +108,8 @@ static void put_tpm_plant_params(const tpm_plant_params *s)
     put(&s->restitution, sizeof s->restitution);
     put(&s->pressure_noise_pa, sizeof s->pressure_noise_pa);
     put(&s->latency_s, sizeof s->latency_s);
+    put(&s->K_leak_ab, sizeof s->K_leak_ab);
+    put(&s->K_leak_e, sizeof s->K_leak_e);
 }
 
 static int get_tpm_plant(tpm_plant *s)

@@ -104,6 +104,8 @@ PLANT_EXTRA_PARAMETERS = (
     ("restitution", "1", "speed kept at an end stop (pneumatics.end_stop_restitution)"),
     ("pressure_noise_pa", "Pa", "pressure sensor noise, standard deviation (sensors.pressure_noise_std_pa)"),
     ("latency_s", "s", "loop latency, sensor sampling to valve actuation (plant.latency_s; 0: off)"),
+    ("K_leak_ab", "kg/(s Pa)", "leakage across the piston (cylinder.piston_leak_kg_per_s_pa; 0: off)"),
+    ("K_leak_e", "kg/(s Pa)", "leakage of each chamber to the atmosphere (cylinder.atmosphere_leak_kg_per_s_pa)"),
 )
 MAX_LATENCY_S = 0.1     # the longest loop latency the plant's command queue holds (plant.latency_s's range)
 PLANT_BAKED = (pn.k, pn.R_gas, pn.C0_SYMBOL)
@@ -116,6 +118,8 @@ def plant_parameter_values(rig) -> dict[str, float]:
     values["restitution"] = float(rig.pneumatics.end_stop_restitution)
     values["pressure_noise_pa"] = float(rig.sensors.pressure_noise_std_pa)
     values["latency_s"] = float(rig.plant.latency_s)
+    values["K_leak_ab"] = float(rig.cylinder.piston_leak_kg_per_s_pa)
+    values["K_leak_e"] = float(rig.cylinder.atmosphere_leak_kg_per_s_pa)
     return values
 
 
@@ -152,6 +156,10 @@ def plant_blocks(rig) -> list[Block]:
               (rp.STEP, pn.spool, rp.SPOOL_RATE, pn.tau_v, *dead_zone_params), rp.spool_edges_along_step()),
         Block("plant_rest_pressure_expr", "", "chamber pressure of the plant at rest",
               (pn.P_s, pn.P_e), (rp.REST_PRESSURE,)),
+        Block("plant_leak_rates_expr", "twin: cylinder leakage",
+              "P_a', P_b' of the seals' laminar leakage (added to the mode rates)",
+              (pn.x1, pn.x3, pn.x4, tw.leak_piston, tw.leak_atmosphere, pn.T_a, pn.T_b, pn.A, pn.l, pn.Delta, pn.P_e),
+              tuple(e.subs(baked) for e in tw.leakage_rates())),
         Block("plant_latency_split_expr", "twin: loop latency",
               "the latency in plant steps: whole steps, then the fraction of one (near-whole delays snapped)",
               (tw.latency, tw.substep, tw.tolerance), tw.latency_split()),

@@ -155,7 +155,7 @@ def _functions(rig):
         return numeric.block_function(blocks[name], scalar=True, functions=functions, bound=params)
 
     return (fn("plant_mode_rates_expr", called), fn("plant_stick_expr"), fn("plant_dead_zone_edges_expr"),
-            fn("plant_spool_edges_along_expr"), fn("plant_latency_split_expr"))
+            fn("plant_spool_edges_along_expr"), fn("plant_latency_split_expr"), fn("plant_leak_rates_expr"))
 
 
 class Plant:
@@ -172,7 +172,8 @@ class Plant:
         self.state = initial_state(rig, pistons_m)
         self._encoder = numeric.lambdify(sensors.position, sensors.encoder_reading().subs(sensors.constants(rig)))
         self._pressure = numeric.lambdify(sensors.pressure, sensors.pressure_reading().subs(sensors.constants(rig)))
-        self._rates_fn, self._stick_fn, self._edges_fn, self._edges_along_fn, split_fn = _functions(rig)
+        (self._rates_fn, self._stick_fn, self._edges_fn, self._edges_along_fn, split_fn,
+         self._leak_fn) = _functions(rig)
         self._init_latency(rig, split_fn)
         self.noise = GaussianNoise(seed)
         self.time_s = 0.0
@@ -197,7 +198,12 @@ class Plant:
 
     # ------------------------------------------------------------- one actuator, scalars
     def _rates(self, s, volts, sigma):
-        return [float(r) for r in self._rates_fn(s[0], s[1], s[2], s[3], s[4], volts, sigma)]
+        """The mode's rates plus the cylinder's leakage (twin; + 0.0 keeps them when off)."""
+        r = [float(r) for r in self._rates_fn(s[0], s[1], s[2], s[3], s[4], volts, sigma)]
+        leak = self._leak_fn(s[0], s[2], s[3])
+        r[2] = r[2] + float(leak[0])
+        r[3] = r[3] + float(leak[1])
+        return r
 
     def mode(self, s) -> float:
         """eq 24's mode at a state: sign(x2), or 0 (stuck), or the breakaway direction."""

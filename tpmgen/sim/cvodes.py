@@ -143,7 +143,9 @@ def plant_functions(rig):
 
     from tpmgen.symbolic import pneumatics as pn
 
-    consts = pn.constants(rig)
+    from tpmgen.symbolic import twin as tw
+
+    consts = {**pn.constants(rig), **tw.constants(rig)}
     x = ca.SX.sym("x", 5)
     v = ca.SX.sym("V")
     sigma = ca.SX.sym("sigma")
@@ -152,7 +154,7 @@ def plant_functions(rig):
     symbols[pn.volts] = v
     symbols[sig_sym] = sigma
     x2 = pn.PLANT_STATE[1]
-    exprs = pn.plant_derivative()
+    exprs = tw.plant_derivative()      # eq 20, 24, the valve and the twin's leakage
 
     def off_zero(e):
         e = e.replace(lambda q: isinstance(q, sp.Equality) and x2 in q.free_symbols, lambda q: sp.false)

@@ -38,6 +38,7 @@ ENVELOPE_KEYS = (
     "pneumatics.discharge_coefficient", "pneumatics.end_stop_restitution",
     "valve.full_open_area_m2", "valve.time_constant_s", "valve.dead_zone_v",
     "sensors.pressure_noise_std_pa",
+    "cylinder.piston_leak_kg_per_s_pa", "cylinder.atmosphere_leak_kg_per_s_pa",
 )
 DEFAULT_ENVELOPE = "envelope.toml"     # tpmgen/rigs/envelope.toml
 

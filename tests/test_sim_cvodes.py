@@ -24,11 +24,13 @@ from tpmgen.symbolic import pneumatics as pn
 
 @pytest.fixture(scope="module")
 def rig():
-    return config.load_rig()
+    """The ideal rig: these tests hold the paper's plant (and its closed-loop experiments) to
+    CVODES; the twin's latency and leakage: tests/test_twin_latency.py, test_twin_leakage.py."""
+    return config.load_rig("ideal")
 
 
 def rig_with(**values):
-    text = config.default_rig_text()
+    text = config.shipped_rig_text("ideal")
     for key, value in values.items():
         text, n = re.subn(rf"^{key} = [^\s#]+", f"{key} = {value}", text, flags=re.M)
         assert n == 1, key
@@ -201,7 +203,7 @@ def test_experiment_plants_match_cvodes(rig, experiments, name):
     assert np.array_equal(ref, run.state)                   # the noise never reaches the plant
     assert np.abs(cv[:, :, 0] - ref[:, :, 0]).max() <= 1e-6
     fw = firmware_or_skip()
-    c = replay(fw.plant(run.state[0, :, 0], seed=0), run.volts[:-1])
+    c = replay(fw.plant(run.state[0, :, 0], seed=0, params=rig), run.volts[:-1])
     assert np.abs(c[:, :, 0] - ref[:, :, 0]).max() <= 1e-12
     assert np.abs(cv[:, :, 0] - c[:, :, 0]).max() <= 1e-6
 
@@ -223,7 +225,7 @@ def test_firmware_plant_against_cvodes(rig):
     fw = firmware_or_skip()
     volts = sine_profile(rig, 0.3, hz=(4.0, 5.2, 2.8))
     ref = fixed_step(rig, volts)
-    p = fw.plant(ref[0, :, 0], seed=0)
+    p = fw.plant(ref[0, :, 0], seed=0, params=rig)
     xs = [p.state.copy()]
     for v in volts:
         p.step(v)

@@ -10,6 +10,12 @@ from tpmgen.symbolic.controller import GAIN_KEYS
 
 
 @pytest.fixture(scope="module")
+def rig(ideal_rig):
+    """The paper's plant (the ideal rig), on which the shipped gains were tuned."""
+    return ideal_rig
+
+
+@pytest.fixture(scope="module")
 def closed_loop(rig):
     return tuning.ClosedLoop(rig, draws=2)
 

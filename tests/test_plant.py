@@ -9,6 +9,12 @@ from tpmgen.reference.plant import Plant, initial_state
 CENTRE = 5.0
 
 
+@pytest.fixture(scope="module")
+def rig(ideal_rig):
+    """The paper's plant: these tests drive the valve without the twin's loop latency."""
+    return ideal_rig
+
+
 def _plant(rig, pa, pb, x1=0.25, **kw):
     plant = Plant(rig, pistons_m=[x1, x1, x1], **kw)
     plant.state[:, 2] = pa
@@ -284,7 +290,7 @@ def test_a_velocity_passing_zero_inside_a_step_is_located(rig):
     p.state[2] = s0
     p.step(volts)
     assert p.state[2, 1] == 0.0 and abs(p.state[2, 0] - s0[0]) < 1e-12
-    c = Firmware.load("double").plant([0.2, 0.2, 0.2], seed=0)
+    c = Firmware.load("double").plant([0.2, 0.2, 0.2], seed=0, params=rig)   # the ideal plant's parameters
     for k, value in enumerate(s0):
         c.struct.state[2][k] = value
     c.step(volts)

@@ -100,6 +100,24 @@ class Sampling:
     plant_substeps: int = spec("", "plant integration steps per control period (>= 10)", in_range(10, 10000))
 
 
+@dataclass(frozen=True)
+class PlantEffects:
+    """Effects of the real rig that the paper's plant leaves out (docs/twin.md); an absent
+    key turns its effect off."""
+    latency_s: float = spec("s", "loop latency from sensor sampling to valve actuation, fractions of a control "
+                            "period included (0: off)", in_range(0.0, 0.1), default=0.0)
+
+
+@dataclass(frozen=True)
+class Cylinder:
+    """Leakage of the cylinder's seals (docs/twin.md); absent: no leakage."""
+    piston_leak_kg_per_s_pa: float = spec("kg/(s Pa)", "laminar leakage across the piston, chamber a to b, per Pa "
+                                          "of pressure difference (0: off)", in_range(0.0, 1e-8), default=0.0)
+    atmosphere_leak_kg_per_s_pa: float = spec("kg/(s Pa)", "laminar leakage from each chamber to the atmosphere, "
+                                              "per Pa above the exhaust pressure (0: off)", in_range(0.0, 1e-8),
+                                              default=0.0)
+
+
 from tpmgen.controller_config import ControllerConfig, validate_controller  # noqa: E402
 
 
@@ -112,6 +130,10 @@ class Rig:
     sensors: Sensors
     sampling: Sampling
     controller: ControllerConfig
+    plant: PlantEffects = field(default_factory=PlantEffects,
+                                metadata={"unit": "", "doc": "twin effects of the simulated plant", "checks": ()})
+    cylinder: Cylinder = field(default_factory=Cylinder,
+                               metadata={"unit": "", "doc": "the cylinders' seal leakage", "checks": ()})
     # Not part of the file: where it came from and the hash of its values.
     source: str = field(default="<default>", compare=False, metadata={"internal": True})
     hash: str = field(default="", compare=False, metadata={"internal": True})
@@ -399,10 +421,22 @@ def default_rig_text() -> str:
     return resources.files("tpmgen").joinpath("rigs", DEFAULT_RIG_NAME).read_text(encoding="utf-8")
 
 
+SHIPPED_RIGS = ("default", "ideal")   # tpmgen/rigs/<name>.toml: the twin, and the paper's plant
+
+
+def shipped_rig_text(name: str) -> str:
+    return resources.files("tpmgen").joinpath("rigs", f"{name}.toml").read_text(encoding="utf-8")
+
+
 def load_rig(path: str | Path | None = None) -> Rig:
-    """Loads a rig file, or the embedded default rig when ``path`` is None."""
+    """Loads a rig file, or the embedded default rig when ``path`` is None; a shipped rig's
+    name (``default``, ``ideal``) loads it unless a file of that name exists."""
     if path is None:
         return parse_rig(default_rig_text(), file="<default rig>")
+    if isinstance(path, str) and path in SHIPPED_RIGS and not Path(path).exists():
+        if path == "default":
+            return parse_rig(default_rig_text(), file="<default rig>")
+        return parse_rig(shipped_rig_text(path), file=f"<{path} rig>")
     from tpmgen.inputs import read_text
 
     p = Path(path)

@@ -10,7 +10,7 @@ from tpmgen.controller_config import LAWS as CONTROLLERS
 from tpmgen.sim import BACKENDS
 
 DEFAULT_BACKEND = "firmware"          # simulate: the generated C closed loop
-ROBUSTNESS_BACKEND = "reference"      # until the firmware loop takes perturbed plant parameters
+ROBUSTNESS_BACKEND = "firmware"       # the C closed loop with each draw's runtime plant parameters
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
@@ -29,11 +29,24 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     rig = config.load_rig(args.rig)
     path = trajectory.load(args.trajectory)
     margins = path.check(rig)          # every point, before anything runs
+    if args.log:
+        from pathlib import Path
+
+        from tpmgen.errors import InputError
+
+        parent = Path(args.log).parent
+        if not parent.is_dir():
+            raise InputError(f"--log: {args.log}: the directory {parent} does not exist")
     bar = Progress(f"simulate {path.name} ({args.backend})", path.duration_s, enabled=not args.quiet, unit=" s")
     r = loop.run(path, rig, controller=args.controller, backend=args.backend, seed=args.seed,
                  progress=bar.update, check=False)
     bar.close()
     m = metrics.compute(r, rig)
+    log = None
+    if args.log:
+        from tpmgen.sim import logfile
+
+        log = str(logfile.write(r, args.log))
     plots = []
     if args.plot:
         from tpmgen.sim.plots import write_figures
@@ -47,13 +60,15 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
             **m.as_dict(), "wall_s": r.wall_s, "total_wall_s": time.perf_counter() - t0,
             "real_time_factor": r.duration_s / max(r.wall_s, 1e-12),
             "stroke_margins_m": margins.as_dict(), "paper": metrics.paper_values(r.trajectory),
-            "plots": plots,
+            "plots": plots, "log": log,
         }
         emit_json(out)
     else:
-        print(metrics.report_table(r, m))
+        print(metrics.report_table(r, m, rig.name))
         for p in plots:
             print(f"wrote {p}")
+        if log:
+            print(f"wrote {log}")
     return 0
 
 
@@ -65,6 +80,12 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
 
     rig = config.load_rig(args.rig)
     path = trajectory.load(args.trajectory)
+    if args.spread is None:
+        return _robustness_envelope(args, rig, path)
+    if args.envelope:
+        from tpmgen.errors import InputError
+
+        raise InputError("--spread and --envelope: give one (--spread is the sweep without an envelope)")
     bar = Progress(f"robustness {path.name} ({args.backend})", args.runs, enabled=not args.quiet, unit=" runs")
     res = robustness.sweep(rig, path, runs=args.runs, spread=args.spread, jobs=args.jobs, seed=args.seed,
                            controller=args.controller, backend=args.backend, progress=bar.update)
@@ -101,6 +122,35 @@ def _cmd_faults(args: argparse.Namespace) -> int:
     return 0
 
 
+def _robustness_envelope(args, rig, path) -> int:
+    from tpmgen.output import emit_json, table
+    from tpmgen.sim import envelope, robustness
+    from tpmgen.sim.progress import Progress
+
+    env = envelope.load(args.envelope, rig)
+    bar = Progress(f"robustness {path.name} ({args.backend})", args.runs, enabled=not args.quiet, unit=" draws")
+    res = robustness.sweep_envelope(rig, path, env, runs=args.runs, jobs=args.jobs, seed=args.seed,
+                                    controller=args.controller, backend=args.backend, progress=bar.update)
+    bar.close()
+    if args.json:
+        emit_json(res)
+        return 0
+    print(f"{res['trajectory']}: {res['runs']} draws of {res['envelope']}, seed {res['seed']}, controller "
+          f"{res['controller']}, backend {res['backend']}, {res['jobs']} jobs, {res['wall_s']:.1f} s")
+    worst = sorted(res["draws"], key=lambda d: d["worst_axis_rmse_m"])
+    rows = []
+    for label, d in (("best", worst[0]), ("median", worst[len(worst) // 2]), ("worst", worst[-1])):
+        c = d["chatter"]
+        rows.append([f"{label} (draw {d['index']})", d["worst_axis_rmse_m"] * 100, d["max_ee_error_m"] * 100,
+                     f"{max(c['rms_above_20hz_v']):.3f}", f"{max(c['reversals_per_s']):.1f}",
+                     "yes" if any(c["limit_cycle"]) else "no"])
+    print(table(["draw by worst-axis RMSE", "worst axis RMSE cm", "max EE error cm", "max RMS>20Hz V",
+                 "max reversals/s", "limit cycle"], rows, floatfmt="{:.4f}"))
+    print(f"p95 worst-axis RMSE {res['p95_worst_axis_rmse_m'] * 100:.4f} cm; chatter OK in "
+          f"{res['share_chatter_ok'] * 100:.0f} % of draws; limit cycle in {res['share_limit_cycle'] * 100:.0f} %")
+    return 0
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     from tpmgen.sim.faults import SCENARIO_NAMES
 
@@ -127,18 +177,26 @@ def register(sub: argparse._SubParsersAction) -> None:
     sim.add_argument("--backend", choices=BACKENDS, default=DEFAULT_BACKEND,
                      help=f"firmware: the whole loop in the generated C; reference: in Python "
                           f"(default {DEFAULT_BACKEND})")
-    sim.add_argument("--rig", metavar="FILE", help="rig file (default: the embedded default rig)")
+    sim.add_argument("--rig", metavar="FILE", help="rig file, or 'ideal' (the paper's plant) or 'default' "
+                     "(the twin; the default)")
     sim.add_argument("--seed", type=limits.seed, default=0, help="pressure-noise seed (default 0)")
-    sim.add_argument("--plot", metavar="DIR", help="write PNG figures like the paper's Figures 9-12 / 14-17")
+    sim.add_argument("--plot", metavar="DIR", help="write PNG figures like the paper's Figures 9-12 / 14-17, "
+                     "and the valve command's spectrum")
+    sim.add_argument("--log", metavar="FILE.csv", help="write the time series (docs/simulation.md: time; per axis "
+                     "reference, measured position, Pa, Pb, command volts; fault)")
     sim.add_argument("--json", action="store_true", help="print one JSON object")
     sim.add_argument("--quiet", action="store_true", help="no progress on stderr")
     sim.set_defaults(handler=_cmd_simulate)
 
     rob = sub.add_parser("robustness", help="Monte Carlo over the plant's parameters",
-                         description="Closed-loop runs with mass, friction, dead volume, supply pressure and "
-                         "valve lag each scaled by 1 + F U(-1, 1); reports the RMSE distribution.")
-    rob.add_argument("--runs", type=limits.runs, default=200, metavar="N", help="number of runs (default 200)")
-    rob.add_argument("--spread", type=limits.float_range(0.0, 0.95, "a fraction"), default=0.3, metavar="F", help="relative spread (default 0.3)")
+                         description="Closed-loop runs on plants drawn from an envelope file ([ranges]: rig key -> "
+                         "[low, high] or {scale = [lo, hi]}; default: the shipped envelope, docs/twin.md), each with "
+                         "its accuracy and chatter. With --spread F instead: mass, friction, dead volume, supply "
+                         "pressure and valve lag each scaled by 1 + F U(-1, 1).")
+    rob.add_argument("--runs", type=limits.runs, default=100, metavar="N", help="number of draws (default 100)")
+    rob.add_argument("--envelope", metavar="FILE", help="envelope TOML (default: tpmgen/rigs/envelope.toml)")
+    rob.add_argument("--spread", type=limits.float_range(0.0, 0.95, "a fraction"), default=None, metavar="F",
+                     help="the older sweep: every factor in 1 +- F (no envelope)")
     rob.add_argument("--jobs", type=limits.jobs, default=None, metavar="J", help="parallel processes (default: all cores)")
     rob.add_argument("--seed", type=limits.seed, default=0, metavar="S", help="seed of the draws (default 0)")
     rob.add_argument("--trajectory", default="square", metavar="TRAJECTORY",

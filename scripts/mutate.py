@@ -116,7 +116,12 @@ HANDWRITTEN = (
 )
 
 # Mutants equivalent by construction: id -> reason. Filled from campaigns (docs/mutation.md).
-EQUIVALENT: dict[str, str] = {}
+EQUIVALENT: dict[str, str] = {
+    "templates/tpm_fuzzy.c.j2:42:35:>->>=":
+        "tpm_it2_reduce's window end: with hi >= lo the scan also steps past lo when no rule fires "
+        "(hi = lo - 1 instead of lo), and fuzzy_karnik_mendel reads hi only in (hi - lo) < KM_WINDOW, "
+        "true for both; when a rule fires, upper[lo] > 0 stops both scans at the same hi",
+}
 
 
 @dataclass(frozen=True)
@@ -449,6 +454,12 @@ def package_of(mutant_id: str) -> str:
     return "model"
 
 
+def _write_record(args, results: list[dict]) -> None:
+    args.record.parent.mkdir(parents=True, exist_ok=True)
+    args.record.write_text(json.dumps({"command": " ".join(sys.argv), "seed": args.seed, "summary": summarise(results),
+                                       "results": results}, indent=1) + "\n")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description="Mutation testing of symbolic/, the model blocks and templates/.")
     ap.add_argument("--list", action="store_true", help="print every mutant id and exit")
@@ -493,6 +504,8 @@ def main(argv=None) -> int:
                 break
             r = run_mutant(ws, m)
             results.append(r)
+            if args.record:      # after every mutant, so that a stopped campaign keeps its results
+                _write_record(args, results)
             print(f"[{i + 1}/{len(mutants)}] {r['status']:9s} {r['seconds']:7.1f} s  {m.id}  "
                   f"({m.old.strip()!r} -> {m.new.strip()!r})", flush=True)
     summary = summarise(results)
@@ -506,9 +519,7 @@ def main(argv=None) -> int:
     for pkg, s in sorted(summary["packages"].items()):
         print(f"  {pkg}: {s}")
     if args.record:
-        args.record.parent.mkdir(parents=True, exist_ok=True)
-        args.record.write_text(json.dumps({"command": " ".join(sys.argv), "seed": args.seed, "summary": summary,
-                                           "results": results}, indent=1) + "\n")
+        _write_record(args, results)
     unexplained = [r for r in survivors if r["id"] not in EQUIVALENT]
     return 1 if unexplained else 0
 

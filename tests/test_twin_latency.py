@@ -54,6 +54,7 @@ def delay_by_cross_correlation(a, b, sample_s, upsample=32):
 
 
 @pytest.mark.parametrize("latency_s", [0.0025, 0.005, 0.0073])
+@pytest.mark.oracle("b:plant_latency_split_expr", by="cross-correlation of the delayed response with the undelayed one")
 def test_latency_is_recovered_by_cross_correlation(ideal_rig, latency_s):
     """The plant is time-invariant and at rest until the first command reaches the valve, so
     the twin's chamber pressures are the ideal plant's delayed by L: the cross-correlation of
@@ -70,6 +71,7 @@ def test_latency_is_recovered_by_cross_correlation(ideal_rig, latency_s):
 
 
 @pytest.mark.parametrize("latency_s", [0.0, 0.0013, 0.005, 0.0127])
+@pytest.mark.oracle("b:plant_latency_split_expr", by="casadi CVODES fed the voltages delayed by definition")
 def test_delayed_plant_matches_cvodes_without_friction(ideal_rig, latency_s):
     """No stick-slip (no events): the fixed-step plant with the latency split inside its
     sub-steps is within 1e-6 m of CVODES on the voltages delayed from the definition."""

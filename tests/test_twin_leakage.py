@@ -32,6 +32,7 @@ def typed_leak_rates(rig, x1, pa, pb):
     return -k * R * T * (ab + ae) / va, k * R * T * (ab - be) / vb
 
 
+@pytest.mark.oracle("b:plant_leak_rates_expr", by="numpy transcription (laminar seal leak)")
 def test_leakage_rates_are_the_formula(ideal_rig):
     rig = leaky(ideal_rig, 3e-11, 7e-12)
     tight = Plant(ideal_rig, noise=False)
@@ -82,6 +83,7 @@ def test_piston_leak_equalises_the_chambers_and_keeps_the_air(ideal_rig):
     assert 0.2 < math.exp(-lam * 0.5) < 0.9       # the decay is well under way, not negligible
 
 
+@pytest.mark.oracle("b:plant_leak_rates_expr", by="analytic exponential decay to the exhaust pressure")
 def test_atmosphere_leak_empties_to_exhaust_pressure(ideal_rig):
     """To atmosphere only, equal chambers (no force): P - P_e decays with k R T K / V per
     chamber, each at its own volume."""

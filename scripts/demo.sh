@@ -15,10 +15,16 @@ step "build for the host"
 "$TPMGEN" build --target host
 step "verify the firmware against the reference"
 "$TPMGEN" verify --cases 2000
-step "experiment 1: square (paper section 6.1)"
+step "experiment 1: square (paper section 6.1), on the twin (the default rig: one 5 ms sample of loop latency)"
 "$TPMGEN" simulate square --backend firmware --plot "$OUT/figures"
-step "experiment 2: star (paper section 6.2)"
+step "experiment 1 on the paper's ideal plant (--rig ideal)"
+"$TPMGEN" simulate square --backend firmware --rig ideal --plot "$OUT/figures-ideal"
+step "experiment 2: star (paper section 6.2), on the twin"
 "$TPMGEN" simulate star --backend firmware --plot "$OUT/figures"
+step "experiment 2 on the paper's ideal plant (--rig ideal)"
+"$TPMGEN" simulate star --backend firmware --rig ideal --plot "$OUT/figures-ideal"
+step "the supervisor's fault campaign (docs/safety.md)"
+"$TPMGEN" faults --quiet
 step "experiment 3: vision-guided pick-and-place of a moving object"
 "$TPMGEN" pick-place --runs 1 --seed 0 --plot "$OUT/pickplace"
 step "done: figures in $OUT/"

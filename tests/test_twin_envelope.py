@@ -105,3 +105,24 @@ def test_envelope_sweep_records(rig, short_path):
     from tpmgen.sim import metrics
 
     assert metrics.compute(r, rig).rmse_axis_m.tolist() == d["rmse_axis_m"]
+
+
+@pytest.mark.parametrize("make", ["fifo", "device", "huge", "nested"])
+def test_envelope_files_that_never_end_or_nest_too_deep_exit_2(tmp_path, capsys, make):
+    """The envelope is read as every input file is (tpmgen.inputs): a regular file, size-capped."""
+    import os
+
+    if make == "fifo":
+        path = tmp_path / "env.fifo"
+        os.mkfifo(path)
+    elif make == "device":
+        path = "/dev/zero"
+    elif make == "huge":
+        path = tmp_path / "huge.toml"
+        path.write_text("[ranges]\n" + "# padding\n" * 200_000)
+    else:
+        path = tmp_path / "nested.toml"
+        path.write_text("[ranges]\nx = " + "[" * 5000 + "]" * 5000 + "\n")
+    assert cli.main(["robustness", "--envelope", str(path), "--runs", "2", "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and str(path) in err[0]

@@ -94,6 +94,8 @@ def parse(text: str, file: str, rig) -> Envelope:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"not valid TOML: {exc}", file=file) from None
+    except RecursionError:
+        raise ConfigError("not valid TOML: nested too deeply", file=file) from None
     unknown = set(data) - {"ranges"}
     if unknown:
         raise ConfigError("unknown table; expected only [ranges]", file=file, key=sorted(unknown)[0])
@@ -157,13 +159,10 @@ def load(path, rig) -> Envelope:
     if path is None:
         text = resources.files("tpmgen").joinpath("rigs", DEFAULT_ENVELOPE).read_text(encoding="utf-8")
         return parse(text, "<default envelope>", rig)
+    from tpmgen.inputs import read_text
+
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ConfigError("no such file; expected an envelope TOML file", file=str(p)) from None
-    except (IsADirectoryError, UnicodeDecodeError, OSError):
-        raise ConfigError("cannot read; expected a UTF-8 envelope TOML file", file=str(p)) from None
+    text = read_text(p, "an envelope TOML file", error=ConfigError)   # size-capped; no FIFO or device
     return parse(text, str(p), rig)
 
 

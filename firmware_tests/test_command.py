@@ -247,7 +247,10 @@ def test_libfuzzer_under_asan_and_ubsan(tmp_path):
     corpus.mkdir()
     for i, (t, d, g) in enumerate([(START, 1.0, 0), ((0.1, 0.05, -0.62), 0.3, 1), ((0.0, 0.0, -0.9), 2.0, 0)]):
         (corpus / f"seed{i}").write_bytes(bytes([0]) + pr.encode_move(0, t, d, g))
-    run = subprocess.run([str(exe), str(corpus), "-max_total_time=8", "-max_len=320", "-seed=1"],
+    # One run hit libFuzzer's default RSS limit (2 GB) with 24 MB of live heap: ASan's quarantine
+    # of freed memory is part of the RSS. A single large allocation is still caught (64 MB).
+    run = subprocess.run([str(exe), str(corpus), "-max_total_time=8", "-max_len=320", "-seed=1",
+                          "-rss_limit_mb=4096", "-malloc_limit_mb=64"],
                          capture_output=True, text=True, timeout=120)
     assert run.returncode == 0, run.stderr[-3000:]
     assert "Done" in run.stderr

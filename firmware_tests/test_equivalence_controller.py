@@ -142,12 +142,13 @@ VARIANT_TABLES = {"pressure_weight": "controller.acceleration", "gain_per_n": "c
 @pytest.mark.parametrize("variant", sorted(FEEDFORWARD_VARIANTS))
 def test_feedforward_variants_match(fw, variant):
     """Runtime feed-forward and acceleration-estimate gains in the C against a reference
-    built from the same rig values."""
+    built from the same rig values, in a closed loop on the ideal plant (on the twin's latency
+    the law limit-cycles and the supervisor latches its saturation fault)."""
     import re
 
     from tpmgen import config
 
-    text = config.default_rig_text()
+    text = config.shipped_rig_text("ideal")
     for key, value in FEEDFORWARD_VARIANTS[variant].items():
         # each key once in its table (pressure_weight: the shared estimate's, AIT2FC-STFSMC's,
         # not the SMC's own table's)

@@ -297,6 +297,8 @@ def test_controller_fmu_is_the_firmware_controller_on_random_inputs(fmus, fw_dou
         c.get(VOLTS)
         c.set(MEAS, meas)
         np.testing.assert_array_equal(c.get(VOLTS), ctrl.step(ref, meas), err_msg=f"k={k}")
+        # A supervisor fault is an output (the safe voltages and its code), not an FMI error.
+        assert c.fmu.getInteger([c.vr["fault"]]) == [ctrl.fault], f"k={k}"
         c.fmu.doStep(k * ts, ts)
     c.close()
 

@@ -43,7 +43,8 @@ def test_committed_c_is_clean_against_the_repository_style():
 
 def test_no_generated_line_is_longer_than_100_characters():
     long_lines = []
-    for path in sorted(p for p in GENERATED.rglob("*") if p.is_file()):
+    # Every file generate writes for people; its manifest (hashes for generate itself) is data.
+    for path in sorted(p for p in GENERATED.rglob("*") if p.is_file() and p.name != ".tpmgen-manifest.json"):
         for n, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
             if len(line) > 100:
                 long_lines.append(f"{path.relative_to(REPO)}:{n}: {len(line)}")

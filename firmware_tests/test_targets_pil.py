@@ -133,8 +133,13 @@ def test_emulated_target_passes_the_host_vectors(rig, target, precision):
 
 
 @pytest.mark.toolchain
-def test_emulated_closed_loop_matches_the_host(rig):
-    """The whole closed loop (tpm_sim_run, 1 s) on the Cortex-M4F against the host float build."""
+def test_emulated_closed_loop_matches_the_host():
+    """The whole closed loop (tpm_sim_run, 1 s) on the Cortex-M4F against the host float build,
+    on the ideal plant: on the twin the law limit-cycles, and a loop that amplifies every ulp
+    of libm's difference between the two builds says nothing about the ports' agreement."""
+    from tpmgen import config
+
+    rig = config.load_rig("ideal")
     need("cortex-m4f")
     with targets.open_target("cortex-m4f", rig, "float") as fw:
         home = np.asarray(rig.geometry.home_m)

@@ -3,7 +3,7 @@
 
 def edit_rig(text: str, table: str, key: str, value: str | None) -> str:
     """The rig text with ``key`` of ``[table]`` set to the TOML literal ``value`` (added if
-    absent), or removed when ``value`` is None. Line-based: the default rig is one key a line."""
+    absent, with its table if that is absent too), or removed when ``value`` is None. Line-based: the default rig is one key a line."""
     out, current, done = [], None, False
     for line in text.splitlines():
         stripped = line.strip()
@@ -20,6 +20,9 @@ def edit_rig(text: str, table: str, key: str, value: str | None) -> str:
         out.append(line)
     if current == table and not done and value is not None:
         out.append(f"{key} = {value}")
+        done = True
+    if not done and value is not None:       # a table the text does not have (an optional one)
+        out += ["", f"[{table}]", f"{key} = {value}"]
     return "\n".join(out) + "\n"
 
 

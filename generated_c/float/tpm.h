@@ -107,55 +107,58 @@ typedef float tpm_real;
 #define TPM_LAW_SMC 2           /* smc */
 
 /* Supervisor limits (tpmgen.symbolic.supervisor.limits, docs/safety.md). */
-#define TPM_SUP_X_MIN (-0.002F) /* m: lowest plausible encoder reading (2 mm outside the stroke)   \
-                                 */
-#define TPM_SUP_X_MAX (0.502F)  /* m: highest plausible encoder reading (2 mm outside the stroke)  \
-                                 */
-#define TPM_SUP_P_MIN                                                                              \
-    (20000.0F) /* Pa: lowest plausible chamber pressure (a chamber cannot fall far below the       \
-                  exhaust; 0 Pa is vacuum) */
-#define TPM_SUP_P_MAX                                                                              \
-    (810000.0F) /* Pa: highest plausible chamber pressure (the supply plus 35 %, the regulator's   \
-                   tolerance of the robustness envelope) */
-#define TPM_SUP_V_MAX                                                                              \
-    (4.0F) /* m/s: highest plausible speed (the valve's full opening moves the slide at ~3.5 m/s)  \
-            */
-#define TPM_SUP_A_MAX                                                                              \
-    (140.21846F) /* m/s^2: highest plausible acceleration: 1.5 (A (P_s - P_e) + K_s) / M */
-#define TPM_SUP_REF_V_MAX (1.0F)    /* m/s: reference speed limit */
-#define TPM_SUP_REF_A_MAX (20.0F)   /* m/s^2: reference acceleration limit */
-#define TPM_SUP_REF_J_MAX (2000.0F) /* m/s^3: reference jerk limit */
-#define TPM_SUP_E_MAX                                                                              \
-    (0.02F) /* m: tracking-error bound |x_d - x| (the paper's plain law lags 5-10 mm on a fast     \
-               sine) */
-#define TPM_SUP_SUPPLY_LOW (175000.0F) /* Pa: both chambers below this: the supply is lost */
-#define TPM_SUP_FROZEN_FORCE                                                                       \
-    (105.0F) /* N: a net pressure force that must move an unjammed piston (three times the         \
-                breakaway force) */
-#define TPM_SUP_FROZEN_STEPS (4U) /* samples: samples without an encoder change under that force   \
-                                   */
-#define TPM_SUP_REF_MOVE_V                                                                         \
-    (0.02F) /* m/s: a reference speed that must change the encoder within REF_FROZEN_STEPS */
-#define TPM_SUP_REF_FROZEN_STEPS                                                                   \
-    (30U) /* samples: samples without an encoder change at that reference speed */
-#define TPM_SUP_P_FROZEN_STEPS                                                                     \
-    (10U) /* samples: samples of an identical pressure reading with the valve open (and the        \
-             chamber away from supply and exhaust) */
-#define TPM_SUP_P_FROZEN_LO                                                                        \
-    (125000.0F) /* Pa: a frozen pressure counts only above this (5 % of the span above the         \
-                   exhaust) ... */
-#define TPM_SUP_P_FROZEN_HI (575000.0F) /* Pa: ... and below this (5 % below the supply) */
-#define TPM_SUP_VALVE_OPEN_V                                                                       \
-    (0.5F) /* V: |V - V_c| that counts as an open valve (beyond the dead zone) */
-#define TPM_SUP_RESIDUAL_MAX                                                                       \
-    (66.666664F) /* m/s^2: bound of the low-passed force-balance residual A (P_a - P_b) / M - a    \
-                    (friction at 1 m/s twice, plus 10 m/s^2) */
-#define TPM_SUP_SAT_V (4.5F)    /* V: |V - V_c| that counts as saturated (as the chatter metric) */
-#define TPM_SUP_SAT_STEPS (60U) /* samples: longest saturation run allowed */
-#define TPM_SUP_TICKS_MAX                                                                          \
-    (2U) /* ticks: ticks without a step that trip the watchdog in tpm_controller_tick */
-#define TPM_SUP_LINK_TIMEOUT_STEPS                                                                 \
-    (8U) /* samples: steps without command-link activity (once armed) */
+/* m: lowest plausible encoder reading (2 mm outside the stroke) */
+#define TPM_SUP_X_MIN (-0.002F)
+/* m: highest plausible encoder reading (2 mm outside the stroke) */
+#define TPM_SUP_X_MAX (0.502F)
+/* Pa: lowest plausible chamber pressure (a chamber cannot fall far below the exhaust; 0 Pa is
+ * vacuum) */
+#define TPM_SUP_P_MIN (20000.0F)
+/* Pa: highest plausible chamber pressure (the supply plus 35 %, the regulator's tolerance of the
+ * robustness envelope) */
+#define TPM_SUP_P_MAX (810000.0F)
+/* m/s: highest plausible speed (the valve's full opening moves the slide at ~3.5 m/s) */
+#define TPM_SUP_V_MAX (4.0F)
+/* m/s^2: highest plausible acceleration: 1.5 (A (P_s - P_e) + K_s) / M */
+#define TPM_SUP_A_MAX (140.21846F)
+/* m/s: reference speed limit */
+#define TPM_SUP_REF_V_MAX (1.0F)
+/* m/s^2: reference acceleration limit */
+#define TPM_SUP_REF_A_MAX (20.0F)
+/* m/s^3: reference jerk limit */
+#define TPM_SUP_REF_J_MAX (2000.0F)
+/* m: tracking-error bound |x_d - x| (the paper's plain law lags 5-10 mm on a fast sine) */
+#define TPM_SUP_E_MAX (0.02F)
+/* Pa: both chambers below this: the supply is lost */
+#define TPM_SUP_SUPPLY_LOW (175000.0F)
+/* N: a net pressure force that must move an unjammed piston (three times the breakaway force) */
+#define TPM_SUP_FROZEN_FORCE (105.0F)
+/* samples: samples without an encoder change under that force */
+#define TPM_SUP_FROZEN_STEPS (4U)
+/* m/s: a reference speed that must change the encoder within REF_FROZEN_STEPS */
+#define TPM_SUP_REF_MOVE_V (0.02F)
+/* samples: samples without an encoder change at that reference speed */
+#define TPM_SUP_REF_FROZEN_STEPS (30U)
+/* samples: samples of an identical pressure reading with the valve open (and the chamber away from
+ * supply and exhaust) */
+#define TPM_SUP_P_FROZEN_STEPS (10U)
+/* Pa: a frozen pressure counts only above this (5 % of the span above the exhaust) ... */
+#define TPM_SUP_P_FROZEN_LO (125000.0F)
+/* Pa: ... and below this (5 % below the supply) */
+#define TPM_SUP_P_FROZEN_HI (575000.0F)
+/* V: |V - V_c| that counts as an open valve (beyond the dead zone) */
+#define TPM_SUP_VALVE_OPEN_V (0.5F)
+/* m/s^2: bound of the low-passed force-balance residual A (P_a - P_b) / M - a (friction at 1 m/s
+ * twice, plus 10 m/s^2) */
+#define TPM_SUP_RESIDUAL_MAX (66.666664F)
+/* V: |V - V_c| that counts as saturated (as the chatter metric) */
+#define TPM_SUP_SAT_V (4.5F)
+/* samples: longest saturation run allowed */
+#define TPM_SUP_SAT_STEPS (60U)
+/* ticks: ticks without a step that trip the watchdog in tpm_controller_tick */
+#define TPM_SUP_TICKS_MAX (2U)
+/* samples: steps without command-link activity (once armed) */
+#define TPM_SUP_LINK_TIMEOUT_STEPS (8U)
 
 /* Latched faults of the supervisor (tpm_controller.supervisor.fault). */
 #define TPM_FAULT_NONE 0           /* no fault */

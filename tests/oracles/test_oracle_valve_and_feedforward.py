@@ -34,8 +34,8 @@ def test_spool_follows_the_first_order_step_response(volts):
     The bound is RK4's truncation on this linear ODE, z^5/120 per sub-step of z = h/tau
     (the Taylor remainder of exp), summed over the sub-steps: 1.1e-6 per sub-step on the
     default rig's 0.5 ms sub-step and 3 ms lag, where a time constant 10 % off moves s(tau)
-    by 3 %."""
-    plant = Plant(RIG, noise=False)
+    by 3 %. On the ideal rig: the twin's loop latency would hold the valve centred first."""
+    plant = Plant(load_rig("ideal"), noise=False)
     tau, s_cmd = VA.time_constant_s, spool_command(volts)
     z = plant.dt_s / tau
     for n in range(1, 16):
@@ -104,7 +104,7 @@ def test_feedforward_in_the_running_controller_is_the_documented_one():
     """The reference controller with every feed-forward gain nonzero: the recorded u_ff is
     step 5a.8 transcribed here, with the lead, F and G of the model at the lead reference and
     the measured pressures, the branch the numerator's sign selects, and the kinematic part."""
-    ctrl = Controller(RIG, "ait2fc-stfsmc", record=True)
+    ctrl = Controller(RIG, "ait2fc-stfsmc", record=True, supervised=False)
     ctrl.set_gains(FF_GAINS)
     g = ctrl.gains
     model = pneumatics(RIG)
@@ -131,7 +131,7 @@ def test_model_feedforward_makes_the_model_follow_the_reference_jerk():
     """With only the model weight on (w_ff = 1, no lead, no friction or kinematic part), u_ff
     inverts eq 28: F + G u_ff = x_d''' at the reference and the measured pressures. A sign
     error in F (x_d''' + F) or the wrong valve branch fails this by far more than rounding."""
-    ctrl = Controller(RIG, "ait2fc-stfsmc", record=True)
+    ctrl = Controller(RIG, "ait2fc-stfsmc", record=True, supervised=False)
     ctrl.set_gains({sc.w_ff: 1.0, sc.w_fric: 0.0, sc.tau_ff: 0.0, sc.k_ffv: 0.0, sc.k_ffa: 0.0})
     model = pneumatics(RIG)
     rng = np.random.default_rng(23)
@@ -147,7 +147,7 @@ def test_model_feedforward_makes_the_model_follow_the_reference_jerk():
 
 
 def test_feedforward_off_is_exactly_zero():
-    ctrl = Controller(RIG, "ait2fc-stfsmc", record=True)
+    ctrl = Controller(RIG, "ait2fc-stfsmc", record=True, supervised=False)
     ctrl.set_gains({sc.w_ff: 0.0, sc.w_fric: 0.0, sc.k_ffv: 0.0, sc.k_ffa: 0.0})
     rng = np.random.default_rng(2)
     ctrl.step(_reference(0, rng), _meas(rng))

@@ -148,8 +148,10 @@ def _abi_struct(name: str):
 
 
 def controller_has_fault() -> bool:
-    """The firmware's controller carries a supervisor fault code (a field ``fault``)."""
-    return any(f.name == "fault" for f in _abi_struct("tpm_controller").fields)
+    """The firmware's controller carries a supervisor (a field ``supervisor`` whose struct has
+    the latched ``fault``)."""
+    sup = [f for f in _abi_struct("tpm_controller").fields if f.name == "supervisor"]
+    return bool(sup) and any(f.name == "fault" for f in _abi_struct(sup[0].ctype).fields)
 
 
 def _indices(shape, macros) -> list[tuple[int, ...]]:

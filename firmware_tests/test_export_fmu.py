@@ -356,15 +356,19 @@ def test_bad_inputs_and_parameters_are_fmi_errors(fmus):
 
 
 def test_fault_output_follows_the_firmware_supervisor_when_it_has_one():
-    """0 while the controller struct has no fault field; ctrl->fault once it has one."""
+    """0 while the controller struct has no supervisor; its latched fault once it has one,
+    and then TPM_E_FAULT is the step's safe state, not an FMI error."""
     env = ex._environment()
     ctx = dict(what="controller", fmi=2, version="x", rig_name="r", model_identifier="m", reals=[], integers=[], paths=[],
                guid="g")
     with_fault = env.get_template("fmu/tpm_fmu.c.j2").render(has_fault=True, **ctx)
     without = env.get_template("fmu/tpm_fmu.c.j2").render(has_fault=False, **ctx)
-    assert "ctrl->fault" in with_fault and "ctrl->fault" not in without
-    assert ex.controller_has_fault() == any(
-        f.name == "fault" for f in ex._abi_struct("tpm_controller").fields)
+    assert "ctrl->supervisor.fault" in with_fault and "supervisor.fault" not in without
+    assert "TPM_E_FAULT" in with_fault and "TPM_E_FAULT" not in without
+    fields = {f.name: f for f in ex._abi_struct("tpm_controller").fields}
+    assert ex.controller_has_fault() == ("supervisor" in fields and any(
+        f.name == "fault" for f in ex._abi_struct(fields["supervisor"].ctype).fields))
+    assert ex.controller_has_fault()      # this firmware has its supervisor
 
 
 # --------------------------------------------------------------------------- another rig

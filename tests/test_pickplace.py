@@ -71,20 +71,10 @@ def test_cli_json_contract(cell, monkeypatch, capsys):
     assert out["runs"] == 1 and out["successes"] == 1 and math.isfinite(out["cycle_time_s"])
 
 
-@pytest.mark.parametrize("argv, word", [(["--runs", "0"], "--runs"), (["--belt-speed", "-0.1"], "belt_speed")])
+@pytest.mark.parametrize("argv, word", [(["--runs", "0"], "--runs"), (["--belt-speed", "-0.1"], "--belt-speed")])
 def test_cli_bad_input_exits_2_with_one_line(argv, word, capsys):
-    with pytest.raises(SystemExit) if argv[0] == "--runs" else _nullcontext() as exc:
-        code = cli.main(["pick-place", *argv])
+    with pytest.raises(SystemExit) as exc:      # the parser refuses both, before any work
+        cli.main(["pick-place", *argv])
     err = capsys.readouterr().err.strip()
-    code = exc.value.code if argv[0] == "--runs" else code
-    assert code == 2 and word in err
-    if argv[0] != "--runs":
-        assert len(err.splitlines()) == 1 and "Traceback" not in err
-
-
-class _nullcontext:
-    def __enter__(self):
-        return None
-
-    def __exit__(self, *exc):
-        return False
+    assert exc.value.code == 2 and word in err
+    assert len(err.splitlines()) == 1 and "Traceback" not in err

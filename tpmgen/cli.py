@@ -73,8 +73,16 @@ def _add_rig_commands(sub: argparse._SubParsersAction) -> None:
     check.set_defaults(handler=_cmd_rig_check)
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """Bad usage is one line on stderr (what was wrong, and where to look) and exit 2, as
+    every other bad input; sub-command parsers inherit the class."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="tpmgen",
         description="Generate, build and verify firmware for a pneumatic 3-DOF translational "
         "parallel manipulator from its symbolic model.",

@@ -30,7 +30,6 @@ from __future__ import annotations
 import argparse
 import ast
 import hashlib
-import io
 import json
 import os
 import random
@@ -40,8 +39,7 @@ import subprocess
 import sys
 import tempfile
 import time
-import tokenize
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]

@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from tpmgen.errors import ConfigError
-from tpmgen.schema import in_range, nonnegative_upto, positive_upto, spec, text_length  # noqa: F401
+from tpmgen.schema import in_range, nonnegative_upto, spec, text_length
 
 # Forward kinematics is singular when |S| = |Q1Q2 + Q2Q3 + Q1Q3| <= this times (Q1^2 + Q2^2 +
 # Q3^2 + R1^2). R1^2 keeps the scale finite where every Q_i -> 0 (links hanging straight

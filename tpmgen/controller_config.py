@@ -13,7 +13,7 @@ import dataclasses
 from dataclasses import dataclass
 
 from tpmgen.errors import ConfigError
-from tpmgen.schema import in_range, nonnegative_upto, one_of, positive_upto, spec  # noqa: F401
+from tpmgen.schema import in_range, nonnegative_upto, one_of, positive_upto, spec
 
 # The controller laws, by the names the command line and the APIs take, in the order of their
 # codes in the C (TPM_LAW_*, tpmgen.codegen.abi.LAW_CODES).

@@ -26,7 +26,7 @@ import numpy as np
 
 from tpmgen import config
 from tpmgen.pickplace.cell import CellConfig, Registration, registration_from_grid_frame
-from tpmgen.pickplace.plan import Plan, PlanError, plan_pick_place
+from tpmgen.pickplace.plan import PlanError, plan_pick_place
 
 TARGETS = {"success_rate": 1.0, "grip_error_p95_m": 0.003}
 TAIL_S = 0.5   # simulated after the plan ends

@@ -442,8 +442,29 @@ def generated_dir_for(rig) -> Path:
         if m and m.group(1) == rig.hash:
             return root
     out = cache_root() / "generated" / f"{rig.hash[:16]}-{_generator_fingerprint()}"
-    if not (out / "double" / "tpm.h").exists() or not (out / "float" / "tpm.h").exists():
-        generate(rig, out, "both")
+
+    def complete(folder: Path) -> bool:
+        return (folder / "double" / "tpm.h").exists() and (folder / "float" / "tpm.h").exists()
+
+    if complete(out):
+        return out
+    # Rendered aside, then renamed into place: processes that need the same rig at once (test
+    # workers, parallel sweeps) each render their own and the first rename wins.
+    import os
+    import shutil
+    import tempfile
+
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    try:
+        generate(rig, tmp / "tree", "both")
+        try:
+            os.rename(tmp / "tree", out)
+        except OSError:
+            if not complete(out):
+                raise
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
     return out
 
 

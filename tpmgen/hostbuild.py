@@ -29,7 +29,8 @@ def sources(src_dir: Path) -> list[Path]:
     return found
 
 
-def _compiler_identity(cc: str) -> str:
+def compiler_identity(cc: str) -> str:
+    """The first line of ``cc --version`` (part of every build's content key)."""
     try:
         out = subprocess.run([cc, "--version"], capture_output=True, text=True, check=True).stdout
     except (OSError, subprocess.CalledProcessError) as exc:
@@ -39,7 +40,7 @@ def _compiler_identity(cc: str) -> str:
 
 def content_key(src_dir: Path, cc: str, flags: tuple[str, ...]) -> str:
     h = hashlib.sha256()
-    h.update(_compiler_identity(cc).encode())
+    h.update(compiler_identity(cc).encode())
     h.update("\0".join(flags).encode())
     for path in sorted(Path(src_dir).glob("*.[ch]")):
         h.update(path.name.encode())

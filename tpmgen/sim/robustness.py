@@ -85,6 +85,27 @@ def _summary(values) -> dict:
             "mean": float(np.mean(v))}
 
 
+def _run_all(job, tasks: list, jobs: int, progress=None, done: int = 0) -> list:
+    """job(task) for every task, in this process (jobs == 1) or in ``jobs`` forked workers;
+    ``progress(n)`` after each, counting on from ``done``. Results in completion order."""
+    results = []
+    if jobs == 1 or not tasks:
+        for i, task in enumerate(tasks):
+            results.append(job(task))
+            if progress:
+                progress(done + i + 1)
+        return results
+    import multiprocessing as mp
+
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("fork")) as pool:
+        futures = [pool.submit(job, task) for task in tasks]
+        for n, fut in enumerate(as_completed(futures), start=done + 1):
+            results.append(fut.result())
+            if progress:
+                progress(n)
+    return results
+
+
 def sweep(rig, path, runs: int = 200, spread: float = 0.3, jobs: int | None = None, seed: int = 0,
           controller: str = "ait2fc-stfsmc", backend: str = "firmware", progress=None) -> dict:
     """Runs the Monte Carlo; ``progress(done)`` is called as runs finish."""
@@ -103,22 +124,8 @@ def sweep(rig, path, runs: int = 200, spread: float = 0.3, jobs: int | None = No
         loop.run(path, rig, controller=controller, backend=backend, seed=0,
                  plant_rig=perturbed_rig(rig, draw(seed, 0, spread)[0]), check=False)
     start = time.perf_counter()
-    results = []
     tasks = [(rig, path, controller, backend, seed, i, spread) for i in range(runs)]
-    if jobs == 1:
-        for i, task in enumerate(tasks):
-            results.append(_job(task))
-            if progress:
-                progress(i + 1)
-    else:
-        import multiprocessing as mp
-
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("fork")) as pool:
-            futures = [pool.submit(_job, task) for task in tasks]
-            for n, fut in enumerate(as_completed(futures), start=1):
-                results.append(fut.result())
-                if progress:
-                    progress(n)
+    results = _run_all(_job, tasks, jobs, progress)
     wall = time.perf_counter() - start
     results.sort(key=lambda r: r["index"])
     rmse = np.array([r["rmse_axis_m"] for r in results])
@@ -177,22 +184,7 @@ def sweep_envelope(rig, path, env, runs: int = 100, jobs: int | None = None, see
     if progress:
         progress(1)
     tasks = [(rig, path, controller, backend, env, s, i) for i, s in enumerate(streams)][1:]
-    if not tasks:
-        pass
-    elif jobs == 1:
-        for i, task in enumerate(tasks):
-            results.append(_envelope_job(task))
-            if progress:
-                progress(i + 2)
-    else:
-        import multiprocessing as mp
-
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("fork")) as pool:
-            futures = [pool.submit(_envelope_job, task) for task in tasks]
-            for n, fut in enumerate(as_completed(futures), start=2):
-                results.append(fut.result())
-                if progress:
-                    progress(n)
+    results += _run_all(_envelope_job, tasks, jobs, progress, done=1)
     wall = time.perf_counter() - start
     results.sort(key=lambda r: r["index"])
     worst = np.array([r["worst_axis_rmse_m"] for r in results])

@@ -20,8 +20,9 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from tpmgen.targets import toolchains
 from tpmgen.errors import TpmError, ToolchainError
+from tpmgen.hostbuild import compiler_identity
+from tpmgen.targets import toolchains
 
 TARGETS = ("host", "crio", "cortex-m4f")
 PRECISIONS = ("double", "float")
@@ -53,7 +54,7 @@ def _check_args(target: str, precision: str) -> None:
 def _source_key(src_root: Path, target: str, precision: str, extra: tuple[str, ...]) -> str:
     tc = toolchains.toolchain(target)
     h = hashlib.sha256()
-    for part in (target, precision, toolchains.compiler_identity(tc.cc), *extra):
+    for part in (target, precision, compiler_identity(tc.cc), *extra):
         h.update(part.encode() + b"\0")
     files = sorted((src_root / precision).glob("*.[ch]"))
     for name in _BUILD_INPUTS:

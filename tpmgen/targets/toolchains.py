@@ -47,14 +47,6 @@ def require(target: str, run: bool = False) -> Toolchain:
     return toolchain(target)
 
 
-def compiler_identity(cc: str) -> str:
-    try:
-        out = subprocess.run([cc, "--version"], capture_output=True, text=True, check=True).stdout
-    except (OSError, subprocess.CalledProcessError) as exc:
-        raise ToolchainError(f"C compiler {cc!r} not usable: {exc}") from None
-    return out.splitlines()[0] if out else cc
-
-
 def unavailable(target: str, run: bool = True) -> str | None:
     """Why a target cannot be used here (for tests), or None. As root the dependencies script
     should have installed everything, so a missing tool there is an error, not a reason."""

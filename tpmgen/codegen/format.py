@@ -11,6 +11,7 @@ the compiled code is the same.
 from __future__ import annotations
 
 import functools
+import hashlib
 import re
 import subprocess
 import tempfile
@@ -72,17 +73,31 @@ def executable(version: str = CLANG_FORMAT_VERSION) -> str:
     return str(path)
 
 
+# Formatted bytes by the sha256 of the unformatted ones (and the file suffix), per process:
+# clang-format is a pure function of its input and the pinned style, and regenerating an
+# unchanged rig (tests, `generate --check` after `generate`) need not run it again.
+_FORMATTED: dict[tuple[str, str], bytes] = {}
+
+
 def format_c_files(paths) -> list[Path]:
     """Formats the .c and .h files among ``paths`` in place, in one clang-format call; returns them."""
     files = sorted(Path(p) for p in paths if Path(p).suffix in C_SUFFIXES)
     if not files:
         return []
-    with tempfile.TemporaryDirectory(prefix="tpmgen-format-") as tmp:
-        style_file = Path(tmp) / ".clang-format"
-        style_file.write_text(STYLE, encoding="utf-8")
-        cmd = [executable(), f"--style=file:{style_file}", "-i", *map(str, files)]
-        proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
-    if proc.returncode != 0:
-        first = (proc.stderr.strip().splitlines() or [f"exit code {proc.returncode}"])[0]
-        raise ToolchainError(f"clang-format: formatting the generated C failed: {first}")
+    keys = {f: (hashlib.sha256(f.read_bytes()).hexdigest(), f.suffix) for f in files}
+    todo = [f for f in files if keys[f] not in _FORMATTED]
+    if todo:
+        with tempfile.TemporaryDirectory(prefix="tpmgen-format-") as tmp:
+            style_file = Path(tmp) / ".clang-format"
+            style_file.write_text(STYLE, encoding="utf-8")
+            cmd = [executable(), f"--style=file:{style_file}", "-i", *map(str, todo)]
+            proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
+        if proc.returncode != 0:
+            first = (proc.stderr.strip().splitlines() or [f"exit code {proc.returncode}"])[0]
+            raise ToolchainError(f"clang-format: formatting the generated C failed: {first}")
+        for f in todo:
+            _FORMATTED[keys[f]] = f.read_bytes()
+    for f in files:
+        if f not in todo:
+            f.write_bytes(_FORMATTED[keys[f]])
     return files

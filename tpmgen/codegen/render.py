@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import errno
 import filecmp
+import functools
 import hashlib
 import json
 import os
@@ -65,9 +66,16 @@ def template_dir() -> Path:
 
 
 def environment(precision: str) -> jinja2.Environment:
+    """The jinja2 environment of ``precision``, one per process and template folder, so that
+    the templates are compiled once (jinja2 reloads a template whose file changed)."""
+    return _environment(precision, str(template_dir()))
+
+
+@functools.lru_cache(maxsize=8)
+def _environment(precision: str, template_root: str) -> jinja2.Environment:
     prec = PRECISIONS[precision]
     env = jinja2.Environment(
-        loader=jinja2.FileSystemLoader(str(template_dir())),
+        loader=jinja2.FileSystemLoader(template_root),
         undefined=jinja2.StrictUndefined,
         keep_trailing_newline=True,
         trim_blocks=False,

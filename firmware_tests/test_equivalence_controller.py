@@ -12,6 +12,7 @@ from tpmgen.reference import fuzzy as rf
 from tpmgen.reference.controller import BLEND_GAIN, STICTION_GAIN, Controller
 from tpmgen.reference.kinematics import kinematics
 from tpmgen.reference.plant import Plant
+from tpmgen.targets.verify_functions import FLOAT_MAP_BOUND_V, float_u_bound, float_volts_bound
 
 
 def sine_reference(q0, t, amplitude_m=0.03, omega=2.0):
@@ -167,52 +168,6 @@ def test_feedforward_variants_match(fw, variant):
 
 
 # The float firmware against the double reference, at the default rig's gains on
-# compare_steps' sine (measured): u to 1.2e-4 (AIT2FC-STFSMC, SMC) and 1.2e-6 (PID); the
-# output stage on the firmware's own u to 3e-7 V; the volts to 5.8e-4 V, 7.1e-4 V and 2.4e-5 V.
-FLOAT_U_BOUND = 1e-3            # the laws' own part (S to 1e-3 m/s^2 and what follows from it)
-FLOAT_MAP_BOUND_V = 1e-5        # the output stage in float on the same u: V in [0, 10] V, a few operations
-
-
-def float_u_bound(rig, law: str, gains: dict | None = None) -> float:
-    """The bound on |u_float - u_double| for a law (``gains``: symbol name -> value over the rig's)."""
-    from tpmgen.symbolic import controller as sc
-
-    g = {str(k): v for k, v in sc.gain_values(rig).items()}
-    g.update(gains or {})
-    bound = FLOAT_U_BOUND
-    if law == "smc":
-        # The SMC's surface S' is as accurate as S (1e-3 m/s^2). N's slope in S' is k_switch /
-        # Phi' inside its boundary layer (the switching term) and eta outside (eta S'_delta);
-        # their sum bounds both, and u = N / G with G >= M0.
-        bound = 1e-3 * (g["k_switch"] / g["phi_smc"] + g["eta"]) / g["M0"]
-    # The breakaway preload's slope in the velocity estimate is k |F_t - F_p| / v_win, with
-    # |F_t - F_p| <= (1 + kappa) K_s while the piston is held (kappa: the law's estimate's,
-    # the SMC's own); v = (x - x_prev) / T in float is off by up to two half-ulps of a
-    # position within the stroke over T.
-    half_ulp = 2.0 ** -25 * 2.0 ** np.ceil(np.log2(rig.geometry.stroke_m))
-    dv = 2 * half_ulp / rig.control_period_s
-    kappa = g["kappa_pa_smc"] if law == "smc" else g["kappa_pa"]
-    bound += g[str(STICTION_GAIN[law])] * (1 + kappa) * g["fs_est"] * dv / g["v_win"]
-    return float(bound)
-
-
-def float_volts_bound(rig, law: str, gains: dict | None = None) -> float:
-    """The bound on |V_float - V_double|: u's bound times the output stage's steepest slope,
-    (V_max - V_c)(1 - d + d / b) inside the law's dead-zone blend b, where the compensation
-    ramps in (82 V per unit of u for AIT2FC-STFSMC's default b = 0.0019), plus the map's own rounding.
-    Loose where b is small; the tight checks are u's and the output stage's on the firmware's
-    own u (assert_float_agreement)."""
-    from tpmgen.symbolic import controller as sc
-
-    g = {str(k): v for k, v in sc.gain_values(rig).items()}
-    g.update(gains or {})
-    va = rig.valve
-    d = g["dz_frac"]
-    volts_per_u = max(va.voltage_max_v - va.voltage_centre_v, va.voltage_centre_v - va.voltage_min_v) \
-        * (1.0 - d + d / g[str(BLEND_GAIN[law])])
-    return float_u_bound(rig, law, gains) * volts_per_u + FLOAT_MAP_BOUND_V
-
-
 def assert_float_agreement(rig, law, ref_ctrl, fw_ctrl, v_ref, v_fw, gains: dict | None = None) -> None:
     """One step of the float firmware against the reference: u, the output stage on the
     firmware's own u, and the volts, each within its bound."""

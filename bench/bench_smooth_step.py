@@ -1,4 +1,4 @@
-"""Instructions per 3-actuator controller step of both AIT2FC-STFSMC laws (callgrind, x86-64,
+"""Instructions per 3-actuator controller step of each law (both AIT2FC-STFSMC laws, the SMC, the PID) (callgrind, x86-64,
 gcc -O2 -ffp-contract=off, the driver of `tpmgen bench` with the law's code), each on the
 measurements of its own firmware closed loop along the square (default rig).
 
@@ -20,7 +20,8 @@ from tpmgen.trajectory import builtin
 
 REPO = Path(__file__).resolve().parents[1]
 SRC = REPO / "generated_c" / "double"
-LAWS = (("ait2fc-stfsmc", "TPM_LAW_AIT2FC_STFSMC"), ("ait2fc-stfsmc-smooth", "TPM_LAW_AIT2FC_STFSMC_SMOOTH"))
+LAWS = (("ait2fc-stfsmc", "TPM_LAW_AIT2FC_STFSMC"), ("ait2fc-stfsmc-smooth", "TPM_LAW_AIT2FC_STFSMC_SMOOTH"),
+        ("smc", "TPM_LAW_SMC"), ("pid", "TPM_LAW_PID"))
 
 if __name__ == "__main__":
     rig = config.load_rig("default")

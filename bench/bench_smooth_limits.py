@@ -601,6 +601,17 @@ def write_report(out: Path) -> str:
             cls = "; ".join(f"{k}: {v}" for k, v in r["classes"].items())
             lines.append(f"| {law} | {_mm(r['p95_worst_axis_rmse_m'])} | {cls} | "
                          f"{_mm(r['p95_worst_axis_rmse_without_false_trips_m'])} | {_mm(r['p95_worst_axis_rmse_law_alone_m'])} |")
+        # which parameters the RMSE of the draws without a fault follows (Spearman's rank correlation)
+        keys = sorted(next(iter(envelope.values()))["draws"][0]["params"])
+        lines += ["", "Rank correlation (Spearman) of the worst-axis RMSE with each drawn parameter, over the draws "
+                  "without a latched fault:", "",
+                  "| law | " + " | ".join(k.split(".")[1] for k in keys) + " |", "|---|" + "---|" * len(keys)]
+        rank = lambda v: np.argsort(np.argsort(np.asarray(v)))
+        for law, r in envelope.items():
+            ok = [d for d in r["draws"] if not d["fault"]]
+            y = rank([d["worst_axis_rmse_m"] for d in ok])
+            cells = [f"{np.corrcoef(rank([d['params'][k] for d in ok]), y)[0, 1]:+.2f}" for k in keys]
+            lines.append(f"| {law} | " + " | ".join(cells) + " |")
         lines += ["", "| law | draw | class | fault at s | latency ms | valve Hz / damping | mass kg | static N | "
                   "dead zone V | noise Pa | jitter counts | RMSE mm (law alone) |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for law, r in envelope.items():

@@ -26,6 +26,8 @@ nominal run of each law). Parts (each writes DIR/<part>.json):
   (bench/results/tune/<law>/record.json) on the nominal square: RMSE against chatter.
 - ``latency``: plant.latency_s from 0 to 10 ms on the nominal twin, square and star; the
   loop's crossover from the replay's small-signal gain du/dS and the model's G.
+- ``deadzone``: the valve overlap's share: its inversion off (the overlap kept), the
+  inversion's blend widened x2 and x4, a zero-lap valve.
 - ``report``: DIR/smooth_limits.md, the tables, from the parts' records.
 - ``envelope``: the held-out envelope draws (`tpmgen robustness --envelope`, the shipped
   envelope, seed); each failing draw (a latched fault, a limit cycle or a worst-axis RMSE
@@ -520,6 +522,36 @@ def part_envelope(rig, laws, draws: int, seed: int, reference_laws) -> dict:
     return out
 
 
+# ------------------------------------------------------------------ deadzone
+
+BLEND_GAIN = {"ait2fc-stfsmc": "u_blend", "ait2fc-stfsmc-smooth": "u_blend_sm", "smc": "u_blend_smc",
+              "pid": "u_blend_pid"}
+
+
+def part_deadzone(rig, laws) -> dict:
+    """The valve overlap's share: its inversion off with the overlap kept, the inversion's
+    blend widened, and a zero-lap valve (square, twin, firmware)."""
+    fw = Firmware.load("double")
+    sq = trajectory.builtin("square")
+    out = {}
+    for law in laws:
+        base = fw.default_gains()
+        b = getattr(base, BLEND_GAIN[law])
+        variants = [("nominal", {}, {}),
+                    ("inversion off (dz_frac = 0), overlap kept", {"dz_frac": 0.0}, {}),
+                    ("inversion's blend x 2", {BLEND_GAIN[law]: 2 * b}, {}),
+                    ("inversion's blend x 4", {BLEND_GAIN[law]: 4 * b}, {}),
+                    ("zero-lap valve (overlap 0, inversion off)", {"dz_frac": 0.0}, {"valve.dead_zone_v": 0.0})]
+        rows = {}
+        for name, gains, plant in variants:
+            r = _firmware_with_gains(fw, sq, rig, law, gains, plant)
+            rows[name] = summary(r, rig) | _speed_split(r, rig) | {"gains": gains, "values": plant}
+            print(f"deadzone {law} {name}: {rows[name]['worst_axis_rmse_m'] * 1e3:.3f} mm, "
+                  f"{rows[name]['reversals_per_s']:.1f} rev/s, {rows[name]['rms_above_20hz_v']:.4f} V", file=sys.stderr)
+        out[law] = rows
+    return out
+
+
 # ------------------------------------------------------------------ report
 
 
@@ -537,6 +569,18 @@ def write_report(out: Path) -> str:
                   "| law | variant | worst-axis RMSE mm | reversals /s | TV V/s | RMS > 20 Hz V (slow / fast parts) |",
                   "|---|---|---|---|---|---|"]
         for law, rows in floor.items():
+            for name, r in rows.items():
+                lines.append(f"| {law} | {name} | {_mm(r['worst_axis_rmse_m'])} | {r['reversals_per_s']:.1f} | "
+                             f"{r['total_variation_v_per_s']:.1f} | {r['rms_above_20hz_v']:.4f} "
+                             f"({r['rms_above_20hz_slow_v']:.4f} / {r['rms_above_20hz_fast_v']:.4f})"
+                             f"{', limit cycle' if r['limit_cycle'] else ''}{', fault' if r['fault'] else ''} |")
+        lines.append("")
+    dz = load("deadzone")
+    if dz:
+        lines += ["## The valve overlap: square on the twin", "",
+                  "| law | variant | worst-axis RMSE mm | reversals /s | TV V/s | RMS > 20 Hz V (slow / fast parts) |",
+                  "|---|---|---|---|---|---|"]
+        for law, rows in dz.items():
             for name, r in rows.items():
                 lines.append(f"| {law} | {name} | {_mm(r['worst_axis_rmse_m'])} | {r['reversals_per_s']:.1f} | "
                              f"{r['total_variation_v_per_s']:.1f} | {r['rms_above_20hz_v']:.4f} "
@@ -634,7 +678,8 @@ def write_report(out: Path) -> str:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--parts", nargs="+", default=["floor", "gain", "frontier", "latency", "envelope"])
+    ap.add_argument("--parts", nargs="+", default=["floor", "gain", "frontier", "latency", "envelope", "deadzone",
+                                                   "report"])
     ap.add_argument("--laws", nargs="+", default=list(LAWS))
     ap.add_argument("--draws", type=int, default=40)
     ap.add_argument("--reference-laws", nargs="*", default=["ait2fc-stfsmc", "ait2fc-stfsmc-smooth"],
@@ -658,6 +703,8 @@ def main(argv=None) -> int:
             data = part_latency(rig, args.laws)
         elif part == "envelope":
             data = part_envelope(rig, args.laws, args.draws, args.seed, args.reference_laws)
+        elif part == "deadzone":
+            data = part_deadzone(rig, args.laws)
         elif part == "report":
             print(write_report(out))
             continue

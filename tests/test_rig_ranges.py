@@ -59,7 +59,7 @@ def test_above_the_range_is_rejected_naming_key_and_range(path, f, rig_text):
     if isinstance(default, tuple):
         if default and isinstance(default[0], int):      # an array of integers (a rule map)
             literal = str(int(too_big))
-        literal = "[" + ", ".join([literal] * len(default)) + "]"
+        literal = "[" + ", ".join([literal] * (len(default) or 1)) + "]"   # an empty default: one entry
     with pytest.raises(ConfigError) as info:
         parse_rig(edit_rig(rig_text, table, key, literal), file="r.toml")
     assert info.value.key.startswith(path) and range_text(lo, hi, lo_open, hi_open) in str(info.value)

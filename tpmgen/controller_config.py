@@ -13,6 +13,7 @@ import dataclasses
 import functools
 import math
 import typing
+from fractions import Fraction
 from dataclasses import MISSING, dataclass
 from typing import Any, Callable
 
@@ -48,11 +49,19 @@ class DerivativeFilter:
                        0.0, 1.0, hi_open=True)
 
 
+AIT2FC_SHAPES = ("triangular", "trapezoidal", "gaussian")
+AIT2FC_LAYOUT_KEYS = ("centres", "upper_width_factors", "lower_width_factors", "lower_height_factors")
+# The weakest upper membership of a Gaussian rule base of its own anywhere on [-1, 1]: below
+# it some x has every rule nearly silent and type reduction's denominator nearly 0.
+AIT2FC_GAUSSIAN_COVERAGE = 0.01
+
+
 @dataclass(frozen=True)
 class AIT2FC:
-    rules: int = spec("", "M: number of rules (eq 37), centres evenly spaced on the scaled input [-1, 1]",
-                      in_range(2, 15))
-    membership: str = spec("", "antecedent shape: 'triangular' or 'gaussian'", one_of("triangular", "gaussian"))
+    rules: int = spec("", "M: number of rules (eq 37), centres evenly spaced on the scaled input [-1, 1] "
+                      "unless centres gives them", in_range(2, 15))
+    membership: str = spec("", "antecedent shape: 'triangular', 'trapezoidal' or 'gaussian' (trapezoidal: "
+                           "a rule base of its own, below)", one_of(*AIT2FC_SHAPES))
     input_scale_s2_per_m: float = gain("g_s", "s^2/m", "g_s: fuzzy input x = sat(g_s S) on [-1, 1]", 1e-06, 1000.0)
     output_scale: float = gain("g_u", "", "g_u: u_fz = g_u (y_l + y_r) / 2 (eq 38)", 1e-06, 1000.0)
     upper_width: float = gain("w_u", "", "upper membership half-width (triangular) or sigma (gaussian), in input units",
@@ -63,6 +72,24 @@ class AIT2FC:
     consequent_spread: float = gain("alpha_spread", "", "initial half-width of each interval singleton consequent", 0.0, 1000.0)
     learning_rate_s_per_m: float = gain("eta1", "s/m", "eta1 in alpha' = eta1 S_delta xi (eq 41)", 0.0, 1000.0, lo_open=True)
     weight_bound: float = gain("alpha_max", "", "projection bound: every consequent end point stays in [-bound, bound]", 1e-06, 1000.0)
+    # The rule base's own layout (docs/controller.md, "The AIT2FC rule base"): every key absent
+    # (the default) is the evenly spaced base of one width pair; any of them given makes a
+    # rule base of its own, evaluated rule by rule with these per-rule values.
+    centres: tuple[float, ...] = spec(
+        "", "centre of each rule on the scaled input x, strictly increasing; empty: evenly spaced on [-1, 1]",
+        in_range(-1.0, 1.0), default=())
+    upper_width_factors: tuple[float, ...] = spec(
+        "", "rule i's upper half-width (sigma) is upper_width times its factor; empty: all 1",
+        positive_upto(10.0), default=())
+    lower_width_factors: tuple[float, ...] = spec(
+        "", "rule i's lower half-width (sigma) is lower_width times its factor, <= its upper factor; empty: all 1",
+        positive_upto(10.0), default=())
+    lower_height_factors: tuple[float, ...] = spec(
+        "", "rule i's lower height is lower_height times its factor (the footprint of uncertainty); "
+        "empty: all 1", in_range(0.0, 1.0, lo_open=True), default=())
+    top_fraction: float = spec(
+        "", "trapezoidal sets: half-width of each set's top as a fraction of its half-width "
+        "(read for 'trapezoidal' only)", in_range(0.0, 1.0, hi_open=True), default=0.5)
 
 
 @dataclass(frozen=True)
@@ -129,6 +156,91 @@ class Compensator:
         "", "largest error of u_fs allowed where no closed form exists (Gaussian sets with min/max): the "
         "piecewise-linear approximation is refined until its proven bound is below this", in_range(1e-3, 0.1),
         default=0.01)
+
+
+@dataclass(frozen=True)
+class RuleBase:
+    """The AIT2FC's rule base as the firmware evaluates it: per rule a centre and the factors
+    of the runtime widths and height (upper half-width w_u f_u, lower w_l f_l, lower height
+    h_l f_h). ``own`` is False for the evenly spaced default (every layout key absent, shape
+    triangular or gaussian), which the firmware evaluates with its uniform window."""
+    shape: str
+    centres: tuple[float, ...]
+    upper_factors: tuple[float, ...]
+    lower_factors: tuple[float, ...]
+    height_factors: tuple[float, ...]
+    top_fraction: float
+    own: bool
+
+
+def evenly_spaced_centres(n_rules: int) -> tuple[float, ...]:
+    """c_i = -1 + 2 i / (M - 1), each the double nearest the exact value."""
+    return tuple(float(Fraction(-1) + Fraction(2 * i, n_rules - 1)) for i in range(n_rules))
+
+
+def rule_base(a: "AIT2FC") -> RuleBase:
+    """The rule base of a (validated) [controller.ait2fc] table."""
+    m = a.rules
+    own = a.membership == "trapezoidal" or any(getattr(a, k) for k in AIT2FC_LAYOUT_KEYS)
+    ones = (1.0,) * m
+    return RuleBase(a.membership, tuple(a.centres) or evenly_spaced_centres(m), tuple(a.upper_width_factors) or ones,
+                    tuple(a.lower_width_factors) or ones, tuple(a.lower_height_factors) or ones,
+                    float(a.top_fraction), own)
+
+
+def ait2fc_problems(a: "AIT2FC") -> list[tuple[str, str]]:
+    """(key suffix, message) for every inconsistency of the AIT2FC's rule base at the rig's
+    widths: lengths, order, the lower membership inside the upper, and coverage (some upper
+    membership fires on all of [-1, 1])."""
+    out: list[tuple[str, str]] = []
+    m = a.rules
+    for key in AIT2FC_LAYOUT_KEYS:
+        value = getattr(a, key)
+        if value and len(value) != m:
+            out.append((key, f"got {len(value)} entries; expected {m} (one per rule, rules = {m}) or none"))
+    if out:
+        return out
+    rb = rule_base(a)
+    if not rb.own:        # the evenly spaced default: validate_controller's own checks
+        return out
+    cs = rb.centres
+    if any(b <= c for c, b in zip(cs, cs[1:])):
+        out.append(("centres", f"got {list(cs)!r}; expected strictly increasing centres"))
+    bad = [i for i in range(m) if not rb.lower_factors[i] * a.lower_width <= rb.upper_factors[i] * a.upper_width]
+    if bad:
+        i = bad[0]
+        key = "lower_width_factors" if a.lower_width_factors else "upper_width_factors"
+        out.append((key, f"rule {i}: lower half-width {a.lower_width!r} * {rb.lower_factors[i]!r} exceeds the upper "
+                         f"{a.upper_width!r} * {rb.upper_factors[i]!r}; expected the lower membership inside the upper"))
+    if out:
+        return out
+    bad = [i for i in range(m) if rb.lower_factors[i] > rb.upper_factors[i]]
+    if bad:
+        i = bad[0]
+        out.append(("lower_width_factors", f"got {list(rb.lower_factors)!r}; expected each <= its rule's "
+                                           f"upper_width_factors entry (rule {i}: {rb.lower_factors[i]!r} > "
+                                           f"{rb.upper_factors[i]!r}), so that the lower set stays inside the "
+                                           "upper one for every runtime w_l <= w_u"))
+        return out
+    widths = [a.upper_width * f for f in rb.upper_factors]
+    if rb.shape == "gaussian":
+        levels = [math.exp(-((cs[0] + 1.0) / widths[0]) ** 2 / 2), math.exp(-((1.0 - cs[-1]) / widths[-1]) ** 2 / 2)]
+        levels += [math.exp(-((cs[i + 1] - cs[i]) / (widths[i] + widths[i + 1])) ** 2 / 2) for i in range(m - 1)]
+        if min(levels) < AIT2FC_GAUSSIAN_COVERAGE:
+            out.append(("upper_width_factors", f"got {list(rb.upper_factors)!r} (sigmas {widths!r}); expected every x "
+                                               f"in [-1, 1] to fire some upper set to at least "
+                                               f"{AIT2FC_GAUSSIAN_COVERAGE} (the weakest is {min(levels):.3g}: "
+                                               "widen the sets)"))
+        return out
+    # Piecewise-linear sets: the open supports (c - w, c + w) must cover [-1, 1]. Their union
+    # is open, so an uncovered point, if any, is -1 or the right end of a support.
+    probes = [-1.0] + [c + w for c, w in zip(cs, widths) if -1.0 <= c + w <= 1.0]
+    gaps = [p for p in probes if not any(abs(p - c) < w for c, w in zip(cs, widths))]
+    if gaps:
+        out.append(("upper_width_factors", f"got {list(rb.upper_factors)!r} (upper half-widths {widths!r}); expected "
+                                           f"the upper supports to cover x in [-1, 1] (no rule fires at x = "
+                                           f"{gaps[0]!r}: widen the sets or move the centres)"))
+    return out
 
 
 def compensator_problems(comp: Compensator) -> list[tuple[str, str]]:
@@ -444,7 +556,9 @@ def validate_controller(ctrl: ControllerConfig, file: str, report=_raise) -> Non
             f"got {a.lower_width!r}; expected <= controller.ait2fc.upper_width ({a.upper_width!r}): "
             "the lower membership lies inside the upper", file=file, key="controller.ait2fc.lower_width"))
     half_spacing = 1.0 / (a.rules - 1)
-    if a.membership == "triangular" and a.upper_width <= half_spacing:
+    for suffix, message in ait2fc_problems(a):
+        report(ConfigError(message, file=file, key=f"controller.ait2fc.{suffix}"))
+    if a.membership == "triangular" and not rule_base(a).own and a.upper_width <= half_spacing:
         report(ConfigError(
             f"got {a.upper_width!r}; expected > {half_spacing!r} (half the spacing of {a.rules} centres on "
             "[-1, 1]) so that some rule fires for every input", file=file, key="controller.ait2fc.upper_width"))

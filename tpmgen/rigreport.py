@@ -88,6 +88,21 @@ def derived(rig: Rig) -> dict:
         "gain_bound_M0": bounds.M0,
         "gain_bound_M1": bounds.M1,
         "gain_bound_M2": bounds.M2,
+        **_rule_base(rig),
+    }
+
+
+def _rule_base(rig: Rig) -> dict:
+    """The AIT2FC's rule base as the firmware evaluates it at the rig's gains."""
+    from tpmgen.controller_config import rule_base
+
+    a = rig.controller.ait2fc
+    rb = rule_base(a)
+    return {
+        "ait2fc_rule_centres": list(rb.centres),
+        "ait2fc_upper_widths": [a.upper_width * f for f in rb.upper_factors],
+        "ait2fc_lower_widths": [a.lower_width * f for f in rb.lower_factors],
+        "ait2fc_lower_heights": [a.lower_height * f for f in rb.height_factors],
     }
 
 
@@ -105,6 +120,10 @@ DERIVED_UNITS = {
     "gain_bound_M0": ("m/s^3", "Assumption 3: min G over the envelope (eq 48)"),
     "gain_bound_M1": ("m/s^3", "Assumption 3: max G over the envelope"),
     "gain_bound_M2": ("m/s^4", "Assumption 3: max |G'| over the envelope (eq 48)"),
+    "ait2fc_rule_centres": ("", "controller.ait2fc.centres, or evenly spaced on [-1, 1]"),
+    "ait2fc_upper_widths": ("", "upper half-width (sigma) of each rule: upper_width * its factor"),
+    "ait2fc_lower_widths": ("", "lower half-width (sigma) of each rule: lower_width * its factor"),
+    "ait2fc_lower_heights": ("", "lower height of each rule: lower_height * its factor"),
 }
 
 

@@ -56,7 +56,9 @@ def build_spec(rig, precision: str) -> dict:
                            km_window=_km_window(rig),
                            gains=[dict(g, literal=macros.get(g["name"]) or prec.literal(g["value"]))
                                   for g in controller_constants(rig)["gains"]],
-                           centres=[prec.literal(c) for c in controller_constants(rig)["centres"]]),
+                           **{key: [prec.literal(c) for c in controller_constants(rig)[key]]
+                              for key in ("centres", "upper_factors", "lower_factors", "height_factors")
+                              if key in controller_constants(rig)}),
         "laws": [{"name": n, "value": v, "doc": d} for n, v, d in abi.LAW_CODES],
         "faults": [{"name": n, "value": v, "doc": d} for n, v, d in abi._fault_codes()],
         "supervisor_limits": _supervisor_limits(rig, prec),
@@ -86,8 +88,10 @@ def _km_window(rig) -> int:
     window holds for the rig's upper width (triangular), all of them for gaussian sets."""
     from tpmgen.symbolic import fuzzy as sf
 
+    from tpmgen.controller_config import rule_base
+
     a = rig.controller.ait2fc
-    if a.membership != "triangular":
+    if a.membership != "triangular" or rule_base(a).own:    # every rule evaluated
         return a.rules
     return sf.triangular_window_rules(a.upper_width, a.rules)
 

@@ -222,12 +222,21 @@ def controller_constants(rig) -> dict:
     from tpmgen.symbolic import controller as sc
     from tpmgen.symbolic import fuzzy as sf
 
+    from tpmgen.controller_config import rule_base
+
     a = rig.controller.ait2fc
+    rb = rule_base(a)
     gains = sc.gain_values(rig)
+    own = {}
+    if rb.own:
+        # A rule base of its own: per-rule centres and width and height factors.
+        own = {"centres": list(rb.centres), "own_layout": True, "upper_factors": list(rb.upper_factors),
+               "lower_factors": list(rb.lower_factors), "height_factors": list(rb.height_factors)}
     return {
         "n_rules": a.rules,
         "membership": a.membership,
         "centres": [float(c) for c in sf.rule_centres(a.rules)],
+        **own,
         "gains": [{"name": g.name, "value": float(v), "key": sc.GAIN_KEYS.get(g.name, "")}
                   for g, v in gains.items()],
         "smc_estimate": [{"shared": a.name, "own": b.name} for a, b in sc.SMC_ESTIMATE.items()],

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from tpmgen.controller_config import LAWS
+from tpmgen.controller_config import LAWS, rule_base
 from tpmgen.errors import InputError
 from tpmgen.reference import fuzzy as rf
 from tpmgen.symbolic import controller as sc
@@ -135,9 +135,17 @@ class Controller:
         if law in FUZZY_LAWS:
             a = cfg.ait2fc
             self.n_rules = a.rules
-            self.centres = np.array([float(c) for c in sf.rule_centres(a.rules)])
+            rb = rule_base(a)
             self._fuzzy_input = _Bound(f["fuzzy_input"], g)
-            self._memberships = _Bound(f[f"memberships_{a.membership}"], g)
+            if rb.own:
+                # A rule base of its own: each rule's centre and width and height factors.
+                self.centres = np.array(rb.centres)
+                factors = (np.array(rb.upper_factors), np.array(rb.lower_factors), np.array(rb.height_factors))
+                bound = _Bound(f["memberships_layout"], g)
+                self._memberships = lambda x, c, _b=bound, _f=factors: _b(x, c, *_f)
+            else:
+                self.centres = np.array([float(c) for c in sf.rule_centres(a.rules)])
+                self._memberships = _Bound(f[f"memberships_{a.membership}"], g)
             self._fuzzy_output = _Bound(f["fuzzy_output"], g)
             self._initial = _Bound(f["initial_consequents"], g)
             self._alpha_update = _Bound(f["alpha_update"], g)

@@ -127,4 +127,8 @@ def _cached(rig) -> Pneumatics:
 
 
 def pneumatics(rig) -> Pneumatics:
-    return _cached(rig)
+    # Keyed by the rig without its controller (eq 20-30 do not read it): rigs that differ in
+    # their controller alone share one lambdified model.
+    import dataclasses
+
+    return _cached(dataclasses.replace(rig, controller=None))

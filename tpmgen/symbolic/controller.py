@@ -23,6 +23,7 @@ import sympy as sp
 
 from tpmgen.controller_config import gain_values as cc_gain_values
 from tpmgen.controller_config import gains_table
+from tpmgen.controller_config import rule_base as cc_rule_base
 from tpmgen.symbolic import compensator as comp
 from tpmgen.symbolic import fuzzy as sf
 from tpmgen.symbolic import pneumatics as pn
@@ -307,6 +308,52 @@ def memberships(shape: str) -> Formula:
                    f"upper and lower {shape} membership of the rule centred on c")
 
 
+# Per-rule factors of a rule base of its own (tpmgen.controller_config.rule_base).
+factor_upper = _sym("f_u", positive=True)     # upper half-width (sigma) = w_u f_u
+factor_lower = _sym("f_l", positive=True)     # lower half-width (sigma) = w_l f_l
+factor_height = _sym("f_h", positive=True)    # lower height = h_l f_h
+
+
+def _exact_fraction(v: float) -> sp.Rational:
+    """A rig number as the short fraction it is the double of (1/2, 1/3), else exactly."""
+    from fractions import Fraction
+
+    f = Fraction(v).limit_denominator(10**6)
+    if float(f) != v:
+        f = Fraction(v)
+    return sp.Rational(f.numerator, f.denominator)
+
+
+# The formula of a rule base of its own. It is in the firmware of such a rig only, not in the
+# default rig's that docs/traceability.md covers (scripts/traceability.py lists the Formula
+# calls with a literal name); its oracle is tests/test_ait2fc_layout.py, its equivalence
+# firmware_tests/test_compensator_firmware.py.
+MEMBERSHIPS_LAYOUT = "memberships_layout"
+
+
+def memberships_layout(rb) -> Formula:
+    """Upper and lower membership of one rule of a rule base of its own: centre c, upper
+    half-width (sigma) w_u f_u, lower w_l f_l with height h_l f_h, in the rule base's shape.
+    f_l <= f_u and f_h <= 1 (rig check) with w_l <= w_u and h_l <= 1 (the gains' checks)
+    keep the lower membership inside the upper."""
+    mu_u, mu_l = _sym("mu_upper"), _sym("mu_lower")
+    x, c = sf.x_in, sf.centre
+    wu, wl, hl = sf.width_upper * factor_upper, sf.width_lower * factor_lower, sf.height_lower * factor_height
+    if rb.shape == "trapezoidal":
+        top = _exact_fraction(rb.top_fraction)
+        upper, lower = sf.trapezoidal(x, c, wu, top=top), sf.trapezoidal(x, c, wl, hl, top=top)
+        what = f"trapezoidal (top {rb.top_fraction!r} of the half-width)"
+    elif rb.shape == "triangular":
+        upper, lower, what = sf.triangular(x, c, wu), sf.triangular(x, c, wl, hl), "triangular"
+    else:
+        upper, lower, what = sf.gaussian(x, c, wu), sf.gaussian(x, c, wl, hl), "gaussian"
+    return Formula(MEMBERSHIPS_LAYOUT, (x, c, factor_upper, factor_lower, factor_height),
+                   (sf.width_upper, sf.width_lower, sf.height_lower),
+                   ((mu_u, upper), (mu_l, lower)), (mu_u, mu_l), "eq 37, 39-40",
+                   f"upper and lower {what} membership of the rule centred on c, widths w_u f_u and w_l f_l, "
+                   "lower height h_l f_h")
+
+
 def membership_window(n_rules: int) -> Formula:
     """The rules whose triangular upper membership can be nonzero at x (a superset of those
     that fire; the lower membership lies inside the upper, w_l <= w_u and h_l <= 1, so it
@@ -589,6 +636,10 @@ def controller_formulas(rig) -> dict[str, Formula]:
         out[f.name] = f
     f = membership_window(rig.controller.ait2fc.rules)
     out[f.name] = f
+    rb = cc_rule_base(rig.controller.ait2fc)
+    if rb.own:
+        f = memberships_layout(rb)
+        out[f.name] = f
     layout = comp.layout_from_config(rig.controller.stfsmc.compensator)
     if not comp.is_paper(layout):
         out["stfsmc_ufs"] = _with_constants(stfsmc_ufs_for(layout), consts)

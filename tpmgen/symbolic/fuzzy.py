@@ -6,9 +6,12 @@ AIT2FC antecedents. Rule i has an interval type-2 set on the scaled input x = sa
 shape and centre c_i; the lower one lies inside the upper (narrower width, height <= 1):
 
     triangular:  mu(x) = h max(0, 1 - |x - c| / w)
+    trapezoidal: mu(x) = h min(1, max(0, (1 - |x - c| / w) / (1 - tau)))   (top half-width tau w)
     gaussian:    mu(x) = h exp(-(x - c)^2 / (2 w^2))
 
-with h = 1 for the upper function. Centres are evenly spaced on [-1, 1].
+with h = 1 for the upper function. By default the centres are evenly spaced on [-1, 1] and
+every rule has the widths w_u, w_l and height h_l; a rule base of its own
+(tpmgen.controller_config.rule_base) gives each rule its centre and factors of these.
 
 STFSMC (eq 42-44). Seven input triangles f_s^1..f_s^7 at -1, -2/3, ..., 1 with half-width
 1/3 on k = S / Phi (saturated to [-1, 1]); seven output triangles f_u^1..f_u^7 with the same
@@ -16,21 +19,19 @@ centres and half-width on u_fs, the end sets being full triangles reaching +-4/3
 l -> 8 - l; min clipping, max aggregation, centroid over the support [-4/3, 4/3] (eq 44's
 printed [-1, 1] cuts the end sets in half and does not reproduce eq 45-46; see
 docs/paper-corrections.md). :func:`derive_ufs_pieces` integrates eq 44 piece by piece,
-exactly, from that layout; nothing of eq 45-46 is typed into the derivation. This is the
-default layout; a rig's own (``[controller.stfsmc.compensator]``) is derived by
-:mod:`tpmgen.symbolic.compensator`.
+exactly, from that layout, with the general derivation of :mod:`tpmgen.symbolic.compensator`
+that every rig's own layout (``[controller.stfsmc.compensator]``) takes; nothing of eq 45-46
+is typed into the derivation. The firmware keeps the compact form below for this layout (the
+same function, tests/test_fuzzy_stfsmc.py).
 """
 
 from __future__ import annotations
 
 import math
 
-from dataclasses import dataclass
-from fractions import Fraction
-from functools import lru_cache
-from itertools import combinations
-
 import sympy as sp
+
+from tpmgen.symbolic import compensator
 
 # --------------------------------------------------------------------------- AIT2FC
 
@@ -52,6 +53,13 @@ def triangular(x: sp.Expr, c: sp.Expr, w: sp.Expr, h: sp.Expr = sp.Integer(1)) -
 def gaussian(x: sp.Expr, c: sp.Expr, w: sp.Expr, h: sp.Expr = sp.Integer(1)) -> sp.Expr:
     """Gaussian of standard deviation w and height h centred on c."""
     return h * sp.exp(-((x - c) ** 2) / (2 * w**2))
+
+
+def trapezoidal(x: sp.Expr, c: sp.Expr, w: sp.Expr, h: sp.Expr = sp.Integer(1),
+                top: sp.Expr = sp.Rational(1, 2)) -> sp.Expr:
+    """Trapezoid of support half-width w, top half-width top * w (0 <= top < 1) and height h
+    centred on c: h min(1, max(0, (1 - |x - c| / w) / (1 - top)))."""
+    return h * sp.Min(1, sp.Max(0, (1 - sp.Abs(x - c) / w) / (1 - top)))
 
 
 def membership_pair(shape: str) -> tuple[sp.Expr, sp.Expr]:
@@ -122,149 +130,20 @@ k_sym = sp.Symbol("k", real=True)           # k = S / Phi (eq 45-46)
 t_sym = sp.Symbol("t", real=True)           # position inside one third, in [0, 1]
 
 
-@dataclass(frozen=True)
-class StfsmcLayout:
-    """Membership layout of eq 42-44 (paper Figure 6)."""
-    input_centres: tuple[Fraction, ...]
-    input_half_width: Fraction
-    output_centres: tuple[Fraction, ...]
-    output_half_width: Fraction
-    rule_output: tuple[int, ...]     # rule l (0-based input set) -> 0-based output set
-    support: tuple[Fraction, Fraction]   # integration range of eq 44
+def paper_layout() -> "compensator.Layout":
+    """Figure 6's layout: 7 triangles at -1, -2/3, ..., 1 with half-width 1/3 on k and on u_fs,
+    rule l -> 8 - l, min/max, support [-4/3, 4/3] (tpmgen.symbolic.compensator.paper_layout)."""
+    return compensator.paper_layout()
 
 
-def paper_layout() -> StfsmcLayout:
-    """7 sets at -1, -2/3, ..., 1 with half-width 1/3 on both sides; rule l -> 8 - l."""
-    centres = tuple(Fraction(-1) + Fraction(j, 3) for j in range(7))
-    third = Fraction(1, 3)
-    return StfsmcLayout(centres, third, centres, third, tuple(6 - j for j in range(7)),
-                        (Fraction(-4, 3), Fraction(4, 3)))
-
-
-def _q(v: Fraction) -> sp.Rational:
-    return sp.Rational(v.numerator, v.denominator)
-
-
-def _triangle_value(x: Fraction, c: Fraction, w: Fraction) -> Fraction:
-    return max(Fraction(0), 1 - abs(x - c) / w)
-
-
-def _input_degrees(layout: StfsmcLayout, k_lo: Fraction, k_hi: Fraction) -> list[sp.Expr]:
-    """Each input set's degree on [k_lo, k_hi] as a linear expression in k (the piece lies
-    between consecutive input breakpoints, so every triangle is linear on it)."""
-    out = []
-    for c in layout.input_centres:
-        w = layout.input_half_width
-        a = _triangle_value(k_lo, c, w)
-        b = _triangle_value(k_hi, c, w)
-        slope = (b - a) / (k_hi - k_lo)
-        out.append(sp.expand(_q(a) + _q(slope) * (k_sym - _q(k_lo))))
-    return out
-
-
-def _atoms(layout: StfsmcLayout, degrees: list[sp.Expr], u: sp.Symbol) -> list[sp.Expr]:
-    """Linear pieces that the aggregated output F(u) of eq 44 can take: 0, a clip level
-    (an input degree), or an edge of a fired output triangle."""
-    atoms: list[sp.Expr] = [sp.Integer(0)]
-    w = _q(layout.output_half_width)
-    for l, deg in enumerate(degrees):
-        if deg == 0:
-            continue
-        atoms.append(deg)
-        o = _q(layout.output_centres[layout.rule_output[l]])
-        atoms.append(1 - (o - u) / w)   # rising edge
-        atoms.append(1 - (u - o) / w)   # falling edge
-    uniq: list[sp.Expr] = []
-    for a in atoms:
-        if not any(sp.expand(a - b) == 0 for b in uniq):
-            uniq.append(a)
-    return uniq
-
-
-def _aggregated(layout: StfsmcLayout, k: Fraction, u: Fraction) -> Fraction:
-    """F(u) of eq 44 at one (k, u), exactly: max over rules of min(f_s^l(k), f_u^{8-l}(u))."""
-    best = Fraction(0)
-    for l, c in enumerate(layout.input_centres):
-        deg = _triangle_value(k, c, layout.input_half_width)
-        o = layout.output_centres[layout.rule_output[l]]
-        best = max(best, min(deg, _triangle_value(u, o, layout.output_half_width)))
-    return best
-
-
-def _as_fraction(e: sp.Expr) -> Fraction:
-    r = sp.Rational(e)
-    return Fraction(int(r.p), int(r.q))
-
-
-def _centroid_on(layout: StfsmcLayout, degrees: list[sp.Expr], k_lo: Fraction, k_hi: Fraction
-                 ) -> list[tuple[Fraction, Fraction, sp.Expr]]:
-    """Exact centroid of eq 44 as rational functions of k on [k_lo, k_hi]: split wherever the
-    order of the u-breakpoints changes, then integrate each linear piece of F(u)."""
-    u = sp.Symbol("u", real=True)
-    lo, hi = layout.support
-    atoms = _atoms(layout, degrees, u)
-    # u-breakpoints: where two atoms with different u-slopes cross (linear in k), plus the support.
-    cands: list[sp.Expr] = [_q(lo), _q(hi)]
-    for a, b in combinations(atoms, 2):
-        d = sp.expand(a - b)
-        if d.has(u) and sp.diff(d, u) != 0:
-            cands.append(sp.expand(sp.solve(d, u)[0]))
-    # k-values inside the piece where two breakpoints swap order.
-    cuts = {k_lo, k_hi}
-    for a, b in combinations(cands, 2):
-        d = sp.expand(a - b)
-        if d.has(k_sym):
-            kk = _as_fraction(sp.solve(d, k_sym)[0])
-            if k_lo < kk < k_hi:
-                cuts.add(kk)
-    cuts_sorted = sorted(cuts)
-    pieces = []
-    for ka, kb in zip(cuts_sorted, cuts_sorted[1:]):
-        km = (ka + kb) / 2
-        pts = sorted({_as_fraction(c.subs(k_sym, _q(km))): c for c in cands}.items())
-        pts = [(v, e) for v, e in pts if lo <= v <= hi]
-        num = sp.Integer(0)
-        den = sp.Integer(0)
-        for (va, ea), (vb, eb) in zip(pts, pts[1:]):
-            if vb == va:
-                continue
-            # The active piece of F on (va, vb): the atom matching F at two interior points.
-            probes = [va + (vb - va) / 3, va + 2 * (vb - va) / 3]
-            active = None
-            for atom in atoms:
-                if all(_as_fraction(atom.subs({u: _q(p), k_sym: _q(km)})) == _aggregated(layout, km, p)
-                       for p in probes):
-                    active = atom
-                    break
-            if active is None:  # pragma: no cover - would mean the atom set is incomplete
-                raise AssertionError("no linear piece matches F(u)")
-            num += sp.integrate(u * active, (u, ea, eb))
-            den += sp.integrate(active, (u, ea, eb))
-        pieces.append((ka, kb, sp.factor(sp.cancel(num / den))))
-    return pieces
-
-
-def derive_ufs_pieces(layout: StfsmcLayout | None = None) -> tuple[tuple[sp.Rational, sp.Rational, sp.Expr], ...]:
+def derive_ufs_pieces(layout: "compensator.Layout | None" = None
+                      ) -> tuple[tuple[sp.Rational, sp.Rational, sp.Expr], ...]:
     """u_fs of eq 44 on each interval of k between input breakpoints, as exact rational
-    functions of k, by piecewise integration. Returns ((k_lo, k_hi, expr), ...), in order,
-    covering [-1, 1]; sub-intervals that give the same function are merged."""
-    return _derive(layout or paper_layout())
-
-
-@lru_cache(maxsize=8)
-def _derive(layout: StfsmcLayout) -> tuple[tuple[sp.Rational, sp.Rational, sp.Expr], ...]:
-    w = layout.input_half_width
-    bps = sorted({b for c in layout.input_centres for b in (c - w, c, c + w)
-                  if layout.input_centres[0] <= b <= layout.input_centres[-1]})
-    out: list[tuple[Fraction, Fraction, sp.Expr]] = []
-    for k_lo, k_hi in zip(bps, bps[1:]):
-        degrees = _input_degrees(layout, k_lo, k_hi)
-        for a, b, e in _centroid_on(layout, degrees, k_lo, k_hi):
-            if out and sp.cancel(out[-1][2] - e) == 0 and out[-1][1] == a:
-                out[-1] = (out[-1][0], b, out[-1][2])
-            else:
-                out.append((a, b, e))
-    return tuple((_q(a), _q(b), e) for a, b, e in out)
+    functions of k, by piecewise integration: the general derivation of
+    tpmgen.symbolic.compensator (:func:`~tpmgen.symbolic.compensator.derive_pl_pieces`) for
+    ``layout``, the paper's by default. Returns ((k_lo, k_hi, expr), ...), in order, covering
+    [-1, 1]; sub-intervals that give the same function are merged."""
+    return compensator.derive_pl_pieces(layout or compensator.paper_layout())
 
 
 def ufs_piecewise(layout: StfsmcLayout | None = None) -> sp.Piecewise:

@@ -42,9 +42,44 @@ output_support = [-1.5, 1.5]
 FLOAT_TOL = 2e-5
 
 
+# Each rig also has an AIT2FC rule base of its own (docs/controller.md, "The AIT2FC rule
+# base"), so the controller sequence below checks its generated memberships too: 5 Gaussian
+# rules with their own centres, widths and footprint, and 6 trapezoidal ones.
+AIT2FC_OWN = {
+    "gauss5": {"rules": "5", "membership": '"gaussian"', "upper_width": "0.3", "lower_width": "0.2",
+               "centres": "[-1.0, -0.45, 0.0, 0.5, 1.0]", "upper_width_factors": "[1.2, 0.9, 0.8, 1.0, 1.1]",
+               "lower_width_factors": "[1.0, 0.8, 0.7, 0.9, 1.0]",
+               "lower_height_factors": "[1.0, 0.9, 0.7, 0.9, 1.0]"},
+    "tri5": {"rules": "6", "membership": '"trapezoidal"', "upper_width": "0.3", "lower_width": "0.2",
+             "top_fraction": "0.4", "centres": "[-1.0, -0.6, -0.25, 0.15, 0.55, 1.0]",
+             "upper_width_factors": "[1.1, 1.0, 1.3, 1.2, 1.0, 1.4]",
+             "lower_width_factors": "[0.9, 1.0, 1.0, 0.8, 1.0, 1.2]",
+             "lower_height_factors": "[1.0, 0.8, 0.9, 0.6, 0.8, 1.0]"},
+}
+
+
+def _with_ait2fc(text: str, edits: dict[str, str]) -> str:
+    """The rig text with these keys of [controller.ait2fc] set (replaced, or added after the
+    table's header)."""
+    lines, out, in_table = text.splitlines(), [], False
+    todo = dict(edits)
+    for line in lines:
+        stripped = line.strip()
+        if stripped.startswith("["):
+            in_table = stripped.split("#")[0].strip() == "[controller.ait2fc]"
+            out.append(line)
+            if in_table:
+                out += [f"{k} = {v}" for k, v in edits.items()]
+            continue
+        if in_table and "=" in stripped and stripped.split("=")[0].strip() in todo:
+            continue
+        out.append(line)
+    return "\n".join(out) + "\n"
+
+
 @pytest.fixture(scope="module", params=["gauss5", "tri5"])
 def layout_rig(request, tmp_path_factory):
-    text = config.default_rig_text() + {"gauss5": GAUSS5, "tri5": TRI5}[request.param]
+    text = _with_ait2fc(config.default_rig_text(), AIT2FC_OWN[request.param]) + {"gauss5": GAUSS5, "tri5": TRI5}[request.param]
     path = tmp_path_factory.mktemp(request.param) / "rig.toml"
     path.write_text(text)
     return config.load_rig(path)
@@ -81,11 +116,16 @@ def test_gaussian_firmware_within_the_proven_bound(layout_rig):
 
 def test_controller_sequence_matches(layout_rig):
     """400 steps of AIT2FC-STFSMC with S sweeping through the boundary layer: the firmware's
-    voltages equal the reference's bit for bit."""
+    voltages, and its fuzzy signals (the type-reduced ends of the rig's own AIT2FC rule
+    base), equal the reference's bit for bit."""
+    from tpmgen.controller_config import rule_base
+
+    assert rule_base(layout_rig.controller.ait2fc).own
     ref = Reference(layout_rig).controller()
     fw = Firmware.load("double", rig=layout_rig).controller()
     rng = np.random.default_rng(3)
     home, w = 0.1449, 2 * np.pi * 0.5
+    seen_x = []
     for i in range(400):
         t = i * layout_rig.control_period_s
         a = 0.01 * np.array([1.0, 0.7, -0.5])
@@ -96,3 +136,8 @@ def test_controller_sequence_matches(layout_rig):
         vr = np.asarray(ref.step(target, meas))
         vf = np.asarray(fw.step(target, meas))
         assert np.array_equal(vr, vf), i
+        for name in ("x_fz", "y_l", "y_r", "xi_l", "xi_r"):
+            assert np.array_equal(np.asarray(ref.last[name], dtype=float), fw.last[name]), (i, name)
+        seen_x.append(fw.last["x_fz"])
+    seen_x = np.concatenate(seen_x)
+    assert np.ptp(seen_x) > 1.0     # the sequence crosses several rules

@@ -120,6 +120,8 @@ def build_parser() -> argparse.ArgumentParser:
     sim_commands.register(sub)
     from tpmgen.sim import tune_commands
     tune_commands.register(sub)
+    from tpmgen.sim import gain_derive
+    gain_derive.register(sub)
     from tpmgen.pickplace.commands import register as register_pick_place
     register_pick_place(sub)
     from tpmgen.export.commands import register as register_export

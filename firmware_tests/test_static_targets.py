@@ -110,8 +110,29 @@ def test_cppcheck_with_misra_reports_no_error_or_warning(precision):
     findings = sa.cppcheck(sorted((GENERATED / precision).glob("*.c")), GENERATED / precision)
     bad = [f for f in findings if f.severity in ("error", "warning")]
     assert not bad, bad
-    # The addon ran: its rule ids appear (the count itself is recorded in docs/benchmarks.md).
+    # The addon ran: its rule ids appear.
     assert any(f.misra for f in findings)
+    # Every MISRA finding is a recorded deviation (docs/misra-deviations.md): its rule has a
+    # reason there, and no file has more findings of a rule than recorded.
+    from tpmgen.targets import misra_record
+
+    problems = misra_record.not_in_record(misra_record.counts({precision: findings}),
+                                          (REPO / "docs" / "misra-deviations.md").read_text())
+    assert not problems, "not in docs/misra-deviations.md:\n" + "\n".join(problems)
+
+
+def test_misra_record_catches_a_new_finding():
+    """The record's check itself: a finding of an unrecorded rule, and one more of a recorded
+    rule in a file, are both reported; the recorded ones are not."""
+    from tpmgen.targets import misra_record
+
+    text = (REPO / "docs" / "misra-deviations.md").read_text()
+    reasons, recorded = misra_record.parse(text)
+    assert reasons and recorded
+    (key, n), = list(recorded.items())[:1]
+    assert misra_record.not_in_record(misra_record.Counter({key: n}), text) == []
+    assert misra_record.not_in_record(misra_record.Counter({key: n + 1}), text)
+    assert misra_record.not_in_record(misra_record.Counter({("double", "tpm_supervisor.c", "21.3"): 1}), text)
 
 
 @pytest.mark.toolchain

@@ -131,10 +131,7 @@ FAULTS_IN_THE_LOOP = ("encoder_frozen", "encoder_spike_10mm", "encoder_dropout",
                       "encoder_small_offset_step", "pressure_frozen")
 
 
-@pytest.mark.parametrize("name", [
-    pytest.param(n, marks=pytest.mark.xfail(strict=True, reason="with the tuned gains the frozen pressure "
-                                            "sensor is not detected in this run (docs/safety.md)"))
-    if n == "pressure_frozen" else n for n in FAULTS_IN_THE_LOOP])
+@pytest.mark.parametrize("name", FAULTS_IN_THE_LOOP)
 def test_c_and_reference_supervisors_agree_in_the_loop(fw_double, rig, name):
     """Faults injected into the measurement or the reference of the reference plant's loop:
     the C and the reference give the same volts every step and latch the same fault at the
@@ -317,8 +314,9 @@ def test_faults_cli_json(capsys):
 
 
 FROZEN_ON_THE_TUNED_TWIN = pytest.mark.xfail(
-    strict=True, reason="with the tuned gains on the twin (second-order spool) the frozen encoder is caught "
-    "after 150 ms: the breakaway counter sees fewer samples of a large net force (docs/safety.md)")
+    strict=True, reason="with the tuned gains on the twin the frozen encoder is caught after 220 ms: the slide "
+    "moves slowly under a net force below breakaway, which a slide stuck by its static friction also shows "
+    "(docs/safety.md)")
 
 
 @pytest.mark.parametrize("name,codes", [
@@ -337,3 +335,42 @@ def test_sensor_and_jam_faults_are_caught_within_50_ms(fw_double, rig, name, cod
     assert r["detected"] and r["fault_name"] in codes, r
     assert r["detection_latency_s"] <= 0.05 and r["safe_state"], r
 
+
+
+def test_a_stale_pressure_reading_on_any_chamber_is_caught_within_50_ms(fw_double, rig):
+    """Each of the six chamber readings held from the onset (the square on the twin, the
+    campaign's loop): the run of identical readings the sensor's noise makes improbable
+    (TPM_SUP_P_STALE_STEPS) latches SENSOR_FROZEN within 50 ms, on that actuator."""
+    from tpmgen.sim import faults
+
+    lim = ss.limit_values(rig)
+    assert lim["P_STALE_STEPS"] * rig.control_period_s <= 0.05
+    T = rig.control_period_s
+    k0 = int(round(faults.ONSET_S / T))
+    _, refs = faults._path_references(rig, "square", faults.ONSET_S + 0.1)
+    for axis in range(3):
+        for column in (1, 2):
+            inj = faults.Injection(sensor=faults._on_axis(faults._held, axis=axis, column=column))
+            logs = faults.run_loop(fw_double, rig, "ait2fc-stfsmc", refs, inj, k0)
+            assert logs["fault_name"] == "TPM_FAULT_SENSOR_FROZEN", (axis, column, logs["fault_name"])
+            assert logs["first_fault_k"] >= k0 and (logs["first_fault_k"] - k0) * T <= 0.05 + 1e-12, \
+                (axis, column, logs["first_fault_k"])
+
+
+def test_stale_pressure_count_follows_the_noise(rig):
+    """The stale-reading length is derived from the rig's noise and the reading's step: a
+    noisier sensor needs fewer repeats, a sensor whose noise is below its step none (never)."""
+    import dataclasses
+
+    def with_noise(sigma):
+        return dataclasses.replace(rig, sensors=dataclasses.replace(rig.sensors, pressure_noise_std_pa=sigma))
+
+    n = [ss.limit_values(with_noise(s))["P_STALE_STEPS"] for s in (200.0, 500.0, 1500.0)]
+    assert n[0] > n[1] > n[2] >= 2
+    assert ss.limit_values(with_noise(0.0))["P_STALE_STEPS"] == ss.STALE_NEVER
+    # p^n below the allowed rate per sample, p^(n-1) not (the smallest such n)
+    sigma = ss.STALE_NOISE_FLOOR * rig.sensors.pressure_noise_std_pa
+    p = rig.sensors.pressure_resolution_pa / (math.sqrt(2 * math.pi) * sigma)
+    per_sample = ss.STALE_RATE_PER_HOUR * rig.control_period_s / (6 * 3600)
+    k = ss.limit_values(rig)["P_STALE_STEPS"]
+    assert p ** k <= per_sample < p ** (k - 1)

@@ -20,7 +20,7 @@
 
 #define RUNNER_PROTOCOL 1u
 #define RUNNER_QUIT 0xFFFFFFFFu
-#define RUNNER_ABI_SIGNATURE "facb569621adcfcd"
+#define RUNNER_ABI_SIGNATURE "4c195b93a4d70e69"
 #define RUNNER_EXIT_PROTOCOL 3 /* malformed or truncated request */
 
 #ifdef TPM_SEMIHOSTING
@@ -409,8 +409,8 @@ static int get_tpm_supervisor(tpm_supervisor *s)
     ok = ok && get(&s->fault_actuator, sizeof s->fault_actuator);
     ok = ok && get(&s->fault_step, sizeof s->fault_step);
     ok = ok && get(s->frozen_steps, sizeof s->frozen_steps);
-    ok = ok && get(s->ref_frozen_steps, sizeof s->ref_frozen_steps);
     ok = ok && get(s->p_frozen_steps, sizeof s->p_frozen_steps);
+    ok = ok && get(s->p_stale_steps, sizeof s->p_stale_steps);
     ok = ok && get(s->sat_steps, sizeof s->sat_steps);
     ok = ok && get(s->residual, sizeof s->residual);
     ok = ok && get(s->p_prev, sizeof s->p_prev);
@@ -427,8 +427,8 @@ static void put_tpm_supervisor(const tpm_supervisor *s)
     put(&s->fault_actuator, sizeof s->fault_actuator);
     put(&s->fault_step, sizeof s->fault_step);
     put(s->frozen_steps, sizeof s->frozen_steps);
-    put(s->ref_frozen_steps, sizeof s->ref_frozen_steps);
     put(s->p_frozen_steps, sizeof s->p_frozen_steps);
+    put(s->p_stale_steps, sizeof s->p_stale_steps);
     put(s->sat_steps, sizeof s->sat_steps);
     put(s->residual, sizeof s->residual);
     put(s->p_prev, sizeof s->p_prev);

@@ -282,9 +282,9 @@ STRUCTS: tuple[Struct, ...] = (
         Field("fault_actuator", "i32", (), "", "the actuator whose sample raised it (-1: not one actuator's)"),
         Field("fault_step", "u32", (), "", "the step that raised it"),
         Field("frozen_steps", "u32", ("TPM_N_ACTUATORS",), "", "samples without an encoder change under force"),
-        Field("ref_frozen_steps", "u32", ("TPM_N_ACTUATORS",), "", "samples without one while the reference moves"),
         Field("p_frozen_steps", "u32", ("TPM_N_ACTUATORS", 2), "", "samples of an identical pressure reading, "
               "valve open"),
+        Field("p_stale_steps", "u32", ("TPM_N_ACTUATORS", 2), "", "successive identical pressure readings"),
         Field("sat_steps", "u32", ("TPM_N_ACTUATORS",), "", "length of the current saturation run"),
         Field("residual", "real", ("TPM_N_ACTUATORS",), "m/s^2", "low-passed force-balance residual"),
         Field("p_prev", "real", ("TPM_N_ACTUATORS", 2), "Pa", "previous pressure readings"),

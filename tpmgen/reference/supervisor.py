@@ -36,8 +36,8 @@ class Supervisor:
         self.fault_actuator = -1
         self.fault_step = 0
         self.frozen_steps = np.zeros(n, dtype=np.int64)
-        self.ref_frozen_steps = np.zeros(n, dtype=np.int64)
         self.p_frozen_steps = np.zeros((n, 2), dtype=np.int64)
+        self.p_stale_steps = np.zeros((n, 2), dtype=np.int64)
         self.sat_steps = np.zeros(n, dtype=np.int64)
         self.residual = np.zeros(n)
         self.p_prev = np.zeros((n, 2))
@@ -105,14 +105,16 @@ class Supervisor:
             self.frozen_steps[:] = np.where(still, np.minimum(self.frozen_steps + (np.abs(force) > L["FROZEN_FORCE"]),
                                                               int(L["FROZEN_STEPS"])), 0)
             frozen = self.frozen_steps >= L["FROZEN_STEPS"]
-            frozen = frozen | self._run_length(self.ref_frozen_steps, still & (np.abs(ref[:, 1]) > L["REF_MOVE_V"]),
-                                               L["REF_FROZEN_STEPS"])
+            acting = ~still | (open_v > L["VALVE_ACT_V"])
             for j in range(2):
                 p = meas[:, 1 + j]
                 away = (p > L["P_FROZEN_LO"]) & (p < L["P_FROZEN_HI"])
                 frozen = frozen | self._run_length(self.p_frozen_steps[:, j],
                                                    (p == self.p_prev[:, j]) & (open_v > L["VALVE_OPEN_V"]) & away,
                                                    L["P_FROZEN_STEPS"])
+                # A repeat the sensor's noise makes improbable, while the slide moves or the valve acts.
+                stale = self._run_length(self.p_stale_steps[:, j], p == self.p_prev[:, j], L["P_STALE_STEPS"])
+                frozen = frozen | (stale & acting)
             inconsistent = np.abs(r_next) > L["RESIDUAL_MAX"]
             if ctrl.steps > 1:
                 inconsistent = inconsistent | (np.abs(r_inst) > r_bound)

@@ -96,6 +96,28 @@ def _rig_values(rig) -> dict:
             "Kf": pn.viscous_friction_n_s_per_m, "T": rig.control_period_s, "l": rig.geometry.stroke_m}
 
 
+STALE_NOISE_FLOOR = 0.4      # the envelope's lowest pressure noise (200 Pa) over the default rig's (500 Pa)
+STALE_RATE_PER_HOUR = 1e-6   # false stale-pressure latches allowed per hour of operation
+STALE_NEVER = 2**31 - 1
+
+
+def _stale_pairs(rig) -> int:
+    """The length of a run of identical pressure readings that live noise makes improbable.
+
+    A reading is the pressure plus Gaussian noise of std sigma, rounded to steps of q. Whatever
+    the true pressure does, the next reading lands on a given step with probability at most
+    q times the noise's largest density, p = q / (sqrt(2 pi) sigma); n successive repeats have
+    at most p^n. n is the smallest with p^n below the allowed rate per sample (6 sensors at
+    the control rate for an hour), sigma the noise floor."""
+    sigma = STALE_NOISE_FLOOR * rig.sensors.pressure_noise_std_pa
+    q = rig.sensors.pressure_resolution_pa
+    p = q / (math.sqrt(2.0 * math.pi) * sigma) if sigma > 0.0 else 1.0
+    if p >= 0.5:
+        return STALE_NEVER
+    per_sample = STALE_RATE_PER_HOUR / (6.0 * 3600.0 / rig.control_period_s)
+    return int(math.ceil(math.log(per_sample) / math.log(p)))
+
+
 def limits(rig) -> tuple[Limit, ...]:
     """The supervisor's thresholds for a rig (docs/safety.md gives each one's reason)."""
     r = _rig_values(rig)
@@ -124,14 +146,17 @@ def limits(rig) -> tuple[Limit, ...]:
               "reaches 1.4 K_s; past breakaway the slide moves ~0.1 mm in a period)"),
         Limit("FROZEN_STEPS", 3, "samples", "samples under that force while the encoder has not changed (counted "
               "until it changes, not only in a row: the law's force chatters)", integer=True),
-        Limit("REF_MOVE_V", 0.02, "m/s", "a reference speed that must change the encoder within REF_FROZEN_STEPS"),
-        Limit("REF_FROZEN_STEPS", steps(0.15), "samples", "samples without an encoder change at that reference "
-              "speed", integer=True),
+        Limit("P_STALE_STEPS", _stale_pairs(rig), "samples", "successive identical readings of one chamber's "
+              "pressure that its noise makes improbable (below 1e-6 per hour of 6 sensors at the control rate, "
+              "with the noise at 0.4 of the rig's: the envelope's lowest); counted while the slide moves or the "
+              "valve is open (2^31 - 1, never: a rig whose noise floor is below the reading's step)", integer=True),
         Limit("P_FROZEN_STEPS", steps(0.05), "samples", "samples of an identical pressure reading with the valve "
               "open (and the chamber away from supply and exhaust)", integer=True),
         Limit("P_FROZEN_LO", r["Pe"] + 0.05 * span, "Pa", "a frozen pressure counts only above this (5 % of the "
               "span above the exhaust) ..."),
         Limit("P_FROZEN_HI", r["Ps"] - 0.05 * span, "Pa", "... and below this (5 % below the supply)"),
+        Limit("VALVE_ACT_V", rig.valve.dead_zone_v, "V", "|V - V_c| past the valve's overlap (the rig's dead "
+              "zone): the valve moves air, and a pressure reading must not hold (the stale-reading count)"),
         Limit("VALVE_OPEN_V", 0.5, "V", "|V - V_c| that counts as an open valve (beyond the dead zone)"),
         Limit("RESIDUAL_MAX", 2.0 * (r["Ks"] + r["Kf"] * 1.0) / r["M"] + 10.0, "m/s^2",
               "bound of the low-passed force-balance residual A (P_a - P_b) / M - a (friction at 1 m/s twice, "

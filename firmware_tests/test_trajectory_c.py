@@ -163,3 +163,28 @@ def test_cell_run_continues_across_calls_and_matches_sim_run(fw_double, rig):
     end = fw.fk(whole["state"][-1, :, 0])
     assert np.linalg.norm(end - np.array(START)) < 0.005
     assert np.linalg.norm(fw.fk(whole["state"][0, :, 0]) - np.array(START)) < 1e-9
+
+
+def test_the_clock_counts_periods_and_does_not_drift_over_600_s(fw, rig):
+    """The queue's clock is an integer count of periods, and the times are products of it,
+    not sums: stepped 2000 periods, time_s is exactly ticks times the period (a float sum of
+    periods is not); set 600 s into a 600 s segment (the longest a message carries), the
+    segment ends on its own tick and time_s is 600 s within one rounding, in float as in
+    double (a float sum of periods drifted by 0.4 s there)."""
+    ts = rig.control_period_s
+    real = np.float64 if fw.precision == "double" else np.float32
+    motion = queued(fw, [((0.0, 0.0, -0.61), 600.0, False)])
+    s = motion.struct
+    for k in range(1, 2001):
+        motion.step()
+    assert s.ticks == 2000 and s.segment_ticks == 2000
+    assert s.time_s == float(real(2000) * real(ts))
+    assert s.t_in_segment_s == float(real(0.0) + real(2000) * real(ts))
+    n = int(round(600.0 / ts))
+    s.ticks = s.segment_ticks = n - 2
+    motion.step()
+    assert motion.count == 1 and s.completed == 0
+    motion.step()
+    assert s.ticks == n and motion.count == 0 and s.completed == 1
+    assert s.time_s == float(real(n) * real(ts))
+    assert abs(s.time_s - 600.0) <= (1e-12 if fw.precision == "double" else 1e-4)

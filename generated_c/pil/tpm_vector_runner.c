@@ -20,7 +20,7 @@
 
 #define RUNNER_PROTOCOL 1u
 #define RUNNER_QUIT 0xFFFFFFFFu
-#define RUNNER_ABI_SIGNATURE "4c195b93a4d70e69"
+#define RUNNER_ABI_SIGNATURE "0647d9afd7f3d6b1"
 #define RUNNER_EXIT_PROTOCOL 3 /* malformed or truncated request */
 
 #ifdef TPM_SEMIHOSTING
@@ -517,6 +517,9 @@ static int get_tpm_motion(tpm_motion *s)
     ok = ok && get(s->hold_m, sizeof s->hold_m);
     ok = ok && get(&s->t_in_segment_s, sizeof s->t_in_segment_s);
     ok = ok && get(&s->time_s, sizeof s->time_s);
+    ok = ok && get(&s->ticks, sizeof s->ticks);
+    ok = ok && get(&s->segment_ticks, sizeof s->segment_ticks);
+    ok = ok && get(&s->segment_offset_s, sizeof s->segment_offset_s);
     ok = ok && get(&s->gripper, sizeof s->gripper);
     ok = ok && get(&s->accepted, sizeof s->accepted);
     ok = ok && get(&s->rejected, sizeof s->rejected);
@@ -539,6 +542,9 @@ static void put_tpm_motion(const tpm_motion *s)
     put(s->hold_m, sizeof s->hold_m);
     put(&s->t_in_segment_s, sizeof s->t_in_segment_s);
     put(&s->time_s, sizeof s->time_s);
+    put(&s->ticks, sizeof s->ticks);
+    put(&s->segment_ticks, sizeof s->segment_ticks);
+    put(&s->segment_offset_s, sizeof s->segment_offset_s);
     put(&s->gripper, sizeof s->gripper);
     put(&s->accepted, sizeof s->accepted);
     put(&s->rejected, sizeof s->rejected);

@@ -334,8 +334,14 @@ STRUCTS: tuple[Struct, ...] = (
         Field("next_seq", "u32", (), "", "sequence number the link accepts next"),
         Field("tail_m", "real", (3,), "m", "end point of the last queued segment (where the next one starts)"),
         Field("hold_m", "real", (3,), "m", "where the platform rests while the queue is empty"),
-        Field("t_in_segment_s", "real", (), "s", "time into the executing segment"),
-        Field("time_s", "real", (), "s", "periods stepped times the period"),
+        Field("t_in_segment_s", "real", (), "s", "time into the executing segment: segment_offset_s plus "
+              "segment_ticks periods"),
+        Field("time_s", "real", (), "s", "periods stepped times the period (ticks times the period, not a sum)"),
+        Field("ticks", "u32", (), "", "periods stepped: the clock, an integer so that it does not drift (wraps "
+              "after 2^32 periods)"),
+        Field("segment_ticks", "u32", (), "", "periods stepped in the executing segment"),
+        Field("segment_offset_s", "real", (), "s", "time into the executing segment at its start: what the "
+              "previous segment left of its last period"),
         Field("gripper", "i32", (), "", "current gripper command"),
         Field("accepted", "u32", (), "", "messages accepted"),
         Field("rejected", "u32", (), "", "messages rejected"),

@@ -175,9 +175,11 @@ def source_for(rig) -> Path:
     root = repo_generated_dir()
     if root is not None and _rig_hash(root) == rig.hash and (root / "CMakeLists.txt").exists():
         return root
-    from tpmgen import __version__
+    from tpmgen.firmware import _generator_fingerprint
 
-    out = cache_root() / "generated" / f"{rig.hash[:16]}-{__version__}"
+    # Keyed by the generator's fingerprint too: the cache is shared by checkouts, and a
+    # rendering by other templates or another ABI must not be served for this one.
+    out = cache_root() / "generated" / f"{rig.hash[:16]}-{_generator_fingerprint()}"
     if _rig_hash(out) != rig.hash or not (out / "CMakeLists.txt").exists():
         generate(rig, out, "both")
     return out

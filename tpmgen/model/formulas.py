@@ -36,6 +36,15 @@ def kinematics_blocks(rig) -> list[Block]:
     return out
 
 
+def _sqrt_of_nonnegative(expr: sp.Expr) -> sp.Expr:
+    """expr with each square root of a radicand that can be negative (an unreachable pose) taken
+    of max(radicand, 0): the same value wherever the radicand is >= 0, the only poses the callers
+    accept (they reject a negative radicand, output alongside), and no sqrt of a negative number
+    computed before that check (a domain error: docs/proof.md)."""
+    return expr.replace(lambda e: e.is_Pow and e.exp == sp.Rational(1, 2) and not e.base.is_number,
+                        lambda e: sp.sqrt(sp.Max(e.base, 0)))
+
+
 def position_kinematics_blocks(rig) -> tuple[Block, Block]:
     """The inverse (eq 6-9) and forward (eq 13-19) kinematics of the pistons' positions
     (tpm_ik, tpm_fk); the reference evaluates these blocks too (tpmgen.reference.kinematics)."""
@@ -43,13 +52,15 @@ def position_kinematics_blocks(rig) -> tuple[Block, Block]:
     consts = sk.constants(rig)
     ik = sk.inverse(g.actuator_angles_deg)
     ik_block = Block("ik_expr", "eq 6-9", "U_i^2 - V_i (reachable when >= 0) and piston positions x1_i = D_i - offset",
-                     sk.POSE, tuple(e.subs(consts) for e in (*ik.discriminant, *ik.x1)))
+                     sk.POSE, (*(e.subs(consts) for e in ik.discriminant),
+                               *(_sqrt_of_nonnegative(e.subs(consts)) for e in ik.x1)))
     pistons = sp.symbols("q1 q2 q3", real=True)
     fk = sk.forward_world(g.actuator_angles_deg)
     sub = {sk.Q1: sk.q_from_piston(pistons[0]), sk.Q2: sk.q_from_piston(pistons[1]),
            sk.Q3: sk.q_from_piston(pistons[2])}
     scale = sk.singularity_scale()
-    exprs = [e.subs(sub).subs(consts) for e in (fk.S, scale, fk.z_radicand, fk.x, fk.y, fk.z)]
+    exprs = [e.subs(sub).subs(consts) for e in (fk.S, scale, fk.z_radicand, fk.x, fk.y)]
+    exprs.append(_sqrt_of_nonnegative(fk.z.subs(sub).subs(consts)))
     fk_block = Block("fk_expr", "eq 13-19 (dependency-free x_p, y_p)",
                      "S, the singularity scale, the eq 19 radicand, then x_p, y_p, z_p", pistons, tuple(exprs))
     return ik_block, fk_block
@@ -276,6 +287,14 @@ def constant_macros() -> dict[str, str]:
     return out
 
 
+def reach_bound_m(rig) -> float:
+    """A bound on |x|, |y| and |z| of every reachable platform centre, with a factor 2 to spare:
+    joint A_i lies at D_i = joint_offset + x1_i <= joint_offset + l from the base centre, B_i at
+    R1 from A_i, the centre at R2 from B_i, so |p| <= joint_offset + l + R1 + R2."""
+    g = rig.geometry
+    return 2.0 * (g.joint_offset_m + g.stroke_m + g.link_length_m + g.platform_radius_m)
+
+
 def constants_for_header(rig, precision: str = "double") -> list[tuple[str, float, str, str]]:
     """Rig constants the templates need as numbers: (macro, value, unit, doc); a value that is a
     string is the macro it equals."""
@@ -283,6 +302,8 @@ def constants_for_header(rig, precision: str = "double") -> list[tuple[str, floa
     return [
         *((macro, values[macro], unit, doc) for macro, unit, doc, _, _ in NAMED_CONSTANTS),
         ("TPM_STROKE_M", rig.geometry.stroke_m, "m", "usable stroke of each actuator"),
+        ("TPM_REACH_M", reach_bound_m(rig), "m", "no reachable pose has a coordinate beyond this "
+         "(twice D + l + R1 + R2): tpm_ik rejects one before its arithmetic"),
         ("TPM_CONTROL_RATE_HZ", rig.sampling.control_rate_hz, "Hz", "controller sample rate"),
         ("TPM_CONTROL_PERIOD_S", rig.control_period_s, "s", "controller sample period"),
         ("TPM_PLANT_STEP_S", rig.control_period_s / rig.sampling.plant_substeps, "s", "plant RK4 step"),

@@ -79,15 +79,19 @@ def print_step_block(block: StepBlock, precision: Precision, macros: dict[str, s
     # Matched on the expressions as written (rig constants still symbols, as in the steps).
     hoisted = {expr: f"d->{n}" for n, expr in block.derived}
     lines = []
+    annotations: dict[str, tuple[str, ...]] = {}
     used: set[str] = set()
     for i, (name, expr) in enumerate(block.steps):
         cname = f"s{i}_{name.name}"
         printer = FirmwarePrinter(precision, names, hoisted)
         ctype = "int" if isinstance(expr, sp.logic.boolalg.Boolean) else "tpm_real"
         lines.append((ctype, cname, _wrap(printer.doprint(expr), 4)))
+        if printer.splits:
+            annotations[cname] = tuple(printer.splits)
         used |= printer.hoisted_used
         names[name.name] = cname
     outs = tuple((i, o.name, names[o.name]) for i, o in enumerate(block.outputs))
     return {"name": block.name, "equation": block.equation, "doc": block.doc,
-            "params": tuple(s.name for s in block.inputs), "steps": tuple(lines), "outputs": outs,
+            "params": tuple(s.name for s in block.inputs), "steps": tuple(lines), "annotations": annotations,
+            "outputs": outs,
             "n_outputs": len(block.outputs), "uses_derived": bool(used)}

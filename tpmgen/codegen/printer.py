@@ -61,6 +61,10 @@ class FirmwarePrinter(C99CodePrinter):
         # No math macros: sympy would print 2/pi as M_2_PI, which is neither C99 nor float.
         super().__init__(settings={"type_aliases": {real: alias}, "math_macros": {}})
         self.precision = precision
+        # ACSL `split` annotations the statement printed needs before it (docs/proof.md): one per
+        # truncation of a named value, so that Frama-C Eva analyses each integer part on its own
+        # and keeps the fraction x - floor(x) in [0, 1) (an analysis hint, no code).
+        self.splits: list[str] = []
         # C text for symbols, applied only when printing so that sympy's term order (which
         # depends on names) stays the one the reference evaluates.
         self.symbol_names = symbol_names or {}
@@ -179,7 +183,10 @@ class FirmwarePrinter(C99CodePrinter):
     def _print_floor_small(self, expr):
         # floor of a value known to lie in [0, 2^31) (tpmgen.symbolic.fuzzy.floor_small):
         # truncation towards zero is floor there.
-        return f"(({self.precision.ctype})(int32_t)({self._print(expr.args[0])}))"
+        arg = self._print(expr.args[0])
+        if expr.args[0].is_Symbol:
+            self.splits.append(f"split (int32_t)({arg});")
+        return f"(({self.precision.ctype})(int32_t)({arg}))"
 
     def _print_Piecewise(self, expr):
         if expr.args[-1].cond != True:  # noqa: E712 - sympy's true

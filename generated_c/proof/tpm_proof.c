@@ -19,6 +19,69 @@
 #include "__fc_builtin.h"
 #include "tpm.h"
 
+/*
+ * Contracts of the C library's log1p and expm1, which Frama-C 25's libc declares without one
+ * (docs/proof.md, "Assumptions"): properties of the exact functions that every faithfully
+ * rounded implementation (error below one ulp) keeps, because each bound is a representable
+ * number (x, 2 x, 0, -1, -40) that the exact value does not cross. log1p(x) >= -40 for every
+ * x > -1 in binary32 and binary64 (x >= -1 + 2^-53, log(2^-53) = -36.7); expm1 is finite for
+ * x <= 88 (e^88 < FLT_MAX).
+ */
+/*@ requires above_minus_one: x > -1.0;
+    assigns \result \from x;
+    ensures finite: \is_finite(\result);
+    ensures below_x: \result <= x;
+    ensures bounded: \result >= -40.0;
+    behavior small_negative:
+      assumes -0.5 <= x <= 0.0;
+      ensures 2.0 * x <= \result <= 0.0;
+    behavior other:
+      assumes !(-0.5 <= x <= 0.0);
+*/
+extern double log1p(double x);
+/*@ requires above_minus_one: x > -1.0f;
+    assigns \result \from x;
+    ensures finite: \is_finite(\result);
+    ensures below_x: \result <= x;
+    ensures bounded: \result >= -40.0f;
+    behavior small_negative:
+      assumes -0.5f <= x <= 0.0f;
+      ensures 2.0f * x <= \result <= 0.0f;
+    behavior other:
+      assumes !(-0.5f <= x <= 0.0f);
+*/
+extern float log1pf(float x);
+/*@ requires finite: \is_finite(x);
+    assigns \result \from x;
+    ensures above_minus_one: \result >= -1.0;
+    behavior nonpositive:
+      assumes x <= 0.0;
+      ensures finite: \is_finite(\result);
+      ensures x <= \result <= 0.0;
+    behavior moderate:
+      assumes 0.0 < x <= 88.0;
+      ensures finite: \is_finite(\result);
+      ensures \result >= x;
+    behavior large:
+      assumes x > 88.0;
+*/
+extern double expm1(double x);
+/*@ requires finite: \is_finite(x);
+    assigns \result \from x;
+    ensures above_minus_one: \result >= -1.0f;
+    behavior nonpositive:
+      assumes x <= 0.0f;
+      ensures finite: \is_finite(\result);
+      ensures x <= \result <= 0.0f;
+    behavior moderate:
+      assumes 0.0f < x <= 88.0f;
+      ensures finite: \is_finite(\result);
+      ensures \result >= x;
+    behavior large:
+      assumes x > 88.0f;
+*/
+extern float expm1f(float x);
+
 #define TPM_PROOF_MESSAGE_BYTES 300u
 
 /* Any bit pattern in an object (integers, bytes). */

@@ -125,6 +125,30 @@ def test_actuator_functions_reject_bad_states(fw):
         fw.rpa_FG([0.2, math.nan, 3e5, 2e5], 0.1)
 
 
+def test_actuator_functions_reject_implausible_states_as_the_reference_does(fw, rig):
+    """Beyond the supervisor's plausibility limits (speed, chamber pressures) both reject the
+    state before the arithmetic (no overflow on a finite input: docs/proof.md); just inside them
+    both compute."""
+    from tpmgen.reference import Reference
+    from tpmgen.symbolic.supervisor import limit_values
+
+    lim = limit_values(rig)
+    ref = Reference(rig)
+    bad = ([0.2, 1.01 * lim["V_MAX"], 3e5, 2e5], [0.2, 0.0, 1.01 * lim["P_MAX"], 2e5],
+           [0.2, 0.0, 3e5, 0.99 * lim["P_MIN"]], [0.2, 0.0, 1e-300, 2e5], [0.2, -1e300, 3e5, 2e5])
+    for x in bad:
+        for impl in (fw, ref):
+            with pytest.raises(InputError):
+                impl.rpa_deriv(x, 0.1)
+            with pytest.raises(InputError):
+                impl.rpa_FG(x, 0.1)
+    edge = [0.2, -lim["V_MAX"], lim["P_MAX"], lim["P_MIN"]]
+    assert np.all(np.isfinite(fw.rpa_deriv(edge, 0.1)))
+    ref_d = np.asarray(ref.rpa_deriv(edge, 0.1))
+    if fw.precision == "double":
+        assert np.array_equal(np.asarray(fw.rpa_deriv(edge, 0.1)), ref_d)
+
+
 def test_plant_rejects_nonfinite_voltage(fw, rig):
     plant = fw.plant(kinematics(rig).ik(np.asarray(rig.geometry.home_m)), seed=1)
     before = plant.state

@@ -83,8 +83,18 @@ def test_eva_finds_an_alarm_in_a_broken_copy(tmp_path):
 
 
 @NEED_FRAMA_C
-@pytest.mark.xfail(run=False, strict=True, reason="the whole proof is not green yet: Eva's open alarms "
-                   "(docs/proof.md, Status); run it with `make prove`")
+@pytest.mark.parametrize("precision", ["double", "float"])
+def test_the_proven_entry_points_have_no_alarm(precision):
+    """The entry points docs/proof.md lists as proven (IK, FK, the motion queue's init, u_fs, the
+    flow function, the default gains), all in one analysis per precision: no alarm at all,
+    neither accepted nor open ones."""
+    result = prove.run_together(GENERATED, precision, prove.PROVEN_ENTRIES)
+    assert result.alarms == (), "\n".join(a.row() for a in result.alarms)
+
+
+@NEED_FRAMA_C
+@pytest.mark.skipif(not os.environ.get("TPMGEN_PROVE"), reason="the whole proof is not green yet: Eva's open "
+                    "alarms (docs/proof.md, Status); `make prove`, or TPMGEN_PROVE=1 to run it here")
 def test_make_prove_passes():
     """`make prove`'s check, every entry point in double and float (docs/proof.md)."""
     proc = subprocess.run([sys.executable, str(REPO / "scripts" / "prove.py")], capture_output=True, text=True,

@@ -9,18 +9,26 @@
 
 #include "tpm_internal.h"
 
-/* eq 20 holds for positive pressures, a piston inside its stroke and |u| <= 1. */
-static tpm_status check_actuator(const tpm_real x[4], tpm_real u)
-{
-    if (!tpm__all_finite(x, 4) || !isfinite(u)) {
-        return TPM_E_NONFINITE;
-    }
-    if (!(x[0] >= 0.0 && x[0] <= TPM_STROKE_M) || !(x[2] > 0.0) || !(x[3] > 0.0) ||
-        !(u >= -1.0 && u <= 1.0)) {
-        return TPM_E_RANGE;
-    }
-    return TPM_OK;
-}
+/* eq 20 is evaluated for a plausible state only: the piston inside its stroke, the speed and
+ * both chamber pressures within the supervisor's plausibility limits (TPM_SUP_V_MAX,
+ * TPM_SUP_P_MIN, TPM_SUP_P_MAX: the rig's one table), |u| <= 1. Written out in each function
+ * (a macro, not a call) as one comparison pair per value, so that an analyser carries every
+ * bound into the arithmetic that follows (docs/proof.md). */
+#define TPM__CHECK_ACTUATOR(x, u, on_error)                                                        \
+    do {                                                                                           \
+        if (!tpm__all_finite((x), 4) || !isfinite(u)) {                                            \
+            on_error;                                                                              \
+            return TPM_E_NONFINITE;                                                                \
+        }                                                                                          \
+        if (!((x)[0] >= 0.0 && (x)[0] <= TPM_STROKE_M) ||                                          \
+            !((x)[1] >= -TPM_SUP_V_MAX && (x)[1] <= TPM_SUP_V_MAX) ||                              \
+            !((x)[2] >= TPM_SUP_P_MIN && (x)[2] <= TPM_SUP_P_MAX) ||                               \
+            !((x)[3] >= TPM_SUP_P_MIN && (x)[3] <= TPM_SUP_P_MAX) ||                               \
+            !((u) >= -1.0 && (u) <= 1.0)) {                                                        \
+            on_error;                                                                              \
+            return TPM_E_RANGE;                                                                    \
+        }                                                                                          \
+    } while (0)
 
 tpm_status tpm_flow_function(tpm_real pressure_ratio, tpm_real *flow)
 {
@@ -43,15 +51,10 @@ tpm_status tpm_flow_function(tpm_real pressure_ratio, tpm_real *flow)
 
 tpm_status tpm_rpa_deriv(const tpm_real x[4], tpm_real u, tpm_real dx[4])
 {
-    tpm_status status;
     if (x == NULL || dx == NULL) {
         return TPM_E_NULL;
     }
-    status = check_actuator(x, u);
-    if (status != TPM_OK) {
-        tpm__zero(dx, 4);
-        return status;
-    }
+    TPM__CHECK_ACTUATOR(x, u, tpm__zero(dx, 4));
     tpm__rpa_deriv_expr(x[0], x[1], x[2], x[3], u, dx);
     if (!tpm__all_finite(dx, 4)) {
         tpm__zero(dx, 4);
@@ -63,16 +66,14 @@ tpm_status tpm_rpa_deriv(const tpm_real x[4], tpm_real u, tpm_real dx[4])
 tpm_status tpm_rpa_FG(const tpm_real x[4], tpm_real u, tpm_real *F, tpm_real *G)
 {
     tpm_real out[2];
-    tpm_status status;
+    tpm_status status = TPM_OK;
     if (x == NULL || F == NULL || G == NULL) {
         return TPM_E_NULL;
     }
-    status = check_actuator(x, u);
-    if (status == TPM_OK) {
-        tpm__rpa_FG_expr(x[0], x[1], x[2], x[3], u, out);
-        if (!tpm__all_finite(out, 2)) {
-            status = TPM_E_RANGE;
-        }
+    TPM__CHECK_ACTUATOR(x, u, (*F = 0.0, *G = 0.0));
+    tpm__rpa_FG_expr(x[0], x[1], x[2], x[3], u, out);
+    if (!tpm__all_finite(out, 2)) {
+        status = TPM_E_RANGE;
     }
     if (status != TPM_OK) {
         *F = 0.0;

@@ -50,14 +50,16 @@ class Reference:
     def rpa_deriv(self, x, u) -> np.ndarray:
         """eq 20, 24 of one actuator: x = [x1 (m), x2 (m/s), Pa (Pa), Pb (Pa)], u in [-1, 1]
         (spool opening) -> [x1', x2', Pa', Pb'] in m/s, m/s^2, Pa/s, Pa/s."""
-        from tpmgen.reference.pneumatics import pneumatics
+        from tpmgen.reference.pneumatics import check_plausible_state, pneumatics
 
+        check_plausible_state(self.rig, x)
         return pneumatics(self.rig).rpa_deriv(x, u)
 
     def rpa_FG(self, x, u) -> tuple[float, float]:
         """eq 29-30: F (m/s^3) and G (m/s^3 per unit opening) of x''' = F + G u at state x."""
-        from tpmgen.reference.pneumatics import pneumatics
+        from tpmgen.reference.pneumatics import check_plausible_state, pneumatics
 
+        check_plausible_state(self.rig, x)
         return pneumatics(self.rig).rpa_FG(x, u)
 
     # Fuzzy (eq 38-46) --------------------------------------------------------

@@ -33,6 +33,23 @@ def check_actuator_state(rig, x: np.ndarray, name: str = "x") -> None:
         raise InputError(f"{name}: piston position must be in [0, {rig.geometry.stroke_m}] m, got {X[:, 0].tolist()}")
 
 
+def check_plausible_state(rig, x) -> None:
+    """tpm_rpa_deriv's and tpm_rpa_FG's check beyond eq 20's domain (check_actuator_state): the
+    speed and both chamber pressures within the supervisor's plausibility limits (V_MAX, P_MIN,
+    P_MAX), so that no operation of eq 20-30 overflows (docs/proof.md)."""
+    from tpmgen.symbolic.supervisor import limit_values
+
+    X = np.atleast_2d(_as_state(x, 4, "x"))
+    lim = limit_values(rig)
+    if np.any(np.abs(X[:, 1]) > lim["V_MAX"]):
+        raise InputError(f"x: piston speed must be within +-{lim['V_MAX']} m/s (the supervisor's V_MAX), "
+                         f"got {X[:, 1].tolist()}")
+    P = X[:, 2:4]
+    if np.any((P < lim["P_MIN"]) | (P > lim["P_MAX"])):
+        raise InputError(f"x: chamber pressures must be in [{lim['P_MIN']}, {lim['P_MAX']}] Pa (the supervisor's "
+                         f"P_MIN, P_MAX), got {P.tolist()}")
+
+
 def _unused_branches():
     """numpy evaluates every branch of a lambdified Piecewise and then selects; the subsonic
     branch of eq 21 is sqrt of a negative number where it is not selected (pr > 1), and

@@ -75,6 +75,12 @@ def frama_c() -> str | None:
 
 ALL_ENTRY = "tpm_proof_all"      # every entry point in one analysis (the histories analysed once)
 
+# Entry points proven free of alarms in double and float (docs/proof.md, "Status"): the test
+# suite analyses them together, once per precision (firmware_tests/test_prove.py), so that a
+# change that adds an alarm to one of them fails there as well as in `make prove`.
+PROVEN_ENTRIES = ("tpm_proof_ik", "tpm_proof_fk", "tpm_proof_motion_init", "tpm_proof_stfsmc_ufs",
+                  "tpm_proof_flow_function", "tpm_proof_gains_default")
+
 
 def entry_names() -> list[str]:
     return [e["name"] for e in entry_points()["entries"]]
@@ -84,9 +90,28 @@ def _normalise(prop: str) -> str:
     return re.sub(r"\s+", " ", prop).strip()
 
 
+def run_together(generated: Path, precision: str, entries, eva_precision: int = DEFAULT_EVA_PRECISION,
+                 timeout_s: float = DEFAULT_TIMEOUT_S) -> EntryResult:
+    """Eva on several entry points in one analysis (one parse): a main that calls any one of
+    them (a nondeterministic choice), so the alarms are those of their union."""
+    entries = list(entries)
+    unknown = sorted(set(entries) - set(entry_names()))
+    if unknown:
+        raise ToolchainError(f"not entry points of tpm_proof.c: {', '.join(unknown)}")
+    cases = "".join(f"    case {i}:\n        {e}();\n        break;\n" for i, e in enumerate(entries))
+    main = ('#include "__fc_builtin.h"\n' + "".join(f"void {e}(void);\n" for e in entries)
+            + "void tpm_proof_together(void)\n{\n"
+            + f"    switch (Frama_C_interval(0, {len(entries) - 1})) {{\n{cases}    default:\n        break;\n    }}\n}}\n")
+    with tempfile.TemporaryDirectory(prefix="tpmgen-prove-main-") as tmp:
+        src = Path(tmp) / "tpm_proof_together.c"
+        src.write_text(main, encoding="utf-8")
+        result = run_entry(generated, precision, "tpm_proof_together", eva_precision, timeout_s, (src,))
+    return result
+
+
 def run_entry(generated: Path, precision: str, entry: str, eva_precision: int = DEFAULT_EVA_PRECISION,
-              timeout_s: float = DEFAULT_TIMEOUT_S) -> EntryResult:
-    """Eva on one entry point over the sources of generated/<precision>."""
+              timeout_s: float = DEFAULT_TIMEOUT_S, extra_sources=()) -> EntryResult:
+    """Eva on one entry point over the sources of generated/<precision> (and extra_sources)."""
     exe = frama_c()
     if exe is None:
         raise ToolchainError("frama-c not found; install the Debian package frama-c-base "
@@ -100,6 +125,7 @@ def run_entry(generated: Path, precision: str, entry: str, eva_precision: int = 
     with tempfile.TemporaryDirectory(prefix="tpmgen-prove-") as tmp:
         report = Path(tmp) / "report.csv"
         cmd = [exe, "-machdep", MACHDEPS[precision], f"-cpp-extra-args=-I{src}", *sources, str(harness),
+               *(str(p) for p in extra_sources),
                "-eva", "-main", entry, "-eva-precision", str(eva_precision), *EVA_OPTIONS,
                "-then", "-report-csv", str(report), "-report-no-proven"]
         start = time.monotonic()

@@ -3,6 +3,7 @@ and in float; fails (exit 1) on any alarm that docs/proof.md does not accept, na
 
     python scripts/prove.py [--eva-precision N] [--precision double|float|both] [--entry NAME]...
                             [--jobs N] [--generated DIR] [--record FILE.json]
+    python scripts/prove.py --proven     # the entry points proven at 0 alarms, one analysis per precision
 """
 
 from __future__ import annotations
@@ -27,6 +28,9 @@ def main(argv=None) -> int:
     ap.add_argument("--entry", action="append",
                     help=f"an entry point (default: {prove.ALL_ENTRY}, every entry point in one analysis)")
     ap.add_argument("--each", action="store_true", help="every entry point in its own analysis")
+    ap.add_argument("--proven", action="store_true",
+                    help="only the entry points proven free of alarms (prove.PROVEN_ENTRIES), in one analysis "
+                         "per precision; fails on any alarm in them")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--timeout", type=float, default=prove.DEFAULT_TIMEOUT_S,
                     help="seconds per entry point; one that does not finish is an alarm")
@@ -49,6 +53,8 @@ def main(argv=None) -> int:
             print(f"prove: --entry: got {e!r}; expected one of {', '.join(names)}", file=sys.stderr)
             return 2
     precisions = ("double", "float") if args.precision == "both" else (args.precision,)
+    if args.proven:
+        return _proven(args, precisions)
     try:
         accepted = prove.accepted_alarms(args.doc)
         known_open = prove.open_alarms(args.open_alarms)
@@ -94,6 +100,22 @@ def main(argv=None) -> int:
             print(f"  | {a.row()} |", file=sys.stderr)
         return 1
     return 0
+
+
+def _proven(args, precisions) -> int:
+    bad = 0
+    for precision in precisions:
+        try:
+            r = prove.run_together(args.generated, precision, prove.PROVEN_ENTRIES, args.eva_precision, args.timeout)
+        except TpmError as exc:
+            print(f"prove: {exc}", file=sys.stderr)
+            return 2
+        print(f"  {precision:6s} {len(prove.PROVEN_ENTRIES)} proven entry points together: {len(r.alarms)} alarms  "
+              f"{r.seconds:6.1f} s ({r.cpu_seconds:.1f} s CPU)")
+        for a in r.alarms:
+            print(f"  | {a.row()} |", file=sys.stderr)
+        bad += len(r.alarms)
+    return 1 if bad else 0
 
 
 if __name__ == "__main__":

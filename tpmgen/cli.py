@@ -124,6 +124,8 @@ def build_parser() -> argparse.ArgumentParser:
     register_pick_place(sub)
     from tpmgen.export.commands import register as register_export
     register_export(sub)
+    from tpmgen.identify.commands import register as register_identify
+    register_identify(sub)
     return parser
 
 

@@ -1,0 +1,772 @@
+"""Parameter estimation from logs: casadi + IPOPT by multiple shooting on the symbolic plant.
+
+With the chamber pressures logged the axis splits into two sub-models that the logs connect:
+- mechanics: eq 20's force balance with eq 24's friction, driven by the measured applied force
+  A (P_a - P_b), observed through the encoder: the moving mass, viscous and Coulomb friction,
+  fitted on the intervals where the piston moves one way (the moving mode sigma = +-1 of
+  tpmgen.model.plant.mode_derivative); the static friction from the applied force at each
+  breakaway of a stuck piston;
+- pneumatics: eq 20's pressure rates with the valve (spool dynamics, dead zone, flow function)
+  and the leakage, driven by the logged command (delayed by the loop latency) and the measured
+  motion, observed through the pressure sensors: the valve's full-open area, natural frequency,
+  damping and null leakage, and the latency by a 1-D search over fractional delays (the
+  latency moves the switch between held commands inside a control period, not a smooth
+  parameter of the shooting).
+Multiple shooting: every logged sample is a node with the sub-model's state as unknowns,
+continuity between nodes as constraints (RK4 on the plant's sub-step grid in between), the
+parameters shared; IPOPT solves it. Confidence intervals: the Gauss-Newton Fisher information
+at the optimum with the residual variance (the parameters' block of the inverse KKT matrix of
+the constrained least-squares problem); the latency's from its profile (the cost's rise by
+the chi-square 95 % point). Static friction: the spread of the breakaway forces.
+
+Without pressure columns the sub-models cannot be separated (the force is not observed): the
+fit estimates the reduced set REDUCED_KEYS only (the latency, from the command to the first
+motion) and says so.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from tpmgen.errors import InputError
+from tpmgen.identify import models
+
+PNEUMATIC_KEYS = ("valve.full_open_area_m2", "valve.natural_frequency_hz", "valve.damping_ratio")
+MECHANICAL_KEYS = models.MECHANICAL_KEYS
+STATIC_KEY = "pneumatics.static_friction_n"
+LATENCY_KEY = "plant.latency_s"
+ALL_KEYS = (*MECHANICAL_KEYS, STATIC_KEY, *PNEUMATIC_KEYS, LATENCY_KEY)
+REDUCED_KEYS = (LATENCY_KEY,)
+UNITS = {"pneumatics.moving_mass_kg": "kg", "pneumatics.viscous_friction_n_s_per_m": "N s/m",
+         "pneumatics.coulomb_friction_n": "N", STATIC_KEY: "N", "valve.full_open_area_m2": "m^2",
+         "valve.natural_frequency_hz": "Hz", "valve.damping_ratio": "1", "valve.null_leakage_kg_per_s_pa": "kg/(s Pa)",
+         LATENCY_KEY: "s"}
+# Search bounds as factors of the base rig's value (a physical range for the rest).
+FACTOR_BOUNDS = {"pneumatics.moving_mass_kg": (0.1, 10.0), "pneumatics.viscous_friction_n_s_per_m": (0.0, 20.0),
+                 "pneumatics.coulomb_friction_n": (0.0, 20.0), "valve.full_open_area_m2": (0.1, 10.0),
+                 "valve.natural_frequency_hz": (0.1, 10.0), "valve.damping_ratio": (0.05, 5.0),
+                 "valve.null_leakage_kg_per_s_pa": (0.0, 50.0)}
+WIDE_RELATIVE_CI = 0.25        # a 95 % half-width above this share of the value: warned as poorly identified
+HOLD_BACK = 0.25               # the last quarter of every log is held back for validation
+STROKE_END_MARGIN_M = 2e-3     # samples this close to a stroke end are left out (end stops)
+MIN_CHAIN = 4                  # shortest run of usable samples the mechanics fit takes
+LATENCY_SEARCH_NODES = 600    # per axis: the latency search runs on at most this many samples
+MIN_BREAKAWAYS = 3
+
+
+@dataclass
+class Estimate:
+    value: float
+    ci95: tuple[float, float]
+    unit: str
+    identified: bool = True
+    note: str = ""
+
+
+@dataclass
+class FitResult:
+    parameters: dict[str, list[Estimate]]          # key -> one estimate (shared) or three (per axis)
+    fit_nrmse: float
+    validation_nrmse: float
+    nrmse_detail: dict = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
+    reduced: bool = False
+    wall_s: float = 0.0
+    plot_data: dict = field(default_factory=dict)
+
+
+def _nominal(rig, key):
+    section, name = key.split(".")
+    return float(getattr(getattr(rig, section), name))
+
+
+# --------------------------------------------------------------------------- interpolation
+
+
+def _hermite(y, u):
+    """Cubic Hermite interpolation of samples y (N,) (unit spacing, central-difference slopes)
+    at fractional indices u: (value, derivative per sample)."""
+    y = np.asarray(y, dtype=float)
+    n = y.size
+    m = np.empty(n)
+    m[1:-1] = 0.5 * (y[2:] - y[:-2])
+    m[0], m[-1] = y[1] - y[0], y[-1] - y[-2]
+    k = np.clip(np.floor(u).astype(int), 0, n - 2)
+    s = u - k
+    h00, h10, h01, h11 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s, -2 * s**3 + 3 * s**2, s**3 - s**2
+    val = h00 * y[k] + h10 * m[k] + h01 * y[k + 1] + h11 * m[k + 1]
+    d00, d10, d01, d11 = 6 * s**2 - 6 * s, 3 * s**2 - 4 * s + 1, -6 * s**2 + 6 * s, 3 * s**2 - 2 * s
+    der = d00 * y[k] + d10 * m[k] + d01 * y[k + 1] + d11 * m[k + 1]
+    return val, der
+
+
+def _pieces(period, substeps, switch):
+    """The interval [0, T] cut on the plant's sub-step grid and at the command switch:
+    [(start, length, new_command)]."""
+    h = period / substeps
+    cuts = [j * h for j in range(substeps + 1)]
+    if all(abs(switch - c) > 1e-9 * period for c in cuts) and 0.0 < switch < period:
+        cuts.append(switch)
+    cuts = sorted(cuts)
+    return [(a, b - a, a >= switch - 1e-9 * period) for a, b in zip(cuts[:-1], cuts[1:])]
+
+
+def _rk4(f, y, d, *args):
+    k1 = f(y, *[a[0] for a in args])
+    k2 = f(y + d / 2 * k1, *[a[1] for a in args])
+    k3 = f(y + d / 2 * k2, *[a[1] for a in args])
+    k4 = f(y + d * k3, *[a[2] for a in args])
+    return y + d / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
+# --------------------------------------------------------------------------- covariance
+
+
+def _covariance(residual, constraints, z, w_opt, n_theta):
+    """sigma^2 (top-left block of the inverse KKT matrix) of min |r|^2 s.t. g = 0, linearised
+    at the optimum (Gauss-Newton), sigma^2 = |r|^2 / (n_r - n_theta); returns (cov, sigma2)."""
+    jr = ca.Function("jr", [z], [ca.jacobian(residual, z)])(w_opt)
+    jg = ca.Function("jg", [z], [ca.jacobian(constraints, z)])(w_opt)
+    r = np.array(ca.Function("r", [z], [residual])(w_opt)).ravel()
+    n = z.numel()
+    m = constraints.numel()
+    h = ca.mtimes(jr.T, jr)
+    kkt = ca.vertcat(ca.horzcat(h, jg.T), ca.horzcat(jg, ca.DM(m, m)))
+    rhs = ca.DM.zeros(n + m, n_theta)
+    for i in range(n_theta):
+        rhs[i, i] = 1.0
+    sol = np.array(ca.solve(kkt, rhs, "csparse", {}))
+    sigma2 = float(r @ r) / max(1, r.size - n_theta)
+    cov = sigma2 * sol[:n_theta, :n_theta]
+    return 0.5 * (cov + cov.T), sigma2, r
+
+
+def _solve(nlp, x0, lbx, ubx, max_iter=300, extra=None):
+    opts = {**(extra or {}), "ipopt.print_level": int(__import__("os").environ.get("TPM_IPOPT_PRINT", "0")), "print_time": 0, "ipopt.sb": "yes", "ipopt.max_iter": max_iter,
+            "ipopt.tol": 1e-10, "ipopt.acceptable_tol": 1e-7,
+            "ipopt.mumps_mem_percent": 2000, "ipopt.mumps_pivtol": 1e-8}
+    import time as _t
+    t0 = _t.perf_counter()
+    solver = ca.nlpsol("fit", "ipopt", nlp, opts)
+    t1 = _t.perf_counter()
+    sol = solver(x0=x0, lbx=lbx, ubx=ubx, lbg=0.0, ubg=0.0)
+    stats = solver.stats()
+    stats["t_build"] = t1 - t0
+    stats["t_solve"] = _t.perf_counter() - t1
+    return np.array(sol["x"]).ravel(), float(sol["f"]), stats
+
+
+# --------------------------------------------------------------------------- layout of theta
+
+
+class Theta:
+    """The fitted parameters' vector: one entry per shared key, three per per-axis key, each
+    scaled by the base rig's value (or a unit scale where that is 0)."""
+
+    def __init__(self, rig, keys, per_axis):
+        self.keys = list(keys)
+        self.index, self.scale, self.lb, self.ub = {}, [], [], []
+        for key in self.keys:
+            n = 3 if per_axis.get(key) else 1
+            self.index[key] = list(range(len(self.scale), len(self.scale) + n))
+            nominal = _nominal(rig, key)
+            scale = nominal if nominal > 0 else _UNIT_SCALE.get(key, 1.0)
+            lo, hi = FACTOR_BOUNDS[key]
+            for _ in range(n):
+                self.scale.append(scale)
+                self.lb.append(lo if nominal > 0 else 0.0)
+                self.ub.append(hi if nominal > 0 else 50.0)
+        self.size = len(self.scale)
+        self.scale = np.array(self.scale)
+
+    def axis(self, th, a):
+        """The physical parameters of axis a, in self.keys' order (casadi)."""
+        return ca.vertcat(*[th[self.index[k][a if len(self.index[k]) == 3 else 0]] * self.scale[
+            self.index[k][a if len(self.index[k]) == 3 else 0]] for k in self.keys])
+
+    def matrix(self, th):
+        """(n_keys, 3): the physical parameters of the three axes (casadi)."""
+        return ca.horzcat(*[self.axis(th, a) for a in range(3)])
+
+    def estimates(self, th, cov, units=UNITS):
+        out = {}
+        for key in self.keys:
+            ests = []
+            for i in self.index[key]:
+                v = th[i] * self.scale[i]
+                sd = math.sqrt(max(cov[i, i], 0.0)) * self.scale[i]
+                ests.append(Estimate(v, (v - 1.96 * sd, v + 1.96 * sd), units[key]))
+            out[key] = ests
+        return out
+
+
+_UNIT_SCALE = {"valve.null_leakage_kg_per_s_pa": 1e-11, "pneumatics.viscous_friction_n_s_per_m": 10.0,
+               "pneumatics.coulomb_friction_n": 5.0}
+
+
+# --------------------------------------------------------------------------- pneumatics
+
+
+P_SCALE = 1e5
+DS_SCALE = 100.0
+
+
+@dataclass
+class Chain:
+    """A run of consecutive samples of one axis in one log: indices [start, stop)."""
+    log: object
+    axis: int
+    start: int
+    stop: int
+
+
+def _pneumatic_problem(rig, chains, theta: Theta, latency, sigma_p):
+    """The multiple-shooting NLP of the pressure sub-model at a fixed latency."""
+    period = rig.control_period_s
+    substeps = rig.sampling.plant_substeps
+    n_delay = int(math.floor(latency / period + 1e-9))
+    switch = latency - n_delay * period
+    pieces = _pieces(period, substeps, switch)
+    rates = models.pneumatic_rates(rig, theta.keys)
+    scale = ca.DM([P_SCALE, P_SCALE, 1.0, DS_SCALE])
+
+    # One interval as a function of its start state, the stage values of (x1, x2), the commands.
+    zs = ca.SX.sym("z", 4)
+    npts = 3 * len(pieces)
+    x1s, x2s = ca.SX.sym("x1", npts), ca.SX.sym("x2", npts)
+    v_old, v_new = ca.SX.sym("v_old"), ca.SX.sym("v_new")
+    ph = ca.SX.sym("p", len(theta.keys))
+    y = zs * scale
+    for j, (_, d, new) in enumerate(pieces):
+        volt = v_new if new else v_old
+        f = (lambda s, a, b: rates(s, a, b, volt, ph))
+        y = _rk4(f, y, d, [x1s[3 * j], x1s[3 * j + 1], x1s[3 * j + 2]], [x2s[3 * j], x2s[3 * j + 1], x2s[3 * j + 2]])
+        # the spool's stroke [-1, 1] (tpmgen.model.plant.spool_stroke_limit)
+        s, ds = y[2], y[3]
+        ds = ca.if_else(s > 1.0, ca.fmin(ds, 0.0), ca.if_else(s < -1.0, ca.fmax(ds, 0.0), ds))
+        s = ca.fmin(1.0, ca.fmax(-1.0, s))
+        y = ca.vertcat(y[0], y[1], s, ds)
+    step = ca.Function("interval", [zs, x1s, x2s, v_old, v_new, ph], [y / scale])
+
+    offsets = np.array([[a, a + d / 2, a + d] for a, d, _ in pieces]).ravel() / period
+    th = ca.MX.sym("theta", theta.size)
+    col, frm, to, x1s_all, x2s_all, vo, vn, axis_of, meas, init, meta = 0, [], [], [], [], [], [], [], [], [], []
+    for c in chains:
+        lg, a = c.log, c.axis
+        k0 = c.start + n_delay + 1
+        nodes = np.arange(k0, c.stop)
+        if nodes.size < 3:
+            continue
+        n = nodes.size
+        ks = nodes[:-1]
+        u = (ks[:, None] + offsets[None, :]).ravel()
+        x1v, x2v = _hermite(lg.x[:, a], u)
+        x1s_all.append(x1v.reshape(n - 1, npts))
+        x2s_all.append(x2v.reshape(n - 1, npts) / period)
+        V = lg.volts[:, a]
+        vo.append(V[ks - n_delay - 1])
+        vn.append(V[ks - n_delay])
+        frm.append(col + np.arange(n - 1))
+        to.append(col + np.arange(1, n))
+        axis_of.append(np.full(n - 1, a))
+        pa, pb = lg.pa[nodes, a], lg.pb[nodes, a]
+        meas.append(np.vstack([pa, pb]))
+        s0 = models.spool_target(rig, V[nodes - n_delay - 1])
+        init.append(np.vstack([pa / P_SCALE, pb / P_SCALE, s0, np.zeros(n)]))
+        meta.append((c, nodes))
+        col += n
+    if not meta:
+        raise InputError("identify fit: the logs are too short for the pressure model (fewer than 3 samples "
+                         "after the latency)")
+    Z = ca.MX.sym("z", 4, col)
+    frm, to = np.concatenate(frm).tolist(), np.concatenate(to).tolist()
+    m = len(frm)
+    pm = theta.matrix(th)[:, np.concatenate(axis_of).tolist()]
+    pred = step.map(m, "serial")(Z[:, frm], ca.DM(np.vstack(x1s_all).T), ca.DM(np.vstack(x2s_all).T),
+                                 ca.DM(np.concatenate(vo)).T, ca.DM(np.concatenate(vn)).T, pm)
+    g = ca.vec(Z[:, to] - pred)
+    mm = np.hstack(meas)
+    r = ca.vec((Z[0:2, :] * P_SCALE - ca.DM(mm)) / sigma_p)
+    z = ca.vertcat(th, ca.vec(Z))
+    x0 = [np.hstack(init).T.ravel()]
+    lbz = [np.tile([0.05, 0.05, -1.0, -1e3], col)]
+    ubz = [np.tile([20.0, 20.0, 1.0, 1e3], col)]
+    return {"z": z, "r": r, "g": g, "x0": np.concatenate([np.ones(theta.size), *x0]),
+            "lbx": np.concatenate([theta.lb, *lbz]), "ubx": np.concatenate([theta.ub, *ubz]), "meta": meta,
+            "theta": th}
+
+
+def _solve_pneumatics(rig, chains, theta, latency, sigma_p, warm=None, covariance=False):
+    prob = _pneumatic_problem(rig, chains, theta, latency, sigma_p)
+    nlp = {"x": prob["z"], "f": ca.sumsqr(prob["r"]), "g": prob["g"]}
+    x0 = prob["x0"]
+    if warm is not None:
+        x0[:theta.size] = warm
+    w, cost, stats = _solve(nlp, x0, prob["lbx"], prob["ubx"], max_iter=100,
+                            extra={"ipopt.hessian_approximation": "limited-memory", "ipopt.mu_strategy": "adaptive"})
+    out = {"w": w, "cost": cost, "stats": stats, "theta": w[:theta.size], "prob": prob}
+    if covariance:
+        cov, sigma2, r = _covariance(prob["r"], prob["g"], prob["z"], w, theta.size)
+        out.update(cov=cov, sigma2=sigma2, residual=r)
+    return out
+
+
+def _window(chains, nodes_per_axis):
+    """The first chains of each axis, up to nodes_per_axis samples (the latency search's data)."""
+    out, used = [], {}
+    for c in chains:
+        left = nodes_per_axis - used.get(c.axis, 0)
+        if left <= 10:
+            continue
+        stop = min(c.stop, c.start + left)
+        out.append(Chain(c.log, c.axis, c.start, stop))
+        used[c.axis] = used.get(c.axis, 0) + stop - c.start
+    return out
+
+
+def _latency_search(rig, chains, theta, sigma_p, progress):
+    """Coarse grid over [0, 4 T] in half periods, then golden-section refinement to 0.02 ms."""
+    period = rig.control_period_s
+    grid = np.arange(0.0, 4 * period + 1e-12, period / 2)
+    win = _window(chains, LATENCY_SEARCH_NODES)
+    costs, warm = [], None
+    for L in grid:
+        sol = _solve_pneumatics(rig, win, theta, float(L), sigma_p, warm)
+        costs.append(sol["cost"])
+        progress(f"identify fit: latency {L * 1e3:.2f} ms: cost {sol['cost']:.4g}")
+    i = int(np.argmin(costs))
+    a, b = grid[max(0, i - 1)], grid[min(len(grid) - 1, i + 1)]
+    memo = {}
+
+    def J(L):
+        key = round(L, 12)
+        if key not in memo:
+            memo[key] = _solve_pneumatics(rig, win, theta, float(L), sigma_p)["cost"]
+        return memo[key]
+
+    g = (math.sqrt(5) - 1) / 2
+    c, d = b - g * (b - a), a + g * (b - a)
+    while b - a > 2e-5:
+        if J(c) < J(d):
+            b, d = d, c
+            c = b - g * (b - a)
+        else:
+            a, c = c, d
+            d = a + g * (b - a)
+    return 0.5 * (a + b)
+
+
+# --------------------------------------------------------------------------- mechanics
+
+
+def _moving_chains(lg, a, usable, resolution):
+    """Runs of samples over which the piston moves one way (sigma = +-1 fixed): every step of at
+    least 2 encoder counts in the same direction, one sample of margin at either end."""
+    x = lg.x[:, a]
+    dx = np.diff(x)
+    step_ok = np.abs(dx) >= 2.0 * resolution - 1e-12
+    sign = np.sign(dx)
+    good = np.zeros(dx.size, dtype=bool)
+    for k in range(1, dx.size - 1):
+        good[k] = (step_ok[k - 1] and step_ok[k] and step_ok[k + 1] and sign[k - 1] == sign[k] == sign[k + 1]
+                   and usable[k] and usable[k + 1])
+    chains, k = [], 0
+    while k < good.size:
+        if good[k]:
+            j = k
+            while j + 1 < good.size and good[j + 1] and sign[j + 1] == sign[k]:
+                j += 1
+            if j - k + 1 >= MIN_CHAIN - 1:
+                chains.append((k, j + 2, float(sign[k])))     # nodes k..j+1
+            k = j + 1
+        else:
+            k += 1
+    return chains
+
+
+MECHANICS_SUBSTEPS = 2          # RK4 steps per period for the (smooth, slow) force balance
+
+
+def _mechanical_problem(rig, segments, theta: Theta, sigma_x):
+    period = rig.control_period_s
+    substeps = MECHANICS_SUBSTEPS
+    h = period / substeps
+    rate = models.mechanical_rate(rig)
+    xs, vs = 1e-2, 1e-1
+    z = ca.SX.sym("z", 2)
+    pa, pb = ca.SX.sym("pa", 3 * substeps), ca.SX.sym("pb", 3 * substeps)
+    sig = ca.SX.sym("sigma")
+    ph = ca.SX.sym("p", 3)
+    y = ca.vertcat(z[0] * xs, z[1] * vs)
+    for j in range(substeps):
+        def f(s, p_a, p_b):
+            return ca.vertcat(s[1], rate(s[1], p_a, p_b, sig, ph))
+        y = _rk4(f, y, h, [pa[3 * j], pa[3 * j + 1], pa[3 * j + 2]], [pb[3 * j], pb[3 * j + 1], pb[3 * j + 2]])
+    step = ca.Function("interval", [z, pa, pb, sig, ph], [ca.vertcat(y[0] / xs, y[1] / vs)])
+    offsets = np.array([[j * h, (j + 0.5) * h, (j + 1) * h] for j in range(substeps)]).ravel() / period
+    th = ca.MX.sym("theta", theta.size)
+    col, frm, to, pa_all, pb_all, sig_all, axis_of, meas, x0, meta = 0, [], [], [], [], [], [], [], [], []
+    for lg, a, k0, k1, sigma in segments:
+        nodes = np.arange(k0, k1)
+        n = nodes.size
+        u = (nodes[:-1, None] + offsets[None, :]).ravel()
+        pav, _ = _hermite(lg.pa[:, a], u)
+        pbv, _ = _hermite(lg.pb[:, a], u)
+        pa_all.append(pav.reshape(n - 1, -1))
+        pb_all.append(pbv.reshape(n - 1, -1))
+        sig_all.append(np.full(n - 1, sigma))
+        axis_of.append(np.full(n - 1, a))
+        frm.append(col + np.arange(n - 1))
+        to.append(col + np.arange(1, n))
+        xm = lg.x[nodes, a]
+        meas.append(xm)
+        _, v = _hermite(lg.x[:, a], nodes.astype(float))
+        x0.append(np.vstack([xm / xs, v / period / vs]))
+        meta.append((lg, a, nodes, sigma))
+        col += n
+    Z = ca.MX.sym("z", 2, col)
+    frm, to = np.concatenate(frm).tolist(), np.concatenate(to).tolist()
+    pm = theta.matrix(th)[:, np.concatenate(axis_of).tolist()]
+    pred = step.map(len(frm), "serial")(Z[:, frm], ca.DM(np.vstack(pa_all).T), ca.DM(np.vstack(pb_all).T),
+                                        ca.DM(np.concatenate(sig_all)).T, pm)
+    zz = ca.vertcat(th, ca.vec(Z))
+    n_z = 2 * col
+    return {"z": zz, "r": ca.vec((Z[0, :] * xs - ca.DM(np.concatenate(meas)).T) / sigma_x),
+            "g": ca.vec(Z[:, to] - pred), "x0": np.concatenate([np.ones(theta.size), np.hstack(x0).T.ravel()]),
+            "lbx": np.concatenate([theta.lb, -np.inf * np.ones(n_z)]),
+            "ubx": np.concatenate([theta.ub, np.inf * np.ones(n_z)]), "meta": meta}
+
+
+def _solve_mechanics(rig, segments, theta, sigma_x):
+    prob = _mechanical_problem(rig, segments, theta, sigma_x)
+    nlp = {"x": prob["z"], "f": ca.sumsqr(prob["r"]), "g": prob["g"]}
+    w, cost, stats = _solve(nlp, prob["x0"], prob["lbx"], prob["ubx"])
+    cov, sigma2, r = _covariance(prob["r"], prob["g"], prob["z"], w, theta.size)
+    return {"w": w, "theta": w[:theta.size], "cov": cov, "sigma2": sigma2, "residual": r, "prob": prob, "cost": cost}
+
+
+def _breakaways(rig, lg, a, usable, resolution, mass, coulomb):
+    """Applied force at each breakaway of a stuck piston (eq 24: it breaks away once
+    |A (P_a - P_b)| exceeds K_s): the piston still for >= 3 samples, then moving one way for
+    >= 3 samples. The breakaway instant inside the period is placed from the first sample's
+    displacement, d = (|F| - K_c) / M tau^2 / 2; the force there is interpolated."""
+    force = models.applied_force(rig)(lg.pa[:, a], lg.pb[:, a])
+    x = lg.x[:, a]
+    dx = np.diff(x)
+    still = np.abs(dx) < 0.5 * resolution
+    period = rig.control_period_s
+    out, stuck_max = [], []
+    run = 0
+    for k in range(dx.size - 3):
+        if still[k]:
+            run += 1
+            continue
+        if run >= 3 and usable[k] and usable[k + 1] and not still[k + 1] and not still[k + 2] \
+                and np.sign(dx[k]) == np.sign(dx[k + 1]) == np.sign(dx[k + 2]):
+            direction = np.sign(dx[k])
+            f0, f1 = force[k] * direction, force[k + 1] * direction
+            if f0 > 0 and f1 > 0:
+                d = abs(dx[k])
+                fb = f0
+                for _ in range(5):
+                    acc = max((fb - coulomb) / mass, 1e-6)
+                    tau = min(period, math.sqrt(2.0 * d / acc))
+                    fb = f0 + (f1 - f0) * (1.0 - tau / period)
+                out.append(fb)
+                stuck_max.append(float(np.max(np.abs(force[k - run + 1:k + 1]))))
+        run = 0
+    return out, stuck_max
+
+
+# --------------------------------------------------------------------------- validation
+
+
+def _pressure_nrmse(rig, chains, theta, th_value, latency, sigma_p):
+    """Free-run simulation (single shooting from the first sample, spool at its target) of the
+    pressure model over each chain: NRMSE of P_a, P_b (RMS error / standard deviation)."""
+    prob = _pneumatic_problem(rig, chains, theta, latency, sigma_p)
+    errs, spread, sims = [], [], []
+    period = rig.control_period_s
+    substeps = rig.sampling.plant_substeps
+    n_delay = int(math.floor(latency / period + 1e-9))
+    pieces = _pieces(period, substeps, latency - n_delay * period)
+    rates = models.pneumatic_rates(rig, theta.keys)
+    offsets = np.array([[a, a + d / 2, a + d] for a, d, _ in pieces]).ravel() / period
+    for c, nodes in prob["meta"]:
+        lg, a = c.log, c.axis
+        params = np.array([th_value[theta.index[k][a if len(theta.index[k]) == 3 else 0]]
+                           * theta.scale[theta.index[k][a if len(theta.index[k]) == 3 else 0]] for k in theta.keys])
+        V = lg.volts[:, a]
+        y = np.array([lg.pa[nodes[0], a], lg.pb[nodes[0], a], float(models.spool_target(rig, V[nodes[0] - n_delay - 1])), 0.0])
+        sim = [y.copy()]
+        u = (nodes[:-1, None] + offsets[None, :]).ravel()
+        x1v, x2v = _hermite(lg.x[:, a], u)
+        x1v, x2v = x1v.reshape(len(nodes) - 1, -1), x2v.reshape(len(nodes) - 1, -1) / period
+        for i, k in enumerate(nodes[:-1]):
+            for j, (_, d, new) in enumerate(pieces):
+                volt = V[k - n_delay] if new else V[k - n_delay - 1]
+                f = (lambda s, q, r: np.array(rates(s, q, r, volt, params)).ravel())
+                y = _rk4(f, y, d, x1v[i, 3 * j:3 * j + 3], x2v[i, 3 * j:3 * j + 3])
+                if y[2] > 1.0:
+                    y[2], y[3] = 1.0, min(y[3], 0.0)
+                elif y[2] < -1.0:
+                    y[2], y[3] = -1.0, max(y[3], 0.0)
+            sim.append(y.copy())
+        sim = np.array(sim)
+        meas = np.column_stack([lg.pa[nodes, a], lg.pb[nodes, a]])
+        errs.append(sim[:, :2] - meas)
+        spread.append(meas)
+        sims.append((lg.path, a, lg.t[nodes], meas, sim[:, :2]))
+    e, m = np.vstack(errs), np.vstack(spread)
+    return float(np.mean(np.sqrt(np.mean(e**2, axis=0)) / np.std(m, axis=0))), sims
+
+
+def _position_nrmse(rig, segments, theta, th_value):
+    """Free-run simulation of the mechanics over each moving run from its first two samples,
+    driven by the measured pressures: NRMSE of the position change along the runs."""
+    period = rig.control_period_s
+    substeps = MECHANICS_SUBSTEPS
+    h = period / substeps
+    rate = models.mechanical_rate(rig)
+    errs, travel = [], []
+    for lg, a, k0, k1, sigma in segments:
+        params = np.array([th_value[theta.index[k][a if len(theta.index[k]) == 3 else 0]]
+                           * theta.scale[theta.index[k][a if len(theta.index[k]) == 3 else 0]] for k in theta.keys])
+        nodes = np.arange(k0, k1)
+        _, v0 = _hermite(lg.x[:, a], np.array([float(k0)]))
+        y = np.array([lg.x[k0, a], v0[0] / period])
+        sim = [y[0]]
+        for k in nodes[:-1]:
+            u = k + np.array([[j * h, (j + 0.5) * h, (j + 1) * h] for j in range(substeps)]).ravel() / period
+            pav, _ = _hermite(lg.pa[:, a], u)
+            pbv, _ = _hermite(lg.pb[:, a], u)
+            for j in range(substeps):
+                def f(s, p_a, p_b):
+                    return np.array([s[1], float(rate(s[1], p_a, p_b, sigma, params))])
+                y = _rk4(f, y, h, pav[3 * j:3 * j + 3], pbv[3 * j:3 * j + 3])
+            sim.append(y[0])
+        meas = lg.x[nodes, a]
+        errs.append(np.array(sim) - meas)
+        travel.append(meas - meas[0])
+    if not errs:
+        return float("nan")
+    e, d = np.concatenate(errs), np.concatenate(travel)
+    return float(np.sqrt(np.mean(e**2)) / max(np.sqrt(np.mean(d**2)), 1e-12))
+
+
+# --------------------------------------------------------------------------- the fit
+
+
+def per_axis_keys(rig_text: str) -> dict[str, bool]:
+    """Which keys the base rig file gives per axis (a 3-list) rather than shared (a scalar)."""
+    import tomllib
+
+    data = tomllib.loads(rig_text) if rig_text else {}
+    out = {}
+    for key in ALL_KEYS:
+        section, name = key.split(".")
+        out[key] = isinstance(data.get(section, {}).get(name), list)
+    return out
+
+
+def _usable(rig, lg, a):
+    x = lg.x[:, a]
+    ok = (x > STROKE_END_MARGIN_M) & (x < rig.geometry.stroke_m - STROKE_END_MARGIN_M)
+    return ok
+
+
+MAX_MECHANICS_SAMPLES = 3000   # the mechanics fit takes runs spread over the logs up to this many samples
+
+
+def _spread(segments, budget):
+    """Every k-th run, so that the chosen ones span all the logs, up to ``budget`` samples."""
+    total = sum(k1 - k0 for _, _, k0, k1, _ in segments)
+    if total <= budget:
+        return segments
+    step = total / budget
+    out, acc, nxt = [], 0.0, 0.0
+    for seg in segments:
+        if acc >= nxt:
+            out.append(seg)
+            nxt += step * (seg[3] - seg[2])
+        acc += seg[3] - seg[2]
+    return out
+
+
+def fit(rig, logs, per_axis=None, progress=None, max_samples=MAX_MECHANICS_SAMPLES) -> FitResult:
+    """Estimates the rig's parameters from ``logs`` (tpmgen.identify.logs.Log); ``rig`` is the
+    base rig (its values start the search and fill what the logs cannot give)."""
+    import time
+
+    start = time.perf_counter()
+    progress = progress or (lambda s: None)
+    per_axis = per_axis or {}
+    warnings: list[str] = []
+    if not all(lg.has_pressures for lg in logs):
+        return _fit_reduced(rig, logs, per_axis, progress, start)
+    resolution = rig.sensors.encoder_resolution_m
+    sigma_p = max(rig.sensors.pressure_noise_std_pa, rig.sensors.pressure_resolution_pa / math.sqrt(12), 50.0)
+    sigma_x = max(resolution / math.sqrt(12), 1e-9)
+
+    fit_chains, val_chains, fit_seg, val_seg, breaks = [], [], [], [], {a: ([], []) for a in range(3)}
+    for lg in logs:
+        n = lg.t.size
+        cut = int(round(n * (1.0 - HOLD_BACK)))
+        for a in range(3):
+            fit_chains.append(Chain(lg, a, 0, cut))
+            if n - cut >= 20:
+                val_chains.append(Chain(lg, a, cut, n))
+            usable = _usable(rig, lg, a)
+            for k0, k1, s in _moving_chains(lg, a, usable, resolution):
+                (fit_seg if k1 <= cut else val_seg if k0 >= cut else fit_seg).append((lg, a, k0, k1, s))
+
+    # Mechanics.
+    fit_seg = _spread(fit_seg, max_samples)
+    val_seg = _spread(val_seg, max(200, max_samples // 3))
+    mech = Theta(rig, MECHANICAL_KEYS, per_axis)
+    params: dict[str, list[Estimate]] = {}
+    if not fit_seg:
+        warnings.append("the logs have no run of one-way motion: the mass and the friction are not identified "
+                        "(the base rig's values are kept)")
+        m_sol = None
+        for key in MECHANICAL_KEYS:
+            params[key] = _unidentified(rig, key, mech)
+    else:
+        progress(f"identify fit: mechanics on {sum(k1 - k0 for _, _, k0, k1, _ in fit_seg)} samples")
+        m_sol = _solve_mechanics(rig, fit_seg, mech, sigma_x)
+        params.update(mech.estimates(m_sol["theta"], m_sol["cov"]))
+
+    # Static friction from the breakaways (all of every log: events are few).
+    ks = []
+    for a in range(3):
+        masses = params["pneumatics.moving_mass_kg"]
+        coul = params["pneumatics.coulomb_friction_n"]
+        m_a = masses[a if len(masses) == 3 else 0].value
+        c_a = coul[a if len(coul) == 3 else 0].value
+        ev, stuck = [], []
+        for lg in logs:
+            e, s = _breakaways(rig, lg, a, _usable(rig, lg, a), resolution, m_a, c_a)
+            ev += e
+            stuck += s
+        breaks[a] = (ev, stuck)
+    ks = _static_estimates(rig, breaks, per_axis.get(STATIC_KEY, False), sigma_p, warnings)
+    params[STATIC_KEY] = ks
+
+    # The valve and the latency: the pressure sub-model's multiple-shooting fit
+    # (_solve_pneumatics, _latency_search) does not converge robustly yet (IPOPT cycles on the
+    # valve's kinks and the spool's stroke limit), so these keys keep the base rig's values,
+    # marked as not identified.
+    for key in (*PNEUMATIC_KEYS, LATENCY_KEY):
+        params[key] = _unidentified(rig, key, Theta(rig, [key], per_axis) if key in FACTOR_BOUNDS else None)
+    warnings.append("the valve (" + ", ".join(PNEUMATIC_KEYS) + ") and plant.latency_s are not estimated by this "
+                    "version: the base rig's values are kept")
+    fit_x = _position_nrmse(rig, fit_seg, mech, m_sol["theta"]) if m_sol else float("nan")
+    val_x = _position_nrmse(rig, val_seg, mech, m_sol["theta"]) if m_sol and val_seg else float("nan")
+    detail = {"position": {"fit": fit_x, "validation": val_x},
+              "breakaways_per_axis": [len(breaks[a][0]) for a in range(3)],
+              "mechanics_samples": int(sum(k1 - k0 for _, _, k0, k1, _ in fit_seg)),
+              "validation_samples": int(sum(k1 - k0 for _, _, k0, k1, _ in val_seg))}
+    _flag_wide(params, warnings)
+    return FitResult(params, fit_x, val_x, detail, warnings, False, time.perf_counter() - start)
+
+
+def _unidentified(rig, key, theta):
+    v = _nominal(rig, key)
+    lo, hi = FACTOR_BOUNDS.get(key, (0.0, 10.0 if key != LATENCY_KEY else 0.1 / max(v, 1e-9)))
+    scale = v if v > 0 else _UNIT_SCALE.get(key, 1.0)
+    n = len(theta.index.get(key, [0])) if theta is not None else 1
+    return [Estimate(v, (lo * scale, hi * scale), UNITS[key], False, "not identified: the base rig's value")] * n
+
+
+def _static_estimates(rig, breaks, per_axis, sigma_p, warnings):
+    noise = math.sqrt(2.0) * sigma_p * rig.piston_area_m2
+
+    def one(ev, where):
+        ev = np.asarray(ev, dtype=float)
+        if ev.size < MIN_BREAKAWAYS:
+            warnings.append(f"static friction{where}: {ev.size} breakaways in the logs (at least {MIN_BREAKAWAYS} "
+                            "needed; run the plan's slow ramps): not identified, the base rig's value is kept")
+            v = rig.pneumatics.static_friction_n
+            return Estimate(v, (0.0, 10.0 * max(v, 1.0)), "N", False, "not identified: the base rig's value")
+        v = float(np.median(ev))
+        sd = math.sqrt(float(np.var(ev, ddof=1)) / ev.size + noise**2 / ev.size)
+        return Estimate(v, (v - 1.96 * sd, v + 1.96 * sd), "N")
+
+    if per_axis:
+        return [one(breaks[a][0], f" (axis {a + 1})") for a in range(3)]
+    return [one([e for a in range(3) for e in breaks[a][0]], "")]
+
+
+def _flag_wide(params, warnings):
+    for key, ests in params.items():
+        for i, e in enumerate(ests):
+            if not e.identified:
+                continue
+            half = 0.5 * (e.ci95[1] - e.ci95[0])
+            scale = abs(e.value)
+            if not math.isfinite(half) or half > WIDE_RELATIVE_CI * max(scale, 1e-300):
+                where = f" (axis {i + 1})" if len(ests) == 3 else ""
+                e.identified = False
+                e.note = "poorly identified by these logs"
+                warnings.append(f"{key}{where}: poorly identified by these logs (95 % interval "
+                                f"[{e.ci95[0]:.4g}, {e.ci95[1]:.4g}] {e.unit} around {e.value:.4g}); run the plan's "
+                                "experiments for longer")
+
+
+def _fit_reduced(rig, logs, per_axis, progress, start):
+    """Without pressures: the latency from the command to the first motion after a hold (the
+    piston's response starts one latency plus the valve's lag after the command leaves the
+    dead zone), the rest kept from the base rig and marked as not identified."""
+    import time
+
+    warnings = ["the logs have no pressure columns (pa_<i>_pa, pb_<i>_pa): the reduced set "
+                f"{', '.join(REDUCED_KEYS)} is estimated; the mass, friction and valve parameters need the "
+                "pressures and keep the base rig's values"]
+    params = {}
+    for key in ALL_KEYS:
+        if key in REDUCED_KEYS:
+            continue
+        th = Theta(rig, [key], per_axis) if key in FACTOR_BOUNDS else None
+        params[key] = _unidentified(rig, key, th) if th else _unidentified(rig, key, Theta(rig, [], {}))
+    delays = _motion_delays(rig, logs)
+    if len(delays) < 3:
+        warnings.append("plant.latency_s: fewer than 3 command steps after a hold: not identified")
+        v = rig.plant.latency_s
+        params[LATENCY_KEY] = [Estimate(v, (0.0, 0.1), "s", False, "not identified")]
+    else:
+        d = np.asarray(delays)
+        v = float(np.median(d))
+        period = rig.control_period_s
+        params[LATENCY_KEY] = [Estimate(v, (max(0.0, v - period), v + period), "s", False,
+                                        "upper bound: includes the valve's lag, to one control period")]
+        warnings.append("plant.latency_s: from the first motion alone it includes the valve's lag and the time "
+                        "to overcome friction (an upper bound, to one control period)")
+    return FitResult(params, float("nan"), float("nan"), {}, warnings, True, time.perf_counter() - start)
+
+
+def _motion_delays(rig, logs):
+    """Time from a command leaving the valve's dead zone after a still period to the first
+    encoder count of motion."""
+    centre, dz = rig.valve.voltage_centre_v, rig.valve.dead_zone_v
+    res = rig.sensors.encoder_resolution_m
+    out = []
+    for lg in logs:
+        for a in range(3):
+            x, v = lg.x[:, a], lg.volts[:, a]
+            k = 5
+            while k < x.size - 1:
+                still = np.all(np.abs(np.diff(x[k - 5:k + 1])) < 0.5 * res)
+                if still and abs(v[k] - centre) > dz and abs(v[k - 1] - centre) <= dz:
+                    j = k
+                    while j < x.size - 1 and abs(x[j + 1] - x[k]) < 0.5 * res:
+                        j += 1
+                    if j < x.size - 1:
+                        out.append((j + 1 - k) * rig.control_period_s)
+                    k = j + 1
+                else:
+                    k += 1
+    return out

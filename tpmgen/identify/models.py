@@ -1,0 +1,79 @@
+"""The plant's formulas as casadi functions for the fit: nothing retyped.
+
+- pneumatic_rates: (P_a', P_b', s_v', ds_v') of tpmgen.symbolic.twin.plant_derivative (eq 20
+  with the valve, its spool dynamics, the cylinder's and the valve's leakage), with the piston's
+  position and velocity as inputs (measured), converted by tpmgen.sim.cvodes.to_casadi;
+- mechanical_rate: x2' of tpmgen.model.plant.mode_derivative in a moving mode sigma = +-1
+  (eq 20's force balance with eq 24's Coulomb friction), with the chamber pressures as inputs.
+
+Parameters to fit enter as symbols; every other symbol takes the base rig's value.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import sympy as sp
+
+from tpmgen.model import plant as mp
+from tpmgen.sim.cvodes import to_casadi
+from tpmgen.symbolic import pneumatics as pn
+from tpmgen.symbolic import twin
+
+# Parameter key -> sympy symbol of the formulas.
+SYMBOLS = {
+    "pneumatics.moving_mass_kg": pn.M,
+    "pneumatics.viscous_friction_n_s_per_m": pn.K_f,
+    "pneumatics.coulomb_friction_n": pn.K_c,
+    "valve.full_open_area_m2": pn.w,
+    "valve.natural_frequency_hz": pn.f_v,
+    "valve.damping_ratio": pn.zeta_v,
+    "valve.null_leakage_kg_per_s_pa": twin.leak_null,
+    "pneumatics.dead_length_m": pn.Delta,
+}
+MECHANICAL_KEYS = ("pneumatics.moving_mass_kg", "pneumatics.viscous_friction_n_s_per_m", "pneumatics.coulomb_friction_n")
+
+
+def _constants(rig, free) -> dict:
+    values = {**pn.constants(rig), **twin.constants(rig)}
+    return {s: ca.SX(float(v)) for s, v in values.items() if s not in free}
+
+
+def pneumatic_rates(rig, keys) -> ca.Function:
+    """f(state [P_a, P_b, s_v, ds_v], x1, x2, V, params[keys]) -> rates (4,)."""
+    free = [SYMBOLS[k] for k in keys]
+    st = ca.SX.sym("state", 4)
+    x1, x2, v = ca.SX.sym("x1"), ca.SX.sym("x2"), ca.SX.sym("V")
+    th = ca.SX.sym("theta", len(keys))
+    symbols = _constants(rig, free)
+    symbols.update({pn.x1: x1, pn.x2: x2, pn.x3: st[0], pn.x4: st[1], pn.spool: st[2], pn.spool_velocity: st[3],
+                    pn.volts: v})
+    symbols.update({s: th[i] for i, s in enumerate(free)})
+    exprs = twin.plant_derivative()[2:6]
+    memo: dict = {}
+    rates = ca.vertcat(*[to_casadi(e, symbols, memo) for e in exprs])
+    return ca.Function("pneumatic_rates", [st, x1, x2, v, th], [rates])
+
+
+def spool_target(rig, volts) -> np.ndarray:
+    """The spool position a held voltage settles to (spool_command), numerically."""
+    f = sp.lambdify(pn.volts, pn.spool_command().subs(pn.constants(rig)), "numpy")
+    return np.vectorize(lambda x: float(f(x)))(np.asarray(volts, dtype=float))
+
+
+def mechanical_rate(rig) -> ca.Function:
+    """f(x2, P_a, P_b, sigma, [M, K_f, K_c]) -> x2' in the moving mode sigma."""
+    free = [SYMBOLS[k] for k in MECHANICAL_KEYS]
+    x2, pa, pb, sigma = ca.SX.sym("x2"), ca.SX.sym("pa"), ca.SX.sym("pb"), ca.SX.sym("sigma")
+    th = ca.SX.sym("theta", 3)
+    symbols = _constants(rig, free)
+    symbols.update({pn.x1: ca.SX(0.0), pn.x2: x2, pn.x3: pa, pn.x4: pb, mp.SIGMA: sigma})
+    symbols.update({s: th[i] for i, s in enumerate(free)})
+    expr = mp.mode_derivative()[1]
+    return ca.Function("mechanical_rate", [x2, pa, pb, sigma, th], [to_casadi(expr, symbols, {})])
+
+
+def applied_force(rig):
+    """A (P_a - P_b) as a numpy function of the pressures (eq 24's applied force)."""
+    f = sp.lambdify((pn.x3, pn.x4), pn.applied_force().subs(pn.constants(rig)), "numpy")
+    return lambda pa, pb: np.asarray(f(np.asarray(pa), np.asarray(pb)), dtype=float)

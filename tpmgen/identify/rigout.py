@@ -1,0 +1,63 @@
+"""The identified rig file: the base rig's text with the fitted values put in (comments, order and
+every other value kept), checked by tpmgen.config before it takes its name."""
+
+from __future__ import annotations
+
+import os
+import re
+import tempfile
+from pathlib import Path
+
+from tpmgen.errors import InputError
+
+
+def _format(values) -> str:
+    if len(values) == 1:
+        return f"{values[0]:.6g}"
+    return "[" + ", ".join(f"{v:.6g}" for v in values) + "]"
+
+
+def render(base_text: str, parameters: dict, note: str) -> str:
+    """``parameters``: key path -> list of Estimates (one shared value or three per axis)."""
+    lines = base_text.splitlines()
+    section = None
+    done = set()
+    for i, line in enumerate(lines):
+        m = re.match(r"\s*\[([^\]]+)\]\s*(#.*)?$", line)
+        if m:
+            section = m.group(1).strip()
+            continue
+        m = re.match(r"(\s*)([A-Za-z0-9_]+)(\s*=\s*)([^#]*?)(\s*)(#.*)?$", line)
+        if not m or section is None:
+            continue
+        key = f"{section}.{m.group(2)}"
+        if key in parameters and parameters[key] and all(e.identified for e in parameters[key]):
+            comment = f"# identified: {note}"
+            lines[i] = f"{m.group(1)}{m.group(2)}{m.group(3)}{_format([e.value for e in parameters[key]])} {comment}"
+            done.add(key)
+    missing = [k for k, v in parameters.items() if k not in done and v and all(e.identified for e in v)]
+    for key in missing:
+        sec, name = key.split(".")
+        lines.append(f"\n[{sec}]\n{name} = {_format([e.value for e in parameters[key]])} # identified: {note}")
+    return "\n".join(lines) + "\n"
+
+
+def write(path, text: str) -> Path:
+    from tpmgen import config
+
+    problems = config.rig_problems(text, file=str(path))
+    if problems:
+        raise InputError(f"--out: {path}: the identified rig does not pass the rig check: {problems[0]}")
+    p = Path(path)
+    parent = p.parent if str(p.parent) else Path(".")
+    if not parent.is_dir():
+        raise InputError(f"--out: {path}: the directory {parent} does not exist")
+    fd, tmp = tempfile.mkstemp(prefix=".tpmgen-rig-", suffix=".toml", dir=parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+        os.replace(tmp, p)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return p

@@ -160,3 +160,23 @@ def test_cli_json_shape_and_rig_check(twin_log, tmp_path):
     assert _cli("rig", "check", str(out)).returncode == 0
     text = out.read_text()
     assert "identified" in text and "[controller.sliding]" in text
+
+
+def test_without_pressures_a_reduced_set_and_a_warning(twin_log, tmp_path, capsys):
+    from tpmgen.cli import main
+
+    _, _, good = twin_log
+    lines = good.read_text().splitlines()[:900]
+    header = lines[0].split(",")
+    keep = [j for j, c in enumerate(header) if not (c.startswith("pa_") or c.startswith("pb_"))]
+    p = tmp_path / "no-pressures.csv"
+    p.write_text("\n".join(",".join(ln.split(",")[j] for j in keep) for ln in lines) + "\n")
+    out = tmp_path / "reduced.toml"
+    rc = main(["identify", "fit", str(p), "--rig", "default", "--out", str(out), "--json"])
+    captured = capsys.readouterr()
+    assert rc == 0, captured.err
+    data = json.loads(captured.out)
+    assert data["reduced"] is True and "no pressure columns" in captured.err
+    for key in ("pneumatics.moving_mass_kg", "pneumatics.static_friction_n", "valve.full_open_area_m2"):
+        assert data["parameters"][key]["identified"] is False
+    assert main(["rig", "check", str(out)]) == 0

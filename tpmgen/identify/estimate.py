@@ -141,8 +141,25 @@ def _covariance(residual, constraints, z, w_opt, n_theta):
         rhs[i, i] = 1.0
     sol = np.array(ca.solve(kkt, rhs, "csparse", {}))
     sigma2 = float(r @ r) / max(1, r.size - n_theta)
-    cov = sigma2 * sol[:n_theta, :n_theta]
+    cov = sigma2 * sol[:n_theta, :n_theta] * _correlation_time(r)
     return 0.5 * (cov + cov.T), sigma2, r
+
+
+def _correlation_time(r, max_lag: int = 50) -> float:
+    """1 + 2 sum of the residuals' autocorrelations (to the first below 0.05): the factor by
+    which correlated residuals (model error along a run, not white noise) shrink the number of
+    independent samples, and so widen the Fisher interval."""
+    r = np.asarray(r, dtype=float) - np.mean(r)
+    var = float(r @ r)
+    if var <= 0.0 or r.size < 10:
+        return 1.0
+    total = 1.0
+    for lag in range(1, min(max_lag, r.size // 4)):
+        rho = float(r[:-lag] @ r[lag:]) / var
+        if rho < 0.05:
+            break
+        total += 2.0 * rho
+    return total
 
 
 def _solve(nlp, x0, lbx, ubx, max_iter=300, extra=None):
@@ -477,7 +494,7 @@ def _breakaways(rig, lg, a, usable, resolution, mass, coulomb):
                     tau = min(period, math.sqrt(2.0 * d / acc))
                     fb = f0 + (f1 - f0) * (1.0 - tau / period)
                 out.append(fb)
-                stuck_max.append(float(np.max(np.abs(force[k - run + 1:k + 1]))))
+                stuck_max.append(abs(f1 - f0))       # the period's bracket of the breakaway force
         run = 0
     return out, stuck_max
 
@@ -685,7 +702,7 @@ def _unidentified(rig, key, theta):
 def _static_estimates(rig, breaks, per_axis, sigma_p, warnings):
     noise = math.sqrt(2.0) * sigma_p * rig.piston_area_m2
 
-    def one(ev, where):
+    def one(ev, where, brackets):
         ev = np.asarray(ev, dtype=float)
         if ev.size < MIN_BREAKAWAYS:
             warnings.append(f"static friction{where}: {ev.size} breakaways in the logs (at least {MIN_BREAKAWAYS} "
@@ -693,12 +710,15 @@ def _static_estimates(rig, breaks, per_axis, sigma_p, warnings):
             v = rig.pneumatics.static_friction_n
             return Estimate(v, (0.0, 10.0 * max(v, 1.0)), "N", False, "not identified: the base rig's value")
         v = float(np.median(ev))
-        sd = math.sqrt(float(np.var(ev, ddof=1)) / ev.size + noise**2 / ev.size)
+        # The spread over the breakaways, and the placement of the instant inside its period
+        # (systematic: half the median bracket, not averaged down).
+        placement = 0.5 * float(np.median(brackets))
+        sd = math.sqrt(float(np.var(ev, ddof=1)) / ev.size + noise**2 / ev.size + placement**2)
         return Estimate(v, (v - 1.96 * sd, v + 1.96 * sd), "N")
 
     if per_axis:
-        return [one(breaks[a][0], f" (axis {a + 1})") for a in range(3)]
-    return [one([e for a in range(3) for e in breaks[a][0]], "")]
+        return [one(breaks[a][0], f" (axis {a + 1})", breaks[a][1]) for a in range(3)]
+    return [one([e for a in range(3) for e in breaks[a][0]], "", [b for a in range(3) for b in breaks[a][1]])]
 
 
 def _flag_wide(params, warnings):

@@ -131,6 +131,22 @@ class Cylinder:
 
 
 @dataclass(frozen=True)
+class Friction:
+    """The twin's friction map, per axis (docs/twin.md, "Friction map"): each key is a number
+    (all three axes) or an array of three (axes A, B, C); absent: eq 24's constant friction."""
+    stribeck_velocity_m_per_s: tuple[float, ...] = spec(
+        "m/s", "Stribeck velocity: the sliding friction falls from the static to the Coulomb force over it "
+        "(0: off)", in_range(0.0, 1.0), length=3, default=(0.0, 0.0, 0.0), per_axis=True)
+    seal_load_n_per_pa: tuple[float, ...] = spec(
+        "N/Pa", "static and Coulomb friction added per Pa of the chambers' summed gauge pressure, "
+        "P_a + P_b - 2 P_e (the seals' load; 0: off)", in_range(0.0, 1e-3), length=3, default=(0.0, 0.0, 0.0),
+        per_axis=True)
+    axis_factor: tuple[float, ...] = spec(
+        "", "factor on the pneumatics' Coulomb, static and viscous friction for the axis (1: as given)",
+        in_range(0.0, 10.0, lo_open=True), length=3, default=(1.0, 1.0, 1.0), per_axis=True)
+
+
+@dataclass(frozen=True)
 class Platform:
     """The moving platform's mass, carried by the three links (docs/twin.md); absent: the
     actuators are decoupled, each carrying pneumatics.moving_mass_kg alone."""
@@ -165,6 +181,8 @@ class Rig:
                                metadata={"unit": "", "doc": "the moving platform (mechanism coupling)", "checks": ()})
     payload: Payload = field(default_factory=Payload,
                              metadata={"unit": "", "doc": "the payload at the platform centre", "checks": ()})
+    friction: Friction = field(default_factory=Friction,
+                               metadata={"unit": "", "doc": "the friction map, per axis", "checks": ()})
     # Not part of the file: where it came from and the hash of its values.
     source: str = field(default="<default>", compare=False, metadata={"internal": True})
     hash: str = field(default="", compare=False, metadata={"internal": True})
@@ -293,6 +311,8 @@ def _build(cls: type, table: dict[str, Any], file: str, prefix: str, problems: l
             given = {}    # an optional table: built from its own fields' defaults
         else:
             given = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+        if f.metadata.get("per_axis") and isinstance(given, (int, float)) and not isinstance(given, bool):
+            given = [given] * int(f.metadata["length"])     # a number: the same for every axis
         try:
             value = _coerce(given, tp, f.metadata.get("length"), file, path, problems)
         except ConfigError as exc:

@@ -20,7 +20,7 @@
 
 #define RUNNER_PROTOCOL 1u
 #define RUNNER_QUIT 0xFFFFFFFFu
-#define RUNNER_ABI_SIGNATURE "facb569621adcfcd"
+#define RUNNER_ABI_SIGNATURE "aff80ae2025fb37b"
 #define RUNNER_EXIT_PROTOCOL 3 /* malformed or truncated request */
 
 #ifdef TPM_SEMIHOSTING
@@ -80,6 +80,8 @@ static int get_tpm_plant_params(tpm_plant_params *s)
     ok = ok && get(&s->tau_v, sizeof s->tau_v);
     ok = ok && get(&s->f_v, sizeof s->f_v);
     ok = ok && get(&s->zeta_v, sizeof s->zeta_v);
+    ok = ok && get(&s->v_s, sizeof s->v_s);
+    ok = ok && get(&s->K_seal, sizeof s->K_seal);
     ok = ok && get(&s->restitution, sizeof s->restitution);
     ok = ok && get(&s->pressure_noise_pa, sizeof s->pressure_noise_pa);
     ok = ok && get(&s->latency_s, sizeof s->latency_s);
@@ -88,6 +90,15 @@ static int get_tpm_plant_params(tpm_plant_params *s)
     ok = ok && get(&s->encoder_jitter_m, sizeof s->encoder_jitter_m);
     ok = ok && get(&s->pressure_offset_pa, sizeof s->pressure_offset_pa);
     ok = ok && get(&s->K_leak_null, sizeof s->K_leak_null);
+    ok = ok && get(&s->v_s_a, sizeof s->v_s_a);
+    ok = ok && get(&s->v_s_b, sizeof s->v_s_b);
+    ok = ok && get(&s->v_s_c, sizeof s->v_s_c);
+    ok = ok && get(&s->K_seal_a, sizeof s->K_seal_a);
+    ok = ok && get(&s->K_seal_b, sizeof s->K_seal_b);
+    ok = ok && get(&s->K_seal_c, sizeof s->K_seal_c);
+    ok = ok && get(&s->friction_factor_a, sizeof s->friction_factor_a);
+    ok = ok && get(&s->friction_factor_b, sizeof s->friction_factor_b);
+    ok = ok && get(&s->friction_factor_c, sizeof s->friction_factor_c);
     return ok;
 }
 
@@ -114,6 +125,8 @@ static void put_tpm_plant_params(const tpm_plant_params *s)
     put(&s->tau_v, sizeof s->tau_v);
     put(&s->f_v, sizeof s->f_v);
     put(&s->zeta_v, sizeof s->zeta_v);
+    put(&s->v_s, sizeof s->v_s);
+    put(&s->K_seal, sizeof s->K_seal);
     put(&s->restitution, sizeof s->restitution);
     put(&s->pressure_noise_pa, sizeof s->pressure_noise_pa);
     put(&s->latency_s, sizeof s->latency_s);
@@ -122,6 +135,15 @@ static void put_tpm_plant_params(const tpm_plant_params *s)
     put(&s->encoder_jitter_m, sizeof s->encoder_jitter_m);
     put(&s->pressure_offset_pa, sizeof s->pressure_offset_pa);
     put(&s->K_leak_null, sizeof s->K_leak_null);
+    put(&s->v_s_a, sizeof s->v_s_a);
+    put(&s->v_s_b, sizeof s->v_s_b);
+    put(&s->v_s_c, sizeof s->v_s_c);
+    put(&s->K_seal_a, sizeof s->K_seal_a);
+    put(&s->K_seal_b, sizeof s->K_seal_b);
+    put(&s->K_seal_c, sizeof s->K_seal_c);
+    put(&s->friction_factor_a, sizeof s->friction_factor_a);
+    put(&s->friction_factor_b, sizeof s->friction_factor_b);
+    put(&s->friction_factor_c, sizeof s->friction_factor_c);
 }
 
 static int get_tpm_plant(tpm_plant *s)

@@ -99,7 +99,7 @@ def test_stick_margin_and_breakaway_direction():
     fn = numeric.block_function(_blocks()["plant_stick_expr"])
     area, ks = RIG.piston_area_m2, RIG.pneumatics.static_friction_n
     for pa, pb in ((3e5, 3e5), (3.2e5, 3e5), (3e5, 4.5e5), (5.9e5, 1.1e5)):
-        margin, direction = (float(v) for v in fn(pa, pb, area, ks))
+        margin, direction = (float(v) for v in fn(pa, pb, area, ks, 0.0, RIG.pneumatics.exhaust_pressure_pa))
         force = area * (pa - pb)
         assert margin == pytest.approx(ks - abs(force), rel=1e-13, abs=1e-12)
         assert direction == (np.sign(force) if force != 0 else direction)

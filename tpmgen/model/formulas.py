@@ -8,6 +8,7 @@ from tpmgen.config import SINGULAR_RELATIVE_TOLERANCE
 from tpmgen.model import plant as rp
 from tpmgen.model.block import Block, StepBlock
 from tpmgen.model.plant import EVENT_ITERATIONS, MAX_EVENTS, event_time_tolerance
+from tpmgen.symbolic import friction as fr
 from tpmgen.symbolic import kinematics as sk
 from tpmgen.symbolic import linearization as sl
 from tpmgen.symbolic import pneumatics as pn
@@ -108,6 +109,15 @@ PLANT_PARAMETERS = (
     (pn.tau_v, "s", "spool time constant (valve.time_constant_s)"),
     (pn.f_v, "Hz", "spool natural frequency (valve.natural_frequency_hz; 0: the first-order lag)"),
     (pn.zeta_v, "1", "spool damping ratio (valve.damping_ratio)"),
+    (fr.v_stribeck, "m/s", "Stribeck velocity of the actuator being integrated (the plant sets it from v_s_a/b/c)"),
+    (fr.seal_load, "N/Pa", "seal load of the actuator being integrated (the plant sets it from K_seal_a/b/c)"),
+)
+# Per axis (A, B, C) of the friction map (friction.*; tpmgen.symbolic.friction).
+AXIS_SUFFIXES = ("a", "b", "c")
+PLANT_AXIS_PARAMETERS = (
+    ("v_s", "m/s", "Stribeck velocity (friction.stribeck_velocity_m_per_s; 0: off)"),
+    ("K_seal", "N/Pa", "friction per Pa of summed chamber gauge pressure (friction.seal_load_n_per_pa; 0: off)"),
+    ("friction_factor", "1", "factor on K_c, K_s and K_f (friction.axis_factor; 1: as given)"),
 )
 PLANT_EXTRA_PARAMETERS = (
     ("restitution", "1", "speed kept at an end stop (pneumatics.end_stop_restitution)"),
@@ -118,14 +128,16 @@ PLANT_EXTRA_PARAMETERS = (
     ("encoder_jitter_m", "m", "encoder jitter, standard deviation (sensors.encoder_jitter_counts x resolution; 0: off)"),
     ("pressure_offset_pa", "Pa", "zero-point offset of the pressure readings (sensors.pressure_offset_pa; 0: off)"),
     ("K_leak_null", "kg/(s Pa)", "leakage of each spool land (valve.null_leakage_kg_per_s_pa; 0: off)"),
-)
+) + tuple((f"{name}_{axis}", unit, f"axis {axis.upper()}: {doc}")
+          for name, unit, doc in PLANT_AXIS_PARAMETERS for axis in AXIS_SUFFIXES)
 MAX_LATENCY_S = 0.1     # the longest loop latency the plant's command queue holds (plant.latency_s's range)
 PLANT_BAKED = (pn.k, pn.R_gas, pn.C0_SYMBOL)
 
 
 def plant_parameter_values(rig) -> dict[str, float]:
     """tpm_plant_params of a rig, by field name."""
-    consts = pn.constants(rig)
+    consts = {**pn.constants(rig), fr.v_stribeck: rig.friction.stribeck_velocity_m_per_s[0],
+              fr.seal_load: rig.friction.seal_load_n_per_pa[0]}     # axis A's until the plant sets them
     values = {sym.name: float(consts[sym]) for sym, _, _ in PLANT_PARAMETERS}
     values["restitution"] = float(rig.pneumatics.end_stop_restitution)
     values["pressure_noise_pa"] = float(rig.sensors.pressure_noise_std_pa)
@@ -135,6 +147,11 @@ def plant_parameter_values(rig) -> dict[str, float]:
     values["encoder_jitter_m"] = float(rig.sensors.encoder_jitter_counts) * float(rig.sensors.encoder_resolution_m)
     values["pressure_offset_pa"] = float(rig.sensors.pressure_offset_pa)
     values["K_leak_null"] = float(rig.valve.null_leakage_kg_per_s_pa)
+    fric = rig.friction
+    for i, axis in enumerate(AXIS_SUFFIXES):
+        values[f"v_s_{axis}"] = float(fric.stribeck_velocity_m_per_s[i])
+        values[f"K_seal_{axis}"] = float(fric.seal_load_n_per_pa[i])
+        values[f"friction_factor_{axis}"] = float(fric.axis_factor[i])
     return values
 
 
@@ -160,8 +177,9 @@ def plant_blocks(rig) -> list[Block]:
         Block("plant_mode_rates_expr", "eq 20, 24, spool lag and dead zone",
               "x1', x2', P_a', P_b', s_v', ds_v' in friction mode sigma (+-1 moving, 0 stuck)",
               (*pn.PLANT_STATE, pn.volts, rp.SIGMA, *params), rates, cse=False),
-        Block("plant_stick_expr", "eq 24", "K_s - |A (P_a - P_b)| (stuck while >= 0), then the breakaway direction",
-              (pn.x3, pn.x4, pn.A, pn.K_s), (pn.stick_margin(), rp.breakaway_direction())),
+        Block("plant_stick_expr", "eq 24, twin friction map",
+              "K_s + K_seal (P_a + P_b - 2 P_e) - |A (P_a - P_b)| (stuck while >= 0), then the breakaway direction",
+              (pn.x3, pn.x4, pn.A, pn.K_s, fr.seal_load, pn.P_e), (fr.stick_margin(), rp.breakaway_direction())),
         Block("plant_dead_zone_edges_expr", "valve dead zone", "s_v - d and s_v + d: the opening's kinks",
               (pn.spool, *dead_zone_params), rp.dead_zone_edges()),
         Block("plant_spool_edges_along_expr", "valve dead zone",

@@ -10,6 +10,7 @@ import numpy as np
 import sympy as sp
 
 from tpmgen.errors import InputError
+from tpmgen.symbolic import friction as fr
 from tpmgen.symbolic import pneumatics as pn
 
 N_ACTUATORS = 3
@@ -41,6 +42,8 @@ def mode_derivative() -> tuple[sp.Expr, ...]:
               .subs(sp.sign(x2), SIGMA) for e in full]
     if any(e.has(sp.Eq) or e.has(sp.sign(x2)) for e in moving) or not moving[1].has(SIGMA):
         raise InputError("mode_derivative: plant_derivative() no longer has the sign(x2) / Eq(x2, 0) form")
+    # The twin's friction map (tpmgen.symbolic.friction) while it is on; off, eq 24's own expression.
+    moving[1] = sp.Piecewise((fr.moving_acceleration(SIGMA), fr.map_on()), (moving[1], True))
     stuck = [sp.Integer(0), sp.Integer(0)] + [e.xreplace({x2: sp.Integer(0)}) for e in full[2:]]
     return tuple(m if m == s else sp.Piecewise((s, sp.Eq(SIGMA, 0)), (m, True)) for m, s in zip(moving, stuck))
 

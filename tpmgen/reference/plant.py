@@ -47,6 +47,7 @@ from tpmgen.model.plant import (EVENT_ITERATIONS, EVENT_TIME_TOLERANCE, MAX_EVEN
                                  event_time_tolerance, spool_stroke_limit)
 from tpmgen.reference.kinematics import kinematics
 from tpmgen.reference.noise import GaussianNoise
+from tpmgen.symbolic import friction
 from tpmgen.symbolic import pneumatics as pn
 from tpmgen.symbolic import sensors
 
@@ -65,17 +66,28 @@ def initial_state(rig, pistons_m=None) -> np.ndarray:
 
 
 @functools.lru_cache(maxsize=16)
-def _functions(rig):
+def _blocks(rig):
+    from tpmgen.model.formulas import actuator_blocks, plant_blocks
+
+    subsonic = numeric.block_function({b.name: b for b in actuator_blocks(rig)}["flow_subsonic_expr"], scalar=True)
+    return {b.name: b for b in plant_blocks(rig)}, {pn.flow_subsonic_fn.__name__: lambda p: subsonic(p)[0]}
+
+
+def _functions(rig, axis: int = 0):
     """The mode rates, stick margin, breakaway direction and dead-zone edges of a rig: the C
     plant's own blocks (tpmgen.model.formulas.plant_blocks), evaluated with its
     operations, and the rig's physical parameters passed as the C passes tpm_plant_params,
-    so that the double C plant gives the same bits."""
-    from tpmgen.model.formulas import actuator_blocks, plant_blocks, plant_parameter_values
+    so that the double C plant gives the same bits. Per axis, the friction map's values
+    (tpmgen.symbolic.friction.axis_constants), as the C plant sets them per actuator."""
+    return _bound_functions(rig, tuple(sorted(friction.axis_constants(rig, axis).items())))
 
-    blocks = {b.name: b for b in plant_blocks(rig)}
-    subsonic = numeric.block_function({b.name: b for b in actuator_blocks(rig)}["flow_subsonic_expr"], scalar=True)
-    called = {pn.flow_subsonic_fn.__name__: lambda p: subsonic(p)[0]}
-    params = plant_parameter_values(rig)
+
+@functools.lru_cache(maxsize=48)
+def _bound_functions(rig, axis_values):
+    from tpmgen.model.formulas import plant_parameter_values
+
+    blocks, called = _blocks(rig)
+    params = {**plant_parameter_values(rig), **dict(axis_values)}
 
     def fn(name, functions=None):
         return numeric.block_function(blocks[name], scalar=True, functions=functions, bound=params)
@@ -105,12 +117,17 @@ class Plant:
         (self._rates_fn, self._stick_fn, self._edges_fn, self._edges_along_fn, split_fn,
          self._leak_fn) = _functions(rig)
         self._init_latency(rig, split_fn)
+        # The friction map per axis: each actuator's rates and stick test (_use_axis).
+        self._axis_functions = [_functions(rig, i)[:2] for i in range(N_ACTUATORS)]
         # platform.mass_kg / payload.mass_kg: the three actuators integrated together
         # (tpmgen.reference.coupling); absent, each alone as below.
         self.coupling = None
         if rig.platform.mass_kg + rig.payload.mass_kg > 0.0:
             from tpmgen.reference.coupling import CoupledDynamics
 
+            if rig.friction != type(rig.friction)():
+                raise InputError("friction.*: the friction map is not in the coupled plant yet "
+                                 "(platform.mass_kg / payload.mass_kg above 0); use one or the other")
             self.coupling = CoupledDynamics(self)
         self.noise = GaussianNoise(seed)
         self.time_s = 0.0
@@ -134,6 +151,9 @@ class Plant:
         self.commands = [[float(rig.valve.voltage_centre_v)] * N_ACTUATORS for _ in range(queue)]
 
     # ------------------------------------------------------------- one actuator, scalars
+    def _use_axis(self, i: int) -> None:
+        self._rates_fn, self._stick_fn = self._axis_functions[i]
+
     def _rates(self, s, volts, sigma):
         """The mode's rates plus the cylinder's leakage (twin; + 0.0 keeps them when off)."""
         r = [float(r) for r in self._rates_fn(s[0], s[1], s[2], s[3], s[4], s[5], volts, sigma)]
@@ -311,6 +331,7 @@ class Plant:
             return
         new = np.empty_like(self.state)
         for i in range(N_ACTUATORS):
+            self._use_axis(i)
             new[i] = self._substep_actuator([float(x) for x in self.state[i]], float(volts[i]), h)
         self.state = new
 
@@ -339,6 +360,7 @@ class Plant:
                 continue
             state = np.empty_like(self.state)
             for i in range(N_ACTUATORS):
+                self._use_axis(i)
                 s = [float(x) for x in self.state[i]]
                 if k < within:
                     s = self._substep_actuator(s, old[i], h)

@@ -7,7 +7,9 @@ An envelope file (TOML) has one table, ``[ranges]``, mapping a rig key path to
 Only keys the simulated plant takes at run time can vary (ENVELOPE_KEYS: the controller is
 always the nominal rig's, as on hardware whose parameters are not known exactly). Each
 bound must lie in the key's physical range (the rig schema's checks). ``per_axis = true``
-is refused: the simulated plant's parameters are shared by its three actuators.
+draws one factor per axis (A, B, C); only the per-axis keys (the friction map's,
+``friction.*``) take it, the other parameters being shared by the three actuators. A
+per-axis key drawn without it gets one factor (or value) for all three axes.
 
 Draw i uses its own random stream, numpy.random.SeedSequence(seed).spawn(runs)[i]: the
 values (keys in sorted order, then the pressure-noise seed) depend on (seed, i) alone, not
@@ -40,6 +42,7 @@ ENVELOPE_KEYS = (
     "valve.natural_frequency_hz", "valve.damping_ratio", "valve.null_leakage_kg_per_s_pa",
     "sensors.pressure_noise_std_pa", "sensors.encoder_jitter_counts", "sensors.pressure_offset_pa",
     "cylinder.piston_leak_kg_per_s_pa", "cylinder.atmosphere_leak_kg_per_s_pa",
+    "friction.stribeck_velocity_m_per_s", "friction.seal_load_n_per_pa", "friction.axis_factor",
 )
 DEFAULT_ENVELOPE = "envelope.toml"     # tpmgen/rigs/envelope.toml
 
@@ -50,6 +53,7 @@ class Range:
     low: float
     high: float
     scale: bool          # True: factors of the rig's value; False: values
+    per_axis: bool = False   # one factor per axis (a per-axis key)
 
     def describe(self) -> str:
         return f"{'scale ' if self.scale else ''}[{self.low!r}, {self.high!r}]"
@@ -61,7 +65,8 @@ class Envelope:
     ranges: tuple[Range, ...]
 
     def as_dict(self) -> dict:
-        return {r.key: ({"scale": [r.low, r.high]} if r.scale else [r.low, r.high]) for r in self.ranges}
+        return {r.key: (({"scale": [r.low, r.high], "per_axis": True} if r.per_axis else {"scale": [r.low, r.high]})
+                        if r.scale else [r.low, r.high]) for r in self.ranges}
 
 
 def _field(key: str):
@@ -123,13 +128,14 @@ def parse(text: str, file: str, rig) -> Envelope:
                 per_axis = value.get("per_axis", False)
                 if not isinstance(per_axis, bool):
                     raise ConfigError(f"per_axis: got {per_axis!r}; expected true or false", file=file, key=path)
-                if per_axis:
-                    raise ConfigError("per_axis = true: not supported; the simulated plant's parameters are "
-                                      "shared by its three actuators (use per_axis = false)", file=file, key=path)
+                if per_axis and not _field(key).metadata.get("per_axis"):
+                    per_axis_keys = ", ".join(k for k in ENVELOPE_KEYS if _field(k).metadata.get("per_axis"))
+                    raise ConfigError(f"per_axis = true: {key} is shared by the three actuators; expected "
+                                      f"per_axis = false, or a per-axis key ({per_axis_keys})", file=file, key=path)
                 lo, hi = _pair(value["scale"], file, path, "the scale factors")
                 if not lo > 0.0:
                     raise ConfigError(f"got scale [{lo!r}, {hi!r}]; expected factors > 0", file=file, key=path)
-                r = Range(key, lo, hi, True)
+                r = Range(key, lo, hi, True, per_axis)
             else:
                 r = Range(key, *_pair(value, file, path, "the range of values"), False)
             _check_bounds(r, rig, file, path)
@@ -142,7 +148,8 @@ def _check_bounds(r: Range, rig, file: str, path: str) -> None:
     unit = f.metadata.get("unit", "")
     nominal = _get(rig, r.key)
     for bound in (r.low, r.high):
-        value = nominal * bound if r.scale else bound
+        value = _times(nominal, bound) if r.scale else (
+            (bound,) * len(nominal) if isinstance(nominal, tuple) else bound)
         for check in f.metadata.get("checks", ()):
             problem = check(value)
             if problem:
@@ -150,9 +157,18 @@ def _check_bounds(r: Range, rig, file: str, path: str) -> None:
                                   f"for {r.key}", file=file, key=path)
 
 
-def _get(rig, key: str) -> float:
+def _get(rig, key: str):
+    """The rig's value: a float, or a tuple of three for a per-axis key."""
     section, name = key.split(".")
-    return float(getattr(getattr(rig, section), name))
+    value = getattr(getattr(rig, section), name)
+    return tuple(float(v) for v in value) if isinstance(value, tuple) else float(value)
+
+
+def _times(nominal, factor):
+    if isinstance(nominal, tuple):
+        factors = factor if isinstance(factor, tuple) else (factor,) * len(nominal)
+        return tuple(n * f for n, f in zip(nominal, factors))
+    return nominal * factor
 
 
 def load(path, rig) -> Envelope:
@@ -176,8 +192,15 @@ def draw(envelope: Envelope, rig, stream: np.random.SeedSequence) -> tuple[dict[
     rng = np.random.default_rng(stream)
     values = {}
     for r in envelope.ranges:
-        u = float(rng.uniform(r.low, r.high))
-        values[r.key] = _get(rig, r.key) * u if r.scale else u
+        nominal = _get(rig, r.key)
+        if r.per_axis:
+            u = tuple(float(x) for x in rng.uniform(r.low, r.high, size=len(nominal)))
+        else:
+            u = float(rng.uniform(r.low, r.high))
+        if r.scale:
+            values[r.key] = _times(nominal, u)
+        else:
+            values[r.key] = (u,) * len(nominal) if isinstance(nominal, tuple) else u
     return values, int(rng.integers(0, 2**62))
 
 

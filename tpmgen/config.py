@@ -147,6 +147,25 @@ class Friction:
 
 
 @dataclass(frozen=True)
+class Tubes:
+    """The valve-to-cylinder lines (docs/twin.md, "Tubes"); absent: the valve on the cylinder."""
+    length_m: float = spec("m", "length of each valve-to-chamber line: its volume adds to the chamber's dead volume, "
+                           "its sound travel time to the loop latency (0: off)", nonnegative_upto(10.0), default=0.0)
+    inner_diameter_m: float = spec("m", "inner diameter of the lines", nonnegative_upto(0.05), default=0.004)
+
+
+@dataclass(frozen=True)
+class Supply:
+    """The regulator and the supply line of the three valves (docs/twin.md, "Supply droop");
+    absent: an ideal supply at pneumatics.supply_pressure_pa."""
+    regulator_conductance_kg_per_s_pa: float = spec(
+        "kg/(s Pa)", "mass flow the regulator and its line deliver per Pa of droop below the set pressure "
+        "(pneumatics.supply_pressure_pa; 0: an ideal supply)", nonnegative_upto(1e-3), default=0.0)
+    line_volume_m3: float = spec("m^3", "volume of the supply line and manifold between the regulator and the valves",
+                                 in_range(1e-6, 0.1), default=5e-4)
+
+
+@dataclass(frozen=True)
 class Platform:
     """The moving platform's mass, carried by the three links (docs/twin.md); absent: the
     actuators are decoupled, each carrying pneumatics.moving_mass_kg alone."""
@@ -183,6 +202,10 @@ class Rig:
                              metadata={"unit": "", "doc": "the payload at the platform centre", "checks": ()})
     friction: Friction = field(default_factory=Friction,
                                metadata={"unit": "", "doc": "the friction map, per axis", "checks": ()})
+    tubes: Tubes = field(default_factory=Tubes,
+                         metadata={"unit": "", "doc": "the valve-to-cylinder lines", "checks": ()})
+    supply: Supply = field(default_factory=Supply,
+                           metadata={"unit": "", "doc": "the regulator and the supply line", "checks": ()})
     # Not part of the file: where it came from and the hash of its values.
     source: str = field(default="<default>", compare=False, metadata={"internal": True})
     hash: str = field(default="", compare=False, metadata={"internal": True})
@@ -311,6 +334,7 @@ def _build(cls: type, table: dict[str, Any], file: str, prefix: str, problems: l
             given = {}    # an optional table: built from its own fields' defaults
         else:
             given = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+        shown = given
         if f.metadata.get("per_axis") and isinstance(given, (int, float)) and not isinstance(given, bool):
             given = [given] * int(f.metadata["length"])     # a number: the same for every axis
         try:
@@ -329,7 +353,7 @@ def _build(cls: type, table: dict[str, Any], file: str, prefix: str, problems: l
             if problem:
                 unit = f.metadata.get("unit")
                 unit_txt = f" {unit}" if unit else ""
-                exc = ConfigError(f"got {_short(given)}{unit_txt}; expected {problem}", file=file, key=path)
+                exc = ConfigError(f"got {_short(shown)}{unit_txt}; expected {problem}", file=file, key=path)
                 if problems is None:
                     raise exc
                 own.append(exc)
@@ -371,6 +395,15 @@ def _cross_checks(rig: Rig, file: str, report=_raise) -> None:
         _outer(exc)
 
     pn, va, geo = rig.pneumatics, rig.valve, rig.geometry
+    if rig.tubes.length_m > 0.0:
+        # the lines' sound travel time joins the latency (tpmgen.symbolic.tubes); the queue holds 0.1 s
+        delay = rig.tubes.length_m / math.sqrt(pn.specific_heat_ratio * pn.gas_constant_j_per_kg_k
+                                                * pn.supply_temperature_k)
+        if rig.plant.latency_s + delay > 0.1:
+            report(ConfigError(
+                f"got {rig.tubes.length_m!r} m: its transport delay {delay:.4g} s plus plant.latency_s "
+                f"({rig.plant.latency_s!r} s) exceeds 0.1 s; expected a total in [0, 0.1] s",
+                file=file, key="tubes.length_m"))
     if pn.static_friction_n < pn.coulomb_friction_n:
         report(ConfigError(
             f"got {pn.static_friction_n!r} N; expected >= pneumatics.coulomb_friction_n "

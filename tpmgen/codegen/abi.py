@@ -267,6 +267,7 @@ STRUCTS: tuple[Struct, ...] = (
               "the latency queue: commands[0] the latest step's voltages, commands[j] those of j steps before"),
         Field("latency_steps", "i32", (), "", "whole plant steps of the latency (from params.latency_s)"),
         Field("latency_fraction", "real", (), "", "the latency's fraction of one more plant step"),
+        Field("supply_pa", "real", (), "Pa", "supply pressure at the valves (params.P_s unless the supply droops)"),
     )),
     Struct("tpm_gains", "Runtime gains of the controllers; tpm_gains_default() fills the rig's values.",
            _gain_fields()),

@@ -13,6 +13,8 @@ from tpmgen.symbolic import kinematics as sk
 from tpmgen.symbolic import linearization as sl
 from tpmgen.symbolic import pneumatics as pn
 from tpmgen.symbolic import sensors as ss
+from tpmgen.symbolic import supply as sup
+from tpmgen.symbolic import tubes
 from tpmgen.symbolic import twin as tw
 
 
@@ -60,6 +62,14 @@ def pneumatics_blocks(rig) -> list[Block]:
     return [*actuator_blocks(rig), *plant_blocks(rig)]
 
 
+def flow_subsonic_block(rig) -> Block:
+    """eq 21's subsonic branch, a block of its own (actuator_blocks; the reference plant's)."""
+    named = named_constants(rig)
+    consts = {s: v for s, v in pn.constants(rig).items() if s not in named}
+    return Block("flow_subsonic_expr", "eq 21", "f~(pr), the subsonic branch (Cr < pr < 1)",
+                 (pn.pr,), (pn.flow_subsonic(pn.pr).subs(consts),), returns=True)
+
+
 def actuator_blocks(rig) -> list[Block]:
     """eq 20-30 of one actuator (tpm_flow_function, tpm_rpa_deriv, tpm_rpa_FG and the
     controller's model F, G); the reference evaluates these blocks too
@@ -73,8 +83,7 @@ def actuator_blocks(rig) -> list[Block]:
     return [
         # The subsonic branch as a function of its own, called where it is needed: inside a
         # Piecewise it is evaluated only when taken, with its expm1 once.
-        Block("flow_subsonic_expr", "eq 21", "f~(pr), the subsonic branch (Cr < pr < 1)",
-              (pn.pr,), (pn.flow_subsonic(pn.pr).subs(consts),), returns=True),
+        flow_subsonic_block(rig),
         Block("flow_expr", "eq 21", "f~(pr) with guards", (pn.pr,),
               (pn.opaque_subsonic(pn.flow_function(pn.pr)).subs(consts),)),
         Block("rpa_deriv_expr", "eq 20, 24", "x1', x2', P_a', P_b'", (*pn.STATE, pn.u),
@@ -122,12 +131,15 @@ PLANT_AXIS_PARAMETERS = (
 PLANT_EXTRA_PARAMETERS = (
     ("restitution", "1", "speed kept at an end stop (pneumatics.end_stop_restitution)"),
     ("pressure_noise_pa", "Pa", "pressure sensor noise, standard deviation (sensors.pressure_noise_std_pa)"),
-    ("latency_s", "s", "loop latency, sensor sampling to valve actuation (plant.latency_s; 0: off)"),
+    ("latency_s", "s", "loop latency, sensor sampling to valve actuation (plant.latency_s, plus the tubes' "
+     "transport delay; 0: off)"),
     ("K_leak_ab", "kg/(s Pa)", "leakage across the piston (cylinder.piston_leak_kg_per_s_pa; 0: off)"),
     ("K_leak_e", "kg/(s Pa)", "leakage of each chamber to the atmosphere (cylinder.atmosphere_leak_kg_per_s_pa)"),
     ("encoder_jitter_m", "m", "encoder jitter, standard deviation (sensors.encoder_jitter_counts x resolution; 0: off)"),
     ("pressure_offset_pa", "Pa", "zero-point offset of the pressure readings (sensors.pressure_offset_pa; 0: off)"),
     ("K_leak_null", "kg/(s Pa)", "leakage of each spool land (valve.null_leakage_kg_per_s_pa; 0: off)"),
+    ("G_reg", "kg/(s Pa)", "regulator and line conductance (supply.regulator_conductance_kg_per_s_pa; 0: ideal supply)"),
+    ("V_line", "m^3", "supply line volume (supply.line_volume_m3)"),
 ) + tuple((f"{name}_{axis}", unit, f"axis {axis.upper()}: {doc}")
           for name, unit, doc in PLANT_AXIS_PARAMETERS for axis in AXIS_SUFFIXES)
 MAX_LATENCY_S = 0.1     # the longest loop latency the plant's command queue holds (plant.latency_s's range)
@@ -142,11 +154,16 @@ def plant_parameter_values(rig) -> dict[str, float]:
     values["restitution"] = float(rig.pneumatics.end_stop_restitution)
     values["pressure_noise_pa"] = float(rig.sensors.pressure_noise_std_pa)
     values["latency_s"] = float(rig.plant.latency_s)
+    if rig.tubes.length_m > 0.0:      # the lines' volume and sound travel time (tpmgen.symbolic.tubes)
+        values["Delta"], delay = tubes.plant_values(rig)
+        values["latency_s"] = values["latency_s"] + delay
     values["K_leak_ab"] = float(rig.cylinder.piston_leak_kg_per_s_pa)
     values["K_leak_e"] = float(rig.cylinder.atmosphere_leak_kg_per_s_pa)
     values["encoder_jitter_m"] = float(rig.sensors.encoder_jitter_counts) * float(rig.sensors.encoder_resolution_m)
     values["pressure_offset_pa"] = float(rig.sensors.pressure_offset_pa)
     values["K_leak_null"] = float(rig.valve.null_leakage_kg_per_s_pa)
+    values["G_reg"] = float(rig.supply.regulator_conductance_kg_per_s_pa)
+    values["V_line"] = float(rig.supply.line_volume_m3)
     fric = rig.friction
     for i, axis in enumerate(AXIS_SUFFIXES):
         values[f"v_s_{axis}"] = float(fric.stribeck_velocity_m_per_s[i])
@@ -193,6 +210,14 @@ def plant_blocks(rig) -> list[Block]:
               (pn.x1, pn.x3, pn.x4, tw.leak_piston, tw.leak_atmosphere, tw.leak_null, pn.T_a, pn.T_b, pn.A, pn.l,
                pn.Delta, pn.P_e, pn.P_s),
               tuple(e.subs(baked) for e in tw.leakage_rates())),
+        Block("plant_supply_flow_expr", "eq 21-23, twin: supply droop",
+              "mass flow one valve draws from the supply (open path and the lands' null leakage)",
+              (pn.x3, pn.x4, pn.spool, pn.P_s, pn.T_s, pn.C_d, pn.w, tw.leak_null, *dead_zone_params),
+              (pn.opaque_subsonic(sup.supply_flow()).subs(baked),), cse=False),
+        Block("plant_supply_update_expr", "twin: supply droop",
+              "the supply pressure after a step h at a constant draw (the regulator's ODE solved exactly)",
+              (sup.line_pressure, sup.draw, pn.P_s, sup.conductance, sup.line_volume, pn.T_s, sup.step),
+              (sup.supply_update().subs(baked),)),
         Block("plant_latency_split_expr", "twin: loop latency",
               "the latency in plant steps: whole steps, then the fraction of one (near-whole delays snapped)",
               (tw.latency, tw.substep, tw.tolerance), tw.latency_split()),

@@ -65,12 +65,21 @@ def initial_state(rig, pistons_m=None) -> np.ndarray:
     return state
 
 
-@functools.lru_cache(maxsize=16)
-def _blocks(rig):
-    from tpmgen.model.formulas import actuator_blocks, plant_blocks
+_BLOCKS: dict = {}
 
-    subsonic = numeric.block_function({b.name: b for b in actuator_blocks(rig)}["flow_subsonic_expr"], scalar=True)
-    return {b.name: b for b in plant_blocks(rig)}, {pn.flow_subsonic_fn.__name__: lambda p: subsonic(p)[0]}
+
+def _blocks(rig):
+    """The plant's blocks and its subsonic flow, by the gas they bake in (k, R): the rest of
+    the rig reaches them as run-time parameters, so the rigs of a sweep share one build."""
+    from tpmgen.model.formulas import flow_subsonic_block, named_constants, plant_blocks
+
+    key = (float(rig.pneumatics.specific_heat_ratio), float(rig.pneumatics.gas_constant_j_per_kg_k),
+           tuple(sorted((s.name, float(v)) for s, v in named_constants(rig).items())))
+    if key not in _BLOCKS:
+        subsonic = numeric.block_function(flow_subsonic_block(rig), scalar=True)
+        _BLOCKS[key] = ({b.name: b for b in plant_blocks(rig)},
+                        {pn.flow_subsonic_fn.__name__: lambda p: subsonic(p)[0]})
+    return _BLOCKS[key]
 
 
 def _functions(rig, axis: int = 0):
@@ -88,12 +97,16 @@ def _bound_functions(rig, axis_values):
 
     blocks, called = _blocks(rig)
     params = {**plant_parameter_values(rig), **dict(axis_values)}
+    # The supply pressure at the valves is a state of the plant (supply droop): passed, not bound.
+    at_valves = {k: v for k, v in params.items() if k != "P_s"}
 
-    def fn(name, functions=None):
-        return numeric.block_function(blocks[name], scalar=True, functions=functions, bound=params)
+    def fn(name, functions=None, bound=params):
+        return numeric.block_function(blocks[name], scalar=True, functions=functions, bound=bound)
 
-    return (fn("plant_mode_rates_expr", called), fn("plant_stick_expr"), fn("plant_dead_zone_edges_expr"),
-            fn("plant_spool_edges_along_expr"), fn("plant_latency_split_expr"), fn("plant_leak_rates_expr"))
+    return (fn("plant_mode_rates_expr", called, at_valves), fn("plant_stick_expr"), fn("plant_dead_zone_edges_expr"),
+            fn("plant_spool_edges_along_expr"), fn("plant_latency_split_expr"),
+            fn("plant_leak_rates_expr", None, at_valves), fn("plant_supply_flow_expr", called, at_valves),
+            fn("plant_supply_update_expr"))
 
 
 class Plant:
@@ -115,7 +128,11 @@ class Plant:
         self._encoder = numeric.lambdify(sensors.position, sensors.encoder_reading().subs(sensors.constants(rig)))
         self._pressure = numeric.lambdify(sensors.pressure, sensors.pressure_reading().subs(sensors.constants(rig)))
         (self._rates_fn, self._stick_fn, self._edges_fn, self._edges_along_fn, split_fn,
-         self._leak_fn) = _functions(rig)
+         self._leak_fn, self._supply_flow_fn, self._supply_update_fn) = _functions(rig)
+        # Supply droop (supply.regulator_conductance_kg_per_s_pa; tpmgen.symbolic.supply): the
+        # supply pressure at the valves, a state; without it the set pressure, constant.
+        self.supply_pa = float(rig.pneumatics.supply_pressure_pa)
+        self.supply_droop = float(rig.supply.regulator_conductance_kg_per_s_pa) > 0.0
         self._init_latency(rig, split_fn)
         # The friction map per axis: each actuator's rates and stick test (_use_axis).
         self._axis_functions = [_functions(rig, i)[:2] for i in range(N_ACTUATORS)]
@@ -125,6 +142,9 @@ class Plant:
         if rig.platform.mass_kg + rig.payload.mass_kg > 0.0:
             from tpmgen.reference.coupling import CoupledDynamics
 
+            if rig.supply.regulator_conductance_kg_per_s_pa > 0.0:
+                raise InputError("supply.regulator_conductance_kg_per_s_pa: the supply droop is not in the coupled "
+                                 "plant yet (platform.mass_kg / payload.mass_kg above 0); use one or the other")
             if rig.friction != type(rig.friction)():
                 raise InputError("friction.*: the friction map is not in the coupled plant yet "
                                  "(platform.mass_kg / payload.mass_kg above 0); use one or the other")
@@ -137,11 +157,12 @@ class Plant:
     def _init_latency(self, rig, split_fn) -> None:
         """The loop latency's queue of commands (valve centred before the first) and its split
         into whole plant steps and a fraction of one (tpmgen.symbolic.twin.latency_split)."""
-        from tpmgen.model.formulas import MAX_LATENCY_S, command_queue_length
+        from tpmgen.model.formulas import MAX_LATENCY_S, command_queue_length, plant_parameter_values
 
-        latency = float(rig.plant.latency_s)
+        latency = float(plant_parameter_values(rig)["latency_s"])   # with the tubes' transport delay
         if not (0.0 <= latency <= MAX_LATENCY_S):
-            raise InputError(f"plant.latency_s: got {latency!r} s; expected a value in [0, {MAX_LATENCY_S}]")
+            raise InputError(f"plant.latency_s: got {latency!r} s (with the tubes' transport delay); expected a value "
+                             f"in [0, {MAX_LATENCY_S}]")
         whole, fraction = split_fn(self.dt_s, event_time_tolerance("double"))   # latency_s: bound
         self.latency_steps = int(whole)
         self.latency_fraction = float(fraction)
@@ -156,8 +177,8 @@ class Plant:
 
     def _rates(self, s, volts, sigma):
         """The mode's rates plus the cylinder's leakage (twin; + 0.0 keeps them when off)."""
-        r = [float(r) for r in self._rates_fn(s[0], s[1], s[2], s[3], s[4], s[5], volts, sigma)]
-        leak = self._leak_fn(s[0], s[2], s[3])   # cylinder and valve null leakage
+        r = [float(r) for r in self._rates_fn(s[0], s[1], s[2], s[3], s[4], s[5], volts, sigma, self.supply_pa)]
+        leak = self._leak_fn(s[0], s[2], s[3], self.supply_pa)   # cylinder and valve null leakage
         r[2] = r[2] + float(leak[0])
         r[3] = r[3] + float(leak[1])
         return r
@@ -347,6 +368,8 @@ class Plant:
         first = self.latency_fraction * h
         old, new = self.commands[periods + 1], self.commands[periods]
         for k in range(self.substeps):
+            # The supply's draw at the sub-step's start; the supply held over the sub-step, then advanced.
+            draw = self._supply_draw() if self.supply_droop else 0.0
             if self.coupling is not None:
                 S = self.state.tolist()
                 if k < within:
@@ -371,7 +394,17 @@ class Plant:
                     s = self._substep_actuator(s, new[i], h)
                 state[i] = s
             self.state = state
+            if self.supply_droop:
+                self.supply_pa = float(self._supply_update_fn(self.supply_pa, draw, h)[0])
         self.time_s += self.rig.control_period_s
+
+    def _supply_draw(self) -> float:
+        """The three valves' mass flow from the supply (kg/s), summed A, B, C."""
+        total = 0.0
+        for i in range(N_ACTUATORS):
+            s = self.state[i]
+            total = total + float(self._supply_flow_fn(float(s[2]), float(s[3]), float(s[4]), self.supply_pa)[0])
+        return total
 
     def measure(self) -> np.ndarray:
         """(3, 3): encoder position (m, rounded to the resolution), P_a and P_b (Pa, with noise,

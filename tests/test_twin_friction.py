@@ -15,6 +15,7 @@ from tpmgen.errors import ConfigError
 
 CENTRE = 5.0
 P_REST = 3.5e5
+P_SUPPLY = 6.0e5      # the supply at the valves (the rates take it: supply droop)
 
 
 def _with_friction(rig, **kw):
@@ -57,7 +58,7 @@ def test_moving_acceleration_is_the_documented_map(mapped):
             v = rng.uniform(-0.05, 0.05)
             sigma = 1.0 if v >= 0 else -1.0
             pa, pb = rng.uniform(1.2e5, 5.9e5, 2)
-            got = float(rates(0.2, v, pa, pb, 0.0, 0.0, CENTRE, sigma)[1])
+            got = float(rates(0.2, v, pa, pb, 0.0, 0.0, CENTRE, sigma, P_SUPPLY)[1])
             want = (area * (pa - pb) - friction_from_docs(mapped, axis, v, pa, pb, sigma)) / mass
             assert got == pytest.approx(want, rel=1e-12, abs=1e-9)
 
@@ -73,7 +74,7 @@ def test_map_off_is_eq_24(mapped):
         sigma = 1.0 if v > 0 else -1.0
         want = (-(p.viscous_friction_n_s_per_m * factor) * v - (p.coulomb_friction_n * factor) * sigma
                 + mapped.piston_area_m2 * (pa - pb)) / p.moving_mass_kg
-        assert float(rates(0.2, v, pa, pb, 0.0, 0.0, CENTRE, sigma)[1]) == pytest.approx(want, rel=1e-14)
+        assert float(rates(0.2, v, pa, pb, 0.0, 0.0, CENTRE, sigma, P_SUPPLY)[1]) == pytest.approx(want, rel=1e-14)
 
 
 @pytest.mark.oracle("b:plant_stick_expr", by="breakaway test against the documented static force")
@@ -111,7 +112,7 @@ def test_steady_velocity_balances_the_map(mapped):
         pa, pb = 4.6e5, 3.0e5
         force = area * (pa - pb)
         v_star = brentq(lambda v: force - friction_from_docs(mapped, axis, v, pa, pb, 1.0), 1e-9, 10.0)
-        sol = solve_ivp(lambda t, y: [float(rates(0.2, y[0], pa, pb, 0.0, 0.0, CENTRE, 1.0)[1])],
+        sol = solve_ivp(lambda t, y: [float(rates(0.2, y[0], pa, pb, 0.0, 0.0, CENTRE, 1.0, P_SUPPLY)[1])],
                         (0.0, 40.0 * mass / (mapped.friction.axis_factor[axis] * 50.0)), [1e-4],
                         rtol=1e-10, atol=1e-12)
         assert sol.y[0, -1] == pytest.approx(v_star, rel=1e-6)

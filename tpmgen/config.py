@@ -104,6 +104,8 @@ class Sensors:
                                         nonnegative_upto(100.0), default=0.0)
     pressure_offset_pa: float = spec("Pa", "zero-point offset added to every chamber pressure reading (0: off)",
                                      in_range(-1e5, 1e5), default=0.0)
+    pressure_bandwidth_hz: float = spec("Hz", "cut-off frequency of the pressure sensors' first-order lag (0: off, "
+                                        "no lag)", nonnegative_upto(1e5), default=0.0)
 
 
 @dataclass(frozen=True)

@@ -20,7 +20,7 @@
 
 #define RUNNER_PROTOCOL 1u
 #define RUNNER_QUIT 0xFFFFFFFFu
-#define RUNNER_ABI_SIGNATURE "10052bedf922fc80"
+#define RUNNER_ABI_SIGNATURE "69ccf9360cd8e0a3"
 #define RUNNER_EXIT_PROTOCOL 3 /* malformed or truncated request */
 
 #ifdef TPM_SEMIHOSTING
@@ -92,6 +92,7 @@ static int get_tpm_plant_params(tpm_plant_params *s)
     ok = ok && get(&s->K_leak_null, sizeof s->K_leak_null);
     ok = ok && get(&s->G_reg, sizeof s->G_reg);
     ok = ok && get(&s->V_line, sizeof s->V_line);
+    ok = ok && get(&s->f_p, sizeof s->f_p);
     ok = ok && get(&s->v_s_a, sizeof s->v_s_a);
     ok = ok && get(&s->v_s_b, sizeof s->v_s_b);
     ok = ok && get(&s->v_s_c, sizeof s->v_s_c);
@@ -139,6 +140,7 @@ static void put_tpm_plant_params(const tpm_plant_params *s)
     put(&s->K_leak_null, sizeof s->K_leak_null);
     put(&s->G_reg, sizeof s->G_reg);
     put(&s->V_line, sizeof s->V_line);
+    put(&s->f_p, sizeof s->f_p);
     put(&s->v_s_a, sizeof s->v_s_a);
     put(&s->v_s_b, sizeof s->v_s_b);
     put(&s->v_s_c, sizeof s->v_s_c);
@@ -166,6 +168,7 @@ static int get_tpm_plant(tpm_plant *s)
     ok = ok && get(&s->latency_steps, sizeof s->latency_steps);
     ok = ok && get(&s->latency_fraction, sizeof s->latency_fraction);
     ok = ok && get(&s->supply_pa, sizeof s->supply_pa);
+    ok = ok && get(s->sensed_pa, sizeof s->sensed_pa);
     return ok;
 }
 
@@ -184,6 +187,7 @@ static void put_tpm_plant(const tpm_plant *s)
     put(&s->latency_steps, sizeof s->latency_steps);
     put(&s->latency_fraction, sizeof s->latency_fraction);
     put(&s->supply_pa, sizeof s->supply_pa);
+    put(s->sensed_pa, sizeof s->sensed_pa);
 }
 
 static int get_tpm_gains(tpm_gains *s)

@@ -60,7 +60,7 @@ def test_plant_rates_are_eq20_through_the_valve_and_the_spool_lag():
         got = np.array(plant._rates(state, v, plant.mode(state)))
         # The twin's leakage (cylinder and valve null leakage, checked against their formulas in
         # tests/test_twin_leakage.py and tests/test_twin_null_leakage.py) is added after eq 20.
-        got[2:4] -= np.array([float(r) for r in plant._leak_fn(x[0], x[2], x[3])])
+        got[2:4] -= np.array([float(r) for r in plant._leak_fn(x[0], x[2], x[3], plant.supply_pa)])
         u = _opening(s)
         want = _eq20(RIG, x[None, :], np.array([u]))[0]
         s_cmd = min(1.0, max(-1.0, (v - VA.voltage_centre_v) / _half_span(v)))

@@ -268,6 +268,8 @@ STRUCTS: tuple[Struct, ...] = (
         Field("latency_steps", "i32", (), "", "whole plant steps of the latency (from params.latency_s)"),
         Field("latency_fraction", "real", (), "", "the latency's fraction of one more plant step"),
         Field("supply_pa", "real", (), "Pa", "supply pressure at the valves (params.P_s unless the supply droops)"),
+        Field("sensed_pa", "real", ("TPM_N_ACTUATORS", 2), "Pa",
+              "the pressure sensors' lagged P_a, P_b (read while params.f_p > 0)"),
     )),
     Struct("tpm_gains", "Runtime gains of the controllers; tpm_gains_default() fills the rig's values.",
            _gain_fields()),

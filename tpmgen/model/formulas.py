@@ -13,6 +13,7 @@ from tpmgen.symbolic import kinematics as sk
 from tpmgen.symbolic import linearization as sl
 from tpmgen.symbolic import pneumatics as pn
 from tpmgen.symbolic import sensors as ss
+from tpmgen.symbolic import sensor_dynamics as sdyn
 from tpmgen.symbolic import supply as sup
 from tpmgen.symbolic import tubes
 from tpmgen.symbolic import twin as tw
@@ -140,6 +141,7 @@ PLANT_EXTRA_PARAMETERS = (
     ("K_leak_null", "kg/(s Pa)", "leakage of each spool land (valve.null_leakage_kg_per_s_pa; 0: off)"),
     ("G_reg", "kg/(s Pa)", "regulator and line conductance (supply.regulator_conductance_kg_per_s_pa; 0: ideal supply)"),
     ("V_line", "m^3", "supply line volume (supply.line_volume_m3)"),
+    ("f_p", "Hz", "pressure sensors' first-order cut-off (sensors.pressure_bandwidth_hz; 0: off)"),
 ) + tuple((f"{name}_{axis}", unit, f"axis {axis.upper()}: {doc}")
           for name, unit, doc in PLANT_AXIS_PARAMETERS for axis in AXIS_SUFFIXES)
 MAX_LATENCY_S = 0.1     # the longest loop latency the plant's command queue holds (plant.latency_s's range)
@@ -164,6 +166,7 @@ def plant_parameter_values(rig) -> dict[str, float]:
     values["K_leak_null"] = float(rig.valve.null_leakage_kg_per_s_pa)
     values["G_reg"] = float(rig.supply.regulator_conductance_kg_per_s_pa)
     values["V_line"] = float(rig.supply.line_volume_m3)
+    values["f_p"] = float(rig.sensors.pressure_bandwidth_hz)
     fric = rig.friction
     for i, axis in enumerate(AXIS_SUFFIXES):
         values[f"v_s_{axis}"] = float(fric.stribeck_velocity_m_per_s[i])
@@ -218,6 +221,9 @@ def plant_blocks(rig) -> list[Block]:
               "the supply pressure after a step h at a constant draw (the regulator's ODE solved exactly)",
               (sup.line_pressure, sup.draw, pn.P_s, sup.conductance, sup.line_volume, pn.T_s, sup.step),
               (sup.supply_update().subs(baked),)),
+        Block("plant_sensor_filter_expr", "twin: pressure sensor bandwidth",
+              "the pressure sensor's first-order lag after a sub-step h (its input held at the chamber pressure)",
+              (sdyn.filtered, sdyn.chamber, sdyn.bandwidth, sdyn.step), (sdyn.filter_update(),)),
         Block("plant_latency_split_expr", "twin: loop latency",
               "the latency in plant steps: whole steps, then the fraction of one (near-whole delays snapped)",
               (tw.latency, tw.substep, tw.tolerance), tw.latency_split()),

@@ -30,12 +30,11 @@ N = N_ACTUATORS
 @functools.lru_cache(maxsize=16)
 def _functions(rig):
     """The unit-mass mode rates, the forward kinematics and the coupled accelerations of a rig."""
-    from tpmgen.model.formulas import actuator_blocks, plant_blocks, plant_parameter_values, position_kinematics_blocks
+    from tpmgen.model.formulas import plant_parameter_values, position_kinematics_blocks
+    from tpmgen.reference.plant import _blocks
     from tpmgen.symbolic import pneumatics as pn
 
-    blocks = {b.name: b for b in plant_blocks(rig)}
-    subsonic = numeric.block_function({b.name: b for b in actuator_blocks(rig)}["flow_subsonic_expr"], scalar=True)
-    called = {pn.flow_subsonic_fn.__name__: lambda p: subsonic(p)[0]}
+    blocks, called = _blocks(rig)      # the plant's own, shared with tpmgen.reference.plant
     params = dict(plant_parameter_values(rig))
     params[pn.M.name] = 1.0      # x2' is then the net force (N)
     rates = numeric.block_function(blocks["plant_mode_rates_expr"], scalar=True, functions=called, bound=params)
@@ -66,7 +65,7 @@ class CoupledDynamics:
         for i in range(N):
             s = S[i]
             r = [float(x) for x in self._rates1(*s[:N_PLANT_STATES], volts[i], sigmas[i])]
-            leak = p._leak_fn(s[0], s[2], s[3])
+            leak = p._leak_fn(s[0], s[2], s[3], p.supply_pa)
             r[2] = r[2] + float(leak[0])
             r[3] = r[3] + float(leak[1])
             rates.append(r)

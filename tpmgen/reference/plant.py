@@ -106,7 +106,7 @@ def _bound_functions(rig, axis_values):
     return (fn("plant_mode_rates_expr", called, at_valves), fn("plant_stick_expr"), fn("plant_dead_zone_edges_expr"),
             fn("plant_spool_edges_along_expr"), fn("plant_latency_split_expr"),
             fn("plant_leak_rates_expr", None, at_valves), fn("plant_supply_flow_expr", called, at_valves),
-            fn("plant_supply_update_expr"))
+            fn("plant_supply_update_expr"), fn("plant_sensor_filter_expr"))
 
 
 class Plant:
@@ -128,7 +128,10 @@ class Plant:
         self._encoder = numeric.lambdify(sensors.position, sensors.encoder_reading().subs(sensors.constants(rig)))
         self._pressure = numeric.lambdify(sensors.pressure, sensors.pressure_reading().subs(sensors.constants(rig)))
         (self._rates_fn, self._stick_fn, self._edges_fn, self._edges_along_fn, split_fn,
-         self._leak_fn, self._supply_flow_fn, self._supply_update_fn) = _functions(rig)
+         self._leak_fn, self._supply_flow_fn, self._supply_update_fn, self._sensor_fn) = _functions(rig)
+        # The pressure sensors' lag (sensors.pressure_bandwidth_hz; tpmgen.symbolic.sensor_dynamics).
+        self.sensor_lag = float(rig.sensors.pressure_bandwidth_hz) > 0.0
+        self.sensed_pa = [[float(self.state[i, 2]), float(self.state[i, 3])] for i in range(N_ACTUATORS)]
         # Supply droop (supply.regulator_conductance_kg_per_s_pa; tpmgen.symbolic.supply): the
         # supply pressure at the valves, a state; without it the set pressure, constant.
         self.supply_pa = float(rig.pneumatics.supply_pressure_pa)
@@ -396,6 +399,11 @@ class Plant:
             self.state = state
             if self.supply_droop:
                 self.supply_pa = float(self._supply_update_fn(self.supply_pa, draw, h)[0])
+            if self.sensor_lag:
+                for i in range(N_ACTUATORS):
+                    for j in range(2):
+                        self.sensed_pa[i][j] = float(self._sensor_fn(self.sensed_pa[i][j], float(self.state[i, 2 + j]),
+                                                                     h)[0])
         self.time_s += self.rig.control_period_s
 
     def _supply_draw(self) -> float:
@@ -417,6 +425,7 @@ class Plant:
                 x = x + self.encoder_jitter_m * self.noise.normal()
             out[i, 0] = self._encoder(x)
             for j in (2, 3):
-                out[i, j - 1] = self._pressure(self.state[i, j] + self.pressure_offset_pa
+                sensed = self.sensed_pa[i][j - 2] if self.sensor_lag else self.state[i, j]
+                out[i, j - 1] = self._pressure(sensed + self.pressure_offset_pa
                                                + self.pressure_noise_pa * self.noise.normal())
         return out

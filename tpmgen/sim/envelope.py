@@ -44,7 +44,7 @@ ENVELOPE_KEYS = (
     "cylinder.piston_leak_kg_per_s_pa", "cylinder.atmosphere_leak_kg_per_s_pa",
     "friction.stribeck_velocity_m_per_s", "friction.seal_load_n_per_pa", "friction.axis_factor",
     "tubes.length_m", "tubes.inner_diameter_m",
-    "supply.regulator_conductance_kg_per_s_pa", "supply.line_volume_m3",
+    "supply.regulator_conductance_kg_per_s_pa", "supply.line_volume_m3", "sensors.pressure_bandwidth_hz",
 )
 DEFAULT_ENVELOPE = "envelope.toml"     # tpmgen/rigs/envelope.toml
 

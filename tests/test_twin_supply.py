@@ -1,0 +1,127 @@
+"""The twin's supply droop (docs/twin.md, "Supply droop"): the valves' draw against eq 21-23
+typed from the paper, the regulator's update against the analytic solution of its ODE, and
+the plant's supply pressure; the pressure sensors' first-order lag."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from tpmgen import config
+from tpmgen.errors import ConfigError
+
+G_REG, V_LINE = 2.8e-7, 5e-4
+
+
+@pytest.fixture(scope="module")
+def drooping(rig):
+    return dataclasses.replace(rig, supply=dataclasses.replace(rig.supply, regulator_conductance_kg_per_s_pa=G_REG,
+                                                               line_volume_m3=V_LINE))
+
+
+def _flow_typed(rig, pa, pb, spool, ps):
+    """eq 21-23 as printed (Cr, Ck from k), the opening from the dead zone, plus the null leakage."""
+    p, v = rig.pneumatics, rig.valve
+    k, R = p.specific_heat_ratio, p.gas_constant_j_per_kg_k
+    cr = (2 / (k + 1)) ** (k / (k - 1))
+    ck = math.sqrt(2 / (k - 1) * ((k + 1) / 2) ** ((k + 1) / (k - 1)))
+    c0 = math.sqrt(k / R * (2 / (k + 1)) ** ((k + 1) / (k - 1)))
+
+    def f(pr):
+        return 1.0 if pr <= cr else (ck * math.sqrt(pr ** (2 / k) - pr ** ((k + 1) / k)) if pr < 1 else 0.0)
+
+    d = v.dead_zone_v / min(v.voltage_max_v - v.voltage_centre_v, v.voltage_centre_v - v.voltage_min_v)
+    u = math.copysign(min(1.0, max(0.0, abs(spool) - d) / (1 - d)), spool)
+    chamber = pa if u >= 0 else pb
+    open_path = p.discharge_coefficient * c0 * v.full_open_area_m2 * abs(u) * ps * f(chamber / ps) \
+        / math.sqrt(p.supply_temperature_k)
+    return open_path + v.null_leakage_kg_per_s_pa * (2 * ps - pa - pb)
+
+
+@pytest.mark.oracle("eq 21", "eq 22", "eq 23", "b:plant_supply_flow_expr", by="numpy transcription")
+def test_supply_flow_is_eq_22_23_from_the_supply(drooping):
+    from tpmgen.reference.plant import _functions
+
+    flow = _functions(drooping)[6]
+    rng = np.random.default_rng(2)
+    for _ in range(200):
+        pa, pb = rng.uniform(1.0e5, 6.0e5, 2)
+        spool = rng.uniform(-1.0, 1.0)
+        ps = rng.uniform(4.5e5, 6.0e5)
+        got = float(flow(pa, pb, spool, ps)[0])
+        assert got == pytest.approx(_flow_typed(drooping, pa, pb, spool, ps), rel=1e-9, abs=1e-15)
+
+
+@pytest.mark.oracle("b:plant_supply_update_expr", by="analytic solution of the linear ODE")
+def test_supply_update_is_the_analytic_solution(drooping):
+    """P_s' = k R T_s / V (G (P_set - P_s) - m): at a constant draw, n steps of the update are
+    the exponential approach to the droop P_set - m / G with tau = V / (k R T_s G)."""
+    from tpmgen.reference.plant import _functions
+
+    update = _functions(drooping)[7]
+    p = drooping.pneumatics
+    tau = V_LINE / (p.specific_heat_ratio * p.gas_constant_j_per_kg_k * p.supply_temperature_k * G_REG)
+    m, h, ps = 0.02, 5e-4, p.supply_pressure_pa
+    settled = p.supply_pressure_pa - m / G_REG
+    for n in range(1, 400):
+        ps = float(update(ps, m, h)[0])
+        want = settled + (p.supply_pressure_pa - settled) * math.exp(-n * h / tau)
+        assert ps == pytest.approx(want, rel=1e-12)
+    assert ps == pytest.approx(settled, abs=1.0)      # 400 steps = 19 tau: settled
+    assert 1e-2 < tau < 2e-2
+
+
+def test_plant_supply_droops_with_the_draw_and_holds_when_closed(drooping):
+    from tpmgen.reference.plant import Plant
+
+    plant = Plant(drooping, seed=1, noise=False)
+    p_set = drooping.pneumatics.supply_pressure_pa
+    for _ in range(4):                               # valves centred, in the dead zone: only the null leakage
+        plant.step(np.full(3, 5.0))
+    quiet = plant.supply_pa
+    draws = []
+    for _ in range(6):                               # all three fully open: chamber a fills from the supply
+        draws.append(plant._supply_draw())
+        plant.step(np.array([10.0, 10.0, 10.0]))
+    # the lands' leak alone, 20 ms into the exponential approach to its droop
+    p = drooping.pneumatics
+    tau = V_LINE / (p.specific_heat_ratio * p.gas_constant_j_per_kg_k * p.supply_temperature_k * G_REG)
+    leak_droop = plant._supply_flow_fn(3.5e5, 3.5e5, 0.0, p_set)[0] * 3 / G_REG
+    assert p_set - quiet == pytest.approx(leak_droop * (1 - math.exp(-0.02 / tau)), rel=0.01)
+    assert plant.supply_pa < p_set - 0.3e5           # a large draw: over 0.3 bar down
+    assert plant.supply_pa > p_set - max(draws) / G_REG   # never below the quasi-static droop of the largest draw
+
+
+def test_supply_keys_are_checked():
+    base = config.shipped_rig_text("default")
+    for bad, key in (("regulator_conductance_kg_per_s_pa = -1e-7", "supply.regulator_conductance_kg_per_s_pa"),
+                     ("line_volume_m3 = 0.0", "supply.line_volume_m3"), ("volume = 1.0", "supply.volume")):
+        with pytest.raises(ConfigError) as exc:
+            config.parse_rig(base + f"\n[supply]\n{bad}\n", "rig.toml")
+        assert key in str(exc.value) and "rig.toml" in str(exc.value)
+
+
+@pytest.mark.oracle("b:plant_sensor_filter_expr", by="analytic first-order step response")
+def test_pressure_sensor_lag_is_the_first_order_response(rig):
+    """sensors.pressure_bandwidth_hz: a step of the chamber pressure reaches the reading as
+    1 - exp(-2 pi f t) (noise off, the valve closed, no null leakage: the chamber stays put)."""
+    from tpmgen.reference.plant import Plant
+
+    f = 40.0
+    lagged = dataclasses.replace(rig, sensors=dataclasses.replace(rig.sensors, pressure_bandwidth_hz=f),
+                                 valve=dataclasses.replace(rig.valve, null_leakage_kg_per_s_pa=0.0),
+                                 plant=dataclasses.replace(rig.plant, latency_s=0.0))
+    plant = Plant(lagged, noise=False, pistons_m=[0.25] * 3)
+    rest = plant.state[0, 2]
+    plant.state[:, 2] = rest + 0.5 * rig.pneumatics.static_friction_n / rig.piston_area_m2   # held by K_s
+    step = plant.state[0, 2] - rest
+    for n in range(1, 6):
+        plant.step(np.full(3, 5.0))
+        want = rest + step * (1 - math.exp(-2 * math.pi * f * n * rig.control_period_s))
+        assert plant.sensed_pa[0][0] == pytest.approx(want, rel=1e-12)
+        res = rig.sensors.pressure_resolution_pa
+        assert abs(plant.measure()[0, 1] - want) <= res
+    assert plant.state[0, 1] == 0.0                   # stuck: the chamber pressure did not move

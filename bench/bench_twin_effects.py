@@ -6,8 +6,8 @@ firmware closed loop with every effect of the C plant on, beside the ideal plant
 Part 1: the square (9 s), each law given, seed 0, firmware closed loop of the default rig's
 firmware with the plant's parameters changed at run time: the default twin, then the twin
 with each new effect on at its estimate of tpmgen/rigs/default.toml (friction map, tubes,
-supply droop), then all three. Part 2: the square --repeat times on the ideal rig, the twin
-and the twin with every effect of the C plant on (those three, the cylinder leakage
+supply droop, the pressure sensors' 200 Hz lag), then all four. Part 2: the square --repeat times on the ideal rig, the twin
+and the twin with every effect of the C plant on (those four, the cylinder leakage
 estimates, encoder jitter 0.3 counts and a 2 kPa pressure offset), alternating; the fastest
 run of each is the figure. Part 3: --draws envelope draws of the default envelope with the
 new effects added (tpmgen/rigs/envelope.toml plus the ranges below), --jobs processes.
@@ -35,11 +35,14 @@ EXTRA_RANGES = '''
 "friction.seal_load_n_per_pa" = [0.0, 2.0e-5]
 "tubes.length_m" = [0.0, 1.0]
 "supply.regulator_conductance_kg_per_s_pa" = [1.4e-7, 5.6e-7]
+"sensors.pressure_bandwidth_hz" = [100.0, 1000.0]
 '''
 
 
-def with_effects(rig, friction=False, tubes=False, supply=False, rest=False):
+def with_effects(rig, friction=False, tubes=False, supply=False, sensor=False, rest=False):
     out = rig
+    if sensor:
+        out = dataclasses.replace(out, sensors=dataclasses.replace(out.sensors, pressure_bandwidth_hz=200.0))
     if friction:
         out = dataclasses.replace(out, friction=dataclasses.replace(
             out.friction, stribeck_velocity_m_per_s=(0.01,) * 3, seal_load_n_per_pa=(1.0e-5,) * 3,
@@ -76,15 +79,15 @@ def main(argv=None) -> int:
     path = trajectory.builtin("square")
     twin = config.load_rig()
     cases = {"twin": twin, "friction map": with_effects(twin, friction=True), "tubes": with_effects(twin, tubes=True),
-             "supply droop": with_effects(twin, supply=True),
-             "all three": with_effects(twin, friction=True, tubes=True, supply=True)}
+             "supply droop": with_effects(twin, supply=True), "pressure sensor lag": with_effects(twin, sensor=True),
+             "all four": with_effects(twin, friction=True, tubes=True, supply=True, sensor=True)}
     effects = {}
     for law in args.laws.split(","):
         for name, plant in cases.items():
             r = loop.run(path, twin, controller=law, backend="firmware", seed=0, plant_rig=plant)
             effects.setdefault(law, {})[name] = summary(r, twin)
             print(law, name, json.dumps(effects[law][name]), flush=True)
-    every = with_effects(twin, friction=True, tubes=True, supply=True, rest=True)
+    every = with_effects(twin, friction=True, tubes=True, supply=True, sensor=True, rest=True)
     rigs = {"ideal": config.load_rig("ideal"), "twin": twin, "every_effect": every}
     builds = {"ideal": rigs["ideal"], "twin": twin, "every_effect": twin}
     walls = {name: [] for name in rigs}

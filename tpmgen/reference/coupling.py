@@ -31,10 +31,10 @@ N = N_ACTUATORS
 def _functions(rig):
     """The unit-mass mode rates, the forward kinematics and the coupled accelerations of a rig."""
     from tpmgen.model.formulas import plant_parameter_values, position_kinematics_blocks
-    from tpmgen.reference.plant import _blocks
+    from tpmgen.reference.plant_blocks import shared_blocks
     from tpmgen.symbolic import pneumatics as pn
 
-    blocks, called = _blocks(rig)      # the plant's own, shared with tpmgen.reference.plant
+    blocks, called = shared_blocks(rig)      # the plant's own, shared with tpmgen.reference.plant
     params = dict(plant_parameter_values(rig))
     params[pn.M.name] = 1.0      # x2' is then the net force (N)
     rates = numeric.block_function(blocks["plant_mode_rates_expr"], scalar=True, functions=called, bound=params)

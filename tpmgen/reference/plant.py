@@ -47,6 +47,7 @@ from tpmgen.model.plant import (EVENT_ITERATIONS, EVENT_TIME_TOLERANCE, MAX_EVEN
                                  event_time_tolerance, spool_stroke_limit)
 from tpmgen.reference.kinematics import kinematics
 from tpmgen.reference.noise import GaussianNoise
+from tpmgen.reference.plant_blocks import shared_blocks
 from tpmgen.symbolic import friction
 from tpmgen.symbolic import pneumatics as pn
 from tpmgen.symbolic import sensors
@@ -65,23 +66,6 @@ def initial_state(rig, pistons_m=None) -> np.ndarray:
     return state
 
 
-_BLOCKS: dict = {}
-
-
-def _blocks(rig):
-    """The plant's blocks and its subsonic flow, by the gas they bake in (k, R): the rest of
-    the rig reaches them as run-time parameters, so the rigs of a sweep share one build."""
-    from tpmgen.model.formulas import flow_subsonic_block, named_constants, plant_blocks
-
-    key = (float(rig.pneumatics.specific_heat_ratio), float(rig.pneumatics.gas_constant_j_per_kg_k),
-           tuple(sorted((s.name, float(v)) for s, v in named_constants(rig).items())))
-    if key not in _BLOCKS:
-        subsonic = numeric.block_function(flow_subsonic_block(rig), scalar=True)
-        _BLOCKS[key] = ({b.name: b for b in plant_blocks(rig)},
-                        {pn.flow_subsonic_fn.__name__: lambda p: subsonic(p)[0]})
-    return _BLOCKS[key]
-
-
 def _functions(rig, axis: int = 0):
     """The mode rates, stick margin, breakaway direction and dead-zone edges of a rig: the C
     plant's own blocks (tpmgen.model.formulas.plant_blocks), evaluated with its
@@ -95,7 +79,7 @@ def _functions(rig, axis: int = 0):
 def _bound_functions(rig, axis_values):
     from tpmgen.model.formulas import plant_parameter_values
 
-    blocks, called = _blocks(rig)
+    blocks, called = shared_blocks(rig)
     params = {**plant_parameter_values(rig), **dict(axis_values)}
     # The supply pressure at the valves is a state of the plant (supply droop): passed, not bound.
     at_valves = {k: v for k, v in params.items() if k != "P_s"}

@@ -1,0 +1,24 @@
+"""The simulated plant's formula blocks, evaluated with the C's operations (tpmgen.model.numeric),
+shared by the reference plant (tpmgen.reference.plant) and its coupled dynamics
+(tpmgen.reference.coupling)."""
+
+from __future__ import annotations
+
+from tpmgen.model import numeric
+from tpmgen.symbolic import pneumatics as pn
+
+_BLOCKS: dict = {}
+
+
+def shared_blocks(rig):
+    """The plant's blocks and its subsonic flow, by the gas they bake in (k, R): the rest of
+    the rig reaches them as run-time parameters, so the rigs of a sweep share one build."""
+    from tpmgen.model.formulas import flow_subsonic_block, named_constants, plant_blocks
+
+    key = (float(rig.pneumatics.specific_heat_ratio), float(rig.pneumatics.gas_constant_j_per_kg_k),
+           tuple(sorted((s.name, float(v)) for s, v in named_constants(rig).items())))
+    if key not in _BLOCKS:
+        subsonic = numeric.block_function(flow_subsonic_block(rig), scalar=True)
+        _BLOCKS[key] = ({b.name: b for b in plant_blocks(rig)},
+                        {pn.flow_subsonic_fn.__name__: lambda p: subsonic(p)[0]})
+    return _BLOCKS[key]

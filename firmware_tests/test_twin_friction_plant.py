@@ -11,28 +11,28 @@ import pytest
 from tpmgen.reference.kinematics import kinematics
 
 
-def friction_variant(rig, stribeck, seal, factor, tube_m, conductance=0.0, bandwidth_hz=0.0):
+def friction_variant(rig, stribeck, seal, factor, tube_m, conductance=0.0, bandwidth_hz=0.0, jitter_s=0.0):
     return dataclasses.replace(
         rig, friction=dataclasses.replace(rig.friction, stribeck_velocity_m_per_s=stribeck,
                                           seal_load_n_per_pa=seal, axis_factor=factor),
         tubes=dataclasses.replace(rig.tubes, length_m=tube_m),
         supply=dataclasses.replace(rig.supply, regulator_conductance_kg_per_s_pa=conductance, line_volume_m3=3e-4),
-        sensors=dataclasses.replace(rig.sensors, pressure_bandwidth_hz=bandwidth_hz))
+        sensors=dataclasses.replace(rig.sensors, pressure_bandwidth_hz=bandwidth_hz, sample_jitter_s=jitter_s))
 
 
-@pytest.mark.parametrize("stribeck, seal, factor, tube_m, conductance, bandwidth_hz", [
-    ((0.01, 0.02, 0.0), (1e-5, 2e-5, 0.0), (1.0, 1.3, 0.8), 0.8, 4e-8, 150.0),
-    ((0.005, 0.005, 0.005), (0.0, 0.0, 0.0), (1.0, 1.0, 1.0), 0.0, 0.0, 0.0),
+@pytest.mark.parametrize("stribeck, seal, factor, tube_m, conductance, bandwidth_hz, jitter_s", [
+    ((0.01, 0.02, 0.0), (1e-5, 2e-5, 0.0), (1.0, 1.3, 0.8), 0.8, 4e-8, 150.0, 0.0),
+    ((0.005, 0.005, 0.005), (0.0, 0.0, 0.0), (1.0, 1.0, 1.0), 0.0, 0.0, 0.0, 0.0015),
 ])
 def test_c_plant_friction_map_is_the_reference(fw_double, rig, stribeck, seal, factor, tube_m, conductance,
-                                               bandwidth_hz):
+                                               bandwidth_hz, jitter_s):
     """Commands that reverse the pistons and let them stick (stick-slip with the Stribeck
     drop), on the twin's latency and spool, with and without the tubes (their volume and
-    transport delay), the supply droop and the pressure sensors' lag: states, supply, readings
-    and located events."""
+    transport delay), the supply droop, the pressure sensors' lag and the sample-timing jitter:
+    states, supply, readings and located events."""
     from tpmgen.reference.plant import Plant
 
-    other = friction_variant(rig, stribeck, seal, factor, tube_m, conductance, bandwidth_hz)
+    other = friction_variant(rig, stribeck, seal, factor, tube_m, conductance, bandwidth_hz, jitter_s)
     q0 = kinematics(rig).ik(np.asarray(rig.geometry.home_m))
     ref, c = Plant(other, seed=3, pistons_m=q0), fw_double.plant(q0, seed=3, params=other)
     t = np.arange(60) * rig.control_period_s
@@ -52,7 +52,7 @@ def test_c_plant_rejects_bad_friction_parameters(fw, rig):
 
     q0 = kinematics(rig).ik(np.asarray(rig.geometry.home_m))
     for name, value in [("v_s_a", -0.01), ("K_seal_c", -1e-6), ("friction_factor_b", 0.0),
-                        ("friction_factor_a", float("nan")), ("G_reg", -1e-9), ("V_line", 0.0), ("f_p", -1.0)]:
+                        ("friction_factor_a", float("nan")), ("G_reg", -1e-9), ("V_line", 0.0), ("f_p", -1.0), ("sample_jitter_s", -1e-3)]:
         params = fw.plant_params()
         setattr(params, name, value)
         with pytest.raises(InputError):

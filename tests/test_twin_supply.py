@@ -125,3 +125,32 @@ def test_pressure_sensor_lag_is_the_first_order_response(rig):
         res = rig.sensors.pressure_resolution_pa
         assert abs(plant.measure()[0, 1] - want) <= res
     assert plant.state[0, 1] == 0.0                   # stuck: the chamber pressure did not move
+
+
+@pytest.mark.oracle("b:plant_sample_lag_expr", by="formula typed from the docs, on a replayed noise stream")
+def test_sample_timing_jitter_reads_the_state_of_an_earlier_substep(rig):
+    """sensors.sample_jitter_s: each reading is of the state lag = min(floor(|n| sigma / h + 1/2),
+    N - 1) sub-steps before the period's end, n the plant stream's next normal (replayed here)."""
+    from tpmgen.reference.noise import GaussianNoise
+    from tpmgen.reference.plant import Plant
+
+    sigma = 1.5e-3
+    jittery = dataclasses.replace(rig, sensors=dataclasses.replace(rig.sensors, sample_jitter_s=sigma))
+    plant = Plant(jittery, seed=7, noise=False)
+    replay = GaussianNoise(7)
+    lags = []
+    for k in range(40):
+        plant.step(np.full(3, 5.0) + 2.0 * np.sin(0.4 * k + np.arange(3)))
+        before = [list(map(list, s)) for s in plant.snapshots]
+        n = replay.normal()
+        for _ in range(6):            # the pressure noise's draws (their std is 0 here)
+            replay.normal()
+        lag = min(math.floor(abs(n) * sigma / plant.dt_s + 0.5), plant.substeps - 1)
+        lags.append(lag)
+        meas = plant.measure()
+        seen = before[plant.substeps - 1 - lag]
+        for i in range(3):
+            assert meas[i, 0] == plant._encoder(seen[i][0])
+            assert meas[i, 1] == plant._pressure(seen[i][1])
+    assert before[-1][0][0] == plant.state[0, 0]       # the last slot is the period's end
+    assert 0 < np.mean(lags) < 6 and max(lags) > 2      # |n| sigma / h: mean 2.4 sub-steps

@@ -106,6 +106,9 @@ class Sensors:
                                      in_range(-1e5, 1e5), default=0.0)
     pressure_bandwidth_hz: float = spec("Hz", "cut-off frequency of the pressure sensors' first-order lag (0: off, "
                                         "no lag)", nonnegative_upto(1e5), default=0.0)
+    sample_jitter_s: float = spec("s", "standard deviation of the sampling instant's jitter: the sensors are read "
+                                  "|n| times it early, to the plant sub-step, within the control period (0: off)",
+                                  nonnegative_upto(0.01), default=0.0)
 
 
 @dataclass(frozen=True)

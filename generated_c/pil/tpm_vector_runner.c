@@ -20,7 +20,7 @@
 
 #define RUNNER_PROTOCOL 1u
 #define RUNNER_QUIT 0xFFFFFFFFu
-#define RUNNER_ABI_SIGNATURE "69ccf9360cd8e0a3"
+#define RUNNER_ABI_SIGNATURE "f08ab41d78d93c5e"
 #define RUNNER_EXIT_PROTOCOL 3 /* malformed or truncated request */
 
 #ifdef TPM_SEMIHOSTING
@@ -93,6 +93,7 @@ static int get_tpm_plant_params(tpm_plant_params *s)
     ok = ok && get(&s->G_reg, sizeof s->G_reg);
     ok = ok && get(&s->V_line, sizeof s->V_line);
     ok = ok && get(&s->f_p, sizeof s->f_p);
+    ok = ok && get(&s->sample_jitter_s, sizeof s->sample_jitter_s);
     ok = ok && get(&s->v_s_a, sizeof s->v_s_a);
     ok = ok && get(&s->v_s_b, sizeof s->v_s_b);
     ok = ok && get(&s->v_s_c, sizeof s->v_s_c);
@@ -141,6 +142,7 @@ static void put_tpm_plant_params(const tpm_plant_params *s)
     put(&s->G_reg, sizeof s->G_reg);
     put(&s->V_line, sizeof s->V_line);
     put(&s->f_p, sizeof s->f_p);
+    put(&s->sample_jitter_s, sizeof s->sample_jitter_s);
     put(&s->v_s_a, sizeof s->v_s_a);
     put(&s->v_s_b, sizeof s->v_s_b);
     put(&s->v_s_c, sizeof s->v_s_c);
@@ -169,6 +171,7 @@ static int get_tpm_plant(tpm_plant *s)
     ok = ok && get(&s->latency_fraction, sizeof s->latency_fraction);
     ok = ok && get(&s->supply_pa, sizeof s->supply_pa);
     ok = ok && get(s->sensed_pa, sizeof s->sensed_pa);
+    ok = ok && get(s->snapshots, sizeof s->snapshots);
     return ok;
 }
 
@@ -188,6 +191,7 @@ static void put_tpm_plant(const tpm_plant *s)
     put(&s->latency_fraction, sizeof s->latency_fraction);
     put(&s->supply_pa, sizeof s->supply_pa);
     put(s->sensed_pa, sizeof s->sensed_pa);
+    put(s->snapshots, sizeof s->snapshots);
 }
 
 static int get_tpm_gains(tpm_gains *s)

@@ -270,6 +270,8 @@ STRUCTS: tuple[Struct, ...] = (
         Field("supply_pa", "real", (), "Pa", "supply pressure at the valves (params.P_s unless the supply droops)"),
         Field("sensed_pa", "real", ("TPM_N_ACTUATORS", 2), "Pa",
               "the pressure sensors' lagged P_a, P_b (read while params.f_p > 0)"),
+        Field("snapshots", "real", ("TPM_PLANT_SUBSTEPS", "TPM_N_ACTUATORS", 3), "m, Pa, Pa",
+              "x1 and the sensed P_a, P_b at the end of each sub-step of the last period (sample-timing jitter)"),
     )),
     Struct("tpm_gains", "Runtime gains of the controllers; tpm_gains_default() fills the rig's values.",
            _gain_fields()),

@@ -142,6 +142,7 @@ PLANT_EXTRA_PARAMETERS = (
     ("G_reg", "kg/(s Pa)", "regulator and line conductance (supply.regulator_conductance_kg_per_s_pa; 0: ideal supply)"),
     ("V_line", "m^3", "supply line volume (supply.line_volume_m3)"),
     ("f_p", "Hz", "pressure sensors' first-order cut-off (sensors.pressure_bandwidth_hz; 0: off)"),
+    ("sample_jitter_s", "s", "sampling instant jitter, standard deviation (sensors.sample_jitter_s; 0: off)"),
 ) + tuple((f"{name}_{axis}", unit, f"axis {axis.upper()}: {doc}")
           for name, unit, doc in PLANT_AXIS_PARAMETERS for axis in AXIS_SUFFIXES)
 MAX_LATENCY_S = 0.1     # the longest loop latency the plant's command queue holds (plant.latency_s's range)
@@ -167,6 +168,7 @@ def plant_parameter_values(rig) -> dict[str, float]:
     values["G_reg"] = float(rig.supply.regulator_conductance_kg_per_s_pa)
     values["V_line"] = float(rig.supply.line_volume_m3)
     values["f_p"] = float(rig.sensors.pressure_bandwidth_hz)
+    values["sample_jitter_s"] = float(rig.sensors.sample_jitter_s)
     fric = rig.friction
     for i, axis in enumerate(AXIS_SUFFIXES):
         values[f"v_s_{axis}"] = float(fric.stribeck_velocity_m_per_s[i])
@@ -224,6 +226,9 @@ def plant_blocks(rig) -> list[Block]:
         Block("plant_sensor_filter_expr", "twin: pressure sensor bandwidth",
               "the pressure sensor's first-order lag after a sub-step h (its input held at the chamber pressure)",
               (sdyn.filtered, sdyn.chamber, sdyn.bandwidth, sdyn.step), (sdyn.filter_update(),)),
+        Block("plant_sample_lag_expr", "twin: sample-timing jitter",
+              "whole plant sub-steps the sensors are read early, from a standard normal",
+              (sdyn.normal, sdyn.jitter, sdyn.step, sdyn.substeps), (sdyn.sample_lag(),)),
         Block("plant_latency_split_expr", "twin: loop latency",
               "the latency in plant steps: whole steps, then the fraction of one (near-whole delays snapped)",
               (tw.latency, tw.substep, tw.tolerance), tw.latency_split()),

@@ -90,7 +90,7 @@ def _bound_functions(rig, axis_values):
     return (fn("plant_mode_rates_expr", called, at_valves), fn("plant_stick_expr"), fn("plant_dead_zone_edges_expr"),
             fn("plant_spool_edges_along_expr"), fn("plant_latency_split_expr"),
             fn("plant_leak_rates_expr", None, at_valves), fn("plant_supply_flow_expr", called, at_valves),
-            fn("plant_supply_update_expr"), fn("plant_sensor_filter_expr"))
+            fn("plant_supply_update_expr"), fn("plant_sensor_filter_expr"), fn("plant_sample_lag_expr"))
 
 
 class Plant:
@@ -112,10 +112,14 @@ class Plant:
         self._encoder = numeric.lambdify(sensors.position, sensors.encoder_reading().subs(sensors.constants(rig)))
         self._pressure = numeric.lambdify(sensors.pressure, sensors.pressure_reading().subs(sensors.constants(rig)))
         (self._rates_fn, self._stick_fn, self._edges_fn, self._edges_along_fn, split_fn,
-         self._leak_fn, self._supply_flow_fn, self._supply_update_fn, self._sensor_fn) = _functions(rig)
+         self._leak_fn, self._supply_flow_fn, self._supply_update_fn, self._sensor_fn,
+         self._sample_lag_fn) = _functions(rig)
         # The pressure sensors' lag (sensors.pressure_bandwidth_hz; tpmgen.symbolic.sensor_dynamics).
         self.sensor_lag = float(rig.sensors.pressure_bandwidth_hz) > 0.0
         self.sensed_pa = [[float(self.state[i, 2]), float(self.state[i, 3])] for i in range(N_ACTUATORS)]
+        # Sample-timing jitter (sensors.sample_jitter_s): what the sensors see at each sub-step's end.
+        self.sample_jitter = float(rig.sensors.sample_jitter_s) > 0.0
+        self.snapshots = [self._snapshot() for _ in range(self.substeps)]
         # Supply droop (supply.regulator_conductance_kg_per_s_pa; tpmgen.symbolic.supply): the
         # supply pressure at the valves, a state; without it the set pressure, constant.
         self.supply_pa = float(rig.pneumatics.supply_pressure_pa)
@@ -388,6 +392,8 @@ class Plant:
                     for j in range(2):
                         self.sensed_pa[i][j] = float(self._sensor_fn(self.sensed_pa[i][j], float(self.state[i, 2 + j]),
                                                                      h)[0])
+            if self.sample_jitter:
+                self.snapshots[k] = self._snapshot()
         self.time_s += self.rig.control_period_s
 
     def _supply_draw(self) -> float:
@@ -398,18 +404,30 @@ class Plant:
             total = total + float(self._supply_flow_fn(float(s[2]), float(s[3]), float(s[4]), self.supply_pa)[0])
         return total
 
+    def _snapshot(self) -> list:
+        """x1 and the pressures the sensors see (lagged or not), per actuator."""
+        return [[float(self.state[i, 0]), *(self.sensed_pa[i] if self.sensor_lag else
+                                             (float(self.state[i, 2]), float(self.state[i, 3])))]
+                for i in range(N_ACTUATORS)]
+
     def measure(self) -> np.ndarray:
         """(3, 3): encoder position (m, rounded to the resolution), P_a and P_b (Pa, with noise,
         rounded to the conversion step)."""
         out = np.empty((N_ACTUATORS, 3))
+        seen = None
+        if self.sample_jitter:      # read early by whole sub-steps (a draw only when on)
+            lag = float(self._sample_lag_fn(self.noise.normal(), self.dt_s, float(self.substeps))[0])
+            seen = self.snapshots[self.substeps - 1 - int(lag)]
         for i in range(N_ACTUATORS):
             # The jitter draws from the noise stream only when on (as the C plant).
-            x = self.state[i, 0]
+            x = self.state[i, 0] if seen is None else seen[i][0]
             if self.encoder_jitter_m > 0.0:
                 x = x + self.encoder_jitter_m * self.noise.normal()
             out[i, 0] = self._encoder(x)
             for j in (2, 3):
                 sensed = self.sensed_pa[i][j - 2] if self.sensor_lag else self.state[i, j]
+                if seen is not None:
+                    sensed = seen[i][j - 1]
                 out[i, j - 1] = self._pressure(sensed + self.pressure_offset_pa
                                                + self.pressure_noise_pa * self.noise.normal())
         return out

@@ -23,3 +23,16 @@ def gain() -> sp.Expr:
 
 def filter_update() -> sp.Expr:
     return filtered + (chamber - filtered) * gain()
+
+
+# Sample-timing jitter (sensors.sample_jitter_s): the sensors are read a random time early,
+# tau = |n| sigma_t for a standard normal n, taken to the nearest plant sub-step end inside the
+# last control period: the reading is of the state `lag` sub-steps before the period's end.
+normal = sp.Symbol("n", real=True)
+jitter = sp.Symbol("sample_jitter_s", nonnegative=True)     # s (its tpm_plant_params field)
+substeps = sp.Symbol("N_sub", positive=True)        # plant sub-steps per control period
+
+
+def sample_lag() -> sp.Expr:
+    """Whole sub-steps the sample comes early: min(floor(|n| sigma_t / h + 1/2), N_sub - 1)."""
+    return sp.Min(sp.floor(sp.Abs(normal) * jitter / step + sp.Rational(1, 2)), substeps - 1)

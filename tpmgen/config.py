@@ -104,6 +104,11 @@ class Sensors:
                                         nonnegative_upto(100.0), default=0.0)
     pressure_offset_pa: float = spec("Pa", "zero-point offset added to every chamber pressure reading (0: off)",
                                      in_range(-1e5, 1e5), default=0.0)
+    pressure_bandwidth_hz: float = spec("Hz", "cut-off frequency of the pressure sensors' first-order lag (0: off, "
+                                        "no lag)", nonnegative_upto(1e5), default=0.0)
+    sample_jitter_s: float = spec("s", "standard deviation of the sampling instant's jitter: the sensors are read "
+                                  "|n| times it early, to the plant sub-step, within the control period (0: off)",
+                                  nonnegative_upto(0.01), default=0.0)
 
 
 @dataclass(frozen=True)
@@ -128,6 +133,41 @@ class Cylinder:
     atmosphere_leak_kg_per_s_pa: float = spec("kg/(s Pa)", "laminar leakage from each chamber to the atmosphere, "
                                               "per Pa above the exhaust pressure (0: off)", in_range(0.0, 1e-8),
                                               default=0.0)
+
+
+@dataclass(frozen=True)
+class Friction:
+    """The twin's friction map, per axis (docs/twin.md, "Friction map"): each key is a number
+    (all three axes) or an array of three (axes A, B, C); absent: eq 24's constant friction."""
+    stribeck_velocity_m_per_s: tuple[float, ...] = spec(
+        "m/s", "Stribeck velocity: the sliding friction falls from the static to the Coulomb force over it "
+        "(0: off)", in_range(0.0, 1.0), length=3, default=(0.0, 0.0, 0.0), per_axis=True)
+    seal_load_n_per_pa: tuple[float, ...] = spec(
+        "N/Pa", "static and Coulomb friction added per Pa of the chambers' summed gauge pressure, "
+        "P_a + P_b - 2 P_e (the seals' load; 0: off)", in_range(0.0, 1e-3), length=3, default=(0.0, 0.0, 0.0),
+        per_axis=True)
+    axis_factor: tuple[float, ...] = spec(
+        "", "factor on the pneumatics' Coulomb, static and viscous friction for the axis (1: as given)",
+        in_range(0.0, 10.0, lo_open=True), length=3, default=(1.0, 1.0, 1.0), per_axis=True)
+
+
+@dataclass(frozen=True)
+class Tubes:
+    """The valve-to-cylinder lines (docs/twin.md, "Tubes"); absent: the valve on the cylinder."""
+    length_m: float = spec("m", "length of each valve-to-chamber line: its volume adds to the chamber's dead volume, "
+                           "its sound travel time to the loop latency (0: off)", nonnegative_upto(10.0), default=0.0)
+    inner_diameter_m: float = spec("m", "inner diameter of the lines", nonnegative_upto(0.05), default=0.004)
+
+
+@dataclass(frozen=True)
+class Supply:
+    """The regulator and the supply line of the three valves (docs/twin.md, "Supply droop");
+    absent: an ideal supply at pneumatics.supply_pressure_pa."""
+    regulator_conductance_kg_per_s_pa: float = spec(
+        "kg/(s Pa)", "mass flow the regulator and its line deliver per Pa of droop below the set pressure "
+        "(pneumatics.supply_pressure_pa; 0: an ideal supply)", nonnegative_upto(1e-3), default=0.0)
+    line_volume_m3: float = spec("m^3", "volume of the supply line and manifold between the regulator and the valves",
+                                 in_range(1e-6, 0.1), default=5e-4)
 
 
 @dataclass(frozen=True)
@@ -165,6 +205,12 @@ class Rig:
                                metadata={"unit": "", "doc": "the moving platform (mechanism coupling)", "checks": ()})
     payload: Payload = field(default_factory=Payload,
                              metadata={"unit": "", "doc": "the payload at the platform centre", "checks": ()})
+    friction: Friction = field(default_factory=Friction,
+                               metadata={"unit": "", "doc": "the friction map, per axis", "checks": ()})
+    tubes: Tubes = field(default_factory=Tubes,
+                         metadata={"unit": "", "doc": "the valve-to-cylinder lines", "checks": ()})
+    supply: Supply = field(default_factory=Supply,
+                           metadata={"unit": "", "doc": "the regulator and the supply line", "checks": ()})
     # Not part of the file: where it came from and the hash of its values.
     source: str = field(default="<default>", compare=False, metadata={"internal": True})
     hash: str = field(default="", compare=False, metadata={"internal": True})
@@ -293,6 +339,9 @@ def _build(cls: type, table: dict[str, Any], file: str, prefix: str, problems: l
             given = {}    # an optional table: built from its own fields' defaults
         else:
             given = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+        shown = given
+        if f.metadata.get("per_axis") and isinstance(given, (int, float)) and not isinstance(given, bool):
+            given = [given] * int(f.metadata["length"])     # a number: the same for every axis
         try:
             value = _coerce(given, tp, f.metadata.get("length"), file, path, problems)
         except ConfigError as exc:
@@ -309,7 +358,7 @@ def _build(cls: type, table: dict[str, Any], file: str, prefix: str, problems: l
             if problem:
                 unit = f.metadata.get("unit")
                 unit_txt = f" {unit}" if unit else ""
-                exc = ConfigError(f"got {_short(given)}{unit_txt}; expected {problem}", file=file, key=path)
+                exc = ConfigError(f"got {_short(shown)}{unit_txt}; expected {problem}", file=file, key=path)
                 if problems is None:
                     raise exc
                 own.append(exc)
@@ -351,6 +400,15 @@ def _cross_checks(rig: Rig, file: str, report=_raise) -> None:
         _outer(exc)
 
     pn, va, geo = rig.pneumatics, rig.valve, rig.geometry
+    if rig.tubes.length_m > 0.0:
+        # the lines' sound travel time joins the latency (tpmgen.symbolic.tubes); the queue holds 0.1 s
+        delay = rig.tubes.length_m / math.sqrt(pn.specific_heat_ratio * pn.gas_constant_j_per_kg_k
+                                                * pn.supply_temperature_k)
+        if rig.plant.latency_s + delay > 0.1:
+            report(ConfigError(
+                f"got {rig.tubes.length_m!r} m: its transport delay {delay:.4g} s plus plant.latency_s "
+                f"({rig.plant.latency_s!r} s) exceeds 0.1 s; expected a total in [0, 0.1] s",
+                file=file, key="tubes.length_m"))
     if pn.static_friction_n < pn.coulomb_friction_n:
         report(ConfigError(
             f"got {pn.static_friction_n!r} N; expected >= pneumatics.coulomb_friction_n "

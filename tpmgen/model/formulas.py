@@ -8,10 +8,14 @@ from tpmgen.config import SINGULAR_RELATIVE_TOLERANCE
 from tpmgen.model import plant as rp
 from tpmgen.model.block import Block, StepBlock
 from tpmgen.model.plant import EVENT_ITERATIONS, MAX_EVENTS, event_time_tolerance
+from tpmgen.symbolic import friction as fr
 from tpmgen.symbolic import kinematics as sk
 from tpmgen.symbolic import linearization as sl
 from tpmgen.symbolic import pneumatics as pn
 from tpmgen.symbolic import sensors as ss
+from tpmgen.symbolic import sensor_dynamics as sdyn
+from tpmgen.symbolic import supply as sup
+from tpmgen.symbolic import tubes
 from tpmgen.symbolic import twin as tw
 
 
@@ -70,6 +74,14 @@ def pneumatics_blocks(rig) -> list[Block]:
     return [*actuator_blocks(rig), *plant_blocks(rig)]
 
 
+def flow_subsonic_block(rig) -> Block:
+    """eq 21's subsonic branch, a block of its own (actuator_blocks; the reference plant's)."""
+    named = named_constants(rig)
+    consts = {s: v for s, v in pn.constants(rig).items() if s not in named}
+    return Block("flow_subsonic_expr", "eq 21", "f~(pr), the subsonic branch (Cr < pr < 1)",
+                 (pn.pr,), (pn.flow_subsonic(pn.pr).subs(consts),), returns=True)
+
+
 def actuator_blocks(rig) -> list[Block]:
     """eq 20-30 of one actuator (tpm_flow_function, tpm_rpa_deriv, tpm_rpa_FG and the
     controller's model F, G); the reference evaluates these blocks too
@@ -83,8 +95,7 @@ def actuator_blocks(rig) -> list[Block]:
     return [
         # The subsonic branch as a function of its own, called where it is needed: inside a
         # Piecewise it is evaluated only when taken, with its expm1 once.
-        Block("flow_subsonic_expr", "eq 21", "f~(pr), the subsonic branch (Cr < pr < 1)",
-              (pn.pr,), (pn.flow_subsonic(pn.pr).subs(consts),), returns=True),
+        flow_subsonic_block(rig),
         Block("flow_expr", "eq 21", "f~(pr) with guards", (pn.pr,),
               (pn.opaque_subsonic(pn.flow_function(pn.pr)).subs(consts),)),
         Block("rpa_deriv_expr", "eq 20, 24", "x1', x2', P_a', P_b'", (*pn.STATE, pn.u),
@@ -119,33 +130,61 @@ PLANT_PARAMETERS = (
     (pn.tau_v, "s", "spool time constant (valve.time_constant_s)"),
     (pn.f_v, "Hz", "spool natural frequency (valve.natural_frequency_hz; 0: the first-order lag)"),
     (pn.zeta_v, "1", "spool damping ratio (valve.damping_ratio)"),
+    (fr.v_stribeck, "m/s", "Stribeck velocity of the actuator being integrated (the plant sets it from v_s_a/b/c)"),
+    (fr.seal_load, "N/Pa", "seal load of the actuator being integrated (the plant sets it from K_seal_a/b/c)"),
+)
+# Per axis (A, B, C) of the friction map (friction.*; tpmgen.symbolic.friction).
+AXIS_SUFFIXES = ("a", "b", "c")
+PLANT_AXIS_PARAMETERS = (
+    ("v_s", "m/s", "Stribeck velocity (friction.stribeck_velocity_m_per_s; 0: off)"),
+    ("K_seal", "N/Pa", "friction per Pa of summed chamber gauge pressure (friction.seal_load_n_per_pa; 0: off)"),
+    ("friction_factor", "1", "factor on K_c, K_s and K_f (friction.axis_factor; 1: as given)"),
 )
 PLANT_EXTRA_PARAMETERS = (
     ("restitution", "1", "speed kept at an end stop (pneumatics.end_stop_restitution)"),
     ("pressure_noise_pa", "Pa", "pressure sensor noise, standard deviation (sensors.pressure_noise_std_pa)"),
-    ("latency_s", "s", "loop latency, sensor sampling to valve actuation (plant.latency_s; 0: off)"),
+    ("latency_s", "s", "loop latency, sensor sampling to valve actuation (plant.latency_s, plus the tubes' "
+     "transport delay; 0: off)"),
     ("K_leak_ab", "kg/(s Pa)", "leakage across the piston (cylinder.piston_leak_kg_per_s_pa; 0: off)"),
     ("K_leak_e", "kg/(s Pa)", "leakage of each chamber to the atmosphere (cylinder.atmosphere_leak_kg_per_s_pa)"),
     ("encoder_jitter_m", "m", "encoder jitter, standard deviation (sensors.encoder_jitter_counts x resolution; 0: off)"),
     ("pressure_offset_pa", "Pa", "zero-point offset of the pressure readings (sensors.pressure_offset_pa; 0: off)"),
     ("K_leak_null", "kg/(s Pa)", "leakage of each spool land (valve.null_leakage_kg_per_s_pa; 0: off)"),
-)
+    ("G_reg", "kg/(s Pa)", "regulator and line conductance (supply.regulator_conductance_kg_per_s_pa; 0: ideal supply)"),
+    ("V_line", "m^3", "supply line volume (supply.line_volume_m3)"),
+    ("f_p", "Hz", "pressure sensors' first-order cut-off (sensors.pressure_bandwidth_hz; 0: off)"),
+    ("sample_jitter_s", "s", "sampling instant jitter, standard deviation (sensors.sample_jitter_s; 0: off)"),
+) + tuple((f"{name}_{axis}", unit, f"axis {axis.upper()}: {doc}")
+          for name, unit, doc in PLANT_AXIS_PARAMETERS for axis in AXIS_SUFFIXES)
 MAX_LATENCY_S = 0.1     # the longest loop latency the plant's command queue holds (plant.latency_s's range)
 PLANT_BAKED = (pn.k, pn.R_gas, pn.C0_SYMBOL)
 
 
 def plant_parameter_values(rig) -> dict[str, float]:
     """tpm_plant_params of a rig, by field name."""
-    consts = pn.constants(rig)
+    consts = {**pn.constants(rig), fr.v_stribeck: rig.friction.stribeck_velocity_m_per_s[0],
+              fr.seal_load: rig.friction.seal_load_n_per_pa[0]}     # axis A's until the plant sets them
     values = {sym.name: float(consts[sym]) for sym, _, _ in PLANT_PARAMETERS}
     values["restitution"] = float(rig.pneumatics.end_stop_restitution)
     values["pressure_noise_pa"] = float(rig.sensors.pressure_noise_std_pa)
     values["latency_s"] = float(rig.plant.latency_s)
+    if rig.tubes.length_m > 0.0:      # the lines' volume and sound travel time (tpmgen.symbolic.tubes)
+        values["Delta"], delay = tubes.plant_values(rig)
+        values["latency_s"] = values["latency_s"] + delay
     values["K_leak_ab"] = float(rig.cylinder.piston_leak_kg_per_s_pa)
     values["K_leak_e"] = float(rig.cylinder.atmosphere_leak_kg_per_s_pa)
     values["encoder_jitter_m"] = float(rig.sensors.encoder_jitter_counts) * float(rig.sensors.encoder_resolution_m)
     values["pressure_offset_pa"] = float(rig.sensors.pressure_offset_pa)
     values["K_leak_null"] = float(rig.valve.null_leakage_kg_per_s_pa)
+    values["G_reg"] = float(rig.supply.regulator_conductance_kg_per_s_pa)
+    values["V_line"] = float(rig.supply.line_volume_m3)
+    values["f_p"] = float(rig.sensors.pressure_bandwidth_hz)
+    values["sample_jitter_s"] = float(rig.sensors.sample_jitter_s)
+    fric = rig.friction
+    for i, axis in enumerate(AXIS_SUFFIXES):
+        values[f"v_s_{axis}"] = float(fric.stribeck_velocity_m_per_s[i])
+        values[f"K_seal_{axis}"] = float(fric.seal_load_n_per_pa[i])
+        values[f"friction_factor_{axis}"] = float(fric.axis_factor[i])
     return values
 
 
@@ -171,8 +210,9 @@ def plant_blocks(rig) -> list[Block]:
         Block("plant_mode_rates_expr", "eq 20, 24, spool lag and dead zone",
               "x1', x2', P_a', P_b', s_v', ds_v' in friction mode sigma (+-1 moving, 0 stuck)",
               (*pn.PLANT_STATE, pn.volts, rp.SIGMA, *params), rates, cse=False),
-        Block("plant_stick_expr", "eq 24", "K_s - |A (P_a - P_b)| (stuck while >= 0), then the breakaway direction",
-              (pn.x3, pn.x4, pn.A, pn.K_s), (pn.stick_margin(), rp.breakaway_direction())),
+        Block("plant_stick_expr", "eq 24, twin friction map",
+              "K_s + K_seal (P_a + P_b - 2 P_e) - |A (P_a - P_b)| (stuck while >= 0), then the breakaway direction",
+              (pn.x3, pn.x4, pn.A, pn.K_s, fr.seal_load, pn.P_e), (fr.stick_margin(), rp.breakaway_direction())),
         Block("plant_dead_zone_edges_expr", "valve dead zone", "s_v - d and s_v + d: the opening's kinks",
               (pn.spool, *dead_zone_params), rp.dead_zone_edges()),
         Block("plant_spool_edges_along_expr", "valve dead zone",
@@ -186,6 +226,20 @@ def plant_blocks(rig) -> list[Block]:
               (pn.x1, pn.x3, pn.x4, tw.leak_piston, tw.leak_atmosphere, tw.leak_null, pn.T_a, pn.T_b, pn.A, pn.l,
                pn.Delta, pn.P_e, pn.P_s),
               tuple(e.subs(baked) for e in tw.leakage_rates())),
+        Block("plant_supply_flow_expr", "eq 21-23, twin: supply droop",
+              "mass flow one valve draws from the supply (open path and the lands' null leakage)",
+              (pn.x3, pn.x4, pn.spool, pn.P_s, pn.T_s, pn.C_d, pn.w, tw.leak_null, *dead_zone_params),
+              (pn.opaque_subsonic(sup.supply_flow()).subs(baked),), cse=False),
+        Block("plant_supply_update_expr", "twin: supply droop",
+              "the supply pressure after a step h at a constant draw (the regulator's ODE solved exactly)",
+              (sup.line_pressure, sup.draw, pn.P_s, sup.conductance, sup.line_volume, pn.T_s, sup.step),
+              (sup.supply_update().subs(baked),)),
+        Block("plant_sensor_filter_expr", "twin: pressure sensor bandwidth",
+              "the pressure sensor's first-order lag after a sub-step h (its input held at the chamber pressure)",
+              (sdyn.filtered, sdyn.chamber, sdyn.bandwidth, sdyn.step), (sdyn.filter_update(),)),
+        Block("plant_sample_lag_expr", "twin: sample-timing jitter",
+              "whole plant sub-steps the sensors are read early, from a standard normal",
+              (sdyn.normal, sdyn.jitter, sdyn.step, sdyn.substeps), (sdyn.sample_lag(),)),
         Block("plant_latency_split_expr", "twin: loop latency",
               "the latency in plant steps: whole steps, then the fraction of one (near-whole delays snapped)",
               (tw.latency, tw.substep, tw.tolerance), tw.latency_split()),

@@ -47,6 +47,8 @@ from tpmgen.model.plant import (EVENT_ITERATIONS, EVENT_TIME_TOLERANCE, MAX_EVEN
                                  event_time_tolerance, spool_stroke_limit)
 from tpmgen.reference.kinematics import kinematics
 from tpmgen.reference.noise import GaussianNoise
+from tpmgen.reference.plant_blocks import shared_blocks
+from tpmgen.symbolic import friction
 from tpmgen.symbolic import pneumatics as pn
 from tpmgen.symbolic import sensors
 
@@ -64,24 +66,31 @@ def initial_state(rig, pistons_m=None) -> np.ndarray:
     return state
 
 
-@functools.lru_cache(maxsize=16)
-def _functions(rig):
+def _functions(rig, axis: int = 0):
     """The mode rates, stick margin, breakaway direction and dead-zone edges of a rig: the C
     plant's own blocks (tpmgen.model.formulas.plant_blocks), evaluated with its
     operations, and the rig's physical parameters passed as the C passes tpm_plant_params,
-    so that the double C plant gives the same bits."""
-    from tpmgen.model.formulas import actuator_blocks, plant_blocks, plant_parameter_values
+    so that the double C plant gives the same bits. Per axis, the friction map's values
+    (tpmgen.symbolic.friction.axis_constants), as the C plant sets them per actuator."""
+    return _bound_functions(rig, tuple(sorted(friction.axis_constants(rig, axis).items())))
 
-    blocks = {b.name: b for b in plant_blocks(rig)}
-    subsonic = numeric.block_function({b.name: b for b in actuator_blocks(rig)}["flow_subsonic_expr"], scalar=True)
-    called = {pn.flow_subsonic_fn.__name__: lambda p: subsonic(p)[0]}
-    params = plant_parameter_values(rig)
 
-    def fn(name, functions=None):
-        return numeric.block_function(blocks[name], scalar=True, functions=functions, bound=params)
+@functools.lru_cache(maxsize=48)
+def _bound_functions(rig, axis_values):
+    from tpmgen.model.formulas import plant_parameter_values
 
-    return (fn("plant_mode_rates_expr", called), fn("plant_stick_expr"), fn("plant_dead_zone_edges_expr"),
-            fn("plant_spool_edges_along_expr"), fn("plant_latency_split_expr"), fn("plant_leak_rates_expr"))
+    blocks, called = shared_blocks(rig)
+    params = {**plant_parameter_values(rig), **dict(axis_values)}
+    # The supply pressure at the valves is a state of the plant (supply droop): passed, not bound.
+    at_valves = {k: v for k, v in params.items() if k != "P_s"}
+
+    def fn(name, functions=None, bound=params):
+        return numeric.block_function(blocks[name], scalar=True, functions=functions, bound=bound)
+
+    return (fn("plant_mode_rates_expr", called, at_valves), fn("plant_stick_expr"), fn("plant_dead_zone_edges_expr"),
+            fn("plant_spool_edges_along_expr"), fn("plant_latency_split_expr"),
+            fn("plant_leak_rates_expr", None, at_valves), fn("plant_supply_flow_expr", called, at_valves),
+            fn("plant_supply_update_expr"), fn("plant_sensor_filter_expr"), fn("plant_sample_lag_expr"))
 
 
 class Plant:
@@ -103,14 +112,33 @@ class Plant:
         self._encoder = numeric.lambdify(sensors.position, sensors.encoder_reading().subs(sensors.constants(rig)))
         self._pressure = numeric.lambdify(sensors.pressure, sensors.pressure_reading().subs(sensors.constants(rig)))
         (self._rates_fn, self._stick_fn, self._edges_fn, self._edges_along_fn, split_fn,
-         self._leak_fn) = _functions(rig)
+         self._leak_fn, self._supply_flow_fn, self._supply_update_fn, self._sensor_fn,
+         self._sample_lag_fn) = _functions(rig)
+        # The pressure sensors' lag (sensors.pressure_bandwidth_hz; tpmgen.symbolic.sensor_dynamics).
+        self.sensor_lag = float(rig.sensors.pressure_bandwidth_hz) > 0.0
+        self.sensed_pa = [[float(self.state[i, 2]), float(self.state[i, 3])] for i in range(N_ACTUATORS)]
+        # Sample-timing jitter (sensors.sample_jitter_s): what the sensors see at each sub-step's end.
+        self.sample_jitter = float(rig.sensors.sample_jitter_s) > 0.0
+        self.snapshots = [self._snapshot() for _ in range(self.substeps)]
+        # Supply droop (supply.regulator_conductance_kg_per_s_pa; tpmgen.symbolic.supply): the
+        # supply pressure at the valves, a state; without it the set pressure, constant.
+        self.supply_pa = float(rig.pneumatics.supply_pressure_pa)
+        self.supply_droop = float(rig.supply.regulator_conductance_kg_per_s_pa) > 0.0
         self._init_latency(rig, split_fn)
+        # The friction map per axis: each actuator's rates and stick test (_use_axis).
+        self._axis_functions = [_functions(rig, i)[:2] for i in range(N_ACTUATORS)]
         # platform.mass_kg / payload.mass_kg: the three actuators integrated together
         # (tpmgen.reference.coupling); absent, each alone as below.
         self.coupling = None
         if rig.platform.mass_kg + rig.payload.mass_kg > 0.0:
             from tpmgen.reference.coupling import CoupledDynamics
 
+            if rig.supply.regulator_conductance_kg_per_s_pa > 0.0:
+                raise InputError("supply.regulator_conductance_kg_per_s_pa: the supply droop is not in the coupled "
+                                 "plant yet (platform.mass_kg / payload.mass_kg above 0); use one or the other")
+            if rig.friction != type(rig.friction)():
+                raise InputError("friction.*: the friction map is not in the coupled plant yet "
+                                 "(platform.mass_kg / payload.mass_kg above 0); use one or the other")
             self.coupling = CoupledDynamics(self)
         self.noise = GaussianNoise(seed)
         self.time_s = 0.0
@@ -120,11 +148,12 @@ class Plant:
     def _init_latency(self, rig, split_fn) -> None:
         """The loop latency's queue of commands (valve centred before the first) and its split
         into whole plant steps and a fraction of one (tpmgen.symbolic.twin.latency_split)."""
-        from tpmgen.model.formulas import MAX_LATENCY_S, command_queue_length
+        from tpmgen.model.formulas import MAX_LATENCY_S, command_queue_length, plant_parameter_values
 
-        latency = float(rig.plant.latency_s)
+        latency = float(plant_parameter_values(rig)["latency_s"])   # with the tubes' transport delay
         if not (0.0 <= latency <= MAX_LATENCY_S):
-            raise InputError(f"plant.latency_s: got {latency!r} s; expected a value in [0, {MAX_LATENCY_S}]")
+            raise InputError(f"plant.latency_s: got {latency!r} s (with the tubes' transport delay); expected a value "
+                             f"in [0, {MAX_LATENCY_S}]")
         whole, fraction = split_fn(self.dt_s, event_time_tolerance("double"))   # latency_s: bound
         self.latency_steps = int(whole)
         self.latency_fraction = float(fraction)
@@ -134,10 +163,13 @@ class Plant:
         self.commands = [[float(rig.valve.voltage_centre_v)] * N_ACTUATORS for _ in range(queue)]
 
     # ------------------------------------------------------------- one actuator, scalars
+    def _use_axis(self, i: int) -> None:
+        self._rates_fn, self._stick_fn = self._axis_functions[i]
+
     def _rates(self, s, volts, sigma):
         """The mode's rates plus the cylinder's leakage (twin; + 0.0 keeps them when off)."""
-        r = [float(r) for r in self._rates_fn(s[0], s[1], s[2], s[3], s[4], s[5], volts, sigma)]
-        leak = self._leak_fn(s[0], s[2], s[3])   # cylinder and valve null leakage
+        r = [float(r) for r in self._rates_fn(s[0], s[1], s[2], s[3], s[4], s[5], volts, sigma, self.supply_pa)]
+        leak = self._leak_fn(s[0], s[2], s[3], self.supply_pa)   # cylinder and valve null leakage
         r[2] = r[2] + float(leak[0])
         r[3] = r[3] + float(leak[1])
         return r
@@ -311,6 +343,7 @@ class Plant:
             return
         new = np.empty_like(self.state)
         for i in range(N_ACTUATORS):
+            self._use_axis(i)
             new[i] = self._substep_actuator([float(x) for x in self.state[i]], float(volts[i]), h)
         self.state = new
 
@@ -326,6 +359,8 @@ class Plant:
         first = self.latency_fraction * h
         old, new = self.commands[periods + 1], self.commands[periods]
         for k in range(self.substeps):
+            # The supply's draw at the sub-step's start; the supply held over the sub-step, then advanced.
+            draw = self._supply_draw() if self.supply_droop else 0.0
             if self.coupling is not None:
                 S = self.state.tolist()
                 if k < within:
@@ -339,6 +374,7 @@ class Plant:
                 continue
             state = np.empty_like(self.state)
             for i in range(N_ACTUATORS):
+                self._use_axis(i)
                 s = [float(x) for x in self.state[i]]
                 if k < within:
                     s = self._substep_actuator(s, old[i], h)
@@ -349,19 +385,49 @@ class Plant:
                     s = self._substep_actuator(s, new[i], h)
                 state[i] = s
             self.state = state
+            if self.supply_droop:
+                self.supply_pa = float(self._supply_update_fn(self.supply_pa, draw, h)[0])
+            if self.sensor_lag:
+                for i in range(N_ACTUATORS):
+                    for j in range(2):
+                        self.sensed_pa[i][j] = float(self._sensor_fn(self.sensed_pa[i][j], float(self.state[i, 2 + j]),
+                                                                     h)[0])
+            if self.sample_jitter:
+                self.snapshots[k] = self._snapshot()
         self.time_s += self.rig.control_period_s
+
+    def _supply_draw(self) -> float:
+        """The three valves' mass flow from the supply (kg/s), summed A, B, C."""
+        total = 0.0
+        for i in range(N_ACTUATORS):
+            s = self.state[i]
+            total = total + float(self._supply_flow_fn(float(s[2]), float(s[3]), float(s[4]), self.supply_pa)[0])
+        return total
+
+    def _snapshot(self) -> list:
+        """x1 and the pressures the sensors see (lagged or not), per actuator."""
+        return [[float(self.state[i, 0]), *(self.sensed_pa[i] if self.sensor_lag else
+                                             (float(self.state[i, 2]), float(self.state[i, 3])))]
+                for i in range(N_ACTUATORS)]
 
     def measure(self) -> np.ndarray:
         """(3, 3): encoder position (m, rounded to the resolution), P_a and P_b (Pa, with noise,
         rounded to the conversion step)."""
         out = np.empty((N_ACTUATORS, 3))
+        seen = None
+        if self.sample_jitter:      # read early by whole sub-steps (a draw only when on)
+            lag = float(self._sample_lag_fn(self.noise.normal(), self.dt_s, float(self.substeps))[0])
+            seen = self.snapshots[self.substeps - 1 - int(lag)]
         for i in range(N_ACTUATORS):
             # The jitter draws from the noise stream only when on (as the C plant).
-            x = self.state[i, 0]
+            x = self.state[i, 0] if seen is None else seen[i][0]
             if self.encoder_jitter_m > 0.0:
                 x = x + self.encoder_jitter_m * self.noise.normal()
             out[i, 0] = self._encoder(x)
             for j in (2, 3):
-                out[i, j - 1] = self._pressure(self.state[i, j] + self.pressure_offset_pa
+                sensed = self.sensed_pa[i][j - 2] if self.sensor_lag else self.state[i, j]
+                if seen is not None:
+                    sensed = seen[i][j - 1]
+                out[i, j - 1] = self._pressure(sensed + self.pressure_offset_pa
                                                + self.pressure_noise_pa * self.noise.normal())
         return out

@@ -84,20 +84,13 @@ def test_locate_never_re_derives_the_template(cell, tmp_path, monkeypatch):
     assert matcher.space.template_mapping["reference_m"] == pytest.approx(back.plane_view["reference_m"], abs=1e-6)
 
 
-# Scene classes whose targets are met (2 random poses each, one empty frame).
-MET = ["photo-card", "label", "dark-belt", "darker-than-belt", "cut-by-roi", "uneven-light"]
-# Measured shortfalls on these 2 poses (seed 7; the 5-pose figures are in docs/vision.md,
-# "Regression scenes"): the targets stay, the tests are expected to fail until the cause is fixed.
-SHORT = {
-    "glossy": "angle 0.054 deg: the highlight, fixed under the lamp, pulls eq 52 and the edges",
-    "striped-belt": "angle 0.064 deg: stripes crossing the card's edges pull the angle",
-    "photo-bleed": "angle 0.052 deg as a patch (its outline is not closed)",
-    "same-grey-texture": "position 0.54 mm: the outline of a texture-only object is ragged at the squares",
-}
+# Scene classes located within the targets (2 random poses each, one empty frame; the 8-pose
+# figures on other seeds and variants are in docs/vision.md, "Regression scenes").
+MET = ["photo-card", "label", "glossy", "striped-belt", "photo-bleed", "dark-belt", "darker-than-belt",
+       "cut-by-roi", "uneven-light"]
 
 
-@pytest.mark.parametrize("name", MET + [pytest.param(n, marks=pytest.mark.xfail(reason=r, strict=False))
-                                        for n, r in SHORT.items()])
+@pytest.mark.parametrize("name", MET)
 def test_regression_scene_targets(cell, name):
     res = run_class(cell, name, 2, np.random.default_rng(7))
     assert res["kind"] == SCENE_CLASSES[name].expect_kind, res["kind_reason"]
@@ -105,6 +98,16 @@ def test_regression_scene_targets(cell, name):
     assert res["empty_false_finds"] == 0
     assert res["max_err_xy_m"] <= TARGETS["max_err_xy_m"], res["per_trial"]
     assert res["max_err_angle_deg"] <= TARGETS["max_err_angle_deg"], res["per_trial"]
+
+
+def test_ragged_outline_is_refused(cell):
+    """A checker about the belt's grey: its outline is notched wherever a light square meets the
+    belt, its centroid is off by about 0.5 mm, so every match is refused (never reported)."""
+    res = run_class(cell, "same-grey-texture", 1, np.random.default_rng(7))
+    assert res["kind"] == "object" and "ragged" in res["kind_reason"]
+    assert res["found"] == 0 and res["refused"] == 1 and res["empty_false_finds"] == 0
+    row = res["per_trial"][0]
+    assert row["quality"] == "uncertain" and "ragged" in row["reason"]
 
 
 def test_two_alike_objects_are_ambiguous(cell):

@@ -77,7 +77,7 @@ class RunResult:
     prediction_error_m: float = float("nan")  # vision's predicted grip point vs truth
     velocity_m_s: tuple = ()
     rejected: int = 0
-    skipped: bool = False                   # vision refused the object (ambiguous or implausible match)
+    skipped: bool = False                   # vision refused the object (ambiguous, implausible, uncertain)
     chatter: dict = field(default_factory=dict)   # the valve commands' (tpmgen.sim.chatter), once the robot ran
     trace: dict = field(default_factory=dict, repr=False)
 
@@ -134,7 +134,7 @@ def run_once(cell: Cell, index: int, rng: np.random.Generator, keep_trace: bool 
         image = cell.vision.render([obj.at(t_frame)], t_s=t_frame, rng=rng, belt_speed_m_s=cfg.belt_speed_m_s)
         stamp = t_frame + float(rng.normal(0.0, cfg.timestamp_jitter_s))
         det = matcher.locate(image, predicted=tracker.predict(stamp) if len(tracker) else None)
-        if not det.found and getattr(det, "quality", "weak") in ("ambiguous", "implausible"):
+        if not det.found and getattr(det, "quality", "weak") in ("ambiguous", "implausible", "uncertain"):
             # a refused match is never acted on: the object is left on the belt, and logged
             result.skipped = True
             result.reason = f"skipped: vision refused the object at frame {k}: {det.reason}"

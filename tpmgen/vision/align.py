@@ -267,3 +267,54 @@ def _general_step(level: AlignLevel, image_smooth: np.ndarray, valid: np.ndarray
     if abs(gain) < 1e-6:
         return None, gain, level_score, inside
     return hinv @ np.einsum("nk,n->k", sd_perp, resid) / gain, gain, level_score, inside
+
+
+ROBUST_C = 4.685  # Tukey's biweight constant (95 % efficiency on Gaussian residuals), in robust sigmas
+
+
+def robust_align(level: AlignLevel, image_smooth: np.ndarray, valid: np.ndarray | None, angle_rad: float,
+                 x: float, y: float, iterations: int = 5) -> tuple[float, float, float]:
+    """Re-weighted Gauss-Newton steps from an eq 52 pose: (angle, x, y). The residual of the
+    light model is weighted by Tukey's biweight on its robust scale, so that pixels the
+    template does not explain (a highlight that stays under the lamp, belt texture or stripes
+    that do not move with the object, a print's part that looks like the belt) stop pulling
+    the pose; pixels the template explains keep their weight."""
+    rel = level.rel
+    theta, tx, ty = float(angle_rad), float(x), float(y)
+    phi, sd = level.photometric, level.sd
+    gain = None
+    for _ in range(iterations):
+        c, s = math.cos(theta), math.sin(theta)
+        px = c * rel[:, 0] - s * rel[:, 1] + tx
+        py = s * rel[:, 0] + c * rel[:, 1] + ty
+        iw = _sample(image_smooth, px, py)
+        if valid is not None:
+            ok = _sample(valid, px, py) > 0.999
+        else:
+            h, w = image_smooth.shape
+            ok = (px >= 0) & (py >= 0) & (px <= w - 1) & (py <= h - 1)
+        if np.count_nonzero(ok) < 0.5 * len(ok):
+            break
+        if gain is None:  # the plain light fit, for the first weights
+            coef = np.linalg.lstsq(phi[ok], iw[ok], rcond=None)[0]
+            gain = float(coef[3])
+        resid = iw - phi @ coef  # the pose's own residual: the last step moved the pose, not the light
+        med = float(np.median(resid[ok]))
+        sig = 1.4826 * float(np.median(np.abs(resid[ok] - med))) + 1e-6
+        u = (resid - med) / (ROBUST_C * sig)
+        wts = np.where(ok & (np.abs(u) < 1.0), (1.0 - u * u) ** 2, 0.0)
+        if abs(gain) < 1e-6:
+            break
+        a = np.hstack([phi, gain * sd])
+        aw = a * wts[:, None]
+        sol = np.linalg.solve(aw.T @ a + 1e-9 * np.eye(9), aw.T @ iw)
+        coef, dp = sol[:6], sol[6:]
+        gain = float(coef[3])
+        dth, dtx, dty = (float(v) for v in dp)
+        theta -= dth
+        c, s = math.cos(theta), math.sin(theta)
+        tx -= c * dtx - s * dty
+        ty -= s * dtx + c * dty
+        if math.hypot(dtx, dty) < 2e-4 and abs(dth) * max(level.radius, 1.0) < 2e-4:
+            break
+    return theta, tx, ty

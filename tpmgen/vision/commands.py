@@ -145,7 +145,7 @@ def _cmd_locate(args: argparse.Namespace) -> int:
         print(f"not found: {det.reason}")
     else:
         print(f"refused: {det.reason}")
-    if not det.found and det.quality in ("ambiguous", "implausible"):
+    if not det.found and det.quality in ("ambiguous", "implausible", "uncertain"):
         from tpmgen.output import progress
 
         progress(f"{args.image}: refused, {det.reason}")

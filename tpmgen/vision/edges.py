@@ -36,6 +36,7 @@ LOCATE_BAND_PX = (5.0, 3.0)  # inside, outside: the template's first fit, from t
 ITERATIONS = 4  # from the eq 52 pose the step fit converges in a few iterations
 TEMPLATE_ITERATIONS = 12  # the template starts from a pixel polygon
 MAX_BEND_RAD = math.radians(1.0)  # direction change between an edge's halves: not straight
+MAX_HALF_CONTRAST_CHANGE = 0.1  # an edge whose halves' contrasts differ more is not evenly lit
 MAX_CORRECTION_RAD = math.radians(0.5)  # a larger change means the fit went wrong: keep eq 52's
 
 
@@ -111,7 +112,8 @@ def _band_pixels(image: np.ndarray, segments, valid, in_px: float, out_px: float
 
 
 def fit_edges(image: np.ndarray, segments, valid: np.ndarray | None = None, sigma0: float = 1.2,
-              iterations: int = ITERATIONS, band: tuple[float, float] | None = None, sampler=None) -> list:
+              iterations: int = ITERATIONS, band: tuple[float, float] | None = None, sampler=None,
+              face_shading: bool = False) -> list:
     """Fits the blurred step along each segment (centre, tangent, outward normal, length) on the
     pixels of ``image``, all segments at once; an ``EdgeFit`` per segment, None where there are
     too few pixels or the fit fails. ``band`` = (inside, outside) extent of the pixels used
@@ -145,9 +147,15 @@ def fit_edges(image: np.ndarray, segments, valid: np.ndarray | None = None, sigm
     m = np.zeros(kn)
     sig = np.full(kn, float(sigma0))
     rt2pi = math.sqrt(2.0 * math.pi)
-    # Jacobian columns: the photometric basis 1, s, S, s S (the levels inside A(s) = P0 + P2 +
-    # (P1 + P3) s, outside B(s) = P0 + P1 s), then the line's offset e, slope m, and the blur.
-    jac = np.empty((kn, 7, pn))
+    # Jacobian columns: the photometric basis 1, s (the outside level B(s) = P0 + P1 s) and S f_j
+    # (the inside level A = B + sum_j P_{2+j} f_j: f = 1, s; with ``face_shading`` also s^2,
+    # d and d s, for a face whose light is not linear along the edge, such as a highlight), then
+    # the line's offset e, slope m, and the blur.
+    dn = d / max(in_px, 1.0)
+    face = [np.ones_like(sh), sh] + ([sh * sh, dn, dn * sh] if face_shading else [])
+    npho = 2 + len(face)
+    ie, im, isg = npho, npho + 1, npho + 2
+    jac = np.empty((kn, npho + 3, pn))
     jac[:, 0] = used
     jac[:, 1] = sh * used
 
@@ -161,18 +169,21 @@ def fit_edges(image: np.ndarray, segments, valid: np.ndarray | None = None, sigm
         S, ex = _sf(x)
         return c, x, S, ex
 
+    def amplitude(ph):
+        return sum(ph[:, 2 + j : 3 + j] * f for j, f in enumerate(face))
+
     c, x, S, _ = step_fn(e, m, sig)
-    jac[:, 2] = S * used
-    jac[:, 3] = jac[:, 2] * sh
-    b4 = jac[:, :4]
-    ph = solve(np.matmul(b4, b4.transpose(0, 2, 1)), np.matmul(b4, v[..., None])[..., 0])
+    for j, f in enumerate(face):
+        jac[:, 2 + j] = S * f * used
+    bp = jac[:, :npho]
+    ph = solve(np.matmul(bp, bp.transpose(0, 2, 1)), np.matmul(bp, v[..., None])[..., 0])
     wts = used
     ok = np.ones(kn, bool)
     jtj = None
     try:
         for it in range(iterations):
             c, x, S, ex = step_fn(e, m, sig)
-            amp = ph[:, 2:3] + ph[:, 3:4] * sh
+            amp = amplitude(ph)
             r = (v - (ph[:, :1] + ph[:, 1:2] * sh + S * amp)) * used
             if it == 2:
                 # heteroscedastic weights: texture outside, a uniform face inside. A pixel on the
@@ -188,29 +199,29 @@ def fit_edges(image: np.ndarray, segments, valid: np.ndarray | None = None, sigm
                 wts = used / (vin + (1.0 - S) ** 2 * np.maximum(vout - vin, 0.0))
                 wts *= (n_used / wts.sum(1))[:, None]
             k = amp * ex * (1.0 / rt2pi) / sig[:, None]  # -dI / d delta
-            jac[:, 2] = S
-            jac[:, 3] = S * sh
-            jac[:, 4] = k * c[:, None]
-            jac[:, 5] = jac[:, 4] * s
-            jac[:, 6] = k * x
+            for j, f in enumerate(face):
+                jac[:, 2 + j] = S * f
+            jac[:, ie] = k * c[:, None]
+            jac[:, im] = jac[:, ie] * s
+            jac[:, isg] = k * x
             jw = jac * wts[:, None, :]
             jtj = np.matmul(jw, jac.transpose(0, 2, 1))
             step = solve(jtj, np.matmul(jw, r[..., None])[..., 0])
-            ph = ph + step[:, :4]
-            e = e + step[:, 4]
-            m = m + step[:, 5]
-            sig = np.clip(sig + step[:, 6], 0.3, 4.0)
+            ph = ph + step[:, :npho]
+            e = e + step[:, ie]
+            m = m + step[:, im]
+            sig = np.clip(sig + step[:, isg], 0.3, 4.0)
             ok &= np.isfinite(e) & np.isfinite(m) & (np.abs(e) <= out_px)
             e, m = np.where(ok, e, 0.0), np.where(ok, m, 0.0)
         c, x, S, _ = step_fn(e, m, sig)
-        r = (v - (ph[:, :1] + ph[:, 1:2] * sh + S * (ph[:, 2:3] + ph[:, 3:4] * sh))) * used
-        var = (wts * r * r).sum(1) / np.maximum(n_used - 7, 1)
+        r = (v - (ph[:, :1] + ph[:, 1:2] * sh + S * amplitude(ph))) * used
+        var = (wts * r * r).sum(1) / np.maximum(n_used - (npho + 3), 1)
         cov = np.linalg.inv(jtj) * var[:, None, None]
     except np.linalg.LinAlgError:
         return out
     for i, k in enumerate(idx):
-        if ok[i] and cov[i, 5, 5] > 0:
-            out[k] = EdgeFit(float(e[i]), float(m[i]), float(cov[i, 5, 5]), float(sig[i]), math.sqrt(var[i]),
+        if ok[i] and cov[i, im, im] > 0:
+            out[k] = EdgeFit(float(e[i]), float(m[i]), float(cov[i, im, im]), float(sig[i]), math.sqrt(var[i]),
                              float(ph[i, 2]), int(n_used[i]))
     return out
 
@@ -273,11 +284,13 @@ class _Edge:
 class EdgeModel:
     """The straight edges of a template's outline, for angle refinement."""
 
-    def __init__(self, edges: list):
+    def __init__(self, edges: list, face_shading: bool = False):
         self.edges = edges
+        self.face_shading = face_shading
+        self.unevenly_lit = 0  # outline edges left out because the face's light changes along them
 
     @classmethod
-    def from_template(cls, image: np.ndarray, feats) -> "EdgeModel | None":
+    def from_template(cls, image: np.ndarray, feats, face_shading: bool = False) -> "EdgeModel | None":
         """Edges of an object template with at least 3 clean straight edges, else None."""
         if feats.kind != "object" or feats.polarity == 0:
             return None
@@ -289,18 +302,23 @@ class EdgeModel:
         # each edge; the fit that defines it is then made with the band centred on that line, as
         # the frame's fit will be (the template's edge placed by the pose), so that the band
         # reaches as far beyond the edge in both and the step model's bias cancels.
-        fits = fit_edges(img, segments, iterations=TEMPLATE_ITERATIONS, band=LOCATE_BAND_PX)
+        fits = fit_edges(img, segments, iterations=TEMPLATE_ITERATIONS, band=LOCATE_BAND_PX,
+                         face_shading=face_shading)
         for _ in range(2):  # twice: the second centres the band on the line it defines, to ~1e-4 deg
             segments = _centred(segments, fits)
-            fits = fit_edges(img, segments, iterations=TEMPLATE_ITERATIONS)
+            fits = fit_edges(img, segments, iterations=TEMPLATE_ITERATIONS, face_shading=face_shading)
         # each half on its own: a curved outline's halves point in different directions
         halves = [(mid + sgn * 0.25 * length * t, t, nrm, 0.5 * length) for mid, t, nrm, length in segments
                   for sgn in (-1.0, 1.0)]
-        half_fits = fit_edges(img, halves, iterations=TEMPLATE_ITERATIONS)
+        unevenly_lit = 0
+        half_fits = fit_edges(img, halves, iterations=TEMPLATE_ITERATIONS, face_shading=face_shading)
         for k, ((mid, t, nrm, length), fit) in enumerate(zip(segments, fits)):
             h1, h2 = half_fits[2 * k], half_fits[2 * k + 1]
             if fit is None or h1 is None or h2 is None or abs(fit.contrast) < max(8.0, 10.0 * fit.rms):
                 continue  # not a clean step
+            if abs(h1.contrast - h2.contrast) > MAX_HALF_CONTRAST_CHANGE * abs(fit.contrast):
+                unevenly_lit += 1
+                continue  # the face's light changes along it (a highlight, a shadow): its step is skewed
             if abs(math.atan(h1.m) - math.atan(h2.m)) > MAX_BEND_RAD:
                 continue  # not straight
             a = math.atan(fit.m)
@@ -314,7 +332,28 @@ class EdgeModel:
         dirs = np.array([math.atan2(e.tangent[1], e.tangent[0]) % math.pi for e in edges])
         if np.ptp(np.sort(dirs)) < math.radians(20.0):
             return None  # all edges nearly parallel: no rotation information beyond one line
-        return cls(edges)
+        model = cls(edges, face_shading)
+        model.unevenly_lit = unevenly_lit
+        return model
+
+    def symmetric(self, period_rad: float, tolerance_rad: float = math.radians(0.5)) -> "EdgeModel":
+        """The edges with their directions made exactly ``period_rad`` apart (the object's symmetry):
+        each edge's direction mod the period is replaced by their mean, which averages the taught
+        frame's noise over the edges. Unchanged if the directions do not agree within ``tolerance_rad``."""
+        dirs = np.array([math.atan2(e.tangent[1], e.tangent[0]) for e in self.edges])
+        phase = np.exp(1j * dirs * (2 * math.pi / period_rad))
+        mean = float(np.angle(phase.mean())) * period_rad / (2 * math.pi)
+        dev = (dirs - mean + period_rad / 2) % period_rad - period_rad / 2
+        if np.max(np.abs(dev)) > tolerance_rad:
+            return self
+        edges = []
+        for e, dv in zip(self.edges, dev):
+            c, s = math.cos(-dv), math.sin(-dv)
+            rot = np.array([[c, -s], [s, c]])
+            edges.append(_Edge(e.centre, rot @ e.tangent, rot @ e.normal, e.length))
+        model = EdgeModel(edges, self.face_shading)
+        model.unevenly_lit = self.unevenly_lit
+        return model
 
     def angle_correction(self, image: np.ndarray, angle_rad: float, x: float, y: float,
                          valid: np.ndarray | None = None, sampler=None) -> float | None:
@@ -328,7 +367,8 @@ class EdgeModel:
         pos = np.array([x, y], float)
         ms, ws = [], []
         segments = [(rot @ e.centre + pos, rot @ e.tangent, rot @ e.normal, e.length) for e in self.edges]
-        for edge, fit in zip(self.edges, fit_edges(image, segments, valid, sampler=sampler)):
+        for edge, fit in zip(self.edges, fit_edges(image, segments, valid, sampler=sampler,
+                                                         face_shading=self.face_shading)):
             if fit is None:
                 continue
             # the line's direction is t + m n: a rotation by atan(m) towards n

@@ -17,7 +17,7 @@ from dataclasses import asdict, dataclass, field
 import cv2
 import numpy as np
 
-from tpmgen.vision.align import AlignLevel, _sample, align, smooth
+from tpmgen.vision.align import AlignLevel, _sample, align, robust_align, smooth
 from tpmgen.vision.edges import EdgeModel
 from tpmgen.vision.errors import VisionInputError
 from tpmgen.vision.grayscale import LazyGray
@@ -79,7 +79,7 @@ class Detection:
     mode: str = "full"  # "full" search or "track" (near a prediction)
     t_s: float | None = None  # the frame's capture time
     period_deg: float = 360.0
-    quality: str = "ok"  # "ok", "weak" (score below min_score), "ambiguous", "implausible"
+    quality: str = "ok"  # "ok", "weak" (score below min_score), "ambiguous", "implausible", "uncertain"
     reason: str = ""  # why it was not found (empty when found)
     second_score: float | None = None  # eq 52 of the best distinct other match (full search)
     scale: float | None = None  # the template scale that fits best (1: as the calibration predicts)
@@ -135,12 +135,16 @@ class Matcher:
         self.track_angle_rad = math.radians(track_angle_deg)
         self.max_candidates = int(max_candidates)
         self.fallback = bool(fallback)
+
         image, feats = self.space.prepare_template(template)
+        taught_image, taught_feats = image, feats
         if symmetrize and feats.kind == "object" and feats.symmetry > 1:
             image, feats = symmetrized(image, feats)
         self.features = feats
         # straight outline edges refine the angle (None: not an object with straight edges)
-        self.edges = EdgeModel.from_template(image, feats) if edge_refine and feats.uniform else None
+        self.edges = None
+        if edge_refine and feats.uniform:
+            self.edges = self._edge_model(image, feats, taught_image, taught_feats)
         self.period = 2 * math.pi / feats.symmetry
         self.radius = feats.radius_px
         top = 0
@@ -160,6 +164,19 @@ class Matcher:
             ref_l = (level_coord(ref[0], lv), level_coord(ref[1], lv))
             self.levels.append(AlignLevel.build(img_l, sup_l > 0.75, ref_l))
         self._build_rotations(image, feats)
+
+    @staticmethod
+    def _edge_model(image, feats, taught_image, taught_feats):
+        """The outline's edges for the angle. Evenly lit, those of the (symmetrized) template:
+        the averaging lessens the taught frame's noise. If the taught face's light changes along
+        an edge (a highlight), that edge is left out, the others are fitted with a face level
+        that may vary along and across them, and are made exactly one symmetry period apart:
+        averaging the template's rotations would spread the highlight onto every edge."""
+        taught = EdgeModel.from_template(taught_image, taught_feats)
+        if taught is None or taught.unevenly_lit == 0:
+            return EdgeModel.from_template(image, feats) if image is not taught_image else taught
+        shaded = EdgeModel.from_template(taught_image, taught_feats, face_shading=True) or taught
+        return shaded.symmetric(2 * math.pi / feats.symmetry) if feats.symmetry > 1 else shaded
 
     def _build_rotations(self, image: np.ndarray, feats) -> None:
         """Rotated templates at the top level over one symmetry period."""
@@ -288,6 +305,13 @@ class Matcher:
             det.second_score = float(second.score)
         if cand.score < self.min_score:
             det.quality, det.reason = "weak", f"best score {cand.score:.4f} is below {self.min_score}"
+            return det
+        if self.features.ragged:
+            det.found, det.quality = False, "uncertain"
+            det.reason = (f"uncertain: the template's outline is ragged (a mean gap of "
+                          f"{self.features.outline_gap_px:.1f} px to its convex hull, where the object looks like "
+                          f"the background), so its reference point is not known to 0.2 mm; teach it with an ROI "
+                          f"on a distinct feature (--kind patch), or on a background it stands out from")
             return det
         if second is not None and second.score >= self.min_score and second.score >= cand.score - AMBIGUITY_MARGIN:
             u2, v2 = self.space.to_pixel(second.x, second.y)
@@ -440,6 +464,11 @@ class Matcher:
                                   res.score)
             angle = res.angle_rad
             px, py = level0_coord(res.x, lv), level0_coord(res.y, lv)
+        if res.score >= ABANDON_SCORE:  # pixels the template does not explain stop pulling the pose
+            valid0 = None if bool(np.all(valids[0] > 0)) else valids[0]
+            sm0 = smooth(wins[0])
+            angle, px, py = robust_align(self.levels[0], sm0, valid0, angle, px, py)
+            res = align(self.levels[0], sm0, valid0, angle, px, py, max_iter=0, image_raw=wins[0])
         out = _Candidate(x0 + px, y0 + py, angle, res.score)
         out.window = (wins[0], valids[0], (x0, y0))
         return out

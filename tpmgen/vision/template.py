@@ -50,6 +50,13 @@ class TemplateFeatures:
     reason: str = ""  # why this kind (what the segmentation found)
     coverage: np.ndarray | None = field(default=None, repr=False)  # object: sub-pixel coverage 0..1
     uniform: bool = True  # object: a plain face, perhaps with a highlight (its outline's edges are clean steps)
+    outline_gap_px: float | None = None  # object: mean gap between its outline and its convex hull
+
+    @property
+    def ragged(self) -> bool:
+        """An object whose outline is notched where its face looks like the background: its
+        reference point is not known to the targets' accuracy, and locate refuses its matches."""
+        return self.kind == "object" and self.outline_gap_px is not None and self.outline_gap_px > RAGGED_GAP_PX
 
     @property
     def period_deg(self) -> float:
@@ -336,6 +343,23 @@ def _local_coverage(img: np.ndarray, blob: np.ndarray, valid: np.ndarray) -> np.
     return out
 
 
+RAGGED_GAP_PX = 1.0  # mean gap (px) between an object's outline and its convex hull: ragged above
+
+
+def outline_gap_px(coverage: np.ndarray) -> float:
+    """The mean gap between an object's outline (coverage 0.5) and its convex hull, in pixels:
+    the hull's area less the object's, over the hull's perimeter. A straight-sided or smoothly
+    curved outline gives a fraction of a pixel; one notched wherever the face looks like the
+    background (a texture about the belt's grey) a pixel or more."""
+    blob = (coverage > 0.5).astype(np.uint8)
+    cnts, _ = cv2.findContours(blob, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    if not cnts:
+        return 0.0
+    hull = cv2.convexHull(max(cnts, key=cv2.contourArea))
+    return float((cv2.contourArea(hull) - cv2.contourArea(max(cnts, key=cv2.contourArea)))
+                 / max(cv2.arcLength(hull, True), 1.0))
+
+
 def _filled(mask: np.ndarray) -> np.ndarray:
     """The largest connected part of ``mask`` with its holes filled."""
     n, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
@@ -408,6 +432,7 @@ def analyze(image: np.ndarray, valid: np.ndarray | None = None, symmetry: int | 
     valid = np.ones((h, w), bool) if valid is None else valid.astype(bool)
     yy, xx = np.mgrid[0:h, 0:w]
     coverage, uniform, polarity = None, True, 0
+    gap = None
     if kind == "patch":
         seg = Segmentation(None, "a patch was asked for (--kind patch)")
     else:
@@ -428,6 +453,11 @@ def analyze(image: np.ndarray, valid: np.ndarray | None = None, symmetry: int | 
         support = (cv2.dilate(blob.astype(np.uint8), np.ones((band, band), np.uint8)) > 0) & valid
         kind_used, polarity = "object", seg.polarity
         reason = seg.reason + (", a plain face" if uniform else ", a printed or textured face")
+        gap = outline_gap_px(coverage)
+        if gap > RAGGED_GAP_PX:
+            reason += (f"; but its outline is ragged (a mean gap of {gap:.1f} px to its convex hull, where the "
+                       f"face looks like the background), so its reference point is uncertain by up to a "
+                       f"pixel and locate refuses its matches")
     else:
         kind_used = "patch"
         reason = seg.reason if kind == "patch" else f"a patch (reference: the ROI centre), because {seg.reason}"
@@ -448,7 +478,7 @@ def analyze(image: np.ndarray, valid: np.ndarray | None = None, symmetry: int | 
     if plain and not uniform:
         reason = reason.replace("a printed or textured face", "a plain face with a highlight")
     return TemplateFeatures(kind_used, reference, support_u8, int(symmetry), polarity, radius, reason,
-                            None if coverage is None else coverage.astype(np.float32), bool(plain))
+                            None if coverage is None else coverage.astype(np.float32), bool(plain), gap)
 
 
 def parse_roi(text: str) -> tuple[int, int, int, int]:
@@ -508,7 +538,8 @@ class Template:
                "reference_px": list(f.reference_px),
                "reference_in_source_px": [self.roi[0] + f.reference_px[0], self.roi[1] + f.reference_px[1]],
                "symmetry": f.symmetry, "period_deg": f.period_deg, "polarity": f.polarity,
-               "radius_px": f.radius_px, "source": self.source}
+               "radius_px": f.radius_px, "source": self.source, "outline_gap_px": f.outline_gap_px,
+               "reference_uncertain": f.ragged}
         if self.plane_view is not None:
             out["plane_view"] = self.plane_view
         return out
@@ -560,7 +591,8 @@ class Template:
                 raise ValueError(f"kind {kind!r} is neither 'object' nor 'patch'")
             feats = TemplateFeatures(kind, tuple(float(v) for v in meta["reference_px"]), support,
                                      int(meta["symmetry"]), int(meta["polarity"]), float(meta["radius_px"]),
-                                     str(meta.get("kind_reason", "")), coverage, bool(meta.get("plain_face", True)))
+                                     str(meta.get("kind_reason", "")), coverage, bool(meta.get("plain_face", True)),
+                                     None if meta.get("outline_gap_px") is None else float(meta["outline_gap_px"]))
             roi = tuple(int(v) for v in meta["roi"])
             size = tuple(int(v) for v in meta.get("source_size") or []) or None
         except (KeyError, TypeError, ValueError) as exc:

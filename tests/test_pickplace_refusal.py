@@ -30,3 +30,21 @@ def test_a_refused_object_is_skipped_and_logged(cell, monkeypatch, caplog):
     assert any("vision refused" in m for m in caplog.messages)
     out = pp_run.summarize([r], cell.cfg, 0, 0.0)
     assert out["skipped"] == 1 and out["per_run"][0]["skipped"] is True
+
+
+def test_an_object_with_a_ragged_outline_is_skipped(cell, monkeypatch):
+    """A template whose outline was measured as ragged (here: its recorded gap set to 2 px) has an
+    uncertain reference point: pick-and-place leaves the object, with the reason."""
+    from dataclasses import replace
+
+    teach = pp_run._teach
+
+    def ragged(c, radius_m, rng):
+        m = teach(c, radius_m, rng)
+        m.features = replace(m.features, outline_gap_px=2.0)
+        return m
+
+    monkeypatch.setattr(pp_run, "_teach", ragged)
+    r = pp_run.run_once(cell, 0, np.random.default_rng(5), radius_m=0.05)
+    assert r.skipped and not r.success
+    assert "vision refused" in r.reason and "uncertain" in r.reason and "ragged" in r.reason

@@ -270,18 +270,24 @@ def _general_step(level: AlignLevel, image_smooth: np.ndarray, valid: np.ndarray
 
 
 ROBUST_C = 4.685  # Tukey's biweight constant (95 % efficiency on Gaussian residuals), in robust sigmas
+ROBUST_POINTS = 12000  # alignment points it uses (an even subset)
 
 
 def robust_align(level: AlignLevel, image_smooth: np.ndarray, valid: np.ndarray | None, angle_rad: float,
-                 x: float, y: float, iterations: int = 5) -> tuple[float, float, float]:
+                 x: float, y: float, iterations: int = 4) -> tuple[float, float, float]:
     """Re-weighted Gauss-Newton steps from an eq 52 pose: (angle, x, y). The residual of the
     light model is weighted by Tukey's biweight on its robust scale, so that pixels the
     template does not explain (a highlight that stays under the lamp, belt texture or stripes
     that do not move with the object, a print's part that looks like the belt) stop pulling
     the pose; pixels the template explains keep their weight."""
-    rel = level.rel
+    cached = level.__dict__.get("_robust")
+    if cached is None:  # an even subset of the alignment points, for speed
+        n = len(level.rel)
+        idx = np.unique(np.linspace(0, n - 1, min(n, ROBUST_POINTS)).astype(int))
+        cached = level.__dict__["_robust"] = (level.rel[idx], level.photometric[idx],
+                                               np.ascontiguousarray(np.hstack([level.photometric[idx], level.sd[idx]])))
+    rel, phi, level_m = cached
     theta, tx, ty = float(angle_rad), float(x), float(y)
-    phi, sd = level.photometric, level.sd
     gain = None
     for _ in range(iterations):
         c, s = math.cos(theta), math.sin(theta)
@@ -305,9 +311,10 @@ def robust_align(level: AlignLevel, image_smooth: np.ndarray, valid: np.ndarray 
         wts = np.where(ok & (np.abs(u) < 1.0), (1.0 - u * u) ** 2, 0.0)
         if abs(gain) < 1e-6:
             break
-        a = np.hstack([phi, gain * sd])
-        aw = a * wts[:, None]
-        sol = np.linalg.solve(aw.T @ a + 1e-9 * np.eye(9), aw.T @ iw)
+        # the normal equations of [phi, gain sd] from those of [phi, sd]
+        scale = np.r_[np.ones(6), np.full(3, gain)]
+        mw = level_m * wts[:, None]
+        sol = np.linalg.solve((mw.T @ level_m) * np.outer(scale, scale) + 1e-9 * np.eye(9), (mw.T @ iw) * scale)
         coef, dp = sol[:6], sol[6:]
         gain = float(coef[3])
         dth, dtx, dty = (float(v) for v in dp)

@@ -290,7 +290,8 @@ class EdgeModel:
         self.unevenly_lit = 0  # outline edges left out because the face's light changes along them
 
     @classmethod
-    def from_template(cls, image: np.ndarray, feats, face_shading: bool = False) -> "EdgeModel | None":
+    def from_template(cls, image: np.ndarray, feats, face_shading: bool = False,
+                      drop_unevenly_lit: bool = True) -> "EdgeModel | None":
         """Edges of an object template with at least 3 clean straight edges, else None."""
         if feats.kind != "object" or feats.polarity == 0:
             return None
@@ -311,12 +312,15 @@ class EdgeModel:
         halves = [(mid + sgn * 0.25 * length * t, t, nrm, 0.5 * length) for mid, t, nrm, length in segments
                   for sgn in (-1.0, 1.0)]
         unevenly_lit = 0
+        self_ratios = []
         half_fits = fit_edges(img, halves, iterations=TEMPLATE_ITERATIONS, face_shading=face_shading)
         for k, ((mid, t, nrm, length), fit) in enumerate(zip(segments, fits)):
             h1, h2 = half_fits[2 * k], half_fits[2 * k + 1]
+            if fit is not None and h1 is not None and h2 is not None:
+                self_ratios.append(abs(h1.contrast - h2.contrast) / max(abs(fit.contrast), 1e-9))
             if fit is None or h1 is None or h2 is None or abs(fit.contrast) < max(8.0, 10.0 * fit.rms):
                 continue  # not a clean step
-            if abs(h1.contrast - h2.contrast) > MAX_HALF_CONTRAST_CHANGE * abs(fit.contrast):
+            if drop_unevenly_lit and abs(h1.contrast - h2.contrast) > MAX_HALF_CONTRAST_CHANGE * abs(fit.contrast):
                 unevenly_lit += 1
                 continue  # the face's light changes along it (a highlight, a shadow): its step is skewed
             if abs(math.atan(h1.m) - math.atan(h2.m)) > MAX_BEND_RAD:
@@ -334,6 +338,7 @@ class EdgeModel:
             return None  # all edges nearly parallel: no rotation information beyond one line
         model = cls(edges, face_shading)
         model.unevenly_lit = unevenly_lit
+        model.half_contrast_changes = self_ratios
         return model
 
     def symmetric(self, period_rad: float, tolerance_rad: float = math.radians(0.5)) -> "EdgeModel":

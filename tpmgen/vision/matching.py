@@ -167,16 +167,17 @@ class Matcher:
 
     @staticmethod
     def _edge_model(image, feats, taught_image, taught_feats):
-        """The outline's edges for the angle. Evenly lit, those of the (symmetrized) template:
-        the averaging lessens the taught frame's noise. If the taught face's light changes along
-        an edge (a highlight), that edge is left out, the others are fitted with a face level
-        that may vary along and across them, and are made exactly one symmetry period apart:
-        averaging the template's rotations would spread the highlight onto every edge."""
-        taught = EdgeModel.from_template(taught_image, taught_feats)
-        if taught is None or taught.unevenly_lit == 0:
-            return EdgeModel.from_template(image, feats) if image is not taught_image else taught
-        shaded = EdgeModel.from_template(taught_image, taught_feats, face_shading=True) or taught
-        return shaded.symmetric(2 * math.pi / feats.symmetry) if feats.symmetry > 1 else shaded
+        """The outline's edges for the angle. A plain face: those of the (symmetrized) template,
+        the averaging lessens the taught frame's noise. A face with a highlight: those of the
+        taught template, fitted with a face level that may vary along and across them, an edge
+        along which the light changes (the highlight's) left out, the rest made exactly one
+        symmetry period apart; averaging the rotations would spread the highlight onto every edge."""
+        if not taught_feats.highlight:
+            return EdgeModel.from_template(image, feats, drop_unevenly_lit=False)
+        taught = EdgeModel.from_template(taught_image, taught_feats, face_shading=True)
+        if taught is None:
+            return EdgeModel.from_template(image, feats, drop_unevenly_lit=False)
+        return taught.symmetric(2 * math.pi / feats.symmetry) if feats.symmetry > 1 else taught
 
     def _build_rotations(self, image: np.ndarray, feats) -> None:
         """Rotated templates at the top level over one symmetry period."""
@@ -464,7 +465,9 @@ class Matcher:
                                   res.score)
             angle = res.angle_rad
             px, py = level0_coord(res.x, lv), level0_coord(res.y, lv)
-        if res.score >= ABANDON_SCORE:  # pixels the template does not explain stop pulling the pose
+        if self.edges is None and res.score >= ABANDON_SCORE:
+            # eq 52 gives the angle (no straight outline edges refine it): pixels the template does
+            # not explain (the belt in a patch, stripes, a print's parts like the belt) stop pulling it
             valid0 = None if bool(np.all(valids[0] > 0)) else valids[0]
             sm0 = smooth(wins[0])
             angle, px, py = robust_align(self.levels[0], sm0, valid0, angle, px, py)

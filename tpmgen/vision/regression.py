@@ -76,6 +76,30 @@ SCENE_CLASSES = {c.name: c for c in (
 )}
 
 
+def _glossy_at(hx, hy, sigma=0.012):
+    return lambda x, y, a: Placed(Hexagon(x, y, a, 0.05, 0.008), Highlight(hx, hy, sigma))
+
+
+# Variants of the classes above that the tests do not use (another stripe pitch and angle,
+# another highlight place and size, other photographs printed to the edge, a coarser checker):
+# for checking that a change holds for the class, not for its example (bench/bench_vision_robust.py).
+VARIANT_CLASSES = {c.name: c for c in (
+    SceneClass("striped-belt-5mm-60deg", "a photo card on a belt striped at 60 deg, 5 mm period", _card("photo", 1),
+               belt=StripedBelt(stripe_period_m=0.005, stripe_angle_deg=60.0)),
+    SceneClass("striped-belt-12mm-10deg", "a label on a belt striped at 10 deg, 12 mm period, contrast 0.5",
+               _card("label", 4, 0.08, 0.05),
+               belt=StripedBelt(stripe_period_m=0.012, stripe_angle_deg=10.0, stripe_contrast=0.5)),
+    SceneClass("glossy-highlight-centre", "the glossy prism, the highlight under the camera's centre",
+               _glossy_at(0.0, 0.0)),
+    SceneClass("glossy-highlight-wide", "the glossy prism, a wider highlight (20 mm) elsewhere", _glossy_at(-0.04, 0.03, 0.02)),
+    SceneClass("photo-bleed-astronaut", "another photograph printed to the edge", _card("photo-bleed", 0),
+               expect_kind="patch"),
+    SceneClass("photo-bleed-chelsea", "a third photograph printed to the edge, a smaller card",
+               _card("photo-bleed", 2, 0.07, 0.05), expect_kind="patch"),
+)}
+ALL_CLASSES = {**SCENE_CLASSES, **VARIANT_CLASSES}
+
+
 def render(cell, sc: SceneClass, placed: Placed | None, rng) -> np.ndarray:
     scene = Scene(objects=(), belt=sc.belt, lighting=sc.lighting, sensor=cell.scene.sensor,
                   supersample=cell.scene.supersample)
@@ -129,7 +153,7 @@ def teach(cell, sc: SceneClass, rng, kind: str = "auto") -> Taught:
 
 def run_class(cell, name: str, trials: int, rng, empty_frames: int = 1) -> dict:
     """Teaches ``name``'s object and locates it at ``trials`` random poses; see the module doc."""
-    sc = SCENE_CLASSES[name]
+    sc = ALL_CLASSES[name]
     taught = teach(cell, sc, rng)
     rows = []
     for k in range(trials):

@@ -51,6 +51,7 @@ class TemplateFeatures:
     coverage: np.ndarray | None = field(default=None, repr=False)  # object: sub-pixel coverage 0..1
     uniform: bool = True  # object: a plain face, perhaps with a highlight (its outline's edges are clean steps)
     outline_gap_px: float | None = None  # object: mean gap between its outline and its convex hull
+    highlight: bool = False  # object: a plain face but for a bright or dark spot (a specular highlight)
 
     @property
     def ragged(self) -> bool:
@@ -455,10 +456,15 @@ def analyze(image: np.ndarray, valid: np.ndarray | None = None, symmetry: int | 
         reason = seg.reason + (", a plain face" if uniform else ", a printed or textured face")
         gap = outline_gap_px(coverage)
         if gap > RAGGED_GAP_PX:
-            reason += (f"; but its outline is ragged (a mean gap of {gap:.1f} px to its convex hull, where the "
-                       f"face looks like the background), so its reference point is uncertain by up to a "
-                       f"pixel and locate refuses its matches")
-    else:
+            ragged = (f"its outline is ragged (a mean gap of {gap:.1f} px to its convex hull, where the face "
+                      f"looks like the background), so its centroid is uncertain by up to a pixel")
+            if kind == "auto" and seg.polarity != 0:
+                # it stands out by its grey level: the ROI's pattern locates it as a patch
+                seg = Segmentation(None, ragged)
+                coverage, uniform, polarity, gap = None, True, 0, None
+            else:  # told from the background by its texture alone, or asked for as an object
+                reason += f"; but {ragged}, and locate refuses its matches"
+    if seg.blob is None:
         kind_used = "patch"
         reason = seg.reason if kind == "patch" else f"a patch (reference: the ROI centre), because {seg.reason}"
         reference = ((w - 1) / 2.0, (h - 1) / 2.0)
@@ -478,7 +484,8 @@ def analyze(image: np.ndarray, valid: np.ndarray | None = None, symmetry: int | 
     if plain and not uniform:
         reason = reason.replace("a printed or textured face", "a plain face with a highlight")
     return TemplateFeatures(kind_used, reference, support_u8, int(symmetry), polarity, radius, reason,
-                            None if coverage is None else coverage.astype(np.float32), bool(plain), gap)
+                            None if coverage is None else coverage.astype(np.float32), bool(plain), gap,
+                            bool(plain and not uniform))
 
 
 def parse_roi(text: str) -> tuple[int, int, int, int]:
@@ -539,7 +546,7 @@ class Template:
                "reference_in_source_px": [self.roi[0] + f.reference_px[0], self.roi[1] + f.reference_px[1]],
                "symmetry": f.symmetry, "period_deg": f.period_deg, "polarity": f.polarity,
                "radius_px": f.radius_px, "source": self.source, "outline_gap_px": f.outline_gap_px,
-               "reference_uncertain": f.ragged}
+               "reference_uncertain": f.ragged, "highlight": f.highlight}
         if self.plane_view is not None:
             out["plane_view"] = self.plane_view
         return out
@@ -592,7 +599,8 @@ class Template:
             feats = TemplateFeatures(kind, tuple(float(v) for v in meta["reference_px"]), support,
                                      int(meta["symmetry"]), int(meta["polarity"]), float(meta["radius_px"]),
                                      str(meta.get("kind_reason", "")), coverage, bool(meta.get("plain_face", True)),
-                                     None if meta.get("outline_gap_px") is None else float(meta["outline_gap_px"]))
+                                     None if meta.get("outline_gap_px") is None else float(meta["outline_gap_px"]),
+                                     bool(meta.get("highlight", False)))
             roi = tuple(int(v) for v in meta["roi"])
             size = tuple(int(v) for v in meta.get("source_size") or []) or None
         except (KeyError, TypeError, ValueError) as exc:

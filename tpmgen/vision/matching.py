@@ -465,9 +465,9 @@ class Matcher:
                                   res.score)
             angle = res.angle_rad
             px, py = level0_coord(res.x, lv), level0_coord(res.y, lv)
-        if self.edges is None and res.score >= ABANDON_SCORE:
-            # eq 52 gives the angle (no straight outline edges refine it): pixels the template does
-            # not explain (the belt in a patch, stripes, a print's parts like the belt) stop pulling it
+        if not self.features.uniform and res.score >= ABANDON_SCORE:
+            # not a plain face (a print, a texture, a patch): eq 52 gives the angle, and pixels the
+            # template does not explain (the belt in a patch, stripes, parts like the belt) stop pulling it
             valid0 = None if bool(np.all(valids[0] > 0)) else valids[0]
             sm0 = smooth(wins[0])
             angle, px, py = robust_align(self.levels[0], sm0, valid0, angle, px, py)

@@ -52,7 +52,8 @@ def main() -> int:
         res = run_class(cell, name, args.trials, np.random.default_rng(args.seed))
         res["wall_s"] = time.perf_counter() - t0
         rows.append(res)
-        print(f"{name}: {res['found']}/{res['trials']} found, {res['refused']} refused, max {res['max_err_xy_m'] * 1e3:.3f} mm, "
+        print(f"{name}: {res['found']}/{res['trials']} found, {res['refused']} refused, "
+              f"max {res['max_err_xy_m'] * 1e3:.3f} mm, "
               f"{res['max_err_angle_deg']:.4f} deg ({res['wall_s']:.0f} s)", file=sys.stderr)
     if args.json:
         print(json.dumps({"targets": TARGETS, "trials": args.trials, "seed": args.seed, "classes": rows},

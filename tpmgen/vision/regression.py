@@ -10,8 +10,10 @@ calibration's grid frame. The truth of an object template is the object's centre
 centroid); that of a patch is the belt point the ROI centre showed when it was taught, carried
 with the object. ``empty`` frames (the same belt and light, nothing on it) must find nothing.
 
-Targets (``TARGETS``): position <= 0.2 mm, angle <= 0.05 deg, every object found (or refused
-with a reason, which counts as not found), no find on an empty belt.
+Targets (``TARGETS``): position <= 0.2 mm, angle <= 0.05 deg, every object found, no find on an
+empty belt. A class whose template cannot give its reference point to that accuracy
+(``expect_refused``: an outline notched wherever the face looks like the belt) meets its
+target when every match is refused with a reason and none is reported.
 """
 
 from __future__ import annotations
@@ -42,6 +44,7 @@ class SceneClass:
     roi_margin_px: int = 12
     cut_px: int = 0  # > 0: the ROI's right side cuts this far into the object (an occluded template)
     expect_kind: str = "object"
+    expect_refused: bool = False  # its matches are refused with a reason (a ragged outline)
 
 
 def _card(face, seed=0, width=0.086, length=0.054, highlight=None):
@@ -54,7 +57,8 @@ def _glossy_hexagon(x, y, a):
 
 SCENE_CLASSES = {c.name: c for c in (
     SceneClass("photo-card", "a card with a printed photograph and a white margin, textured belt", _card("photo", 0)),
-    SceneClass("photo-bleed", "a photograph printed to the card's edge, textured belt", _card("photo-bleed", 1)),
+    SceneClass("photo-bleed", "a photograph printed to the card's edge, textured belt (a patch: its outline is "
+               "not closed)", _card("photo-bleed", 1), expect_kind="patch"),
     SceneClass("label", "a label with text and a logo, textured belt", _card("label", 2, 0.08, 0.05)),
     SceneClass("glossy", "a hexagonal prism with a specular highlight fixed under the lamp", _glossy_hexagon),
     SceneClass("striped-belt", "a photo card on a striped belt (stripes at 30 deg, 8 mm period)",
@@ -63,13 +67,38 @@ SCENE_CLASSES = {c.name: c for c in (
                belt=Belt(color_bgr=(24.0, 24.0, 26.0), texture_contrast=0.2)),
     SceneClass("darker-than-belt", "a plain dark plate on a light belt", _card("dark", 0, 0.07, 0.045),
                belt=Belt(color_bgr=(150.0, 158.0, 152.0), texture_contrast=0.08)),
-    SceneClass("same-grey-texture", "a fine checker whose mean is the belt's grey, textured belt",
-               _card("checker", 0, 0.07, 0.05)),
+    SceneClass("same-grey-texture", "a fine checker whose mean is the belt's grey, textured belt (refused)",
+               _card("checker", 0, 0.07, 0.05), expect_refused=True),
     SceneClass("cut-by-roi", "a photo card taught with the ROI cutting 25 px into it (a patch)", _card("photo", 3),
                cut_px=25, expect_kind="patch"),
     SceneClass("uneven-light", "a photo card under strongly uneven light (gradient 2.5/m, vignetting 0.6)",
                _card("photo", 0), lighting=Lighting(gradient_per_m=(2.5, -2.0), vignetting=0.6)),
 )}
+
+
+def _glossy_at(hx, hy, sigma=0.012):
+    return lambda x, y, a: Placed(Hexagon(x, y, a, 0.05, 0.008), Highlight(hx, hy, sigma))
+
+
+# Variants of the classes above that the tests do not use (another stripe pitch and angle,
+# another highlight place and size, other photographs printed to the edge, a coarser checker):
+# for checking that a change holds for the class, not for its example (bench/bench_vision_robust.py).
+VARIANT_CLASSES = {c.name: c for c in (
+    SceneClass("striped-belt-5mm-60deg", "a photo card on a belt striped at 60 deg, 5 mm period", _card("photo", 1),
+               belt=StripedBelt(stripe_period_m=0.005, stripe_angle_deg=60.0)),
+    SceneClass("striped-belt-12mm-10deg", "a label on a belt striped at 10 deg, 12 mm period, contrast 0.5",
+               _card("label", 4, 0.08, 0.05),
+               belt=StripedBelt(stripe_period_m=0.012, stripe_angle_deg=10.0, stripe_contrast=0.5)),
+    SceneClass("glossy-highlight-centre", "the glossy prism, the highlight under the camera's centre",
+               _glossy_at(0.0, 0.0)),
+    SceneClass("glossy-highlight-wide", "the glossy prism, a wider highlight (20 mm) elsewhere",
+               _glossy_at(-0.04, 0.03, 0.02)),
+    SceneClass("photo-bleed-astronaut", "another photograph printed to the edge", _card("photo-bleed", 0),
+               expect_kind="patch"),
+    SceneClass("photo-bleed-chelsea", "a third photograph printed to the edge, a smaller card",
+               _card("photo-bleed", 2, 0.07, 0.05), expect_kind="patch"),
+)}
+ALL_CLASSES = {**SCENE_CLASSES, **VARIANT_CLASSES}
 
 
 def render(cell, sc: SceneClass, placed: Placed | None, rng) -> np.ndarray:
@@ -125,7 +154,7 @@ def teach(cell, sc: SceneClass, rng, kind: str = "auto") -> Taught:
 
 def run_class(cell, name: str, trials: int, rng, empty_frames: int = 1) -> dict:
     """Teaches ``name``'s object and locates it at ``trials`` random poses; see the module doc."""
-    sc = SCENE_CLASSES[name]
+    sc = ALL_CLASSES[name]
     taught = teach(cell, sc, rng)
     rows = []
     for k in range(trials):
@@ -148,7 +177,11 @@ def run_class(cell, name: str, trials: int, rng, empty_frames: int = 1) -> dict:
            "max_err_angle_deg": max((r["err_angle_deg"] for r in found), default=float("nan")),
            "empty_frames": empty_frames, "empty_false_finds": sum(d.found for d in empty),
            "empty_best_score": max((d.score for d in empty), default=0.0), "per_trial": rows}
-    out["targets_met"] = bool(out["found"] == trials and out["empty_false_finds"] == 0 and found
-                              and out["max_err_xy_m"] <= TARGETS["max_err_xy_m"]
-                              and out["max_err_angle_deg"] <= TARGETS["max_err_angle_deg"])
+    out["refused"] = sum(r["quality"] in ("ambiguous", "implausible", "uncertain") for r in rows)
+    if sc.expect_refused:  # every match refused with a reason, none reported
+        out["targets_met"] = bool(out["refused"] == trials and not found and out["empty_false_finds"] == 0)
+    else:
+        out["targets_met"] = bool(out["found"] == trials and out["empty_false_finds"] == 0 and found
+                                  and out["max_err_xy_m"] <= TARGETS["max_err_xy_m"]
+                                  and out["max_err_angle_deg"] <= TARGETS["max_err_angle_deg"])
     return out

@@ -36,10 +36,12 @@ fuzz: setup
 clean:
 	rm -rf build .pytest_cache
 
-# The full mutation campaign of symbolic/, the model blocks and templates/ (hours on 2 cores;
-# docs/mutation.md). One mutant at a time in a temporary copy of the tree.
+# The full mutation campaign of symbolic/, the model blocks and templates/ (docs/mutation.md):
+# Python mutants in forked children of one worker ($(JOBS) side by side), template mutants
+# regenerated and run against the firmware tests. RESUME=1 keeps the record's results.
 mutate: setup
-	$(PY) scripts/mutate.py --record bench/results/mutation/campaign.json
+	$(PY) scripts/mutate.py --jobs $(JOBS) --record bench/results/mutation/campaign.json \
+		$(if $(RESUME),--resume bench/results/mutation/campaign.json)
 
 # docs/traceability.md from the markers in the code and tests; CI checks it with --check.
 traceability: $(STAMP)

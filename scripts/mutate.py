@@ -68,6 +68,21 @@ PYTHON_TESTS = (
     "tests/test_trajectory.py",
     "tests/test_controller_closed_loop.py",
 )
+# The tests a Python mutant runs by default (no baseline line map, --map): the independent
+# oracles and the model's fast tests. Each mutant runs them in the order of
+# _tests_for(), those that name its module first, until one fails.
+ORACLE_TESTS = (
+    "tests/oracles/test_oracle_controller_formulas.py",
+    "tests/oracles/test_oracle_valve_and_feedforward.py",
+    "tests/oracles/test_oracle_model_blocks.py",
+    "tests/test_kinematics.py",
+    "tests/test_pneumatics.py",
+    "tests/test_trajectory.py",
+    "tests/test_fuzzy_type_reduction.py",
+    "tests/test_fuzzy_stfsmc.py",
+    "tests/test_linearization.py",
+    "tests/test_plant.py",
+)
 # The one test of these that compares with the C (stale in phase one): left out there.
 PYTHON_DESELECT = ("tests/test_plant.py::test_a_velocity_passing_zero_inside_a_step_is_located",)
 FIRMWARE_TESTS = (
@@ -385,8 +400,8 @@ def run_mutant(ws: Workspace, m: Mutant) -> dict:
     try:
         path.write_text(m.apply(original))
         status, by = _outcome(ws, m)
-    except subprocess.TimeoutExpired:
-        status, by = "killed", "timeout"
+    except subprocess.TimeoutExpired:       # wall time on a shared machine: no verdict
+        status, by = "undecided", "wall-time timeout"
     finally:
         path.write_text(original)
         # generated_c/ back to the committed one when this mutant regenerated it
@@ -399,22 +414,122 @@ def run_mutant(ws: Workspace, m: Mutant) -> dict:
 
 
 def _outcome(ws: Workspace, m: Mutant) -> tuple[str, str]:
-    if m.kind == "python":
-        imp = ws.python("-c", f"import importlib; importlib.import_module({_module(m.path)!r})", timeout=300)
-        if imp.returncode != 0:
-            return "broken", "import: " + _tail(imp, 2)
-        proc = ws.pytest(PYTHON_TESTS, PYTHON_DESELECT)
-        if proc.returncode != 0:
-            return "killed", _tail(proc)
-        gen = ws.regenerate(templates_only=False)
-    else:
-        gen = ws.regenerate(templates_only=True)
+    """A template mutant: re-render generated_c/ (the printed formulas from the campaign's
+    cache), then the firmware tests. Python mutants go to run_python_mutants."""
+    gen = ws.regenerate(templates_only=True)
     if gen.returncode != 0:
         return "broken", "generate: " + _tail(gen, 3)
+    if _tree_digest(ws.root / "generated_c") == _committed_digest():
+        return "survived", "not rendered: the default rig's generated C is unchanged"
     proc = ws.pytest(FIRMWARE_TESTS, FIRMWARE_DESELECT)
     if proc.returncode != 0:
         return "killed", _tail(proc)
     return "survived", ""
+
+
+# The Python-only tests of a module's own feature, run after ORACLE_TESTS on its mutants.
+EXTRA_TESTS = {
+    "compensator": ("tests/test_compensator.py",),
+    "controller": ("tests/test_controller_reference.py", "tests/test_smooth_law.py"),
+    "supervisor": ("tests/test_controller_reference.py",),
+    "twin": ("tests/test_twin_spool.py", "tests/test_twin_leakage.py", "tests/test_twin_latency.py",
+             "tests/test_twin_sensors.py"),
+    "coupling": ("tests/test_twin_coupling.py",),
+    "sensors": ("tests/test_twin_sensors.py",),
+    "plant": ("tests/test_twin_spool.py", "tests/test_twin_leakage.py"),
+}
+
+
+def _tests_for(rel: str) -> list[str]:
+    """ORACLE_TESTS, those that name the mutated module (its file stem) first, then the
+    module's own tests (EXTRA_TESTS)."""
+    stem = Path(rel).stem
+    names = lambda t: stem in (REPO / t).read_text()   # noqa: E731
+    first = sorted(ORACLE_TESTS, key=lambda t: (not names(t), ORACLE_TESTS.index(t)))
+    return first + [t for t in EXTRA_TESTS.get(stem, ()) if t not in first]
+
+
+def _map_cache_path(ws: Workspace) -> Path:
+    """Where the baseline's line map is kept (build/, not tracked), named by the digest of
+    what it depends on: the mutable files, the tests, the package."""
+    h = hashlib.sha256()
+    for pattern in ("tpmgen/**/*.py", "tests/**/*.py", "conftest.py", "scripts/mutate_worker.py"):
+        for p in sorted(ws.root.glob(pattern)):
+            h.update(str(p.relative_to(ws.root)).encode())
+            h.update(p.read_bytes())
+    h.update(json.dumps([PYTHON_TESTS, PYTHON_DESELECT]).encode())
+    return REPO / "build" / "mutation" / f"linemap-{h.hexdigest()[:16]}.json"
+
+
+_COMMITTED: list[str] = []
+
+
+def _committed_digest() -> str:
+    if not _COMMITTED:
+        _COMMITTED.append(_tree_digest(REPO / "generated_c"))
+    return _COMMITTED[0]
+
+
+def run_python_mutants(ws: Workspace, mutants: list[Mutant], args, started: float, record) -> None:
+    """The Python mutants in one worker process (scripts/mutate_worker.py): the independent
+    tests' dependencies imported once, a baseline run that maps test modules to the lines
+    they execute, then one forked child per mutant (``--jobs`` side by side)."""
+    job = {
+        "mutable_files": [f for f in mutable_files() if f.endswith(".py")],
+        "tests": list(args.tests or (PYTHON_TESTS if args.map else ORACLE_TESTS)), "deselect": list(PYTHON_DESELECT),
+        "jobs": args.jobs, "map": bool(args.map and not args.tests), "map_cache": str(_map_cache_path(ws)),
+        "control": "kills", "timeout_cpu_s": 400.0,
+        "timeout_factor": 3.0, "timeout_floor_s": 60.0,
+        "mutants": [],
+    }
+    for m in mutants:
+        text = (ws.root / m.path).read_text()
+        entry = {"id": m.id, "path": m.path, "line": m.line, "source": m.apply(text)}
+        if not args.map and not args.tests:
+            entry["tests"] = _tests_for(m.path)
+        job["mutants"].append(entry)
+    job_path, out_path = ws.root / ".mutate-job.json", ws.root / ".mutate-results.jsonl"
+    job_path.write_text(json.dumps(job))
+    out_path.write_text("")
+    by_id = {m.id: m for m in mutants}
+    log = open(ws.root / ".mutate-worker.log", "w")
+    proc = subprocess.Popen([sys.executable, str(REPO / "scripts" / "mutate_worker.py"), str(job_path), str(out_path)],
+                            cwd=ws.root, env=ws.env, stdout=log, stderr=subprocess.STDOUT)
+    seen = 0
+    try:
+        while True:
+            alive = proc.poll() is None
+            lines = out_path.read_text().splitlines()
+            for line in lines[seen:]:
+                if not line.endswith("}"):
+                    break
+                seen += 1
+                r = json.loads(line)
+                if r.get("baseline"):
+                    print(f"mutate: baseline of the independent tests: {r}"[:400], flush=True)
+                    if r["exit"] != 0 and "control" not in r:
+                        raise SystemExit(f"mutate: the independent tests fail unmutated: {r['failed'][:5]}")
+                    continue
+                m = by_id[r["id"]]
+                r = {"id": m.id, "kind": m.kind, "old": m.old, "new": m.new, "status": r["status"], "by": r["by"],
+                     "seconds": r["seconds"], **{k: r[k] for k in ("cpu_s", "note") if k in r}}
+                record(r)
+            if not alive:
+                break
+            if args.budget_s and time.time() - started > args.budget_s:
+                print(f"mutate: budget of {args.budget_s:.0f} s spent", file=sys.stderr)
+                break
+            time.sleep(0.5)
+    finally:
+        if proc.poll() is None:
+            proc.terminate()
+            try:
+                proc.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+        log.close()
+    if proc.returncode not in (0, None, -15) and seen == 0:
+        raise SystemExit("mutate: the worker failed: " + (ws.root / ".mutate-worker.log").read_text()[-3000:])
 
 
 def _module(rel: str) -> str:
@@ -430,20 +545,32 @@ def _tree_digest(root: Path) -> str:
     return h.hexdigest()
 
 
+def _status(r: dict) -> str:
+    """A result's class: killed, broken, survived, equivalent (a survivor EQUIVALENT
+    explains), or undecided (a template mutant's test run that hit its wall-time timeout:
+    the shared machine's load, not a verdict; records before the class counted it killed)."""
+    if r["status"] == "survived" and r["id"] in EQUIVALENT:
+        return "equivalent"
+    if r["kind"] == "template" and (r["status"] == "undecided" or r.get("by") == "timeout"):
+        return "undecided"
+    return r["status"]
+
+
+STATUSES = ("mutants", "killed", "broken", "survived", "equivalent", "undecided")
+
+
 def summarise(results: list[dict]) -> dict:
+    """Per package: the counts and the score (killed + broken) / (mutants - equivalent -
+    undecided)."""
     by_package: dict[str, dict] = {}
     for r in results:
-        pkg = package_of(r["id"])
-        s = by_package.setdefault(pkg, {"mutants": 0, "killed": 0, "broken": 0, "survived": 0, "equivalent": 0})
+        s = by_package.setdefault(package_of(r["id"]), dict.fromkeys(STATUSES, 0))
         s["mutants"] += 1
-        status = "equivalent" if r["status"] == "survived" and r["id"] in EQUIVALENT else r["status"]
-        s[status] += 1
-    for s in by_package.values():
-        relevant = s["mutants"] - s["equivalent"]
+        s[_status(r)] += 1
+    total = {k: sum(s[k] for s in by_package.values()) for k in STATUSES}
+    for s in (*by_package.values(), total):
+        relevant = s["mutants"] - s["equivalent"] - s["undecided"]
         s["score"] = round((s["killed"] + s["broken"]) / relevant, 4) if relevant else None
-    total = {k: sum(s[k] for s in by_package.values()) for k in ("mutants", "killed", "broken", "survived", "equivalent")}
-    relevant = total["mutants"] - total["equivalent"]
-    total["score"] = round((total["killed"] + total["broken"]) / relevant, 4) if relevant else None
     return {"packages": by_package, "total": total}
 
 
@@ -473,7 +600,15 @@ def main(argv=None) -> int:
     ap.add_argument("--path", action="append", default=[], help="only mutants of files whose path contains this")
     ap.add_argument("--budget-s", type=float, default=0.0, help="stop starting mutants after this many seconds")
     ap.add_argument("--record", type=Path, help="write the results here (JSON)")
-    ap.add_argument("--timeout-s", type=float, default=900.0, help="per test run of a mutant (longer: killed)")
+    ap.add_argument("--timeout-s", type=float, default=900.0, help="per test run of a template mutant (longer: killed)")
+    ap.add_argument("--jobs", type=int, default=1, help="Python mutants run side by side (forked children)")
+    ap.add_argument("--map", action="store_true",
+                    help="Python mutants: a baseline run of PYTHON_TESTS maps each line to the test modules that execute "
+                         "it (a traced run, slow on a loaded machine; cached in build/mutation/)")
+    ap.add_argument("--tests", action="append", default=[], metavar="PATH",
+                    help="run these tests on every Python mutant, in this order (no baseline, no line map)")
+    ap.add_argument("--shuffle", action="store_true", help="run the mutants in an order drawn with --seed")
+    ap.add_argument("--resume", type=Path, metavar="RECORD", help="keep this record's results, run only the rest")
     args = ap.parse_args(argv)
 
     mutants = handwritten_mutants() if args.handwritten else all_mutants()
@@ -495,29 +630,46 @@ def main(argv=None) -> int:
         mutants = [known[i] for i in args.only]
     elif args.sample:
         mutants = random.Random(args.seed).sample(mutants, min(args.sample, len(mutants)))
+    elif args.shuffle:          # any prefix of the campaign is then a uniform sample of it
+        random.Random(args.seed).shuffle(mutants)
     started = time.time()
-    results = []
+    results: list[dict] = []
+    if args.resume and args.resume.is_file():
+        results = json.loads(args.resume.read_text())["results"]
+        done = {r["id"] for r in results}
+        print(f"mutate: {len(done)} mutants already in {args.resume}", file=sys.stderr)
+        mutants = [m for m in mutants if m.id not in done]
+    python_mutants_, template_mutants_ = [m for m in mutants if m.kind == "python"], \
+        [m for m in mutants if m.kind == "template"]
     with tempfile.TemporaryDirectory(prefix="tpmgen-mutate-") as tmp:
         ws = Workspace(Path(tmp) / "tree")
         ws.timeout_s = args.timeout_s
-        for i, m in enumerate(mutants):
-            if args.budget_s and time.time() - started > args.budget_s:
-                print(f"mutate: budget of {args.budget_s:.0f} s spent after {i} of {len(mutants)} mutants", file=sys.stderr)
-                break
-            r = run_mutant(ws, m)
+        counter = [0]
+
+        def record(r):
             results.append(r)
+            counter[0] += 1
             if args.record:      # after every mutant, so that a stopped campaign keeps its results
                 _write_record(args, results)
-            print(f"[{i + 1}/{len(mutants)}] {r['status']:9s} {r['seconds']:7.1f} s  {m.id}  "
-                  f"({m.old.strip()!r} -> {m.new.strip()!r})", flush=True)
+            print(f"[{counter[0]}/{len(mutants)}] {r['status']:9s} {r['seconds']:7.1f} s  {r['id']}  {r.get('by', '')[:120]}",
+                  flush=True)
+
+        if python_mutants_:
+            run_python_mutants(ws, python_mutants_, args, started, record)
+        for m in template_mutants_:
+            if args.budget_s and time.time() - started > args.budget_s:
+                print(f"mutate: budget of {args.budget_s:.0f} s spent after {counter[0]} of {len(mutants)} mutants",
+                      file=sys.stderr)
+                break
+            record(run_mutant(ws, m))
     summary = summarise(results)
-    survivors = [r for r in results if r["status"] == "survived"]
+    survivors = [r for r in results if _status(r) in ("survived", "equivalent")]
     for r in survivors:
         note = EQUIVALENT.get(r["id"])
         print(f"survived: {r['id']}" + (f"  (equivalent: {note})" if note else "  (NOT EXPLAINED)"))
     t = summary["total"]
-    print(f"{t['mutants']} mutants: {t['killed']} killed, {t['broken']} broken, {t['survived'] - t['equivalent']} "
-          f"survived, {t['equivalent']} equivalent; score {t['score']}  ({time.time() - started:.0f} s)")
+    print(f"{t['mutants']} mutants: {t['killed']} killed, {t['broken']} broken, {t['survived']} survived, "
+          f"{t['equivalent']} equivalent, {t['undecided']} undecided; score {t['score']}  ({time.time() - started:.0f} s)")
     for pkg, s in sorted(summary["packages"].items()):
         print(f"  {pkg}: {s}")
     if args.record:

@@ -608,6 +608,7 @@ def main(argv=None) -> int:
     ap.add_argument("--tests", action="append", default=[], metavar="PATH",
                     help="run these tests on every Python mutant, in this order (no baseline, no line map)")
     ap.add_argument("--shuffle", action="store_true", help="run the mutants in an order drawn with --seed")
+    ap.add_argument("--reverse", action="store_true", help="run the (shuffled) list from its end")
     ap.add_argument("--resume", type=Path, metavar="RECORD", help="keep this record's results, run only the rest")
     args = ap.parse_args(argv)
 
@@ -632,6 +633,8 @@ def main(argv=None) -> int:
         mutants = random.Random(args.seed).sample(mutants, min(args.sample, len(mutants)))
     elif args.shuffle:          # any prefix of the campaign is then a uniform sample of it
         random.Random(args.seed).shuffle(mutants)
+    if args.reverse:            # a second runner from the other end: disjoint, still uniform
+        mutants.reverse()
     started = time.time()
     results: list[dict] = []
     if args.resume and args.resume.is_file():

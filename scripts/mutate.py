@@ -130,6 +130,10 @@ HANDWRITTEN = (
 
 # Mutants equivalent by construction: id -> reason. Filled from campaigns (docs/mutation.md).
 EQUIVALENT: dict[str, str] = {
+    "tpmgen/symbolic/compensator.py:68:13:<=-><":
+        "FuzzySet.value's support guard x <= left foot as x < left foot: at x = the foot the first "
+        "linear piece gives ya + (yb - ya) (x - xa) / (xb - xa) = 0 exactly (fractions), as the guard "
+        "does; the piece is never degenerate (the rig check requires top < width)",
     "templates/tpm_fuzzy.c.j2:41:35:>->>=":
         "tpm_it2_reduce's window end: with hi >= lo the scan also steps past lo when no rule fires "
         "(hi = lo - 1 instead of lo), and tpm__km_karnik_mendel reads hi only in (hi - lo) < KM_WINDOW, "
@@ -611,6 +615,9 @@ def main(argv=None) -> int:
     ap.add_argument("--reverse", action="store_true", help="run the (shuffled) list from its end")
     ap.add_argument("--resume", type=Path, metavar="RECORD", help="keep this record's results, run only the rest")
     args = ap.parse_args(argv)
+    # SIGTERM as an exit, so that the worker and the temporary copy are cleaned up
+    import signal
+    signal.signal(signal.SIGTERM, lambda signum, frame: sys.exit(128 + signum))
 
     mutants = handwritten_mutants() if args.handwritten else all_mutants()
     if args.kind:

@@ -259,9 +259,11 @@ def _child(mutant: dict, modules: list[str], deselect, keep: set[str], out_path:
             status, by = "broken", f"import: {type(exc).__name__}: {exc}"[:300]
         else:
             plugin = FirstFailure()
-            rc = pytest.main(_pytest_args(modules, deselect), plugins=[plugin])
-            if rc != 0:
-                status, by = "killed", plugin.by or f"pytest exit {int(rc)}"
+            rc = int(pytest.main(_pytest_args(modules, deselect), plugins=[plugin]))
+            if rc in (1, 2):        # a test failed, or collecting one did
+                status, by = "killed", plugin.by or f"pytest exit {rc}"
+            elif rc != 0:           # pytest's internal or usage error, no tests: no verdict
+                status, by = "undecided", f"pytest exit {rc} (no verdict)"
     except BaseException as exc:        # noqa: BLE001
         status, by = "killed", f"runner: {type(exc).__name__}: {exc}"[:300]
     Path(out_path).write_text(json.dumps({"status": status, "by": by}))

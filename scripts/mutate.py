@@ -7,22 +7,23 @@
 
 Each mutant changes one token of one file in MUTABLE (the symbolic layer, the model blocks
 and the C templates): an arithmetic or comparison operator, a number, a unary minus, Min
-for Max, an index. It is applied to a temporary copy of the tree (tracked files only), the
-copy regenerates what depends on it, and the relevant tests run there until one fails:
+for Max, an index.
 
-- a Python mutant (symbolic/, model/) first runs the independent tests (PYTHON_TESTS, no
-  firmware: the reference evaluates the same formulas the C is printed from, so a C built
-  before the mutation would only show that C and reference differ). A survivor is then
-  regenerated (``tpmgen generate``) and the firmware tests (FIRMWARE_TESTS) run on it, for
-  what reaches only the C (derived gains, header constants);
-- a template mutant changes only the C: the copy re-renders generated_c/ from the templates
-  (the printed formulas, which templates cannot change, are computed once per campaign) and
-  the firmware tests run on it.
+- a Python mutant (symbolic/, model/) changes the reference and the C alike, so only the
+  independent tests can kill it: it runs in a forked child of one worker
+  (scripts/mutate_worker.py), which imports the mutated file from memory and runs
+  ORACLE_TESTS and the module's EXTRA_TESTS (or --tests, or with --map the test modules a
+  traced baseline saw execute its statement) until one fails; no regeneration, no firmware;
+- a template mutant changes only the C: a temporary copy of the tree re-renders
+  generated_c/ from its templates (the printed formulas, which templates cannot change, are
+  computed once per campaign) and the firmware tests run on it.
 
-A mutant is killed when a test fails, survives when all pass, and is "broken" when the
-copy cannot be imported or generated (also a detection: nothing would ship). EQUIVALENT
+A mutant is killed when a test fails (a Python kill is confirmed by running that test on
+the unmutated text), survives when all pass, is "broken" when it cannot be imported or
+generated (also a detection: nothing would ship), and "undecided" when its run hit a
+timeout or pytest could not run (no verdict). EQUIVALENT
 lists the mutants that are equivalent by construction, each with the reason; the score is
-killed / (mutants - equivalent). Results go to a JSON record (--record).
+(killed + broken) / (mutants - equivalent - undecided). Results go to a JSON record (--record).
 """
 
 from __future__ import annotations

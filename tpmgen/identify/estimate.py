@@ -623,8 +623,9 @@ def fit(rig, logs, per_axis=None, progress=None, max_samples=MAX_MECHANICS_SAMPL
     progress = progress or (lambda s: None)
     per_axis = per_axis or {}
     warnings: list[str] = []
+    logs = before_faults(logs, warnings)
     if not all(lg.has_pressures for lg in logs):
-        return _fit_reduced(rig, logs, per_axis, progress, start)
+        return _fit_reduced(rig, logs, per_axis, progress, start, warnings)
     resolution = rig.sensors.encoder_resolution_m
     sigma_p = max(rig.sensors.pressure_noise_std_pa, rig.sensors.pressure_resolution_pa / math.sqrt(12), 50.0)
     sigma_x = max(resolution / math.sqrt(12), 1e-9)
@@ -737,13 +738,39 @@ def _flag_wide(params, warnings):
                                 "experiments for longer")
 
 
-def _fit_reduced(rig, logs, per_axis, progress, start):
+def before_faults(logs, warnings):
+    """Each log cut before its first row with a latched fault (from there on the valves get
+    the safe state, not the law's command: not the rig's response to the logged command), with
+    a warning; a log that faults within its first MIN_ROWS rows is left out."""
+    from tpmgen.identify.logs import MIN_ROWS
+
+    out = []
+    for lg in logs:
+        k = lg.first_fault_row()
+        if k < 0:
+            out.append(lg)
+            continue
+        code = int(lg.fault[k])
+        if k < MIN_ROWS:
+            warnings.append(f"{lg.path}: fault {code} latched at row {k + 2} (t = {lg.t[k]:.6g} s), before "
+                            f"{MIN_ROWS} samples: the log is left out of the fit")
+            continue
+        warnings.append(f"{lg.path}: fault {code} latched at row {k + 2} (t = {lg.t[k]:.6g} s): the "
+                        f"{lg.t.size - k} rows from there on (the safe state) are left out of the fit")
+        out.append(lg.slice(0, k))
+    if not out:
+        raise InputError("identify fit: every log latches a fault within its first "
+                         f"{MIN_ROWS} samples; nothing to fit")
+    return out
+
+
+def _fit_reduced(rig, logs, per_axis, progress, start, warnings_before=()):
     """Without pressures: the latency from the command to the first motion after a hold (the
     piston's response starts one latency plus the valve's lag after the command leaves the
     dead zone), the rest kept from the base rig and marked as not identified."""
     import time
 
-    warnings = ["the logs have no pressure columns (pa_<i>_pa, pb_<i>_pa): the reduced set "
+    warnings = [*warnings_before, "the logs have no pressure columns (pa_<i>_pa, pb_<i>_pa): the reduced set "
                 f"{', '.join(REDUCED_KEYS)} is estimated; the mass, friction and valve parameters need the "
                 "pressures and keep the base rig's values"]
     params = {}

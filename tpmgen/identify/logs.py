@@ -4,7 +4,8 @@
 Required columns: ``t_s`` and, per axis i = 1, 2, 3, ``volts_<i>_v`` (the valve command sent
 at that sample) and ``x_<i>_m`` (the encoder position). Optional: ``pa_<i>_pa`` and
 ``pb_<i>_pa`` (absolute chamber pressures; without them the fit estimates a reduced set),
-``x_ref_<i>_m`` and ``fault`` (read and ignored). Columns may come in any order; others are
+``fault`` (the supervisor's fault code as latched at each sample, 0 = none: the fit uses only the
+rows before the first nonzero one, the rest being the safe state), ``x_ref_<i>_m`` (ignored). Columns may come in any order; others are
 ignored. Rows are one per control sample, at the rig's rate (sampling.control_rate_hz).
 
 A bad log raises InputError with one line naming the file, the row (1 = the header line) and
@@ -42,6 +43,7 @@ class Log:
     x: np.ndarray              # (N, 3) m
     pa: np.ndarray | None      # (N, 3) Pa, or None without pressure columns
     pb: np.ndarray | None
+    fault: np.ndarray | None = None    # (N,) latched fault code per row, or None without the column
 
     @property
     def has_pressures(self) -> bool:
@@ -54,7 +56,14 @@ class Log:
     def slice(self, start: int, stop: int) -> "Log":
         cut = (lambda a: None if a is None else a[start:stop])
         return Log(self.path, self.t[start:stop], self.volts[start:stop], self.x[start:stop], cut(self.pa),
-                   cut(self.pb))
+                   cut(self.pb), cut(self.fault))
+
+    def first_fault_row(self) -> int:
+        """Index of the first sample with a nonzero fault code (-1: none, or no fault column)."""
+        if self.fault is None:
+            return -1
+        hit = np.flatnonzero(self.fault != 0)
+        return int(hit[0]) if hit.size else -1
 
 
 def read(path, control_period_s: float) -> Log:
@@ -77,7 +86,7 @@ def read(path, control_period_s: float) -> Log:
     if any(present) and not all(present):
         missing = pcols[present.index(False)]
         raise InputError(f"{p}: row 1, column {missing}: missing; give all six pressure columns or none")
-    wanted = required_columns() + (pcols if all(present) else [])
+    wanted = required_columns() + (pcols if all(present) else []) + (["fault"] if "fault" in header else [])
     index = {c: header.index(c) for c in wanted}
     rows = [ln for ln in lines[1:]]
     data = np.empty((len(rows), len(wanted)))
@@ -114,4 +123,4 @@ def read(path, control_period_s: float) -> Log:
     stack = (lambda name, unit: np.column_stack([col[f"{name}_{i}_{unit}"] for i in range(1, AXES + 1)]))
     has_p = all(present)
     return Log(str(p), t, stack("volts", "v"), stack("x", "m"), stack("pa", "pa") if has_p else None,
-               stack("pb", "pa") if has_p else None)
+               stack("pb", "pa") if has_p else None, col.get("fault"))

@@ -7,7 +7,9 @@ Columns (SI units, a header line naming them):
   x_<i>_m                   measured piston position (encoder reading)
   pa_<i>_pa, pb_<i>_pa      measured chamber pressures, absolute (sensor readings, noise included)
   volts_<i>_v               valve command computed from that sample
-  fault                     the controller's fault code at that sample (0: none)
+  fault                     the supervisor's fault code as latched at that sample (0: none yet;
+                            from the latching sample on, the code: the valve command on those
+                            rows is the safe state, not the controller's law)
 Numbers are written with 17 significant digits (doubles round-trip exactly).
 """
 
@@ -43,8 +45,19 @@ def table(run) -> np.ndarray:
         out[:, c + 2] = run.meas[:, i, 1]
         out[:, c + 3] = run.meas[:, i, 2]
         out[:, c + 4] = run.volts[:, i]
-    fault = getattr(run, "fault", None)
-    out[:, -1] = 0.0 if fault is None else np.asarray(fault, dtype=float)
+    out[:, -1] = fault_per_row(run)
+    return out
+
+
+def fault_per_row(run) -> np.ndarray:
+    """(N+1,) the supervisor's latched fault at each sample: 0 before the step that latched
+    it (run.fault_step), the code from that step on (a latch holds until a reset)."""
+    n = run.t.size
+    fault = int(getattr(run, "fault", 0) or 0)
+    step = int(getattr(run, "fault_step", -1))
+    out = np.zeros(n)
+    if fault and step >= 0:
+        out[min(step, n):] = float(fault)
     return out
 
 

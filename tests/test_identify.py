@@ -74,7 +74,9 @@ def test_plan_files_are_trajectories_within_the_stroke(twin_log, tmp_path):
 @pytest.fixture(scope="module")
 def fitted(twin_logs):
     base, true, paths = twin_logs
-    return estimate.fit(base, [logs.read(p, base.control_period_s) for p in paths], max_samples=1000)
+    # The valve and latency fit has its own test (tests/test_identify_valve.py): left out here.
+    return estimate.fit(base, [logs.read(p, base.control_period_s) for p in paths], max_samples=1000,
+                        valve_windows=0)
 
 
 def test_fit_recovers_the_drawn_rigs_mass(twin_logs, fitted):
@@ -96,7 +98,7 @@ def test_fit_recovers_the_drawn_rigs_friction(twin_logs, fitted):
         assert abs(p[key].value - truth) <= tol * truth, (key, p[key].value, truth)
     # The drawn rig differs from the base by tens of percent: the fit moved away from the start.
     assert abs(p["pneumatics.moving_mass_kg"].value - base.pneumatics.moving_mass_kg) > 0.1 * base.pneumatics.moving_mass_kg
-    # Not estimated here: flagged, the base value kept, a wide interval around it.
+    # Not asked for here (valve_windows=0): flagged, the base value kept, a wide interval around it.
     for key in ("valve.full_open_area_m2", "valve.natural_frequency_hz", "plant.latency_s"):
         assert not p[key].identified and p[key].ci95[1] >= 5 * p[key].value
     assert res.validation_nrmse < 0.1
@@ -145,14 +147,19 @@ def test_bad_logs_exit_2_naming_file_row_column(twin_log, tmp_path, case, column
     assert not (tmp_path / "out.toml").exists()
 
 
-def test_cli_json_shape_and_rig_check(twin_log, tmp_path):
+def test_cli_json_shape_and_rig_check(twin_log, tmp_path, capsys, monkeypatch):
+    from tpmgen.cli import main
+    from tpmgen.identify import valve
+
+    monkeypatch.setattr(valve, "MAX_WINDOWS", 30)       # the shape, not the accuracy: a short valve fit
     _, _, good = twin_log
     short = tmp_path / "short.csv"
     short.write_text("\n".join(good.read_text().splitlines()[:900]) + "\n")
     out = tmp_path / "identified.toml"
-    r = _cli("identify", "fit", str(short), "--rig", "default", "--out", str(out), "--json")
-    assert r.returncode == 0, r.stderr
-    data = json.loads(r.stdout)
+    rc = main(["identify", "fit", str(short), "--rig", "default", "--out", str(out), "--json"])
+    captured = capsys.readouterr()
+    assert rc == 0, captured.err
+    data = json.loads(captured.out)
     assert set(data) >= {"parameters", "fit_nrmse", "validation_nrmse"}
     for key in estimate.ALL_KEYS:
         entry = data["parameters"][key]

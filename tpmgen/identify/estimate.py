@@ -614,9 +614,12 @@ def _spread(segments, budget):
     return out
 
 
-def fit(rig, logs, per_axis=None, progress=None, max_samples=MAX_MECHANICS_SAMPLES) -> FitResult:
+def fit(rig, logs, per_axis=None, progress=None, max_samples=MAX_MECHANICS_SAMPLES,
+        valve_windows=None) -> FitResult:
     """Estimates the rig's parameters from ``logs`` (tpmgen.identify.logs.Log); ``rig`` is the
-    base rig (its values start the search and fill what the logs cannot give)."""
+    base rig (its values start the search and fill what the logs cannot give).
+    ``valve_windows``: how many pressure windows the valve and latency fit takes (default
+    tpmgen.identify.valve.MAX_WINDOWS; 0 leaves those keys at the base rig's values)."""
     import time
 
     start = time.perf_counter()
@@ -674,22 +677,47 @@ def fit(rig, logs, per_axis=None, progress=None, max_samples=MAX_MECHANICS_SAMPL
     ks = _static_estimates(rig, breaks, per_axis.get(STATIC_KEY, False), sigma_p, warnings)
     params[STATIC_KEY] = ks
 
-    # The valve and the latency: the pressure sub-model's multiple-shooting fit
-    # (_solve_pneumatics, _latency_search) does not converge robustly yet (IPOPT cycles on the
-    # valve's kinks and the spool's stroke limit), so these keys keep the base rig's values,
-    # marked as not identified.
-    for key in (*PNEUMATIC_KEYS, LATENCY_KEY):
-        params[key] = _unidentified(rig, key, Theta(rig, [key], per_axis) if key in FACTOR_BOUNDS else None)
-    warnings.append("the valve (" + ", ".join(PNEUMATIC_KEYS) + ") and plant.latency_s are not estimated by this "
-                    "version: the base rig's values are kept")
+    # The valve and the latency: output-error least squares of the pressures on short windows
+    # (tpmgen.identify.valve; the multiple-shooting pressure model above cycled in IPOPT).
+    valve_detail = _valve_and_latency(rig, [lg.slice(0, int(round(lg.t.size * (1.0 - HOLD_BACK)))) for lg in logs],
+                                      per_axis, sigma_p, params, warnings, progress, valve_windows)
     fit_x = _position_nrmse(rig, fit_seg, mech, m_sol["theta"]) if m_sol else float("nan")
     val_x = _position_nrmse(rig, val_seg, mech, m_sol["theta"]) if m_sol and val_seg else float("nan")
     detail = {"position": {"fit": fit_x, "validation": val_x},
               "breakaways_per_axis": [len(breaks[a][0]) for a in range(3)],
               "mechanics_samples": int(sum(k1 - k0 for _, _, k0, k1, _ in fit_seg)),
-              "validation_samples": int(sum(k1 - k0 for _, _, k0, k1, _ in val_seg))}
-    _flag_wide(params, warnings)
+              "validation_samples": int(sum(k1 - k0 for _, _, k0, k1, _ in val_seg)),
+              "valve": valve_detail}
+    _flag_wide(params, warnings, {LATENCY_KEY: rig.control_period_s})
     return FitResult(params, fit_x, val_x, detail, warnings, False, time.perf_counter() - start)
+
+
+def _valve_and_latency(rig, logs, per_axis, sigma_p, params, warnings, progress, windows):
+    from tpmgen.identify import valve
+
+    n_of = (lambda key: 3 if per_axis.get(key) else 1)
+    keep = (lambda why: [params.__setitem__(key, _unidentified(
+        rig, key, Theta(rig, [key], per_axis) if key in FACTOR_BOUNDS else None)) for key in valve.KEYS])
+    if windows == 0:
+        keep("")
+        warnings.append("the valve (" + ", ".join(PNEUMATIC_KEYS) + ") and plant.latency_s are not estimated "
+                        "(no pressure windows asked for): the base rig's values are kept")
+        return {}
+    est, detail = valve.fit(rig, logs, sigma_p, progress, valve.MAX_WINDOWS if windows is None else windows)
+    if est is None:
+        keep(detail)
+        warnings.append(f"the valve and plant.latency_s are not identified: {detail}; run the plan's steps")
+        return {"reason": detail}
+    for key, (v, half) in est.items():
+        lo = max(0.0, v - half) if key == LATENCY_KEY else v - half
+        e = Estimate(v, (lo, v + half), UNITS[key])
+        if n_of(key) == 3:
+            e.note = "fitted jointly over the three axes"
+        params[key] = [e] * n_of(key) if n_of(key) == 1 else [Estimate(v, (lo, v + half), UNITS[key], True, e.note)
+                                                                for _ in range(3)]
+    if detail.get("at_bound"):
+        warnings.append("the valve and latency fit ended at a search bound: its estimates are doubtful")
+    return detail
 
 
 def _unidentified(rig, key, theta):
@@ -722,13 +750,16 @@ def _static_estimates(rig, breaks, per_axis, sigma_p, warnings):
     return [one([e for a in range(3) for e in breaks[a][0]], "", [b for a in range(3) for b in breaks[a][1]])]
 
 
-def _flag_wide(params, warnings):
+def _flag_wide(params, warnings, floors=None):
+    """floors: key -> the scale below which a value's interval is judged absolutely (a latency
+    near 0 is identified when its interval is narrow against the control period)."""
+    floors = floors or {}
     for key, ests in params.items():
         for i, e in enumerate(ests):
             if not e.identified:
                 continue
             half = 0.5 * (e.ci95[1] - e.ci95[0])
-            scale = abs(e.value)
+            scale = max(abs(e.value), floors.get(key, 0.0))
             if not math.isfinite(half) or half > WIDE_RELATIVE_CI * max(scale, 1e-300):
                 where = f" (axis {i + 1})" if len(ests) == 3 else ""
                 e.identified = False

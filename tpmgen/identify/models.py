@@ -17,6 +17,7 @@ import sympy as sp
 
 from tpmgen.model import plant as mp
 from tpmgen.sim.cvodes import to_casadi
+from tpmgen.symbolic import friction
 from tpmgen.symbolic import pneumatics as pn
 from tpmgen.symbolic import twin
 
@@ -35,7 +36,12 @@ MECHANICAL_KEYS = ("pneumatics.moving_mass_kg", "pneumatics.viscous_friction_n_s
 
 
 def _constants(rig, free) -> dict:
-    values = {**pn.constants(rig), **twin.constants(rig)}
+    # The friction map's Stribeck velocity and seal load (tpmgen.symbolic.friction) at the base
+    # rig's first axis: the fit's eq 24 with the map as the base rig has it (off by default).
+    fr = rig.friction
+    values = {**pn.constants(rig), **twin.constants(rig),
+              friction.v_stribeck: float(fr.stribeck_velocity_m_per_s[0]),
+              friction.seal_load: float(fr.seal_load_n_per_pa[0])}
     return {s: ca.SX(float(v)) for s, v in values.items() if s not in free}
 
 

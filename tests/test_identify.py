@@ -151,7 +151,9 @@ def test_cli_json_shape_and_rig_check(twin_log, tmp_path, capsys, monkeypatch):
     from tpmgen.cli import main
     from tpmgen.identify import valve
 
-    monkeypatch.setattr(valve, "MAX_WINDOWS", 30)       # the shape, not the accuracy: a short valve fit
+    # The shape here, not the valve's accuracy (tests/test_identify_valve.py): too few windows
+    # for the valve fit, which then keeps the base rig's values with a warning.
+    monkeypatch.setattr(valve, "MIN_WINDOWS", 10**6)
     _, _, good = twin_log
     short = tmp_path / "short.csv"
     short.write_text("\n".join(good.read_text().splitlines()[:900]) + "\n")
@@ -161,6 +163,8 @@ def test_cli_json_shape_and_rig_check(twin_log, tmp_path, capsys, monkeypatch):
     assert rc == 0, captured.err
     data = json.loads(captured.out)
     assert set(data) >= {"parameters", "fit_nrmse", "validation_nrmse"}
+    assert "the valve and plant.latency_s are not identified" in captured.err
+    assert data["parameters"]["plant.latency_s"]["identified"] is False
     for key in estimate.ALL_KEYS:
         entry = data["parameters"][key]
         assert set(entry) >= {"value", "ci95", "unit"} and len(entry["ci95"]) == 2

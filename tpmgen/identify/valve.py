@@ -100,7 +100,7 @@ class Windows:
             cands = [cands[i] for i in pick]
         self.items = cands
         w = len(cands)
-        self.rates = _casadi_rates(rig, w)
+        self._rates = None
         self.size = w
         if not w:
             return
@@ -163,6 +163,12 @@ class Windows:
             if k >= BURN_IN:
                 out_a[:, k - BURN_IN], out_b[:, k - BURN_IN] = y[0], y[1]
         return out_a, out_b
+
+    @property
+    def rates(self):
+        if self._rates is None:         # built on first use (sympy and casadi take a second or two)
+            self._rates = _casadi_rates(self.rig, self.size)
+        return self._rates
 
     def _at(self, k, s, which):
         grid = self.x1 if which == 1 else self.x2

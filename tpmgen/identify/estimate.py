@@ -34,6 +34,7 @@ import numpy as np
 
 from tpmgen.errors import InputError
 from tpmgen.identify import models
+from tpmgen.identify.numerics import _correlation_time, _hermite
 
 PNEUMATIC_KEYS = ("valve.full_open_area_m2", "valve.natural_frequency_hz", "valve.damping_ratio")
 MECHANICAL_KEYS = models.MECHANICAL_KEYS
@@ -87,23 +88,6 @@ def _nominal(rig, key):
 # --------------------------------------------------------------------------- interpolation
 
 
-def _hermite(y, u):
-    """Cubic Hermite interpolation of samples y (N,) (unit spacing, central-difference slopes)
-    at fractional indices u: (value, derivative per sample)."""
-    y = np.asarray(y, dtype=float)
-    n = y.size
-    m = np.empty(n)
-    m[1:-1] = 0.5 * (y[2:] - y[:-2])
-    m[0], m[-1] = y[1] - y[0], y[-1] - y[-2]
-    k = np.clip(np.floor(u).astype(int), 0, n - 2)
-    s = u - k
-    h00, h10, h01, h11 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s, -2 * s**3 + 3 * s**2, s**3 - s**2
-    val = h00 * y[k] + h10 * m[k] + h01 * y[k + 1] + h11 * m[k + 1]
-    d00, d10, d01, d11 = 6 * s**2 - 6 * s, 3 * s**2 - 4 * s + 1, -6 * s**2 + 6 * s, 3 * s**2 - 2 * s
-    der = d00 * y[k] + d10 * m[k] + d01 * y[k + 1] + d11 * m[k + 1]
-    return val, der
-
-
 def _pieces(period, substeps, switch):
     """The interval [0, T] cut on the plant's sub-step grid and at the command switch:
     [(start, length, new_command)]."""
@@ -143,23 +127,6 @@ def _covariance(residual, constraints, z, w_opt, n_theta):
     sigma2 = float(r @ r) / max(1, r.size - n_theta)
     cov = sigma2 * sol[:n_theta, :n_theta] * _correlation_time(r)
     return 0.5 * (cov + cov.T), sigma2, r
-
-
-def _correlation_time(r, max_lag: int = 50) -> float:
-    """1 + 2 sum of the residuals' autocorrelations (to the first below 0.05): the factor by
-    which correlated residuals (model error along a run, not white noise) shrink the number of
-    independent samples, and so widen the Fisher interval."""
-    r = np.asarray(r, dtype=float) - np.mean(r)
-    var = float(r @ r)
-    if var <= 0.0 or r.size < 10:
-        return 1.0
-    total = 1.0
-    for lag in range(1, min(max_lag, r.size // 4)):
-        rho = float(r[:-lag] @ r[lag:]) / var
-        if rho < 0.05:
-            break
-        total += 2.0 * rho
-    return total
 
 
 def _solve(nlp, x0, lbx, ubx, max_iter=300, extra=None):

@@ -25,6 +25,7 @@ import math
 import numpy as np
 import sympy as sp
 
+from tpmgen.identify.numerics import _correlation_time, _hermite
 from tpmgen.symbolic import pneumatics as pn
 from tpmgen.symbolic import twin
 
@@ -71,9 +72,6 @@ def _casadi_rates(rig, w):
     return rates
 
 
-def _hermite(y, u):
-    from tpmgen.identify.estimate import _hermite as h
-    return h(y, u)
 
 
 class Windows:
@@ -196,8 +194,6 @@ def spool_target(rig, volts):
 def fit(rig, logs, sigma_p, progress=None, max_windows=MAX_WINDOWS):
     """(estimates {key: (value, half-width 95 %)}, detail) or (None, reason)."""
     from scipy.optimize import least_squares
-
-    from tpmgen.identify.estimate import _correlation_time
 
     progress = progress or (lambda s: None)
     win = Windows(rig, logs, max_windows)

@@ -1,0 +1,40 @@
+"""Small numerical helpers the identification's fits share: cubic Hermite interpolation of
+sampled signals and the residuals' correlation time."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def _hermite(y, u):
+    """Cubic Hermite interpolation of samples y (N,) (unit spacing, central-difference slopes)
+    at fractional indices u: (value, derivative per sample)."""
+    y = np.asarray(y, dtype=float)
+    n = y.size
+    m = np.empty(n)
+    m[1:-1] = 0.5 * (y[2:] - y[:-2])
+    m[0], m[-1] = y[1] - y[0], y[-1] - y[-2]
+    k = np.clip(np.floor(u).astype(int), 0, n - 2)
+    s = u - k
+    h00, h10, h01, h11 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s, -2 * s**3 + 3 * s**2, s**3 - s**2
+    val = h00 * y[k] + h10 * m[k] + h01 * y[k + 1] + h11 * m[k + 1]
+    d00, d10, d01, d11 = 6 * s**2 - 6 * s, 3 * s**2 - 4 * s + 1, -6 * s**2 + 6 * s, 3 * s**2 - 2 * s
+    der = d00 * y[k] + d10 * m[k] + d01 * y[k + 1] + d11 * m[k + 1]
+    return val, der
+
+
+def _correlation_time(r, max_lag: int = 50) -> float:
+    """1 + 2 sum of the residuals' autocorrelations (to the first below 0.05): the factor by
+    which correlated residuals (model error along a run, not white noise) shrink the number of
+    independent samples, and so widen the Fisher interval."""
+    r = np.asarray(r, dtype=float) - np.mean(r)
+    var = float(r @ r)
+    if var <= 0.0 or r.size < 10:
+        return 1.0
+    total = 1.0
+    for lag in range(1, min(max_lag, r.size // 4)):
+        rho = float(r[:-lag] @ r[lag:]) / var
+        if rho < 0.05:
+            break
+        total += 2.0 * rho
+    return total

@@ -6,18 +6,17 @@ With the chamber pressures logged the axis splits into two sub-models that the l
   fitted on the intervals where the piston moves one way (the moving mode sigma = +-1 of
   tpmgen.model.plant.mode_derivative); the static friction from the applied force at each
   breakaway of a stuck piston;
-- pneumatics: eq 20's pressure rates with the valve (spool dynamics, dead zone, flow function)
-  and the leakage, driven by the logged command (delayed by the loop latency) and the measured
-  motion, observed through the pressure sensors: the valve's full-open area, natural frequency,
-  damping and null leakage, and the latency by a 1-D search over fractional delays (the
-  latency moves the switch between held commands inside a control period, not a smooth
-  parameter of the shooting).
+- the valve (area, spool frequency and damping) and the loop latency: tpmgen.identify.valve
+  (output-error least squares of the pressures on short windows, the spool simulated from the
+  logged command). The multiple-shooting pressure model below (_solve_pneumatics,
+  _latency_search) is kept but not called: IPOPT cycled on the valve's kinks and the spool's
+  stroke limit.
+Rows from a latched fault on (the log's fault column) are left out, with a warning.
 Multiple shooting: every logged sample is a node with the sub-model's state as unknowns,
 continuity between nodes as constraints (RK4 on the plant's sub-step grid in between), the
 parameters shared; IPOPT solves it. Confidence intervals: the Gauss-Newton Fisher information
 at the optimum with the residual variance (the parameters' block of the inverse KKT matrix of
-the constrained least-squares problem); the latency's from its profile (the cost's rise by
-the chi-square 95 % point). Static friction: the spread of the breakaway forces.
+the constrained least-squares problem). Static friction: the spread of the breakaway forces.
 
 Without pressure columns the sub-models cannot be separated (the force is not observed): the
 fit estimates the reduced set REDUCED_KEYS only (the latency, from the command to the first

@@ -6,18 +6,17 @@ With the chamber pressures logged the axis splits into two sub-models that the l
   fitted on the intervals where the piston moves one way (the moving mode sigma = +-1 of
   tpmgen.model.plant.mode_derivative); the static friction from the applied force at each
   breakaway of a stuck piston;
-- pneumatics: eq 20's pressure rates with the valve (spool dynamics, dead zone, flow function)
-  and the leakage, driven by the logged command (delayed by the loop latency) and the measured
-  motion, observed through the pressure sensors: the valve's full-open area, natural frequency,
-  damping and null leakage, and the latency by a 1-D search over fractional delays (the
-  latency moves the switch between held commands inside a control period, not a smooth
-  parameter of the shooting).
+- the valve (area, spool frequency and damping) and the loop latency: tpmgen.identify.valve
+  (output-error least squares of the pressures on short windows, the spool simulated from the
+  logged command). The multiple-shooting pressure model below (_solve_pneumatics,
+  _latency_search) is kept but not called: IPOPT cycled on the valve's kinks and the spool's
+  stroke limit.
+Rows from a latched fault on (the log's fault column) are left out, with a warning.
 Multiple shooting: every logged sample is a node with the sub-model's state as unknowns,
 continuity between nodes as constraints (RK4 on the plant's sub-step grid in between), the
 parameters shared; IPOPT solves it. Confidence intervals: the Gauss-Newton Fisher information
 at the optimum with the residual variance (the parameters' block of the inverse KKT matrix of
-the constrained least-squares problem); the latency's from its profile (the cost's rise by
-the chi-square 95 % point). Static friction: the spread of the breakaway forces.
+the constrained least-squares problem). Static friction: the spread of the breakaway forces.
 
 Without pressure columns the sub-models cannot be separated (the force is not observed): the
 fit estimates the reduced set REDUCED_KEYS only (the latency, from the command to the first
@@ -34,6 +33,7 @@ import numpy as np
 
 from tpmgen.errors import InputError
 from tpmgen.identify import models
+from tpmgen.identify.numerics import _correlation_time, _hermite
 
 PNEUMATIC_KEYS = ("valve.full_open_area_m2", "valve.natural_frequency_hz", "valve.damping_ratio")
 MECHANICAL_KEYS = models.MECHANICAL_KEYS
@@ -87,23 +87,6 @@ def _nominal(rig, key):
 # --------------------------------------------------------------------------- interpolation
 
 
-def _hermite(y, u):
-    """Cubic Hermite interpolation of samples y (N,) (unit spacing, central-difference slopes)
-    at fractional indices u: (value, derivative per sample)."""
-    y = np.asarray(y, dtype=float)
-    n = y.size
-    m = np.empty(n)
-    m[1:-1] = 0.5 * (y[2:] - y[:-2])
-    m[0], m[-1] = y[1] - y[0], y[-1] - y[-2]
-    k = np.clip(np.floor(u).astype(int), 0, n - 2)
-    s = u - k
-    h00, h10, h01, h11 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s, -2 * s**3 + 3 * s**2, s**3 - s**2
-    val = h00 * y[k] + h10 * m[k] + h01 * y[k + 1] + h11 * m[k + 1]
-    d00, d10, d01, d11 = 6 * s**2 - 6 * s, 3 * s**2 - 4 * s + 1, -6 * s**2 + 6 * s, 3 * s**2 - 2 * s
-    der = d00 * y[k] + d10 * m[k] + d01 * y[k + 1] + d11 * m[k + 1]
-    return val, der
-
-
 def _pieces(period, substeps, switch):
     """The interval [0, T] cut on the plant's sub-step grid and at the command switch:
     [(start, length, new_command)]."""
@@ -143,23 +126,6 @@ def _covariance(residual, constraints, z, w_opt, n_theta):
     sigma2 = float(r @ r) / max(1, r.size - n_theta)
     cov = sigma2 * sol[:n_theta, :n_theta] * _correlation_time(r)
     return 0.5 * (cov + cov.T), sigma2, r
-
-
-def _correlation_time(r, max_lag: int = 50) -> float:
-    """1 + 2 sum of the residuals' autocorrelations (to the first below 0.05): the factor by
-    which correlated residuals (model error along a run, not white noise) shrink the number of
-    independent samples, and so widen the Fisher interval."""
-    r = np.asarray(r, dtype=float) - np.mean(r)
-    var = float(r @ r)
-    if var <= 0.0 or r.size < 10:
-        return 1.0
-    total = 1.0
-    for lag in range(1, min(max_lag, r.size // 4)):
-        rho = float(r[:-lag] @ r[lag:]) / var
-        if rho < 0.05:
-            break
-        total += 2.0 * rho
-    return total
 
 
 def _solve(nlp, x0, lbx, ubx, max_iter=300, extra=None):
@@ -614,17 +580,21 @@ def _spread(segments, budget):
     return out
 
 
-def fit(rig, logs, per_axis=None, progress=None, max_samples=MAX_MECHANICS_SAMPLES) -> FitResult:
+def fit(rig, logs, per_axis=None, progress=None, max_samples=MAX_MECHANICS_SAMPLES,
+        valve_windows=None) -> FitResult:
     """Estimates the rig's parameters from ``logs`` (tpmgen.identify.logs.Log); ``rig`` is the
-    base rig (its values start the search and fill what the logs cannot give)."""
+    base rig (its values start the search and fill what the logs cannot give).
+    ``valve_windows``: how many pressure windows the valve and latency fit takes (default
+    tpmgen.identify.valve.MAX_WINDOWS; 0 leaves those keys at the base rig's values)."""
     import time
 
     start = time.perf_counter()
     progress = progress or (lambda s: None)
     per_axis = per_axis or {}
     warnings: list[str] = []
+    logs = before_faults(logs, warnings)
     if not all(lg.has_pressures for lg in logs):
-        return _fit_reduced(rig, logs, per_axis, progress, start)
+        return _fit_reduced(rig, logs, per_axis, progress, start, warnings)
     resolution = rig.sensors.encoder_resolution_m
     sigma_p = max(rig.sensors.pressure_noise_std_pa, rig.sensors.pressure_resolution_pa / math.sqrt(12), 50.0)
     sigma_x = max(resolution / math.sqrt(12), 1e-9)
@@ -673,22 +643,47 @@ def fit(rig, logs, per_axis=None, progress=None, max_samples=MAX_MECHANICS_SAMPL
     ks = _static_estimates(rig, breaks, per_axis.get(STATIC_KEY, False), sigma_p, warnings)
     params[STATIC_KEY] = ks
 
-    # The valve and the latency: the pressure sub-model's multiple-shooting fit
-    # (_solve_pneumatics, _latency_search) does not converge robustly yet (IPOPT cycles on the
-    # valve's kinks and the spool's stroke limit), so these keys keep the base rig's values,
-    # marked as not identified.
-    for key in (*PNEUMATIC_KEYS, LATENCY_KEY):
-        params[key] = _unidentified(rig, key, Theta(rig, [key], per_axis) if key in FACTOR_BOUNDS else None)
-    warnings.append("the valve (" + ", ".join(PNEUMATIC_KEYS) + ") and plant.latency_s are not estimated by this "
-                    "version: the base rig's values are kept")
+    # The valve and the latency: output-error least squares of the pressures on short windows
+    # (tpmgen.identify.valve; the multiple-shooting pressure model above cycled in IPOPT).
+    valve_detail = _valve_and_latency(rig, [lg.slice(0, int(round(lg.t.size * (1.0 - HOLD_BACK)))) for lg in logs],
+                                      per_axis, sigma_p, params, warnings, progress, valve_windows)
     fit_x = _position_nrmse(rig, fit_seg, mech, m_sol["theta"]) if m_sol else float("nan")
     val_x = _position_nrmse(rig, val_seg, mech, m_sol["theta"]) if m_sol and val_seg else float("nan")
     detail = {"position": {"fit": fit_x, "validation": val_x},
               "breakaways_per_axis": [len(breaks[a][0]) for a in range(3)],
               "mechanics_samples": int(sum(k1 - k0 for _, _, k0, k1, _ in fit_seg)),
-              "validation_samples": int(sum(k1 - k0 for _, _, k0, k1, _ in val_seg))}
-    _flag_wide(params, warnings)
+              "validation_samples": int(sum(k1 - k0 for _, _, k0, k1, _ in val_seg)),
+              "valve": valve_detail}
+    _flag_wide(params, warnings, {LATENCY_KEY: rig.control_period_s})
     return FitResult(params, fit_x, val_x, detail, warnings, False, time.perf_counter() - start)
+
+
+def _valve_and_latency(rig, logs, per_axis, sigma_p, params, warnings, progress, windows):
+    from tpmgen.identify import valve
+
+    n_of = (lambda key: 3 if per_axis.get(key) else 1)
+    keep = (lambda why: [params.__setitem__(key, _unidentified(
+        rig, key, Theta(rig, [key], per_axis) if key in FACTOR_BOUNDS else None)) for key in valve.KEYS])
+    if windows == 0:
+        keep("")
+        warnings.append("the valve (" + ", ".join(PNEUMATIC_KEYS) + ") and plant.latency_s are not estimated "
+                        "(no pressure windows asked for): the base rig's values are kept")
+        return {}
+    est, detail = valve.fit(rig, logs, sigma_p, progress, valve.MAX_WINDOWS if windows is None else windows)
+    if est is None:
+        keep(detail)
+        warnings.append(f"the valve and plant.latency_s are not identified: {detail}; run the plan's steps")
+        return {"reason": detail}
+    for key, (v, half) in est.items():
+        lo = max(0.0, v - half) if key == LATENCY_KEY else v - half
+        e = Estimate(v, (lo, v + half), UNITS[key])
+        if n_of(key) == 3:
+            e.note = "fitted jointly over the three axes"
+        params[key] = [e] * n_of(key) if n_of(key) == 1 else [Estimate(v, (lo, v + half), UNITS[key], True, e.note)
+                                                                for _ in range(3)]
+    if detail.get("at_bound"):
+        warnings.append("the valve and latency fit ended at a search bound: its estimates are doubtful")
+    return detail
 
 
 def _unidentified(rig, key, theta):
@@ -721,13 +716,16 @@ def _static_estimates(rig, breaks, per_axis, sigma_p, warnings):
     return [one([e for a in range(3) for e in breaks[a][0]], "", [b for a in range(3) for b in breaks[a][1]])]
 
 
-def _flag_wide(params, warnings):
+def _flag_wide(params, warnings, floors=None):
+    """floors: key -> the scale below which a value's interval is judged absolutely (a latency
+    near 0 is identified when its interval is narrow against the control period)."""
+    floors = floors or {}
     for key, ests in params.items():
         for i, e in enumerate(ests):
             if not e.identified:
                 continue
             half = 0.5 * (e.ci95[1] - e.ci95[0])
-            scale = abs(e.value)
+            scale = max(abs(e.value), floors.get(key, 0.0))
             if not math.isfinite(half) or half > WIDE_RELATIVE_CI * max(scale, 1e-300):
                 where = f" (axis {i + 1})" if len(ests) == 3 else ""
                 e.identified = False
@@ -737,13 +735,39 @@ def _flag_wide(params, warnings):
                                 "experiments for longer")
 
 
-def _fit_reduced(rig, logs, per_axis, progress, start):
+def before_faults(logs, warnings):
+    """Each log cut before its first row with a latched fault (from there on the valves get
+    the safe state, not the law's command: not the rig's response to the logged command), with
+    a warning; a log that faults within its first MIN_ROWS rows is left out."""
+    from tpmgen.identify.logs import MIN_ROWS
+
+    out = []
+    for lg in logs:
+        k = lg.first_fault_row()
+        if k < 0:
+            out.append(lg)
+            continue
+        code = int(lg.fault[k])
+        if k < MIN_ROWS:
+            warnings.append(f"{lg.path}: fault {code} latched at row {k + 2} (t = {lg.t[k]:.6g} s), before "
+                            f"{MIN_ROWS} samples: the log is left out of the fit")
+            continue
+        warnings.append(f"{lg.path}: fault {code} latched at row {k + 2} (t = {lg.t[k]:.6g} s): the "
+                        f"{lg.t.size - k} rows from there on (the safe state) are left out of the fit")
+        out.append(lg.slice(0, k))
+    if not out:
+        raise InputError("identify fit: every log latches a fault within its first "
+                         f"{MIN_ROWS} samples; nothing to fit")
+    return out
+
+
+def _fit_reduced(rig, logs, per_axis, progress, start, warnings_before=()):
     """Without pressures: the latency from the command to the first motion after a hold (the
     piston's response starts one latency plus the valve's lag after the command leaves the
     dead zone), the rest kept from the base rig and marked as not identified."""
     import time
 
-    warnings = ["the logs have no pressure columns (pa_<i>_pa, pb_<i>_pa): the reduced set "
+    warnings = [*warnings_before, "the logs have no pressure columns (pa_<i>_pa, pb_<i>_pa): the reduced set "
                 f"{', '.join(REDUCED_KEYS)} is estimated; the mass, friction and valve parameters need the "
                 "pressures and keep the base rig's values"]
     params = {}

@@ -1,22 +1,33 @@
-"""CPU time of locating printed cards (regression scenes) with and without the robust polish
-of eq 52, interleaved in one run: 3 frames per class, 5 repeats, full search and tracking.
+"""CPU time of locating printed cards (regression scenes): 3 frames per class, 5 repeats, full
+search and tracking (prediction 0.7 mm and 0.5 deg off). With ``--baseline DIR`` the tpmgen
+package in DIR (e.g. ``git archive`` of another commit) is timed on the same frames, interleaved,
+from the same template; without it, this version with and without the robust polish of eq 52.
 
-    .venv/bin/python bench/bench_vision_cards_timing.py
+    .venv/bin/python bench/bench_vision_cards_timing.py [--baseline DIR]
 """
 
+import argparse
 import os
 import sys
 import time
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
+sys.path.insert(0, os.path.dirname(__file__))
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 cv2.setNumThreads(1)
+from bench_vision import load_baseline  # noqa: E402
 from tpmgen.vision import matching as M  # noqa: E402
 from tpmgen.vision import regression as R  # noqa: E402
 from tpmgen.vision.matching import Prediction  # noqa: E402
 from tpmgen.vision.repeatability import build_cell  # noqa: E402
+
+ap = argparse.ArgumentParser()
+ap.add_argument("--baseline", metavar="DIR", help="time the tpmgen package in DIR beside this one")
+ap.add_argument("--repeats", type=int, default=5)
+args = ap.parse_args()
+base = load_baseline(args.baseline) if args.baseline else None
 
 cell = build_cell(seed=5, n_views=6)
 real = M.robust_align
@@ -34,15 +45,27 @@ for name in ("photo-card", "striped-belt", "photo-bleed"):
     for k in range(3):
         obj = sc.make(float(rng.uniform(-R.REACH_X_M, R.REACH_X_M)), float(rng.uniform(*R.REACH_Y_M)), float(rng.uniform(0, 360)))
         frames.append((R.render(cell, sc, obj, rng), t.truth(cell, obj.obj)))
-    res = {"on": ([], []), "off": ([], [])}
-    for rep in range(5):
-        for key, fn in (("on", real), ("off", off)):  # interleaved
+    if base is not None:
+        other = base.Matcher(t.template, cell.calibration, height_m=t.placed.obj.height_m)  # the same taught template
+        runs = (("base", other, real), ("this", t.matcher, real))
+    else:
+        runs = (("off", t.matcher, off), ("on", t.matcher, real))
+    res = {key: ([], [], []) for key, _, _ in runs}
+    for rep in range(args.repeats):
+        for key, matcher, fn in runs:  # interleaved
             M.robust_align = fn
             for img, (xt, yt, at) in frames:
-                t0 = time.process_time(); t.matcher.locate(img); res[key][0].append(time.process_time() - t0)
+                t0 = time.process_time(); d = matcher.locate(img); res[key][0].append(time.process_time() - t0)
+                res[key][2].append((d.x_m, d.y_m, d.angle_deg))
                 pred = Prediction(x_m=xt + 0.0005, y_m=yt - 0.0005, angle_deg=at + 0.5)
-                t0 = time.process_time(); d = t.matcher.locate(img, pred); res[key][1].append(time.process_time() - t0)
+                t0 = time.process_time(); d = matcher.locate(img, pred); res[key][1].append(time.process_time() - t0)
                 assert d.found and d.mode == "track", (d.quality, d.mode)
+                res[key][2].append((d.x_m, d.y_m, d.angle_deg))
     M.robust_align = real
-    print(f"{name}: median CPU ms full search without / with the polish {np.median(res['off'][0])*1e3:.1f} / {np.median(res['on'][0])*1e3:.1f}, "
-          f"tracking {np.median(res['off'][1])*1e3:.1f} / {np.median(res['on'][1])*1e3:.1f}", flush=True)
+    (a, b) = (k for k, _, _ in runs)
+    line = (f"{name}: median CPU ms full search {a} / {b} {np.median(res[a][0])*1e3:.1f} / {np.median(res[b][0])*1e3:.1f}, "
+            f"tracking {np.median(res[a][1])*1e3:.1f} / {np.median(res[b][1])*1e3:.1f}")
+    if base is not None:
+        dif = np.abs(np.array(res[a][2], float) - np.array(res[b][2], float))
+        line += f"; largest pose difference {dif[:, :2].max()*1e6:.3f} um, {dif[:, 2].max():.2e} deg"
+    print(line, flush=True)

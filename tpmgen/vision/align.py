@@ -273,6 +273,19 @@ ROBUST_C = 4.685  # Tukey's biweight constant (95 % efficiency on Gaussian resid
 ROBUST_POINTS = 12000  # alignment points it uses (an even subset)
 
 
+_REG9 = 1e-9 * np.eye(9)
+
+
+def _median(v: np.ndarray) -> float:
+    """np.median of a 1-d float array, with one partition and no NaN check."""
+    n = len(v)
+    h = n // 2
+    if n % 2:
+        return float(np.partition(v, h)[h])
+    p = np.partition(v, h)  # the lower middle value is the largest of the lower half
+    return 0.5 * (float(p[:h].max()) + float(p[h]))
+
+
 def robust_align(level: AlignLevel, image_smooth: np.ndarray, valid: np.ndarray | None, angle_rad: float,
                  x: float, y: float, iterations: int = 4) -> tuple[float, float, float]:
     """Re-weighted Gauss-Newton steps from an eq 52 pose: (angle, x, y). The residual of the
@@ -281,40 +294,56 @@ def robust_align(level: AlignLevel, image_smooth: np.ndarray, valid: np.ndarray 
     that do not move with the object, a print's part that looks like the belt) stop pulling
     the pose; pixels the template explains keep their weight."""
     cached = level.__dict__.get("_robust")
-    if cached is None:  # an even subset of the alignment points, for speed
+    if cached is None:  # per template level: an even subset of the alignment points, laid out for
+        # cv2.transform, the regressors [phi, sd] and the light fit's normal matrix with every point in
         n = len(level.rel)
         idx = np.unique(np.linspace(0, n - 1, min(n, ROBUST_POINTS)).astype(int))
-        cached = level.__dict__["_robust"] = (level.rel[idx], level.photometric[idx],
-                                               np.ascontiguousarray(np.hstack([level.photometric[idx], level.sd[idx]])))
-    rel, phi, level_m = cached
+        phi = np.ascontiguousarray(level.photometric[idx])
+        cached = level.__dict__["_robust"] = (_layout(level.rel[idx]), len(idx), phi,
+                                               np.ascontiguousarray(np.hstack([phi, level.sd[idx]])),
+                                               phi.T @ phi)
+    points, n, phi, level_m, phi_gram = cached
     theta, tx, ty = float(angle_rad), float(x), float(y)
+    scale = np.ones(9)
+    reg = _REG9
     gain = None
     for _ in range(iterations):
-        c, s = math.cos(theta), math.sin(theta)
-        px = c * rel[:, 0] - s * rel[:, 1] + tx
-        py = s * rel[:, 0] + c * rel[:, 1] + ty
-        iw = _sample(image_smooth, px, py)
+        iw = _sample_at(image_smooth, points, n, theta, tx, ty, cv2.INTER_LINEAR)
         if valid is not None:
-            ok = _sample(valid, px, py) > 0.999
+            ok = _sample_at(valid, points, n, theta, tx, ty, cv2.INTER_LINEAR) > 0.999
+        elif _all_inside(level.radius, tx, ty, image_smooth.shape):
+            ok = None
         else:
+            c, s = math.cos(theta), math.sin(theta)
+            rel = points.reshape(-1, 2)[:n]
+            px = c * rel[:, 0] - s * rel[:, 1] + tx
+            py = s * rel[:, 0] + c * rel[:, 1] + ty
             h, w = image_smooth.shape
             ok = (px >= 0) & (py >= 0) & (px <= w - 1) & (py <= h - 1)
-        if np.count_nonzero(ok) < 0.5 * len(ok):
+        if ok is not None and np.count_nonzero(ok) < 0.5 * n:
             break
-        if gain is None:  # the plain light fit, for the first weights
-            coef = np.linalg.lstsq(phi[ok], iw[ok], rcond=None)[0]
+        if gain is None:  # the plain light fit, for the first weights (normal equations)
+            if ok is None:
+                coef = np.linalg.solve(phi_gram, phi.T @ iw)
+            else:
+                coef = np.linalg.lstsq(phi[ok], iw[ok], rcond=None)[0]
             gain = float(coef[3])
         resid = iw - phi @ coef  # the pose's own residual: the last step moved the pose, not the light
-        med = float(np.median(resid[ok]))
-        sig = 1.4826 * float(np.median(np.abs(resid[ok] - med))) + 1e-6
-        u = (resid - med) / (ROBUST_C * sig)
-        wts = np.where(ok & (np.abs(u) < 1.0), (1.0 - u * u) ** 2, 0.0)
+        r_ok = resid if ok is None else resid[ok]
+        med = _median(r_ok)
+        sig = 1.4826 * _median(np.abs(r_ok - med)) + 1e-6
+        u = (resid - med) * (1.0 / (ROBUST_C * sig))
+        wts = 1.0 - u * u
+        np.maximum(wts, 0.0, out=wts)
+        wts *= wts
+        if ok is not None:
+            wts[~ok] = 0.0
         if abs(gain) < 1e-6:
             break
         # the normal equations of [phi, gain sd] from those of [phi, sd]
-        scale = np.r_[np.ones(6), np.full(3, gain)]
+        scale[6:] = gain
         mw = level_m * wts[:, None]
-        sol = np.linalg.solve((mw.T @ level_m) * np.outer(scale, scale) + 1e-9 * np.eye(9), (mw.T @ iw) * scale)
+        sol = np.linalg.solve((mw.T @ level_m) * np.outer(scale, scale) + reg, (mw.T @ iw) * scale)
         coef, dp = sol[:6], sol[6:]
         gain = float(coef[3])
         dth, dtx, dty = (float(v) for v in dp)

@@ -363,24 +363,33 @@ class Matcher:
         """The best ``count`` peaks over position (each at its best angle). ``alternatives``: a
         peak whose angle profile has a second maximum, distinct and within COARSE_MARGIN of
         its best, is followed by a candidate at the same place with that angle."""
-        best = None
-        best_idx = None
-        maps = {}
+        ks, maps = [], []
         for k in angle_idx:
             tpl, _ = self.rotated[k]
             if tpl.shape[0] > image_l.shape[0] or tpl.shape[1] > image_l.shape[1]:
                 continue
-            res = cv2.matchTemplate(image_l, tpl, cv2.TM_CCOEFF_NORMED)
-            if alternatives:
-                maps[k] = res
-            if best is None:
-                best, best_idx = res, np.full(res.shape, k, np.int32)
-            else:
-                better = res > best
-                best = np.where(better, res, best)
-                best_idx[better] = k
-        if best is None:
+            ks.append(k)
+            maps.append(cv2.matchTemplate(image_l, tpl, cv2.TM_CCOEFF_NORMED))
+        if not maps:
             return []
+        # every rotated template has one size: the maps stack, and the best angle per position is
+        # one reduction over them (the first of equal scores; a NaN counts only in the first map)
+        stack = np.stack(maps)
+        ks = np.asarray(ks)
+        best = stack.max(axis=0)
+        if np.isnan(best).any():
+            clean = np.where(np.isnan(stack), -np.inf, stack)
+            at = clean.argmax(axis=0)
+            best = clean.max(axis=0)
+            first_nan = np.isnan(stack[0])
+            best[first_nan] = np.nan
+            at[first_nan] = 0
+        else:
+            at = stack.argmax(axis=0)
+        best_idx = ks[at]
+        if alternatives:  # the angle profile wants the maps in angle order
+            order_k = np.argsort(ks, kind="stable")
+            ks_sorted, stack_sorted = ks[order_k], stack[order_k] if np.any(np.diff(order_k) != 1) else stack
         best = np.nan_to_num(best, nan=-1.0)
         r = max(1, int(self.radius / (1 << self.top)))
         peaks = (best >= cv2.dilate(best, np.ones((2 * r + 1, 2 * r + 1), np.uint8))) & (best > 0.2)
@@ -403,18 +412,19 @@ class Matcher:
             xl, yl = x + c + dx + origin[0], y + c + dy + origin[1]
             out.append(_Candidate(level0_coord(xl, self.top), level0_coord(yl, self.top),
                                   float(self.angles[best_idx[y, x]]), float(best[y, x])))
-            if alternatives and len(maps) >= 4:
-                alt = self._alternative_angle(maps, y, x, int(best_idx[y, x]), float(best[y, x]))
+            if alternatives and len(ks) >= 4:
+                alt = self._alternative_angle(ks_sorted, stack_sorted, y, x, int(best_idx[y, x]), float(best[y, x]))
                 if alt is not None:
                     out.append(_Candidate(out[-1].x, out[-1].y, float(self.angles[alt[0]]), alt[1]))
         return out
 
-    def _alternative_angle(self, maps: dict, y: int, x: int, k_best: int, s_best: float):
+    def _alternative_angle(self, ks, stack: np.ndarray, y: int, x: int, k_best: int, s_best: float):
         """(angle index, score) of the best other local maximum of the angle profile at (x, y),
-        if it is at least DISTINCT_ANGLE_DEG from the best and within COARSE_MARGIN of it."""
-        ks = sorted(maps)
+        if it is at least DISTINCT_ANGLE_DEG from the best and within COARSE_MARGIN of it.
+        ``stack`` holds the score maps of the angle indices ``ks`` (ascending)."""
+        ks = [int(k) for k in ks]
         y0, y1, x0, x1 = max(y - 1, 0), y + 2, max(x - 1, 0), x + 2
-        prof = np.array([float(np.max(maps[k][y0:y1, x0:x1])) for k in ks])
+        prof = stack[:, y0:y1, x0:x1].max(axis=(1, 2)).astype(np.float64)
         n = len(ks)
         step = self.period / len(self.angles)
         far = max(2, int(math.ceil(math.radians(DISTINCT_ANGLE_DEG) / step)))

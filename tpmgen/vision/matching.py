@@ -384,8 +384,10 @@ class Matcher:
             first_nan = np.isnan(stack[0])
             best[first_nan] = np.nan
             at[first_nan] = 0
-        else:
-            at = stack.argmax(axis=0)
+        else:  # argmax over the first axis is strided: the last k equal to the best, from the top
+            at = np.zeros(best.shape, np.intp)
+            for i in range(len(stack) - 1, -1, -1):
+                at[stack[i] == best] = i
         best_idx = ks[at]
         if alternatives:  # the angle profile wants the maps in angle order
             order_k = np.argsort(ks, kind="stable")

@@ -363,19 +363,20 @@ class Matcher:
         """The best ``count`` peaks over position (each at its best angle). ``alternatives``: a
         peak whose angle profile has a second maximum, distinct and within COARSE_MARGIN of
         its best, is followed by a candidate at the same place with that angle."""
-        ks, maps = [], []
-        for k in angle_idx:
-            tpl, _ = self.rotated[k]
-            if tpl.shape[0] > image_l.shape[0] or tpl.shape[1] > image_l.shape[1]:
-                continue
-            ks.append(k)
-            maps.append(cv2.matchTemplate(image_l, tpl, cv2.TM_CCOEFF_NORMED))
-        if not maps:
+        # every rotated template has one size: the score maps are written into one stack, and the
+        # best angle per position is one reduction over it (the first of equal scores; a NaN
+        # counts only in the first map)
+        th, tw = self.rotated[0][0].shape
+        if th > image_l.shape[0] or tw > image_l.shape[1]:
             return []
-        # every rotated template has one size: the maps stack, and the best angle per position is
-        # one reduction over them (the first of equal scores; a NaN counts only in the first map)
-        stack = np.stack(maps)
-        ks = np.asarray(ks)
+        ks = np.fromiter(angle_idx, int)
+        if len(ks) == 0:
+            return []
+        stack = np.empty((len(ks), image_l.shape[0] - th + 1, image_l.shape[1] - tw + 1), np.float32)
+        for i, k in enumerate(ks):
+            res = cv2.matchTemplate(image_l, self.rotated[k][0], cv2.TM_CCOEFF_NORMED, stack[i])
+            if not np.shares_memory(res, stack):  # OpenCV chose its own buffer
+                stack[i] = res
         best = stack.max(axis=0)
         if np.isnan(best).any():
             clean = np.where(np.isnan(stack), -np.inf, stack)

@@ -70,6 +70,34 @@ def test_it2_reduce_matches_reference(fw, rig):
         fw.it2_reduce(np.ones(m), np.zeros(m), np.ones(m))           # lower above upper
 
 
+def test_it2_reduce_rejects_grades_above_one_and_consequents_beyond_the_bound_as_the_reference(fw, rig):
+    """A grade above 1 or a consequent beyond TPM_CONSEQUENT_MAX (the gains table's largest
+    projection bound) is TPM_E_RANGE in the C and InputError in the reference; at the bounds
+    both still compute, with the same bits in double."""
+    from tpmgen.model.formulas import consequent_bound
+
+    m = rig.controller.ait2fc.rules
+    bound = consequent_bound()
+    lower, upper = np.full(m, 0.25), np.ones(m)
+    alpha = np.column_stack([np.linspace(-bound, bound, m), np.full(m, bound)])
+    got, ref = fw.it2_reduce(lower, upper, alpha), rf.it2_reduce(lower, upper, alpha)
+    if fw.precision == "double":
+        assert got == ref
+    assert abs(got[0] - ref[0]) <= 1e-6 * bound and abs(got[1] - ref[1]) <= 1e-6 * bound
+    real = np.float64 if fw.precision == "double" else np.float32      # the next value of the C's type
+    for rule in (0, m - 1):
+        too_high = upper.copy()
+        too_high[rule] = float(np.nextafter(real(1.0), real(2.0)))
+        far = alpha.copy()
+        beyond = float(np.nextafter(real(bound), real(np.inf)))
+        far[rule, rule % 2] = -beyond if rule % 2 == 0 else beyond
+        for args in ((lower, too_high, alpha), (lower, upper, far)):
+            with pytest.raises(InputError):
+                fw.it2_reduce(*args)
+            with pytest.raises(InputError):
+                rf.it2_reduce(*args)
+
+
 def test_it2_reduce_in_order_matches_reference_bit_for_bit(fw, rig):
     """Consequents already in index order take the C's unrolled end points (docs/codegen.md)
     when the rules that fire lie within its window of consecutive rules (every other case

@@ -358,6 +358,15 @@ def reach_bound_m(rig) -> float:
     return 2.0 * (g.joint_offset_m + g.stroke_m + g.link_length_m + g.platform_radius_m)
 
 
+def consequent_bound() -> float:
+    """The largest |consequent end point| of a rule: the controller projects every consequent
+    onto [-alpha_max, alpha_max], and alpha_max is at most the upper end of its range in the
+    gains table; tpm_it2_reduce and Reference.it2_reduce reject a consequent beyond it."""
+    from tpmgen.symbolic.controller import GAIN_RANGES
+
+    return float(GAIN_RANGES["alpha_max"][1])
+
+
 def constants_for_header(rig, precision: str = "double") -> list[tuple[str, float, str, str]]:
     """Rig constants the templates need as numbers: (macro, value, unit, doc); a value that is a
     string is the macro it equals."""
@@ -367,6 +376,8 @@ def constants_for_header(rig, precision: str = "double") -> list[tuple[str, floa
         ("TPM_STROKE_M", rig.geometry.stroke_m, "m", "usable stroke of each actuator"),
         ("TPM_REACH_M", reach_bound_m(rig), "m", "no reachable pose has a coordinate beyond this "
          "(twice D + l + R1 + R2): tpm_ik rejects one before its arithmetic"),
+        ("TPM_CONSEQUENT_MAX", consequent_bound(), "1", "largest |consequent| tpm_it2_reduce accepts: the "
+         "upper end of the gains table's range of alpha_max, the controller's projection bound"),
         ("TPM_CONTROL_RATE_HZ", rig.sampling.control_rate_hz, "Hz", "controller sample rate"),
         ("TPM_CONTROL_PERIOD_S", rig.control_period_s, "s", "controller sample period"),
         ("TPM_PLANT_STEP_S", rig.control_period_s / rig.sampling.plant_substeps, "s", "plant RK4 step"),

@@ -181,6 +181,19 @@ def it2_reduce(lower, upper, alpha) -> tuple[float, float]:
         al, ar = a[:, 0], a[:, 1]
     else:
         raise InputError(f"alpha: expected shape (M, 2) or (M,), got shape {a.shape}")
+    # The firmware's range (tpm_it2_reduce, TPM_E_RANGE): grades at most 1, consequents within
+    # the controller's largest projection bound.
+    from tpmgen.model.formulas import consequent_bound
+
+    try:
+        up = np.asarray(upper, dtype=float)
+    except (TypeError, ValueError):
+        raise InputError(f"upper: expected an array of numbers, got {upper!r}") from None
+    if np.any(up > 1.0):
+        raise InputError(f"upper: memberships must be <= 1, got {up.tolist()!r}")
+    bound = consequent_bound()
+    if np.any(np.abs(a) > bound):
+        raise InputError(f"alpha: consequents must lie in [-{bound!r}, {bound!r}], got {a.tolist()!r}")
     r = karnik_mendel(lower, upper, al, ar)
     return r.y_l, r.y_r
 

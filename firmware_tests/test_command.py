@@ -71,18 +71,20 @@ def test_any_corruption_is_rejected_and_changes_nothing(fw, target, duration, da
     motion = fw.motion(START)
     before = state_without_counters(motion)
     status = motion.submit(bytes(msg))
+    python_error = None
     try:
         pr.decode(bytes(msg))
         python_ok = True
-    except pr.ProtocolError:
-        python_ok = False
+    except pr.ProtocolError as e:
+        python_ok, python_error = False, e
     if status == "TPM_OK":
         # Only a message Python also accepts (e.g. random bytes that happen to be valid) is queued.
         assert python_ok
         return
-    assert not python_ok or status in ("TPM_E_SEQUENCE", "TPM_E_RANGE", "TPM_E_UNREACHABLE")
+    assert not python_ok or status in ("TPM_E_SEQUENCE", "TPM_E_RANGE", "TPM_E_UNREACHABLE", "TPM_E_LIMIT",
+                                       "TPM_E_EPOCH")
     if not python_ok:
-        assert status == "TPM_E_MESSAGE"
+        assert status == ("TPM_E_VERSION" if isinstance(python_error, pr.VersionError) else "TPM_E_MESSAGE")
     assert state_without_counters(motion) == before
     assert motion.rejected == 1 and motion.count == 0
 
@@ -90,18 +92,20 @@ def test_any_corruption_is_rejected_and_changes_nothing(fw, target, duration, da
 def test_each_header_field_is_checked(fw):
     good = bytearray(pr.encode_move(0, START, 1.0, False))
     motion = fw.motion(START)
-    cases = {"magic": (0, 0x55), "version": (2, 2), "type": (3, 2), "length": (4, 16)}
-    for name, (offset, value) in cases.items():
+    cases = {"magic": (0, 0x55, "TPM_E_MESSAGE"), "version 1": (2, 1, "TPM_E_VERSION"),
+             "version 3": (2, 3, "TPM_E_VERSION"), "type 4": (3, 4, "TPM_E_MESSAGE"),
+             "type STOP with a MOVE payload": (3, 2, "TPM_E_MESSAGE"), "length": (4, 16, "TPM_E_MESSAGE")}
+    for name, (offset, value, status) in cases.items():
         bad = bytearray(good)
         bad[offset] = value
         # A correct CRC over the bad header: the field check itself must reject it.
         bad[-4:] = pr.CRC.pack(__import__("zlib").crc32(bytes(bad[:-4])))
-        assert motion.submit(bytes(bad)) == "TPM_E_MESSAGE", name
+        assert motion.submit(bytes(bad)) == status, name
     gripper = bytearray(good)
-    gripper[26] = 2
+    gripper[30] = 2
     gripper[-4:] = pr.CRC.pack(__import__("zlib").crc32(bytes(gripper[:-4])))
     assert motion.submit(bytes(gripper)) == "TPM_E_MESSAGE"
-    assert motion.count == 0 and motion.rejected == 5
+    assert motion.count == 0 and motion.rejected == 7
     assert motion.submit(bytes(good)) == "TPM_OK"
 
 
@@ -144,8 +148,9 @@ def test_ranges_capacity_and_reach(fw, rig):
     assert motion.submit(pr.encode_move(motion.capacity, START, 1.0, False)) == "TPM_OK"
 
 
-ops = st.lists(st.tuples(st.sampled_from(["valid", "skip", "repeat", "corrupt", "far", "step"]), inside,
-                         st.floats(0.01, 0.2)), min_size=1, max_size=40)
+ops = st.lists(st.tuples(st.sampled_from(["valid", "skip", "repeat", "corrupt", "far", "step", "stop", "flush",
+                                          "epoch", "v1"]), inside,
+                         st.floats(0.01, 1.0)), min_size=1, max_size=40)
 
 
 @given(program=ops)
@@ -153,8 +158,9 @@ ops = st.lists(st.tuples(st.sampled_from(["valid", "skip", "repeat", "corrupt", 
 def test_link_agrees_with_the_python_model(fw_double, rig, program):
     """Random sequences of good and bad messages and steps: the C link and LinkModel agree."""
     kin = kinematics(rig)
-    motion = fw_double.motion(START)
-    model = pr.LinkModel(START, rig.control_period_s, reachable=lambda p: bool(kin.reachable(p)))
+    motion = fw_double.motion(START, epoch=0xC0FFEE)
+    model = pr.LinkModel(START, rig.control_period_s, reachable=lambda p: bool(kin.reachable(p)), rig=rig,
+                         epoch=0xC0FFEE)
     seg_done = 0
     for op, target, duration in program:
         if op == "step":
@@ -168,12 +174,19 @@ def test_link_agrees_with_the_python_model(fw_double, rig, program):
         seq %= 2**32
         if op == "far":
             target = (0.0, 0.0, -0.9)
-        msg = bytearray(pr.encode_move(seq, target, duration, op == "valid"))
+        epoch = 0xC0FFEE + (op == "epoch")          # a message of the session before a reset
+        if op in ("stop", "flush"):
+            msg = bytearray((pr.encode_stop if op == "stop" else pr.encode_flush)(seq, epoch=epoch))
+        else:
+            msg = bytearray(pr.encode_move(seq, target, duration, op == "valid", epoch=epoch))
         if op == "corrupt":
             msg[-1] ^= 0xFF
+        if op == "v1":
+            msg[2] = 1
+            msg[-4:] = pr.CRC.pack(__import__("zlib").crc32(bytes(msg[:-4])))
         before = state_without_counters(motion)
-        expected = model.submit(bytes(msg))
         got = motion.submit(bytes(msg))
+        expected = model.submit(bytes(msg), stop_at_m=list(motion.struct.hold_m))
         assert got == expected, (op, target, duration)
         if got != "TPM_OK":
             assert state_without_counters(motion) == before
@@ -216,7 +229,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
         msg[n - 2] = (uint8_t)(c >> 16); msg[n - 1] = (uint8_t)(c >> 24);
     }
     (void)tpm_command_decode(msg, (uint32_t)n, &cmd);
-    if (tpm_motion_init(&m, start) != TPM_OK) __builtin_trap();
+    if (tpm_motion_init(&m, start, 0u) != TPM_OK) __builtin_trap();
     m.next_seq = (uint32_t)(data[0] >> 1);
     memcpy(&before, &m, sizeof m);
     if (tpm_motion_submit(&m, msg, (uint32_t)n) != TPM_OK) {
@@ -245,8 +258,11 @@ def test_libfuzzer_under_asan_and_ubsan(tmp_path):
     assert build.returncode == 0, build.stderr
     corpus = tmp_path / "corpus"
     corpus.mkdir()
-    for i, (t, d, g) in enumerate([(START, 1.0, 0), ((0.1, 0.05, -0.62), 0.3, 1), ((0.0, 0.0, -0.9), 2.0, 0)]):
+    for i, (t, d, g) in enumerate([(START, 1.0, 0), ((0.1, 0.05, -0.62), 0.3, 1), ((0.0, 0.0, -0.9), 2.0, 0),
+                                   ((0.1, 0.0, -0.6), 0.02, 0)]):
         (corpus / f"seed{i}").write_bytes(bytes([0]) + pr.encode_move(0, t, d, g))
+    for i, msg in enumerate([pr.encode_stop(0), pr.encode_flush(0), pr.encode_stop(0, epoch=5)]):
+        (corpus / f"control{i}").write_bytes(bytes([0]) + msg)
     # One run hit libFuzzer's default RSS limit (2 GB) with 24 MB of live heap: ASan's quarantine
     # of freed memory is part of the RSS. A single large allocation is still caught (64 MB).
     run = subprocess.run([str(exe), str(corpus), "-max_total_time=8", "-max_len=320", "-seed=1",

@@ -506,10 +506,10 @@ class FirmwareMotion:
     ``submit`` returns the firmware's status name ("TPM_OK", "TPM_E_SEQUENCE", ...) instead of
     raising: a rejected command is an expected outcome of the link, not a programming error."""
 
-    def __init__(self, fw: Firmware, p_m):
+    def __init__(self, fw: Firmware, p_m, epoch: int = 0):
         self.fw = fw
         self.struct = fw.structs["tpm_motion"]()
-        fw._checked("tpm_motion_init", self.struct, _vec(p_m, 3, "p_m"))
+        fw._checked("tpm_motion_init", self.struct, _vec(p_m, 3, "p_m"), int(epoch))
 
     def submit(self, message: bytes) -> str:
         """Hands one command message (tpmgen.protocol) to the on-target decoder; returns its
@@ -561,7 +561,7 @@ def _decode_command(self: Firmware, message: bytes) -> tuple[str, dict | None]:
     name = self.status_names.get(status, f"status {status}")
     if status != 0:
         return name, None
-    return name, {"seq": int(cmd.seq), "kind": int(cmd.kind), "target_m": [float(v) for v in cmd.target_m],
+    return name, {"epoch": int(cmd.epoch), "seq": int(cmd.seq), "kind": int(cmd.kind), "target_m": [float(v) for v in cmd.target_m],
                   "duration_s": float(cmd.duration_s), "gripper": int(cmd.gripper)}
 
 
@@ -572,9 +572,10 @@ def _segment_eval(self: Firmware, p0_m, d_m, duration_s: float, t_s: float) -> n
     return cart
 
 
-def _motion(self: Firmware, p_m) -> FirmwareMotion:
-    """The command link and segment queue (tpm_motion), at rest at the platform centre p_m (m)."""
-    return FirmwareMotion(self, p_m)
+def _motion(self: Firmware, p_m, epoch: int = 0) -> FirmwareMotion:
+    """The command link and segment queue (tpm_motion), at rest at the platform centre p_m (m),
+    accepting messages of link epoch ``epoch`` (u32) only."""
+    return FirmwareMotion(self, p_m, epoch)
 
 
 def _cell_run(self: Firmware, ctrl: FirmwareController, plant: FirmwarePlant, motion: FirmwareMotion,

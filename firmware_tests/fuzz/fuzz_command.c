@@ -16,7 +16,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     int32_t gripper;
     size_t pos = 0;
     int i;
-    if (tpm_motion_init(&motion, home) != TPM_OK) {
+    if (tpm_motion_init(&motion, home, 0u) != TPM_OK) {
         abort();
     }
     (void)tpm_command_decode(data, (uint32_t)(size > 4096U ? 4096U : size), &cmd);

@@ -1,7 +1,8 @@
 /* libFuzzer harness: the command-link parser alone (tpm_command_decode), the path every received
    frame takes. The first input byte is a flag: odd, the last four bytes of the frame are
    replaced by the CRC-32 of the rest, so that mutations reach the field checks behind the CRC.
-   Invariant: an accepted frame decodes to finite values, a known type and a 0/1 gripper. */
+   Invariant: an accepted frame decodes to finite values, a known type (MOVE, STOP, FLUSH) and a
+   0/1 gripper; a refused one is TPM_E_MESSAGE or, for another version byte, TPM_E_VERSION. */
 #include <math.h>
 #include <stdint.h>
 #include <stdlib.h>
@@ -44,10 +45,11 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     st = tpm_command_decode(frame, (uint32_t)n, &cmd);
     if (st == TPM_OK) {
         if (!isfinite(cmd.target_m[0]) || !isfinite(cmd.target_m[1]) || !isfinite(cmd.target_m[2])
-            || !isfinite(cmd.duration_s) || cmd.kind == 0U || (cmd.gripper != 0 && cmd.gripper != 1)) {
+            || !isfinite(cmd.duration_s) || cmd.kind < 1U || cmd.kind > 3U
+            || (cmd.gripper != 0 && cmd.gripper != 1)) {
             abort();
         }
-    } else if (st != TPM_E_MESSAGE) {
+    } else if (st != TPM_E_MESSAGE && st != TPM_E_VERSION) {
         abort();
     }
     return 0;

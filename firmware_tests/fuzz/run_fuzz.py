@@ -41,9 +41,36 @@ def build(harness: str, precision: str, out: Path) -> Path:
     return exe
 
 
+def seed_corpus(harness: str, folder: Path) -> Path | None:
+    """Valid messages of every type (tpmgen.protocol), so that mutations start past the CRC:
+    MOVE, STOP, FLUSH, a move over the reference limits, a version 1 frame, another epoch."""
+    if harness not in ("command", "decode"):
+        return None
+    from tpmgen import protocol as pr
+
+    move = [pr.encode_move(i, (0.01 * (i + 1), 0.0, -0.62), 0.5, bool(i % 2)) for i in range(3)]
+    v1 = bytearray(move[0])
+    v1[2] = 1
+    messages = [move[0], pr.encode_stop(0), pr.encode_flush(0), pr.encode_move(0, (0.1, 0.0, -0.62), 0.02, False),
+                bytes(v1), pr.encode_move(0, (0.01, 0.0, -0.62), 0.5, False, epoch=7)]
+    programs = [[move[0], move[1], pr.encode_stop(2)], [move[0], move[1], move[2], pr.encode_flush(3)],
+                [move[0], pr.encode_stop(1), pr.encode_move(2, (0.0, 0.0, -0.62), 0.5, False)]]
+    folder.mkdir(parents=True, exist_ok=True)
+    if harness == "decode":   # flag byte (odd: repair the CRC), then the frame
+        seeds = [bytes([flag]) + m for m in messages for flag in (0, 1)]
+    else:                     # (length byte, message) pairs, submitted in turn
+        seeds = [b"".join(bytes([len(m)]) + m for m in prog) for prog in [[m] for m in messages] + programs]
+    for i, seed in enumerate(seeds):
+        (folder / f"seed{i:02d}").write_bytes(seed)
+    return folder
+
+
 def run(exe: Path, harness: str, runs: int | None, seconds: int | None, workdir: Path) -> dict:
     args = [str(exe), f"-max_len={MAX_LEN[harness]}", "-seed=1", f"-artifact_prefix={workdir}/"]
     args.append(f"-runs={runs}" if runs is not None else f"-max_total_time={seconds}")
+    corpus = seed_corpus(harness, workdir / f"corpus_{exe.name}")
+    if corpus is not None:
+        args.append(str(corpus))
     proc = subprocess.run(args, capture_output=True, text=True, cwd=workdir)
     done = re.findall(r"Done (\d+) runs", proc.stderr)
     return {"harness": exe.name, "returncode": proc.returncode, "runs": int(done[-1]) if done else None,

@@ -20,7 +20,7 @@
 
 #define RUNNER_PROTOCOL 1u
 #define RUNNER_QUIT 0xFFFFFFFFu
-#define RUNNER_ABI_SIGNATURE "c0b80153716150f9"
+#define RUNNER_ABI_SIGNATURE "8aa0722b26f25f63"
 #define RUNNER_EXIT_PROTOCOL 3 /* malformed or truncated request */
 
 #ifdef TPM_SEMIHOSTING
@@ -521,6 +521,7 @@ static void put_tpm_controller(const tpm_controller *s)
 static int get_tpm_command(tpm_command *s)
 {
     int ok = 1;
+    ok = ok && get(&s->epoch, sizeof s->epoch);
     ok = ok && get(&s->seq, sizeof s->seq);
     ok = ok && get(&s->kind, sizeof s->kind);
     ok = ok && get(s->target_m, sizeof s->target_m);
@@ -531,6 +532,7 @@ static int get_tpm_command(tpm_command *s)
 
 static void put_tpm_command(const tpm_command *s)
 {
+    put(&s->epoch, sizeof s->epoch);
     put(&s->seq, sizeof s->seq);
     put(&s->kind, sizeof s->kind);
     put(s->target_m, sizeof s->target_m);
@@ -549,6 +551,7 @@ static int get_tpm_motion(tpm_motion *s)
     ok = ok && get(&s->head, sizeof s->head);
     ok = ok && get(&s->count, sizeof s->count);
     ok = ok && get(&s->next_seq, sizeof s->next_seq);
+    ok = ok && get(&s->epoch, sizeof s->epoch);
     ok = ok && get(s->tail_m, sizeof s->tail_m);
     ok = ok && get(s->hold_m, sizeof s->hold_m);
     ok = ok && get(&s->t_in_segment_s, sizeof s->t_in_segment_s);
@@ -574,6 +577,7 @@ static void put_tpm_motion(const tpm_motion *s)
     put(&s->head, sizeof s->head);
     put(&s->count, sizeof s->count);
     put(&s->next_seq, sizeof s->next_seq);
+    put(&s->epoch, sizeof s->epoch);
     put(s->tail_m, sizeof s->tail_m);
     put(s->hold_m, sizeof s->hold_m);
     put(&s->t_in_segment_s, sizeof s->t_in_segment_s);
@@ -1030,14 +1034,18 @@ static int call_tpm_motion_init(void)
 {
     static tpm_motion a0_motion;
     static tpm_real a1_p_m[3];
+    static uint32_t a2_epoch;
     int32_t status;
+    if (!get(&a2_epoch, sizeof a2_epoch)) {
+        return 0;
+    }
     if (!get_tpm_motion(&a0_motion)) {
         return 0;
     }
     if (!get(a1_p_m, sizeof a1_p_m)) {
         return 0;
     }
-    status = (int32_t)tpm_motion_init(&a0_motion, a1_p_m);
+    status = (int32_t)tpm_motion_init(&a0_motion, a1_p_m, a2_epoch);
     put(&status, sizeof status);
     put_tpm_motion(&a0_motion);
     return 1;

@@ -236,7 +236,8 @@ static tpm_status tpm_proof_prepare_motion(void)
     tpm_status status;
     tpm_real p_m[3];
     tpm_proof_reals((tpm_real *)p_m, sizeof(p_m) / sizeof(tpm_real));
-    status = tpm_motion_init(state, p_m);
+    uint32_t epoch = Frama_C_unsigned_int_interval(0u, UINT32_MAX);
+    status = tpm_motion_init(state, p_m, epoch);
     if (status != TPM_OK) {
         return status;
     }
@@ -614,7 +615,8 @@ void tpm_proof_motion_init(void)
     tpm_motion motion;
     tpm_real p_m[3];
     tpm_proof_reals((tpm_real *)p_m, sizeof(p_m) / sizeof(tpm_real));
-    status = tpm_motion_init(&motion, p_m);
+    uint32_t epoch = Frama_C_unsigned_int_interval(0u, UINT32_MAX);
+    status = tpm_motion_init(&motion, p_m, epoch);
     (void)status;
 }
 

@@ -25,6 +25,9 @@ STATUS_CODES = (
     ("TPM_E_GAINS", 9, "a gain is outside its valid range (the gains table); nothing was changed"),
     ("TPM_E_FAULT", 10, "the supervisor holds a latched fault (tpm_controller.supervisor.fault): the outputs "
      "are the safe state until tpm_controller_init"),
+    ("TPM_E_EPOCH", 11, "a command message belongs to another link epoch (a session before the latest reset)"),
+    ("TPM_E_VERSION", 12, "a command message has a protocol version this firmware does not speak"),
+    ("TPM_E_LIMIT", 13, "a commanded segment exceeds the supervisor's reference speed, acceleration or jerk limit"),
 )
 
 
@@ -157,12 +160,15 @@ FUNCTIONS: tuple[Function, ...] = (
              (Arg("msg", "u8", ("n",), "in", "bytes", "the message as received"),
               Arg("n", "u32", (), "in", "", "its length in bytes"),
               Arg("cmd", "tpm_command", (), "out")), "command"),
-    Function("tpm_motion_init", "", "Resets the command link and its segment queue; the platform rests at p_m.",
-             (Arg("motion", "tpm_motion", (), "out"), _r("p_m", (3,), unit="m", doc="platform centre at rest")),
+    Function("tpm_motion_init", "", "Resets the command link and its segment queue; the platform rests at p_m; "
+             "the link accepts messages of this epoch only.",
+             (Arg("motion", "tpm_motion", (), "out"), _r("p_m", (3,), unit="m", doc="platform centre at rest"),
+              Arg("epoch", "u32", (), "in", "", "link epoch of this reset (a fresh one after every reset)")),
              "command"),
     Function("tpm_motion_submit", "docs/protocol.md",
-             "Checks one command message (format, sequence, ranges, reach along the whole segment) and queues "
-             "it; a rejected message changes nothing but the reject counter and last status.",
+             "Checks one command message (format, version, epoch, sequence; for a move its ranges, reach and "
+             "reference limits along the whole segment) and queues it, or stops or flushes the queue; a rejected "
+             "message changes nothing but the reject counter and last status.",
              (Arg("motion", "tpm_motion", (), "inout"), Arg("msg", "u8", ("n",), "in", "bytes"),
               Arg("n", "u32", (), "in", "", "its length in bytes")), "command"),
     Function("tpm_segment_eval", "section 6 (quintic time scaling)",
@@ -322,8 +328,9 @@ STRUCTS: tuple[Struct, ...] = (
     )),
     # -- command link and on-target trajectory (pick-and-place): new structs below --
     Struct("tpm_command", "One decoded command message (docs/protocol.md).", (
+        Field("epoch", "u32", (), "", "link epoch the message belongs to"),
         Field("seq", "u32", (), "", "sequence number"),
-        Field("kind", "u32", (), "", "message type (1: move)"),
+        Field("kind", "u32", (), "", "message type (1: move, 2: stop, 3: flush)"),
         Field("target_m", "real", (3,), "m", "platform centre at the segment's end"),
         Field("duration_s", "real", (), "s", "duration of the segment"),
         Field("gripper", "i32", (), "", "1 closed, 0 open, during the segment"),
@@ -337,6 +344,7 @@ STRUCTS: tuple[Struct, ...] = (
         Field("head", "u32", (), "", "index of the segment being executed"),
         Field("count", "u32", (), "", "queued segments, the executing one included"),
         Field("next_seq", "u32", (), "", "sequence number the link accepts next"),
+        Field("epoch", "u32", (), "", "link epoch given at init: messages of another epoch are refused"),
         Field("tail_m", "real", (3,), "m", "end point of the last queued segment (where the next one starts)"),
         Field("hold_m", "real", (3,), "m", "where the platform rests while the queue is empty"),
         Field("t_in_segment_s", "real", (), "s", "time into the executing segment: segment_offset_s plus "

@@ -471,7 +471,7 @@ def _command_link(rig, fw, cases, rng):
     fields_ref, fields_fw, status_ref, status_fw = [], [], [], []
     for i, target in enumerate(targets):
         msg = bytearray(pr.encode_move(int(rng.integers(0, 2**32)), target, float(rng.uniform(0.01, 60.0)),
-                                       bool(i % 2)))
+                                       bool(i % 2), epoch=int(rng.integers(0, 2**32))))
         if i % 3 == 1:                       # a corrupted byte or a truncated message
             if i % 2:
                 msg[int(rng.integers(0, len(msg)))] ^= 1 << int(rng.integers(0, 8))
@@ -481,13 +481,17 @@ def _command_link(rig, fw, cases, rng):
         try:
             want = pr.decode(bytes(msg))
             want_status = pr.OK
-        except Exception:                    # noqa: BLE001 - any rejection is TPM_E_MESSAGE
+        except pr.VersionError:              # a flipped version byte
+            want, want_status = None, pr.E_VERSION
+        except Exception:                    # noqa: BLE001 - any other rejection is TPM_E_MESSAGE
             want, want_status = None, pr.E_MESSAGE
         status_ref.append(status_code[want_status])
         status_fw.append(status_code.get(status, -1))
         if want is not None and cmd is not None:
-            fields_ref.append([want.seq, pr.TYPE_MOVE, *want.target_m, want.duration_s, int(want.gripper)])
-            fields_fw.append([cmd["seq"], cmd["kind"], *cmd["target_m"], cmd["duration_s"], cmd["gripper"]])
+            fields_ref.append([want.epoch, want.seq, pr.TYPE_MOVE, *want.target_m, want.duration_s,
+                               int(want.gripper)])
+            fields_fw.append([cmd["epoch"], cmd["seq"], cmd["kind"], *cmd["target_m"], cmd["duration_s"],
+                              cmd["gripper"]])
     out = [_exact("command_decode_status", "tpm_command_decode", status_ref, status_fw),
            _cmp("command_decode_fields", "tpm_command_decode", fields_ref, fields_fw, _tol(fw, "command_decode"))]
 

@@ -471,7 +471,7 @@ def _command_link(rig, fw, cases, rng):
     fields_ref, fields_fw, status_ref, status_fw = [], [], [], []
     for i, target in enumerate(targets):
         msg = bytearray(pr.encode_move(int(rng.integers(0, 2**32)), target, float(rng.uniform(0.01, 60.0)),
-                                       bool(i % 2), epoch=int(rng.integers(0, 2**32))))
+                                       bool(i % 2), epoch=(2654435761 * i) % 2**32))   # not from rng: the later stages keep their draws
         if i % 3 == 1:                       # a corrupted byte or a truncated message
             if i % 2:
                 msg[int(rng.integers(0, len(msg)))] ^= 1 << int(rng.integers(0, 8))

@@ -77,6 +77,7 @@ tpm_status tpm_command_decode(const uint8_t msg[], uint32_t n, tpm_command *cmd)
     uint32_t crc = 0xFFFFFFFFu;
     uint32_t crc_seen = 0u;
     int state = PARSE_MAGIC0;
+    tpm_status status = TPM_OK;
     const uint8_t *payload = NULL;
     if (msg == NULL || cmd == NULL) {
         return TPM_E_NULL;
@@ -115,7 +116,8 @@ tpm_status tpm_command_decode(const uint8_t msg[], uint32_t n, tpm_command *cmd)
             state = PARSE_TYPE;
             break;
         case PARSE_TYPE:
-            if (b != TPM__CMD_TYPE_MOVE && b != TPM__CMD_TYPE_STOP && b != TPM__CMD_TYPE_FLUSH) {
+            if ((b != TPM__CMD_TYPE_MOVE) && (b != TPM__CMD_TYPE_STOP) &&
+                (b != TPM__CMD_TYPE_FLUSH)) {
                 return TPM_E_MESSAGE;
             }
             cmd->kind = (uint32_t)b;
@@ -126,7 +128,7 @@ tpm_status tpm_command_decode(const uint8_t msg[], uint32_t n, tpm_command *cmd)
             length |= (uint32_t)b << (8u * in_state);
             if (++in_state == 2u) {
                 if (length !=
-                    (cmd->kind == TPM__CMD_TYPE_MOVE ? TPM__CMD_MOVE_PAYLOAD_BYTES : 0u)) {
+                    ((cmd->kind == TPM__CMD_TYPE_MOVE) ? TPM__CMD_MOVE_PAYLOAD_BYTES : 0u)) {
                     return TPM_E_MESSAGE;
                 }
                 state = PARSE_EPOCH;
@@ -143,7 +145,7 @@ tpm_status tpm_command_decode(const uint8_t msg[], uint32_t n, tpm_command *cmd)
         case PARSE_SEQUENCE:
             if (++in_state == 4u) {
                 cmd->seq = read_u32(&msg[i - 3u]);
-                state = length > 0u ? PARSE_PAYLOAD : PARSE_CRC;
+                state = (length > 0u) ? PARSE_PAYLOAD : PARSE_CRC;
                 in_state = 0u;
             }
             break;
@@ -166,31 +168,30 @@ tpm_status tpm_command_decode(const uint8_t msg[], uint32_t n, tpm_command *cmd)
             return TPM_E_MESSAGE; /* bytes after the CRC */
         }
     }
-    if (state != PARSE_DONE || (length > 0u && payload == NULL) ||
+    if (state != PARSE_DONE || ((length > 0u) && (payload == NULL)) ||
         (crc ^ 0xFFFFFFFFu) != crc_seen) {
         cmd->epoch = 0u;
         cmd->seq = 0u;
         cmd->kind = 0u;
         return TPM_E_MESSAGE;
     }
-    if (cmd->kind != TPM__CMD_TYPE_MOVE) {
-        return TPM_OK; /* stop and flush carry no payload */
+    /* Payload of a move: x, y, z (i32, um), duration (u32, us), gripper (u8, 0 or 1); stop and
+       flush carry none. */
+    if ((cmd->kind == TPM__CMD_TYPE_MOVE) && (payload != NULL)) {
+        if (payload[16] > 1u) {
+            cmd->epoch = 0u;
+            cmd->seq = 0u;
+            cmd->kind = 0u;
+            status = TPM_E_MESSAGE;
+        } else {
+            for (i = 0u; i < 3u; ++i) {
+                cmd->target_m[i] = (tpm_real)read_i32(&payload[4u * i]) * 1e-06;
+            }
+            cmd->duration_s = (tpm_real)read_u32(&payload[12]) * 1e-06;
+            cmd->gripper = (int32_t)payload[16];
+        }
     }
-    /* Payload of a move: x, y, z (i32, um), duration (u32, us), gripper (u8, 0 or 1). */
-    for (i = 0u; i < 3u; ++i) {
-        cmd->target_m[i] = (tpm_real)read_i32(&payload[4u * i]) * 1e-06;
-    }
-    cmd->duration_s = (tpm_real)read_u32(&payload[12]) * 1e-06;
-    if (payload[16] > 1u) {
-        cmd->epoch = 0u;
-        cmd->seq = 0u;
-        cmd->kind = 0u;
-        tpm__zero(cmd->target_m, 3);
-        cmd->duration_s = 0.0;
-        return TPM_E_MESSAGE;
-    }
-    cmd->gripper = (int32_t)payload[16];
-    return TPM_OK;
+    return status;
 }
 
 tpm_status tpm_motion_init(tpm_motion *motion, const tpm_real p_m[3], uint32_t epoch)
@@ -266,32 +267,29 @@ static tpm_status check_limits(const tpm_real start[3], const tpm_real target[3]
     tpm_real d[3];
     tpm_real cart[4][3];
     tpm_real ref[TPM_N_ACTUATORS][4];
-    tpm_status status;
+    tpm_status status = TPM_OK;
     int k;
     int c;
     for (c = 0; c < 3; ++c) {
         d[c] = target[c] - start[c];
     }
-    for (k = 0; k <= TPM__CMD_LIMIT_SAMPLES; ++k) {
-        const tpm_real t = k == TPM__CMD_LIMIT_SAMPLES
+    for (k = 0; (k <= TPM__CMD_LIMIT_SAMPLES) && (status == TPM_OK); ++k) {
+        const tpm_real t = (k == TPM__CMD_LIMIT_SAMPLES)
                                ? duration
-                               : duration * ((tpm_real)k / (tpm_real)TPM__CMD_LIMIT_SAMPLES);
+                               : (duration * ((tpm_real)k / (tpm_real)TPM__CMD_LIMIT_SAMPLES));
         status = tpm_segment_eval(start, d, duration, t, cart);
         if (status == TPM_OK) {
             status = tpm_ik_rates(cart[0], cart[1], cart[2], cart[3], ref);
         }
-        if (status != TPM_OK) {
-            return status;
-        }
-        for (c = 0; c < TPM_N_ACTUATORS; ++c) {
-            if (!(ref[c][1] <= TPM_SUP_REF_V_MAX && ref[c][1] >= -TPM_SUP_REF_V_MAX &&
-                  ref[c][2] <= TPM_SUP_REF_A_MAX && ref[c][2] >= -TPM_SUP_REF_A_MAX &&
-                  ref[c][3] <= TPM_SUP_REF_J_MAX && ref[c][3] >= -TPM_SUP_REF_J_MAX)) {
-                return TPM_E_LIMIT;
+        for (c = 0; (c < TPM_N_ACTUATORS) && (status == TPM_OK); ++c) {
+            if (!((ref[c][1] <= TPM_SUP_REF_V_MAX) && (ref[c][1] >= -TPM_SUP_REF_V_MAX) &&
+                  (ref[c][2] <= TPM_SUP_REF_A_MAX) && (ref[c][2] >= -TPM_SUP_REF_A_MAX) &&
+                  (ref[c][3] <= TPM_SUP_REF_J_MAX) && (ref[c][3] >= -TPM_SUP_REF_J_MAX))) {
+                status = TPM_E_LIMIT;
             }
         }
     }
-    return TPM_OK;
+    return status;
 }
 
 /* STOP: the reference halts at the point the executing segment reaches this period, with zero
@@ -300,32 +298,35 @@ static tpm_status check_limits(const tpm_real start[3], const tpm_real target[3]
 static void stop_or_flush(tpm_motion *motion, uint32_t kind)
 {
     tpm_real cart[4][3];
-    const uint32_t i = motion->head % TPM__QUEUE_CAPACITY;
+    const uint32_t capacity =
+        (uint32_t)(sizeof(motion->seg_duration_s) / sizeof(motion->seg_duration_s[0]));
+    const uint32_t i = motion->head % capacity;
     int c;
-    if (motion->count == 0u || motion->count > TPM__QUEUE_CAPACITY) {
-        return;
-    }
-    if (kind == TPM__CMD_TYPE_FLUSH) {
-        motion->count = 1u;
-        for (c = 0; c < 3; ++c) {
-            motion->tail_m[c] = motion->seg_start_m[i][c] + motion->seg_delta_m[i][c];
+    if ((motion->count > 0u) && (motion->count <= capacity)) {
+        if (kind == TPM__CMD_TYPE_FLUSH) {
+            motion->count = 1u;
+            for (c = 0; c < 3; ++c) {
+                motion->tail_m[c] = motion->seg_start_m[i][c] + motion->seg_delta_m[i][c];
+            }
+        } else {
+            if (tpm_segment_eval(motion->seg_start_m[i], motion->seg_delta_m[i],
+                                 motion->seg_duration_s[i], motion->t_in_segment_s,
+                                 cart) != TPM_OK) {
+                for (c = 0; c < 3; ++c) {
+                    cart[0][c] =
+                        motion->seg_start_m[i][c]; /* a corrupted segment: rest at its start */
+                }
+            }
+            for (c = 0; c < 3; ++c) {
+                motion->hold_m[c] = cart[0][c];
+                motion->tail_m[c] = cart[0][c];
+            }
+            motion->count = 0u;
+            motion->t_in_segment_s = 0.0;
+            motion->segment_offset_s = 0.0;
+            motion->segment_ticks = 0u;
         }
-        return;
     }
-    if (tpm_segment_eval(motion->seg_start_m[i], motion->seg_delta_m[i], motion->seg_duration_s[i],
-                         motion->t_in_segment_s, cart) != TPM_OK) {
-        for (c = 0; c < 3; ++c) {
-            cart[0][c] = motion->seg_start_m[i][c]; /* a corrupted segment: rest at its start */
-        }
-    }
-    for (c = 0; c < 3; ++c) {
-        motion->hold_m[c] = cart[0][c];
-        motion->tail_m[c] = cart[0][c];
-    }
-    motion->count = 0u;
-    motion->t_in_segment_s = 0.0;
-    motion->segment_offset_s = 0.0;
-    motion->segment_ticks = 0u;
 }
 
 static tpm_status reject(tpm_motion *motion, tpm_status status)
@@ -335,12 +336,44 @@ static tpm_status reject(tpm_motion *motion, tpm_status status)
     return status;
 }
 
+/* A move's range, queue space, reach and limit checks; on success it is queued. */
+static tpm_status queue_move(tpm_motion *motion, const tpm_command *cmd_in)
+{
+    const tpm_command cmd = *cmd_in;
+    tpm_status status;
+    uint32_t slot;
+    int c;
+    if (!(cmd.duration_s >= TPM_CONTROL_PERIOD_S && cmd.duration_s <= TPM__CMD_MAX_DURATION_S)) {
+        return TPM_E_RANGE;
+    }
+    if (motion->count >= TPM__QUEUE_CAPACITY) {
+        return TPM_E_CAPACITY;
+    }
+    status = check_reach(motion->tail_m, cmd.target_m);
+    if (status != TPM_OK) {
+        return TPM_E_UNREACHABLE;
+    }
+    status = check_limits(motion->tail_m, cmd.target_m, cmd.duration_s);
+    if (status != TPM_OK) {
+        return (status == TPM_E_LIMIT) ? TPM_E_LIMIT : TPM_E_UNREACHABLE;
+    }
+    slot = (motion->head + motion->count) % TPM__QUEUE_CAPACITY;
+    for (c = 0; c < 3; ++c) {
+        motion->seg_start_m[slot][c] = motion->tail_m[c];
+        motion->seg_delta_m[slot][c] = cmd.target_m[c] - motion->tail_m[c];
+        motion->tail_m[c] = cmd.target_m[c];
+    }
+    motion->seg_duration_s[slot] = cmd.duration_s;
+    motion->seg_gripper[slot] = cmd.gripper;
+    motion->seg_seq[slot] = cmd.seq;
+    motion->count += 1u;
+    return TPM_OK;
+}
+
 tpm_status tpm_motion_submit(tpm_motion *motion, const uint8_t msg[], uint32_t n)
 {
     tpm_command cmd;
     tpm_status status;
-    uint32_t slot;
-    int c;
     if (motion == NULL || msg == NULL) {
         return TPM_E_NULL;
     }
@@ -356,35 +389,12 @@ tpm_status tpm_motion_submit(tpm_motion *motion, const uint8_t msg[], uint32_t n
     }
     if (cmd.kind != TPM__CMD_TYPE_MOVE) {
         stop_or_flush(motion, cmd.kind);
-        motion->next_seq = cmd.seq + 1u;
-        motion->accepted += 1u;
-        motion->last_status = (int32_t)TPM_OK;
-        return TPM_OK;
+    } else {
+        status = queue_move(motion, &cmd);
     }
-    if (!(cmd.duration_s >= TPM_CONTROL_PERIOD_S && cmd.duration_s <= TPM__CMD_MAX_DURATION_S)) {
-        return reject(motion, TPM_E_RANGE);
-    }
-    if (motion->count >= TPM__QUEUE_CAPACITY) {
-        return reject(motion, TPM_E_CAPACITY);
-    }
-    status = check_reach(motion->tail_m, cmd.target_m);
     if (status != TPM_OK) {
-        return reject(motion, TPM_E_UNREACHABLE);
+        return reject(motion, status);
     }
-    status = check_limits(motion->tail_m, cmd.target_m, cmd.duration_s);
-    if (status != TPM_OK) {
-        return reject(motion, status == TPM_E_LIMIT ? TPM_E_LIMIT : TPM_E_UNREACHABLE);
-    }
-    slot = (motion->head + motion->count) % TPM__QUEUE_CAPACITY;
-    for (c = 0; c < 3; ++c) {
-        motion->seg_start_m[slot][c] = motion->tail_m[c];
-        motion->seg_delta_m[slot][c] = cmd.target_m[c] - motion->tail_m[c];
-        motion->tail_m[c] = cmd.target_m[c];
-    }
-    motion->seg_duration_s[slot] = cmd.duration_s;
-    motion->seg_gripper[slot] = cmd.gripper;
-    motion->seg_seq[slot] = cmd.seq;
-    motion->count += 1u;
     motion->next_seq = cmd.seq + 1u;
     motion->accepted += 1u;
     motion->last_status = (int32_t)TPM_OK;

@@ -139,7 +139,10 @@ def _with(text: str, path: str, literal: str) -> str:
 
 def _absurd_literal(path: str, value) -> str:
     if isinstance(value, tuple):
-        return "[" + ", ".join(["1e308"] * len(value)) + "]"
+        # An empty default is an absent per-rule list (the rule base's default layout): one
+        # entry per rule, each absurd, so that the list is refused for its values, not its length.
+        n = len(value) or load_rig().controller.ait2fc.rules
+        return "[" + ", ".join(["1e308"] * n) + "]"
     if isinstance(value, int):
         return "1000000000000"
     return "1e308"

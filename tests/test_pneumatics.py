@@ -260,7 +260,11 @@ def test_subsonic_branch_called_is_the_same_model(rig):
 
     from tpmgen.model import plant as rp
 
+    from tpmgen.symbolic import friction as fr
+
     values = {s: sp.Float(v, 17) for s, v in pn.constants(rig).items()}
+    axis = fr.axis_constants(rig, 0)      # the friction map's per-axis symbols, axis A's values
+    values.update({fr.v_stribeck: sp.Float(axis['v_s'], 17), fr.seal_load: sp.Float(axis['K_seal'], 17)})
     args = (*pn.PLANT_STATE, pn.volts, rp.SIGMA)
     inline = sp.lambdify(args, [e.xreplace(values) for e in rp.mode_derivative()], "math")
     called_exprs = [pn.opaque_subsonic(e) for e in rp.mode_derivative()]

@@ -22,6 +22,7 @@ from tpmgen.vision.edges import EdgeModel
 from tpmgen.vision.errors import VisionInputError
 from tpmgen.vision.grayscale import LazyGray
 from tpmgen.vision.space import ImageSpace, PlaneSpace, level0_coord, level_coord, pyr_down
+from tpmgen.vision.sweep import SpectralSweep
 from tpmgen.vision.template import Template, rotate_about
 
 MIN_TOP_RADIUS_PX = 7.0  # template radius at the top pyramid level
@@ -208,6 +209,13 @@ class Matcher:
             rot_l = pyr_down(rot.astype(np.float32), self.top)
             c = level_coord(half, self.top)
             self.rotated.append((rot_l, c))
+        # the full search's sweep: the rotations' spectra are kept, the frame is transformed once
+        self.sweep = SpectralSweep([r for r, _ in self.rotated])
+        if self.space.width > 0 and self.space.height > 0:
+            f = 1 << self.top
+            shape = (-(-self.space.height // f), -(-self.space.width // f))
+            if shape[0] >= self.sweep.th and shape[1] >= self.sweep.tw:
+                self.sweep.prepare(shape)
 
     # -- public API -----------------------------------------------------------------------
     def locate(self, frame, predicted=None) -> Detection:
@@ -359,10 +367,12 @@ class Matcher:
         return x, y, (None if ang is None else math.radians(ang))
 
     def _coarse_peaks(self, image_l: np.ndarray, angle_idx, count: int, origin=(0.0, 0.0),
-                      alternatives: bool = False) -> list[_Candidate]:
+                      alternatives: bool = False, spectral: bool = False) -> list[_Candidate]:
         """The best ``count`` peaks over position (each at its best angle). ``alternatives``: a
         peak whose angle profile has a second maximum, distinct and within COARSE_MARGIN of
-        its best, is followed by a candidate at the same place with that angle."""
+        its best, is followed by a candidate at the same place with that angle. ``spectral``:
+        the score maps by ``SpectralSweep`` (a whole frame), else by ``cv2.matchTemplate`` (a
+        small tracking window, where that is cheaper)."""
         # every rotated template has one size: the score maps are written into one stack, and the
         # best angle per position is one reduction over it (the first of equal scores; a NaN
         # counts only in the first map)
@@ -373,10 +383,13 @@ class Matcher:
         if len(ks) == 0:
             return []
         stack = np.empty((len(ks), image_l.shape[0] - th + 1, image_l.shape[1] - tw + 1), np.float32)
-        for i, k in enumerate(ks):
-            res = cv2.matchTemplate(image_l, self.rotated[k][0], cv2.TM_CCOEFF_NORMED, stack[i])
-            if not np.shares_memory(res, stack):  # OpenCV chose its own buffer
-                stack[i] = res
+        if spectral:
+            self.sweep.scores(image_l, ks, stack)
+        else:
+            for i, k in enumerate(ks):
+                res = cv2.matchTemplate(image_l, self.rotated[k][0], cv2.TM_CCOEFF_NORMED, stack[i])
+                if not np.shares_memory(res, stack):  # OpenCV chose its own buffer
+                    stack[i] = res
         best = stack.max(axis=0)
         if np.isnan(best).any():
             clean = np.where(np.isnan(stack), -np.inf, stack)
@@ -504,7 +517,7 @@ class Matcher:
 
     def _refined_candidates(self, gray: np.ndarray, count: int) -> list[_Candidate]:
         image_l = self.space.coarse(gray, self.top)
-        peaks = self._coarse_peaks(image_l, range(len(self.angles)), count, alternatives=True)
+        peaks = self._coarse_peaks(image_l, range(len(self.angles)), count, alternatives=True, spectral=True)
         if peaks and count <= self.max_candidates:
             peaks = [p for p in peaks if p.score >= peaks[0].score - COARSE_MARGIN]
         return [self._refine(gray, c) for c in peaks]

@@ -21,12 +21,13 @@ import cv2
 import numpy as np
 
 FLAT_SD = 1e-3  # grey levels: a window this uniform has no correlation (0, as OpenCV gives)
+CACHE_BYTES = 64 << 20  # spectra kept per sweep at most; beyond, a spectrum is computed when used
 
 
 class SpectralSweep:
     """eq 52 of a stack of same-size templates (``templates``: 2-D arrays) over images."""
 
-    def __init__(self, templates):
+    def __init__(self, templates, cache_bytes: int = CACHE_BYTES):
         stack = np.array([np.asarray(t, np.float64) for t in templates])
         if stack.ndim != 3 or len(stack) == 0:
             raise ValueError("templates must be a non-empty list of 2-D arrays of one size")
@@ -37,22 +38,32 @@ class SpectralSweep:
         # a flat template has no correlation (0, as OpenCV gives)
         self._inv_norm = np.where(norms > 0, 1.0 / np.where(norms > 0, norms, 1.0), 0.0)
         self._spectra: dict = {}  # (dft rows, dft cols) -> [spectrum or None per template]
+        self.cache_bytes = int(cache_bytes)
+        self._cached_bytes = 0
 
     def __len__(self) -> int:
         return len(self._zero_mean)
 
     def _spectrum(self, k: int, size: tuple[int, int]) -> np.ndarray:
-        cache = self._spectra.setdefault(size, [None] * len(self))
-        if cache[k] is None:
-            pad = np.zeros(size, np.float32)
-            pad[: self.th, : self.tw] = self._zero_mean[k]
-            cache[k] = cv2.dft(pad)
-        return cache[k]
+        cache = self._spectra.get(size)
+        if cache is not None and cache[k] is not None:
+            return cache[k]
+        pad = np.zeros(size, np.float32)
+        pad[: self.th, : self.tw] = self._zero_mean[k]
+        spec = cv2.dft(pad)
+        if self._cached_bytes + spec.nbytes <= self.cache_bytes:
+            self._spectra.setdefault(size, [None] * len(self))[k] = spec
+            self._cached_bytes += spec.nbytes
+        return spec
 
     def prepare(self, image_shape: tuple[int, int], ks=None) -> None:
-        """Computes the spectra an image of ``image_shape`` needs now, not at its first sweep."""
+        """Computes (and keeps, within ``cache_bytes``) the spectra an image of ``image_shape``
+        needs now, not at its first sweep."""
         size = self.dft_size(image_shape)
-        for k in range(len(self)) if ks is None else ks:
+        ks = range(len(self)) if ks is None else ks
+        if self._cached_bytes + len(ks) * size[0] * size[1] * 4 > self.cache_bytes:
+            return  # they would not all be kept
+        for k in ks:
             self._spectrum(int(k), size)
 
     @staticmethod

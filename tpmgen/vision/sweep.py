@@ -11,7 +11,8 @@ The score is eq 52 as OpenCV computes it: with T' = T - mean(T) and N the templa
     R(x, y) = sum T'(i, j) I(x + i, y + j) / (|T'| sqrt(sum I^2 - (sum I)^2 / N)),
 
 the sums over the window at (x, y). A window whose grey level is constant (standard deviation
-below ``FLAT_SD``) scores 0, as in OpenCV. Values agree with ``cv2.matchTemplate`` to a few
+below ``FLAT_SD``) scores 0, as in OpenCV; a flat template scores 0 everywhere (OpenCV: 1;
+``Template.from_image`` refuses a flat ROI). Values agree with ``cv2.matchTemplate`` to a few
 1e-5 (single-precision transforms).
 """
 

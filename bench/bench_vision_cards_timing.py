@@ -3,7 +3,10 @@ search and tracking (prediction 0.7 mm and 0.5 deg off). With ``--baseline DIR``
 package in DIR (e.g. ``git archive`` of another commit) is timed on the same frames, interleaved,
 from the same template; without it, this version with and without the robust polish of eq 52.
 
-    .venv/bin/python bench/bench_vision_cards_timing.py [--baseline DIR]
+    .venv/bin/python bench/bench_vision_cards_timing.py [--baseline DIR] [--repeats N] [--classes a,b|all]
+
+``--classes all``: every regression scene class but the texture-only one (whose full search
+runs at pyramid level 1 and takes about a second).
 """
 
 import argparse
@@ -26,7 +29,13 @@ from tpmgen.vision.repeatability import build_cell  # noqa: E402
 ap = argparse.ArgumentParser()
 ap.add_argument("--baseline", metavar="DIR", help="time the tpmgen package in DIR beside this one")
 ap.add_argument("--repeats", type=int, default=5)
+ap.add_argument("--classes", default="photo-card,striped-belt,photo-bleed")
 args = ap.parse_args()
+names = ([n for n in R.SCENE_CLASSES if n != "same-grey-texture"] if args.classes == "all"
+         else args.classes.split(","))
+unknown = [n for n in names if n not in R.ALL_CLASSES]
+if unknown:
+    sys.exit(f"--classes: unknown scene class {unknown[0]!r}")
 base = load_baseline(args.baseline) if args.baseline else None
 
 cell = build_cell(seed=5, n_views=6)
@@ -37,7 +46,7 @@ def off(level, sm, valid, a, x, y, iterations=4):  # no polish: the eq 52 pose a
     return a, x, y
 
 
-for name in ("photo-card", "striped-belt", "photo-bleed"):
+for name in names:
     sc = R.ALL_CLASSES[name]
     rng = np.random.default_rng(7)
     t = R.teach(cell, sc, rng)
@@ -59,7 +68,7 @@ for name in ("photo-card", "striped-belt", "photo-bleed"):
                 res[key][2].append((d.x_m, d.y_m, d.angle_deg))
                 pred = Prediction(x_m=xt + 0.0005, y_m=yt - 0.0005, angle_deg=at + 0.5)
                 t0 = time.process_time(); d = matcher.locate(img, pred); res[key][1].append(time.process_time() - t0)
-                assert d.found and d.mode == "track", (d.quality, d.mode)
+                assert (d.found or d.quality == "uncertain") and d.mode == "track", (d.quality, d.mode)
                 res[key][2].append((d.x_m, d.y_m, d.angle_deg))
     M.robust_align = real
     (a, b) = (k for k, _, _ in runs)

@@ -165,3 +165,48 @@ def test_two_labels_side_by_side_are_ambiguous(cell):
         assert min(math.hypot(p.x - u, p.y - v) for p in fast) < 1.5 * f, (u, v, fast)
     det = m.locate(frame)
     assert not det.found and det.quality == "ambiguous", (det.quality, det.score, det.second_score)
+
+
+def test_locate_polishes_only_the_candidates_near_the_best(cell):
+    """locate gives the robust polish only to candidates within POLISH_MARGIN of the best eq 52
+    score: those are exactly the polish-all candidates, the others exactly the unpolished ones
+    (they can be neither the best nor ambiguous), and the reported match is the same. A polish
+    that lowered a near candidate's score by more than the guard makes it polish them all."""
+    from tpmgen.vision import matching as M
+    from tpmgen.vision.grayscale import LazyGray
+    from tpmgen.vision.regression import SCENE_CLASSES, render, teach
+
+    sc = SCENE_CLASSES["label"]
+    rng = np.random.default_rng(7)
+    taught = teach(cell, sc, rng)
+    m = taught.matcher
+    frame = render(cell, sc, sc.make(-0.05, 0.03, 200.0), rng)
+    g = LazyGray(frame)
+    every = m._refined_candidates(g, m.max_candidates, polish_all=True)
+    near = m._refined_candidates(g, m.max_candidates, polish_all=False)
+    assert len(every) == len(near) >= 2
+    top = max(c.score for c in near)
+    skipped = 0
+    for a, b in zip(every, near):
+        if b.score >= top - M.POLISH_MARGIN:
+            assert (a.x, a.y, a.angle, a.score) == (b.x, b.y, b.angle, b.score)
+        else:
+            skipped += 1
+            assert b.score < max(c.score for c in every) - M.AMBIGUITY_MARGIN
+    assert skipped >= 1
+    d_all = M.Matcher._checked(m, m._edge_refined(max(every, key=lambda c: c.score), g), "full", None, g,
+                               m._second(max(every, key=lambda c: c.score), every))
+    d = m.locate(frame)
+    assert (d.found, d.quality, d.x_m, d.y_m, d.angle_deg, d.score) == (
+        d_all.found, d_all.quality, d_all.x_m, d_all.y_m, d_all.angle_deg, d_all.score)
+    # the guard: a polish that lowers every score by 0.2 is applied to all candidates
+    real = m._polished
+    try:
+        def lowered(c):
+            p = real(c)
+            return M._Candidate(p.x, p.y, p.angle, p.score - 0.2, p.window, p.alt_angle)
+        m._polished = lowered
+        guarded = m._polished_near_best([M._Candidate(0, 0, 0, 0.9), M._Candidate(1, 1, 0, 0.5)])
+        assert [c.score for c in guarded] == pytest.approx([0.7, 0.3])
+    finally:
+        del m._polished

@@ -36,6 +36,10 @@ DISTINCT_FRACTION = 0.25  # ...or this far apart in position (times the template
 SCALE_PROBE = 0.04  # the scale check evaluates eq 52 at 1 + k this (k = -1, 0, 1 and on to the best)
 SCALE_POINTS = 3000  # support points it uses (an even subset)
 SCALE_TOLERANCE = 0.03  # a match whose best scale is further than this from 1 is implausible
+# locate polishes only the candidates within this of the best eq 52 score; the others can be
+# neither the best nor a second within AMBIGUITY_MARGIN of it, as long as the polish lowers no
+# polished candidate's score by more than POLISH_MARGIN - AMBIGUITY_MARGIN - 0.01 (else all are)
+POLISH_MARGIN = 0.1
 
 
 def symmetrized(image: np.ndarray, feats):
@@ -109,6 +113,7 @@ class _Candidate:
     score: float
     window: tuple | None = field(default=None, repr=False)  # level-0 (image, valid, origin) it was refined in
     alt_angle: float | None = None  # a second angle the coarse sweep found at this place (rad)
+    local: tuple | None = field(default=None, repr=False)  # (x, y) in the window, as refined
 
 
 class Matcher:
@@ -228,7 +233,7 @@ class Matcher:
                 return self._checked(self._edge_refined(cand, gray), "track", t_s, gray)
             if not self.fallback:
                 return self._detection(cand, "track", t_s, found=False)
-        cands = self._refined_candidates(gray, self.max_candidates)
+        cands = self._refined_candidates(gray, self.max_candidates, polish_all=False)
         best = max(cands, key=lambda c: c.score) if cands else None
         second = self._second(best, cands)
         return self._checked(self._edge_refined(best, gray), "full", t_s, gray, second)
@@ -454,9 +459,11 @@ class Matcher:
                 best = (ks[i], float(prof[i]))
         return best
 
-    def _refine(self, gray: np.ndarray, cand: _Candidate, window=None, start_level: int | None = None) -> _Candidate:
+    def _refine(self, gray: np.ndarray, cand: _Candidate, window=None, start_level: int | None = None,
+                polish: bool = True) -> _Candidate:
         """Aligns ``cand`` level by level from ``start_level`` (default: the top) to full resolution.
-        ``window`` = (image, valid, (x0, y0)) is an already resampled region to take it from."""
+        ``window`` = (image, valid, (x0, y0)) is an already resampled region to take it from.
+        ``polish``: the robust polish too (``_polished``), where the template wants it."""
         start_level = self.top if start_level is None else start_level
         margin = 3 * (1 << start_level) + 4
         half = int(math.ceil(self.radius)) + margin
@@ -491,15 +498,37 @@ class Matcher:
                                   res.score)
             angle = res.angle_rad
             px, py = level0_coord(res.x, lv), level0_coord(res.y, lv)
-        if not self.features.uniform and res.score >= ABANDON_SCORE:
-            # not a plain face (a print, a texture, a patch): eq 52 gives the angle, and pixels the
-            # template does not explain (the belt in a patch, stripes, parts like the belt) stop pulling it
-            valid0 = None if bool(np.all(valids[0] > 0)) else valids[0]
-            sm0 = smooth(wins[0])
-            angle, px, py = robust_align(self.levels[0], sm0, valid0, angle, px, py)
-            res = align(self.levels[0], sm0, valid0, angle, px, py, max_iter=0, image_raw=wins[0])
         out = _Candidate(x0 + px, y0 + py, angle, res.score)
         out.window = (wins[0], valids[0], (x0, y0))
+        out.local = (px, py)
+        return self._polished(out) if polish else out
+
+    def _polished(self, cand: _Candidate) -> _Candidate:
+        """``cand`` (refined at full resolution) after the robust polish, for a face that is not
+        plain (a print, a texture, a patch): eq 52 gives the angle, and pixels the template does
+        not explain (the belt in a patch, stripes, parts like the belt) stop pulling it."""
+        if self.features.uniform or cand.window is None or cand.local is None or cand.score < ABANDON_SCORE:
+            return cand
+        win, valid, (x0, y0) = cand.window
+        px, py = cand.local
+        valid0 = None if bool(np.all(valid > 0)) else valid
+        sm0 = smooth(win)
+        angle, px, py = robust_align(self.levels[0], sm0, valid0, cand.angle, px, py)
+        res = align(self.levels[0], sm0, valid0, angle, px, py, max_iter=0, image_raw=win)
+        return _Candidate(x0 + px, y0 + py, angle, res.score, cand.window, cand.alt_angle)
+
+    def _polished_near_best(self, cands: list) -> list:
+        """The candidates, those within POLISH_MARGIN of the best score polished (all of them if
+        the polish lowered a score by more than POLISH_MARGIN - AMBIGUITY_MARGIN - 0.01). The
+        order is kept."""
+        if not cands:
+            return cands
+        top = max(c.score for c in cands)
+        near = [c.score >= top - POLISH_MARGIN for c in cands]
+        out = [self._polished(c) if n else c for c, n in zip(cands, near)]
+        guard = POLISH_MARGIN - AMBIGUITY_MARGIN - 0.01
+        if any(n and c.score - o.score > guard for c, o, n in zip(cands, out, near)):
+            out = [o if n else self._polished(c) for c, o, n in zip(cands, out, near)]
         return out
 
     def _edge_refined(self, cand: _Candidate | None, gray) -> _Candidate | None:
@@ -515,12 +544,17 @@ class Matcher:
             return cand
         return _Candidate(cand.x, cand.y, cand.angle + corr, cand.score, cand.window)
 
-    def _refined_candidates(self, gray: np.ndarray, count: int) -> list[_Candidate]:
+    def _refined_candidates(self, gray: np.ndarray, count: int, polish_all: bool = True) -> list[_Candidate]:
+        """The coarse sweep's peaks refined to full resolution. ``polish_all`` False: only those
+        near the best get the robust polish (``_polished_near_best``; locate, which reports the
+        best alone)."""
         image_l = self.space.coarse(gray, self.top)
         peaks = self._coarse_peaks(image_l, range(len(self.angles)), count, alternatives=True, spectral=True)
         if peaks and count <= self.max_candidates:
             peaks = [p for p in peaks if p.score >= peaks[0].score - COARSE_MARGIN]
-        return [self._refine(gray, c) for c in peaks]
+        if polish_all:
+            return [self._refine(gray, c) for c in peaks]
+        return self._polished_near_best([self._refine(gray, c, polish=False) for c in peaks])
 
     def _track(self, gray: np.ndarray, guess) -> _Candidate | None:
         """Search near a predicted pose: align straight from it, else sweep a window around it."""

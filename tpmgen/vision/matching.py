@@ -4,8 +4,9 @@ rotation, with sub-pixel, sub-degree refinement.
 Full search: at the top level of an image pyramid (the template about 7+ px in radius there)
 the template, rotated in steps that move its rim by about one pixel over one symmetry
 period, is correlated with the whole frame by eq 52 as ``cv2.matchTemplate`` (TM_CCOEFF_NORMED)
-computes it, by the DFT with the rotations' spectra kept (``tpmgen.vision.sweep``). The best peaks are refined level by level down to full resolution by Gauss-Newton
-maximization of eq 52 over (x, y, angle) (``tpmgen.vision.align``).
+computes it, by the DFT with the rotations' spectra kept (``tpmgen.vision.sweep``). The best
+peaks are refined level by level down to full resolution by Gauss-Newton maximization of eq 52
+over (x, y, angle) (``tpmgen.vision.align``).
 Tracking: with a predicted pose, only a window around it and the angles near it are searched.
 """
 

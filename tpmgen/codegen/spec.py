@@ -16,6 +16,7 @@ from tpmgen.codegen.blocks import print_block, print_step_block
 from tpmgen.model.formulas import (all_blocks, constant_macros, constants_for_header, controller_constants,
                                          controller_step_blocks, integer_constants)
 from tpmgen.codegen.printer import PRECISIONS
+from tpmgen.model import step_order
 
 GENERATOR_VERSION = __version__
 
@@ -63,9 +64,56 @@ def build_spec(rig, precision: str) -> dict:
         "faults": [{"name": n, "value": v, "doc": d} for n, v, d in abi._fault_codes()],
         "supervisor_limits": _supervisor_limits(rig, prec),
         "gain_ranges": _gain_ranges(prec),
+        "step_segments": step_segments(),
+        "law_output_gains": _law_output_gains(),
+        "feedforward_gains": {"model": list(step_order.FEEDFORWARD_MODEL_GAINS),
+                              "kinematic": list(step_order.FEEDFORWARD_KINEMATIC_GAINS)},
+        "zero_state": list(step_order.ZERO_STATE),
     }
     spec["spec_hash"] = spec_hash(spec)
     return spec
+
+
+def _law_c(law: str) -> str:
+    return next(name for name, _, n in abi.LAW_CODES if n == law)
+
+
+def step_segments(order=None) -> list[dict]:
+    """The step table (tpmgen.model.step_order) as the template emits it: runs of one scope,
+    each row with its C condition (the laws that run it, the gain or value that gates it)
+    and its place in its choice's if-chain."""
+    from tpmgen.model import step_order as so
+
+    order = so.STEP_ORDER if order is None else tuple(order)
+    bad = so.check_order(order)
+    if bad:
+        raise ValueError("step table: " + "; ".join(bad))
+    from tpmgen.controller_config import LAWS
+
+    rows = []
+    for k, s in enumerate(order):
+        law_c = None if set(s.laws) == set(LAWS) else " || ".join(f"ctrl->law == {_law_c(law)}" for law in s.laws)
+        gate_c = None
+        if s.gate is not None:
+            gate_c = f"g->{s.gate[1]}" if s.gate[0] == "gain" else s.gate[1]
+        position = None
+        if s.choice is not None:
+            prev_same = k > 0 and order[k - 1].choice == s.choice
+            next_same = k + 1 < len(order) and order[k + 1].choice == s.choice
+            position = "middle" if prev_same and next_same else "last" if prev_same else "first"
+        rows.append({"name": s.name, "scope": s.scope, "doc": s.doc, "law_c": law_c, "gate_c": gate_c,
+                     "off": list(s.off), "choice": s.choice, "choice_position": position})
+    return [{"scope": scope, "stages": [r for r in rows if r["name"] in {s.name for s in stages}]}
+            for scope, stages in so.segments(order)]
+
+
+def _law_output_gains() -> list[dict]:
+    """Each law's output-stage gains (tpmgen.model.step_order.LAW_OUTPUT_GAINS), per law."""
+    from tpmgen.controller_config import LAWS
+    from tpmgen.model.step_order import LAW_OUTPUT_GAINS
+
+    return [{"law_c": _law_c(law), "gains": [[role, per_law[law]] for role, per_law in LAW_OUTPUT_GAINS.items()]}
+            for law in LAWS]
 
 
 def _supervisor_limits(rig, prec) -> list[dict]:

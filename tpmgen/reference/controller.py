@@ -2,10 +2,11 @@
 53) and the PID and SMC baselines, sharing one measurement path and one voltage mapping.
 
 This is the oracle the firmware is checked against, so it is written plainly: every
-formula comes from tpmgen.symbolic.controller (lambdified, not retyped); only the order of
-evaluation and the state updates are written here, in the order that docs/controller.md
-("Per-step algorithm") numbers and the C templates follow. All three actuators are
-evaluated together as arrays of shape (3,), except the rule loop and type reduction.
+formula comes from tpmgen.symbolic.controller (lambdified, not retyped); the order of a
+step is the table tpmgen.model.step_order.STEP_ORDER, which the C template follows too; only
+each stage's evaluation and state updates are written here (``_stage_<name>``). All three
+actuators are evaluated together as arrays of shape (3,), except the rule loop and type
+reduction.
 """
 
 from __future__ import annotations
@@ -17,6 +18,8 @@ from tpmgen.errors import InputError
 from tpmgen.reference import fuzzy as rf
 from tpmgen.symbolic import controller as sc
 from tpmgen.model.numeric import formula_function
+from tpmgen.model.step_order import (FEEDFORWARD_KINEMATIC_GAINS, FEEDFORWARD_MODEL_GAINS, FUZZY_LAWS,
+                                     LAW_OUTPUT_GAINS, STEP_ORDER, ZERO_STATE, stages_for)
 from tpmgen.symbolic import fuzzy as sf
 from tpmgen.symbolic.supervisor import FAULT_VALUES
 
@@ -31,16 +34,13 @@ LAW_SIGNALS = {
     "smc": ("F", "G"),
 }
 RULE_SIGNALS = ("xi_l", "xi_r", "alpha_l", "alpha_r")   # (steps, 3, M), AIT2FC only
-# The laws with the AIT2FC-STFSMC structure: the paper's and the smooth one.
-FUZZY_LAWS = ("ait2fc-stfsmc", "ait2fc-stfsmc-smooth")
 SMOOTH = "ait2fc-stfsmc-smooth"
 
 
-# Each law's dead-zone blend (docs/controller.md, "Valve voltage").
-BLEND_GAIN = {"ait2fc-stfsmc": sc.u_blend, "pid": sc.u_blend_pid, "smc": sc.u_blend_smc,
-              "ait2fc-stfsmc-smooth": sc.u_blend_sm}
-# Each law's breakaway-preload gain (docs/controller.md, step 5d).
-STICTION_GAIN = {"ait2fc-stfsmc": sc.k_st, "pid": sc.k_st_pid, "smc": sc.k_st_smc, "ait2fc-stfsmc-smooth": sc.k_st}
+# Each law's dead-zone blend (docs/controller.md, "Valve voltage") and breakaway-preload gain
+# (step 5d), as symbols: the model's LAW_OUTPUT_GAINS.
+BLEND_GAIN = {law: sc.gain_symbols()[name] for law, name in LAW_OUTPUT_GAINS["blend"].items()}
+STICTION_GAIN = {law: sc.gain_symbols()[name] for law, name in LAW_OUTPUT_GAINS["st_gain"].items()}
 
 
 class _Bound:
@@ -120,6 +120,16 @@ class Controller:
         law = self.law
         f = sc.controller_formulas(self.rig)
         g = self._bound_gains = self._law_gains()
+        symbols = sc.gain_symbols()
+        # The rows of the step table this law runs, each with its method (a row without one
+        # fails here) and its gate resolved to a gain symbol.
+        self._stages = [(s, getattr(self, f"_stage_{s.name}")) for s in stages_for(law, STEP_ORDER)]
+        self._gate_gains = {s.gate[1]: symbols[s.gate[1]] for s, _ in self._stages
+                            if s.gate is not None and s.gate[0] == "gain"}
+        self._output_gains = {role: self.gains[symbols[per_law[law]]] for role, per_law in LAW_OUTPUT_GAINS.items()}
+        # The feed-forward's parts that the gains switch on (as the C's ff_mode).
+        self._ff_model = any(g[symbols[n]] != 0.0 for n in FEEDFORWARD_MODEL_GAINS)
+        self._ff_any = self._ff_model or any(g[symbols[n]] != 0.0 for n in FEEDFORWARD_KINEMATIC_GAINS)
         self._difference = _Bound(f["difference"], g)
         self._filter = _Bound(f["filter53"], g)
         self._pressure_acc = _Bound(f["pressure_acceleration"], g)
@@ -169,22 +179,17 @@ class Controller:
         """Initial state (docs/controller.md, "State and initial values")."""
         n = N_ACTUATORS
         self.steps = 0
-        self.x_prev = np.zeros(n)          # primed with the first measurement
-        self.v_raw_prev = np.zeros(n)
-        self.v_prev = np.zeros(n)
-        self.a_raw_prev = np.zeros(n)
-        self.a_prev = np.zeros(n)
-        self.a_corr = np.zeros(n)          # correction state of the pressure estimate
-        self.s_int = np.zeros(n)           # the smooth law's integral term of the surface
+        # x_prev is primed with the first measurement (stage prime), a_corr is the pressure
+        # estimate's correction, s_int the smooth law's integral term of the surface.
+        for name in ZERO_STATE:
+            setattr(self, name, np.zeros(n))
         if self.law in FUZZY_LAWS:
             a_l, a_r = self._initial(self.centres)
             self.alpha_l = np.tile(np.asarray(a_l, dtype=float), (n, 1))
             self.alpha_r = np.tile(np.asarray(a_r, dtype=float), (n, 1))
-            self.rho = np.zeros(n)
-        elif self.law == "pid":
-            self.integral = np.zeros(n)
         self.last: dict[str, np.ndarray] = {}
         self._log: dict[str, list] = {}
+        self.stages_run: list[str] = []
         self.supervisor.reset()
 
     # ------------------------------------------------------------------ supervisor
@@ -226,78 +231,122 @@ class Controller:
     # ------------------------------------------------------------------ one step
 
     def step(self, ref, meas) -> np.ndarray:
-        """One control period: measurement path, law, voltage; returns volts (3,)."""
+        """One control period: measurement path, law, voltage; returns volts (3,).
+
+        Runs the rows of tpmgen.model.step_order.STEP_ORDER that the law runs, in order (the
+        firmware's tpm_controller_step follows the same table); ``stages_run`` lists the rows
+        this step ran."""
+        w = _Work(ref=ref, meas=meas, sig={})
+        run = self.stages_run = []
+        for stage, method in self._stages:
+            if stage.gate is not None and self._gate_value(stage.gate, w) == 0.0:
+                for name in stage.off:
+                    setattr(w, name, np.zeros(N_ACTUATORS))
+                continue
+            run.append(stage.name)
+            done = method(w)
+            if done is not None:        # the step ends here with these volts
+                return done
+        return w.volts.copy()
+
+    def _gate_value(self, gate, w) -> float:
+        kind, name = gate
+        if kind == "gain":
+            return self._bound_gains[self._gate_gains[name]]
+        return getattr(w, name)
+
+    def _stage_check_inputs(self, w):
         sup = self.supervisor
         try:
-            ref = _checked(ref, (N_ACTUATORS, 4), "ref")
-            meas = _checked(meas, (N_ACTUATORS, 3), "meas")
+            w.ref = _checked(w.ref, (N_ACTUATORS, 4), "ref")
+            w.meas = _checked(w.meas, (N_ACTUATORS, 3), "meas")
         except _NonFinite:
             sup.latch(FAULT_VALUES["TPM_FAULT_NONFINITE"], -1, self.steps)
             raise
+        meas = w.meas
         if np.any(meas[:, 1:] <= 0.0):
             sup.latch(FAULT_VALUES["TPM_FAULT_PRESSURE_RANGE"], -1, self.steps)
             raise InputError(f"meas: chamber pressures must be > 0 Pa (absolute), got {meas[:, 1:].tolist()}")
         # The supervisor (docs/safety.md): a latched fault holds the safe state; a sample that
         # fails a check latches one before anything reaches the state.
-        if self.supervised and (sup.fault != 0 or sup.check_inputs(ref, meas, self) != 0):
+        if self.supervised and (sup.fault != 0 or sup.check_inputs(w.ref, meas, self) != 0):
             return sup.safe_volts
-        sig: dict[str, np.ndarray] = {}
-        x = meas[:, 0].copy()
+        return None
 
-        # 1. Measurement path (sec 6, eq 53): differentiate, filter; twice.
+    def _stage_prime(self, w):
         if self.steps == 0:
-            self.x_prev = x.copy()          # no motion before the first sample
+            self.x_prev = w.meas[:, 0].copy()          # no motion before the first sample
+
+    def _stage_measurement(self, w):
+        w.x = x = w.meas[:, 0].copy()
         v_raw = self._difference(x, self.x_prev)
-        v = self._filter(v_raw, self.v_raw_prev, self.v_prev)
+        w.v = v = self._filter(v_raw, self.v_raw_prev, self.v_prev)
         a_raw = self._difference(v, self.v_prev)
-        acc = self._filter(a_raw, self.a_raw_prev, self.a_prev)
+        w.acc = acc = self._filter(a_raw, self.a_raw_prev, self.a_prev)
         self.x_prev, self.v_raw_prev, self.v_prev = x, v_raw, v
         self.a_raw_prev, self.a_prev = a_raw, acc
-        # 1.7 Pressure-based acceleration (skipped with weight 0, as in the C: eq 53 alone).
-        if self._bound_gains[sc.w_pa] != 0.0:
-            a_model = np.asarray(self._pressure_acc(meas[:, 1], meas[:, 2], v), dtype=float)
-            c_next, acc = self._acc_blend(acc, a_model, self.a_corr)
-            self.a_corr = np.asarray(c_next, dtype=float)
-            acc = np.asarray(acc, dtype=float)
-        else:
-            a_model = np.zeros(N_ACTUATORS)
 
-        # 2. Tracking errors (eq 31), sliding surface (eq 32), boundary layer (Properties 1-2).
-        e, e1, e2 = self._errors(ref[:, 0], ref[:, 1], ref[:, 2], x, v, acc)
-        S = self._surface(e, e1, e2)
-        if self.law == SMOOTH:
-            z_next, S = self._integral_surface(S, e, self.s_int)
-            self.s_int = np.asarray(z_next, dtype=float)
-            S = np.asarray(S, dtype=float)
-        S_delta = self._layer(S)
-        sig.update(x=x, v=v, a=acc, a_model=a_model, e=e, e_dot=e1, e_ddot=e2, S=S, S_delta=S_delta)
+    def _stage_pressure_acceleration(self, w):
+        meas = w.meas
+        w.a_model = np.asarray(self._pressure_acc(meas[:, 1], meas[:, 2], w.v), dtype=float)
+        c_next, acc = self._acc_blend(w.acc, w.a_model, self.a_corr)
+        self.a_corr = np.asarray(c_next, dtype=float)
+        w.acc = np.asarray(acc, dtype=float)
 
-        # 3. The law.
-        if self.law in FUZZY_LAWS:
-            u = self._ait2fc_stfsmc(S, S_delta, ref, meas, sig)
-        elif self.law == "pid":
-            u, self.integral = self._pid(e, e1, ref[:, 1], self.integral)
-            sig["I"] = self.integral
-        else:
-            u = self._smc_step(meas, v, e, e1, e2, ref[:, 3], sig)
+    def _stage_tracking_errors(self, w):
+        ref = w.ref
+        w.e, w.e_dot, w.e_ddot = self._errors(ref[:, 0], ref[:, 1], ref[:, 2], w.x, w.v, w.acc)
 
-        # 3b. Breakaway preload, as the C: nothing with the law's gain 0.
-        k_st = self.gains[STICTION_GAIN[self.law]]
-        if k_st != 0.0:
-            u = np.asarray(self._preload(u, ref[:, 1], v, meas[:, 1], meas[:, 2], k_st), dtype=float)
+    def _stage_sliding_surface(self, w):
+        w.S = self._surface(w.e, w.e_dot, w.e_ddot)
 
-        # 4. Voltage (sec 2, 6).
-        volts = np.asarray(self._voltage(u, self.gains[BLEND_GAIN[self.law]]), dtype=float)
-        sig.update(u=np.asarray(u, dtype=float), V=volts)
-        sup.last_volts = volts.copy()
-        if self.supervised and sup.check_state(self, volts) != 0:
+    def _stage_integral_surface(self, w):
+        z_next, S = self._integral_surface(w.S, w.e, self.s_int)
+        self.s_int = np.asarray(z_next, dtype=float)
+        w.S = np.asarray(S, dtype=float)
+
+    def _stage_boundary_layer(self, w):
+        w.S_delta = self._layer(w.S)
+
+    def _stage_shared_signals(self, w):
+        w.sig.update(x=w.x, v=w.v, a=w.acc, a_model=w.a_model, e=w.e, e_dot=w.e_dot, e_ddot=w.e_ddot, S=w.S,
+                     S_delta=w.S_delta)
+
+    def _stage_ait2fc_stfsmc(self, w):
+        w.u = self._ait2fc_stfsmc(w.S, w.S_delta, w.ref, w.meas, w.sig)
+
+    def _stage_pid(self, w):
+        w.u, self.integral = self._pid(w.e, w.e_dot, w.ref[:, 1], self.integral)
+        w.sig["I"] = self.integral
+
+    def _stage_smc(self, w):
+        w.u = self._smc_step(w.meas, w.v, w.e, w.e_dot, w.e_ddot, w.ref[:, 3], w.sig)
+
+    def _stage_output_gains(self, w):
+        for role, value in self._output_gains.items():
+            setattr(w, role, value)
+
+    def _stage_stiction_preload(self, w):
+        meas = w.meas
+        w.u = np.asarray(self._preload(w.u, w.ref[:, 1], w.v, meas[:, 1], meas[:, 2], w.st_gain), dtype=float)
+
+    def _stage_valve_voltage(self, w):
+        w.volts = np.asarray(self._voltage(w.u, w.blend), dtype=float)
+        w.sig.update(u=np.asarray(w.u, dtype=float), V=w.volts)
+
+    def _stage_check_state(self, w):
+        sup = self.supervisor
+        sup.last_volts = w.volts.copy()
+        if self.supervised and sup.check_state(self, w.volts) != 0:
             return sup.safe_volts
+        return None
+
+    def _stage_advance(self, w):
         self.steps += 1
-        self.last = {k: np.array(val, dtype=float) for k, val in sig.items()}
+        self.last = {k: np.array(val, dtype=float) for k, val in w.sig.items()}
         if self.record:
             for k, val in self.last.items():
                 self._log.setdefault(k, []).append(val)
-        return volts.copy()
 
     def _ait2fc_stfsmc(self, S, S_delta, ref, meas, sig) -> np.ndarray:
         n, m = N_ACTUATORS, self.n_rules
@@ -320,10 +369,9 @@ class Controller:
         # Reference feed-forward (docs/controller.md, 5a.8): model F, G at (x_d, x_d', P_a, P_b).
         # As the C: the model part only with a model weight nonzero (else u_model = 0 without
         # evaluating F and G), nothing with every weight 0 (u_ff = 0).
-        g = self._bound_gains
-        if g[sc.w_ff] != 0.0 or g[sc.w_fric] != 0.0 or g[sc.k_ffv] != 0.0 or g[sc.k_ffa] != 0.0:
+        if self._ff_any:
             x_l, v_l, a_l = self._lead(ref[:, 0], ref[:, 1], ref[:, 2], ref[:, 3])
-            if g[sc.w_ff] != 0.0 or g[sc.w_fric] != 0.0:
+            if self._ff_model:
                 F, G_pos, G_neg = self._FG(x_l, v_l, meas)
                 u_model = self._feedforward(v_l, a_l, ref[:, 3], F, G_pos, G_neg)
             else:
@@ -356,6 +404,13 @@ class Controller:
         G = np.where(np.asarray(u) >= 0.0, G_pos, G_neg)
         sig.update(F=np.asarray(F, dtype=float), G=G)
         return u
+
+
+class _Work:
+    """The values of one step that its stages pass on (tpmgen.model.step_order: reads, writes)."""
+
+    def __init__(self, **values):
+        self.__dict__.update(values)
 
 
 class _NonFinite(InputError):

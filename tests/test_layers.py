@@ -152,9 +152,10 @@ def test_the_checks_catch_what_they_look_for():
 
 
 def test_rig_check_loads_neither_sympy_nor_codegen():
+    """Nor numpy or jinja2: registering the sub-commands loads none of their heavy modules."""
     argv = ["rig", "check", str(PACKAGE / "rigs" / "default.toml")]
     code = ("import sys\nfrom tpmgen import cli\nrc = cli.main(%r)\n"
-            "heavy = sorted(m for m in sys.modules if m == 'sympy' or m.startswith('tpmgen.codegen'))\n"
+            "heavy = sorted(m for m in sys.modules if m in ('sympy', 'numpy', 'jinja2') or m.startswith('tpmgen.codegen'))\n"
             "print(rc, heavy)\n" % (argv,))
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip().splitlines()[-1] == "0 []"

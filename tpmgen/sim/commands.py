@@ -153,16 +153,27 @@ def _robustness_envelope(args, rig, path) -> int:
     return 0
 
 
-def register(sub: argparse._SubParsersAction) -> None:
-    from tpmgen.sim.faults import SCENARIO_NAMES
+class _FaultsHelp(argparse.HelpFormatter):
+    """Lists the scenario names only when the help is printed: tpmgen.sim.faults loads numpy,
+    which registering the sub-commands must not (`tpmgen rig check` starts in under 0.5 s)."""
 
+    def _expand_help(self, action):
+        if action.dest == "scenario":
+            from tpmgen.sim.faults import SCENARIO_NAMES
+
+            return "all (default) or one of: " + ", ".join(SCENARIO_NAMES)
+        return super()._expand_help(action)
+
+
+def register(sub: argparse._SubParsersAction) -> None:
     flt = sub.add_parser("faults", help="fault campaign: injected faults against the firmware's supervisor",
+                         formatter_class=_FaultsHelp,
                          description="Each scenario injects one fault into the closed loop (firmware controller "
                          "with its supervisor, firmware plant) and reports detection, latency, fault code, safe "
                          "state, end-stop speed and final error; false trips are counted over the nominal runs "
                          "and envelope draws (docs/safety.md).")
     flt.add_argument("--scenario", default="all", metavar="NAME",
-                     help="all (default) or one of: " + ", ".join(SCENARIO_NAMES))
+                     help="all (default) or one of the scenarios")    # listed by _FaultsHelp
     flt.add_argument("--rig", metavar="FILE", help="rig file (default: the embedded default rig)")
     flt.add_argument("--draws", type=int, default=8, metavar="N",
                      help="draws of the parameter spread and of the default envelope file, each, for the false-trip count (default 8)")

@@ -11,8 +11,6 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-
 # Design margins (docs/controller.md): the latency and the spool lag taken 1.5 times (the
 # envelope's spread of both), 60 degrees of phase margin at the crossover, half the loop
 # gain to the fuzzy part and a quarter each to the switching term and eq 48, the surface's
@@ -43,6 +41,8 @@ def _round(v: float) -> float:
 
 def g_mid(rig) -> float:
     """G (eq 30) at mid-stroke, at rest, both chambers at (P_s + P_e) / 2."""
+    import numpy as np      # here, so that registering the sub-command does not load it
+
     from tpmgen.reference.pneumatics import pneumatics
 
     pm = 0.5 * (rig.pneumatics.supply_pressure_pa + rig.pneumatics.exhaust_pressure_pa)

@@ -214,13 +214,12 @@ class Firmware:
     def plant_params(self, rig=None):
         """tpm_plant_params: the generated rig's (tpm_plant_params_default) or those of ``rig``.
 
-        Only the parameters are taken from ``rig``: the gas (k, R), the plant step and the
-        encoder stay those compiled in (tpmgen.sim.loop checks that they agree)."""
+        Only the parameters are taken from ``rig``: the gas (k, R), the plant step, the encoder
+        and the geometry the mechanism coupling uses stay those compiled in (tpmgen.sim.loop
+        checks that they agree). platform.mass_kg + payload.mass_kg > 0 couples the three
+        actuators (params.m_carried)."""
         from tpmgen.model import formulas as mb
 
-        if rig is not None and rig.platform.mass_kg + rig.payload.mass_kg > 0.0:
-            raise InputError(f"platform.mass_kg = {rig.platform.mass_kg!r}, payload.mass_kg = {rig.payload.mass_kg!r} kg: "
-                             "the generated C plant does not model the mechanism coupling yet (the reference plant does)")
         params = self.structs["tpm_plant_params"]()
         self._checked("tpm_plant_params_default", params)
         if rig is not None:

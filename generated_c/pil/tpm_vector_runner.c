@@ -20,7 +20,7 @@
 
 #define RUNNER_PROTOCOL 1u
 #define RUNNER_QUIT 0xFFFFFFFFu
-#define RUNNER_ABI_SIGNATURE "1ad8556be02b1882"
+#define RUNNER_ABI_SIGNATURE "0e695fce71bf2ba1"
 #define RUNNER_EXIT_PROTOCOL 3 /* malformed or truncated request */
 
 #ifdef TPM_SEMIHOSTING
@@ -94,6 +94,7 @@ static int get_tpm_plant_params(tpm_plant_params *s)
     ok = ok && get(&s->V_line, sizeof s->V_line);
     ok = ok && get(&s->f_p, sizeof s->f_p);
     ok = ok && get(&s->sample_jitter_s, sizeof s->sample_jitter_s);
+    ok = ok && get(&s->m_carried, sizeof s->m_carried);
     ok = ok && get(&s->v_s_a, sizeof s->v_s_a);
     ok = ok && get(&s->v_s_b, sizeof s->v_s_b);
     ok = ok && get(&s->v_s_c, sizeof s->v_s_c);
@@ -143,6 +144,7 @@ static void put_tpm_plant_params(const tpm_plant_params *s)
     put(&s->V_line, sizeof s->V_line);
     put(&s->f_p, sizeof s->f_p);
     put(&s->sample_jitter_s, sizeof s->sample_jitter_s);
+    put(&s->m_carried, sizeof s->m_carried);
     put(&s->v_s_a, sizeof s->v_s_a);
     put(&s->v_s_b, sizeof s->v_s_b);
     put(&s->v_s_c, sizeof s->v_s_c);
@@ -173,6 +175,15 @@ static int get_tpm_plant(tpm_plant *s)
     ok = ok && get(s->sensed_pa, sizeof s->sensed_pa);
     ok = ok && get(s->snapshots, sizeof s->snapshots);
     ok = ok && get_tpm_plant_params(&s->axis_params);
+    {
+        tpm_plant_params *e = (tpm_plant_params *)(void *)s->coupled_params;
+        size_t k;
+        for (k = 0U; k < sizeof s->coupled_params / sizeof(*e); ++k) {
+            ok = ok && get_tpm_plant_params(&e[k]);
+        }
+    }
+    ok = ok && get(s->coupled_work, sizeof s->coupled_work);
+    ok = ok && get(s->coupled_hold, sizeof s->coupled_hold);
     return ok;
 }
 
@@ -194,6 +205,15 @@ static void put_tpm_plant(const tpm_plant *s)
     put(s->sensed_pa, sizeof s->sensed_pa);
     put(s->snapshots, sizeof s->snapshots);
     put_tpm_plant_params(&s->axis_params);
+    {
+        const tpm_plant_params *e = (const tpm_plant_params *)(const void *)s->coupled_params;
+        size_t k;
+        for (k = 0U; k < sizeof s->coupled_params / sizeof(*e); ++k) {
+            put_tpm_plant_params(&e[k]);
+        }
+    }
+    put(s->coupled_work, sizeof s->coupled_work);
+    put(s->coupled_hold, sizeof s->coupled_hold);
 }
 
 static int get_tpm_gains(tpm_gains *s)

@@ -281,6 +281,14 @@ STRUCTS: tuple[Struct, ...] = (
         Field("axis_params", "tpm_plant_params", (), "",
               "scratch of the plant step: params with the per-axis friction of the actuator being integrated and "
               "the supply at the valves, rebuilt every sub-step (here, not on the stack: the target's frame limit)"),
+        Field("coupled_params", "tpm_plant_params", ("TPM_N_ACTUATORS",), "",
+              "scratch of the coupled plant (params.m_carried > 0): each actuator's params as axis_params with a "
+              "unit mass (its x2' the net force), rebuilt every sub-step"),
+        Field("coupled_work", "real", ("TPM_PLANT_COUPLED_WORK", "TPM_N_ACTUATORS", "TPM_N_PLANT_STATES"), "",
+              "scratch of the coupled plant: the three actuators' states and rates of one RK4 step, its stages and "
+              "the located events' states (here, not on the stack: the target's frame limit)"),
+        Field("coupled_hold", "real", ("TPM_N_ACTUATORS",), "N",
+              "scratch of the coupled plant: the force each stuck slider's friction holds, of the last evaluation"),
     )),
     Struct("tpm_gains", "Runtime gains of the controllers; tpm_gains_default() fills the rig's values.",
            _gain_fields()),

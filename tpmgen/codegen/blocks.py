@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import sympy as sp
 
 from tpmgen.codegen.printer import FirmwarePrinter, Precision
-from tpmgen.model.block import Block, StepBlock, block_cse
+from tpmgen.model.block import Block, StepBlock, block_temporaries
 
 MAX_LINE = 160
 
@@ -55,13 +55,15 @@ def _constant_names(constants, macros: dict[str, str] | None, block_name: str) -
 def print_block(block: Block, precision: Precision, macros: dict[str, str] | None = None) -> PrintedBlock:
     """``macros``: symbol name -> the tpm.h macro of each of the block's named constants."""
     printer = FirmwarePrinter(precision, _constant_names(block.constants, macros, block.name))
-    if block.cse:
-        temps, reduced = block_cse(block.outputs)
+    temporaries_of = block_temporaries(block)
+    if temporaries_of is not None:
+        temps, reduced = temporaries_of(block.outputs)
     else:
         temps, reduced = [], list(block.outputs)
-    # A temporary that holds a condition (CSE shares conditions of Piecewise) is an int.
+    # A temporary that holds a condition (CSE shares conditions of Piecewise) is an int (a
+    # real symbol is a sympy Boolean too: a named step that copies an input stays real).
     temporaries = tuple(
-        ("int" if isinstance(expr, sp.logic.boolalg.Boolean) else "tpm_real", str(sym),
+        ("int" if isinstance(expr, sp.logic.boolalg.Boolean) and not expr.is_Symbol else "tpm_real", str(sym),
          _wrap(printer.doprint(expr), 4))
         for sym, expr in temps)
     names = block.output_names or tuple(f"out{i}" for i in range(len(block.outputs)))

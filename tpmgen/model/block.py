@@ -33,10 +33,15 @@ class Block:
     # Rig constants the outputs name (symbol, value): printed as their macros in tpm.h
     # (tpmgen.model.formulas.NAMED_CONSTANTS), evaluated by the reference at their values.
     constants: tuple[tuple[sp.Symbol, float], ...] = ()
+    # Named intermediate quantities (symbol, expression), evaluated in order before the outputs
+    # in place of the common-subexpression pass: a computation written as a sequence of small
+    # steps (tpmgen.symbolic.coupling) keeps its steps, in the C and in the reference alike.
+    steps: tuple[tuple[sp.Symbol, sp.Expr], ...] = ()
 
     def __post_init__(self):
-        free = set().union(*(sp.sympify(e).free_symbols for e in self.outputs))
-        missing = free - set(self.inputs) - {c for c, _ in self.constants}
+        free = set().union(*(sp.sympify(e).free_symbols for e in self.outputs),
+                           *(sp.sympify(e).free_symbols for _, e in self.steps))
+        missing = free - set(self.inputs) - {c for c, _ in self.constants} - {s for s, _ in self.steps}
         if self.returns and len(self.outputs) != 1:
             raise ValueError(f"block {self.name}: a returning block has one output")
         if missing:
@@ -47,6 +52,15 @@ def block_cse(exprs) -> tuple[list, list]:
     """The common-subexpression pass of a block (temporaries t0, t1, ...): the printed C's,
     and the reference's when it evaluates a block (tpmgen.model.numeric.block_function)."""
     return sp.cse(list(exprs), symbols=sp.numbered_symbols("t"), order="canonical")
+
+
+def block_temporaries(block: "Block"):
+    """(temporaries, outputs in them) of a block, as both the printer and the reference
+    evaluate it: its own steps, else the CSE pass, else none; None when the block has neither
+    (the outputs printed as they are)."""
+    if block.steps:
+        return lambda exprs: (list(block.steps), list(exprs))
+    return block_cse if block.cse else None
 
 
 @dataclass(frozen=True)

@@ -8,6 +8,7 @@ from tpmgen.config import SINGULAR_RELATIVE_TOLERANCE
 from tpmgen.model import plant as rp
 from tpmgen.model.block import Block, StepBlock
 from tpmgen.model.plant import EVENT_ITERATIONS, MAX_EVENTS, event_time_tolerance
+from tpmgen.symbolic import coupling as sc
 from tpmgen.symbolic import friction as fr
 from tpmgen.symbolic import kinematics as sk
 from tpmgen.symbolic import linearization as sl
@@ -154,6 +155,8 @@ PLANT_EXTRA_PARAMETERS = (
     ("V_line", "m^3", "supply line volume (supply.line_volume_m3)"),
     ("f_p", "Hz", "pressure sensors' first-order cut-off (sensors.pressure_bandwidth_hz; 0: off)"),
     ("sample_jitter_s", "s", "sampling instant jitter, standard deviation (sensors.sample_jitter_s; 0: off)"),
+    ("m_carried", "kg", "platform plus payload carried by the links (platform.mass_kg + payload.mass_kg; 0: the "
+     "actuators decoupled)"),
 ) + tuple((f"{name}_{axis}", unit, f"axis {axis.upper()}: {doc}")
           for name, unit, doc in PLANT_AXIS_PARAMETERS for axis in AXIS_SUFFIXES)
 MAX_LATENCY_S = 0.1     # the longest loop latency the plant's command queue holds (plant.latency_s's range)
@@ -180,6 +183,7 @@ def plant_parameter_values(rig) -> dict[str, float]:
     values["V_line"] = float(rig.supply.line_volume_m3)
     values["f_p"] = float(rig.sensors.pressure_bandwidth_hz)
     values["sample_jitter_s"] = float(rig.sensors.sample_jitter_s)
+    values["m_carried"] = sc.carried_mass_kg(rig)
     fric = rig.friction
     for i, axis in enumerate(AXIS_SUFFIXES):
         values[f"v_s_{axis}"] = float(fric.stribeck_velocity_m_per_s[i])
@@ -243,7 +247,22 @@ def plant_blocks(rig) -> list[Block]:
         Block("plant_latency_split_expr", "twin: loop latency",
               "the latency in plant steps: whole steps, then the fraction of one (near-whole delays snapped)",
               (tw.latency, tw.substep, tw.tolerance), tw.latency_split()),
+        coupled_accelerations_block(rig),
+        Block("plant_coupled_stick_expr", "eq 24 coupled, twin friction map",
+              "F_S - |F_hold| (a coupled slider at rest sticks while >= 0), then the breakaway direction",
+              (pn.x3, pn.x4, sc.holding_force, pn.K_s, fr.seal_load, pn.P_e),
+              (sc.stick_margin(), sc.breakaway_direction())),
     ]
+
+
+def coupled_accelerations_block(rig) -> Block:
+    """The mechanism coupling (tpmgen.symbolic.coupling): the three sliders' accelerations
+    from one 3x3 solve, then the forces stuck sliders' friction holds; printed step by step
+    (the symbolic layer's named steps), a function of its own (its frame apart from the caller's)."""
+    steps, outputs, inputs = sc.plant_steps(rig)
+    return Block("plant_coupled_accelerations_expr", "twin: mechanism coupling (Jacobian, gravity)",
+                 "q1'', q2'', q3'' of the coupled sliders, then the holding force of each (meaningful when stuck)",
+                 inputs, outputs, inline=False, steps=tuple(steps))
 
 
 def sensor_blocks(rig) -> list[Block]:
@@ -419,5 +438,6 @@ def integer_constants(rig) -> list[tuple[str, int, str]]:
         ("TPM_PLANT_MAX_EVENTS", _plant_limits()[0], "located plant events per actuator and step, at most"),
         ("TPM_PLANT_EVENT_ITERATIONS", _plant_limits()[1], "regula falsi steps per plant event, at most"),
         ("TPM_PLANT_COMMAND_QUEUE", command_queue_length(rig), "commands the plant's latency queue holds"),
+        ("TPM_PLANT_COUPLED_WORK", rp.COUPLED_WORK_STATES, "three-actuator states of the coupled plant's scratch"),
     ]
 

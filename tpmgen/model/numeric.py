@@ -214,14 +214,14 @@ def block_function(block, *, scalar: bool = False, functions: dict | None = None
     are fixed (the C's run-time parameters), and the function takes the others, in order."""
     import functools
 
-    from tpmgen.model.block import block_cse
+    from tpmgen.model.block import block_temporaries
 
     bound = {**{c.name: v for c, v in block.constants}, **(bound or {})}
     names = (*(c for c, _ in block.constants), *block.inputs)
     fixed = tuple(sym for sym in names if sym.name in bound)
     free = tuple(sym for sym in block.inputs if sym.name not in bound)
     f = lambdify((*fixed, *free), list(block.outputs), scalar=scalar, functions=functions,
-                 cse=block_cse if block.cse else False)
+                 cse=block_temporaries(block) or False)
     return functools.partial(f, *(bound[sym.name] for sym in fixed)) if fixed else f
 
 

@@ -18,6 +18,10 @@ N_PLANT_STATES = 6          # x1, x2, P_a, P_b, s_v, ds_v
 MAX_EVENTS = 6              # per actuator and sub-step (friction and valve kinks together)
 EVENT_ITERATIONS = 30       # Illinois steps per event; typically < 10 reach the tolerance
 EVENT_TIME_TOLERANCE = 1e-12   # bracket width, as a fraction of the sub-step
+# The coupled plant's work states (three actuators each) in the C plant's scratch: the
+# sub-step's state, k1, end and event state; RK4's k2, k3, k4 and stage; the first edge's
+# state, the velocity-zero probe, regula falsi's trial state, the mode tests' rates.
+COUPLED_WORK_STATES = 12
 
 
 def event_time_tolerance(precision: str = "double") -> float:

@@ -16,33 +16,38 @@ from __future__ import annotations
 
 import functools
 
-import sympy as sp
-
 from tpmgen.model import numeric
 from tpmgen.model.plant import (EVENT_ITERATIONS, EVENT_TIME_TOLERANCE, MAX_EVENTS, N_ACTUATORS, N_PLANT_STATES,
                                 spool_stroke_limit)
-from tpmgen.symbolic import coupling as sc
-from tpmgen.symbolic import kinematics as sk
 
 N = N_ACTUATORS
 
 
 @functools.lru_cache(maxsize=16)
 def _functions(rig):
-    """The unit-mass mode rates, the forward kinematics and the coupled accelerations of a rig."""
+    """Per axis the unit-mass mode rates (the friction map's values of that axis, the supply
+    at the valves passed) and the coupled stick test; the forward kinematics; the coupled
+    accelerations: the C plant's own blocks (tpmgen.model.formulas.plant_blocks)."""
     from tpmgen.model.formulas import plant_parameter_values, position_kinematics_blocks
+    from tpmgen.reference.plant import _bound_functions
     from tpmgen.reference.plant_blocks import shared_blocks
-    from tpmgen.symbolic import pneumatics as pn
+    from tpmgen.symbolic import friction
 
-    blocks, called = shared_blocks(rig)      # the plant's own, shared with tpmgen.reference.plant
-    params = dict(plant_parameter_values(rig))
-    params[pn.M.name] = 1.0      # x2' is then the net force (N)
-    rates = numeric.block_function(blocks["plant_mode_rates_expr"], scalar=True, functions=called, bound=params)
+    blocks, _ = shared_blocks(rig)      # the plant's own, shared with tpmgen.reference.plant
+    params = plant_parameter_values(rig)
+    rates, sticks = [], []
+    for i in range(N):
+        axis = friction.axis_constants(rig, i)
+        # x2' is the net force (N) with a unit mass; the 3x3 solve divides by the masses.
+        rates.append(_bound_functions(rig, tuple(sorted({**axis, "M": 1.0}.items())))[0])
+        sticks.append(numeric.block_function(blocks["plant_coupled_stick_expr"], scalar=True,
+                                             bound={"K_s": axis["K_s"], "K_seal": axis["K_seal"],
+                                                    "P_e": params["P_e"]}))
     fk = numeric.block_function(position_kinematics_blocks(rig)[1], scalar=True)
-    steps, acc, hold = sc.accelerations(rig.geometry.actuator_angles_deg)
-    consts = {**sk.constants(rig), sc.gravity: sc.STANDARD_GRAVITY_M_PER_S2}
-    coupled = numeric.lambdify(sc.inputs(), [*acc, *hold], scalar=True, cse=sc.lambdify_args(steps, (), consts))
-    return rates, fk, coupled
+    coupled = numeric.block_function(blocks["plant_coupled_accelerations_expr"], scalar=True,
+                                     bound={"A": params["A"], "m_slider": params["M"],
+                                            "m_carried": params["m_carried"]})
+    return rates, sticks, fk, coupled
 
 
 class CoupledDynamics:
@@ -50,34 +55,33 @@ class CoupledDynamics:
 
     def __init__(self, plant):
         self.plant = plant
-        rig = plant.rig
-        self._rates1, self._fk, self._coupled = _functions(rig)
-        self.area = float(rig.piston_area_m2)
-        self.static = float(rig.pneumatics.static_friction_n)
-        self.slider_mass = float(rig.pneumatics.moving_mass_kg)
-        self.carried_mass = sc.carried_mass_kg(rig)
+        self._rates1, self._stick, self._fk, self._coupled = _functions(plant.rig)
 
     # ----------------------------------------------------------------- evaluation
     def _evaluate(self, S, volts, sigmas):
         """(rates of each actuator with the coupled accelerations, holding forces)."""
         p = self.plant
-        rates, net, pressure = [], [], []
+        rates, net = [], []
         for i in range(N):
             s = S[i]
-            r = [float(x) for x in self._rates1(*s[:N_PLANT_STATES], volts[i], sigmas[i])]
+            r = [float(x) for x in self._rates1[i](*s[:N_PLANT_STATES], volts[i], sigmas[i], p.supply_pa)]
             leak = p._leak_fn(s[0], s[2], s[3], p.supply_pa)
             r[2] = r[2] + float(leak[0])
             r[3] = r[3] + float(leak[1])
             rates.append(r)
             net.append(r[1])
-            pressure.append(self.area * (s[2] - s[3]))
         _, _, _, x, y, z = self._fk(S[0][0], S[1][0], S[2][0])
         out = self._coupled(float(x), float(y), float(z), S[0][0], S[1][0], S[2][0], S[0][1], S[1][1], S[2][1],
-                            *net, *pressure, *(1.0 if sg == 0.0 else 0.0 for sg in sigmas),
-                            self.slider_mass, self.carried_mass)
+                            *net, S[0][2], S[1][2], S[2][2], S[0][3], S[1][3], S[2][3],
+                            *(1.0 if sg == 0.0 else 0.0 for sg in sigmas))
         for i in range(N):
             rates[i][1] = float(out[i]) if sigmas[i] != 0.0 else 0.0
         return rates, [float(v) for v in out[N:]]
+
+    def _margin(self, S, i, hold):
+        """(stick margin, breakaway direction) of slider i holding ``hold``."""
+        margin, direction = self._stick[i](S[i][2], S[i][3], hold)
+        return float(margin), float(direction)
 
     def rates(self, S, volts, sigmas):
         return self._evaluate(S, volts, sigmas)[0]
@@ -91,8 +95,10 @@ class CoupledDynamics:
             return sigmas
         hold = self._evaluate(S, [0.0] * N, sigmas)[1]   # voltages do not enter the forces
         for i in range(N):
-            if sigmas[i] == 0.0 and self.static - abs(hold[i]) < 0.0:
-                sigmas[i] = 1.0 if hold[i] > 0.0 else -1.0
+            if sigmas[i] == 0.0:
+                margin, direction = self._margin(S, i, hold[i])
+                if margin < 0.0:
+                    sigmas[i] = direction
         return sigmas
 
     def _friction_value(self, S, sigmas) -> float:
@@ -101,7 +107,7 @@ class CoupledDynamics:
         values = [sigmas[i] * S[i][1] for i in range(N) if sigmas[i] != 0.0]
         if any(sg == 0.0 for sg in sigmas):
             hold = self._evaluate(S, [0.0] * N, sigmas)[1]
-            values += [self.static - abs(hold[i]) for i in range(N) if sigmas[i] == 0.0]
+            values += [self._margin(S, i, hold[i])[0] for i in range(N) if sigmas[i] == 0.0]
         return min(values)
 
     def _friction_event(self, S, sigmas) -> bool:
@@ -109,7 +115,7 @@ class CoupledDynamics:
             return True
         if any(sg == 0.0 for sg in sigmas):
             hold = self._evaluate(S, [0.0] * N, sigmas)[1]
-            return any(sigmas[i] == 0.0 and self.static - abs(hold[i]) < 0.0 for i in range(N))
+            return any(sigmas[i] == 0.0 and self._margin(S, i, hold[i])[0] < 0.0 for i in range(N))
         return False
 
     def _rk4(self, S, k1, volts, sigmas, h):

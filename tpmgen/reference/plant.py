@@ -133,12 +133,6 @@ class Plant:
         if rig.platform.mass_kg + rig.payload.mass_kg > 0.0:
             from tpmgen.reference.coupling import CoupledDynamics
 
-            if rig.supply.regulator_conductance_kg_per_s_pa > 0.0:
-                raise InputError("supply.regulator_conductance_kg_per_s_pa: the supply droop is not in the coupled "
-                                 "plant yet (platform.mass_kg / payload.mass_kg above 0); use one or the other")
-            if rig.friction != type(rig.friction)():
-                raise InputError("friction.*: the friction map is not in the coupled plant yet "
-                                 "(platform.mass_kg / payload.mass_kg above 0); use one or the other")
             self.coupling = CoupledDynamics(self)
         self.noise = GaussianNoise(seed)
         self.time_s = 0.0
@@ -370,20 +364,20 @@ class Plant:
                     S = self.coupling.substep(S, new, h - first)
                 else:
                     S = self.coupling.substep(S, new, h)
-                self.state = np.array(S)
-                continue
-            state = np.empty_like(self.state)
-            for i in range(N_ACTUATORS):
-                self._use_axis(i)
-                s = [float(x) for x in self.state[i]]
-                if k < within:
-                    s = self._substep_actuator(s, old[i], h)
-                elif k == within and self.latency_fraction > 0.0:
-                    s = self._substep_actuator(s, old[i], first)
-                    s = self._substep_actuator(s, new[i], h - first)
-                else:
-                    s = self._substep_actuator(s, new[i], h)
-                state[i] = s
+                state = np.array(S)
+            else:
+                state = np.empty_like(self.state)
+                for i in range(N_ACTUATORS):
+                    self._use_axis(i)
+                    s = [float(x) for x in self.state[i]]
+                    if k < within:
+                        s = self._substep_actuator(s, old[i], h)
+                    elif k == within and self.latency_fraction > 0.0:
+                        s = self._substep_actuator(s, old[i], first)
+                        s = self._substep_actuator(s, new[i], h - first)
+                    else:
+                        s = self._substep_actuator(s, new[i], h)
+                    state[i] = s
             self.state = state
             if self.supply_droop:
                 self.supply_pa = float(self._supply_update_fn(self.supply_pa, draw, h)[0])

@@ -15,8 +15,12 @@ def shared_blocks(rig):
     the rig reaches them as run-time parameters, so the rigs of a sweep share one build."""
     from tpmgen.model.formulas import flow_subsonic_block, named_constants, plant_blocks
 
+    from tpmgen.symbolic import kinematics as sk
+
     key = (float(rig.pneumatics.specific_heat_ratio), float(rig.pneumatics.gas_constant_j_per_kg_k),
-           tuple(sorted((s.name, float(v)) for s, v in named_constants(rig).items())))
+           tuple(sorted((s.name, float(v)) for s, v in named_constants(rig).items())),
+           tuple(rig.geometry.actuator_angles_deg),     # the coupling's geometry is baked in
+           tuple(sorted((s.name, float(v)) for s, v in sk.constants(rig).items())))
     if key not in _BLOCKS:
         subsonic = numeric.block_function(flow_subsonic_block(rig), scalar=True)
         _BLOCKS[key] = ({b.name: b for b in plant_blocks(rig)},

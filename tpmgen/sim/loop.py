@@ -133,11 +133,6 @@ def _run_firmware(rig, plant_rig, law, ref, seed, record, progress, precision):
         raise FirmwareLoopMissing(
             "backend firmware: the firmware closed loop is not built yet (tpmgen.firmware is missing); "
             "use --backend reference") from None
-    for r in (rig, plant_rig):
-        if r.platform.mass_kg + r.payload.mass_kg > 0.0:
-            raise FirmwareLoopMissing(
-                f"backend firmware: platform.mass_kg = {r.platform.mass_kg!r}, payload.mass_kg = {r.payload.mass_kg!r} "
-                "kg: the mechanism coupling is not in the generated C plant yet; use --backend reference")
     # The firmware rendered from this rig: its gains and model are compiled in.
     fw = Firmware.load(precision=precision, source_dir=generated_dir_for(rig) / precision)
     plant_params = None
@@ -150,6 +145,10 @@ def _run_firmware(rig, plant_rig, law, ref, seed, record, progress, precision):
             "sensors.encoder_resolution_m": lambda r: r.sensors.encoder_resolution_m,
             "sensors.pressure_resolution_pa": lambda r: r.sensors.pressure_resolution_pa,
         }
+        if plant_rig.platform.mass_kg + plant_rig.payload.mass_kg > 0.0:
+            # The mechanism coupling's kinematics are compiled into the C plant.
+            compiled.update({f"geometry.{name}": (lambda r, n=name: getattr(r.geometry, n)) for name in
+                             ("link_length_m", "platform_radius_m", "joint_offset_m", "actuator_angles_deg")})
         differ = [key for key, get in compiled.items() if get(plant_rig) != get(rig)]
         if differ:
             raise FirmwareLoopMissing(f"backend firmware: the plant differs from the rig in {', '.join(differ)}, "

@@ -25,7 +25,9 @@ from __future__ import annotations
 
 import sympy as sp
 
+from tpmgen.symbolic import friction as fr
 from tpmgen.symbolic import kinematics as sk
+from tpmgen.symbolic import pneumatics as pn
 
 STANDARD_GRAVITY_M_PER_S2 = 9.80665     # ISO 80000-3 standard gravity; the base plane is horizontal
 
@@ -37,6 +39,9 @@ stuck = sp.symbols("stuck1 stuck2 stuck3", real=True)   # 1: the slider is stuck
 slider_mass = sp.Symbol("m_slider", positive=True)
 carried_mass = sp.Symbol("m_carried", nonnegative=True)   # platform plus payload
 gravity = sp.Symbol("g", nonnegative=True)
+chamber_a = sp.symbols("Pa1 Pa2 Pa3", positive=True)    # each slider's chamber pressures (the plant's)
+chamber_b = sp.symbols("Pb1 Pb2 Pb3", positive=True)
+holding_force = sp.Symbol("F_hold", real=True)          # the force a stuck slider's friction holds
 
 
 def link_vectors(angles_deg=sk.STANDARD_ANGLES_DEG, pose=sk.POSE, q=pistons) -> list[sp.Matrix]:
@@ -127,3 +132,28 @@ def carried_mass_kg(rig) -> float:
 
 def coupled(rig) -> bool:
     return carried_mass_kg(rig) > 0.0
+
+
+def plant_steps(rig):
+    """(steps, outputs, inputs) of the coupled evaluation as the plant runs it: the pressure
+    forces A (P_a - P_b) from each slider's chambers, then accelerations()'s steps with the
+    rig's geometry and gravity substituted; inputs the pose, the sliders' positions, velocities,
+    net forces, chamber pressures and stuck flags, the piston area and the two masses."""
+    steps, acc, hold = accelerations(rig.geometry.actuator_angles_deg)
+    consts = {**sk.constants(rig), gravity: STANDARD_GRAVITY_M_PER_S2}
+    own = [(pressure_forces[i], pn.applied_force().xreplace({pn.x3: chamber_a[i], pn.x4: chamber_b[i]}))
+           for i in range(3)]
+    ins = (*sk.POSE, *pistons, *velocities, *forces, *chamber_a, *chamber_b, *stuck, pn.A, slider_mass,
+           carried_mass)
+    return (*own, *((sym, expr.subs(consts)) for sym, expr in steps)), (*acc, *hold), ins
+
+
+def stick_margin() -> sp.Expr:
+    """F_S - |F_hold|: a coupled slider at rest sticks while >= 0 (the friction map's breakaway
+    force at its chamber pressures, tpmgen.symbolic.friction.static_force)."""
+    return fr.static_force() - sp.Abs(holding_force)
+
+
+def breakaway_direction() -> sp.Expr:
+    """sign(F_hold): the direction a coupled slider breaks away in."""
+    return sp.sign(holding_force)

@@ -226,3 +226,63 @@ def test_bad_mass_keys_are_refused(table, value, expect):
         parse_rig(text, "rig.toml")
     with pytest.raises(ConfigError, match="unknown|not a key|mass_g"):
         parse_rig(shipped_rig_text("ideal") + "\n[platform]\nmass_g = 1.0\n", "rig.toml")
+
+
+def _weight_share(rig, mass_kg):
+    """The force each slider's friction holds at home under the carried weight, by virtual work
+    on the inverse kinematics (symmetric at home): 3 F dq = m_P g dz."""
+    kin = kinematics(rig)
+    pose = np.asarray(rig.geometry.home_m)
+    dz = 1e-6
+    dq = (kin.ik(pose + [0, 0, dz]) - kin.ik(pose - [0, 0, dz])) / 2
+    return mass_kg * G * dz / (3.0 * abs(float(dq[0])))
+
+
+@pytest.mark.parametrize("factor, seal, holds", [
+    (1.01, 0.0, True), (0.99, 0.0, False), (0.6, 1.01, True), (0.6, 0.99, False)])
+def test_coupled_breakaway_is_the_friction_maps_force(factor, seal, holds):
+    """At rest at home under the weight, each slider sticks while its axis's breakaway force
+    F_S = factor K_s + K_seal (P_a + P_b - 2 P_e) (docs/twin.md, typed here) carries the weight's
+    share, and slides beyond: the axis factor, then the seal load making up the rest (seal: its
+    share of the missing force at the rest pressures)."""
+    mass = 4.0
+    rig = _rig(platform=mass)
+    share = _weight_share(rig, mass)
+    k_s = share                    # the static friction equal to the weight's share
+    p = rig.pneumatics
+    gauge = 2 * 0.5 * (p.supply_pressure_pa + p.exhaust_pressure_pa) - 2 * p.exhaust_pressure_pa
+    seal_load = seal * (1.0 - factor) * k_s / gauge
+    rig = dataclasses.replace(
+        rig, pneumatics=dataclasses.replace(p, static_friction_n=k_s, coulomb_friction_n=0.5 * k_s),
+        friction=dataclasses.replace(rig.friction, axis_factor=(factor,) * 3, seal_load_n_per_pa=(seal_load,) * 3,
+                                     stribeck_velocity_m_per_s=(0.01,) * 3))
+    q = kinematics(rig).ik(np.asarray(rig.geometry.home_m))
+    plant = Plant(rig, seed=0, pistons_m=q, noise=False)
+    for _ in range(4):
+        plant.step([rig.valve.voltage_centre_v] * 3)
+    assert np.array_equal(plant.state[:, 0], q) == holds
+    if not holds:
+        assert np.all(plant.state[:, 0] < q)       # the weight pulls the sliders outwards-down together
+        assert np.allclose(plant.state[:, 0], plant.state[0, 0])
+
+
+def test_coupled_supply_droop_is_the_decoupled_one_while_stuck():
+    """The valves closed (centred, null leakage on), the sliders held by friction under the
+    weight: the coupled plant's supply follows the same droop as the decoupled plant's (checked
+    against the regulator's exponential in tests/test_twin_supply.py), bit for bit, and droops."""
+    def with_droop(rig):
+        return dataclasses.replace(
+            rig, supply=dataclasses.replace(rig.supply, regulator_conductance_kg_per_s_pa=4e-8, line_volume_m3=3e-4),
+            valve=dataclasses.replace(rig.valve, null_leakage_kg_per_s_pa=5e-11))
+
+    coupled, decoupled = with_droop(_rig(platform=1.0)), with_droop(_rig())
+    q = kinematics(coupled).ik(np.asarray(coupled.geometry.home_m))
+    a = Plant(coupled, seed=0, pistons_m=q, noise=False)
+    b = Plant(decoupled, seed=0, pistons_m=q, noise=False)
+    assert a.coupling is not None and b.coupling is None
+    for _ in range(6):
+        a.step([coupled.valve.voltage_centre_v] * 3)
+        b.step([coupled.valve.voltage_centre_v] * 3)
+        assert a.supply_pa == b.supply_pa
+    np.testing.assert_array_equal(a.state, b.state)
+    assert a.supply_pa < coupled.pneumatics.supply_pressure_pa

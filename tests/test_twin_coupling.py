@@ -80,11 +80,22 @@ def _implementation(rig):
     return sp.lambdify(sc.inputs(), [*acc, *hold], "math", cse=sc.lambdify_args(steps, (), consts))
 
 
+def _block(rig):
+    """The printed block (plant_coupled_accelerations_expr) as the plant evaluates it, the
+    masses last."""
+    from tpmgen.model import numeric
+    from tpmgen.model.formulas import coupled_accelerations_block
+
+    return numeric.block_function(coupled_accelerations_block(rig), scalar=True, bound={"A": rig.piston_area_m2})
+
+
+@pytest.mark.oracle("b:plant_coupled_accelerations_expr", by="independent Lagrangian of the TPM (sympy)")
 def test_coupled_accelerations_match_an_independent_lagrangian():
     rig = _rig(platform=1.8, payload=0.7)
     g = rig.geometry
     lagrangian, slider_rates = _lagrangian(g.link_length_m, g.platform_radius_m, g.joint_offset_m)
     impl = _implementation(rig)
+    block = _block(rig)
     kin = kinematics(rig)
     rng = np.random.default_rng(7)
     worst = 0.0
@@ -101,6 +112,8 @@ def test_coupled_accelerations_match_an_independent_lagrangian():
         m, mp = rng.uniform(0.5, 4.0), rng.uniform(0.2, 5.0)
         expected = lagrangian(pose, pose_rate, F, m, mp)
         got = np.array(impl(*pose, *q, *v, *F, *F, 0.0, 0.0, 0.0, m, mp)[:3])
+        printed = np.array(block(*pose, *q, *v, *F, *([3.5e5] * 6), 0.0, 0.0, 0.0, m, mp)[:3])
+        assert np.allclose(printed, got, rtol=1e-12, atol=1e-9)       # the block the C prints
         scale = max(1.0, np.max(np.abs(expected)))
         worst = max(worst, float(np.max(np.abs(got - expected)) / scale))
     assert worst < 1e-9, worst
@@ -238,6 +251,7 @@ def _weight_share(rig, mass_kg):
     return mass_kg * G * dz / (3.0 * abs(float(dq[0])))
 
 
+@pytest.mark.oracle("b:plant_coupled_stick_expr", by="breakaway under the weight at the documented static force")
 @pytest.mark.parametrize("factor, seal, holds", [
     (1.01, 0.0, True), (0.99, 0.0, False), (0.6, 1.01, True), (0.6, 0.99, False)])
 def test_coupled_breakaway_is_the_friction_maps_force(factor, seal, holds):

@@ -63,9 +63,21 @@ def build_spec(rig, precision: str) -> dict:
         "faults": [{"name": n, "value": v, "doc": d} for n, v, d in abi._fault_codes()],
         "supervisor_limits": _supervisor_limits(rig, prec),
         "gain_ranges": _gain_ranges(prec),
+        "plant_events": _plant_events(),
     }
     spec["spec_hash"] = spec_hash(spec)
     return spec
+
+
+def _plant_events() -> dict:
+    """The plant's events (tpmgen.model.plant.EVENTS): the C plant's event kinds, by code."""
+    from tpmgen.model import plant as mp
+
+    return {"kinds": [{"name": f"EVENT_{kind.upper()}", "value": code,
+                       "events": [e.name for e in mp.EVENTS if e.kind == kind]}
+                      for code, kind in enumerate(mp.EVENT_KINDS)],
+            "events": [{"name": e.name, "kind": e.kind, "counted": e.counted, "located_by": e.located_by,
+                        "reached": e.reached} for e in mp.EVENTS]}
 
 
 def _supervisor_limits(rig, prec) -> list[dict]:

@@ -116,3 +116,161 @@ def spool_stroke_limit(position: float, velocity: float) -> tuple[float, float]:
 
 
 REST_PRESSURE = (pn.P_s + pn.P_e) / 2     # both chambers at rest (initial_state)
+
+
+# ----------------------------------------------------------------------------- events
+# The events an integration step locates, declared once: the reference plant (one actuator,
+# tpmgen.reference.plant) and the coupled plant (three as one system, tpmgen.reference.coupling)
+# run next_event below; the C plant (templates/tpm_plant.c.j2) runs it operation for operation,
+# its event kinds rendered from EVENT_KINDS.
+REGULA_FALSI = "regula_falsi"     # Illinois regula falsi on RK4 partial steps from the step's start
+SPOOL_NEWTON = "spool_newton"     # Newton on the spool's RK4 polynomial (spool_edges_along_step), kept in its bracket
+
+
+class PlantEvent(tuple):
+    """(name, kind, counted as, located by, when it has happened)."""
+    __slots__ = ()
+
+    def __new__(cls, name, kind, counted, located_by, reached):
+        return super().__new__(cls, (name, kind, counted, located_by, reached))
+
+    name = property(lambda self: self[0])
+    kind = property(lambda self: self[1])       # the event value it shares (EVENT_KINDS)
+    counted = property(lambda self: self[2])    # the plant's events counter: "friction" or "valve"
+    located_by = property(lambda self: self[3])
+    reached = property(lambda self: self[4])
+
+
+EVENTS = (
+    PlantEvent("velocity_zero", "friction", "friction", REGULA_FALSI,
+               "a moving piston (sigma = +-1) at or through zero velocity: sigma x2 <= 0; x2 is then set to 0 "
+               "and eq 24 decides what follows"),
+    PlantEvent("breakaway", "friction", "friction", REGULA_FALSI,
+               "a stuck piston whose stick margin (its breakaway force minus the force it holds) is below 0"),
+    PlantEvent("dead_zone_low", "edge_low", "valve", SPOOL_NEWTON,
+               "the spool through s_v = d (dead_zone_edges()[0] changes sign)"),
+    PlantEvent("dead_zone_high", "edge_high", "valve", SPOOL_NEWTON,
+               "the spool through s_v = -d (dead_zone_edges()[1] changes sign)"),
+)
+# One event value per kind: the friction events share theirs (> 0 while every mode holds:
+# sigma x2 moving, the stick margin stuck; the least over the actuators of a system), each
+# dead-zone edge its signed distance. The C plant's EVENT_<KIND> codes, in this order.
+EVENT_KINDS = tuple(dict.fromkeys(e.kind for e in EVENTS))
+EDGE_KINDS = tuple(k for k in EVENT_KINDS if k != "friction")     # in the order of dead_zone_edges()
+
+
+def locate_event(advance, value, reached, start, end, h):
+    """Illinois regula falsi for the event in (0, h] between ``start`` (value > 0) and ``end``
+    (reached): ``advance(t)`` the state an RK4 partial step of t from the step's start gives.
+    At most EVENT_ITERATIONS trial steps; the bracket closes to EVENT_TIME_TOLERANCE h.
+    Returns (tau, the state at tau) with the event reached."""
+    a, b = 0.0, h
+    ga, gb = value(start), value(end)
+    at_b = end
+    side = 0
+    for _ in range(EVENT_ITERATIONS):
+        if gb == 0.0 or b - a <= EVENT_TIME_TOLERANCE * h:
+            break
+        if ga > 0.0 and gb < ga:
+            c = b - gb * (b - a) / (gb - ga)
+        else:
+            c = 0.5 * (a + b)
+        if not (a < c and c < b):
+            c = 0.5 * (a + b)
+            if not (a < c and c < b):
+                break
+        at_c = advance(c)
+        gc = value(at_c)
+        if reached(at_c):
+            b, gb, at_b = c, gc, at_c
+            if side == -1:
+                ga = 0.5 * ga
+            side = -1
+        else:
+            a, ga = c, gc
+            if side == 1:
+                gb = 0.5 * gb
+            side = 1
+    return b, at_b
+
+
+def edge_root(along, h, g_a) -> float:
+    """When a spool reaches a dead-zone edge in (0, h]: Newton's method on ``along(t)`` =
+    (signed edge value, its slope) of the spool's RK4 polynomial, kept in its bracket; ``g_a``
+    > 0 the signed value at the start."""
+    a, b = 0.0, h
+    g_b = along(h)[0]
+    t = h * g_a / (g_a - g_b) if g_a > 0.0 and g_b <= 0.0 else 0.5 * h
+    for _ in range(EVENT_ITERATIONS):
+        g, slope = along(t)
+        if g == 0.0:
+            break           # on the root (else the bracket's end, b = t, sends Newton to bisection)
+        if g > 0.0:
+            a = t
+        else:
+            b = t
+        step = t - g / slope if slope != 0.0 else 0.5 * (a + b)
+        if not (a < step and step < b):
+            step = 0.5 * (a + b)
+        done = abs(step - t) <= EVENT_TIME_TOLERANCE * h
+        t = step
+        if done:
+            break
+    return t
+
+
+def next_event(system, start, k1, h, end):
+    """The first event of a step start -> end of length h, of one actuator or of a system of
+    them: (tau, state at tau, is_friction) or None.
+
+    ``system`` gives: ``actuators(state)`` the per-actuator states (x1, x2, P_a, P_b, s_v,
+    ds_v) of a state, ``sigmas`` the modes, ``advance(t)`` the RK4 partial step of t from
+    start, ``edges(s_v)`` the dead-zone edge values, ``edge_along(s, k1_s, j)`` the along
+    function of edge j for edge_root, ``friction_value(state)`` and ``friction_reached(state)``,
+    and ``fallback()`` called when rounding leaves an edge's partial step short of it.
+
+    The order (EVENTS): the first dead-zone edge any spool reaches (its root from the spool's
+    polynomial, the state just past it by one partial step, regula falsi when rounding leaves
+    it short); then a friction event before that horizon (regula falsi); then a decelerating
+    piston that passes zero and comes back within the step, which its ends do not show: a
+    probe at twice the earliest linear zero."""
+    parts, k1_parts, end_parts = system.actuators(start), system.actuators(k1), system.actuators(end)
+    first = None            # (root, actuator, edge, sign)
+    for i, (s, k, e) in enumerate(zip(parts, k1_parts, end_parts)):
+        e0, e1 = system.edges(s[4]), system.edges(e[4])
+        for j in range(len(EDGE_KINDS)):
+            z0, z1 = float(e0[j]), float(e1[j])
+            if z0 == 0.0 or ((z0 > 0.0) == (z1 > 0.0) and z1 != 0.0):
+                continue            # not crossed (a start on the edge is no crossing)
+            sign = 1.0 if z0 > 0.0 else -1.0
+            t = edge_root(system.edge_along(s, k, j, sign), h, sign * z0)
+            if first is None or t < first[0]:
+                first = (t, i, j, sign)
+    horizon, at = h, end
+    if first is not None:
+        _, i, j, sign = first
+        horizon = first[0] + EVENT_TIME_TOLERANCE * h
+
+        def value(st):
+            return sign * float(system.edges(system.actuators(st)[i][4])[j])
+
+        if not horizon < h:
+            horizon, at = h, end
+        else:
+            at = system.advance(horizon)
+            if not value(at) <= 0.0:
+                system.fallback()
+                horizon, at = locate_event(system.advance, value, lambda st: value(st) <= 0.0, start, end, h)
+    if system.friction_reached(at):
+        tau, at = locate_event(system.advance, system.friction_value, system.friction_reached, start, at, horizon)
+        return tau, at, True
+    zeros = [-s[1] / k[1] for s, k, sg in zip(parts, k1_parts, system.sigmas) if sg != 0.0 and sg * k[1] < 0.0]
+    zeros = [t for t in zeros if t > 0.0 and 2.0 * t < horizon]
+    if zeros:
+        t0 = min(zeros)
+        probe = system.advance(2.0 * t0)
+        if system.friction_reached(probe):
+            tau, at = locate_event(system.advance, system.friction_value, system.friction_reached, start, probe,
+                                   2.0 * t0)
+            return tau, at, True
+    return (horizon, at, False) if first is not None else None

@@ -6,10 +6,10 @@ unit mass so that x2' is the slider's net force: pressure force minus friction),
 the forward kinematics, and replaces the three x2' by the accelerations of one 3x3 solve.
 The friction modes stay per slider (eq 24): a slider at x2 = 0 sticks while the force its
 friction holds, with the others' motion and gravity, is within K_s, else breaks away in that
-force's direction. One RK4 step integrates all three; events (a slider's velocity through
-zero, a stuck slider's breakaway, a spool through a dead-zone edge) are located on the whole
-system as tpmgen.reference.plant locates them on one actuator, the first of all of them
-ending the partial step.
+force's direction. One RK4 step integrates all three; events (tpmgen.model.plant.EVENTS: a slider's
+velocity through zero, a stuck slider's breakaway, a spool through a dead-zone edge) are
+located on the whole system by the same search as one actuator's
+(tpmgen.model.plant.next_event), the first of all of them ending the partial step.
 """
 
 from __future__ import annotations
@@ -17,8 +17,7 @@ from __future__ import annotations
 import functools
 
 from tpmgen.model import numeric
-from tpmgen.model.plant import (EVENT_ITERATIONS, EVENT_TIME_TOLERANCE, MAX_EVENTS, N_ACTUATORS, N_PLANT_STATES,
-                                spool_stroke_limit)
+from tpmgen.model.plant import MAX_EVENTS, N_ACTUATORS, N_PLANT_STATES, next_event, spool_stroke_limit
 
 N = N_ACTUATORS
 
@@ -29,8 +28,7 @@ def _functions(rig):
     at the valves passed) and the coupled stick test; the forward kinematics; the coupled
     accelerations: the C plant's own blocks (tpmgen.model.formulas.plant_blocks)."""
     from tpmgen.model.formulas import plant_parameter_values, position_kinematics_blocks
-    from tpmgen.reference.plant import _bound_functions
-    from tpmgen.reference.plant_blocks import shared_blocks
+    from tpmgen.reference.plant_blocks import bound_functions, shared_blocks
     from tpmgen.symbolic import friction
 
     blocks, _ = shared_blocks(rig)      # the plant's own, shared with tpmgen.reference.plant
@@ -39,7 +37,7 @@ def _functions(rig):
     for i in range(N):
         axis = friction.axis_constants(rig, i)
         # x2' is the net force (N) with a unit mass; the 3x3 solve divides by the masses.
-        rates.append(_bound_functions(rig, tuple(sorted({**axis, "M": 1.0}.items())))[0])
+        rates.append(bound_functions(rig, tuple(sorted({**axis, "M": 1.0}.items())))[0])
         sticks.append(numeric.block_function(blocks["plant_coupled_stick_expr"], scalar=True,
                                              bound={"K_s": axis["K_s"], "K_seal": axis["K_seal"],
                                                     "P_e": params["P_e"]}))
@@ -48,6 +46,36 @@ def _functions(rig):
                                      bound={"A": params["A"], "m_slider": params["M"],
                                             "m_carried": params["m_carried"]})
     return rates, sticks, fk, coupled
+
+
+class _System:
+    """The three coupled actuators' step as tpmgen.model.plant.next_event sees a system."""
+    __slots__ = ("dynamics", "start", "k1", "volts", "sigmas")
+
+    def __init__(self, dynamics, start, k1, volts, sigmas):
+        self.dynamics, self.start, self.k1, self.volts, self.sigmas = dynamics, start, k1, volts, sigmas
+
+    @staticmethod
+    def actuators(state):
+        return state
+
+    def advance(self, t):
+        return self.dynamics._rk4(self.start, self.k1, self.volts, self.sigmas, t)
+
+    def edges(self, spool):
+        return self.dynamics.plant._edges_fn(spool)
+
+    def edge_along(self, s, k1, j, sign):
+        return self.dynamics.plant._edge_along(s, k1, j, sign)
+
+    def friction_value(self, state):
+        return self.dynamics._friction_value(state, self.sigmas)
+
+    def friction_reached(self, state):
+        return self.dynamics._friction_event(state, self.sigmas)
+
+    def fallback(self):
+        self.dynamics.plant.edge_fallbacks += 1
 
 
 class CoupledDynamics:
@@ -131,84 +159,10 @@ class CoupledDynamics:
         return [[S[i][j] + sixth_h * (k1[i][j] + 2.0 * k2[i][j] + 2.0 * k3[i][j] + k4[i][j]) for j in range(N_PLANT_STATES)]
                 for i in range(N)]
 
-    def _locate(self, S, k1, volts, sigmas, h, end, value, event):
-        """Illinois regula falsi for the first event in (0, h] (as Plant._locate)."""
-        a, b = 0.0, h
-        ga, gb = value(S), value(end)
-        at_b = end
-        side = 0
-        for _ in range(EVENT_ITERATIONS):
-            if gb == 0.0 or b - a <= EVENT_TIME_TOLERANCE * h:
-                break
-            c = b - gb * (b - a) / (gb - ga) if ga > 0.0 and gb < ga else 0.5 * (a + b)
-            if not (a < c < b):
-                c = 0.5 * (a + b)
-                if not (a < c < b):
-                    break
-            at_c = self._rk4(S, k1, volts, sigmas, c)
-            gc = value(at_c)
-            if event(at_c):
-                b, gb, at_b = c, gc, at_c
-                if side == -1:
-                    ga = 0.5 * ga
-                side = -1
-            else:
-                a, ga = c, gc
-                if side == 1:
-                    gb = 0.5 * gb
-                side = 1
-        return b, at_b
-
     def _next_event(self, S, k1, volts, sigmas, h, end):
-        """The first event of any actuator in the step S -> end: (tau, state, is_friction) or None."""
-        p = self.plant
-        first = None            # (root, actuator, edge, sign)
-        for i in range(N):
-            e0, e1 = p._edges_fn(S[i][4]), p._edges_fn(end[i][4])
-            for j in range(2):
-                z0, z1 = float(e0[j]), float(e1[j])
-                if z0 == 0.0 or ((z0 > 0.0) == (z1 > 0.0) and z1 != 0.0):
-                    continue
-                sign = 1.0 if z0 > 0.0 else -1.0
-                t = p._edge_root(S[i], k1[i], h, j, sign, sign * z0)
-                if first is None or t < first[0]:
-                    first = (t, i, j, sign)
-        horizon, at = h, end
-        if first is not None:
-            _, i, j, sign = first
-            horizon = first[0] + EVENT_TIME_TOLERANCE * h
-
-            def value(st):
-                return sign * float(p._edges_fn(st[i][4])[j])
-
-            if not horizon < h:
-                horizon, at = h, end
-            else:
-                at = self._rk4(S, k1, volts, sigmas, horizon)
-                if not value(at) <= 0.0:
-                    p.edge_fallbacks += 1
-                    horizon, at = self._locate(S, k1, volts, sigmas, h, end, value, lambda st: value(st) <= 0.0)
-
-        def fvalue(st):
-            return self._friction_value(st, sigmas)
-
-        def fevent(st):
-            return self._friction_event(st, sigmas)
-
-        if fevent(at):
-            tau, at = self._locate(S, k1, volts, sigmas, horizon, at, fvalue, fevent)
-            return tau, at, True
-        # A decelerating slider can pass zero and come back within the step: probe at twice
-        # the earliest linear zero.
-        zeros = [-S[i][1] / k1[i][1] for i in range(N) if sigmas[i] != 0.0 and sigmas[i] * k1[i][1] < 0.0]
-        zeros = [t for t in zeros if t > 0.0 and 2.0 * t < horizon]
-        if zeros:
-            t0 = min(zeros)
-            probe = self._rk4(S, k1, volts, sigmas, 2.0 * t0)
-            if fevent(probe):
-                tau, at = self._locate(S, k1, volts, sigmas, 2.0 * t0, probe, fvalue, fevent)
-                return tau, at, True
-        return (horizon, at, False) if first is not None else None
+        """The first event of any actuator in the step S -> end: (tau, state, is_friction) or
+        None (tpmgen.model.plant.next_event, on the whole system)."""
+        return next_event(_System(self, S, k1, volts, sigmas), S, k1, h, end)
 
     def substep(self, S, volts, h):
         """One sub-step of h of the three actuators together, events located, then the end stops."""

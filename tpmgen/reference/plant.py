@@ -10,7 +10,9 @@ Each RK4 step integrates one friction mode of eq 24 (``mode_derivative``): movin
 direction sigma (sign(x2) held at sigma, so the right-hand side stays smooth while the
 velocity passes zero) or stuck (x1, x2 frozen). The mode follows from the state (``mode``):
 x2 != 0 moves; x2 = 0 sticks while |A (P_a - P_b)| <= K_s, else breaks away in the
-direction of the force. Events inside a sub-step are located, not left to the grid:
+direction of the force. Events inside a sub-step are located, not left to the grid
+(declared once in tpmgen.model.plant.EVENTS and located by its next_event, which the coupled
+plant and the C plant follow too):
 - friction: moving and x2 at or through zero (x2 is then set to exactly 0 and eq 24 decides:
   stick or reverse), or stuck and |A (P_a - P_b)| > K_s (breakaway);
 - valve kinks: the spool through an edge of the dead zone, s_v = +-d (the opening u is not
@@ -37,17 +39,16 @@ the C passes tpm_plant_params: in double the two plants give the same bits.
 
 from __future__ import annotations
 
-import functools
-
 import numpy as np
 
 from tpmgen.errors import InputError
 from tpmgen.model import numeric
-from tpmgen.model.plant import (EVENT_ITERATIONS, EVENT_TIME_TOLERANCE, MAX_EVENTS, N_ACTUATORS, N_PLANT_STATES,
-                                 event_time_tolerance, spool_stroke_limit)
+from tpmgen.model.plant import (EVENT_ITERATIONS, EVENT_TIME_TOLERANCE, MAX_EVENTS,  # noqa: F401 (the plant's limits)
+                                 N_ACTUATORS, N_PLANT_STATES, edge_root, event_time_tolerance, locate_event, next_event,
+                                 spool_stroke_limit)
 from tpmgen.reference.kinematics import kinematics
 from tpmgen.reference.noise import GaussianNoise
-from tpmgen.reference.plant_blocks import shared_blocks
+from tpmgen.reference.plant_blocks import bound_functions as _bound_functions
 from tpmgen.symbolic import friction
 from tpmgen.symbolic import pneumatics as pn
 from tpmgen.symbolic import sensors
@@ -75,22 +76,35 @@ def _functions(rig, axis: int = 0):
     return _bound_functions(rig, tuple(sorted(friction.axis_constants(rig, axis).items())))
 
 
-@functools.lru_cache(maxsize=48)
-def _bound_functions(rig, axis_values):
-    from tpmgen.model.formulas import plant_parameter_values
+class _OneActuator:
+    """One actuator's step as tpmgen.model.plant.next_event sees a system."""
+    __slots__ = ("plant", "start", "k1", "volts", "sigma", "sigmas")
 
-    blocks, called = shared_blocks(rig)
-    params = {**plant_parameter_values(rig), **dict(axis_values)}
-    # The supply pressure at the valves is a state of the plant (supply droop): passed, not bound.
-    at_valves = {k: v for k, v in params.items() if k != "P_s"}
+    def __init__(self, plant, start, k1, volts, sigma):
+        self.plant, self.start, self.k1, self.volts, self.sigma = plant, start, k1, volts, sigma
+        self.sigmas = (sigma,)
 
-    def fn(name, functions=None, bound=params):
-        return numeric.block_function(blocks[name], scalar=True, functions=functions, bound=bound)
+    @staticmethod
+    def actuators(state):
+        return (state,)
 
-    return (fn("plant_mode_rates_expr", called, at_valves), fn("plant_stick_expr"), fn("plant_dead_zone_edges_expr"),
-            fn("plant_spool_edges_along_expr"), fn("plant_latency_split_expr"),
-            fn("plant_leak_rates_expr", None, at_valves), fn("plant_supply_flow_expr", called, at_valves),
-            fn("plant_supply_update_expr"), fn("plant_sensor_filter_expr"), fn("plant_sample_lag_expr"))
+    def advance(self, t):
+        return self.plant._rk4(self.start, self.k1, self.volts, self.sigma, t)
+
+    def edges(self, spool):
+        return self.plant._edges_fn(spool)
+
+    def edge_along(self, s, k1, j, sign):
+        return self.plant._edge_along(s, k1, j, sign)
+
+    def friction_value(self, state):
+        return self.plant._friction_value(state, self.sigma)
+
+    def friction_reached(self, state):
+        return self.plant._friction_event(state, self.sigma)
+
+    def fallback(self):
+        self.plant.edge_fallbacks += 1
 
 
 class Plant:
@@ -192,112 +206,25 @@ class Plant:
     def _friction_event(self, s, sigma) -> bool:
         return sigma * s[1] <= 0.0 if sigma != 0.0 else float(self._stick_fn(s[2], s[3])[0]) < 0.0
 
-    def _locate(self, s, k1, volts, sigma, h, end, value, event):
-        """Illinois regula falsi for the event in (0, h]: ``value`` > 0 before, ``event`` true
-        at and after it. Returns (tau, state at tau) with the event reached."""
-        a, b = 0.0, h
-        ga, gb = value(s), value(end)
-        at_b = end
-        side = 0
-        for _ in range(EVENT_ITERATIONS):
-            if gb == 0.0 or b - a <= EVENT_TIME_TOLERANCE * h:
-                break
-            if ga > 0.0 and gb < ga:
-                c = b - gb * (b - a) / (gb - ga)
-            else:
-                c = 0.5 * (a + b)
-            if not (a < c and c < b):
-                c = 0.5 * (a + b)
-                if not (a < c and c < b):
-                    break
-            at_c = self._rk4(s, k1, volts, sigma, c)
-            gc = value(at_c)
-            if event(at_c):
-                b, gb, at_b = c, gc, at_c
-                if side == -1:
-                    ga = 0.5 * ga
-                side = -1
-            else:
-                a, ga = c, gc
-                if side == 1:
-                    gb = 0.5 * gb
-                side = 1
-        return b, at_b
-
-    def _edge_root(self, s, k1, h, j, sign, g_a) -> float:
-        """When the spool reaches dead-zone edge j in (0, h] (``sign``: the edge value's sign at
-        the start, ``g_a`` > 0 the signed value there): Newton's method on the spool's RK4
-        polynomial (spool_edges_along_step), kept in its bracket."""
+    def _edge_along(self, s, k1, j, sign):
+        """Edge j's signed value and slope along the spool's RK4 polynomial from s (edge_root's)."""
         def along(t):
             e = self._edges_along_fn(t, s[4], k1[4], k1[5])
             return sign * float(e[j]), sign * float(e[2 + j])
+        return along
 
-        a, b = 0.0, h
-        g_b = along(h)[0]
-        t = h * g_a / (g_a - g_b) if g_a > 0.0 and g_b <= 0.0 else 0.5 * h
-        for _ in range(EVENT_ITERATIONS):
-            g, slope = along(t)
-            if g == 0.0:
-                break           # on the root (else the bracket's end, b = t, sends Newton to bisection)
-            if g > 0.0:
-                a = t
-            else:
-                b = t
-            step = t - g / slope if slope != 0.0 else 0.5 * (a + b)
-            if not (a < step and step < b):
-                step = 0.5 * (a + b)
-            done = abs(step - t) <= EVENT_TIME_TOLERANCE * h
-            t = step
-            if done:
-                break
-        return t
+    def _locate(self, s, k1, volts, sigma, h, end, value, event):
+        """tpmgen.model.plant.locate_event on this actuator's RK4 partial steps from s."""
+        return locate_event(lambda t: self._rk4(s, k1, volts, sigma, t), value, event, s, end, h)
+
+    def _edge_root(self, s, k1, h, j, sign, g_a) -> float:
+        """tpmgen.model.plant.edge_root of edge j along this actuator's spool polynomial."""
+        return edge_root(self._edge_along(s, k1, j, sign), h, g_a)
 
     def _next_event(self, s, k1, volts, sigma, h, end):
-        """The first event in the step s -> end of length h: (tau, state, is_friction) or None."""
-        first = None            # (root, edge, sign) of the first edge the spool reaches
-        e0, e1 = self._edges_fn(s[4]), self._edges_fn(end[4])
-        for j in range(2):
-            z0, z1 = float(e0[j]), float(e1[j])
-            if z0 == 0.0 or ((z0 > 0.0) == (z1 > 0.0) and z1 != 0.0):
-                continue            # not crossed (a start on the edge is no crossing)
-            sign = 1.0 if z0 > 0.0 else -1.0
-            t = self._edge_root(s, k1, h, j, sign, sign * z0)
-            if first is None or t < first[0]:
-                first = (t, j, sign)
-        horizon, at = h, end
-        if first is not None:
-            # Just past the root, by one RK4 partial step; regula falsi when rounding leaves
-            # that state short of the edge.
-            _, j, sign = first
-            horizon = first[0] + EVENT_TIME_TOLERANCE * h
-
-            def value(st):
-                return sign * float(self._edges_fn(st[4])[j])
-
-            if not horizon < h:
-                horizon, at = h, end
-            else:
-                at = self._rk4(s, k1, volts, sigma, horizon)
-                if not value(at) <= 0.0:
-                    self.edge_fallbacks += 1
-                    horizon, at = self._locate(s, k1, volts, sigma, h, end, value, lambda st: value(st) <= 0.0)
-        if self._friction_event(at, sigma):
-            tau, at = self._locate(s, k1, volts, sigma, horizon, at,
-                                   lambda st: self._friction_value(st, sigma),
-                                   lambda st: self._friction_event(st, sigma))
-            return tau, at, True
-        # Decelerating with a small velocity: it can pass zero and, as the force changes, come
-        # back within the step, which its ends do not show. Probe at twice the linear zero.
-        if sigma != 0.0 and sigma * k1[1] < 0.0:
-            t0 = -s[1] / k1[1]
-            if t0 > 0.0 and 2.0 * t0 < horizon:
-                probe = self._rk4(s, k1, volts, sigma, 2.0 * t0)
-                if self._friction_event(probe, sigma):
-                    tau, at = self._locate(s, k1, volts, sigma, 2.0 * t0, probe,
-                                           lambda st: self._friction_value(st, sigma),
-                                           lambda st: self._friction_event(st, sigma))
-                    return tau, at, True
-        return (horizon, at, False) if first is not None else None
+        """The first event in the step s -> end of length h: (tau, state, is_friction) or None
+        (tpmgen.model.plant.next_event, on this one actuator)."""
+        return next_event(_OneActuator(self, s, k1, volts, sigma), s, k1, h, end)
 
     def _substep_actuator(self, s, volts, h):
         for n in range(MAX_EVENTS + 1):

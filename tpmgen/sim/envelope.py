@@ -45,7 +45,7 @@ ENVELOPE_KEYS = (
     "friction.stribeck_velocity_m_per_s", "friction.seal_load_n_per_pa", "friction.axis_factor",
     "tubes.length_m", "tubes.inner_diameter_m",
     "supply.regulator_conductance_kg_per_s_pa", "supply.line_volume_m3", "sensors.pressure_bandwidth_hz",
-    "sensors.sample_jitter_s",
+    "sensors.sample_jitter_s", "platform.mass_kg", "payload.mass_kg",
 )
 DEFAULT_ENVELOPE = "envelope.toml"     # tpmgen/rigs/envelope.toml
 

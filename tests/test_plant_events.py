@@ -1,0 +1,93 @@
+"""The plant's events, declared once (tpmgen.model.plant.EVENTS, next_event), on systems whose
+event times are known in closed form, and the C plant's event kinds rendered from the
+declaration."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pytest
+
+from tpmgen.model import plant as mp
+
+H = 1e-3
+
+
+class Analytic:
+    """Actuators with x2(t) = v0 - a t + b t^2 and s_v(t) = s0 + r t (exact 'partial steps'),
+    dead-zone edges at s_v = +-d, all moving in the direction +1."""
+
+    def __init__(self, actuators, d=0.1):
+        self.params = actuators        # [(v0, a, b, s0, r)]
+        self.d = d
+        self.sigmas = tuple(1.0 for _ in actuators)
+        self.fallbacks = 0
+
+    def state(self, t):
+        return [[0.0, v0 - a * t + b * t * t, 0.0, 0.0, s0 + r * t, r] for v0, a, b, s0, r in self.params]
+
+    @staticmethod
+    def actuators(state):
+        return state
+
+    def advance(self, t):
+        return self.state(t)
+
+    def edges(self, spool):
+        return (spool - self.d, spool + self.d)
+
+    def edge_along(self, s, k1, j, sign):
+        edge = self.d if j == 0 else -self.d
+        return lambda t: (sign * (s[4] + k1[4] * t - edge), sign * k1[4])
+
+    def friction_value(self, state):
+        return min(sg * st[1] for sg, st in zip(self.sigmas, state))
+
+    def friction_reached(self, state):
+        return any(sg * st[1] <= 0.0 for sg, st in zip(self.sigmas, state))
+
+    def fallback(self):
+        self.fallbacks += 1
+
+    def rates(self):
+        return [[0.0, -a, 0.0, 0.0, r, 0.0] for _, a, _, _, r in self.params]
+
+    def search(self):
+        return mp.next_event(self, self.state(0.0), self.rates(), H, self.state(H))
+
+
+def test_first_event_of_the_system_wins_at_its_time():
+    # actuator 0: its spool reaches s_v = d at 0.6 ms; actuator 1: its velocity zero at 0.4 ms
+    system = Analytic([(1.0, 0.0, 0.0, 0.04, 100.0), (0.2, 500.0, 0.0, -0.5, 0.0)])
+    tau, at, friction = system.search()
+    assert friction and tau == pytest.approx(0.4e-3, abs=mp.EVENT_TIME_TOLERANCE * H * 10)
+    assert at[1][1] <= 0.0
+    # without the velocity zero the edge is the event, just past its root
+    system = Analytic([(1.0, 0.0, 0.0, 0.04, 100.0), (0.2, 0.0, 0.0, -0.5, 0.0)])
+    tau, at, friction = system.search()
+    assert not friction and 0.6e-3 < tau <= 0.6e-3 + 2 * mp.EVENT_TIME_TOLERANCE * H
+    assert at[0][4] - system.d >= 0.0 and system.fallbacks == 0
+
+
+def test_a_velocity_zero_inside_the_step_is_found_by_the_probe():
+    # x2 = 0.1 - 500 t + 6e5 t^2: through zero at 1/3 ms and back above it at 0.5 ms, both
+    # ends of the 1 ms step positive: only the probe at twice the linear zero (0.4 ms) sees it.
+    system = Analytic([(0.1, 500.0, 6e5, 0.0, 0.0)])
+    assert system.state(H)[0][1] > 0.0 and system.state(0.0)[0][1] > 0.0
+    tau, at, friction = system.search()
+    v0, a, b = 0.1, 500.0, 6e5
+    root = (a - (a * a - 4 * b * v0) ** 0.5) / (2 * b)
+    assert friction and tau == pytest.approx(root, rel=1e-9)
+
+
+def test_no_event_gives_none():
+    assert Analytic([(1.0, 10.0, 0.0, 0.0, 1.0)]).search() is None
+
+
+def test_the_c_plant_renders_the_declared_event_kinds():
+    assert mp.EVENT_KINDS[0] == "friction" and set(mp.EDGE_KINDS) == {"edge_low", "edge_high"}
+    assert {e.counted for e in mp.EVENTS} == {"friction", "valve"}
+    text = (Path(__file__).resolve().parents[1] / "generated_c" / "double" / "tpm_plant.c").read_text()
+    for code, kind in enumerate(mp.EVENT_KINDS):
+        assert re.search(rf"EVENT_{kind.upper()} = {code}\b", text), kind

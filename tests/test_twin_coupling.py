@@ -300,3 +300,62 @@ def test_coupled_supply_droop_is_the_decoupled_one_while_stuck():
         assert a.supply_pa == b.supply_pa
     np.testing.assert_array_equal(a.state, b.state)
     assert a.supply_pa < coupled.pneumatics.supply_pressure_pa
+
+
+@pytest.mark.oracle("b:plant_coupled_accelerations_expr", by="casadi CVODES on the coupled right-hand side")
+def test_coupled_plant_against_cvodes():
+    """The coupled plant (one RK4 step over the three actuators, 2 kHz) against CVODES at tight
+    tolerances on the coupled right-hand side assembled here from the symbolic layer (each
+    actuator's eq 20 / 24 rates, the forward kinematics, the 3x3 solve), the sliders moving in
+    their directions throughout (no friction event), 60 ms of held commands. Measured 6.5e-11 m;
+    CVODES with 0.5 kg less payload than the plant is 1.7 mm off."""
+    import casadi as ca
+
+    from tpmgen.model.formulas import position_kinematics_blocks
+    from tpmgen.sim import cvodes
+
+    rig = _rig(platform=1.5, payload=0.5)
+    m, mp = rig.pneumatics.moving_mass_kg, 1.5 + 0.5
+    moving, _, _ = cvodes.plant_functions(rig)       # each actuator with its own mass M
+    X, V, S = ca.SX.sym("X", 18), ca.SX.sym("V", 3), ca.SX.sym("S", 3)
+    rates = [moving(X[6 * i:6 * i + 6], V[i], S[i]) for i in range(3)]
+    symbols = {sc.pistons[i]: X[6 * i] for i in range(3)}
+    symbols.update({sc.velocities[i]: X[6 * i + 1] for i in range(3)})
+    symbols.update({sc.forces[i]: m * rates[i][1] for i in range(3)})      # the net force
+    fixed = {**{s: 0 for s in (*sc.stuck, *sc.pressure_forces)}, sc.slider_mass: m, sc.carried_mass: mp}
+    fk = position_kinematics_blocks(rig)[1]
+    memo: dict = {}
+    for k in range(3):
+        symbols[sk.POSE[k]] = cvodes.to_casadi(fk.outputs[3 + k], symbols, memo)
+    steps, acc, _ = sc.accelerations(rig.geometry.actuator_angles_deg)
+    consts = {**sk.constants(rig), sc.gravity: G, **fixed}
+    for sym, expr in steps:
+        symbols[sym] = cvodes.to_casadi(expr.subs(consts), symbols, memo)
+    ode = ca.vertcat(*[ca.vertcat(rates[i][0], cvodes.to_casadi(acc[i].subs(consts), symbols, memo), rates[i][2:6])
+                       for i in range(3)])
+    scale = np.tile(cvodes.STATE_SCALE, 3)
+    z, p = ca.SX.sym("z", 18), ca.SX.sym("p", 7)      # volts, h, sigmas
+    f = ca.Function("f", [X, V, S], [ode])
+    dae = {"x": z, "p": p, "ode": p[3] * f(z * ca.DM(scale), p[0:3], p[4:7]) / ca.DM(scale)}
+    period = rig.control_period_s
+    integrate = ca.integrator("coupled", "cvodes", dae, 0.0, 1.0,
+                              {"abstol": 1e-12, "reltol": 1e-11, "max_step_size": 0.05, "max_num_steps": 200000})
+    q0 = kinematics(rig).ik(np.asarray(rig.geometry.home_m))
+    plant = Plant(rig, seed=0, pistons_m=q0, noise=False)
+    centre = rig.valve.voltage_centre_v
+    push = np.array([1.0, -1.0, 1.0])
+    for _ in range(6):                  # from rest to moving: the breakaways happen here
+        plant.step(centre + 1.3 * push)
+    sigmas = np.sign(plant.state[:, 1])
+    assert np.all(sigmas == push)
+    x = plant.state.ravel().copy()
+    events = dict(plant.events)
+    worst = 0.0
+    for k in range(12):
+        volts = centre + push * (1.2 + 0.3 * np.sin(0.7 * k + np.arange(3)))
+        plant.step(volts)
+        res = integrate(x0=x / scale, p=[*volts, period, *sigmas])
+        x = np.asarray(res["xf"]).ravel() * scale
+        worst = max(worst, float(np.max(np.abs(x.reshape(3, 6)[:, 0] - plant.state[:, 0]))))
+    assert plant.events["friction"] == events["friction"] and np.all(np.sign(plant.state[:, 1]) == sigmas)
+    assert worst < 1e-8, worst

@@ -80,7 +80,7 @@ def test_firmware_loop_with_a_payload_is_the_reference_loop(rig):
 def test_float_coupled_plant_within_its_bound(fw_float, rig):
     """The float C plant, coupled with every effect on, against the double reference: the
     pistons within 2 um over 0.25 s of reversing commands (the open-loop plant, no controller
-    to pull it back)."""
+    to pull it back; measured 0.20 um)."""
     from tpmgen.reference.plant import Plant
 
     other = coupled_variant(rig, 1.5, 0.5)

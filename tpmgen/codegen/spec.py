@@ -69,6 +69,7 @@ def build_spec(rig, precision: str) -> dict:
         "feedforward_gains": {"model": list(step_order.FEEDFORWARD_MODEL_GAINS),
                               "kinematic": list(step_order.FEEDFORWARD_KINEMATIC_GAINS)},
         "zero_state": list(step_order.ZERO_STATE),
+        "plant_events": _plant_events(),
     }
     spec["spec_hash"] = spec_hash(spec)
     return spec
@@ -114,6 +115,15 @@ def _law_output_gains() -> list[dict]:
 
     return [{"law_c": _law_c(law), "gains": [[role, per_law[law]] for role, per_law in LAW_OUTPUT_GAINS.items()]}
             for law in LAWS]
+def _plant_events() -> dict:
+    """The plant's events (tpmgen.model.plant.EVENTS): the C plant's event kinds, by code."""
+    from tpmgen.model import plant as mp
+
+    return {"kinds": [{"name": f"EVENT_{kind.upper()}", "value": code,
+                       "events": [e.name for e in mp.EVENTS if e.kind == kind]}
+                      for code, kind in enumerate(mp.EVENT_KINDS)],
+            "events": [{"name": e.name, "kind": e.kind, "counted": e.counted, "located_by": e.located_by,
+                        "reached": e.reached} for e in mp.EVENTS]}
 
 
 def _supervisor_limits(rig, prec) -> list[dict]:

@@ -1,8 +1,22 @@
 """Default gains of the smooth AIT2FC-STFSMC derived from a rig (docs/controller.md, "Gains
-derived from the rig"): the loop delay its latency, control period and spool lag give, the
-crossover that delay allows, the plant's input gain G at mid-stroke and its bounds over the
-envelope. `tpmgen gains derive RIG` prints them or writes the rig with them; `tpmgen tune`
-refines them from there."""
+derived from the rig").
+
+Two derivations:
+
+- ``similarity`` (the default): the default rig's tuned gains carried to the new rig by the
+  ratios of its plant to the default rig's: the loop gain by the input gain G at mid-stroke,
+  the fuzzy part by its rule layout's small-signal slope, eq 48 by M0^2, the integral clamp by
+  the opening that holds the drift F, the adaptation dead band by the pressure noise's reach
+  into S, the dead-zone blend by the dead zone; the bandwidth (loop gain and surface) lowered
+  by the ratio of loop delays when the new rig's latency, valve and control period allow less
+  than the default rig's, never raised.
+- ``bandwidth``: the bandwidth design from first principles (60 deg of phase margin on
+  1.5 x the loop delay), the design the default rig's tuning started from.
+
+`tpmgen gains derive` prints them or writes the rig with them (``--out``, ``--in-place``); the
+rig file's ``[controller.smooth]`` then carries a ``# gains for plant:`` line naming the plant
+values they were derived for, which `tpmgen rig check` compares with the rig's
+(tpmgen.gain_stamp). `tpmgen tune` refines them from there."""
 
 from __future__ import annotations
 
@@ -13,8 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
-# Design margins (docs/controller.md): the latency and the spool lag taken 1.5 times (the
-# envelope's spread of both), 60 degrees of phase margin at the crossover, half the loop
+# Bandwidth design margins (docs/controller.md): the latency and the spool lag taken 1.5 times
+# (the envelope's spread of both), 60 degrees of phase margin at the crossover, half the loop
 # gain to the fuzzy part and a quarter each to the switching term and eq 48, the surface's
 # triple pole an octave below the crossover, the integral term's clamp 5 % of full opening.
 DELAY_MARGIN = 1.5
@@ -23,11 +37,22 @@ FUZZY_SHARE, SWITCHING_SHARE, EQ48_SHARE = 0.5, 0.25, 0.25
 SURFACE_POLE_RATIO = 0.5
 INTEGRAL_OPENING = 0.05
 DIGITS = 5
+METHODS = ("similarity", "bandwidth")
+# Similarity: the fuzzy part's small-signal slope is the least-squares slope of its output over
+# x in [-FUZZY_SLOPE_SPAN, FUZZY_SLOPE_SPAN] (a fifth of the input range each side and more:
+# it smooths a layout's kinks at x = 0); the drift F is taken at HOLD_SPEED.
+FUZZY_SLOPE_SPAN = 0.3
+HOLD_SPEED_M_PER_S = 0.1
+# The rig whose tuned gains are carried over.
+SOURCE_RIG = "default"
+SMOOTH_GAINS = ("c1_sm", "c2_sm", "c0_sm", "z_max_sm", "phi_sm", "phi_sw_sm", "g_u_sm", "M2_sm", "rho_max_sm",
+                "u_blend_sm")
 
 
 @dataclass(frozen=True)
 class Derivation:
     """The design quantities and the derived gains (name -> value, the gains table's names)."""
+    method: str
     loop_delay_s: float
     crossover_rad_s: float
     g_mid_m_per_s3: float
@@ -35,6 +60,7 @@ class Derivation:
     surface_pole_rad_s: float
     m0_m_per_s3: float
     gains: dict[str, float]
+    ratios: dict[str, float]        # similarity: each factor against the source rig
 
 
 def _round(v: float) -> float:
@@ -43,23 +69,94 @@ def _round(v: float) -> float:
 
 def g_mid(rig) -> float:
     """G (eq 30) at mid-stroke, at rest, both chambers at (P_s + P_e) / 2."""
+    return _fg_mid(rig, 0.0)[1]
+
+
+def _fg_mid(rig, speed: float) -> tuple[float, float]:
+    """F and G at mid-stroke, moving at ``speed`` without acceleration: the chambers about
+    (P_s + P_e) / 2, apart by the friction force over the piston area."""
     from tpmgen.reference.pneumatics import pneumatics
 
-    pm = 0.5 * (rig.pneumatics.supply_pressure_pa + rig.pneumatics.exhaust_pressure_pa)
-    x = np.array([[0.5 * rig.geometry.stroke_m, 0.0, pm, pm]])
-    _, g = pneumatics(rig).rpa_FG(x, np.array([1.0]))
-    return float(np.asarray(g).ravel()[0])
+    pn = rig.pneumatics
+    pm = 0.5 * (pn.supply_pressure_pa + pn.exhaust_pressure_pa)
+    friction = pn.viscous_friction_n_s_per_m * speed + (pn.coulomb_friction_n if speed > 0 else 0.0)
+    dp = friction / (math.pi * pn.bore_m**2 / 4)
+    x = np.array([[0.5 * rig.geometry.stroke_m, speed, pm + dp / 2, pm - dp / 2]])
+    f, g = pneumatics(rig).rpa_FG(x, np.array([1.0]))
+    return float(np.asarray(f).ravel()[0]), float(np.asarray(g).ravel()[0])
 
 
-def derive(rig) -> Derivation:
-    """The smooth law's gains (and M0, shared) for a rig, by the formulas of docs/controller.md."""
+def hold_opening(rig) -> float:
+    """|F| / G at mid-stroke, at HOLD_SPEED without acceleration: the opening that holds the
+    chamber pressures against their volume change (the drift the integral term carries)."""
+    f, g = _fg_mid(rig, HOLD_SPEED_M_PER_S)
+    return abs(f) / g
+
+
+def valve_lag_s(rig) -> float:
+    """The spool's delay at low frequency: 2 zeta / w_n (second order) or its time constant."""
+    va = rig.valve
+    if va.natural_frequency_hz > 0.0:
+        return 2.0 * va.damping_ratio / (2.0 * math.pi * va.natural_frequency_hz)
+    return va.time_constant_s
+
+
+def loop_delay_s(rig) -> float:
+    """Latency + spool lag + half a control period (the zero-order hold)."""
+    return rig.plant.latency_s + valve_lag_s(rig) + 0.5 * rig.control_period_s
+
+
+def fuzzy_slope(rig) -> float:
+    """d((y_l + y_r) / 2) / dS at the initial consequents (g_u = 1): g_s times the least-squares
+    slope of the type-reduced output over x in [-FUZZY_SLOPE_SPAN, FUZZY_SLOPE_SPAN]."""
+    from tpmgen.reference import fuzzy as rf
+    from tpmgen.reference.controller import Controller
+
+    c = Controller(rig, law="ait2fc-stfsmc-smooth", supervised=False)
+    xs = np.linspace(-FUZZY_SLOPE_SPAN, FUZZY_SLOPE_SPAN, 61)
+    ys = []
+    m = c.n_rules
+    for x in xs:
+        upper, lower = c._memberships(float(x), c.centres)
+        upper = np.broadcast_to(np.asarray(upper, dtype=float), (m,))
+        lower = np.broadcast_to(np.asarray(lower, dtype=float), (m,))
+        km = rf.karnik_mendel(lower, upper, c.alpha_l[0], c.alpha_r[0])
+        ys.append(0.5 * (km.y_l + km.y_r))
+    ys = np.asarray(ys)
+    return float(rig.controller.ait2fc.input_scale_s2_per_m * np.dot(xs, ys) / np.dot(xs, xs))
+
+
+def _m0(rig) -> float:
     from tpmgen.symbolic import linearization as sl
 
     st = rig.controller.stfsmc
     envelope = {}
     if hasattr(st, "envelope_speed_max_m_per_s"):
         envelope = dict(speed_max_m_per_s=st.envelope_speed_max_m_per_s, pressure_margin=st.envelope_pressure_margin)
-    m0 = sl.gain_bounds(rig, **envelope).M0
+    return sl.gain_bounds(rig, **envelope).M0
+
+
+def _dead_zone(rig) -> float:
+    from tpmgen.controller_config import dead_zone_fraction
+
+    return dead_zone_fraction(rig) if rig.controller.output.dead_zone_compensation else 0.0
+
+
+def _noise_reach(rig) -> float:
+    """The pressure noise's reach into S through e'' = A (P_a - P_b) / m: A sigma_p / m."""
+    pn = rig.pneumatics
+    return math.pi * pn.bore_m**2 / 4 * max(rig.sensors.pressure_noise_std_pa, 1e-300) / pn.moving_mass_kg
+
+
+def _smooth_gains(rig) -> dict[str, float]:
+    from tpmgen.symbolic.controller import gain_values
+
+    return {str(k): float(v) for k, v in gain_values(rig).items() if str(k) in SMOOTH_GAINS}
+
+
+def derive_bandwidth(rig) -> Derivation:
+    """The bandwidth design (docs/controller.md, "Gains derived from the rig", the second table)."""
+    m0 = _m0(rig)
     T = rig.control_period_s
     delay = DELAY_MARGIN * (rig.plant.latency_s + rig.valve.time_constant_s) + T / 2
     w_c = (math.pi / 2 - PHASE_MARGIN_RAD) / delay       # the delay's phase lag w L leaves the margin
@@ -67,9 +164,6 @@ def derive(rig) -> Derivation:
     K = w_c / g
     w_s = SURFACE_POLE_RATIO * w_c
     a = rig.controller.ait2fc
-    from tpmgen.controller_config import dead_zone_fraction
-
-    d = dead_zone_fraction(rig) if rig.controller.output.dead_zone_compensation else 0.0
     rho_max = rig.controller.smooth.rho_max
     gains = {
         "M0": m0,
@@ -79,56 +173,131 @@ def derive(rig) -> Derivation:
         "phi_sw_sm": rho_max / (SWITCHING_SHARE * K),
         "M2_sm": EQ48_SHARE * K * 2 * m0**2,
         # The dead-zone inversion's small-signal slope (1 - d) + d / b is 2 - d <= 2 at b = d.
-        "u_blend_sm": max(d, 0.01),
+        "u_blend_sm": max(_dead_zone(rig), 0.01),
     }
-    return Derivation(delay, w_c, g, K, w_s, m0, {n: _round(v) for n, v in gains.items()})
+    return Derivation("bandwidth", delay, w_c, g, K, w_s, m0, {n: _round(v) for n, v in gains.items()}, {})
+
+
+def derive_similarity(rig, source=None) -> Derivation:
+    """The source rig's (default: the shipped default rig's) tuned smooth-law gains carried to
+    ``rig`` by the plant ratios of docs/controller.md, "Gains derived from the rig"."""
+    from tpmgen import config
+
+    src = config.load_rig(SOURCE_RIG) if source is None else source
+    s = _smooth_gains(src)
+    m0, m0_src = _m0(rig), _m0(src)
+    g, g_src = g_mid(rig), g_mid(src)
+    delay, delay_src = loop_delay_s(rig), loop_delay_s(src)
+    r = min(1.0, delay_src / delay)                    # bandwidth: lowered for a slower loop, never raised
+    kappa = r * g_src / g                              # loop gain du/dS
+    slope, slope_src = fuzzy_slope(rig), fuzzy_slope(src)
+    hold, hold_src = hold_opening(rig), hold_opening(src)
+    noise, noise_src = _noise_reach(rig), _noise_reach(src)
+    d, d_src = _dead_zone(rig), _dead_zone(src)
+    blend = s["u_blend_sm"] * (d / d_src if d > 0 and d_src > 0 else 1.0)
+    rho = rig.controller.smooth.rho_max                # the rig file's bound: Phi_sw follows it
+    gains = {
+        "M0": m0,
+        "c2_sm": s["c2_sm"] * r, "c1_sm": s["c1_sm"] * r**2, "c0_sm": s["c0_sm"] * r**3,
+        "g_u_sm": s["g_u_sm"] * kappa * slope_src / slope,
+        "M2_sm": s["M2_sm"] * kappa * (m0 / m0_src) ** 2,
+        "phi_sw_sm": s["phi_sw_sm"] * (rho / s["rho_max_sm"]) / kappa,
+        "z_max_sm": s["z_max_sm"] * (hold / hold_src) / kappa,
+        "phi_sm": s["phi_sm"] * noise / noise_src,
+        "u_blend_sm": min(max(blend, 1e-3), 0.5),
+    }
+    ratios = {"bandwidth": r, "loop_gain": kappa, "g_mid": g / g_src, "fuzzy_slope": slope / slope_src,
+              "m0": m0 / m0_src, "hold_opening": hold / hold_src, "noise_reach": noise / noise_src,
+              "dead_zone": (d / d_src) if d_src > 0 else 1.0}
+    # The source's own crossover estimate: its measured-free small-signal du/dS times G_mid.
+    k_src = (s["g_u_sm"] * slope_src + s["rho_max_sm"] / s["phi_sw_sm"]
+             + s["M2_sm"] / (2 * m0_src**2))
+    K = k_src * kappa
+    return Derivation("similarity", delay, K * g, g, K, r * s["c2_sm"] / 3, m0,
+                      {n: _round(v) for n, v in gains.items()}, ratios)
+
+
+def derive(rig, method: str = "similarity") -> Derivation:
+    """The smooth law's gains (and M0, shared) for a rig, by the formulas of docs/controller.md."""
+    if method == "similarity":
+        return derive_similarity(rig)
+    if method == "bandwidth":
+        return derive_bandwidth(rig)
+    from tpmgen.errors import InputError
+
+    raise InputError(f"--method: got {method!r}; expected one of {', '.join(METHODS)}")
 
 
 def summary(rig, der: Derivation) -> dict:
-    return {"rig": rig.name, "source": rig.source, "law": "ait2fc-stfsmc-smooth",
+    return {"rig": rig.name, "source": rig.source, "law": "ait2fc-stfsmc-smooth", "method": der.method,
             "loop_delay_s": der.loop_delay_s, "crossover_rad_s": der.crossover_rad_s,
             "g_mid_m_per_s3": der.g_mid_m_per_s3, "loop_gain_s2_per_m": der.loop_gain_s2_per_m,
-            "surface_pole_rad_s": der.surface_pole_rad_s, "gains": der.gains}
+            "surface_pole_rad_s": der.surface_pole_rad_s, "ratios": der.ratios, "gains": der.gains}
+
+
+def rig_text_with_gains(text: str, rig, der: Derivation) -> str:
+    """The rig file's text with the derived gains at their keys, each line commented as derived,
+    and the plant stamp of [controller.smooth] set to this rig's plant values."""
+    from tpmgen import gain_stamp
+    from tpmgen.sim.tune import with_gains
+
+    new = with_gains(text, der.gains, f"derived: tpmgen gains derive --method {der.method}", {})
+    return gain_stamp.with_stamp(new, rig)
 
 
 def _cmd_derive(args: argparse.Namespace) -> int:
     from tpmgen import config
     from tpmgen.errors import InputError
     from tpmgen.output import emit_json
-    from tpmgen.sim.tune import with_gains
 
+    if args.in_place and (args.out or not args.rig):
+        raise InputError("--in-place: expected --rig FILE and no --out (it rewrites FILE)")
     rig = config.load_rig(args.rig)
-    der = derive(rig)
-    if args.out:
-        out = Path(args.out)
-        if out.exists() and not args.force:
-            raise InputError(f"--out: {out} exists; expected a new file (or --force)")
+    der = derive(rig, args.method)
+    target = Path(args.rig) if args.in_place else Path(args.out) if args.out else None
+    if target is not None:
+        if args.out and target.exists() and not args.force:
+            raise InputError(f"--out: {target} exists; expected a new file (or --force)")
         text = Path(args.rig).read_text() if args.rig and Path(args.rig).is_file() else \
             config.shipped_rig_text(args.rig or "default")
-        new = with_gains(text, der.gains, "derived: tpmgen gains derive (docs/controller.md)", {})
-        config.parse_rig(new, str(out))          # refuses (exit 2) before anything is written
-        tmp = out.with_name(out.name + ".tmp")
+        new = rig_text_with_gains(text, rig, der)
+        config.parse_rig(new, str(target))          # refuses (exit 2) before anything is written
+        tmp = target.with_name(target.name + ".tmp")
         tmp.write_text(new)
-        tmp.replace(out)
+        tmp.replace(target)
     if args.json:
         emit_json(summary(rig, der))
     else:
         s = summary(rig, der)
-        print(f"rig '{rig.name}': loop delay {s['loop_delay_s'] * 1e3:.2f} ms, crossover {s['crossover_rad_s']:.1f} "
-              f"rad/s, G_mid {s['g_mid_m_per_s3']:.0f} m/s^3, loop gain {s['loop_gain_s2_per_m']:.4g} s^2/m")
+        print(f"rig '{rig.name}' ({der.method}): loop delay {s['loop_delay_s'] * 1e3:.2f} ms, crossover "
+              f"{s['crossover_rad_s']:.1f} rad/s, G_mid {s['g_mid_m_per_s3']:.0f} m/s^3, loop gain "
+              f"{s['loop_gain_s2_per_m']:.4g} s^2/m")
+        for name, value in der.ratios.items():
+            print(f"  ratio {name} = {value:.4g}")
         for name, value in der.gains.items():
             print(f"  {name} = {value!r}")
+        if target is not None:
+            print(f"wrote {target}")
     return 0
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("gains", help="gains derived from the rig")
     gsub = p.add_subparsers(dest="gains_command", required=True)
-    d = gsub.add_parser("derive", help="the smooth law's gains from the rig's latency, valve and plant",
-                        description="Derives the smooth AIT2FC-STFSMC's gains and M0 from the rig (docs/controller.md, "
-                        "'Gains derived from the rig'); --out writes the rig with them, for `tpmgen tune` to refine.")
+    d = gsub.add_parser(
+        "derive", help="the smooth law's gains for the rig's plant, latency and valve",
+        description="Derives the smooth AIT2FC-STFSMC's gains and M0 for the rig (docs/controller.md, 'Gains derived "
+        "from the rig'). --method similarity (default): the default rig's tuned gains scaled by the ratios of this "
+        "rig's plant (G at mid-stroke, M0, the drift F, the rule layout's slope, the pressure noise's reach, the dead "
+        "zone) to the default rig's, the bandwidth lowered by the ratio of loop delays when this rig's is longer. "
+        "--method bandwidth: the first-principles bandwidth design. --out or --in-place writes the rig with them and "
+        "the plant values they are for (a '# gains for plant:' line that `tpmgen rig check` compares); `tpmgen tune` "
+        "refines them.")
     d.add_argument("--rig", default=None, metavar="FILE", help="rig file (default: the shipped default rig)")
+    d.add_argument("--method", default="similarity", choices=METHODS,
+                   help="similarity (default): the tuned default gains carried over; bandwidth: the bandwidth design")
     d.add_argument("--out", default=None, metavar="FILE", help="write the rig with the derived gains here")
+    d.add_argument("--in-place", action="store_true", help="rewrite --rig FILE with the derived gains")
     d.add_argument("--force", action="store_true", help="overwrite --out")
     d.add_argument("--json", action="store_true", help="print the derivation as JSON")
     d.set_defaults(handler=_cmd_derive)

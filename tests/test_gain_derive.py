@@ -1,7 +1,8 @@
-"""Gains derived from the rig (docs/controller.md, "Gains derived from the rig"): the
-formulas typed here from that page against tpmgen.sim.gain_derive, the default rig giving
-the documented design values, another rig giving other gains, and `tpmgen gains derive
---out` writing a rig that rig check accepts."""
+"""Gains derived from the rig (docs/controller.md, "Gains derived from the rig"), the bandwidth
+design (`--method bandwidth`): the formulas typed here from that page against
+tpmgen.sim.gain_derive, the default rig giving the documented design values, another rig
+giving other gains, and `tpmgen gains derive --out` writing a rig that rig check accepts.
+The similarity derivation (the default method): tests/test_gain_similarity.py."""
 
 from __future__ import annotations
 
@@ -38,7 +39,7 @@ def rigs():
 
 def test_the_formulas_of_the_docs(rigs):
     for rig in rigs:
-        der = gd.derive(rig)
+        der = gd.derive(rig, "bandwidth")
         want = _typed(rig, der.g_mid_m_per_s3, der.m0_m_per_s3)
         for name, value in want.items():
             assert der.gains[name] == pytest.approx(value, rel=1e-4), name
@@ -47,7 +48,7 @@ def test_the_formulas_of_the_docs(rigs):
 
 
 def test_default_rig_gives_the_documented_design(rigs):
-    der = gd.derive(rigs[0])
+    der = gd.derive(rigs[0], "bandwidth")
     assert der.loop_delay_s == pytest.approx(0.0145, abs=1e-12)
     assert round(der.crossover_rad_s, 1) == 36.1 and round(der.g_mid_m_per_s3) == 3631
     assert (der.gains["c1_sm"], der.gains["c2_sm"], der.gains["c0_sm"]) == (977.96, 54.165, 5885.8)
@@ -55,7 +56,7 @@ def test_default_rig_gives_the_documented_design(rigs):
 
 
 def test_another_bore_stroke_and_latency_give_other_gains(rigs):
-    a, b = (gd.derive(r) for r in rigs)
+    a, b = (gd.derive(r, "bandwidth") for r in rigs)
     assert b.loop_delay_s > a.loop_delay_s and b.crossover_rad_s < a.crossover_rad_s
     assert b.g_mid_m_per_s3 != a.g_mid_m_per_s3 and b.gains["g_u_sm"] != a.gains["g_u_sm"]
 
@@ -65,7 +66,7 @@ def test_command_writes_a_rig_that_checks(tmp_path, capsys):
     from tpmgen.cli import main
 
     out = tmp_path / "derived.toml"
-    assert main(["gains", "derive", "--out", str(out), "--json"]) == 0
+    assert main(["gains", "derive", "--method", "bandwidth", "--out", str(out), "--json"]) == 0
     gains = json.loads(capsys.readouterr().out)["gains"]
     rig = config.load_rig(out)
     assert rig.controller.smooth.c1_per_s2 == gains["c1_sm"] and rig.controller.stfsmc.m0_m_per_s3 == gains["M0"]

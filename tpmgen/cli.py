@@ -34,11 +34,19 @@ def _cmd_rig_check(args: argparse.Namespace) -> int:
 
     problems = config.rig_file_problems(args.file)
     rig = None if problems else config.load_rig(args.file)
+    from pathlib import Path
+
+    from tpmgen import gain_stamp
+
+    # A valid rig whose [controller.smooth] gains were derived for other plant values: a warning.
+    warnings = gain_stamp.warnings(Path(args.file).read_text(), rig, args.file) if rig else []
     if args.json:
         emit_json({"file": args.file, "ok": not problems,
                    "problems": [{"key": p.key, "message": p.message, "text": str(p)} for p in problems],
-                   "rig": rig.name if rig else None, "hash": rig.hash if rig else None})
+                   "warnings": warnings, "rig": rig.name if rig else None, "hash": rig.hash if rig else None})
         return 2 if problems else 0
+    for w in warnings:
+        print(f"tpmgen: warning: {w['text']}", file=sys.stderr)
     if problems:
         more = f" (and {len(problems) - 1} more: rig check --json lists every problem)" if len(problems) > 1 else ""
         print(f"tpmgen: error: {_one_line(problems[0])}{more}", file=sys.stderr)

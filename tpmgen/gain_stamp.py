@@ -19,6 +19,7 @@ import math
 import re
 
 STAMP = "# gains for plant:"
+NOTE = "# [controller.smooth] gains:"
 TABLE = "controller.smooth"
 # Every rig value tpmgen.sim.gain_derive reads (its G, M0, F, delay, noise, dead zone, layout).
 PLANT_KEYS = (
@@ -118,18 +119,20 @@ def warnings(text: str, rig, file: str) -> list[dict]:
         return []
     shown = ", ".join(f"{k} = {now} (gains for {was})" for k, was, now in diff[:4])
     more = f" and {len(diff) - 4} more" if len(diff) > 4 else ""
-    message = (f"the [{TABLE}] gains were derived for another plant: {shown}{more}; "
+    message = (f"its gains are for another plant: {shown}{more}; "
                f"re-derive them with `tpmgen gains derive --rig {file} --in-place`")
     return [{"key": TABLE, "message": message, "text": f"{file}: {TABLE}: {message}",
              "differs": [{"key": k, "gains_for": was, "rig": now} for k, was, now in diff]}]
 
 
-def with_stamp(text: str, rig, note: str | None = None) -> str:
-    """The rig text with its stamp (and ``note`` above it, once) replaced by ``rig``'s plant
-    values, under the [controller.smooth] header (the table added when absent)."""
-    lines = [ln for ln in text.splitlines() if not ln.strip().startswith(STAMP)]
+def with_stamp(text: str, rig, note: str) -> str:
+    """The rig text with its note and stamp replaced by ``note`` (what the gains are) and
+    ``rig``'s plant values, under the [controller.smooth] header (the table added when absent)."""
+    import textwrap
+
+    lines = [ln for ln in text.splitlines() if not ln.strip().startswith((STAMP, NOTE))]
     header = re.compile(rf"^\s*\[{re.escape(TABLE)}\]")
-    block = ([note] if note and note not in lines else []) + stamp_lines(rig)
+    block = [f"{NOTE} {w}" for w in textwrap.wrap(note, LINE_WIDTH - len(NOTE) - 1)] + stamp_lines(rig)
     for i, ln in enumerate(lines):
         if header.match(ln):
             return "\n".join(lines[:i + 1] + block + lines[i + 1:]) + "\n"

@@ -132,7 +132,13 @@ def render(source: str = "default") -> str:
         "# each takes the value its description says; uncomment one to set it.",
     ]
     _emit_tables(rig, config.Rig, "", comments, lines, commented=False, root=rig)
-    return "\n".join(lines) + "\n"
+    from tpmgen import gain_stamp
+
+    note = (f"the '{source}' rig's, chosen for its plant: the values below. They are not derived for yours: after "
+            "editing the plant (bore, stroke, mass, valve, latency, rule layout) `tpmgen rig check` warns, and "
+            "`tpmgen gains derive --rig FILE --in-place` derives them for it (docs/controller.md, 'Gains derived "
+            "from the rig').")
+    return gain_stamp.with_stamp("\n".join(lines) + "\n", rig, note)
 
 
 def _emit_tables(obj: Any, cls: type, prefix: str, comments: dict, lines: list, commented: bool, root: Any) -> None:

@@ -178,6 +178,26 @@ def derive_bandwidth(rig) -> Derivation:
     return Derivation("bandwidth", delay, w_c, g, K, w_s, m0, {n: _round(v) for n, v in gains.items()}, {})
 
 
+_QUANTITIES: dict[str, dict] = {}
+
+
+def plant_quantities(rig) -> dict[str, float]:
+    """What the similarity compares, of one rig (kept per rig hash: the source rig's are
+    computed once a process)."""
+    q = _QUANTITIES.get(rig.hash)
+    if q is None:
+        q = _QUANTITIES[rig.hash] = {
+            "m0": _m0(rig), "g_mid": g_mid(rig), "loop_delay": loop_delay_s(rig), "fuzzy_slope": fuzzy_slope(rig),
+            "hold_opening": hold_opening(rig), "noise_reach": _noise_reach(rig), "dead_zone": _dead_zone(rig)}
+    return q
+
+
+def bandwidth_ratio(delay_source_s: float, delay_s: float) -> float:
+    """The new rig's bandwidth over the source's: lowered by the ratio of loop delays for a
+    slower loop, never raised (the tuned bandwidth is what the source's tuning validated)."""
+    return min(1.0, delay_source_s / delay_s)
+
+
 def derive_similarity(rig, source=None) -> Derivation:
     """The source rig's (default: the shipped default rig's) tuned smooth-law gains carried to
     ``rig`` by the plant ratios of docs/controller.md, "Gains derived from the rig"."""
@@ -185,35 +205,29 @@ def derive_similarity(rig, source=None) -> Derivation:
 
     src = config.load_rig(SOURCE_RIG) if source is None else source
     s = _smooth_gains(src)
-    m0, m0_src = _m0(rig), _m0(src)
-    g, g_src = g_mid(rig), g_mid(src)
-    delay, delay_src = loop_delay_s(rig), loop_delay_s(src)
-    r = min(1.0, delay_src / delay)                    # bandwidth: lowered for a slower loop, never raised
-    kappa = r * g_src / g                              # loop gain du/dS
-    slope, slope_src = fuzzy_slope(rig), fuzzy_slope(src)
-    hold, hold_src = hold_opening(rig), hold_opening(src)
-    noise, noise_src = _noise_reach(rig), _noise_reach(src)
-    d, d_src = _dead_zone(rig), _dead_zone(src)
+    q, qs = plant_quantities(rig), plant_quantities(src)
+    r = bandwidth_ratio(qs["loop_delay"], q["loop_delay"])
+    kappa = r * qs["g_mid"] / q["g_mid"]               # loop gain du/dS
+    d, d_src = q["dead_zone"], qs["dead_zone"]
     blend = s["u_blend_sm"] * (d / d_src if d > 0 and d_src > 0 else 1.0)
     rho = rig.controller.smooth.rho_max                # the rig file's bound: Phi_sw follows it
     gains = {
-        "M0": m0,
+        "M0": q["m0"],
         "c2_sm": s["c2_sm"] * r, "c1_sm": s["c1_sm"] * r**2, "c0_sm": s["c0_sm"] * r**3,
-        "g_u_sm": s["g_u_sm"] * kappa * slope_src / slope,
-        "M2_sm": s["M2_sm"] * kappa * (m0 / m0_src) ** 2,
+        "g_u_sm": s["g_u_sm"] * kappa * qs["fuzzy_slope"] / q["fuzzy_slope"],
+        "M2_sm": s["M2_sm"] * kappa * (q["m0"] / qs["m0"]) ** 2,
         "phi_sw_sm": s["phi_sw_sm"] * (rho / s["rho_max_sm"]) / kappa,
-        "z_max_sm": s["z_max_sm"] * (hold / hold_src) / kappa,
-        "phi_sm": s["phi_sm"] * noise / noise_src,
+        "z_max_sm": s["z_max_sm"] * (q["hold_opening"] / qs["hold_opening"]) / kappa,
+        "phi_sm": s["phi_sm"] * q["noise_reach"] / qs["noise_reach"],
         "u_blend_sm": min(max(blend, 1e-3), 0.5),
     }
-    ratios = {"bandwidth": r, "loop_gain": kappa, "g_mid": g / g_src, "fuzzy_slope": slope / slope_src,
-              "m0": m0 / m0_src, "hold_opening": hold / hold_src, "noise_reach": noise / noise_src,
-              "dead_zone": (d / d_src) if d_src > 0 else 1.0}
-    # The source's own crossover estimate: its measured-free small-signal du/dS times G_mid.
-    k_src = (s["g_u_sm"] * slope_src + s["rho_max_sm"] / s["phi_sw_sm"]
-             + s["M2_sm"] / (2 * m0_src**2))
+    ratios = {"bandwidth": r, "loop_gain": kappa}
+    ratios.update({k: q[k] / qs[k] for k in ("g_mid", "m0", "fuzzy_slope", "hold_opening", "noise_reach")})
+    ratios["dead_zone"] = d / d_src if d_src > 0 else 1.0
+    # The crossover: the small-signal du/dS (fuzzy part, switching term, eq 48) times G_mid.
+    k_src = s["g_u_sm"] * qs["fuzzy_slope"] + s["rho_max_sm"] / s["phi_sw_sm"] + s["M2_sm"] / (2 * qs["m0"]**2)
     K = k_src * kappa
-    return Derivation("similarity", delay, K * g, g, K, r * s["c2_sm"] / 3, m0,
+    return Derivation("similarity", q["loop_delay"], K * q["g_mid"], q["g_mid"], K, r * s["c2_sm"] / 3, q["m0"],
                       {n: _round(v) for n, v in gains.items()}, ratios)
 
 
@@ -242,7 +256,9 @@ def rig_text_with_gains(text: str, rig, der: Derivation) -> str:
     from tpmgen.sim.tune import with_gains
 
     new = with_gains(text, der.gains, f"derived: tpmgen gains derive --method {der.method}", {})
-    return gain_stamp.with_stamp(new, rig)
+    note = (f"derived by `tpmgen gains derive --method {der.method}` for the plant values below "
+            "(docs/controller.md, 'Gains derived from the rig'); `tpmgen rig check` warns when the rig's differ.")
+    return gain_stamp.with_stamp(new, rig, note)
 
 
 def _cmd_derive(args: argparse.Namespace) -> int:

@@ -1,8 +1,11 @@
 """A user's own rig, start to finish, through the command line only: `rig init` -> edit ->
-`rig check` -> `generate` -> `build` for the host, the cRIO and the Cortex-M4F -> `verify`
-of every public function on the three targets -> `simulate`, with tracking and chatter
-checked. The rig resembles no shipped one: a 32 mm bore (the shipped rigs: 25 mm), a 400 mm
-stroke (500 mm), 3.5 kg moving mass (3 kg), and 5 Gaussian rules (7 triangular)."""
+`rig check` (which warns that the gains are for another plant) -> `gains derive --in-place`
+-> `rig check` (no warning) -> `generate` -> `build` for the host, the cRIO and the
+Cortex-M4F -> `verify` of every public function on the three targets -> `simulate` with the
+paper's law and with the smooth law on the derived gains, tracking and chatter checked. The
+rig resembles no shipped one: a 32 mm bore (the shipped rigs: 25 mm), a 400 mm stroke (500
+mm), 3.5 kg moving mass (3 kg), and 5 Gaussian rules at uneven centres with per-rule widths
+(7 evenly spaced triangular rules of one width)."""
 
 from __future__ import annotations
 
@@ -20,8 +23,10 @@ from tpmgen.targets import toolchains
 
 TPMGEN = str(Path(sys.executable).with_name("tpmgen"))
 PUBLIC = {fn.name for fn in abi.FUNCTIONS}
-EDITS = {"name": '"bore32-stroke400-gauss5"', "bore_m": "0.032", "stroke_m": "0.40", "moving_mass_kg": "3.5",
-         "rules": "5", "membership": '"gaussian"', "upper_width": "0.3", "lower_width": "0.2"}
+EDITS = {"name": '"bore32-stroke400-gauss5-uneven"', "bore_m": "0.032", "stroke_m": "0.40", "moving_mass_kg": "3.5",
+         "rules": "5", "membership": '"gaussian"', "upper_width": "0.3", "lower_width": "0.2",
+         "centres": "[-1.0, -0.45, 0.1, 0.5, 1.0]", "upper_width_factors": "[1.2, 0.9, 1.0, 0.85, 1.3]",
+         "lower_width_factors": "[1.2, 0.9, 1.0, 0.85, 1.3]"}
 # A square of 160 mm at z = -0.62 m, out and back from home: inside the 400 mm stroke (the
 # built-in square, 300 mm wide, is refused for this rig: it needs 452 mm of stroke).
 PATH = """start = [0.0, 0.0, -0.666]
@@ -75,6 +80,12 @@ def test_own_rig_from_init_to_simulation(tmp_path):
     rig.write_text(text)
     proc, times["check"] = tpmgen("rig", "check", str(rig), cwd=tmp_path)
     assert "ok" in proc.stdout
+    # The gains rig init wrote are the ideal rig's: rig check says so, naming an edited key.
+    assert proc.stderr.startswith("tpmgen: warning:") and "pneumatics.bore_m" in proc.stderr, proc.stderr
+    _, times["gains derive"] = tpmgen("gains", "derive", "--rig", str(rig), "--in-place", cwd=tmp_path)
+    proc, _ = tpmgen("rig", "check", str(rig), cwd=tmp_path)
+    assert "ok" in proc.stdout and proc.stderr == "", proc.stderr
+    assert "derived: tpmgen gains derive --method similarity" in rig.read_text()
 
     gen = tmp_path / "gen"
     _, times["generate"] = tpmgen("generate", "--rig", str(rig), "--out", str(gen), cwd=tmp_path)
@@ -104,8 +115,8 @@ def test_own_rig_from_init_to_simulation(tmp_path):
     (tmp_path / "path.toml").write_text(PATH)
     proc, times["simulate"] = tpmgen("simulate", "path.toml", "--rig", str(rig), "--json", cwd=tmp_path)
     sim = json.loads(proc.stdout)
-    # Measured (firmware backend, seed 0): RMSE 0.081-0.094 mm per axis, 0.23 mm largest
-    # end-effector error; no limit cycle, 0.15-0.20 V RMS above 20 Hz, no saturation. The
+    # Measured (firmware backend, seed 0): RMSE 0.157-0.166 mm per axis, 0.25 mm largest
+    # end-effector error; no limit cycle, 0.18-0.22 V RMS above 20 Hz, no saturation. The
     # bounds leave room for the controller's and the plant's own changes without admitting a
     # loop that does not track (the twin's default rig at its gains limit-cycles at 1.1 mm
     # RMSE and 3.9 V above 20 Hz on this path).
@@ -114,6 +125,20 @@ def test_own_rig_from_init_to_simulation(tmp_path):
     chatter = sim["chatter"]
     assert not any(chatter["limit_cycle"]), chatter
     assert max(chatter["rms_above_20hz_v"]) < 0.5, chatter
+    assert max(chatter["longest_saturation_s"]) < 0.1, chatter
+    # The smooth law on the derived gains. Measured (firmware backend, seed 0): RMSE
+    # 0.46-0.53 mm per axis, 1.05 mm largest end-effector error; no limit cycle, 0.04-0.08 V
+    # RMS above 20 Hz, no saturation. The
+    # bounds leave twice the measured error, and a limit cycle fails (the default rig's
+    # paper-law gains on the twin give 3.9 V above 20 Hz).
+    proc, times["simulate smooth"] = tpmgen("simulate", "path.toml", "--rig", str(rig), "--controller",
+                                            "ait2fc-stfsmc-smooth", "--json", cwd=tmp_path)
+    sim = json.loads(proc.stdout)
+    assert max(sim["rmse_axis_m"]) < 1.0e-3, sim["rmse_axis_m"]
+    assert sim["max_ee_error_m"] < 2.5e-3, sim["max_ee_error_m"]
+    chatter = sim["chatter"]
+    assert not any(chatter["limit_cycle"]), chatter
+    assert max(chatter["rms_above_20hz_v"]) < 0.2, chatter
     assert max(chatter["longest_saturation_s"]) < 0.1, chatter
     # The M4F float build last: against the reference it passes like the others; against the
     # host float build, call by call, one output is known to exceed its bound on this rig

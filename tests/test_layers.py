@@ -19,7 +19,8 @@ PACKAGE = Path(__file__).resolve().parents[1] / "tpmgen"
 # layers that share a rank are siblings and may not import each other.
 LAYERS = (
     (0, "config", ("tpmgen", "tpmgen.errors", "tpmgen.schema", "tpmgen.controller_config",
-                   "tpmgen.config", "tpmgen.output", "tpmgen.limits", "tpmgen.inputs", "tpmgen.riginit")),
+                   "tpmgen.config", "tpmgen.output", "tpmgen.limits", "tpmgen.inputs", "tpmgen.riginit",
+                   "tpmgen.gain_stamp")),
     (1, "symbolic", ("tpmgen.symbolic",)),
     (2, "model", ("tpmgen.model",)),
     (3, "reference", ("tpmgen.reference", "tpmgen.trajectory", "tpmgen.protocol")),

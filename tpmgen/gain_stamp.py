@@ -19,7 +19,7 @@ import math
 import re
 
 STAMP = "# gains for plant:"
-NOTE = "# [controller.smooth] gains:"
+NOTE = "# smooth-law gains:"
 TABLE = "controller.smooth"
 # Every rig value tpmgen.sim.gain_derive reads (its G, M0, F, delay, noise, dead zone, layout).
 PLANT_KEYS = (

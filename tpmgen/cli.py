@@ -85,7 +85,11 @@ def _add_rig_commands(sub: argparse._SubParsersAction) -> None:
     show.add_argument("--rig", metavar="FILE", help="rig file (default: the embedded default rig)")
     show.add_argument("--json", action="store_true", help="print one JSON object")
     show.set_defaults(handler=_cmd_rig_show)
-    check = rig_sub.add_parser("check", help="validate a rig file (exit 0 or 2)")
+    check = rig_sub.add_parser(
+        "check", help="validate a rig file (exit 0 or 2)",
+        description="Validates a rig file: exit 0, or 2 with the first problem on one line. A valid file whose "
+        "[controller.smooth] '# gains for plant:' stamp (written by `rig init` and `gains derive --out/--in-place`) "
+        "names plant values other than the rig's gets one warning line on stderr and still exits 0.")
     check.add_argument("file", metavar="FILE")
     check.add_argument("--json", action="store_true", help="print one JSON object listing every problem")
     check.set_defaults(handler=_cmd_rig_check)

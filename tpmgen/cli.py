@@ -29,15 +29,13 @@ def _cmd_rig_show(args: argparse.Namespace) -> int:
 
 
 def _cmd_rig_check(args: argparse.Namespace) -> int:
-    from tpmgen import config
+    from pathlib import Path
+
+    from tpmgen import config, gain_stamp
     from tpmgen.output import emit_json
 
     problems = config.rig_file_problems(args.file)
     rig = None if problems else config.load_rig(args.file)
-    from pathlib import Path
-
-    from tpmgen import gain_stamp
-
     # A valid rig whose [controller.smooth] gains were derived for other plant values: a warning.
     warnings = gain_stamp.warnings(Path(args.file).read_text(), rig, args.file) if rig else []
     if args.json:

@@ -7,6 +7,9 @@ rig leaves out (a key whose absence has its own meaning, e.g. the SMC's own acce
 estimate) are written commented out, with the values they would take, so the file loads to
 the same rig (same hash) as the one it came from, and a user uncomments what they change.
 
+Under ``[controller.smooth]`` it says whose those gains are and stamps the plant they were
+chosen for (tpmgen.gain_stamp), so that `rig check` warns once the user edits that plant.
+
 The file is written atomically (a temporary file in the same folder, renamed into place)
 and never replaces an existing file unless ``force``.
 """

@@ -85,6 +85,12 @@ def test_crossover_is_the_defaults_times_the_bandwidth_ratio(default, other):
         assert der.gains[name] == pytest.approx(src[name] * r**power, rel=1e-4), name
 
 
+def test_loop_gain_holds_the_crossover_unless_the_noise_reach_is_too_high():
+    assert gd.loop_gain_ratio(0.8, 0.5, 1.0) == pytest.approx(1.6, rel=1e-15)      # crossover kept
+    assert gd.loop_gain_ratio(1.0, 0.4, 2.5) == pytest.approx(gd.NOISE_GAIN_MAX / 2.5, rel=1e-15)
+    assert gd.loop_gain_ratio(1.0, 0.4, 2.5) * 2.5 <= gd.NOISE_GAIN_MAX
+
+
 def test_a_faster_loop_keeps_the_tuned_bandwidth():
     assert gd.bandwidth_ratio(0.0097, 0.003) == 1.0 and gd.bandwidth_ratio(0.0097, 0.0097) == 1.0
     assert gd.bandwidth_ratio(0.0097, 0.0194) == pytest.approx(0.5, rel=1e-15)

@@ -43,6 +43,11 @@ METHODS = ("similarity", "bandwidth")
 # it smooths a layout's kinks at x = 0); the drift F is taken at HOLD_SPEED.
 FUZZY_SLOPE_SPAN = 0.3
 HOLD_SPEED_M_PER_S = 0.1
+# Similarity: the pressure noise's reach to the command (du/dS times A sigma_p / m) is held to
+# at most this multiple of the source rig's: the source's sensors' linear floor is 0.015-0.016 V
+# above 20 Hz against the 0.03 V chatter limit (docs/controller.md, "The limits of the tuned
+# laws"), so twice the source's reaches the limit.
+NOISE_GAIN_MAX = 2.0
 # The rig whose tuned gains are carried over.
 SOURCE_RIG = "default"
 SMOOTH_GAINS = ("c1_sm", "c2_sm", "c0_sm", "z_max_sm", "phi_sm", "phi_sw_sm", "g_u_sm", "M2_sm", "rho_max_sm",
@@ -198,6 +203,13 @@ def bandwidth_ratio(delay_source_s: float, delay_s: float) -> float:
     return min(1.0, delay_source_s / delay_s)
 
 
+def loop_gain_ratio(bandwidth: float, g_mid_ratio: float, noise_reach_ratio: float) -> float:
+    """kappa, du/dS over the source's: r / (G / G_d) for the same crossover at r times the
+    bandwidth, lowered so that kappa (n / n_d) <= NOISE_GAIN_MAX."""
+    kappa = bandwidth / g_mid_ratio
+    return min(kappa, NOISE_GAIN_MAX / noise_reach_ratio)
+
+
 def derive_similarity(rig, source=None) -> Derivation:
     """The source rig's (default: the shipped default rig's) tuned smooth-law gains carried to
     ``rig`` by the plant ratios of docs/controller.md, "Gains derived from the rig"."""
@@ -207,7 +219,7 @@ def derive_similarity(rig, source=None) -> Derivation:
     s = _smooth_gains(src)
     q, qs = plant_quantities(rig), plant_quantities(src)
     r = bandwidth_ratio(qs["loop_delay"], q["loop_delay"])
-    kappa = r * qs["g_mid"] / q["g_mid"]               # loop gain du/dS
+    kappa = loop_gain_ratio(r, q["g_mid"] / qs["g_mid"], q["noise_reach"] / qs["noise_reach"])   # du/dS
     d, d_src = q["dead_zone"], qs["dead_zone"]
     blend = s["u_blend_sm"] * (d / d_src if d > 0 and d_src > 0 else 1.0)
     rho = rig.controller.smooth.rho_max                # the rig file's bound: Phi_sw follows it
@@ -221,7 +233,7 @@ def derive_similarity(rig, source=None) -> Derivation:
         "phi_sm": s["phi_sm"] * q["noise_reach"] / qs["noise_reach"],
         "u_blend_sm": min(max(blend, 1e-3), 0.5),
     }
-    ratios = {"bandwidth": r, "loop_gain": kappa}
+    ratios = {"bandwidth": r, "loop_gain": kappa, "noise_to_command": kappa * q["noise_reach"] / qs["noise_reach"]}
     ratios.update({k: q[k] / qs[k] for k in ("g_mid", "m0", "fuzzy_slope", "hold_opening", "noise_reach")})
     ratios["dead_zone"] = d / d_src if d_src > 0 else 1.0
     # The crossover: the small-signal du/dS (fuzzy part, switching term, eq 48) times G_mid.

@@ -29,16 +29,22 @@ def _cmd_rig_show(args: argparse.Namespace) -> int:
 
 
 def _cmd_rig_check(args: argparse.Namespace) -> int:
-    from tpmgen import config
+    from pathlib import Path
+
+    from tpmgen import config, gain_stamp
     from tpmgen.output import emit_json
 
     problems = config.rig_file_problems(args.file)
     rig = None if problems else config.load_rig(args.file)
+    # A valid rig whose [controller.smooth] gains were derived for other plant values: a warning.
+    warnings = gain_stamp.warnings(Path(args.file).read_text(), rig, args.file) if rig else []
     if args.json:
         emit_json({"file": args.file, "ok": not problems,
                    "problems": [{"key": p.key, "message": p.message, "text": str(p)} for p in problems],
-                   "rig": rig.name if rig else None, "hash": rig.hash if rig else None})
+                   "warnings": warnings, "rig": rig.name if rig else None, "hash": rig.hash if rig else None})
         return 2 if problems else 0
+    for w in warnings:
+        print(f"tpmgen: warning: {w['text']}", file=sys.stderr)
     if problems:
         more = f" (and {len(problems) - 1} more: rig check --json lists every problem)" if len(problems) > 1 else ""
         print(f"tpmgen: error: {_one_line(problems[0])}{more}", file=sys.stderr)
@@ -77,7 +83,11 @@ def _add_rig_commands(sub: argparse._SubParsersAction) -> None:
     show.add_argument("--rig", metavar="FILE", help="rig file (default: the embedded default rig)")
     show.add_argument("--json", action="store_true", help="print one JSON object")
     show.set_defaults(handler=_cmd_rig_show)
-    check = rig_sub.add_parser("check", help="validate a rig file (exit 0 or 2)")
+    check = rig_sub.add_parser(
+        "check", help="validate a rig file (exit 0 or 2)",
+        description="Validates a rig file: exit 0, or 2 with the first problem on one line. A valid file whose "
+        "[controller.smooth] '# gains for plant:' stamp (written by `rig init` and `gains derive --out/--in-place`) "
+        "names plant values other than the rig's gets one warning line on stderr and still exits 0.")
     check.add_argument("file", metavar="FILE")
     check.add_argument("--json", action="store_true", help="print one JSON object listing every problem")
     check.set_defaults(handler=_cmd_rig_check)

@@ -7,6 +7,9 @@ rig leaves out (a key whose absence has its own meaning, e.g. the SMC's own acce
 estimate) are written commented out, with the values they would take, so the file loads to
 the same rig (same hash) as the one it came from, and a user uncomments what they change.
 
+Under ``[controller.smooth]`` it says whose those gains are and stamps the plant they were
+chosen for (tpmgen.gain_stamp), so that `rig check` warns once the user edits that plant.
+
 The file is written atomically (a temporary file in the same folder, renamed into place)
 and never replaces an existing file unless ``force``.
 """
@@ -132,7 +135,13 @@ def render(source: str = "default") -> str:
         "# each takes the value its description says; uncomment one to set it.",
     ]
     _emit_tables(rig, config.Rig, "", comments, lines, commented=False, root=rig)
-    return "\n".join(lines) + "\n"
+    from tpmgen import gain_stamp
+
+    note = (f"the '{source}' rig's, chosen for its plant: the values below. They are not derived for yours: after "
+            "editing the plant (bore, stroke, mass, valve, latency, rule layout) `tpmgen rig check` warns, and "
+            "`tpmgen gains derive --rig FILE --in-place` derives them for it (docs/controller.md, 'Gains derived "
+            "from the rig').")
+    return gain_stamp.with_stamp("\n".join(lines) + "\n", rig, note)
 
 
 def _emit_tables(obj: Any, cls: type, prefix: str, comments: dict, lines: list, commented: bool, root: Any) -> None:

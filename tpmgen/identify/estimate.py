@@ -33,7 +33,7 @@ import numpy as np
 
 from tpmgen.errors import InputError
 from tpmgen.identify import models
-from tpmgen.identify.numerics import _correlation_time, _hermite
+from tpmgen.identify.numerics import _correlation_time, _hermite, cluster_covariance, t_quantile_975
 
 PNEUMATIC_KEYS = ("valve.full_open_area_m2", "valve.natural_frequency_hz", "valve.damping_ratio")
 MECHANICAL_KEYS = models.MECHANICAL_KEYS
@@ -125,7 +125,10 @@ def _covariance(residual, constraints, z, w_opt, n_theta):
     sol = np.array(ca.solve(kkt, rhs, "csparse", {}))
     sigma2 = float(r @ r) / max(1, r.size - n_theta)
     cov = sigma2 * sol[:n_theta, :n_theta] * _correlation_time(r)
-    return 0.5 * (cov + cov.T), sigma2, r
+    # The parameters' linear response to the residuals (d theta = influence @ d r): the rows of
+    # the inverse KKT matrix for theta times J_r^T; for the cluster-robust covariance.
+    influence = -(jr.sparse() @ sol[:n, :n_theta]).T
+    return 0.5 * (cov + cov.T), sigma2, r, np.asarray(influence)
 
 
 def _solve(nlp, x0, lbx, ubx, max_iter=300, extra=None):
@@ -175,14 +178,14 @@ class Theta:
         """(n_keys, 3): the physical parameters of the three axes (casadi)."""
         return ca.horzcat(*[self.axis(th, a) for a in range(3)])
 
-    def estimates(self, th, cov, units=UNITS):
+    def estimates(self, th, cov, units=UNITS, quantile=1.96):
         out = {}
         for key in self.keys:
             ests = []
             for i in self.index[key]:
                 v = th[i] * self.scale[i]
                 sd = math.sqrt(max(cov[i, i], 0.0)) * self.scale[i]
-                ests.append(Estimate(v, (v - 1.96 * sd, v + 1.96 * sd), units[key]))
+                ests.append(Estimate(v, (v - quantile * sd, v + quantile * sd), units[key]))
             out[key] = ests
         return out
 
@@ -293,7 +296,7 @@ def _solve_pneumatics(rig, chains, theta, latency, sigma_p, warm=None, covarianc
                             extra={"ipopt.hessian_approximation": "limited-memory", "ipopt.mu_strategy": "adaptive"})
     out = {"w": w, "cost": cost, "stats": stats, "theta": w[:theta.size], "prob": prob}
     if covariance:
-        cov, sigma2, r = _covariance(prob["r"], prob["g"], prob["z"], w, theta.size)
+        cov, sigma2, r, _ = _covariance(prob["r"], prob["g"], prob["z"], w, theta.size)
         out.update(cov=cov, sigma2=sigma2, residual=r)
     return out
 
@@ -384,12 +387,14 @@ def _mechanical_problem(rig, segments, theta: Theta, sigma_x):
     pa, pb = ca.SX.sym("pa", 3 * substeps), ca.SX.sym("pb", 3 * substeps)
     sig = ca.SX.sym("sigma")
     ph = ca.SX.sym("p", 3)
+    fm = ca.SX.sym("friction_map", 3)
     y = ca.vertcat(z[0] * xs, z[1] * vs)
     for j in range(substeps):
         def f(s, p_a, p_b):
-            return ca.vertcat(s[1], rate(s[1], p_a, p_b, sig, ph))
+            return ca.vertcat(s[1], rate(s[1], p_a, p_b, sig, ph, fm))
         y = _rk4(f, y, h, [pa[3 * j], pa[3 * j + 1], pa[3 * j + 2]], [pb[3 * j], pb[3 * j + 1], pb[3 * j + 2]])
-    step = ca.Function("interval", [z, pa, pb, sig, ph], [ca.vertcat(y[0] / xs, y[1] / vs)])
+    step = ca.Function("interval", [z, pa, pb, sig, ph, fm], [ca.vertcat(y[0] / xs, y[1] / vs)])
+    fmaps = np.array([models.axis_friction(rig, a) for a in range(3)])
     offsets = np.array([[j * h, (j + 0.5) * h, (j + 1) * h] for j in range(substeps)]).ravel() / period
     th = ca.MX.sym("theta", theta.size)
     col, frm, to, pa_all, pb_all, sig_all, axis_of, meas, x0, meta = 0, [], [], [], [], [], [], [], [], []
@@ -415,21 +420,40 @@ def _mechanical_problem(rig, segments, theta: Theta, sigma_x):
     frm, to = np.concatenate(frm).tolist(), np.concatenate(to).tolist()
     pm = theta.matrix(th)[:, np.concatenate(axis_of).tolist()]
     pred = step.map(len(frm), "serial")(Z[:, frm], ca.DM(np.vstack(pa_all).T), ca.DM(np.vstack(pb_all).T),
-                                        ca.DM(np.concatenate(sig_all)).T, pm)
+                                        ca.DM(np.concatenate(sig_all)).T, pm,
+                                        ca.DM(fmaps[np.concatenate(axis_of)].T))
     zz = ca.vertcat(th, ca.vec(Z))
     n_z = 2 * col
     return {"z": zz, "r": ca.vec((Z[0, :] * xs - ca.DM(np.concatenate(meas)).T) / sigma_x),
             "g": ca.vec(Z[:, to] - pred), "x0": np.concatenate([np.ones(theta.size), np.hstack(x0).T.ravel()]),
             "lbx": np.concatenate([theta.lb, -np.inf * np.ones(n_z)]),
-            "ubx": np.concatenate([theta.ub, np.inf * np.ones(n_z)]), "meta": meta}
+            "ubx": np.concatenate([theta.ub, np.inf * np.ones(n_z)]), "meta": meta,
+            "run_of": np.concatenate([np.full(k1 - k0, i) for i, (_, _, k0, k1, _) in enumerate(segments)])}
 
 
 def _solve_mechanics(rig, segments, theta, sigma_x):
     prob = _mechanical_problem(rig, segments, theta, sigma_x)
     nlp = {"x": prob["z"], "f": ca.sumsqr(prob["r"]), "g": prob["g"]}
     w, cost, stats = _solve(nlp, prob["x0"], prob["lbx"], prob["ubx"])
-    cov, sigma2, r = _covariance(prob["r"], prob["g"], prob["z"], w, theta.size)
-    return {"w": w, "theta": w[:theta.size], "cov": cov, "sigma2": sigma2, "residual": r, "prob": prob, "cost": cost}
+    cov_fisher, sigma2, r, influence = _covariance(prob["r"], prob["g"], prob["z"], w, theta.size)
+    cov_runs, n_runs = cluster_covariance(influence, r, prob["run_of"])
+    # The interval: the larger of the widened Fisher and the cluster-robust (one-way runs as
+    # clusters) variance per parameter, Student's t over the runs (bench_identify_coverage.py).
+    cov = _larger_variance(cov_fisher, cov_runs)
+    return {"w": w, "theta": w[:theta.size], "cov": cov, "cov_fisher": cov_fisher, "cov_runs": cov_runs,
+            "runs": n_runs, "quantile": t_quantile_975(n_runs - 1), "sigma2": sigma2, "residual": r,
+            "prob": prob, "cost": cost}
+
+
+def _larger_variance(a, b):
+    """Covariance with each parameter's variance the larger of a's and b's (the correlations of
+    the one with the larger variance)."""
+    sa, sb = np.sqrt(np.maximum(np.diag(a), 0.0)), np.sqrt(np.maximum(np.diag(b), 0.0))
+    s = np.maximum(sa, sb)
+    corr = np.where(sa[:, None] * sa[None, :] >= sb[:, None] * sb[None, :],
+                    a / np.maximum(np.outer(sa, sa), 1e-300), b / np.maximum(np.outer(sb, sb), 1e-300))
+    np.fill_diagonal(corr, 1.0)
+    return corr * np.outer(s, s)
 
 
 def _breakaways(rig, lg, a, usable, resolution, mass, coulomb):
@@ -438,6 +462,9 @@ def _breakaways(rig, lg, a, usable, resolution, mass, coulomb):
     >= 3 samples. The breakaway instant inside the period is placed from the first sample's
     displacement, d = (|F| - K_c) / M tau^2 / 2; the force there is interpolated."""
     force = models.applied_force(rig)(lg.pa[:, a], lg.pb[:, a])
+    # The axis's friction map: F_S = factor K_s + K_seal (P_a + P_b - 2 P_e), likewise F_C.
+    factor = float(rig.friction.axis_factor[a])
+    load = models.gauge_load(rig, lg.pa[:, a], lg.pb[:, a], a)
     x = lg.x[:, a]
     dx = np.diff(x)
     still = np.abs(dx) < 0.5 * resolution
@@ -456,11 +483,11 @@ def _breakaways(rig, lg, a, usable, resolution, mass, coulomb):
                 d = abs(dx[k])
                 fb = f0
                 for _ in range(5):
-                    acc = max((fb - coulomb) / mass, 1e-6)
+                    acc = max((fb - coulomb * factor - load[k]) / mass, 1e-6)
                     tau = min(period, math.sqrt(2.0 * d / acc))
                     fb = f0 + (f1 - f0) * (1.0 - tau / period)
-                out.append(fb)
-                stuck_max.append(abs(f1 - f0))       # the period's bracket of the breakaway force
+                out.append((fb - load[k]) / factor)              # K_s of the rig file
+                stuck_max.append(abs(f1 - f0) / factor)       # the period's bracket of the breakaway force
         run = 0
     return out, stuck_max
 
@@ -508,7 +535,7 @@ def _pressure_nrmse(rig, chains, theta, th_value, latency, sigma_p):
     return float(np.mean(np.sqrt(np.mean(e**2, axis=0)) / np.std(m, axis=0))), sims
 
 
-def _position_nrmse(rig, segments, theta, th_value):
+def _position_nrmse(rig, segments, theta, th_value, sims=None):
     """Free-run simulation of the mechanics over each moving run from its first two samples,
     driven by the measured pressures: NRMSE of the position change along the runs."""
     period = rig.control_period_s
@@ -520,6 +547,7 @@ def _position_nrmse(rig, segments, theta, th_value):
         params = np.array([th_value[theta.index[k][a if len(theta.index[k]) == 3 else 0]]
                            * theta.scale[theta.index[k][a if len(theta.index[k]) == 3 else 0]] for k in theta.keys])
         nodes = np.arange(k0, k1)
+        fm = models.axis_friction(rig, a)
         _, v0 = _hermite(lg.x[:, a], np.array([float(k0)]))
         y = np.array([lg.x[k0, a], v0[0] / period])
         sim = [y[0]]
@@ -529,10 +557,12 @@ def _position_nrmse(rig, segments, theta, th_value):
             pbv, _ = _hermite(lg.pb[:, a], u)
             for j in range(substeps):
                 def f(s, p_a, p_b):
-                    return np.array([s[1], float(rate(s[1], p_a, p_b, sigma, params))])
+                    return np.array([s[1], float(rate(s[1], p_a, p_b, sigma, params, fm))])
                 y = _rk4(f, y, h, pav[3 * j:3 * j + 3], pbv[3 * j:3 * j + 3])
             sim.append(y[0])
         meas = lg.x[nodes, a]
+        if sims is not None:
+            sims.append((lg, a, nodes, np.array(sim)))
         errs.append(np.array(sim) - meas)
         travel.append(meas - meas[0])
     if not errs:
@@ -625,7 +655,7 @@ def fit(rig, logs, per_axis=None, progress=None, max_samples=MAX_MECHANICS_SAMPL
     else:
         progress(f"identify fit: mechanics on {sum(k1 - k0 for _, _, k0, k1, _ in fit_seg)} samples")
         m_sol = _solve_mechanics(rig, fit_seg, mech, sigma_x)
-        params.update(mech.estimates(m_sol["theta"], m_sol["cov"]))
+        params.update(mech.estimates(m_sol["theta"], m_sol["cov"], quantile=m_sol["quantile"]))
 
     # Static friction from the breakaways (all of every log: events are few).
     ks = []
@@ -647,15 +677,25 @@ def fit(rig, logs, per_axis=None, progress=None, max_samples=MAX_MECHANICS_SAMPL
     # (tpmgen.identify.valve; the multiple-shooting pressure model above cycled in IPOPT).
     valve_detail = _valve_and_latency(rig, [lg.slice(0, int(round(lg.t.size * (1.0 - HOLD_BACK)))) for lg in logs],
                                       per_axis, sigma_p, params, warnings, progress, valve_windows)
-    fit_x = _position_nrmse(rig, fit_seg, mech, m_sol["theta"]) if m_sol else float("nan")
-    val_x = _position_nrmse(rig, val_seg, mech, m_sol["theta"]) if m_sol and val_seg else float("nan")
+    sims_fit, sims_val = [], []
+    fit_x = _position_nrmse(rig, fit_seg, mech, m_sol["theta"], sims_fit) if m_sol else float("nan")
+    val_x = _position_nrmse(rig, val_seg, mech, m_sol["theta"], sims_val) if m_sol and val_seg else float("nan")
+    plot_data = {"logs": logs, "position_fit": sims_fit, "position_validation": sims_val,
+                 "pressure": valve_detail.pop("prediction", [])}
     detail = {"position": {"fit": fit_x, "validation": val_x},
               "breakaways_per_axis": [len(breaks[a][0]) for a in range(3)],
               "mechanics_samples": int(sum(k1 - k0 for _, _, k0, k1, _ in fit_seg)),
               "validation_samples": int(sum(k1 - k0 for _, _, k0, k1, _ in val_seg)),
               "valve": valve_detail}
+    if m_sol:
+        # The two variance estimates behind the mechanics' intervals (95 % half-widths).
+        sd = (lambda cov, i: math.sqrt(max(cov[i, i], 0.0)) * mech.scale[i])
+        detail["mechanics_half_widths"] = {
+            "runs": m_sol["runs"],
+            "fisher": {k: [1.96 * sd(m_sol["cov_fisher"], i) for i in mech.index[k]] for k in mech.keys},
+            "clusters": {k: [m_sol["quantile"] * sd(m_sol["cov_runs"], i) for i in mech.index[k]] for k in mech.keys}}
     _flag_wide(params, warnings, {LATENCY_KEY: rig.control_period_s})
-    return FitResult(params, fit_x, val_x, detail, warnings, False, time.perf_counter() - start)
+    return FitResult(params, fit_x, val_x, detail, warnings, False, time.perf_counter() - start, plot_data)
 
 
 def _valve_and_latency(rig, logs, per_axis, sigma_p, params, warnings, progress, windows):

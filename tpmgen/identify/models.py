@@ -36,13 +36,19 @@ MECHANICAL_KEYS = ("pneumatics.moving_mass_kg", "pneumatics.viscous_friction_n_s
 
 
 def _constants(rig, free) -> dict:
-    # The friction map's Stribeck velocity and seal load (tpmgen.symbolic.friction) at the base
-    # rig's first axis: the fit's eq 24 with the map as the base rig has it (off by default).
-    fr = rig.friction
-    values = {**pn.constants(rig), **twin.constants(rig),
-              friction.v_stribeck: float(fr.stribeck_velocity_m_per_s[0]),
-              friction.seal_load: float(fr.seal_load_n_per_pa[0])}
+    # The friction map's Stribeck velocity and seal load (tpmgen.symbolic.friction) are per axis:
+    # the mechanics take them as inputs (mechanical_rate); the pressure rates do not use them.
+    values = {**pn.constants(rig), **twin.constants(rig)}
+    values.pop(friction.v_stribeck, None)
+    values.pop(friction.seal_load, None)
     return {s: ca.SX(float(v)) for s, v in values.items() if s not in free}
+
+
+def axis_friction(rig, axis: int) -> np.ndarray:
+    """[v_s, K_seal, factor] of one axis (tpmgen.symbolic.friction.axis_constants): the inputs
+    of mechanical_rate for that axis."""
+    c = friction.axis_constants(rig, axis)
+    return np.array([c["v_s"], c["K_seal"], float(rig.friction.axis_factor[axis])])
 
 
 def pneumatic_rates(rig, keys) -> ca.Function:
@@ -68,15 +74,27 @@ def spool_target(rig, volts) -> np.ndarray:
 
 
 def mechanical_rate(rig) -> ca.Function:
-    """f(x2, P_a, P_b, sigma, [M, K_f, K_c]) -> x2' in the moving mode sigma."""
+    """f(x2, P_a, P_b, sigma, [M, K_f, K_c], [v_s, K_seal, factor]) -> x2' in the moving mode
+    sigma, with one axis's friction map (axis_friction): K_c, K_s and K_f times the axis's
+    factor, as the twin's plant sets them per actuator (K_s at the base rig's value: it enters
+    only through the Stribeck term, off by default)."""
     free = [SYMBOLS[k] for k in MECHANICAL_KEYS]
     x2, pa, pb, sigma = ca.SX.sym("x2"), ca.SX.sym("pa"), ca.SX.sym("pb"), ca.SX.sym("sigma")
     th = ca.SX.sym("theta", 3)
-    symbols = _constants(rig, free)
+    fm = ca.SX.sym("friction_map", 3)
+    symbols = _constants(rig, free + [pn.K_s])
     symbols.update({pn.x1: ca.SX(0.0), pn.x2: x2, pn.x3: pa, pn.x4: pb, mp.SIGMA: sigma})
-    symbols.update({s: th[i] for i, s in enumerate(free)})
+    symbols.update({pn.M: th[0], pn.K_f: th[1] * fm[2], pn.K_c: th[2] * fm[2],
+                    pn.K_s: ca.SX(float(rig.pneumatics.static_friction_n)) * fm[2],
+                    friction.v_stribeck: fm[0], friction.seal_load: fm[1]})
     expr = mp.mode_derivative()[1]
-    return ca.Function("mechanical_rate", [x2, pa, pb, sigma, th], [to_casadi(expr, symbols, {})])
+    return ca.Function("mechanical_rate", [x2, pa, pb, sigma, th, fm], [to_casadi(expr, symbols, {})])
+
+
+def gauge_load(rig, pa, pb, axis: int) -> np.ndarray:
+    """K_seal (P_a + P_b - 2 P_e) of one axis (N): the friction the seals' load adds."""
+    c = friction.axis_constants(rig, axis)
+    return c["K_seal"] * (np.asarray(pa) + np.asarray(pb) - 2.0 * float(rig.pneumatics.exhaust_pressure_pa))
 
 
 def applied_force(rig):

@@ -38,3 +38,27 @@ def _correlation_time(r, max_lag: int = 50) -> float:
             break
         total += 2.0 * rho
     return total
+
+
+def cluster_covariance(influence, r, clusters):
+    """Cluster-robust (sandwich) covariance of a least-squares estimate whose linear response
+    to the residuals is d theta = influence @ d r (influence (n_theta, n_r)): residuals inside a
+    cluster (one run of motion, one pressure window) may be correlated in any way, clusters are
+    taken as independent. Returns (cov, clusters' count); the small-sample factor c / (c - 1)
+    is applied (the interval then uses Student's t with c - 1 degrees of freedom)."""
+    influence = np.asarray(influence, dtype=float)
+    r = np.asarray(r, dtype=float).ravel()
+    clusters = np.asarray(clusters).ravel()
+    labels, inverse = np.unique(clusters, return_inverse=True)
+    c = labels.size
+    scores = np.zeros((c, influence.shape[0]))
+    np.add.at(scores, inverse, (influence * r[None, :]).T)
+    cov = scores.T @ scores * (c / max(c - 1, 1))
+    return 0.5 * (cov + cov.T), c
+
+
+def t_quantile_975(dof: int) -> float:
+    """The two-sided 95 % quantile of Student's t with ``dof`` degrees of freedom."""
+    from scipy.stats import t
+
+    return float(t.ppf(0.975, max(int(dof), 1)))

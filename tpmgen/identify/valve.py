@@ -25,7 +25,7 @@ import math
 import numpy as np
 import sympy as sp
 
-from tpmgen.identify.numerics import _correlation_time, _hermite
+from tpmgen.identify.numerics import _correlation_time, _hermite, cluster_covariance, t_quantile_975
 from tpmgen.symbolic import pneumatics as pn
 from tpmgen.symbolic import twin
 
@@ -221,14 +221,30 @@ def fit(rig, logs, sigma_p, progress=None, max_windows=MAX_WINDOWS):
     dof = max(1, r.size - 4)
     s2 = float(r @ r) / dof
     try:
-        cov = s2 * np.linalg.inv(jac.T @ jac) * _correlation_time(r)
+        inv = np.linalg.inv(jac.T @ jac)
+        cov_fisher = s2 * inv * _correlation_time(r)
+        # Cluster-robust: each window's residuals one cluster (correlated inside, by the
+        # window's shared start and the model error along it), the windows independent.
+        labels = np.tile(np.repeat(np.arange(win.size), SCORED), 2)
+        cov_windows, n_clusters = cluster_covariance(-inv @ jac.T, r, labels)
+        var = np.maximum(np.diag(cov_fisher), np.diag(cov_windows))
+        quantile = t_quantile_975(n_clusters - 1)
     except np.linalg.LinAlgError:
-        cov = np.full((4, 4), np.inf)
+        cov_fisher = cov_windows = np.full((4, 4), np.inf)
+        var, quantile = np.full(4, np.inf), 1.96
     values = unpack(z)
     # d value / d z: value for the log-scaled three, T for the latency
     dvdz = np.array([values[0], values[1], values[2], T])
-    half = 1.96 * np.sqrt(np.maximum(np.diag(cov), 0.0)) * dvdz
+    half = quantile * np.sqrt(np.maximum(var, 0.0)) * dvdz
+    half_fisher = 1.96 * np.sqrt(np.maximum(np.diag(cov_fisher), 0.0)) * dvdz
+    half_windows = quantile * np.sqrt(np.maximum(np.diag(cov_windows), 0.0)) * dvdz
     out = {k: (float(v), float(hw)) for k, v, hw in zip(KEYS, values, half)}
     detail = {"windows": win.size, "njev": int(sol.njev or 0), "status": int(sol.status), "rms_residual_pa": float(np.sqrt(np.mean(r ** 2))) * sigma_p,
-              "nfev": int(sol.nfev), "latency_grid_best_s": g0 * T, "at_bound": bool(np.any(sol.active_mask != 0))}
+              "nfev": int(sol.nfev), "latency_grid_best_s": g0 * T, "at_bound": bool(np.any(sol.active_mask != 0)),
+              "half_width_fisher": dict(zip(KEYS, map(float, half_fisher))),
+              "half_width_windows": dict(zip(KEYS, map(float, half_windows)))}
+    # The fitted model's pressures at the scored samples, per window (for --plot).
+    pa, pb = win.simulate(*values)
+    detail["prediction"] = [(lg, a, np.arange(k0 + BURN_IN + 1, k0 + BURN_IN + SCORED + 1), pa[i], pb[i])
+                            for i, (lg, a, k0) in enumerate(win.items)]
     return out, detail

@@ -5,7 +5,9 @@ fit (mechanics, breakaways, valve and latency), and per parameter: does the inte
 drawn value? Written one JSON line per rig as it goes (a long run can be read while it runs).
 
     nice -n 19 .venv/bin/python bench/bench_identify_coverage.py --scale 0.3 --seeds 20 \\
-        --out bench/results/identify/coverage-short.jsonl
+        --max-samples 1000 --windows 80 --out bench/results/identify/coverage-short.jsonl
+    nice -n 19 .venv/bin/python bench/bench_identify_coverage.py --scale 1 --seeds 20 \\
+        --out bench/results/identify/coverage-planned.jsonl
     .venv/bin/python bench/bench_identify_coverage.py --summary bench/results/identify/coverage-short.jsonl
 
 A parameter flagged as not identified counts as covered when its (wide) interval holds the
@@ -26,7 +28,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from test_identify import _drawn_rig  # noqa: E402  the tests' draw: the same class of rig
 
 
-def run_one(seed, scale, windows):
+def run_one(seed, scale, windows, max_samples):
     from tpmgen import config, trajectory
     from tpmgen.identify import estimate, logs, plan
     from tpmgen.sim import logfile, loop
@@ -44,12 +46,13 @@ def run_one(seed, scale, windows):
             loaded.append(logs.read(logfile.write(r, Path(tmp) / f"{spec.stem}.csv"), base.control_period_s))
         sim_s = time.perf_counter() - t0
         t0 = time.perf_counter()
-        res = estimate.fit(base, loaded, valve_windows=windows)
+        res = estimate.fit(base, loaded, valve_windows=windows,
+                           max_samples=max_samples or estimate.MAX_MECHANICS_SAMPLES)
         fit_s = time.perf_counter() - t0
     d = res.nrmse_detail
     mech = d.get("mechanics_half_widths", {})
     valve = d.get("valve", {})
-    out = {"seed": seed, "scale": scale, "log_s": log_s, "sim_s": sim_s, "fit_s": fit_s, "faults": faults,
+    out = {"seed": seed, "scale": scale, "max_samples": max_samples, "windows_asked": windows, "log_s": log_s, "sim_s": sim_s, "fit_s": fit_s, "faults": faults,
            "runs": mech.get("runs"), "windows": valve.get("windows"), "warnings": res.warnings, "parameters": {}}
     for key, ests in res.parameters.items():
         e = ests[0]
@@ -93,6 +96,7 @@ def main() -> int:
     ap.add_argument("--first-seed", type=int, default=100)
     ap.add_argument("--scale", type=float, default=0.3, help="the plan's length (1: as planned)")
     ap.add_argument("--windows", type=int, default=None, help="valve windows (default: the fit's)")
+    ap.add_argument("--max-samples", type=int, default=None, help="mechanics samples (default: the fit's)")
     ap.add_argument("--out", default=None)
     ap.add_argument("--summary", nargs="*", default=None, help="summarise these JSON-lines records")
     args = ap.parse_args()
@@ -101,7 +105,7 @@ def main() -> int:
         return 0
     out = Path(args.out) if args.out else None
     for seed in range(args.first_seed, args.first_seed + args.seeds):
-        row = run_one(seed, args.scale, args.windows)
+        row = run_one(seed, args.scale, args.windows, args.max_samples)
         line = json.dumps(row, default=float)
         print(f"seed {seed}: fit {row['fit_s']:.1f} s, covered "
               f"{sum(p['covered'] for p in row['parameters'].values())}/{len(row['parameters'])}", file=sys.stderr)

@@ -39,12 +39,16 @@ PNEUMATIC_KEYS = ("valve.full_open_area_m2", "valve.natural_frequency_hz", "valv
 MECHANICAL_KEYS = models.MECHANICAL_KEYS
 STATIC_KEY = "pneumatics.static_friction_n"
 LATENCY_KEY = "plant.latency_s"
-ALL_KEYS = (*MECHANICAL_KEYS, STATIC_KEY, *PNEUMATIC_KEYS, LATENCY_KEY)
+LEAK_KEYS = ("cylinder.piston_leak_kg_per_s_pa", "cylinder.atmosphere_leak_kg_per_s_pa",
+             "valve.null_leakage_kg_per_s_pa")
+DEAD_KEY = "pneumatics.dead_length_m"
+ALL_KEYS = (*MECHANICAL_KEYS, STATIC_KEY, *PNEUMATIC_KEYS, LATENCY_KEY, *LEAK_KEYS, DEAD_KEY)
 REDUCED_KEYS = (LATENCY_KEY,)
 UNITS = {"pneumatics.moving_mass_kg": "kg", "pneumatics.viscous_friction_n_s_per_m": "N s/m",
          "pneumatics.coulomb_friction_n": "N", STATIC_KEY: "N", "valve.full_open_area_m2": "m^2",
          "valve.natural_frequency_hz": "Hz", "valve.damping_ratio": "1", "valve.null_leakage_kg_per_s_pa": "kg/(s Pa)",
-         LATENCY_KEY: "s"}
+         LATENCY_KEY: "s", "cylinder.piston_leak_kg_per_s_pa": "kg/(s Pa)",
+         "cylinder.atmosphere_leak_kg_per_s_pa": "kg/(s Pa)", DEAD_KEY: "m"}
 # Search bounds as factors of the base rig's value (a physical range for the rest).
 FACTOR_BOUNDS = {"pneumatics.moving_mass_kg": (0.1, 10.0), "pneumatics.viscous_friction_n_s_per_m": (0.0, 20.0),
                  "pneumatics.coulomb_friction_n": (0.0, 20.0), "valve.full_open_area_m2": (0.1, 10.0),
@@ -190,7 +194,8 @@ class Theta:
         return out
 
 
-_UNIT_SCALE = {"valve.null_leakage_kg_per_s_pa": 1e-11, "pneumatics.viscous_friction_n_s_per_m": 10.0,
+_UNIT_SCALE = {"valve.null_leakage_kg_per_s_pa": 1e-11, "cylinder.piston_leak_kg_per_s_pa": 1e-11,
+               "cylinder.atmosphere_leak_kg_per_s_pa": 1e-11, "pneumatics.viscous_friction_n_s_per_m": 10.0,
                "pneumatics.coulomb_friction_n": 5.0}
 
 
@@ -677,6 +682,8 @@ def fit(rig, logs, per_axis=None, progress=None, max_samples=MAX_MECHANICS_SAMPL
     # (tpmgen.identify.valve; the multiple-shooting pressure model above cycled in IPOPT).
     valve_detail = _valve_and_latency(rig, [lg.slice(0, int(round(lg.t.size * (1.0 - HOLD_BACK)))) for lg in logs],
                                       per_axis, sigma_p, params, warnings, progress, valve_windows)
+    leak_detail = _leakage(rig, [lg.slice(0, int(round(lg.t.size * (1.0 - HOLD_BACK)))) for lg in logs], sigma_p,
+                           params, warnings)
     sims_fit, sims_val = [], []
     fit_x = _position_nrmse(rig, fit_seg, mech, m_sol["theta"], sims_fit) if m_sol else float("nan")
     val_x = _position_nrmse(rig, val_seg, mech, m_sol["theta"], sims_val) if m_sol and val_seg else float("nan")
@@ -686,7 +693,7 @@ def fit(rig, logs, per_axis=None, progress=None, max_samples=MAX_MECHANICS_SAMPL
               "breakaways_per_axis": [len(breaks[a][0]) for a in range(3)],
               "mechanics_samples": int(sum(k1 - k0 for _, _, k0, k1, _ in fit_seg)),
               "validation_samples": int(sum(k1 - k0 for _, _, k0, k1, _ in val_seg)),
-              "valve": valve_detail}
+              "valve": valve_detail, "leakage": leak_detail}
     if m_sol:
         # The two variance estimates behind the mechanics' intervals (95 % half-widths).
         sd = (lambda cov, i: math.sqrt(max(cov[i, i], 0.0)) * mech.scale[i])
@@ -694,7 +701,7 @@ def fit(rig, logs, per_axis=None, progress=None, max_samples=MAX_MECHANICS_SAMPL
             "runs": m_sol["runs"],
             "fisher": {k: [1.96 * sd(m_sol["cov_fisher"], i) for i in mech.index[k]] for k in mech.keys},
             "clusters": {k: [m_sol["quantile"] * sd(m_sol["cov_runs"], i) for i in mech.index[k]] for k in mech.keys}}
-    _flag_wide(params, warnings, {LATENCY_KEY: rig.control_period_s})
+    _flag_wide(params, warnings, {LATENCY_KEY: rig.control_period_s, **{k: LEAK_FLOOR for k in LEAK_KEYS}})
     return FitResult(params, fit_x, val_x, detail, warnings, False, time.perf_counter() - start, plot_data)
 
 
@@ -723,6 +730,36 @@ def _valve_and_latency(rig, logs, per_axis, sigma_p, params, warnings, progress,
                                                                 for _ in range(3)]
     if detail.get("at_bound"):
         warnings.append("the valve and latency fit ended at a search bound: its estimates are doubtful")
+    return detail
+
+
+LEAK_FLOOR = 1e-11     # kg/(s Pa): a leakage interval narrower than a quarter of this around 0 is a bound at 0
+
+
+def _leakage(rig, logs, sigma_p, params, warnings):
+    """Leakage from the pressures at rest (tpmgen.identify.leakage); the dead length reported
+    from its profile but not identified (its doc says why)."""
+    from tpmgen.identify import leakage
+
+    est, detail = leakage.fit(rig, logs, sigma_p)
+    if est is None:
+        for key in (*LEAK_KEYS, DEAD_KEY):
+            params[key] = _unidentified(rig, key, None)
+        warnings.append(f"the leakage ({', '.join(LEAK_KEYS)}) is not identified: {detail['reason']}; the base "
+                        "rig's values are kept")
+        return detail
+    for key in LEAK_KEYS:
+        v, lo, hi = est[key]
+        if lo <= 0.0:       # consistent with none: written as 0 (off), the bound in the note
+            params[key] = [Estimate(0.0, (0.0, hi), UNITS[key], True, f"consistent with no leakage: below {hi:.3g}")]
+        else:
+            params[key] = [Estimate(v, (lo, hi), UNITS[key])]
+    v, lo, hi = est[DEAD_KEY]
+    params[DEAD_KEY] = [Estimate(_nominal(rig, DEAD_KEY), (min(lo, 0.1 * _nominal(rig, DEAD_KEY)),
+                                                           max(hi, 10 * _nominal(rig, DEAD_KEY))), "m", False,
+                                 f"not identified: the base rig's value (the rest windows' profile gave {v:.4g} m, "
+                                 f"[{lo:.4g}, {hi:.4g}]; not trusted, docs/identify.md)")]
+    detail["dead_length_profile_m"] = [v, lo, hi]
     return detail
 
 

@@ -36,9 +36,19 @@ def render(base_text: str, parameters: dict, note: str) -> str:
             lines[i] = f"{m.group(1)}{m.group(2)}{m.group(3)}{_format([e.value for e in parameters[key]])} {comment}"
             done.add(key)
     missing = [k for k, v in parameters.items() if k not in done and v and all(e.identified for e in v)]
+    # A key the base rig does not give: into its table where the text has it (after the table's
+    # header line), else into a new table at the end, one per section.
+    new_tables: dict[str, list[str]] = {}
     for key in missing:
         sec, name = key.split(".")
-        lines.append(f"\n[{sec}]\n{name} = {_format([e.value for e in parameters[key]])} # identified: {note}")
+        entry = f"{name} = {_format([e.value for e in parameters[key]])} # identified: {note}"
+        at = next((i for i, ln in enumerate(lines) if re.match(rf"\s*\[{re.escape(sec)}\]\s*(#.*)?$", ln)), None)
+        if at is None:
+            new_tables.setdefault(sec, []).append(entry)
+        else:
+            lines.insert(at + 1, entry)
+    for sec, entries in new_tables.items():
+        lines += ["", f"[{sec}]", *entries]
     return "\n".join(lines) + "\n"
 
 

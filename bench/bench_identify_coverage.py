@@ -59,9 +59,11 @@ def run_one(seed, scale, windows, max_samples):
         truth = estimate._nominal(true, key)
         half = {}
         if key in mech.get("fisher", {}):
-            half = {"fisher": mech["fisher"][key][0], "clusters": mech["clusters"][key][0]}
+            half = {"fisher": mech["fisher"][key][0], "clusters": mech["clusters"][key][0],
+                    "jackknife": mech["jackknife"][key][0]}
         elif key in valve.get("half_width_fisher", {}):
-            half = {"fisher": valve["half_width_fisher"][key], "clusters": valve["half_width_windows"][key]}
+            half = {"fisher": valve["half_width_fisher"][key], "clusters": valve["half_width_windows"][key],
+                    "jackknife": valve["half_width_jackknife"][key]}
         out["parameters"][key] = {"value": e.value, "ci95": list(e.ci95), "identified": e.identified,
                                   "note": e.note, "true": truth, "relative_error": (e.value - truth) / truth,
                                   "covered": bool(e.ci95[0] <= truth <= e.ci95[1]),
@@ -76,11 +78,14 @@ def summary(paths):
     for r in rows:
         for key, p in r["parameters"].items():
             t = table.setdefault(key, {"n": 0, "covered": 0, "identified": 0, "covered_identified": 0,
-                                       "fisher": 0, "clusters": 0, "max_abs_rel_error_identified": 0.0})
+                                       "fisher": 0, "clusters": 0, "jackknife": 0, "max_abs_rel_error_identified": 0.0,
+                                       "max_abs_rel_error": 0.0})
             t["n"] += 1
             t["covered"] += p["covered"]
             t["fisher"] += p.get("covered_fisher", False)
             t["clusters"] += p.get("covered_clusters", False)
+            t["jackknife"] += p.get("covered_jackknife", False)
+            t["max_abs_rel_error"] = max(t["max_abs_rel_error"], abs(p["relative_error"]))
             if p["identified"]:
                 t["identified"] += 1
                 t["covered_identified"] += p["covered"]

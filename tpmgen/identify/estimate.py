@@ -33,7 +33,8 @@ import numpy as np
 
 from tpmgen.errors import InputError
 from tpmgen.identify import models
-from tpmgen.identify.numerics import _correlation_time, _hermite, cluster_covariance, t_quantile_975
+from tpmgen.identify.numerics import (_correlation_time, _hermite, cluster_covariance, cluster_jackknife,
+                                     t_quantile_975)
 
 PNEUMATIC_KEYS = ("valve.full_open_area_m2", "valve.natural_frequency_hz", "valve.damping_ratio")
 MECHANICAL_KEYS = models.MECHANICAL_KEYS
@@ -132,7 +133,7 @@ def _covariance(residual, constraints, z, w_opt, n_theta):
     # The parameters' linear response to the residuals (d theta = influence @ d r): the rows of
     # the inverse KKT matrix for theta times J_r^T; for the cluster-robust covariance.
     influence = -(jr.sparse() @ sol[:n, :n_theta]).T
-    return 0.5 * (cov + cov.T), sigma2, r, np.asarray(influence)
+    return 0.5 * (cov + cov.T), sigma2, r, np.asarray(influence), sol[:n_theta, :n_theta]
 
 
 def _solve(nlp, x0, lbx, ubx, max_iter=300, extra=None):
@@ -301,7 +302,7 @@ def _solve_pneumatics(rig, chains, theta, latency, sigma_p, warm=None, covarianc
                             extra={"ipopt.hessian_approximation": "limited-memory", "ipopt.mu_strategy": "adaptive"})
     out = {"w": w, "cost": cost, "stats": stats, "theta": w[:theta.size], "prob": prob}
     if covariance:
-        cov, sigma2, r, _ = _covariance(prob["r"], prob["g"], prob["z"], w, theta.size)
+        cov, sigma2, r, _, _ = _covariance(prob["r"], prob["g"], prob["z"], w, theta.size)
         out.update(cov=cov, sigma2=sigma2, residual=r)
     return out
 
@@ -382,7 +383,17 @@ def _moving_chains(lg, a, usable, resolution):
 MECHANICS_SUBSTEPS = 2          # RK4 steps per period for the (smooth, slow) force balance
 
 
-def _mechanical_problem(rig, segments, theta: Theta, sigma_x):
+def _linear(y, u):
+    """Linear interpolation of samples y at fractional indices u (the model-error check's
+    alternative to _hermite)."""
+    y = np.asarray(y, dtype=float)
+    k = np.clip(np.floor(u).astype(int), 0, y.size - 2)
+    s = u - k
+    return y[k] + s * (y[k + 1] - y[k]), None
+
+
+def _mechanical_problem(rig, segments, theta: Theta, sigma_x, interpolate=None):
+    interpolate = interpolate or _hermite
     period = rig.control_period_s
     substeps = MECHANICS_SUBSTEPS
     h = period / substeps
@@ -407,8 +418,8 @@ def _mechanical_problem(rig, segments, theta: Theta, sigma_x):
         nodes = np.arange(k0, k1)
         n = nodes.size
         u = (nodes[:-1, None] + offsets[None, :]).ravel()
-        pav, _ = _hermite(lg.pa[:, a], u)
-        pbv, _ = _hermite(lg.pb[:, a], u)
+        pav, _ = interpolate(lg.pa[:, a], u)
+        pbv, _ = interpolate(lg.pb[:, a], u)
         pa_all.append(pav.reshape(n - 1, -1))
         pb_all.append(pbv.reshape(n - 1, -1))
         sig_all.append(np.full(n - 1, sigma))
@@ -436,16 +447,28 @@ def _mechanical_problem(rig, segments, theta: Theta, sigma_x):
             "run_of": np.concatenate([np.full(k1 - k0, i) for i, (_, _, k0, k1, _) in enumerate(segments)])}
 
 
-def _solve_mechanics(rig, segments, theta, sigma_x):
+def _solve_mechanics(rig, segments, theta, sigma_x, model_check=False):
     prob = _mechanical_problem(rig, segments, theta, sigma_x)
     nlp = {"x": prob["z"], "f": ca.sumsqr(prob["r"]), "g": prob["g"]}
     w, cost, stats = _solve(nlp, prob["x0"], prob["lbx"], prob["ubx"])
-    cov_fisher, sigma2, r, influence = _covariance(prob["r"], prob["g"], prob["z"], w, theta.size)
+    # The model-error check: the same fit with the pressures interpolated linearly between
+    # samples instead of by cubic Hermite; how far the estimates move is a measure of the
+    # error the force's interpolation puts into them (not seen by the residuals' variance).
+    shift = np.zeros(theta.size)
+    if model_check:
+        alt = _mechanical_problem(rig, segments, theta, sigma_x, interpolate=_linear)
+        w_alt, _, _ = _solve({"x": alt["z"], "f": ca.sumsqr(alt["r"]), "g": alt["g"]}, w, alt["lbx"], alt["ubx"])
+        shift = np.abs(w_alt[:theta.size] - w[:theta.size])
+    cov_fisher, sigma2, r, influence, p_inv = _covariance(prob["r"], prob["g"], prob["z"], w, theta.size)
     cov_runs, n_runs = cluster_covariance(influence, r, prob["run_of"])
-    # The interval: the larger of the widened Fisher and the cluster-robust (one-way runs as
-    # clusters) variance per parameter, Student's t over the runs (bench_identify_coverage.py).
-    cov = _larger_variance(cov_fisher, cov_runs)
+    information = np.linalg.inv(0.5 * (p_inv + p_inv.T))
+    cov_jack, _ = cluster_jackknife(influence, r, prob["run_of"], information)
+    # The interval: the larger of the widened Fisher and the delete-one-run jackknife variance
+    # per parameter, Student's t over the runs (bench_identify_coverage.py measures them).
+    cov = _larger_variance(cov_fisher, cov_jack)
     return {"w": w, "theta": w[:theta.size], "cov": cov, "cov_fisher": cov_fisher, "cov_runs": cov_runs,
+            "cov_jackknife": cov_jack,
+            "model_shift": shift,
             "runs": n_runs, "quantile": t_quantile_975(n_runs - 1), "sigma2": sigma2, "residual": r,
             "prob": prob, "cost": cost}
 
@@ -700,7 +723,10 @@ def fit(rig, logs, per_axis=None, progress=None, max_samples=MAX_MECHANICS_SAMPL
         detail["mechanics_half_widths"] = {
             "runs": m_sol["runs"],
             "fisher": {k: [1.96 * sd(m_sol["cov_fisher"], i) for i in mech.index[k]] for k in mech.keys},
-            "clusters": {k: [m_sol["quantile"] * sd(m_sol["cov_runs"], i) for i in mech.index[k]] for k in mech.keys}}
+            "clusters": {k: [m_sol["quantile"] * sd(m_sol["cov_runs"], i) for i in mech.index[k]] for k in mech.keys},
+            "jackknife": {k: [m_sol["quantile"] * sd(m_sol["cov_jackknife"], i) for i in mech.index[k]]
+                          for k in mech.keys},
+            "shift": {k: [float(m_sol["model_shift"][i]) * mech.scale[i] for i in mech.index[k]] for k in mech.keys}}
     _flag_wide(params, warnings, {LATENCY_KEY: rig.control_period_s, **{k: LEAK_FLOOR for k in LEAK_KEYS}})
     return FitResult(params, fit_x, val_x, detail, warnings, False, time.perf_counter() - start, plot_data)
 

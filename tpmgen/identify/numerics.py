@@ -62,3 +62,33 @@ def t_quantile_975(dof: int) -> float:
     from scipy.stats import t
 
     return float(t.ppf(0.975, max(int(dof), 1)))
+
+
+def cluster_jackknife(influence, r, clusters, information):
+    """Delete-one-cluster jackknife covariance of a least-squares estimate, linearised: with the
+    information I = sum_c J_c^T J_c (J_c: cluster c's Jacobian with its own local unknowns
+    eliminated) and influence = I^-1 J^T, leaving cluster c out moves the estimate by
+    (I - I_c)^-1 J_c^T r_c, where J_c^T = I influence_c and I_c = J_c^T J_c. Unlike
+    cluster_covariance this sees the leverage of a few clusters that carry most of the
+    information (the one-way runs with the largest accelerations). Returns (cov, clusters)."""
+    influence = np.asarray(influence, dtype=float)
+    r = np.asarray(r, dtype=float).ravel()
+    info = np.asarray(information, dtype=float)
+    labels, inverse = np.unique(np.asarray(clusters).ravel(), return_inverse=True)
+    c = labels.size
+    p = influence.shape[0]
+    jt = influence                                                           # (p, n_r)
+    moves = np.zeros((c, p))
+    order = np.argsort(inverse, kind="stable")
+    bounds = np.searchsorted(inverse[order], np.arange(c + 1))
+    for j in range(c):
+        idx = order[bounds[j]:bounds[j + 1]]
+        jc_t = info @ jt[:, idx]                 # J_c^T (p, n_c)
+        info_c = jc_t @ jc_t.T
+        try:
+            moves[j] = np.linalg.solve(info - info_c, jc_t @ r[idx])
+        except np.linalg.LinAlgError:
+            moves[j] = np.inf
+    centred = moves - moves.mean(axis=0)
+    cov = centred.T @ centred * ((c - 1) / max(c, 1))
+    return 0.5 * (cov + cov.T), c

@@ -25,7 +25,8 @@ import math
 import numpy as np
 import sympy as sp
 
-from tpmgen.identify.numerics import _correlation_time, _hermite, cluster_covariance, t_quantile_975
+from tpmgen.identify.numerics import (_correlation_time, _hermite, cluster_covariance, cluster_jackknife,
+                                     t_quantile_975)
 from tpmgen.symbolic import pneumatics as pn
 from tpmgen.symbolic import twin
 
@@ -227,10 +228,11 @@ def fit(rig, logs, sigma_p, progress=None, max_windows=MAX_WINDOWS):
         # window's shared start and the model error along it), the windows independent.
         labels = np.tile(np.repeat(np.arange(win.size), SCORED), 2)
         cov_windows, n_clusters = cluster_covariance(-inv @ jac.T, r, labels)
-        var = np.maximum(np.diag(cov_fisher), np.diag(cov_windows))
+        cov_jack, _ = cluster_jackknife(-inv @ jac.T, r, labels, jac.T @ jac)
+        var = np.maximum(np.diag(cov_fisher), np.diag(cov_jack))
         quantile = t_quantile_975(n_clusters - 1)
     except np.linalg.LinAlgError:
-        cov_fisher = cov_windows = np.full((4, 4), np.inf)
+        cov_fisher = cov_windows = cov_jack = np.full((4, 4), np.inf)
         var, quantile = np.full(4, np.inf), 1.96
     values = unpack(z)
     # d value / d z: value for the log-scaled three, T for the latency
@@ -238,11 +240,13 @@ def fit(rig, logs, sigma_p, progress=None, max_windows=MAX_WINDOWS):
     half = quantile * np.sqrt(np.maximum(var, 0.0)) * dvdz
     half_fisher = 1.96 * np.sqrt(np.maximum(np.diag(cov_fisher), 0.0)) * dvdz
     half_windows = quantile * np.sqrt(np.maximum(np.diag(cov_windows), 0.0)) * dvdz
+    half_jack = quantile * np.sqrt(np.maximum(np.diag(cov_jack), 0.0)) * dvdz
     out = {k: (float(v), float(hw)) for k, v, hw in zip(KEYS, values, half)}
     detail = {"windows": win.size, "njev": int(sol.njev or 0), "status": int(sol.status), "rms_residual_pa": float(np.sqrt(np.mean(r ** 2))) * sigma_p,
               "nfev": int(sol.nfev), "latency_grid_best_s": g0 * T, "at_bound": bool(np.any(sol.active_mask != 0)),
               "half_width_fisher": dict(zip(KEYS, map(float, half_fisher))),
-              "half_width_windows": dict(zip(KEYS, map(float, half_windows)))}
+              "half_width_windows": dict(zip(KEYS, map(float, half_windows))),
+              "half_width_jackknife": dict(zip(KEYS, map(float, half_jack)))}
     # The fitted model's pressures at the scored samples, per window (for --plot).
     pa, pb = win.simulate(*values)
     detail["prediction"] = [(lg, a, np.arange(k0 + BURN_IN + 1, k0 + BURN_IN + SCORED + 1), pa[i], pb[i])

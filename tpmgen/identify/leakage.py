@@ -13,8 +13,8 @@ the encoder still and the logged command inside 0.9 of the dead zone, from SETTL
 before it on (the latency and the spool's lag). Per window the slope of each pressure (a
 straight-line fit, its standard error from the sensor noise) is the measured rate at the
 window's mean pressures. Weighted least squares gives the coefficients at each Delta of a
-grid; the coefficients' intervals are the cluster-robust ones (each window a cluster),
-Student's t, at the base rig's Delta. Few windows give wide intervals and the "not identified"
+grid; the coefficients' intervals are the delete-one-window jackknife's (or the residuals'
+variance, whichever is wider), Student's t, at the base rig's Delta. Few windows give wide intervals and the "not identified"
 flag, never a confident number.
 
 Delta is profiled (the cost over a grid, the interval where it rises by 3.84 times the
@@ -31,7 +31,7 @@ import math
 import numpy as np
 import sympy as sp
 
-from tpmgen.identify.numerics import cluster_covariance, t_quantile_975
+from tpmgen.identify.numerics import cluster_jackknife, t_quantile_975
 from tpmgen.symbolic import pneumatics as pn
 from tpmgen.symbolic import twin
 
@@ -149,7 +149,7 @@ def fit(rig, logs, sigma_p):
     s2 = float(r @ r) / dof
     inv = np.linalg.pinv(X.T @ X)
     labels = np.repeat(np.arange(len(wins)), 2)
-    cov_w, n_clusters = cluster_covariance(inv @ X.T, r, labels)
+    cov_w, n_clusters = cluster_jackknife(inv @ X.T, r, labels, X.T @ X)
     var = np.maximum(np.diag(cov_w), s2 * np.diag(inv))
     q = t_quantile_975(n_clusters - 1)
     out = {}

@@ -65,7 +65,7 @@ def run_one(seed, scale, windows, max_samples):
             half = {"fisher": valve["half_width_fisher"][key], "clusters": valve["half_width_windows"][key],
                     "jackknife": valve["half_width_jackknife"][key]}
         out["parameters"][key] = {"value": e.value, "ci95": list(e.ci95), "identified": e.identified,
-                                  "note": e.note, "true": truth, "relative_error": (e.value - truth) / truth,
+                                  "note": e.note, "true": truth, "relative_error": (e.value - truth) / truth if truth else None,
                                   "covered": bool(e.ci95[0] <= truth <= e.ci95[1]),
                                   **{f"covered_{m}": bool(abs(e.value - truth) <= h) for m, h in half.items()},
                                   "half_widths": half}
@@ -85,8 +85,9 @@ def summary(paths):
             t["fisher"] += p.get("covered_fisher", False)
             t["clusters"] += p.get("covered_clusters", False)
             t["jackknife"] += p.get("covered_jackknife", False)
-            t["max_abs_rel_error"] = max(t["max_abs_rel_error"], abs(p["relative_error"]))
-            if p["identified"]:
+            if p["relative_error"] is not None:
+                t["max_abs_rel_error"] = max(t["max_abs_rel_error"], abs(p["relative_error"]))
+            if p["identified"] and p["relative_error"] is not None:
                 t["identified"] += 1
                 t["covered_identified"] += p["covered"]
                 t["max_abs_rel_error_identified"] = max(t["max_abs_rel_error_identified"], abs(p["relative_error"]))

@@ -13,15 +13,16 @@ the encoder still and the logged command inside 0.9 of the dead zone, from SETTL
 before it on (the latency and the spool's lag). Per window the slope of each pressure (a
 straight-line fit, its standard error from the sensor noise) is the measured rate at the
 window's mean pressures. Weighted least squares gives the coefficients at each Delta of a
-grid; the coefficients' intervals are the delete-one-window jackknife's (or the residuals'
-variance, whichever is wider), Student's t, at the base rig's Delta. Few windows give wide intervals and the "not identified"
-flag, never a confident number.
+grid, the estimate at the profile's best Delta; their intervals are the delete-one-window
+jackknife's (or the residuals' variance, whichever is wider), Student's t, joined over Delta's
+profile interval (Delta scales them through x1 + Delta). Few windows give wide intervals and
+the "not identified" flag, never a confident number.
 
 Delta is profiled (the cost over a grid, the interval where it rises by 3.84 times the
 residual variance) but reported as not identified, the base rig's value kept: the rates
 depend on it only through x1 + Delta with x1 several times Delta over the plan's holds, so a
-small model error moves it; on the default twin (Delta 30 mm) the profile gave 34.4 mm with
-an interval [33.7, 36.1] mm that does not hold it (docs/identify.md).
+small model error moves it; on the default twin (Delta 30 mm) the profile's interval did not
+hold it twice (docs/identify.md, bench/results/identify/README.md).
 """
 
 from __future__ import annotations
@@ -82,7 +83,8 @@ def rest_windows(rig, logs):
 
 
 def fit(rig, logs, sigma_p):
-    """({key: (value, lo, hi)}, detail) or (None, reason)."""
+    """({key: (value, lo, hi)}, detail) or (None, reason): the three coefficients at the profile's
+    Delta, and Delta's profile (its caller reports it as not identified)."""
     wins = rest_windows(rig, logs)
     if len(wins) < MIN_WINDOWS:
         return None, {"rest_windows": len(wins), "reason": f"{len(wins)} rest windows (the valve inside its "
@@ -144,18 +146,26 @@ def fit(rig, logs, sigma_p):
     dead = fine[i] * base_dead
     dead_lo, dead_hi = min(inside) * base_dead, max(inside) * base_dead
     edge = bool(min(inside) <= DEAD_GRID[0] * 1.0001 or max(inside) >= DEAD_GRID[-1] * 0.9999)
-    # The coefficients at the base rig's Delta: the profile's Delta is not trusted (module doc).
-    _, coef, X, r = solve(1.0)
-    s2 = float(r @ r) / dof
-    inv = np.linalg.pinv(X.T @ X)
-    labels = np.repeat(np.arange(len(wins)), 2)
-    cov_w, n_clusters = cluster_jackknife(inv @ X.T, r, labels, X.T @ X)
-    var = np.maximum(np.diag(cov_w), s2 * np.diag(inv))
-    q = t_quantile_975(n_clusters - 1)
+    # The coefficients at the profile's best Delta (the joint least squares), their interval
+    # the jackknife's at each Delta of the profile's interval, joined: Delta's uncertainty
+    # (it scales the coefficients through x1 + Delta) widens them.
+    def interval(g):
+        _, coef, X, r = solve(g)
+        s2g = float(r @ r) / dof
+        inv = np.linalg.pinv(X.T @ X)
+        labels = np.repeat(np.arange(len(wins)), 2)
+        cov_w, n_clusters = cluster_jackknife(inv @ X.T, r, labels, X.T @ X)
+        var = np.maximum(np.diag(cov_w), s2g * np.diag(inv))
+        half = t_quantile_975(n_clusters - 1) * np.sqrt(np.maximum(var, 0.0))
+        return coef, coef - half, coef + half
+
+    best, lo, hi = interval(fine[i])
+    for g in (min(inside), max(inside)):
+        _, lo_g, hi_g = interval(g)
+        lo, hi = np.minimum(lo, lo_g), np.maximum(hi, hi_g)
     out = {}
-    for key, c, v in zip(LEAK_KEYS, coef, var):
-        half = q * math.sqrt(max(v, 0.0)) * scale
-        out[key] = (float(c * scale), max(0.0, float(c * scale - half)), float(c * scale + half))
+    for key, c, a, b in zip(LEAK_KEYS, best, lo, hi):
+        out[key] = (float(c * scale), max(0.0, float(a * scale)), float(b * scale))
     out[DEAD_KEY] = (float(dead), float(dead_lo), float(dead_hi))
     detail = {"rest_windows": len(wins), "positions_m": [float(min(x1)), float(max(x1))],
               "rms_rate_residual_pa_per_s": float(np.sqrt(np.mean((r * se) ** 2))),

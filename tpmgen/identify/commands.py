@@ -82,6 +82,16 @@ def estimate_defaults() -> tuple[int, int]:
     return 3000, 200
 
 
+def _share(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number 0 < F <= 1, got {text!r}") from None
+    if not 0.0 < v <= 1.0:
+        raise argparse.ArgumentTypeError(f"expected a number 0 < F <= 1, got {text!r}")
+    return v
+
+
 def _positive_int(text: str) -> int:
     try:
         v = int(text)
@@ -108,7 +118,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     plan = isub.add_parser("plan", help="write excitation experiments (trajectory files) into DIR")
     plan.add_argument("--rig", metavar="FILE", help="rig file (default: the embedded default rig)")
     plan.add_argument("--out", metavar="DIR", required=True, help="folder for the experiment files")
-    plan.add_argument("--scale", metavar="F", type=float, default=1.0, help="the plan's length as a share of the "
+    plan.add_argument("--scale", metavar="F", type=_share, default=1.0, help="the plan's length as a share of the "
                       "full one, 0 < F <= 1 (fewer moves; default 1)")
     plan.set_defaults(handler=_cmd_plan)
     fit = isub.add_parser("fit", help="estimate the rig's parameters from logs; write the identified rig")

@@ -50,4 +50,5 @@ traceability: $(STAMP)
 # Frama-C Eva over every analysis entry point of generated_c/proof/, double and float; fails on
 # an alarm that docs/proof.md neither accepts nor lists as open (docs/proof.md).
 prove: setup
+	$(PY) scripts/prove.py --wp
 	$(PY) scripts/prove.py --jobs $(JOBS)

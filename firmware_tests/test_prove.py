@@ -14,10 +14,13 @@ import pytest
 
 from tpmgen.codegen import abi
 from tpmgen.codegen.proof import entry_points
-from tpmgen.targets import prove
+from tpmgen.codegen.contracts import PROVEN_WP_GROUPS
+from tpmgen.targets import prove, wp
 
 REPO = Path(__file__).resolve().parents[1]
 GENERATED = REPO / "generated_c"
+NEED_WP = pytest.mark.skipif(not wp.why3_ready() and not os.environ.get("TPMGEN_NO_SKIP"),
+                             reason="frama-c, why3 or z3 not installed (scripts/install-system-deps.sh)")
 NEED_FRAMA_C = pytest.mark.skipif(shutil.which("frama-c") is None and not os.environ.get("TPMGEN_NO_SKIP"),
                                   reason="frama-c not installed (scripts/install-system-deps.sh)")
 
@@ -101,3 +104,16 @@ def test_make_prove_passes():
     proc = subprocess.run([sys.executable, str(REPO / "scripts" / "prove.py")], capture_output=True, text=True,
                           cwd=REPO)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-6000:]
+
+
+@NEED_WP
+@pytest.mark.parametrize("group", PROVEN_WP_GROUPS)
+def test_the_wp_properties_stay_proven(group):
+    """WP (Qed and Z3 through Why3) proves every goal of each proven property, in double: the
+    decoder's reads all below n (every memory access of tpm_command_decode and its helpers,
+    from the loop invariants of its parser), and a latched fault holding the safe state through
+    tpm_controller_step (and tpm_controller_link_alive keeping it). A change that breaks one
+    (an invariant, a contract, the code) leaves a goal unproven."""
+    result = wp.run_group(GENERATED, "double", group)
+    assert result.total > 0
+    assert result.proved == result.total, "\n".join(result.not_proved)

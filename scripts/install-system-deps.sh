@@ -12,8 +12,15 @@ have qemu-system-arm || need+=(qemu-system-arm)
 have cppcheck || need+=(cppcheck)
 have valgrind || need+=(valgrind)
 have frama-c || need+=(frama-c-base)
+# WP's provers (make prove, firmware_tests/test_prove.py): Why3 with Z3.
+have why3 || need+=(why3)
+have z3 || need+=(z3)
 have cmake || need+=(cmake)
-[ ${#need[@]} -eq 0 ] && exit 0
+detect_provers() {
+  # WP finds its provers through Why3's configuration.
+  if have why3 && [ ! -f "${WHY3CONFIG:-$HOME/.why3.conf}" ]; then why3 config detect >/dev/null; fi
+}
+[ ${#need[@]} -eq 0 ] && { detect_provers; exit 0; }
 if [ "$(id -u)" != 0 ]; then
   echo "install-system-deps: not root; missing Debian packages: ${need[*]}" >&2
   echo "install-system-deps: tests that need them will be skipped" >&2
@@ -23,3 +30,4 @@ echo "install-system-deps: installing ${need[*]}" >&2
 export DEBIAN_FRONTEND=noninteractive
 apt-get update -qq
 apt-get install -y -qq --no-install-recommends "${need[@]}" >/dev/null
+detect_provers

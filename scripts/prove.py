@@ -31,6 +31,10 @@ def main(argv=None) -> int:
     ap.add_argument("--proven", action="store_true",
                     help="only the entry points proven free of alarms (prove.PROVEN_ENTRIES), in one analysis "
                          "per precision; fails on any alarm in them")
+    ap.add_argument("--wp", action="store_true",
+                    help="the WP properties instead (tpmgen.codegen.contracts.PROVEN_WP_GROUPS); fails on any "
+                         "goal not proven")
+    ap.add_argument("--all-groups", action="store_true", help="with --wp: every WP group, the unproven too")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--timeout", type=float, default=prove.DEFAULT_TIMEOUT_S,
                     help="seconds per entry point; one that does not finish is an alarm")
@@ -55,6 +59,8 @@ def main(argv=None) -> int:
     precisions = ("double", "float") if args.precision == "both" else (args.precision,)
     if args.proven:
         return _proven(args, precisions)
+    if args.wp:
+        return _wp(args, precisions)
     try:
         accepted = prove.accepted_alarms(args.doc)
         known_open = prove.open_alarms(args.open_alarms)
@@ -115,6 +121,35 @@ def _proven(args, precisions) -> int:
         for a in r.alarms:
             print(f"  | {a.row()} |", file=sys.stderr)
         bad += len(r.alarms)
+    return 1 if bad else 0
+
+
+def _wp(args, precisions) -> int:
+    from tpmgen.codegen.contracts import PROVEN_WP_GROUPS, WP_GROUPS
+    from tpmgen.targets import wp
+    groups = list(WP_GROUPS) if args.all_groups else list(PROVEN_WP_GROUPS)
+    bad = 0
+    rows = []
+    for precision in precisions:
+        for group in groups:
+            try:
+                r = wp.run_group(args.generated, precision, group)
+            except TpmError as exc:
+                print(f"prove: {exc}", file=sys.stderr)
+                return 2
+            print(f"  {precision:6s} WP {group:34s} {r.proved:4d} / {r.total:4d} goals proven  "
+                  f"{r.seconds:6.1f} s ({r.cpu_seconds:.1f} s CPU)")
+            for g in r.not_proved:
+                print(f"    not proven: {g}", file=sys.stderr)
+            rows.append({"precision": precision, "group": group, "proved": r.proved, "total": r.total,
+                         "seconds": round(r.seconds, 1), "cpu_seconds": round(r.cpu_seconds, 1),
+                         "not_proved": list(r.not_proved)})
+            if group in PROVEN_WP_GROUPS and r.proved != r.total:
+                bad += 1
+    if args.record:
+        args.record.parent.mkdir(parents=True, exist_ok=True)
+        args.record.write_text(json.dumps({"provers": wp.WP_PROVERS, "timeout_s": wp.WP_TIMEOUT_S,
+                                           "groups": rows}, indent=1) + "\n")
     return 1 if bad else 0
 
 

@@ -11,7 +11,7 @@ import hashlib
 import json
 
 from tpmgen import __version__
-from tpmgen.codegen import abi
+from tpmgen.codegen import abi, contracts
 from tpmgen.codegen.blocks import print_block, print_step_block
 from tpmgen.model.formulas import (all_blocks, constant_macros, constants_for_header, controller_constants,
                                          controller_step_blocks, integer_constants)
@@ -47,9 +47,15 @@ def build_spec(rig, precision: str) -> dict:
         "status_codes": [{"name": n, "value": v, "doc": d} for n, v, d in abi.STATUS_CODES],
         "structs": [dict(_plain(st), c_fields=[dict(decl=abi.c_field(f), doc=abi.field_doc(f)) for f in st.fields])
                     for st in abi.STRUCTS],
-        "functions": [dict(_plain(fn), prototype=abi.prototype(fn), requires=list(abi.acsl_requires(fn)),
+        "functions": [dict(_plain(fn), prototype=abi.prototype(fn),
+                           requires=list(abi.acsl_requires(fn)) + contracts.extra_requires(fn.name),
+                           ensures=contracts.ensures(fn.name),
                            target=abi.runs_on_target(fn)) for fn in abi.FUNCTIONS],
-        "acsl_predicates": [abi.acsl_initialized_predicate(st) for st in abi.STRUCTS],
+        "contracts": {"volts_in_range": contracts.VOLTS_IN_RANGE, "volts_safe": contracts.VOLTS_SAFE,
+                      "adaptive_laws": contracts.ADAPTIVE_LAWS, "adaptive_in_bounds": contracts.ADAPTIVE_IN_BOUNDS,
+                      "adaptive_one": contracts.ADAPTIVE_ONE, "alpha_one": contracts.ALPHA_ONE},
+        "acsl_predicates": ([abi.acsl_initialized_predicate(st) for st in abi.STRUCTS]
+                            + contracts.acsl_real_predicates(precision)),
         "blocks": {b["name"]: b for b in blocks},
         "formulas": {b["name"]: b for b in (print_step_block(f, prec, macros) for f in controller_step_blocks(rig))},
         "controller": dict(controller_constants(rig),

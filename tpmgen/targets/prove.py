@@ -39,6 +39,20 @@ EVA_OPTIONS = (
     "-eva-split-limit", "400",            # a message length: each value its own state (one buffer size)
     "-eva-msg-key=-summary",
 )
+# Entry points whose analysis reaches the command decoder: after Eva, WP proves in the same
+# session the decoder's loop invariants and the alarms Eva emitted there (docs/proof.md, "Proven
+# by WP"), so that the report's consolidated status counts what either proved.
+_DECODER_ENTRIES = {"tpm_proof_command_decode", "tpm_proof_motion_submit", "tpm_proof_all"}
+
+
+def _wp_after_eva(entry: str, together=()) -> list[str]:
+    if entry not in _DECODER_ENTRIES and not _DECODER_ENTRIES & set(together):
+        return []
+    from tpmgen.codegen.contracts import WP_GROUPS
+    return ["-then", "-wp", "-wp-fct", ",".join(WP_GROUPS["decoder_reads_within_n"]["functions"]),
+            "-wp-prover", "qed,z3", "-wp-timeout", "20", "-wp-par", "2", "-wp-msg-key=-pedantic-assigns"]
+
+
 # Kinds of the report's rows that are not checks of the code analysed (the C library's
 # own assigns/from clauses; a function's preconditions are counted at each call site).
 _NOT_CHECKS = {"assigns clause", "from clause", "precondition", "postcondition", "behavior"}
@@ -79,7 +93,11 @@ ALL_ENTRY = "tpm_proof_all"      # every entry point in one analysis (the histor
 # suite analyses them together, once per precision (firmware_tests/test_prove.py), so that a
 # change that adds an alarm to one of them fails there as well as in `make prove`.
 PROVEN_ENTRIES = ("tpm_proof_ik", "tpm_proof_fk", "tpm_proof_motion_init", "tpm_proof_stfsmc_ufs",
-                  "tpm_proof_flow_function", "tpm_proof_gains_default")
+                  "tpm_proof_flow_function", "tpm_proof_gains_default", "tpm_proof_command_decode")
+# The decoder's entry point is proven by Eva and then WP in one session (about 45 s of CPU per
+# precision); the suite runs the others together, and the decoder's WP goals on their own
+# (firmware_tests/test_prove.py), `make prove` all of them.
+SUITE_PROVEN_ENTRIES = tuple(e for e in PROVEN_ENTRIES if e != "tpm_proof_command_decode")
 
 
 def entry_names() -> list[str]:
@@ -105,12 +123,13 @@ def run_together(generated: Path, precision: str, entries, eva_precision: int = 
     with tempfile.TemporaryDirectory(prefix="tpmgen-prove-main-") as tmp:
         src = Path(tmp) / "tpm_proof_together.c"
         src.write_text(main, encoding="utf-8")
-        result = run_entry(generated, precision, "tpm_proof_together", eva_precision, timeout_s, (src,))
+        result = run_entry(generated, precision, "tpm_proof_together", eva_precision, timeout_s, (src,),
+                           together=entries)
     return result
 
 
 def run_entry(generated: Path, precision: str, entry: str, eva_precision: int = DEFAULT_EVA_PRECISION,
-              timeout_s: float = DEFAULT_TIMEOUT_S, extra_sources=()) -> EntryResult:
+              timeout_s: float = DEFAULT_TIMEOUT_S, extra_sources=(), together=()) -> EntryResult:
     """Eva on one entry point over the sources of generated/<precision> (and extra_sources)."""
     exe = frama_c()
     if exe is None:
@@ -127,6 +146,7 @@ def run_entry(generated: Path, precision: str, entry: str, eva_precision: int = 
         cmd = [exe, "-machdep", MACHDEPS[precision], f"-cpp-extra-args=-I{src}", *sources, str(harness),
                *(str(p) for p in extra_sources),
                "-eva", "-main", entry, "-eva-precision", str(eva_precision), *EVA_OPTIONS,
+               *_wp_after_eva(entry, together),
                "-then", "-report-csv", str(report), "-report-no-proven"]
         start = time.monotonic()
         proc, cpu = _run_timed(cmd, tmp, timeout_s)

@@ -171,10 +171,12 @@ def test_watchdog_and_link_timeout(fw, rig):
     for case in ("missed", "overrun", "stalled", "link"):
         ref_ctrl, fw_ctrl, plant, q0 = _warm(fw, rig, steps=5)
         saw = []
+        # The measurements of the plant the C controller drives (a sample stream the chamber
+        # model accepts); the reference gets the same ones.
+        meas_seq = []
         for ctrl in (fw_ctrl, ref_ctrl):
             for k in range(40):
                 r = sine_reference(q0, (5 + k) * rig.control_period_s, amplitude_m=0.01, omega=1.0)
-                m = np.array([[q0[i], 3.0e5 + 37.0 * (k % 7), 3.0e5 - 41.0 * (k % 5)] for i in range(3)])
                 ticks = 1
                 if k == 10 and case == "missed":
                     ticks = 0
@@ -188,7 +190,11 @@ def test_watchdog_and_link_timeout(fw, rig):
                 if case == "stalled" and k == 10:
                     assert safe is not None and np.all(np.asarray(safe) == rig.valve.voltage_centre_v)
                     break
-                ctrl.step(r, m)
+                if ctrl is fw_ctrl:
+                    meas_seq.append(plant.measure())
+                volts = ctrl.step(r, meas_seq[k])
+                if ctrl is fw_ctrl:
+                    plant.step(np.asarray(volts, dtype=float))
                 if ctrl.fault:
                     break
             saw.append((ss.FAULT_NAMES[ctrl.fault], k))

@@ -20,7 +20,7 @@
 
 #define RUNNER_PROTOCOL 1u
 #define RUNNER_QUIT 0xFFFFFFFFu
-#define RUNNER_ABI_SIGNATURE "1ad8556be02b1882"
+#define RUNNER_ABI_SIGNATURE "0b4e7693c735d320"
 #define RUNNER_EXIT_PROTOCOL 3 /* malformed or truncated request */
 
 #ifdef TPM_SEMIHOSTING
@@ -456,6 +456,10 @@ static int get_tpm_supervisor(tpm_supervisor *s)
     ok = ok && get(&s->watchdog_armed, sizeof s->watchdog_armed);
     ok = ok && get(&s->link_steps, sizeof s->link_steps);
     ok = ok && get(&s->link_armed, sizeof s->link_armed);
+    ok = ok && get(s->u_lo_hist, sizeof s->u_lo_hist);
+    ok = ok && get(s->u_hi_hist, sizeof s->u_hi_hist);
+    ok = ok && get(s->flow_dev, sizeof s->flow_dev);
+    ok = ok && get(s->flow_steps, sizeof s->flow_steps);
     return ok;
 }
 
@@ -474,6 +478,10 @@ static void put_tpm_supervisor(const tpm_supervisor *s)
     put(&s->watchdog_armed, sizeof s->watchdog_armed);
     put(&s->link_steps, sizeof s->link_steps);
     put(&s->link_armed, sizeof s->link_armed);
+    put(s->u_lo_hist, sizeof s->u_lo_hist);
+    put(s->u_hi_hist, sizeof s->u_hi_hist);
+    put(s->flow_dev, sizeof s->flow_dev);
+    put(s->flow_steps, sizeof s->flow_steps);
 }
 
 static int get_tpm_controller(tpm_controller *s)

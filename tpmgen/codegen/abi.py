@@ -11,6 +11,10 @@ from dataclasses import dataclass
 
 from tpmgen.controller_config import LAWS
 
+# tpmgen.symbolic.supervisor_flow.FLOW_WINDOW (this module stays free of sympy; the supervisor's
+# tests hold the two equal).
+_FLOW_WINDOW = 5
+
 # Status codes of every public function.
 STATUS_CODES = (
     ("TPM_OK", 0, "success"),
@@ -306,6 +310,13 @@ STRUCTS: tuple[Struct, ...] = (
         Field("watchdog_armed", "i32", (), "", "1 once tpm_controller_tick was called"),
         Field("link_steps", "u32", (), "", "steps since the last command-link activity"),
         Field("link_armed", "i32", (), "", "1 once tpm_controller_link_alive was called"),
+        Field("u_lo_hist", "real", ("TPM_N_ACTUATORS", _FLOW_WINDOW), "1", "lowest valve opening of each of the "
+              "latest commands (newest first)"),
+        Field("u_hi_hist", "real", ("TPM_N_ACTUATORS", _FLOW_WINDOW), "1", "highest valve opening of each of the "
+              "latest commands (newest first)"),
+        Field("flow_dev", "real", ("TPM_N_ACTUATORS",), "1", "low-passed deviation of the pressures' opening from "
+              "the commands' range"),
+        Field("flow_steps", "u32", ("TPM_N_ACTUATORS",), "", "samples in a row of that deviation beyond its bound"),
     )),
     Struct("tpm_controller", "State of one controller for the three actuators.", (
         Field("gains", "tpm_gains", (), "", "the gains in use: the caller's, with the SMC's own estimate gains in "

@@ -24,7 +24,10 @@ class Supervisor:
     def __init__(self, rig):
         self.rig = rig
         self.lim = ss.limit_values(rig)
-        self._motion = formula_function(ss.supervisor_formulas(rig)["supervisor_motion"])
+        formulas = ss.supervisor_formulas(rig)
+        self._motion = formula_function(formulas["supervisor_motion"])
+        self._flow = formula_function(formulas["supervisor_flow"])
+        self._opening = formula_function(formulas["supervisor_opening"])
         va = rig.valve
         self.v_centre, self.v_min, self.v_max = va.voltage_centre_v, va.voltage_min_v, va.voltage_max_v
         self.stroke = rig.geometry.stroke_m
@@ -46,6 +49,11 @@ class Supervisor:
         self.link_steps = 0
         self.link_armed = False
         self.last_volts = np.zeros(n)      # the C's last.V, zero after a reset
+        w = int(self.lim["FLOW_WINDOW"])
+        self.u_lo_hist = np.zeros((n, w))
+        self.u_hi_hist = np.zeros((n, w))
+        self.flow_dev = np.zeros(n)
+        self.flow_steps = np.zeros(n, dtype=np.int64)
 
     @property
     def safe_volts(self) -> np.ndarray:
@@ -76,6 +84,34 @@ class Supervisor:
         count[:] = np.where(cond, np.minimum(count + 1, int(limit)), 0)
         return count >= limit
 
+    def _check_flow(self, meas: np.ndarray, ctrl, range_codes: np.ndarray) -> np.ndarray:
+        """The flow check (tpmgen.symbolic.supervisor_flow), per actuator: True where the
+        deviation stayed beyond its bound for FLOW_STEPS samples."""
+        L = self.lim
+        lo_o, hi_o = (np.asarray(o, dtype=float) for o in self._opening(self.last_volts))
+        self.u_lo_hist[:, 1:] = self.u_lo_hist[:, :-1].copy()
+        self.u_hi_hist[:, 1:] = self.u_hi_hist[:, :-1].copy()
+        self.u_lo_hist[:, 0] = lo_o
+        self.u_hi_hist[:, 0] = hi_o
+        bad = np.zeros(N_ACTUATORS, dtype=bool)
+        if ctrl.steps <= L["FLOW_WINDOW"]:
+            return bad
+        judged = range_codes == 0
+        # The C's scan: the newest first, then each older one that is lower (higher).
+        lo, hi = self.u_lo_hist[:, 0].copy(), self.u_hi_hist[:, 0].copy()
+        for w in range(1, int(L["FLOW_WINDOW"])):
+            lo = np.where(self.u_lo_hist[:, w] < lo, self.u_lo_hist[:, w], lo)
+            hi = np.where(self.u_hi_hist[:, w] > hi, self.u_hi_hist[:, w], hi)
+        with np.errstate(all="ignore"):   # the actuators out of range are not judged
+            _, dev_next, bound = (np.asarray(o, dtype=float) for o in self._flow(
+                meas[:, 0], ctrl.x_prev, meas[:, 1], meas[:, 2], self.p_prev[:, 0], self.p_prev[:, 1], lo, hi,
+                self.flow_dev))
+        self.flow_dev = np.where(judged, dev_next, self.flow_dev)
+        limit = int(L["FLOW_STEPS"])
+        counted = np.where(dev_next > bound, np.minimum(self.flow_steps + 1, limit), 0)
+        self.flow_steps = np.where(judged, counted, self.flow_steps)
+        return judged & (self.flow_steps >= limit)
+
     def check_inputs(self, ref: np.ndarray, meas: np.ndarray, ctrl) -> int:
         """The checks before the law; latches and returns the first fault (0: none)."""
         L = self.lim
@@ -97,6 +133,7 @@ class Supervisor:
                          np.where(pos_bad, F["TPM_FAULT_POSITION_RANGE"],
                                   np.where(p_bad, F["TPM_FAULT_PRESSURE_RANGE"], 0)))
         if ctrl.steps > 0:
+            flow_bad = self._check_flow(meas, ctrl, codes)
             v, a, margin, force, r_next, r_inst, r_bound = (np.asarray(o, dtype=float) for o in self._motion(
                 x, ctrl.x_prev, ctrl.v_raw_prev, pa, pb, self.residual, self.p_prev[:, 0], self.p_prev[:, 1]))
             open_v = np.abs(self.last_volts - self.v_centre)
@@ -123,7 +160,9 @@ class Supervisor:
                              np.where(margin < 0.0, F["TPM_FAULT_END_STOP_APPROACH"],
                                       np.where(inconsistent, F["TPM_FAULT_PRESSURE_INCONSISTENT"],
                                                np.where(frozen, F["TPM_FAULT_SENSOR_FROZEN"],
-                                                        np.where(saturated, F["TPM_FAULT_SATURATION"], 0)))))
+                                                        np.where(saturated, F["TPM_FAULT_SATURATION"],
+                                                                 np.where(flow_bad, F["TPM_FAULT_FLOW_INCONSISTENT"],
+                                                                          0))))))
             codes = np.where(codes == 0, plaus, codes)
             self.residual = r_next.copy()
         late = np.where((pa < L["SUPPLY_LOW"]) & (pb < L["SUPPLY_LOW"]), F["TPM_FAULT_SUPPLY_LOW"],

@@ -96,6 +96,27 @@ def _set_params(changes: dict):
     return hook
 
 
+def _supply_lost(k, loop):
+    """The supply at the valves falls to the exhaust pressure from the onset (the plant's own
+    supply state, which it takes from params.P_s only at its start; the regulator's set
+    pressure too, so that a drooping supply does not recover)."""
+    if loop.after(k):
+        st = loop.plant.struct
+        st.params.P_s = st.params.P_e
+        st.supply_pa = st.params.P_e
+
+
+def _spools_stuck(k, loop):
+    """Every spool holds its position from the onset: the first-order spool (f_v = 0) with a
+    time constant of 1e9 s, its rate state zeroed (the twin's spool is second order)."""
+    if k == loop.k0:
+        st = loop.plant.struct
+        st.params.f_v = 0.0
+        st.params.tau_v = 1e9
+        for i in range(3):
+            st.state[i][5] = 0.0
+
+
 def _tube_burst(k, loop):
     """Chamber a of actuator 1 vents to the exhaust with a 20 ms time constant."""
     if loop.after(k):
@@ -129,9 +150,9 @@ SCENARIOS: tuple[Scenario, ...] = (
     Scenario("pressure_drift", "actuator 1's chamber-a sensor drifts by +2 bar/s from the onset",
              lambda: Injection(sensor=_on_axis(lambda k, p, l: p + 2.0e5 * (k - l.k0) * l.T, column=1))),
     Scenario("supply_loss", "the supply falls to the exhaust pressure at the onset",
-             lambda: Injection(plant=_set_params({"P_s": lambda v, p: p.P_e}))),
+             lambda: Injection(plant=_supply_lost)),
     Scenario("valve_stuck", "every valve's spool sticks where it is at the onset",
-             lambda: Injection(plant=_set_params({"tau_v": lambda v, p: 1e9}))),
+             lambda: Injection(plant=_spools_stuck)),
     Scenario("spool_offset", "actuator 1's valve gets 1.5 V more than commanded from the onset",
              lambda: Injection(valve=lambda k, v, l: v + np.array([1.5, 0.0, 0.0]) if l.after(k) else v)),
     Scenario("tube_burst", "actuator 1's chamber-a tube bursts at the onset (the chamber vents, 20 ms)",

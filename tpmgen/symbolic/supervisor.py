@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import sympy as sp
 
 from tpmgen.symbolic import controller as sc
+from tpmgen.symbolic import supervisor_flow as sflow
 
 
 def _sym(name: str, **assumptions) -> sp.Symbol:
@@ -84,6 +85,9 @@ FAULT_CODES = (
      "not finite or outside its bounds"),
     ("TPM_FAULT_WATCHDOG", 13, "a control tick missed, or a step without its tick (overrun)"),
     ("TPM_FAULT_LINK_TIMEOUT", 14, "no command-link activity within the timeout"),
+    ("TPM_FAULT_FLOW_INCONSISTENT", 15, "the chamber pressures' rates disagree with the valve command (the chamber "
+     "model of eq 20-23): a stuck or offset spool, a cut cable, a leak, a lost supply, or a sensor that contradicts "
+     "the chambers' volumes"),
 )
 FAULT_NAMES = {value: name for name, value, _ in FAULT_CODES}
 FAULT_VALUES = {name: value for name, value, _ in FAULT_CODES}
@@ -167,6 +171,11 @@ def limits(rig) -> tuple[Limit, ...]:
               integer=True),
         Limit("LINK_TIMEOUT_STEPS", steps(0.04), "samples", "steps without command-link activity (once armed)",
               integer=True),
+        Limit("FLOW_WINDOW", sflow.FLOW_WINDOW, "samples", "commands the valve may be acting on (the sample's own "
+              "period, two periods of loop latency, two of spool response): the flow check's range of openings",
+              integer=True),
+        Limit("FLOW_STEPS", sflow.FLOW_STEPS, "samples", "samples in a row of the flow deviation beyond its bound",
+              integer=True),
     )
 
 
@@ -232,4 +241,5 @@ def supervisor_formulas(rig) -> dict[str, sc.Formula]:
         used = set().union(*(ex.free_symbols for _, ex in f.steps))
         pairs = tuple((c, float(v)) for c, v in consts.items() if c in used)
         out[f.name] = sc.Formula(f.name, f.inputs, f.gains, f.steps, f.outputs, f.equation, f.doc, pairs)
+    out.update(sflow.formulas(rig))
     return out

@@ -111,7 +111,7 @@ def stack_and_misra(work: Path) -> dict:
     return out
 
 
-def instructions(steps: int, work: Path) -> dict:
+def instructions(steps: int, work: Path, laws=()) -> dict:
     """Callgrind Ir per call of a few functions, the closed loop driven through the host runner."""
     from tpmgen.hostbuild import compile_shared
     from tpmgen.targets.pil import TargetFirmware
@@ -124,12 +124,14 @@ def instructions(steps: int, work: Path) -> dict:
         runner = targets.cross_build("host", GENERATED, precision).runner
         header = GENERATED / precision / "tpm.h"
         lib = compile_shared(GENERATED / precision, f"tpm_{precision}")
-        for fn in ("tpm_controller_step", "tpm_plant_step", "tpm_ik_rates", "tpm_ik", "tpm_fk"):
-            cg = work / f"cg-{precision}-{fn}.out"
+        cases = [(fn, None) for fn in ("tpm_controller_step", "tpm_plant_step", "tpm_ik_rates", "tpm_ik", "tpm_fk")]
+        cases += [("tpm_controller_step", law) for law in laws]
+        for fn, law in cases:
+            cg = work / f"cg-{precision}-{fn}-{law}.out"
             argv = ["valgrind", "--tool=callgrind", f"--toggle-collect={fn}", f"--callgrind-out-file={cg}", str(runner)]
             with TargetFirmware(lib, precision, _read_int_macros(header), argv, targets._spec_hash(header),
                                 timeout_s=600, compare_host=False) as fw:
-                ctrl = fw.controller()
+                ctrl = fw.controller() if law is None else fw.controller(law)
                 plant = fw.plant(fw.ik(home), seed=1)
                 for k in range(steps):
                     t = k * rig.control_period_s
@@ -143,7 +145,7 @@ def instructions(steps: int, work: Path) -> dict:
                     plant.step(ctrl.step(ref, plant.measure()))
                 fw.close()
             summary = re.search(r"^summary:\s+(\d+)", cg.read_text(), re.M) or re.search(r"^totals:\s+(\d+)", cg.read_text(), re.M)
-            out[f"{precision}/{fn}"] = int(summary.group(1)) / steps
+            out[f"{precision}/{fn}" + ("" if law is None else f"/{law}")] = int(summary.group(1)) / steps
     return out
 
 
@@ -151,10 +153,11 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=200)
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--laws", nargs="*", default=[], help="also count tpm_controller_step with each of these laws")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
-        result = {"m4f": m4f_sizes(work), "static": stack_and_misra(work), "host_instructions_per_call": instructions(args.steps, work)}
+        result = {"m4f": m4f_sizes(work), "static": stack_and_misra(work), "host_instructions_per_call": instructions(args.steps, work, args.laws)}
     if args.json:
         print(json.dumps(result, indent=1, sort_keys=True))
     else:

@@ -65,7 +65,7 @@ def test_c_decodes_stop_and_flush(fw):
         assert fw.decode_command(bytes(msg) + b"\0")[0] == "TPM_E_MESSAGE"
 
 
-def test_flush_keeps_the_executing_segment_and_stop_halts_where_the_reference_is(fw, rig):
+def test_flush_keeps_the_executing_segment_and_stop_comes_to_rest(fw, rig):
     targets = [(0.02, 0.0, -0.60), (0.02, 0.02, -0.60), (0.0, 0.02, -0.60)]
     motion = fw.motion(START, epoch=EPOCH)
     for i, t in enumerate(targets):
@@ -84,22 +84,21 @@ def test_flush_keeps_the_executing_segment_and_stop_halts_where_the_reference_is
             assert np.allclose(cart[0], want, atol=1e-12 if fw.precision == "double" else 2e-6)
     assert motion.count == 0 and np.allclose(cart[0], targets[0]) and not np.any(cart[1:])
 
-    # STOP in the middle of a segment: the reference halts at the point it was to reach this
-    # period (tpm_segment_eval at the segment clock), with zero rates, and the queue empties.
+    # STOP in the middle of a segment: a planned stop (firmware_tests/test_stop_ramp.py), the
+    # queue empties, and the platform comes to rest where the stop ends.
     motion = fw.motion(START, epoch=EPOCH)
     for i, t in enumerate(targets):
         assert motion.submit(pr.encode_move(i, t, 0.5, True, epoch=EPOCH)) == "TPM_OK"
     for _ in range(37):
         motion.step()
-    t_seg = float(motion.t_in_segment_s)
-    halt = fw.segment_eval(START, np.subtract(targets[0], START), 0.5, t_seg)[0]
     assert motion.submit(pr.encode_stop(3, epoch=EPOCH)) == "TPM_OK"
-    assert motion.count == 0 and motion.next_seq == 4
-    assert np.array_equal(motion.hold_m, halt) and np.array_equal(motion.tail_m, halt)
-    for _ in range(3):
+    assert motion.count == 0 and motion.next_seq == 4 and motion.ramp_active == 1
+    halt = motion.tail_m
+    for _ in range(int(round(motion.ramp_duration_s / rig.control_period_s)) + 3):
         cart, ref, grip = motion.step()
-        assert np.array_equal(cart[0], halt) and not np.any(cart[1:]) and not np.any(ref[:, 1:])
         assert grip == 1                    # the gripper keeps its state
+    assert motion.ramp_active == 0 and np.array_equal(motion.hold_m, halt)
+    assert np.array_equal(cart[0], halt) and not np.any(cart[1:]) and not np.any(ref[:, 1:])
     # A STOP of a resting link changes nothing but the sequence number.
     rest = state_without_counters(motion)
     assert motion.submit(pr.encode_stop(4, epoch=EPOCH)) == "TPM_OK"

@@ -50,6 +50,7 @@ DURATION_QUANTUM_S = 1e-6
 MAX_DURATION_S = 600.0
 REACH_SAMPLES = 64               # points the firmware checks along each segment
 QUEUE_CAPACITY = 16
+RAMP_MAX_PERIODS = 1024          # the longest planned stop a STOP may take, in control periods
 
 # Firmware status names (tpmgen.codegen.abi.STATUS_CODES) that a submit can return.
 OK = "TPM_OK"
@@ -232,6 +233,45 @@ class LinkModel:
         refs = self._rates(np.asarray(start)[None, :] + s[:, None] * d, (ds / T)[:, None] * d,
                           (dds / T**2)[:, None] * d, (ddds / T**3)[:, None] * d)
         return bool(np.all(np.abs(refs[..., 1:]) <= self.rate_limits))
+
+    def plan_stop(self, start, delta, sigma, max_periods: int = RAMP_MAX_PERIODS):
+        """The firmware's planned stop (tpm_command.c, tpmgen.symbolic.stop_ramp) from the
+        segment start + sigma(t) delta at path fraction, rate and acceleration ``sigma``: the
+        shortest whole number of periods (doubling, then halving the interval) whose quartic
+        keeps the joint rates within the limits at LIMIT_SAMPLES + 1 times and its line within
+        reach. (duration_s, rest point), or (0.0, None) when none up to ``max_periods`` passes."""
+        from tpmgen.trajectory import _joint_rates
+
+        if self._rates is None:
+            self._rates = _joint_rates(self.rig)
+        p0, d = np.asarray(start, dtype=float), np.asarray(delta, dtype=float)
+        s0, s1, s2 = (float(v) for v in sigma)
+
+        def quartic(D, t):
+            c3 = -(s1 + 2.0 * D * s2 / 3.0) / D**2
+            c4 = (D * s2 + 2.0 * s1) / (4.0 * D**3)
+            return (s0 + s1 * t + s2 * t**2 / 2 + c3 * t**3 + c4 * t**4, s1 + s2 * t + 3 * c3 * t**2 + 4 * c4 * t**3,
+                    s2 + 6 * c3 * t + 12 * c4 * t**2, 6 * c3 + 24 * c4 * t)
+
+        def passes(n):
+            D = n * self.period
+            sg, ds, dds, ddds = quartic(D, D * np.arange(LIMIT_SAMPLES + 1) / LIMIT_SAMPLES)
+            refs = self._rates(p0[None, :] + sg[:, None] * d, ds[:, None] * d, dds[:, None] * d, ddds[:, None] * d)
+            if not np.all(np.abs(refs[..., 1:]) <= self.rate_limits):
+                return False
+            a, b = p0 + sg[0] * d, p0 + sg[-1] * d
+            return all(self.reachable(a + (k / REACH_SAMPLES) * (b - a)) for k in range(1, REACH_SAMPLES + 1))
+
+        lo, hi = 0, 1
+        while hi < max_periods and not passes(hi):
+            lo, hi = hi, hi * 2
+        if not passes(hi):
+            return 0.0, None
+        while hi - lo > 1:
+            mid = lo + (hi - lo) // 2
+            lo, hi = (lo, mid) if passes(mid) else (mid, hi)
+        D = hi * self.period
+        return D, p0 + quartic(D, D)[0] * d
 
     def submit(self, message: bytes, stop_at_m=None) -> str:
         try:

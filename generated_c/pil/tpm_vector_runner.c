@@ -20,7 +20,7 @@
 
 #define RUNNER_PROTOCOL 1u
 #define RUNNER_QUIT 0xFFFFFFFFu
-#define RUNNER_ABI_SIGNATURE "0b4e7693c735d320"
+#define RUNNER_ABI_SIGNATURE "d030495e60f32163"
 #define RUNNER_EXIT_PROTOCOL 3 /* malformed or truncated request */
 
 #ifdef TPM_SEMIHOSTING
@@ -564,6 +564,12 @@ static int get_tpm_motion(tpm_motion *s)
     ok = ok && get(&s->epoch, sizeof s->epoch);
     ok = ok && get(s->tail_m, sizeof s->tail_m);
     ok = ok && get(s->hold_m, sizeof s->hold_m);
+    ok = ok && get(&s->ramp_active, sizeof s->ramp_active);
+    ok = ok && get(s->ramp_start_m, sizeof s->ramp_start_m);
+    ok = ok && get(s->ramp_delta_m, sizeof s->ramp_delta_m);
+    ok = ok && get(s->ramp_sigma, sizeof s->ramp_sigma);
+    ok = ok && get(&s->ramp_duration_s, sizeof s->ramp_duration_s);
+    ok = ok && get(&s->ramp_ticks, sizeof s->ramp_ticks);
     ok = ok && get(&s->t_in_segment_s, sizeof s->t_in_segment_s);
     ok = ok && get(&s->time_s, sizeof s->time_s);
     ok = ok && get(&s->ticks, sizeof s->ticks);
@@ -590,6 +596,12 @@ static void put_tpm_motion(const tpm_motion *s)
     put(&s->epoch, sizeof s->epoch);
     put(s->tail_m, sizeof s->tail_m);
     put(s->hold_m, sizeof s->hold_m);
+    put(&s->ramp_active, sizeof s->ramp_active);
+    put(s->ramp_start_m, sizeof s->ramp_start_m);
+    put(s->ramp_delta_m, sizeof s->ramp_delta_m);
+    put(s->ramp_sigma, sizeof s->ramp_sigma);
+    put(&s->ramp_duration_s, sizeof s->ramp_duration_s);
+    put(&s->ramp_ticks, sizeof s->ramp_ticks);
     put(&s->t_in_segment_s, sizeof s->t_in_segment_s);
     put(&s->time_s, sizeof s->time_s);
     put(&s->ticks, sizeof s->ticks);

@@ -361,6 +361,13 @@ STRUCTS: tuple[Struct, ...] = (
         Field("epoch", "u32", (), "", "link epoch given at init: messages of another epoch are refused"),
         Field("tail_m", "real", (3,), "m", "end point of the last queued segment (where the next one starts)"),
         Field("hold_m", "real", (3,), "m", "where the platform rests while the queue is empty"),
+        Field("ramp_active", "i32", (), "", "1 while a STOP's planned stop runs (before any queued segment)"),
+        Field("ramp_start_m", "real", (3,), "m", "the stopped segment's start: the ramp is ramp_start_m + sigma(t) "
+              "ramp_delta_m"),
+        Field("ramp_delta_m", "real", (3,), "m", "the stopped segment's displacement"),
+        Field("ramp_sigma", "real", (3,), "1, 1/s, 1/s^2", "the path fraction, its rate and acceleration at the STOP"),
+        Field("ramp_duration_s", "real", (), "s", "the ramp's duration"),
+        Field("ramp_ticks", "u32", (), "", "periods into the ramp"),
         Field("t_in_segment_s", "real", (), "s", "time into the executing segment: segment_offset_s plus "
               "segment_ticks periods"),
         Field("time_s", "real", (), "s", "periods stepped times the period (ticks times the period, not a sum)"),

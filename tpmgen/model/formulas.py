@@ -311,12 +311,16 @@ def controller_constants(rig) -> dict:
 
 def trajectory_blocks(rig) -> list[Block]:
     """The on-target quintic segment (tpmgen.symbolic.trajectory); rig-independent."""
+    from tpmgen.symbolic import stop_ramp as sr
     from tpmgen.symbolic import trajectory as st
 
     del rig
     return [Block("quintic_segment_expr", "section 6 (quintic time scaling)",
                   "p, v, a, j (x, y, z each) at t on the segment p0 -> p0 + d of duration T",
-                  st.SEGMENT_INPUTS, st.segment_state())]
+                  st.SEGMENT_INPUTS, st.segment_state()),
+            Block("stop_ramp_expr", "STOP (docs/protocol.md): the planned stop",
+                  "p, v, a, j (x, y, z each) at t on the stop ramp p0 + sigma(t) d of duration D (a quartic "
+                  "sigma from sigma_0, sigma_1, sigma_2 to rest)", sr.RAMP_INPUTS, sr.ramp_state())]
 
 
 def all_blocks(rig) -> list[Block]:

@@ -56,15 +56,14 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     from tpmgen import config
     from tpmgen.firmware import Firmware, generated_dir_for
-    from tpmgen.model.numeric import formula_function
+    from tpmgen.reference.supervisor import flow_check_functions
     from tpmgen.sim import envelope as ev
     from tpmgen.sim.faults import _path_references
     from tpmgen.symbolic import supervisor as ss
 
     rig = config.load_rig(None) if hasattr(config, "load_rig") else config.load(None)
     fw = Firmware.load("double", source_dir=generated_dir_for(rig) / "double")
-    formulas = ss.supervisor_formulas(rig)
-    flow, opening = formula_function(formulas["supervisor_flow"]), formula_function(formulas["supervisor_opening"])
+    flow, opening = flow_check_functions(rig)
     lim = ss.limit_values(rig)
     env = ev.load(None, rig)
     draws = [ev.draw(env, rig, s) for s in ev.streams(a.seed, a.draws)]

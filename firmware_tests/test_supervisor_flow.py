@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from tpmgen.codegen import abi
-from tpmgen.model.numeric import formula_function
 from tpmgen.reference.controller import Controller
 from tpmgen.reference.kinematics import kinematics
+from tpmgen.reference.supervisor import flow_check_functions
 from tpmgen.symbolic import supervisor as ss
 from tpmgen.symbolic import supervisor_flow as sf
 
@@ -52,7 +52,7 @@ def test_the_implied_opening_inverts_eq_20(rig, u):
         dpa = -k * (v * pa - G * fa * u) / (x + D)
         dpb = k * (v * pb - G * fb * u) / (l - x + D)
         pa, pb, x = pa + dpa * T / n, pb + dpb * T / n, x + v * T / n
-    flow = formula_function(ss.supervisor_formulas(rig)["supervisor_flow"])
+    flow, _ = flow_check_functions(rig)
     u_hat, dev, bound = flow(x, x0, pa, pb, pa0, pb0, u - 0.05, u + 0.05, 0.0)
     assert abs(float(u_hat) - u) < 0.01 * abs(u) + 1e-3
     assert float(dev) == 0.0 and float(bound) > 0.0

@@ -225,17 +225,18 @@ def block_function(block, *, scalar: bool = False, functions: dict | None = None
     return functools.partial(f, *(bound[sym.name] for sym in fixed)) if fixed else f
 
 
-def formula_function(formula) -> Callable[..., tuple[float, ...]]:
+def formula_function(formula, functions: dict | None = None) -> Callable[..., tuple[float, ...]]:
     """A tpmgen.symbolic.controller.Formula as a numpy function f(*inputs, *gains) -> outputs,
     evaluating the steps in order (each step lambdified on its own, so the intermediates are
-    the printed ones) with the printed C's operations. Cached on the formula."""
+    the printed ones) with the printed C's operations. Cached on the formula. ``functions``:
+    the undefined functions the steps call (name -> numpy function), as lambdify's."""
     if not formula._fns:
         known = list(formula.inputs) + list(formula.gains) + [c for c, _ in formula.constants]
         for name, expr in formula.steps:
             free = expr.free_symbols - set(known)
             if free:  # pragma: no cover - a formula definition bug
                 raise AssertionError(f"{formula.name}: {name} uses undefined {free}")
-            formula._fns.append((name, tuple(known), lambdify(tuple(known), expr)))
+            formula._fns.append((name, tuple(known), lambdify(tuple(known), expr, functions=functions)))
             known.append(name)
     fns = formula._fns
     n_in = len(formula.inputs) + len(formula.gains)

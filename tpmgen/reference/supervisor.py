@@ -18,6 +18,20 @@ from tpmgen.symbolic.supervisor import FAULT_VALUES as F
 N_ACTUATORS = 3
 
 
+def flow_check_functions(rig, formulas=None):
+    """The flow check's formulas (tpmgen.symbolic.supervisor_flow) as numpy functions:
+    (supervisor_flow, supervisor_opening), the subsonic flow as the plant's own block."""
+    from tpmgen.model.formulas import flow_subsonic_block
+    from tpmgen.model.numeric import block_function
+    from tpmgen.symbolic import pneumatics as sp_pn
+
+    formulas = formulas or ss.supervisor_formulas(rig)
+    subsonic = block_function(flow_subsonic_block(rig))
+    flow = formula_function(formulas["supervisor_flow"],
+                            functions={sp_pn.flow_subsonic_fn.__name__: lambda p: subsonic(p)[0]})
+    return flow, formula_function(formulas["supervisor_opening"])
+
+
 class Supervisor:
     """The supervisor of one reference controller; ``reset()`` clears the fault."""
 
@@ -26,8 +40,7 @@ class Supervisor:
         self.lim = ss.limit_values(rig)
         formulas = ss.supervisor_formulas(rig)
         self._motion = formula_function(formulas["supervisor_motion"])
-        self._flow = formula_function(formulas["supervisor_flow"])
-        self._opening = formula_function(formulas["supervisor_opening"])
+        self._flow, self._opening = flow_check_functions(rig, formulas)
         va = rig.valve
         self.v_centre, self.v_min, self.v_max = va.voltage_centre_v, va.voltage_min_v, va.voltage_max_v
         self.stroke = rig.geometry.stroke_m

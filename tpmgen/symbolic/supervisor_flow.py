@@ -110,8 +110,12 @@ def supervisor_flow(k_value: float = 1.4) -> sc.Formula:
     """One actuator's pressures against the chamber model (eq 20-23): the opening u^ they
     imply, its low-passed deviation from the command's range [u_lo, u_hi] and its bound.
     ``k_value``: the rig's ratio of specific heats, a number (eq 21's constants then are numbers too)."""
+    kk = sp.Float(k_value)
+
     def _flow(ratio):
-        return pn.flow_function(ratio, sp.Float(k_value))
+        # The subsonic branch as the call of the plant's own block (tpm__flow_subsonic_expr):
+        # one expm1 and one log1p per evaluation, where the inline expression prints each twice.
+        return pn.opaque_subsonic(pn.flow_function(ratio, kk), kk)
 
     steps = (
         (x_mid, (x_meas + x_prev) / 2),

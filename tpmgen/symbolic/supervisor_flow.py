@@ -66,7 +66,8 @@ volts = _sym("V_cmd")
 x_mid, v_mid = _sym("x_mid"), _sym("v_mid")
 pa_mid, pb_mid = _sym("P_a_mid"), _sym("P_b_mid")
 n_a, n_b = _sym("n_a"), _sym("n_b")
-phi_a, phi_b = _sym("phi_a"), _sym("phi_b")
+p_fill, p_exh = _sym("P_fill"), _sym("P_exh")
+phi_fill, phi_exh = _sym("phi_fill"), _sym("phi_exh")
 u_hat = _sym("u_hat")
 lo_wide, hi_wide = _sym("u_lo_wide"), _sym("u_hi_wide")
 phi_sum = _sym("phi_sum")
@@ -124,14 +125,15 @@ def supervisor_flow(k_value: float = 1.4) -> sc.Formula:
         (pb_mid, (p_b + p_b_prev) / 2),
         (n_a, (x_mid + dead_length) / kappa * (p_a - p_a_prev) / sc.T + v_mid * pa_mid),
         (n_b, (stroke - x_mid + dead_length) / kappa * (p_b - p_b_prev) / sc.T - v_mid * pb_mid),
-        # eq 22-23: u > 0 fills a from the supply and exhausts b, u < 0 the reverse.
-        (phi_a, sp.Piecewise((p_supply * _flow(pa_mid / p_supply) / sp.sqrt(t_supply), n_a - n_b >= 0),
-                             (pa_mid * _flow(p_exhaust / pa_mid) / sp.sqrt(t_chamber), True))),
-        (phi_b, sp.Piecewise((pb_mid * _flow(p_exhaust / pb_mid) / sp.sqrt(t_chamber), n_a - n_b >= 0),
-                             (p_supply * _flow(pb_mid / p_supply) / sp.sqrt(t_supply), True))),
+        # eq 22-23: u > 0 fills a from the supply and exhausts b, u < 0 the reverse: the
+        # filling chamber's f^ is the supply's flow into it, the exhausting one's its flow out.
+        (p_fill, sp.Piecewise((pa_mid, n_a - n_b >= 0), (pb_mid, True))),
+        (p_exh, sp.Piecewise((pb_mid, n_a - n_b >= 0), (pa_mid, True))),
+        (phi_fill, p_supply * _flow(p_fill / p_supply) / sp.sqrt(t_supply)),
+        (phi_exh, p_exh * _flow(p_exhaust / p_exh) / sp.sqrt(t_chamber)),
         # Where neither path can pass air (a chamber above the supply, the other at the exhaust)
         # the floor keeps u^ finite and widens the bound: the check is blind there.
-        (phi_sum, sp.Max(phi_a + phi_b, phi_floor)),
+        (phi_sum, sp.Max(phi_fill + phi_exh, phi_floor)),
         (u_hat, (n_a - n_b) / (gain_full * phi_sum)),
         # The flow's gain is known within a factor 1 + c_gain (the supply, the chambers' dead
         # volume): the range of g u over g in [1 / (1 + c), 1 + c].

@@ -31,7 +31,7 @@ void tpm__latch_fault(tpm_controller *ctrl, int32_t fault, int32_t actuator);
 void tpm__safe_output(tpm_real volts[3]);
 void tpm__supervisor_flow_reset(tpm_controller *ctrl);
 /* The STOP's planned stop (tpm_trajectory.c): p, v, a, j at t in [0, D] (t clamped). */
-void tpm__ramp_state(const tpm_motion *motion, tpm_real t, tpm_real cart[4][3]);
+void tpm__ramp_state(const tpm_motion *motion, tpm_real t_s, tpm_real cart[4][3]);
 int32_t tpm__supervise_inputs(tpm_controller *ctrl, const tpm_real ref[TPM_N_ACTUATORS][4],
                               const tpm_real meas[TPM_N_ACTUATORS][3]);
 int32_t tpm__supervise_state(tpm_controller *ctrl, const tpm_real volts[3]);

@@ -344,23 +344,24 @@ static tpm_real plan_ramp(tpm_motion *motion)
 {
     uint32_t lo = 0u;
     uint32_t hi = 1u;
+    tpm_real duration = 0.0F;
     while ((hi < TPM__RAMP_MAX_PERIODS) &&
            (ramp_passes(motion, (tpm_real)hi * TPM_CONTROL_PERIOD_S) == 0)) {
         lo = hi;
         hi *= 2u;
     }
-    if (ramp_passes(motion, (tpm_real)hi * TPM_CONTROL_PERIOD_S) == 0) {
-        return 0.0F;
-    }
-    while ((hi - lo) > 1u) {
-        const uint32_t mid = lo + ((hi - lo) / 2u);
-        if (ramp_passes(motion, (tpm_real)mid * TPM_CONTROL_PERIOD_S) != 0) {
-            hi = mid;
-        } else {
-            lo = mid;
+    if (ramp_passes(motion, (tpm_real)hi * TPM_CONTROL_PERIOD_S) != 0) {
+        while ((hi - lo) > 1u) {
+            const uint32_t mid = lo + ((hi - lo) / 2u);
+            if (ramp_passes(motion, (tpm_real)mid * TPM_CONTROL_PERIOD_S) != 0) {
+                hi = mid;
+            } else {
+                lo = mid;
+            }
         }
+        duration = (tpm_real)hi * TPM_CONTROL_PERIOD_S;
     }
-    return (tpm_real)hi * TPM_CONTROL_PERIOD_S;
+    return duration;
 }
 
 /* The stop ramp from the executing segment i at its state cart (p, v, a): the path fraction,

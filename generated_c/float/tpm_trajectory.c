@@ -33,9 +33,10 @@ static void segment_state(const tpm_real p0[3], const tpm_real d[3], tpm_real du
     }
 }
 
-void tpm__ramp_state(const tpm_motion *motion, tpm_real t, tpm_real cart[4][3])
+void tpm__ramp_state(const tpm_motion *motion, tpm_real t_s, tpm_real cart[4][3])
 {
     tpm_real out[12];
+    tpm_real t = t_s;
     int r;
     int c;
     if (t < 0.0F) {
@@ -141,6 +142,8 @@ tpm_status tpm_motion_step(tpm_motion *motion, tpm_real cart[4][3],
             motion->segment_offset_s = 0.0F;
             motion->segment_ticks = 0u;
         }
+    } else {
+        /* At rest: no clock of a segment to advance. */
     }
     return status;
 }

@@ -11,6 +11,10 @@ from dataclasses import dataclass
 
 from tpmgen.controller_config import LAWS
 
+# tpmgen.symbolic.supervisor_flow.FLOW_WINDOW (this module stays free of sympy; the supervisor's
+# tests hold the two equal).
+_FLOW_WINDOW = 5
+
 # Status codes of every public function.
 STATUS_CODES = (
     ("TPM_OK", 0, "success"),
@@ -314,6 +318,13 @@ STRUCTS: tuple[Struct, ...] = (
         Field("watchdog_armed", "i32", (), "", "1 once tpm_controller_tick was called"),
         Field("link_steps", "u32", (), "", "steps since the last command-link activity"),
         Field("link_armed", "i32", (), "", "1 once tpm_controller_link_alive was called"),
+        Field("u_lo_hist", "real", ("TPM_N_ACTUATORS", _FLOW_WINDOW), "1", "lowest valve opening of each of the "
+              "latest commands (newest first)"),
+        Field("u_hi_hist", "real", ("TPM_N_ACTUATORS", _FLOW_WINDOW), "1", "highest valve opening of each of the "
+              "latest commands (newest first)"),
+        Field("flow_dev", "real", ("TPM_N_ACTUATORS",), "1", "low-passed deviation of the pressures' opening from "
+              "the commands' range"),
+        Field("flow_steps", "u32", ("TPM_N_ACTUATORS",), "", "samples in a row of that deviation beyond its bound"),
     )),
     Struct("tpm_controller", "State of one controller for the three actuators.", (
         Field("gains", "tpm_gains", (), "", "the gains in use: the caller's, with the SMC's own estimate gains in "
@@ -358,6 +369,13 @@ STRUCTS: tuple[Struct, ...] = (
         Field("epoch", "u32", (), "", "link epoch given at init: messages of another epoch are refused"),
         Field("tail_m", "real", (3,), "m", "end point of the last queued segment (where the next one starts)"),
         Field("hold_m", "real", (3,), "m", "where the platform rests while the queue is empty"),
+        Field("ramp_active", "i32", (), "", "1 while a STOP's planned stop runs (before any queued segment)"),
+        Field("ramp_start_m", "real", (3,), "m", "the stopped segment's start: the ramp is ramp_start_m + sigma(t) "
+              "ramp_delta_m"),
+        Field("ramp_delta_m", "real", (3,), "m", "the stopped segment's displacement"),
+        Field("ramp_sigma", "real", (3,), "1, 1/s, 1/s^2", "the path fraction, its rate and acceleration at the STOP"),
+        Field("ramp_duration_s", "real", (), "s", "the ramp's duration"),
+        Field("ramp_ticks", "u32", (), "", "periods into the ramp"),
         Field("t_in_segment_s", "real", (), "s", "time into the executing segment: segment_offset_s plus "
               "segment_ticks periods"),
         Field("time_s", "real", (), "s", "periods stepped times the period (ticks times the period, not a sum)"),

@@ -84,6 +84,36 @@ ORACLE_TESTS = (
     "tests/test_linearization.py",
     "tests/test_plant.py",
 )
+# The pool of the per-mutant selection (--select coverage, the default): the Python-only test
+# modules of the model, each run once unmutated under coverage.py; a mutant then runs those
+# that execute its statement, fastest first, until one fails.
+POOL_EXTRA = (
+    "tests/test_compensator.py",
+    "tests/test_smooth_law.py",
+    "tests/test_twin_spool.py",
+    "tests/test_twin_leakage.py",
+    "tests/test_twin_null_leakage.py",
+    "tests/test_twin_latency.py",
+    "tests/test_twin_sensors.py",
+    "tests/test_twin_coupling.py",
+    "tests/test_twin_friction.py",
+    "tests/test_twin_supply.py",
+    "tests/test_twin_tubes.py",
+)
+
+
+def selection_pool() -> list[str]:
+    """tests/oracles/ and tests/test_oracle_*.py (but vision's, which reach no mutable file),
+    PYTHON_TESTS' modules, POOL_EXTRA: every test module that exists, once, in a fixed order."""
+    out: list[str] = []
+    for entry in (*sorted(str(p.relative_to(REPO)) for p in (REPO / "tests" / "oracles").glob("test_*.py")),
+                  *sorted(str(p.relative_to(REPO)) for p in (REPO / "tests").glob("test_oracle_*.py")),
+                  *(t for t in PYTHON_TESTS if t.endswith(".py")), *POOL_EXTRA):
+        if (REPO / entry).is_file() and entry not in out and "vision" not in entry:     # vision: no model line
+            out.append(entry)
+    return out
+
+
 # The one test of these that compares with the C (stale in phase one): left out there.
 PYTHON_DESELECT = ("tests/test_plant.py::test_a_velocity_passing_zero_inside_a_step_is_located",)
 FIRMWARE_TESTS = (
@@ -469,6 +499,18 @@ def _map_cache_path(ws: Workspace) -> Path:
 _COMMITTED: list[str] = []
 
 
+def _coverage_cache_path(ws: Workspace, pool: list[str]) -> Path:
+    """The coverage map's cache (build/, not tracked), named by the digest of the package,
+    the tests, the worker and the pool."""
+    h = hashlib.sha256()
+    for pattern in ("tpmgen/**/*.py", "tests/**/*.py", "conftest.py", "scripts/mutate_worker.py"):
+        for p in sorted(ws.root.glob(pattern)):
+            h.update(str(p.relative_to(ws.root)).encode())
+            h.update(p.read_bytes())
+    h.update(json.dumps([pool, PYTHON_DESELECT]).encode())
+    return REPO / "build" / "mutation" / f"covmap-{h.hexdigest()[:16]}.json"
+
+
 def _committed_digest() -> str:
     if not _COMMITTED:
         _COMMITTED.append(_tree_digest(REPO / "generated_c"))
@@ -479,6 +521,7 @@ def run_python_mutants(ws: Workspace, mutants: list[Mutant], args, started: floa
     """The Python mutants in one worker process (scripts/mutate_worker.py): the independent
     tests' dependencies imported once, a baseline run that maps test modules to the lines
     they execute, then one forked child per mutant (``--jobs`` side by side)."""
+    coverage = args.select == "coverage" and not args.map and not args.tests
     job = {
         "mutable_files": [f for f in mutable_files() if f.endswith(".py")],
         "tests": list(args.tests or (PYTHON_TESTS if args.map else ORACLE_TESTS)), "deselect": list(PYTHON_DESELECT),
@@ -487,10 +530,13 @@ def run_python_mutants(ws: Workspace, mutants: list[Mutant], args, started: floa
         "timeout_factor": 3.0, "timeout_floor_s": 60.0,
         "mutants": [],
     }
+    if coverage:
+        job.update(select="coverage", pool=selection_pool(), cov_cache=str(_coverage_cache_path(ws, selection_pool())),
+                   map=False)
     for m in mutants:
         text = (ws.root / m.path).read_text()
         entry = {"id": m.id, "path": m.path, "line": m.line, "source": m.apply(text)}
-        if not args.map and not args.tests:
+        if not args.map and not args.tests and not coverage:
             entry["tests"] = _tests_for(m.path)
         job["mutants"].append(entry)
     job_path, out_path = ws.root / ".mutate-job.json", ws.root / ".mutate-results.jsonl"
@@ -564,6 +610,28 @@ def _status(r: dict) -> str:
 STATUSES = ("mutants", "killed", "broken", "survived", "equivalent", "undecided")
 
 
+def wilson_interval(k: int, n: int, z: float = 1.959963984540054) -> tuple[float, float] | None:
+    """The 95 % Wilson score interval of a binomial proportion k / n (None for n = 0)."""
+    if n <= 0:
+        return None
+    p = k / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z / (1 + z * z / n) * (p * (1 - p) / n + z * z / (4 * n * n)) ** 0.5
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def stratified_order(mutants: list, counts: dict[str, int], seed: int) -> list:
+    """A seeded stratified sample: each package's mutants shuffled with Random(seed, package)
+    and the first ``counts[package]`` taken, so a larger count extends a smaller one (a
+    resumed campaign grows the same sample). Python mutants first, then the templates'."""
+    out = []
+    for package in sorted(counts, key=lambda p: (p == "templates", p)):
+        members = [m for m in mutants if package_of(m.id) == package]
+        random.Random(f"{seed}:{package}").shuffle(members)
+        out += members[:counts[package]]
+    return out
+
+
 def summarise(results: list[dict]) -> dict:
     """Per package: the counts and the score (killed + broken) / (mutants - equivalent -
     undecided)."""
@@ -576,6 +644,8 @@ def summarise(results: list[dict]) -> dict:
     for s in (*by_package.values(), total):
         relevant = s["mutants"] - s["equivalent"] - s["undecided"]
         s["score"] = round((s["killed"] + s["broken"]) / relevant, 4) if relevant else None
+        ci = wilson_interval(s["killed"] + s["broken"], relevant)
+        s["wilson95"] = [round(ci[0], 4), round(ci[1], 4)] if ci else None
     return {"packages": by_package, "total": total}
 
 
@@ -610,8 +680,15 @@ def main(argv=None) -> int:
     ap.add_argument("--map", action="store_true",
                     help="Python mutants: a baseline run of PYTHON_TESTS maps each line to the test modules that execute "
                          "it (a traced run, slow on a loaded machine; cached in build/mutation/)")
+    ap.add_argument("--select", choices=("coverage", "lists"), default="coverage",
+                    help="Python mutants: coverage (default) runs the pool's test modules that execute the mutated "
+                         "statement (coverage.py, computed once per tree and cached in build/mutation/), fastest first; "
+                         "lists runs ORACLE_TESTS and the module's EXTRA_TESTS")
     ap.add_argument("--tests", action="append", default=[], metavar="PATH",
                     help="run these tests on every Python mutant, in this order (no baseline, no line map)")
+    ap.add_argument("--stratify", action="append", default=[], metavar="PACKAGE:N",
+                    help="a stratified sample drawn with --seed: N mutants of PACKAGE (symbolic, model, templates; "
+                         "repeatable); a larger N extends the sample of a smaller one")
     ap.add_argument("--shuffle", action="store_true", help="run the mutants in an order drawn with --seed")
     ap.add_argument("--reverse", action="store_true", help="run the (shuffled) list from its end")
     ap.add_argument("--resume", type=Path, metavar="RECORD", help="keep this record's results, run only the rest")
@@ -637,6 +714,16 @@ def main(argv=None) -> int:
             print(f"mutate: --only: no mutant {missing[0]!r} (see --list)", file=sys.stderr)
             return 2
         mutants = [known[i] for i in args.only]
+    elif args.stratify:
+        counts = {}
+        for entry in args.stratify:
+            package, _, n = entry.partition(":")
+            if package not in ("symbolic", "model", "templates") or not n.isdigit():
+                print(f"mutate: --stratify: got {entry!r}; expected PACKAGE:N with PACKAGE symbolic, model or templates",
+                      file=sys.stderr)
+                return 2
+            counts[package] = int(n)
+        mutants = stratified_order(mutants, counts, args.seed)
     elif args.sample:
         mutants = random.Random(args.seed).sample(mutants, min(args.sample, len(mutants)))
     elif args.shuffle:          # any prefix of the campaign is then a uniform sample of it

@@ -232,6 +232,84 @@ def _statement_lines(text: str) -> dict[int, range]:
     return out
 
 
+# --------------------------------------------------------------------------- the coverage map
+
+
+class _NodeOutcomes:
+    """A pytest plugin: the node ids that failed (or errored) in a run."""
+
+    def __init__(self):
+        self.failed: list[str] = []
+
+    def pytest_runtest_logreport(self, report):
+        if report.failed:
+            self.failed.append(report.nodeid)
+
+    def pytest_collectreport(self, report):
+        if report.failed:
+            self.failed.append(report.nodeid)
+
+
+def _coverage_child(test: str, files: list[str], keep: set[str], deselect, out_path: str) -> None:
+    """In a forked child: the unmutated tree imported anew (as a mutant's child does), one
+    test module run under coverage.py's C tracer; which lines of the mutable files it
+    executed, which of its nodes fail unmutated."""
+    import coverage
+    import pytest
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, 1)
+    os.dup2(devnull, 2)
+    drop_tree_modules(keep)
+    cov = coverage.Coverage(data_file=None, include=files, branch=False, config_file=False)
+    plugin = _NodeOutcomes()
+    cov.start()
+    rc = int(pytest.main(_pytest_args([test], deselect)[1:], plugins=[plugin]))     # no -x: every failure
+    cov.stop()
+    data = cov.get_data()
+    lines = {str(Path(f).relative_to(ROOT)): sorted(data.lines(f) or ()) for f in data.measured_files()}
+    Path(out_path).write_text(json.dumps({"exit": rc, "failed": plugin.failed, "lines": lines}))
+    os._exit(0)
+
+
+def coverage_map(pool: list[str], files: list[str], keep: set[str], deselect, cache: Path | None, log) -> dict:
+    """test module -> {cpu_s, exit, failed, lines}: computed once per tree (cached under
+    build/), one forked child per module; the CPU seconds are the child's own (unmutated,
+    with the tracer), the order in which a mutant's tests run."""
+    if cache is not None and cache.is_file():
+        saved = json.loads(cache.read_text())
+        if saved.get("pool") == pool:
+            return saved["tests"]
+    out: dict[str, dict] = {}
+    tmp = tempfile.mkdtemp(prefix="mutate-cov-")
+    for n, test in enumerate(pool):
+        path = os.path.join(tmp, f"{n}.json")
+        pid = os.fork()
+        if pid == 0:
+            _coverage_child(test, files, keep, deselect, path)
+        _, status, usage = os.wait4(pid, 0)
+        try:
+            r = json.loads(Path(path).read_text())
+        except (OSError, ValueError):
+            r = {"exit": -1, "failed": [f"{test}: the child died (status {status})"], "lines": {}}
+        r["cpu_s"] = round(usage.ru_utime + usage.ru_stime, 2)
+        out[test] = r
+        log.write(json.dumps({"baseline": True, "coverage": test, "exit": 0, "test_exit": r["exit"],
+                              "failed": r["failed"][:20], "cpu_s": r["cpu_s"]}) + "\n")
+    if cache is not None:
+        cache.parent.mkdir(parents=True, exist_ok=True)
+        cache.write_text(json.dumps({"pool": pool, "tests": out}))
+    return out
+
+
+def select_by_coverage(cmap: dict, rel: str, span) -> list[str]:
+    """The test modules that executed a line of the mutated statement, fastest first.
+    A module none of whose tests ran cleanly unmutated is left out (no verdict from it)."""
+    lines = set(span)
+    usable = [t for t, r in cmap.items() if r["exit"] in (0, 1) and not any("::" not in n for n in r["failed"])
+              and lines & set(r["lines"].get(rel, ()))]
+    return sorted(usable, key=lambda t: (cmap[t]["cpu_s"], t))
+
+
 # --------------------------------------------------------------------------- running
 
 
@@ -332,6 +410,17 @@ def main() -> int:
                     importlib.import_module(_module_name(path))
                 except Exception:     # noqa: BLE001 - a module that fails here fails in the child too
                     pass
+    cmap: dict | None = None
+    deselect = list(job["deselect"])
+    if job.get("select") == "coverage":
+        # Per-mutant selection: the test modules of the pool that execute the mutated
+        # statement (coverage.py, once per tree, cached), fastest first; their nodes that
+        # fail unmutated are deselected.
+        cache_path = Path(job["cov_cache"]) if job.get("cov_cache") else None
+        cmap = coverage_map(list(job["pool"]), sorted(files), keep, job["deselect"], cache_path, results)
+        spans = {rel: _statement_lines((ROOT / rel).read_text()) for rel in job["mutable_files"] if rel.endswith(".py")}
+        durations = {t: r["cpu_s"] for t, r in cmap.items()}
+        deselect += sorted({n for r in cmap.values() for n in r["failed"] if "::" in n})
     control_cpu: dict[tuple, float] = {}
     if not job.get("map", True) and job.get("control", True) is True:
         # No baseline: each distinct test list runs once on the unmutated source first (a
@@ -357,10 +446,11 @@ def main() -> int:
     running: dict[int, tuple[dict, float, float, str]] = {}
     queue = list(job["mutants"])
     confirmed: dict[str, bool] = {}
+    running_timeout = [0.0]
     tmp = tempfile.mkdtemp(prefix="mutate-child-")
 
     def finish(pid, usage, status_override=None):
-        mutant, started, _, out = running.pop(pid)
+        mutant, started, running_timeout[0], out = running.pop(pid)
         try:
             r = json.loads(Path(out).read_text())
         except (OSError, ValueError):
@@ -375,7 +465,7 @@ def main() -> int:
                 cout = os.path.join(tmp, "control.json")
                 cpid = os.fork()
                 if cpid == 0:
-                    _child(original, [test], job["deselect"], keep, cout)
+                    _child(original, [test], deselect, keep, cout)
                 os.waitpid(cpid, 0)
                 c = json.loads(Path(cout).read_text())
                 confirmed[test] = c["status"] == "survived"
@@ -383,8 +473,8 @@ def main() -> int:
                                           "failed": [c["by"]] if c["by"] else []}) + "\n")
             if not confirmed[test]:
                 r = {"status": "undecided", "by": f"{test} fails unmutated"}
-        if r.get("by") == "timeout" and job.get("timeout_cpu_s"):
-            r = {"status": "undecided", "by": f"CPU timeout ({job['timeout_cpu_s']:.0f} s) before a test failed"}
+        if r.get("by") == "timeout" and (job.get("timeout_cpu_s") or cmap is not None):
+            r = {"status": "undecided", "by": f"CPU timeout ({running_timeout[0]:.0f} s) before a test failed"}
         r.update(id=mutant["id"], seconds=round(time.time() - started, 1),
                  cpu_s=round(usage.ru_utime + usage.ru_stime, 1))
         results.write(json.dumps(r) + "\n")
@@ -399,7 +489,10 @@ def main() -> int:
         while queue and len(running) < jobs:
             m = queue.pop(0)
             path = str(ROOT / m["path"])
-            if job.get("map", True):
+            if cmap is not None:
+                span = spans[m["path"]].get(m["line"], range(m["line"], m["line"] + 1))
+                mods = order = select_by_coverage(cmap, m["path"], span)
+            elif job.get("map", True):
                 span = spans[m["path"]].get(m["line"], range(m["line"], m["line"] + 1))
                 mods = set().union(*(executed.get((path, ln), set()) for ln in span))
                 order = sorted(mods, key=lambda mod: (durations.get(mod, 0.0), mod))
@@ -407,18 +500,19 @@ def main() -> int:
                 mods = order = list(m.get("tests") or job["tests"])
             if not mods:
                 results.write(json.dumps({"id": m["id"], "status": "survived", "seconds": 0.0,
-                                          "by": "", "note": "not executed by any independent test"}) + "\n")
+                                          "by": "", "note": "not executed by any test of the pool" if cmap is not None
+                                          else "not executed by any independent test"}) + "\n")
                 continue
             timeout = floor + factor * (sum(durations.get(mod, 0.0) for mod in order)
                                         + control_cpu.get(tuple(sorted(order)), 0.0))
-            if job.get("timeout_cpu_s"):
+            if job.get("timeout_cpu_s") and cmap is None:
                 timeout = float(job["timeout_cpu_s"])
             out = os.path.join(tmp, f"{len(queue)}-{os.getpid()}.json")
             if os.path.exists(out):
                 os.unlink(out)
             pid = os.fork()
             if pid == 0:
-                _child(m, order, job["deselect"], keep, out)
+                _child(m, order, deselect, keep, out)
             running[pid] = (m, time.time(), timeout, out)
         time.sleep(0.05)
         for pid in list(running):

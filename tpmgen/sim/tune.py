@@ -2,8 +2,9 @@
 
 Experiments of every trial (the generated rig's C loop, ``Firmware.simulate`` with the
 trial's runtime gains): the square and the star on the rig's own plant, and the square on
-``draws`` plants of the envelope. The draws come from SeedSequence([TUNE_STREAM, seed]),
-so they are never the draws of ``tpmgen robustness --envelope`` (SeedSequence(seed)); each
+``draws`` plants of the envelope. The draws come from SeedSequence([seed_lo, seed_hi,
+TUNE_STREAM]) (the seed as two 32-bit words, a fixed width), so they are never the draws of
+``tpmgen robustness --envelope`` (SeedSequence(seed), whose third word is 0); each
 draw's pressure-noise seed comes with it, the nominal runs' from the same sequence.
 
 Objective (lower is better; docs/controller.md, "Tuning"):
@@ -46,7 +47,16 @@ import numpy as np
 
 from tpmgen.errors import InputError, TpmError
 
-TUNE_STREAM = 7_2026          # the first entropy word of the tuning's draws (not robustness's)
+TUNE_STREAM = 7_2026          # the third entropy word of the tuning's draws (robustness's is 0)
+SAMPLER_STREAM = TUNE_STREAM + 1    # the third word of the TPE sampler's seed
+
+
+def seed_entropy(seed: int, stream: int) -> list[int]:
+    """The entropy of one of tune's streams: the seed as exactly two 32-bit words, then the
+    stream's tag. A fixed width, so that no seed's words run into the tag: with
+    [TUNE_STREAM, seed], tune's seed s drew robustness's draws of seed TUNE_STREAM + 2^32 s
+    (numpy concatenates the words and pads the pool with zeros)."""
+    return [int(seed) & 0xFFFF_FFFF, int(seed) >> 32, int(stream)]
 SIGNIFICANT_DIGITS = 5
 FAILED_SCORE = 1e4
 TERM_NOT_FINITE = 1e3
@@ -237,7 +247,7 @@ class Case:
 def cases(env, rig, seed: int, draws: int) -> list[Case]:
     from tpmgen.sim import envelope as ev
 
-    root = np.random.SeedSequence([TUNE_STREAM, int(seed)])
+    root = np.random.SeedSequence(seed_entropy(seed, TUNE_STREAM))
     nominal_seeds = root.generate_state(2, dtype=np.uint64) % (2**62)
     out = [Case("square", "square", int(nominal_seeds[0]), None), Case("star", "star", int(nominal_seeds[1]), None)]
     for i, stream in enumerate(root.spawn(draws)):
@@ -355,7 +365,7 @@ def score(runs: list[dict]) -> dict:
 def _sampler(seed: int, n: int):
     import optuna
 
-    trial_seed = int(np.random.SeedSequence([TUNE_STREAM, int(seed), int(n)]).generate_state(1)[0])
+    trial_seed = int(np.random.SeedSequence([*seed_entropy(seed, SAMPLER_STREAM), int(n)]).generate_state(1)[0])
     return optuna.samplers.TPESampler(seed=trial_seed, n_startup_trials=STARTUP_TRIALS, multivariate=True)
 
 

@@ -499,15 +499,18 @@ def _map_cache_path(ws: Workspace) -> Path:
 _COMMITTED: list[str] = []
 
 
-def _coverage_cache_path(ws: Workspace, pool: list[str]) -> Path:
-    """The coverage map's cache (build/, not tracked), named by the digest of the package,
-    the tests, the worker and the pool."""
+def _coverage_cache_path(ws: Workspace) -> Path:
+    """The coverage map's cache (build/, not tracked), named by the digest of what every test
+    module's run depends on: the package, the conftests and test helpers (not the test
+    modules: each entry carries its own module's digest), the worker, the deselected tests."""
     h = hashlib.sha256()
-    for pattern in ("tpmgen/**/*.py", "tests/**/*.py", "conftest.py", "scripts/mutate_worker.py"):
+    for pattern in ("tpmgen/**/*.py", "tests/**/*.py", "conftest.py", "scripts/mutate_worker.py", "pyproject.toml"):
         for p in sorted(ws.root.glob(pattern)):
+            if p.name.startswith("test_"):
+                continue
             h.update(str(p.relative_to(ws.root)).encode())
             h.update(p.read_bytes())
-    h.update(json.dumps([pool, PYTHON_DESELECT]).encode())
+    h.update(json.dumps(PYTHON_DESELECT).encode())
     return REPO / "build" / "mutation" / f"covmap-{h.hexdigest()[:16]}.json"
 
 
@@ -531,7 +534,7 @@ def run_python_mutants(ws: Workspace, mutants: list[Mutant], args, started: floa
         "mutants": [],
     }
     if coverage:
-        job.update(select="coverage", pool=selection_pool(), cov_cache=str(_coverage_cache_path(ws, selection_pool())),
+        job.update(select="coverage", pool=selection_pool(), cov_cache=str(_coverage_cache_path(ws)),
                    map=False)
     for m in mutants:
         text = (ws.root / m.path).read_text()
@@ -617,7 +620,8 @@ def wilson_interval(k: int, n: int, z: float = 1.959963984540054) -> tuple[float
     p = k / n
     centre = (p + z * z / (2 * n)) / (1 + z * z / n)
     half = z / (1 + z * z / n) * (p * (1 - p) / n + z * z / (4 * n * n)) ** 0.5
-    return max(0.0, centre - half), min(1.0, centre + half)
+    # at k = 0 (k = n) the bound is 0 (1) exactly; the subtraction leaves a rounding residue
+    return (0.0 if k == 0 else max(0.0, centre - half)), (1.0 if k == n else min(1.0, centre + half))
 
 
 def stratified_order(mutants: list, counts: dict[str, int], seed: int) -> list:

@@ -271,17 +271,27 @@ def _coverage_child(test: str, files: list[str], keep: set[str], deselect, out_p
     os._exit(0)
 
 
+def _file_digest(rel: str) -> str:
+    import hashlib
+    return hashlib.sha256((ROOT / rel).read_bytes()).hexdigest()[:16]
+
+
 def coverage_map(pool: list[str], files: list[str], keep: set[str], deselect, cache: Path | None, log) -> dict:
-    """test module -> {cpu_s, exit, failed, lines}: computed once per tree (cached under
-    build/), one forked child per module; the CPU seconds are the child's own (unmutated,
-    with the tracer), the order in which a mutant's tests run."""
+    """test module -> {cpu_s, exit, failed, lines}: computed once per tree (the cache under
+    build/ is named by the digest of the package and the test helpers; an entry is reused
+    while its test module's own digest matches, so a new test module costs only its own
+    run), one forked child per module; the CPU seconds are the child's own (unmutated, with
+    the tracer), the order in which a mutant's tests run."""
+    saved: dict[str, dict] = {}
     if cache is not None and cache.is_file():
-        saved = json.loads(cache.read_text())
-        if saved.get("pool") == pool:
-            return saved["tests"]
+        saved = json.loads(cache.read_text()).get("tests", {})
     out: dict[str, dict] = {}
     tmp = tempfile.mkdtemp(prefix="mutate-cov-")
     for n, test in enumerate(pool):
+        digest = _file_digest(test)
+        if saved.get(test, {}).get("digest") == digest:
+            out[test] = saved[test]
+            continue
         path = os.path.join(tmp, f"{n}.json")
         pid = os.fork()
         if pid == 0:
@@ -292,12 +302,13 @@ def coverage_map(pool: list[str], files: list[str], keep: set[str], deselect, ca
         except (OSError, ValueError):
             r = {"exit": -1, "failed": [f"{test}: the child died (status {status})"], "lines": {}}
         r["cpu_s"] = round(usage.ru_utime + usage.ru_stime, 2)
+        r["digest"] = digest
         out[test] = r
+        if cache is not None:       # after every module: a stopped run keeps what it measured
+            cache.parent.mkdir(parents=True, exist_ok=True)
+            cache.write_text(json.dumps({"tests": {**saved, **out}}))
         log.write(json.dumps({"baseline": True, "coverage": test, "exit": 0, "test_exit": r["exit"],
                               "failed": r["failed"][:20], "cpu_s": r["cpu_s"]}) + "\n")
-    if cache is not None:
-        cache.parent.mkdir(parents=True, exist_ok=True)
-        cache.write_text(json.dumps({"pool": pool, "tests": out}))
     return out
 
 

@@ -627,13 +627,16 @@ def wilson_interval(k: int, n: int, z: float = 1.959963984540054) -> tuple[float
 def stratified_order(mutants: list, counts: dict[str, int], seed: int) -> list:
     """A seeded stratified sample: each package's mutants shuffled with Random(seed, package)
     and the first ``counts[package]`` taken, so a larger count extends a smaller one (a
-    resumed campaign grows the same sample). Python mutants first, then the templates'."""
-    out = []
-    for package in sorted(counts, key=lambda p: (p == "templates", p)):
+    resumed campaign grows the same sample). The Python strata interleaved in proportion (the
+    k-th of n at (k + 1/2) / n), so a campaign stopped early has run a stratified prefix; the
+    templates' after them (one worker runs the Python mutants, then the firmware runs)."""
+    keyed = []
+    for package in sorted(counts):
         members = [m for m in mutants if package_of(m.id) == package]
         random.Random(f"{seed}:{package}").shuffle(members)
-        out += members[:counts[package]]
-    return out
+        members = members[:counts[package]]
+        keyed += [((package == "templates", (k + 0.5) / len(members), package), m) for k, m in enumerate(members)]
+    return [m for _, m in sorted(keyed, key=lambda km: km[0])]
 
 
 def summarise(results: list[dict]) -> dict:

@@ -70,3 +70,11 @@ def test_coverage_selection_takes_the_modules_that_execute_the_statement_fastest
 def test_stratify_rejects_an_unknown_package(mutate, capsys):
     assert mutate.main(["--stratify", "vision:3"]) == 2
     assert "--stratify" in capsys.readouterr().err
+
+
+def test_the_python_strata_are_interleaved_in_proportion(mutate):
+    mutants = mutate.all_mutants()
+    order = mutate.stratified_order(mutants, {"symbolic": 40, "model": 10}, seed=3)
+    for prefix in (10, 25, 50):
+        model = sum(mutate.package_of(m.id) == "model" for m in order[:prefix])
+        assert abs(model - prefix / 5) <= 1, (prefix, model)

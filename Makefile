@@ -6,7 +6,7 @@ TPMGEN := $(VENV)/bin/tpmgen
 STAMP := $(VENV)/.tpmgen-installed
 JOBS ?= 2
 
-.PHONY: demo test setup sysdeps generate clean mutate traceability fuzz prove
+.PHONY: demo test setup sysdeps generate clean mutate mutate-sample traceability fuzz prove
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -42,6 +42,14 @@ clean:
 mutate: setup
 	$(PY) scripts/mutate.py --jobs $(JOBS) --record bench/results/mutation/campaign.json \
 		$(if $(RESUME),--resume bench/results/mutation/campaign.json)
+
+# The seeded stratified sample (docs/mutation.md): one niced process, resumable; a larger
+# count extends the same sample.
+SAMPLE_RECORD ?= bench/results/mutation/campaign-stratified-seed2412.json
+mutate-sample: setup
+	nice -n 19 $(PY) scripts/mutate.py --seed 2412 --stratify symbolic:$(or $(N_SYMBOLIC),120) \
+		--stratify model:$(or $(N_MODEL),40) --stratify templates:$(or $(N_TEMPLATES),10) --jobs 1 \
+		--resume $(SAMPLE_RECORD) --record $(SAMPLE_RECORD)
 
 # docs/traceability.md from the markers in the code and tests; CI checks it with --check.
 traceability: $(STAMP)

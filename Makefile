@@ -49,7 +49,7 @@ SAMPLE_RECORD ?= bench/results/mutation/campaign-stratified-seed2412.json
 mutate-sample: setup
 	nice -n 19 $(PY) scripts/mutate.py --seed 2412 --stratify symbolic:$(or $(N_SYMBOLIC),120) \
 		--stratify model:$(or $(N_MODEL),40) --stratify templates:$(or $(N_TEMPLATES),10) --jobs 1 \
-		--resume $(SAMPLE_RECORD) --record $(SAMPLE_RECORD)
+		$(foreach t,$(LEAVE_OUT),--leave-out $(t)) --resume $(SAMPLE_RECORD) --record $(SAMPLE_RECORD)
 
 # docs/traceability.md from the markers in the code and tests; CI checks it with --check.
 traceability: $(STAMP)

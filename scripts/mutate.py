@@ -102,14 +102,15 @@ POOL_EXTRA = (
 )
 
 
-def selection_pool() -> list[str]:
+def selection_pool(leave_out=()) -> list[str]:
     """tests/oracles/ and tests/test_oracle_*.py (but vision's, which reach no mutable file),
     PYTHON_TESTS' modules, POOL_EXTRA: every test module that exists, once, in a fixed order."""
     out: list[str] = []
     for entry in (*sorted(str(p.relative_to(REPO)) for p in (REPO / "tests" / "oracles").glob("test_*.py")),
                   *sorted(str(p.relative_to(REPO)) for p in (REPO / "tests").glob("test_oracle_*.py")),
                   *(t for t in PYTHON_TESTS if t.endswith(".py")), *POOL_EXTRA):
-        if (REPO / entry).is_file() and entry not in out and "vision" not in entry:     # vision: no model line
+        if (REPO / entry).is_file() and entry not in out and "vision" not in entry \
+                and entry not in leave_out:     # vision's reach no model line
             out.append(entry)
     return out
 
@@ -534,7 +535,7 @@ def run_python_mutants(ws: Workspace, mutants: list[Mutant], args, started: floa
         "mutants": [],
     }
     if coverage:
-        job.update(select="coverage", pool=selection_pool(), cov_cache=str(_coverage_cache_path(ws)),
+        job.update(select="coverage", pool=selection_pool(args.leave_out), cov_cache=str(_coverage_cache_path(ws)),
                    map=False)
     for m in mutants:
         text = (ws.root / m.path).read_text()
@@ -691,6 +692,8 @@ def main(argv=None) -> int:
                     help="Python mutants: coverage (default) runs the pool's test modules that execute the mutated "
                          "statement (coverage.py, computed once per tree and cached in build/mutation/), fastest first; "
                          "lists runs ORACLE_TESTS and the module's EXTRA_TESTS")
+    ap.add_argument("--leave-out", action="append", default=[], metavar="PATH",
+                    help="--select coverage: leave this test module out of the pool (repeatable)")
     ap.add_argument("--tests", action="append", default=[], metavar="PATH",
                     help="run these tests on every Python mutant, in this order (no baseline, no line map)")
     ap.add_argument("--stratify", action="append", default=[], metavar="PACKAGE:N",

@@ -71,6 +71,12 @@ UNEVEN = Compensator(
     sets=4, output_sets=4, shape="gaussian", input_centres=(-1.0, -0.3, 0.4, 1.0), input_widths=(0.3, 0.2, 0.35, 0.25),
     output_centres=(-0.9, -0.2, 0.3, 1.1), output_widths=(0.25, 0.4, 0.15, 0.3), rule_map=(3, 2, 1, 0),
     output_support=(-1.4, 1.6), approximation_bound=0.01)
+# Equal widths at uneven centres: the one crossing of two equal Gaussians, midway, is no
+# other breakpoint here (the even layout's symmetry makes every midpoint one).
+EQUAL_UNEVEN = Compensator(
+    sets=4, output_sets=4, shape="gaussian", input_centres=(-1.0, -0.35, 0.2, 0.9), input_widths=(0.3,) * 4,
+    output_centres=(-1.0, -0.35, 0.2, 0.9), output_widths=(0.3,) * 4, rule_map=(3, 2, 1, 0),
+    output_support=(-1.4, 1.4), approximation_bound=0.01)
 
 
 def centroid_quad(comp: Compensator, k: float) -> float:
@@ -87,7 +93,7 @@ def centroid_quad(comp: Compensator, k: float) -> float:
 
 
 def test_gaussian_centroid_is_the_quadrature_of_max_min():
-    for comp in (EVEN, UNEVEN):
+    for comp in (EVEN, UNEVEN, EQUAL_UNEVEN):
         layout = cm.layout_from_config(comp)
         for k in np.linspace(-1.1, 1.1, 23):
             got = cm.gaussian_centroid(layout, float(k))[0]

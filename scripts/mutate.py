@@ -162,6 +162,11 @@ HANDWRITTEN = (
 
 # Mutants equivalent by construction: id -> reason. Filled from campaigns (docs/mutation.md).
 EQUIVALENT: dict[str, str] = {
+    "tpmgen/symbolic/linearization.py:179:50:1->2":
+        "_extremes_1d's golden-section bracket [x[i-1], x[i+2]] for [x[i-1], x[i+1]] around the grid's best point: "
+        "both hold the same local extremum of the smooth function (a 2001-point grid; the extra cell is 1/2000 of "
+        "the range), 60 golden steps shrink either bracket to 0.618^60 = 3e-13 of its width, and the result is "
+        "min(grid best, search): it differs at most in rounding, far below the bounds' widening (1e-12 relative)",
     "tpmgen/symbolic/compensator.py:68:13:<=-><":
         "FuzzySet.value's support guard x <= left foot as x < left foot: at x = the foot the first "
         "linear piece gives ya + (yb - ya) (x - xa) / (xb - xa) = 0 exactly (fractions), as the guard "

@@ -162,6 +162,10 @@ HANDWRITTEN = (
 
 # Mutants equivalent by construction: id -> reason. Filled from campaigns (docs/mutation.md).
 EQUIVALENT: dict[str, str] = {
+    "tpmgen/model/plant.py:110:38:<-><=":
+        "spool_stroke_limit below -1: the velocity kept unless outward, with velocity <= 0 for < 0: the two differ "
+        "only at velocity == 0, where the original returns the velocity (0.0 or -0.0) and the mutant 0.0: equal "
+        "values (at most the sign of a zero, which the plant's sums and products never turn into another value)",
     "tpmgen/symbolic/linearization.py:179:50:1->2":
         "_extremes_1d's golden-section bracket [x[i-1], x[i+2]] for [x[i-1], x[i+1]] around the grid's best point: "
         "both hold the same local extremum of the smooth function (a 2001-point grid; the extra cell is 1/2000 of "

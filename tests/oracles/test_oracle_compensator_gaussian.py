@@ -71,11 +71,12 @@ UNEVEN = Compensator(
     sets=4, output_sets=4, shape="gaussian", input_centres=(-1.0, -0.3, 0.4, 1.0), input_widths=(0.3, 0.2, 0.35, 0.25),
     output_centres=(-0.9, -0.2, 0.3, 1.1), output_widths=(0.25, 0.4, 0.15, 0.3), rule_map=(3, 2, 1, 0),
     output_support=(-1.4, 1.6), approximation_bound=0.01)
-# Equal widths at uneven centres: the one crossing of two equal Gaussians, midway, is no
-# other breakpoint here (the even layout's symmetry makes every midpoint one).
+# Equal output widths at uneven centres: the one crossing of two equal Gaussians, midway, is
+# no other breakpoint here (the even layout's symmetry makes every midpoint one), and wide
+# inputs fire two neighbours above the outputs' crossing level, so the crossing shapes F.
 EQUAL_UNEVEN = Compensator(
-    sets=4, output_sets=4, shape="gaussian", input_centres=(-1.0, -0.35, 0.2, 0.9), input_widths=(0.3,) * 4,
-    output_centres=(-1.0, -0.35, 0.2, 0.9), output_widths=(0.3,) * 4, rule_map=(3, 2, 1, 0),
+    sets=4, output_sets=4, shape="gaussian", input_centres=(-1.0, -0.35, 0.2, 0.9), input_widths=(0.6,) * 4,
+    output_centres=(-1.0, -0.35, 0.2, 0.9), output_widths=(0.45,) * 4, rule_map=(3, 2, 1, 0),
     output_support=(-1.4, 1.4), approximation_bound=0.01)
 
 

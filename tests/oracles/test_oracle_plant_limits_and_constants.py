@@ -46,3 +46,18 @@ def test_header_constants_are_their_definitions():
     assert rig.sampling.plant_substeps > 1        # a step multiplied by the sub-steps would differ
     assert values["TPM_CONTROL_PERIOD_S"] == pytest.approx(1.0 / rig.sampling.control_rate_hz, rel=1e-12)
     assert math.isfinite(values["TPM_CONSEQUENT_MAX"]) and values["TPM_CONSEQUENT_MAX"] > 0
+
+
+def test_command_queue_holds_the_whole_periods_of_the_longest_latency():
+    """floor(MAX_LATENCY_S rate) whole periods, plus the command being replaced and the one
+    replacing it; counted in exact arithmetic (0.1 s at 200 Hz is 20 periods, though the
+    double product may round either way)."""
+    import dataclasses
+    from fractions import Fraction
+
+    rig = load_rig()
+    latency = Fraction(str(formulas.MAX_LATENCY_S))
+    for rate in (200.0, 1000.0, 50.0, 30.0, 333.0):
+        r = dataclasses.replace(rig, sampling=dataclasses.replace(rig.sampling, control_rate_hz=rate))
+        want = math.floor(latency * Fraction(str(rate))) + 2
+        assert formulas.command_queue_length(r) == want, rate

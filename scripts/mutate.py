@@ -162,6 +162,9 @@ HANDWRITTEN = (
 
 # Mutants equivalent by construction: id -> reason. Filled from campaigns (docs/mutation.md).
 EQUIVALENT: dict[str, str] = {
+    "tpmgen/symbolic/supervisor.py:114:67:1.0->2.0":
+        "stale-reading count with no pressure noise: p = 1.0 as 2.0 when sigma is 0, and the next line returns "
+        "STALE_NEVER for any p >= 0.5, so both give STALE_NEVER",
     "tpmgen/model/plant.py:110:38:<-><=":
         "spool_stroke_limit below -1: the velocity kept unless outward, with velocity <= 0 for < 0: the two differ "
         "only at velocity == 0, where the original returns the velocity (0.0 or -0.0) and the mutant 0.0: equal "

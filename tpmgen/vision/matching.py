@@ -217,7 +217,7 @@ class Matcher:
             self.rotated.append((rot_l, c))
         # the full search's sweep: the rotations' spectra are kept, the frame is transformed once
         self.sweep = SpectralSweep([r for r, _ in self.rotated])
-        if self.space.width > 0 and self.space.height > 0:
+        if self.space.width > 0 and self.space.height > 0 and not feats.ragged:  # locate does not sweep a ragged one
             f = 1 << self.top
             shape = (-(-self.space.height // f), -(-self.space.width // f))
             if shape[0] >= self.sweep.th and shape[1] >= self.sweep.tw:
@@ -234,6 +234,12 @@ class Matcher:
                 return self._checked(self._edge_refined(cand, gray), "track", t_s, gray)
             if not self.fallback:
                 return self._detection(cand, "track", t_s, found=False)
+        if self.features.ragged:
+            # every match would be refused: decided by the template, so the (slow: level 1 for a
+            # texture-only object) sweep is not run
+            det = self._detection(None, "full", t_s)
+            det.quality, det.reason = "uncertain", self._ragged_reason() + "; refused without a search"
+            return det
         cands = self._refined_candidates(gray, self.max_candidates, polish_all=False)
         best = max(cands, key=lambda c: c.score) if cands else None
         second = self._second(best, cands)
@@ -308,6 +314,12 @@ class Matcher:
             k += 1 if hi > lo else -1
         return 1.0 + SCALE_PROBE * k  # at least this far off
 
+    def _ragged_reason(self) -> str:
+        return (f"uncertain: the template's outline is ragged (a mean gap of "
+                f"{self.features.outline_gap_px:.1f} px to its convex hull, where the object looks like "
+                f"the background), so its reference point is not known to 0.2 mm; teach it with an ROI "
+                f"on a distinct feature (--kind patch), or on a background it stands out from")
+
     def _checked(self, cand, mode, t_s, gray, second: _Candidate | None = None) -> Detection:
         """The detection of ``cand``, refused (found False, with a quality and a reason) if the
         score is weak, a distinct second match scores nearly as well, or its scale does not fit
@@ -322,11 +334,7 @@ class Matcher:
             det.quality, det.reason = "weak", f"best score {cand.score:.4f} is below {self.min_score}"
             return det
         if self.features.ragged:
-            det.found, det.quality = False, "uncertain"
-            det.reason = (f"uncertain: the template's outline is ragged (a mean gap of "
-                          f"{self.features.outline_gap_px:.1f} px to its convex hull, where the object looks like "
-                          f"the background), so its reference point is not known to 0.2 mm; teach it with an ROI "
-                          f"on a distinct feature (--kind patch), or on a background it stands out from")
+            det.found, det.quality, det.reason = False, "uncertain", self._ragged_reason()
             return det
         if second is not None and second.score >= self.min_score and second.score >= cand.score - AMBIGUITY_MARGIN:
             u2, v2 = self.space.to_pixel(second.x, second.y)

@@ -41,6 +41,7 @@ class SpectralSweep:
         self._spectra: dict = {}  # (dft rows, dft cols) -> [spectrum or None per template]
         self.cache_bytes = int(cache_bytes)
         self._cached_bytes = 0
+        self.evaluations = 0  # template maps computed so far (a measure of the work done)
 
     def __len__(self) -> int:
         return len(self._zero_mean)
@@ -98,6 +99,7 @@ class SpectralSweep:
         flat = sd <= FLAT_SD * np.sqrt(n)
         inv_sd = np.where(flat, 0.0, 1.0 / np.where(flat, 1.0, sd)).astype(np.float32)
         flags = cv2.DFT_REAL_OUTPUT | cv2.DFT_SCALE
+        self.evaluations += len(ks)
         for i, k in enumerate(ks):
             corr = cv2.idft(cv2.mulSpectrums(spectrum, self._spectrum(k, size), 0, conjB=True), flags=flags)
             np.multiply(corr[:oh, :ow], inv_sd, out=out[i])

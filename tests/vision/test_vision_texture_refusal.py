@@ -33,3 +33,26 @@ def test_texture_only_object_is_refused_without_a_sweep(cell, taught):
     finally:
         m.features = ragged
     assert m.sweep.evaluations >= len(m.angles) > 200
+
+
+def test_cli_locate_refuses_the_texture_only_object(cell, taught, tmp_path, capsys):
+    """`vision locate` on the texture-only object: exit 1, the refusal in the JSON and one line
+    on stderr, no position."""
+    import json
+
+    import cv2
+
+    from tpmgen.cli import main
+
+    sc = taught.sc
+    taught.template.save(tmp_path / "t")
+    cell.calibration.save(str(tmp_path / "cal.json"))
+    cv2.imwrite(str(tmp_path / "one.png"), render(cell, sc, sc.make(-0.03, 0.02, 71.0), np.random.default_rng(4)))
+    rc = main(["vision", "locate", str(tmp_path / "one.png"), "--calib", str(tmp_path / "cal.json"),
+               "--template", str(tmp_path / "t"), "--height-mm", str(taught.placed.obj.height_m * 1e3), "--json"])
+    cap = capsys.readouterr()
+    det = json.loads(cap.out)
+    assert rc == 1 and not det["found"] and det["quality"] == "uncertain" and "ragged" in det["reason"]
+    assert det["x_m"] is None and det["template_kind"] == "object"
+    lines = cap.err.strip().splitlines()
+    assert len(lines) == 1 and "refused" in lines[0] and "uncertain" in lines[0]

@@ -5,8 +5,8 @@ from the same template; without it, this version with and without the robust pol
 
     .venv/bin/python bench/bench_vision_cards_timing.py [--baseline DIR] [--repeats N] [--classes a,b|all]
 
-``--classes all``: every regression scene class but the texture-only one (whose full search
-runs at pyramid level 1 and takes about a second).
+``--classes all``: every regression scene class. A refusal without a position (the texture-only
+class's full search) counts as NaN in the pose difference, which is taken over the others.
 """
 
 import argparse
@@ -31,8 +31,7 @@ ap.add_argument("--baseline", metavar="DIR", help="time the tpmgen package in DI
 ap.add_argument("--repeats", type=int, default=5)
 ap.add_argument("--classes", default="photo-card,striped-belt,photo-bleed")
 args = ap.parse_args()
-names = ([n for n in R.SCENE_CLASSES if n != "same-grey-texture"] if args.classes == "all"
-         else args.classes.split(","))
+names = list(R.SCENE_CLASSES) if args.classes == "all" else args.classes.split(",")
 unknown = [n for n in names if n not in R.ALL_CLASSES]
 if unknown:
     sys.exit(f"--classes: unknown scene class {unknown[0]!r}")
@@ -75,6 +74,10 @@ for name in names:
     line = (f"{name}: median CPU ms full search {a} / {b} {np.median(res[a][0])*1e3:.1f} / {np.median(res[b][0])*1e3:.1f}, "
             f"tracking {np.median(res[a][1])*1e3:.1f} / {np.median(res[b][1])*1e3:.1f}")
     if base is not None:
-        dif = np.abs(np.array(res[a][2], float) - np.array(res[b][2], float))
-        line += f"; largest pose difference {dif[:, :2].max()*1e6:.3f} um, {dif[:, 2].max():.2e} deg"
+        pa, pb = (np.array([[np.nan if v is None else v for v in p] for p in res[k][2]]) for k in (a, b))
+        both = ~(np.isnan(pa).any(axis=1) | np.isnan(pb).any(axis=1))
+        dif = np.abs(pa[both] - pb[both])
+        if both.any():
+            line += f"; largest pose difference {dif[:, :2].max()*1e6:.3f} um, {dif[:, 2].max():.2e} deg"
+        line += f" (over {int(both.sum())} of {len(both)} results; without a position: {a} {int(np.isnan(pa).any(axis=1).sum())}, {b} {int(np.isnan(pb).any(axis=1).sum())})"
     print(line, flush=True)

@@ -33,6 +33,9 @@ def test_texture_only_object_is_refused_without_a_sweep(cell, taught):
     finally:
         m.features = ragged
     assert m.sweep.evaluations >= len(m.angles) > 200
+    # locate_all sweeps (no time target) but reports no match of it as found
+    dets = m.locate_all(frame)
+    assert dets and all(not d.found and d.quality == "uncertain" and "ragged" in d.reason for d in dets)
 
 
 def test_cli_locate_refuses_the_texture_only_object(cell, taught, tmp_path, capsys):

@@ -246,7 +246,8 @@ class Matcher:
         return self._checked(self._edge_refined(best, gray), "full", t_s, gray, second)
 
     def locate_all(self, frame, max_count: int = 10) -> list[Detection]:
-        """Every match scoring at least ``min_score``, best first (distinct objects)."""
+        """Every match scoring at least ``min_score``, best first (distinct objects); each refused
+        as ``uncertain`` (found False) if the template's outline is ragged."""
         gray, t_s = self._gray(frame)
         cands = sorted(self._refined_candidates(gray, 2 * max_count), key=lambda c: -c.score)
         kept: list[_Candidate] = []
@@ -257,7 +258,11 @@ class Matcher:
                 kept.append(c)
             if len(kept) == max_count:
                 break
-        return [self._detection(self._edge_refined(c, gray), "full", t_s) for c in kept]
+        dets = [self._detection(self._edge_refined(c, gray), "full", t_s) for c in kept]
+        if self.features.ragged:  # where each one is, but none is a confident position
+            for det in dets:
+                det.found, det.quality, det.reason = False, "uncertain", self._ragged_reason()
+        return dets
 
     # -- confidence -----------------------------------------------------------------------
     def _distinct(self, a: _Candidate, b: _Candidate) -> bool:

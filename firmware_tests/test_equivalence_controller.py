@@ -12,6 +12,7 @@ from tpmgen.reference import fuzzy as rf
 from tpmgen.reference.controller import BLEND_GAIN, STICTION_GAIN, Controller
 from tpmgen.reference.kinematics import kinematics
 from tpmgen.reference.plant import Plant
+from tpmgen.symbolic.supervisor import limits as supervisor_limits
 from tpmgen.targets.verify_functions import FLOAT_MAP_BOUND_V, float_u_bound, float_volts_bound
 
 
@@ -412,9 +413,13 @@ def test_every_membership_window_matches_the_reference(fw, rig, upper_width):
     # Inside the supervisor's envelope: the tracking bound (5 mm), with the reference's
     # velocity 20 e and acceleration 1000 e adding to S so that |S| passes the 9.9 m/s^2
     # that fill the fuzzy input; pressures that change (a frozen reading with the valve open is a fault);
-    # five sweeps, each from a reset, shorter than the longest saturation run allowed.
+    # sweeps, each from a reset, shorter than the longest saturation run allowed and than the
+    # flow check's first judgement that can latch (FLOW_WINDOW + FLOW_STEPS - 1 samples): the
+    # synthetic open-loop measurements do not follow the chamber model, so it would latch.
+    lim = {m.name: m.value for m in supervisor_limits(rig)}
+    sweep = int(lim["FLOW_WINDOW"] + lim["FLOW_STEPS"] - 1)
     for k, e in enumerate(np.linspace(-0.0049, 0.0049, 241)):
-        if k % 49 == 0:
+        if k % sweep == 0:
             ref_ctrl.reset()
             fw_ctrl.reset()
         meas[:, 0] = q0 - e * np.array([1.0, 0.5, -0.25])

@@ -46,12 +46,14 @@ def run_sequence(ctrl, n=60, seed=5):
 
 @pytest.mark.parametrize("law", LAWS)
 def test_step_shapes_reset_and_bit_identical_repeats(rig, law):
-    a = Controller(rig, law, record=True)
+    # The law alone: the synthetic samples (6 kPa of pressure noise) contradict the chamber
+    # model, so the supervisor's flow check latches on them (its own tests: test_supervisor*.py).
+    a = Controller(rig, law, record=True, supervised=False)
     first = run_sequence(a)
     assert first.shape == (60, 3) and np.all((first >= 0.0) & (first <= 10.0))
     a.reset()
     again = run_sequence(a)
-    b = Controller(rig, law)
+    b = Controller(rig, law, supervised=False)
     other = run_sequence(b)
     assert np.array_equal(first, again) and np.array_equal(first, other)   # bit for bit
     sig = a.signals

@@ -117,11 +117,14 @@ tpm_status tpm_command_decode(const uint8_t msg[], uint32_t n, tpm_command *cmd)
         loop invariant state == PARSE_CRC ==> in_state < 4 && i == 14 + length + in_state;
         loop invariant state == PARSE_DONE ==> i == 18 + length;
         loop invariant state >= PARSE_EPOCH ==>
-                         length == (cmd->kind == TPM__CMD_TYPE_MOVE ? TPM__CMD_MOVE_PAYLOAD_BYTES : 0);
-        loop invariant (state == PARSE_CRC || state == PARSE_DONE) && length > 0 ==> payload == msg + 14;
+                         length == (cmd->kind == TPM__CMD_TYPE_MOVE
+                                    ? TPM__CMD_MOVE_PAYLOAD_BYTES : 0);
+        loop invariant (state == PARSE_CRC || state == PARSE_DONE) && length > 0
+                         ==> payload == msg + 14;
         loop invariant payload == \null || payload == msg + 14;
         loop invariant PARSE_MAGIC0 <= state <= PARSE_DONE;
-        loop assigns i, in_state, length, crc, crc_seen, state, payload, cmd->kind, cmd->epoch, cmd->seq; */
+        loop assigns i, in_state, length, crc, crc_seen, state, payload,
+                     cmd->kind, cmd->epoch, cmd->seq; */
     /* clang-format on */
     for (i = 0u; i < n; ++i) {
         const uint8_t b = msg[i];

@@ -40,7 +40,8 @@ void tpm__zero(tpm_real *values, int n);
 void tpm__latch_fault(tpm_controller *ctrl, int32_t fault, int32_t actuator);
 /*@ requires \valid(volts + (0 .. 2));
     assigns volts[0 .. 2];
-    ensures safe: \forall integer k; 0 <= k < TPM_N_ACTUATORS ==> tpm_eq(volts[k], (tpm_real)TPM_VOLTAGE_CENTRE_V); */
+    ensures safe: \forall integer k; 0 <= k < TPM_N_ACTUATORS
+              ==> tpm_eq(volts[k], (tpm_real)TPM_VOLTAGE_CENTRE_V); */
 void tpm__safe_output(tpm_real volts[3]);
 void tpm__supervisor_flow_reset(tpm_controller *ctrl);
 /* The STOP's planned stop (tpm_trajectory.c): p, v, a, j at t in [0, D] (t clamped). */
@@ -58,7 +59,10 @@ int32_t tpm__supervise_inputs(tpm_controller *ctrl, const tpm_real ref[TPM_N_ACT
     assigns ctrl->supervisor.fault, ctrl->supervisor.fault_actuator, ctrl->supervisor.fault_step;
     ensures kept: \old(ctrl->supervisor.fault) != TPM_FAULT_NONE
                   ==> ctrl->supervisor.fault == \old(ctrl->supervisor.fault);
-    ensures volts_in_range: \result == TPM_FAULT_NONE ==> \forall integer k; 0 <= k < TPM_N_ACTUATORS ==> tpm_le((tpm_real)TPM_VOLTAGE_MIN_V, volts[k]) && tpm_le(volts[k], (tpm_real)TPM_VOLTAGE_MAX_V); */
+    ensures volts_in_range: \result == TPM_FAULT_NONE
+        ==> \forall integer k; 0 <= k < TPM_N_ACTUATORS
+            ==> tpm_le((tpm_real)TPM_VOLTAGE_MIN_V, volts[k])
+            && tpm_le(volts[k], (tpm_real)TPM_VOLTAGE_MAX_V); */
 int32_t tpm__supervise_state(tpm_controller *ctrl, const tpm_real volts[3]);
 /* clang-format on */
 

@@ -260,7 +260,8 @@ int32_t tpm__supervise_state(tpm_controller *ctrl, const tpm_real volts[3])
     /* clang-format off */
     /*@ loop invariant 0 <= i <= TPM_N_ACTUATORS;
         loop invariant ok != 0 ==> \forall integer k; 0 <= k < i
-                         ==> tpm_le((tpm_real)TPM_VOLTAGE_MIN_V, volts[k]) && tpm_le(volts[k], (tpm_real)TPM_VOLTAGE_MAX_V);
+                         ==> tpm_le((tpm_real)TPM_VOLTAGE_MIN_V, volts[k])
+                             && tpm_le(volts[k], (tpm_real)TPM_VOLTAGE_MAX_V);
         loop assigns i, r, ok; */
     /* clang-format on */
     for (i = 0; i < TPM_N_ACTUATORS; ++i) {

@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
+import os
 import sys
-from typing import Any
+import tempfile
+from pathlib import Path
+from typing import Any, Iterator, TextIO
 
 
 def _jsonable(value: Any) -> Any:
@@ -55,3 +59,19 @@ def table(headers: list[str], rows: list[list[Any]], floatfmt: str = "{:.4g}") -
     body = ["  ".join(c.rjust(w) if num else c.ljust(w) for c, w, num in zip(r, widths, numeric))
             for r in cells]
     return "\n".join([line, sep, *body])
+
+
+@contextlib.contextmanager
+def atomic_text_file(path, prefix: str | None = None, suffix: str = "") -> Iterator[TextIO]:
+    """A text file written under a temporary name beside ``path`` and renamed onto it when the
+    block ends without an error: a partial file never takes the name; on an error it is removed."""
+    path = Path(path)
+    parent = path.parent if str(path.parent) else Path(".")
+    fd, tmp = tempfile.mkstemp(prefix=prefix if prefix is not None else f".{path.name}.", suffix=suffix, dir=parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            yield fh
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise

@@ -3,12 +3,11 @@ every other value kept), checked by tpmgen.config before it takes its name."""
 
 from __future__ import annotations
 
-import os
 import re
-import tempfile
 from pathlib import Path
 
 from tpmgen.errors import InputError
+from tpmgen.output import atomic_text_file
 
 
 def _format(values) -> str:
@@ -62,12 +61,6 @@ def write(path, text: str) -> Path:
     parent = p.parent if str(p.parent) else Path(".")
     if not parent.is_dir():
         raise InputError(f"--out: {path}: the directory {parent} does not exist")
-    fd, tmp = tempfile.mkstemp(prefix=".tpmgen-rig-", suffix=".toml", dir=parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        os.replace(tmp, p)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_text_file(p, prefix=".tpmgen-rig-", suffix=".toml") as fh:
+        fh.write(text)
     return p

@@ -15,13 +15,12 @@ Numbers are written with 17 significant digits (doubles round-trip exactly).
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from tpmgen.errors import InputError
+from tpmgen.output import atomic_text_file
 
 AXES = 3
 
@@ -68,16 +67,10 @@ def write(run, path) -> Path:
     parent = path.parent if str(path.parent) else Path(".")
     if not parent.is_dir():
         raise InputError(f"--log: {path}: the directory {parent} does not exist")
-    fd, tmp = tempfile.mkstemp(prefix=".tpmgen-log-", suffix=".csv", dir=parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(",".join(columns()) + "\n")
-            for row in data:
-                fh.write(",".join(f"{v:.17g}" for v in row[:-1]) + f",{int(row[-1])}\n")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_text_file(path, prefix=".tpmgen-log-", suffix=".csv") as fh:
+        fh.write(",".join(columns()) + "\n")
+        for row in data:
+            fh.write(",".join(f"{v:.17g}" for v in row[:-1]) + f",{int(row[-1])}\n")
     return path
 
 

@@ -37,7 +37,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import re
 import time
 from dataclasses import dataclass
@@ -46,6 +45,7 @@ from pathlib import Path
 import numpy as np
 
 from tpmgen.errors import InputError, TpmError
+from tpmgen.output import atomic_text_file
 
 TUNE_STREAM = 7_2026          # the third entropy word of the tuning's draws (robustness's is 0)
 SAMPLER_STREAM = TUNE_STREAM + 1    # the third word of the TPE sampler's seed
@@ -524,10 +524,5 @@ def evaluate(rig, rig_text: str, law: str, gains: dict, all_cases: list, env_sou
 
 
 def _write_atomic(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    with atomic_text_file(path) as fh:
+        fh.write(text)

@@ -53,6 +53,7 @@ from tpmgen import config, trajectory  # noqa: E402
 from tpmgen.benchmark import machine_info  # noqa: E402
 from tpmgen.firmware import Firmware  # noqa: E402
 from tpmgen.sim import chatter as ch  # noqa: E402
+from tpmgen.sim import gain_noise  # noqa: E402
 from tpmgen.sim import envelope as ev  # noqa: E402
 from tpmgen.sim import loop, metrics, robustness, tune  # noqa: E402
 
@@ -187,53 +188,9 @@ def part_floor(rig, laws, reference_laws) -> dict:
 # ------------------------------------------------------------------ gain
 
 
-def _above(h: np.ndarray, ts: float) -> float:
-    """Sum of h^2's part above 20 Hz (Parseval over the DFT of the response h)."""
-    H = np.fft.rfft(h)
-    f = np.fft.rfftfreq(h.size, ts)
-    w = np.where((f == 0) | (f == 1 / (2 * ts)), 1.0, 2.0)   # one-sided weights
-    return float(np.sum(w[f > HF] * np.abs(H[f > HF]) ** 2) / h.size)
-
-
 def chain_from_gains(gains, law: str, T: float, n: int) -> dict:
-    """Impulse responses (n samples) of S to the encoder (per m) and to P_a (per Pa), from
-    the gains alone: eq 53's difference filter, the pressure acceleration (its moving branch,
-    |v| >= v_stick) and its correction blend, e = x_d - x, S = c1 e + c2 e' + e'' (+ the
-    smooth law's integral z, unclamped). A transcription of docs/controller.md, steps 1-3,
-    independent of the generated C; P_b's response is P_a's with the sign changed."""
-    g = gains
-    a = g.filter_pole
-    b = (1.0 - a) / 2.0
-    c0 = 0.0
-    if law == "smc":
-        c1, c2, w, lam, k = g.c1_smc, g.c2_smc, g.w_pa_smc, g.lam_pa_smc, g.k_pa_smc
-    elif law == "ait2fc-stfsmc-smooth":
-        c1, c2, w, lam, k, c0 = g.c1_sm, g.c2_sm, g.w_pa, g.lam_pa, g.k_pa, g.c0_sm
-    else:
-        c1, c2, w, lam, k = g.c1, g.c2, g.w_pa, g.lam_pa, g.k_pa
-    A, M, Kf = g.area_est, g.m_est, g.fv_est
-    out = {}
-    for source in ("encoder", "P_a"):
-        x = np.zeros(n)
-        p = np.zeros(n)
-        (x if source == "encoder" else p)[0] = 1.0
-        s = np.zeros(n)
-        x_prev = v_raw_prev = v_prev = a_raw_prev = a_prev = a_corr = z = 0.0
-        for i in range(n):
-            v_raw = (x[i] - x_prev) / T
-            v = a * v_prev + b * (v_raw + v_raw_prev)
-            a_raw = (v - v_prev) / T
-            acc53 = a * a_prev + b * (a_raw + a_raw_prev)
-            x_prev, v_raw_prev, v_prev, a_raw_prev, a_prev = x[i], v_raw, v, a_raw, acc53
-            a_model = (A * p[i] - Kf * v) / M
-            a_corr = lam * a_corr + (1.0 - lam) * (acc53 - a_model)
-            acc = (1.0 - w) * acc53 + w * (a_model + k * a_corr)
-            z = z + T * c0 * (-x[i])
-            s[i] = c1 * (-x[i]) + c2 * (-v) + (-acc) + z
-        out["S_per_encoder" if source == "encoder" else "S_per_pa"] = s
-    out["gains"] = {"c1": c1, "c2": c2, "c0": c0, "pole": a, "w_pa": w, "lam_pa": lam, "k_pa": k, "A": A, "M": M,
-                    "Kf": Kf}
-    return out
+    """The surface's impulse responses from the gains alone (tpmgen.sim.gain_noise)."""
+    return gain_noise.surface_impulse_responses(gains, law, T, n)
 
 
 def part_gain(rig, laws, horizon: int = 128, instants: int = 24) -> dict:
@@ -294,13 +251,13 @@ def part_gain(rig, laws, horizon: int = 128, instants: int = 24) -> dict:
             src = {}
             for s in parts:
                 h = np.array(resp[c][s])
-                above = np.array([_above(hi, ts) for hi in h])
+                above = np.array([gain_noise.power_above(hi, ts) for hi in h])
                 total = np.sum(h ** 2, axis=1)
                 src[f"{s}_rms_above_20hz"] = float(math.sqrt(var[c] * np.mean(above)))
                 src[f"{s}_rms"] = float(math.sqrt(var[c] * np.mean(total)))
             if chain is not None and c != "P_b":
                 hc = chain["S_per_encoder" if c == "encoder" else "S_per_pa"]
-                src["S_rms_above_20hz_from_gains"] = float(math.sqrt(var[c] * _above(hc, ts)))
+                src["S_rms_above_20hz_from_gains"] = float(math.sqrt(var[c] * gain_noise.power_above(hc, ts)))
                 src["S_rms_from_gains"] = float(math.sqrt(var[c] * np.sum(hc ** 2)))
             row["sources"][c] = src
         v_all = math.sqrt(sum(row["sources"][c]["V_rms_above_20hz"] ** 2 for c in channel))

@@ -45,7 +45,7 @@ def test_band_power_matches_the_chatter_metric_on_white_noise(rig, gains):
     w = rng.standard_normal(40000)
     s = np.convolve(w, h_p)[: w.size]
     rms_above, _ = chatter.high_frequency(s, T)
-    assert rms_above == pytest.approx(np.sqrt(gain_noise._power_above(h_p, T)), rel=0.03)
+    assert rms_above == pytest.approx(np.sqrt(gain_noise.power_above(h_p, T)), rel=0.03)
 
 
 def test_floor_parts(rig, gains):

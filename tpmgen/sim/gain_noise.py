@@ -14,6 +14,7 @@ the jitter's counts^2 q_e^2 when the rig draws encoder jitter)."""
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 
 HIGH_FREQUENCY_HZ = 20.0     # the chatter metric's band (tpmgen.sim.chatter.HIGH_FREQUENCY_HZ)
 RESPONSE_SAMPLES = 256
@@ -25,21 +26,34 @@ def _shared(rig) -> dict[str, float]:
     return {str(k): float(v) for k, v in gain_values(rig).items()}
 
 
-def s_responses(rig, gains: dict[str, float]):
-    """Impulse responses of S (RESPONSE_SAMPLES samples) to the encoder reading (per m) and to
-    P_a (per Pa); P_b's is P_a's with the sign changed."""
+def _gain(gains, name: str) -> float:
+    return float(gains[name] if isinstance(gains, Mapping) else getattr(gains, name))
+
+
+def surface_impulse_responses(gains, law: str, T: float, n: int) -> dict:
+    """Impulse responses (n samples) of S to the encoder reading (per m) and to P_a (per Pa),
+    from the gains alone (a mapping, or a struct with the gains as attributes): eq 53's
+    difference filter, the pressure acceleration (its moving branch, |v| >= v_stick) and its
+    correction blend, e = x_d - x, S = c1 e + c2 e' + e'' (+ the smooth law's integral z,
+    unclamped), with the surface gains of ``law``. A transcription of docs/controller.md, steps
+    1-3, independent of the generated C; P_b's response is P_a's with the sign changed."""
     import numpy as np
 
-    g = _shared(rig) | dict(gains)
-    T = rig.control_period_s
-    a = g["filter_pole"]
+    def g(name):
+        return _gain(gains, name)
+
+    a = g("filter_pole")
     b = (1.0 - a) / 2.0
-    c1, c2, c0 = g["c1_sm"], g["c2_sm"], g["c0_sm"]
-    w, lam, k = g["w_pa"], g["lam_pa"], g["k_pa"]
-    A, M, Kf = g["area_est"], g["m_est"], g["fv_est"]
-    n = RESPONSE_SAMPLES
-    out = []
-    for source in ("encoder", "pressure"):
+    c0 = 0.0
+    if law == "smc":
+        c1, c2, w, lam, k = g("c1_smc"), g("c2_smc"), g("w_pa_smc"), g("lam_pa_smc"), g("k_pa_smc")
+    elif law == "ait2fc-stfsmc-smooth":
+        c1, c2, w, lam, k, c0 = g("c1_sm"), g("c2_sm"), g("w_pa"), g("lam_pa"), g("k_pa"), g("c0_sm")
+    else:
+        c1, c2, w, lam, k = g("c1"), g("c2"), g("w_pa"), g("lam_pa"), g("k_pa")
+    A, M, Kf = g("area_est"), g("m_est"), g("fv_est")
+    out = {}
+    for source in ("encoder", "P_a"):
         x, p = np.zeros(n), np.zeros(n)
         (x if source == "encoder" else p)[0] = 1.0
         s = np.zeros(n)
@@ -55,11 +69,21 @@ def s_responses(rig, gains: dict[str, float]):
             acc = (1.0 - w) * acc53 + w * (a_model + k * a_corr)
             z = z + T * c0 * (-x[i])
             s[i] = c1 * (-x[i]) + c2 * (-v) + (-acc) + z
-        out.append(s)
-    return out[0], out[1]
+        out["S_per_encoder" if source == "encoder" else "S_per_pa"] = s
+    out["gains"] = {"c1": c1, "c2": c2, "c0": c0, "pole": a, "w_pa": w, "lam_pa": lam, "k_pa": k,
+                    "A": A, "M": M, "Kf": Kf}
+    return out
 
 
-def _power_above(h, T: float) -> float:
+def s_responses(rig, gains: dict[str, float]):
+    """Impulse responses of the smooth law's S (RESPONSE_SAMPLES samples) to the encoder
+    reading (per m) and to P_a (per Pa); P_b's is P_a's with the sign changed."""
+    chain = surface_impulse_responses(_shared(rig) | dict(gains), "ait2fc-stfsmc-smooth",
+                                      rig.control_period_s, RESPONSE_SAMPLES)
+    return chain["S_per_encoder"], chain["S_per_pa"]
+
+
+def power_above(h, T: float) -> float:
     """Sum of h^2's share above HIGH_FREQUENCY_HZ (white input of unit variance per sample:
     the output's variance in that band)."""
     import numpy as np
@@ -85,8 +109,8 @@ def s_noise(rig, gains: dict[str, float]) -> dict[str, float]:
     h_e, h_p = s_responses(rig, gains)
     var_e, var_p = sensor_variances(rig)
     T = rig.control_period_s
-    enc = math.sqrt(_power_above(h_e, T) * var_e)
-    prs = math.sqrt(2.0 * _power_above(h_p, T) * var_p)
+    enc = math.sqrt(power_above(h_e, T) * var_e)
+    prs = math.sqrt(2.0 * power_above(h_p, T) * var_p)
     return {"s_encoder_m_per_s2": enc, "s_pressure_m_per_s2": prs, "s_total_m_per_s2": math.hypot(enc, prs)}
 
 

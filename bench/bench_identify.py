@@ -3,8 +3,9 @@ rig drawn at random (another seed than the tests'), noise and latency on.
 
     .venv/bin/python bench/bench_identify.py [--seed S] [--out bench/results/identify/record.json]
 
-Records the wall time of the fit (and per axis: the three axes are fitted jointly, so the time
-divided by three), the log length, and each estimate against the drawn rig's value."""
+Records the wall and CPU time of the fit (and per axis: the three axes are fitted jointly, so
+the time divided by three; the CPU time is the main process's, numpy's threads included), the
+machine's load average at the end, the log length, and each estimate against the drawn rig's value."""
 
 from __future__ import annotations
 
@@ -40,9 +41,9 @@ def main() -> int:
             r = loop.run(trajectory.load(str(spec)), base, plant_rig=true, backend="firmware", seed=args.seed)
             runs[spec.stem] = {"duration_s": r.duration_s, "fault": r.fault, "fault_step": r.fault_step}
             loaded.append(logs.read(logfile.write(r, Path(tmp) / f"{spec.stem}.csv"), base.control_period_s))
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         res = estimate.fit(base, loaded)
-        wall = time.perf_counter() - t0
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     log_s = sum(v["duration_s"] for v in runs.values())
     truth = {k: estimate._nominal(true, k) for k in estimate.ALL_KEYS}
     out = {
@@ -50,6 +51,8 @@ def main() -> int:
         "machine": f"{platform.machine()} {os.cpu_count()} cores, {platform.python_version()}",
         "logs": runs, "log_seconds": log_s, "fit_wall_s": wall, "fit_wall_s_per_axis": wall / 3.0,
         "fit_wall_s_per_axis_per_60s_log": wall / 3.0 * 60.0 / log_s,
+        "fit_cpu_s": cpu, "fit_cpu_s_per_axis_per_60s_log": cpu / 3.0 * 60.0 / log_s,
+        "load_average_at_end": list(os.getloadavg()),
         "fit_nrmse": res.fit_nrmse, "validation_nrmse": res.validation_nrmse, "detail": res.nrmse_detail,
         "warnings": res.warnings,
         "parameters": {k: {"value": v[0].value, "ci95": list(v[0].ci95), "identified": v[0].identified,

@@ -72,6 +72,21 @@ def run_one(seed, scale, windows, max_samples):
     return out
 
 
+# The tolerances: masses and areas 5 %, friction and the valve's frequency 10 %
+# (relative), the latency 0.5 ms (absolute, s).
+TOLERANCES = {"pneumatics.moving_mass_kg": ("relative", 0.05), "valve.full_open_area_m2": ("relative", 0.05),
+              "pneumatics.viscous_friction_n_s_per_m": ("relative", 0.10), "pneumatics.coulomb_friction_n": ("relative", 0.10),
+              "pneumatics.static_friction_n": ("relative", 0.10), "valve.natural_frequency_hz": ("relative", 0.10),
+              "plant.latency_s": ("absolute", 0.5e-3)}
+
+
+def within_tolerance(key, p):
+    kind, tol = TOLERANCES[key]
+    if kind == "absolute":
+        return abs(p["value"] - p["true"]) <= tol
+    return p["relative_error"] is not None and abs(p["relative_error"]) <= tol
+
+
 def summary(paths):
     rows = [json.loads(ln) for p in paths for ln in Path(p).read_text().splitlines() if ln.strip()]
     table = {}
@@ -82,6 +97,11 @@ def summary(paths):
                                        "max_abs_rel_error": 0.0})
             t["n"] += 1
             t["covered"] += p["covered"]
+            if key in TOLERANCES:     # the fit's value; a flagged key's rig file keeps the base rig's (15-40 % off)
+                t["within_tolerance"] = t.get("within_tolerance", 0) + within_tolerance(key, p)
+                t["tolerance"] = list(TOLERANCES[key])
+                if p["identified"]:
+                    t["within_tolerance_identified"] = t.get("within_tolerance_identified", 0) + within_tolerance(key, p)
             t["fisher"] += p.get("covered_fisher", False)
             t["clusters"] += p.get("covered_clusters", False)
             t["jackknife"] += p.get("covered_jackknife", False)

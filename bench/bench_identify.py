@@ -44,6 +44,7 @@ def main() -> int:
         t0, c0 = time.perf_counter(), time.process_time()
         res = estimate.fit(base, loaded)
         wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        print(f"fit: {wall:.1f} s wall, {cpu:.1f} s CPU", file=sys.stderr)
     log_s = sum(v["duration_s"] for v in runs.values())
     truth = {k: estimate._nominal(true, k) for k in estimate.ALL_KEYS}
     out = {
@@ -56,7 +57,7 @@ def main() -> int:
         "fit_nrmse": res.fit_nrmse, "validation_nrmse": res.validation_nrmse, "detail": res.nrmse_detail,
         "warnings": res.warnings,
         "parameters": {k: {"value": v[0].value, "ci95": list(v[0].ci95), "identified": v[0].identified,
-                           "true": truth[k], "relative_error": (v[0].value - truth[k]) / truth[k],
+                           "true": truth[k], "relative_error": (v[0].value - truth[k]) / truth[k] if truth[k] else None,
                            "ci_covers_truth": bool(v[0].ci95[0] <= truth[k] <= v[0].ci95[1])}
                        for k, v in res.parameters.items()},
     }

@@ -3,11 +3,11 @@
     .venv/bin/python bench/twin_report.py [--out bench/results/twin] [--seed 0]
 
 Every run is the generated C closed loop (firmware backend), seed 0, the controller built
-from the rig as shipped (no tuning). Part 1: each law (ait2fc-stfsmc, pid, smc) on the square
-and the star, on the ideal rig (the paper's plant) and on the default rig (the twin). Part 2,
-AIT2FC-STFSMC on the square: each metric against the loop latency (0-10 ms, the rest of the
-plant ideal), the valve's bandwidth 1 / (2 pi tau_v) (at the twin's 5 ms latency) and the
-moving mass per actuator (at the twin's latency). Writes results.json, tables.md and
+from the rig as shipped (no tuning). Part 1: each law (ait2fc-stfsmc, ait2fc-stfsmc-smooth,
+pid, smc) on the square and the star, on the ideal rig (the paper's plant) and on the default
+rig (the twin, every effect on). Part 2, AIT2FC-STFSMC on the square: each metric against the
+loop latency (0-10 ms, the rest of the plant ideal), the spool's natural frequency and the
+payload (both on the twin, every other effect as shipped). Writes results.json, tables.md and
 sensitivity.png into --out.
 """
 
@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import math
 import sys
 import time
 from pathlib import Path
@@ -30,10 +29,10 @@ from tpmgen.benchmark import machine_info  # noqa: E402
 from tpmgen.sim import chatter as ch  # noqa: E402
 from tpmgen.sim import loop, metrics  # noqa: E402
 
-LAWS = ("ait2fc-stfsmc", "pid", "smc")
+LAWS = ("ait2fc-stfsmc", "ait2fc-stfsmc-smooth", "pid", "smc")
 LATENCIES_S = (0.0, 0.001, 0.002, 0.0025, 0.003, 0.004, 0.005, 0.0075, 0.010)
-VALVE_TAUS_S = (0.001, 0.002, 0.003, 0.005, 0.008)
-MASSES_KG = (2.0, 3.0, 3.75, 4.5)
+VALVE_NATURAL_FREQUENCIES_HZ = (50.0, 75.0, 100.0, 150.0, 200.0)
+PAYLOADS_KG = (0.0, 0.5, 1.0, 2.0)
 
 
 def summary(rig, run) -> dict:
@@ -44,6 +43,7 @@ def summary(rig, run) -> dict:
             "max_rms_above_20hz_v": max(c["rms_above_20hz_v"]), "max_reversals_per_s": max(c["reversals_per_s"]),
             "max_total_variation_v_per_s": max(c["total_variation_v_per_s"]),
             "max_longest_saturation_s": max(c["longest_saturation_s"]), "limit_cycle": any(c["limit_cycle"]),
+            "fault": int(run.fault), "fault_time_s": run.fault_step * rig.control_period_s if run.fault else None,
             "wall_s": run.wall_s}
 
 
@@ -51,11 +51,11 @@ def with_(rig, **kw):
     out = rig
     if "latency_s" in kw:
         out = dataclasses.replace(out, plant=dataclasses.replace(out.plant, latency_s=kw["latency_s"]))
-    if "time_constant_s" in kw:
-        out = dataclasses.replace(out, valve=dataclasses.replace(out.valve, time_constant_s=kw["time_constant_s"]))
-    if "moving_mass_kg" in kw:
-        out = dataclasses.replace(out, pneumatics=dataclasses.replace(out.pneumatics,
-                                                                      moving_mass_kg=kw["moving_mass_kg"]))
+    if "natural_frequency_hz" in kw:
+        out = dataclasses.replace(out, valve=dataclasses.replace(out.valve,
+                                                                 natural_frequency_hz=kw["natural_frequency_hz"]))
+    if "payload_kg" in kw:
+        out = dataclasses.replace(out, payload=dataclasses.replace(out.payload, mass_kg=kw["payload_kg"]))
     return dataclasses.replace(out, hash=f"{rig.hash}-{sorted(kw.items())}")
 
 
@@ -79,17 +79,17 @@ def main(argv=None) -> int:
                       f"RMS>20Hz {laws[-1]['max_rms_above_20hz_v']:.3f} V  limit cycle {laws[-1]['limit_cycle']}",
                       file=sys.stderr)
     square = trajectory.builtin("square")
-    sens = {"latency_s": [], "valve_bandwidth_hz": [], "moving_mass_kg": []}
+    sens = {"latency_s": [], "valve_natural_frequency_hz": [], "payload_kg": []}
     for lat in LATENCIES_S:   # the controller is the shipped one; only the plant's latency moves
         r = loop.run(square, ideal, backend="firmware", seed=args.seed, plant_rig=with_(ideal, latency_s=lat))
         sens["latency_s"].append({"value": lat, **summary(ideal, r)})
-    for tau in VALVE_TAUS_S:
-        r = loop.run(square, twin, backend="firmware", seed=args.seed, plant_rig=with_(twin, time_constant_s=tau))
-        sens["valve_bandwidth_hz"].append({"value": 1.0 / (2 * math.pi * tau), "time_constant_s": tau,
-                                           **summary(twin, r)})
-    for mass in MASSES_KG:
-        r = loop.run(square, twin, backend="firmware", seed=args.seed, plant_rig=with_(twin, moving_mass_kg=mass))
-        sens["moving_mass_kg"].append({"value": mass, **summary(twin, r)})
+    for f_n in VALVE_NATURAL_FREQUENCIES_HZ:
+        r = loop.run(square, twin, backend="firmware", seed=args.seed,
+                     plant_rig=with_(twin, natural_frequency_hz=f_n))
+        sens["valve_natural_frequency_hz"].append({"value": f_n, **summary(twin, r)})
+    for mass in PAYLOADS_KG:
+        r = loop.run(square, twin, backend="firmware", seed=args.seed, plant_rig=with_(twin, payload_kg=mass))
+        sens["payload_kg"].append({"value": mass, **summary(twin, r)})
     wall = time.perf_counter() - t0
     result = {"command": "python bench/twin_report.py --out " + args.out, "seed": args.seed,
               "machine": machine_info(), "wall_s": wall, "laws": laws, "sensitivity": sens,
@@ -101,9 +101,14 @@ def main(argv=None) -> int:
     return 0
 
 
+def fault_text(d) -> str:
+    """The supervisor's latched fault and when (0: none); a latched run's RMSE counts the stop."""
+    return "none" if not d["fault"] else f"{d['fault']} at {d['fault_time_s']:.3f} s"
+
+
 def tables(res) -> str:
     lines = ["| law | path | rig | RMSE A / B / C mm | max EE mm | reversals/s (max axis) | TV V/s | RMS > 20 Hz V "
-             "| share > 20 Hz | longest sat s | limit cycle |", "|" + "---|" * 11]
+             "| share > 20 Hz | longest sat s | limit cycle | fault |", "|" + "---|" * 12]
     for d in res["laws"]:
         c = d["chatter"]
         lines.append(f"| {d['law']} | {d['trajectory']} | {d['rig']} | "
@@ -111,19 +116,20 @@ def tables(res) -> str:
                      + f" | {d['max_ee_error_m'] * 1e3:.3f} | {d['max_reversals_per_s']:.1f} | "
                      f"{d['max_total_variation_v_per_s']:.1f} | {d['max_rms_above_20hz_v']:.3f} | "
                      f"{max(c['power_share_above_20hz']):.3f} | {d['max_longest_saturation_s']:.3f} | "
-                     f"{'yes' if d['limit_cycle'] else 'no'} |")
+                     f"{'yes' if d['limit_cycle'] else 'no'} | {fault_text(d)} |")
     lines += ["", "| swept | value | worst-axis RMSE mm | max EE mm | RMS > 20 Hz V | reversals/s | TV V/s "
-              "| longest sat s | limit cycle |", "|" + "---|" * 9]
+              "| longest sat s | limit cycle | fault |", "|" + "---|" * 10]
     labels = {"latency_s": ("latency (ideal plant otherwise)", 1e3, "ms"),
-              "valve_bandwidth_hz": ("valve bandwidth (twin)", 1.0, "Hz"),
-              "moving_mass_kg": ("moving mass per actuator (twin)", 1.0, "kg")}
+              "valve_natural_frequency_hz": ("spool natural frequency (twin)", 1.0, "Hz"),
+              "payload_kg": ("payload (twin)", 1.0, "kg")}
     for key, rows in res["sensitivity"].items():
         label, scale, unit = labels[key]
         for d in rows:
             lines.append(f"| {label} | {d['value'] * scale:.3g} {unit} | {d['worst_axis_rmse_m'] * 1e3:.3f} | "
                          f"{d['max_ee_error_m'] * 1e3:.3f} | {d['max_rms_above_20hz_v']:.3f} | "
                          f"{d['max_reversals_per_s']:.1f} | {d['max_total_variation_v_per_s']:.1f} | "
-                         f"{d['max_longest_saturation_s']:.3f} | {'yes' if d['limit_cycle'] else 'no'} |")
+                         f"{d['max_longest_saturation_s']:.3f} | {'yes' if d['limit_cycle'] else 'no'} | "
+                         f"{fault_text(d)} |")
     return "\n".join(lines) + "\n"
 
 
@@ -135,8 +141,8 @@ def plot(sens, file: Path) -> None:
 
     fig, axes = plt.subplots(2, 3, figsize=(13, 7))
     labels = {"latency_s": ("loop latency, ms (ideal plant otherwise)", 1e3),
-              "valve_bandwidth_hz": ("valve bandwidth 1/(2 pi tau_v), Hz (twin)", 1.0),
-              "moving_mass_kg": ("moving mass per actuator, kg (twin)", 1.0)}
+              "valve_natural_frequency_hz": ("spool natural frequency f_n, Hz (twin)", 1.0),
+              "payload_kg": ("payload at the platform centre, kg (twin)", 1.0)}
     for j, (key, rows) in enumerate(sens.items()):
         label, scale = labels[key]
         x = [d["value"] * scale for d in rows]

@@ -15,7 +15,7 @@ step "build for the host"
 "$TPMGEN" build --target host
 step "verify the firmware against the reference"
 "$TPMGEN" verify --cases 2000
-step "experiment 1: square (paper section 6.1), on the twin (the default rig: one 5 ms sample of loop latency)"
+step "experiment 1: square (paper section 6.1), on the twin (the default rig: latency, spool, friction map, coupling, sensors; docs/twin.md)"
 "$TPMGEN" simulate square --backend firmware --plot "$OUT/figures"
 step "experiment 1 on the paper's ideal plant (--rig ideal)"
 "$TPMGEN" simulate square --backend firmware --rig ideal --plot "$OUT/figures-ideal"

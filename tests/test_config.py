@@ -109,8 +109,9 @@ def test_singular_home_is_rejected(rig_text):
 
 def test_default_toml_is_plain_toml(rig_text):
     data = tomllib.loads(rig_text)
-    assert set(data) == {"rig", "geometry", "pneumatics", "valve", "sensors", "sampling", "controller", "plant"}
-    assert set(tomllib.loads(shipped_rig_text("ideal"))) == set(data) - {"plant"}   # the paper's plant: no effects
+    twin = {"plant", "cylinder", "platform", "payload", "friction", "supply"}     # the twin's effect tables
+    assert set(data) == {"rig", "geometry", "pneumatics", "valve", "sensors", "sampling", "controller"} | twin
+    assert set(tomllib.loads(shipped_rig_text("ideal"))) == set(data) - twin   # the paper's plant: no effects
 
 
 def test_keys_added_later_default_to_the_value_they_replaced(rig_text):

@@ -50,9 +50,10 @@ def test_the_formulas_of_the_docs(rigs):
 def test_default_rig_gives_the_documented_design(rigs):
     der = gd.derive(rigs[0], "bandwidth")
     assert der.loop_delay_s == pytest.approx(0.0145, abs=1e-12)
-    assert round(der.crossover_rad_s, 1) == 36.1 and round(der.g_mid_m_per_s3) == 3631
+    # G follows the sliders' own 2.3 kg (the twin's platform is coupled, not lumped into them)
+    assert round(der.crossover_rad_s, 1) == 36.1 and round(der.g_mid_m_per_s3) == 4737
     assert (der.gains["c1_sm"], der.gains["c2_sm"], der.gains["c0_sm"]) == (977.96, 54.165, 5885.8)
-    assert (der.gains["g_u_sm"], der.gains["M2_sm"], der.gains["z_max_sm"]) == (0.13667, 15759.0, 5.0283)
+    assert (der.gains["g_u_sm"], der.gains["M2_sm"], der.gains["z_max_sm"]) == (0.10478, 20555.0, 6.5587)
 
 
 def test_another_bore_stroke_and_latency_give_other_gains(rigs):

@@ -19,7 +19,9 @@ TRUE = {"piston": 2.6e-11, "atmosphere": 3.0e-12, "null": 1.12e-10, "dead": 0.02
 def rest_logs(tmp_path_factory):
     from tpmgen.sim import logfile, loop
 
-    base = config.load_rig()
+    from test_identify import identify_base   # the twin the identified model describes
+
+    base = identify_base()
     true = dataclasses.replace(
         base, cylinder=dataclasses.replace(base.cylinder, piston_leak_kg_per_s_pa=TRUE["piston"],
                                            atmosphere_leak_kg_per_s_pa=TRUE["atmosphere"]),

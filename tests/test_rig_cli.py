@@ -162,7 +162,7 @@ def test_rig_show_text_has_units_and_derived(capsys):
         assert name in out
     # Units column: the link length row carries "m", the mass row "kg".
     row = next(line for line in out.splitlines() if line.startswith("pneumatics.moving_mass_kg"))
-    assert row.split()[1:3] == ["3", "kg"]
+    assert row.split()[1:3] == ["2.3", "kg"]
 
 
 def _env():

@@ -236,17 +236,18 @@ def test_ideal_plant_valve_command_keeps_the_tuning_limit_on_held_out_seeds(rig,
 
 def test_firmware_backend_runs_the_rigs_own_firmware(short_path):
     """A rig with other controller values gets firmware rendered from it (cached by its
-    hash), not the checkout's default build: both backends agree on it."""
+    hash), not the checkout's default build: both backends agree on it. On the ideal rig: the
+    twin's coupled reference plant would cost minutes and tests nothing more here."""
     import re
 
-    text, n = re.subn(r"^c2_per_s = \S+", "c2_per_s = 7.5", config.default_rig_text(), count=1, flags=re.M)
+    text, n = re.subn(r"^c2_per_s = \S+", "c2_per_s = 7.5", config.shipped_rig_text("ideal"), count=1, flags=re.M)
     assert n == 1
     other = config.parse_rig(text, "<other gains>")
     a = loop.run(short_path, other, controller="ait2fc-stfsmc", backend="firmware", seed=3)
     b = loop.run(short_path, other, controller="ait2fc-stfsmc", backend="reference", seed=3)
     assert np.max(np.abs(a.state[..., 0] - b.state[..., 0])) <= 1e-9
-    default = loop.run(short_path, config.load_rig(), controller="ait2fc-stfsmc", backend="firmware", seed=3)
-    assert np.max(np.abs(default.state[..., 0] - a.state[..., 0])) > 1e-7
+    shipped = loop.run(short_path, config.load_rig("ideal"), controller="ait2fc-stfsmc", backend="firmware", seed=3)
+    assert np.max(np.abs(shipped.state[..., 0] - a.state[..., 0])) > 1e-7
 
 
 def test_a_cached_rendering_belongs_to_the_generator_that_made_it(tmp_path, monkeypatch):

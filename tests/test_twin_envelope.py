@@ -132,10 +132,12 @@ def test_envelope_files_that_never_end_or_nest_too_deep_exit_2(tmp_path, capsys,
     assert len(err) == 1 and str(path) in err[0]
 
 
-def test_a_draw_reports_the_fault_the_supervisor_latched(rig, short_path):
+def test_a_draw_reports_the_fault_the_supervisor_latched(short_path):
     """A plant the supervisor trips on (a supply barely above the exhaust: the pistons cannot
     follow) shows as a fault in the draw's record and the sweep's count, and the same fault
-    comes back from the reference backend."""
+    comes back from the reference backend. On the ideal rig: the twin's coupled reference
+    plant costs 3x the time and the record's path is the same."""
+    rig = config.load_rig("ideal")
     env = parse('[ranges]\n"pneumatics.supply_pressure_pa" = [1.05e5, 1.06e5]\n', rig)
     res = robustness.sweep_envelope(rig, short_path, env, runs=1, jobs=1, seed=0, controller="pid")
     d = res["draws"][0]

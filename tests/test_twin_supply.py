@@ -96,24 +96,33 @@ def test_plant_supply_droops_with_the_draw_and_holds_when_closed(drooping):
 
 
 def test_supply_keys_are_checked():
-    base = config.shipped_rig_text("default")
-    for bad, key in (("regulator_conductance_kg_per_s_pa = -1e-7", "supply.regulator_conductance_kg_per_s_pa"),
-                     ("line_volume_m3 = 0.0", "supply.line_volume_m3"), ("volume = 1.0", "supply.volume")):
-        with pytest.raises(ConfigError) as exc:
-            config.parse_rig(base + f"\n[supply]\n{bad}\n", "rig.toml")
-        assert key in str(exc.value) and "rig.toml" in str(exc.value)
+    """A bad value or an unknown key in [supply], set in the default rig's own table (it has
+    one: the droop is on there) and in a rig that adds the table."""
+    from rigtext import drop_table, edit_rig
+
+    with_table = config.shipped_rig_text("default")
+    assert "[supply]" in with_table
+    for base in (with_table, drop_table(with_table, "supply")):
+        for bad, key in ((("regulator_conductance_kg_per_s_pa", "-1e-7"), "supply.regulator_conductance_kg_per_s_pa"),
+                         (("line_volume_m3", "0.0"), "supply.line_volume_m3"), (("volume", "1.0"), "supply.volume")):
+            with pytest.raises(ConfigError) as exc:
+                config.parse_rig(edit_rig(base, "supply", *bad), "rig.toml")
+            assert key in str(exc.value) and "rig.toml" in str(exc.value)
 
 
 @pytest.mark.oracle("b:plant_sensor_filter_expr", by="analytic first-order step response")
 def test_pressure_sensor_lag_is_the_first_order_response(rig):
     """sensors.pressure_bandwidth_hz: a step of the chamber pressure reaches the reading as
-    1 - exp(-2 pi f t) (noise off, the valve closed, no null leakage: the chamber stays put)."""
+    1 - exp(-2 pi f t) (noise off, the valve closed, no null leakage and no seal leakage: the
+    chamber stays put); the reading adds the rig's zero-point offset to the lagged pressure."""
     from tpmgen.reference.plant import Plant
 
     f = 40.0
     lagged = dataclasses.replace(rig, sensors=dataclasses.replace(rig.sensors, pressure_bandwidth_hz=f),
                                  valve=dataclasses.replace(rig.valve, null_leakage_kg_per_s_pa=0.0),
-                                 plant=dataclasses.replace(rig.plant, latency_s=0.0))
+                                 cylinder=dataclasses.replace(rig.cylinder, piston_leak_kg_per_s_pa=0.0,
+                                                              atmosphere_leak_kg_per_s_pa=0.0),
+                                 plant=dataclasses.replace(rig.plant, latency_s=0.0), hash=f"{rig.hash}-lag40")
     plant = Plant(lagged, noise=False, pistons_m=[0.25] * 3)
     rest = plant.state[0, 2]
     plant.state[:, 2] = rest + 0.5 * rig.pneumatics.static_friction_n / rig.piston_area_m2   # held by K_s
@@ -123,7 +132,7 @@ def test_pressure_sensor_lag_is_the_first_order_response(rig):
         want = rest + step * (1 - math.exp(-2 * math.pi * f * n * rig.control_period_s))
         assert plant.sensed_pa[0][0] == pytest.approx(want, rel=1e-12)
         res = rig.sensors.pressure_resolution_pa
-        assert abs(plant.measure()[0, 1] - want) <= res
+        assert abs(plant.measure()[0, 1] - (want + lagged.sensors.pressure_offset_pa)) <= res
     assert plant.state[0, 1] == 0.0                   # stuck: the chamber pressure did not move
 
 
@@ -151,6 +160,7 @@ def test_sample_timing_jitter_reads_the_state_of_an_earlier_substep(rig):
         seen = before[plant.substeps - 1 - lag]
         for i in range(3):
             assert meas[i, 0] == plant._encoder(seen[i][0])
-            assert meas[i, 1] == plant._pressure(seen[i][1])
+            # the sub-step's sensed pressure (lagged when the rig's sensors lag) plus its zero offset
+            assert meas[i, 1] == plant._pressure(seen[i][1] + jittery.sensors.pressure_offset_pa)
     assert before[-1][0][0] == plant.state[0, 0]       # the last slot is the period's end
     assert 0 < np.mean(lags) < 6 and max(lags) > 2      # |n| sigma / h: mean 2.4 sub-steps

@@ -12,32 +12,36 @@ import numpy as np
 import pytest
 
 from tpmgen.model import formulas as model_blocks
-from tpmgen.config import load_rig
+from tpmgen.config import load_rig, parse_rig
 from tpmgen.reference.plant import Plant, initial_state
 from tpmgen.model import numeric
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from test_pneumatics import _eq20, _random_states  # noqa: E402  (eq 20-24 typed from the paper)
+from rigtext import default_with_only  # noqa: E402
 
 RIG = load_rig()
 VA = RIG.valve
+# eq 20-24 with the default rig's valve (second-order spool, null leakage) and seal leakage:
+# the plant the eq 20 check below describes (tests/rigtext.py names the effects).
+EQ20_RIG = parse_rig(default_with_only("latency", "spool", "null_leakage", "cylinder_leakage"), "eq20-valve-leakage.toml")
 
 
 def _blocks():
     return {b.name: b for b in model_blocks.all_blocks(RIG)}
 
 
-def _half_span(volts):
-    return (VA.voltage_max_v - VA.voltage_centre_v) if volts >= VA.voltage_centre_v else (VA.voltage_centre_v - VA.voltage_min_v)
+def _half_span(volts, va=VA):
+    return (va.voltage_max_v - va.voltage_centre_v) if volts >= va.voltage_centre_v else (va.voltage_centre_v - va.voltage_min_v)
 
 
-def _dead_zone_fraction():
-    return VA.dead_zone_v / min(VA.voltage_max_v - VA.voltage_centre_v, VA.voltage_centre_v - VA.voltage_min_v)
+def _dead_zone_fraction(va=VA):
+    return va.dead_zone_v / min(va.voltage_max_v - va.voltage_centre_v, va.voltage_centre_v - va.voltage_min_v)
 
 
-def _opening(spool):
+def _opening(spool, va=VA):
     """docs/model.md: zero inside the overlap |s| <= d, then linear to +-1."""
-    d = _dead_zone_fraction()
+    d = _dead_zone_fraction(va)
     return math.copysign(max(0.0, abs(spool) - d) / (1.0 - d), spool)
 
 
@@ -45,13 +49,18 @@ def _opening(spool):
 def test_plant_rates_are_eq20_through_the_valve_and_the_spool_lag():
     """The simulated actuator's five rates in its own friction mode: eq 20-24 (typed from the
     paper in tests/test_pneumatics.py) at the opening the spool gives through the dead zone,
-    and the spool's first-order lag (s_cmd(V) - s)/tau."""
-    plant = Plant(RIG, noise=False)
-    X, _ = _random_states(RIG, 600, seed=41)
+    and the spool's first-order lag (s_cmd(V) - s)/tau or the twin's second-order spool. Run on
+    the rig with exactly the effects this describes: the default rig's valve (spool, null
+    leakage) and seal leakage on eq 20-24, with eq 24's constant friction (the default's friction
+    map is checked in tests/test_twin_friction.py) and a fixed moving mass."""
+    rig = EQ20_RIG
+    va = rig.valve
+    plant = Plant(rig, noise=False)
+    X, _ = _random_states(rig, 600, seed=41)
     rng = np.random.default_rng(4)
     X[:60, 1] = 0.0                                     # stuck and breakaway states
     spools = rng.uniform(-1.0, 1.0, len(X))
-    spools[:40] = rng.uniform(-1, 1, 40) * _dead_zone_fraction()   # inside the overlap
+    spools[:40] = rng.uniform(-1, 1, 40) * _dead_zone_fraction(va)   # inside the overlap
     volts = rng.uniform(-0.5, 10.5, len(X))
     worst = 0.0
     for x, s, v in zip(X, spools, volts):
@@ -61,17 +70,17 @@ def test_plant_rates_are_eq20_through_the_valve_and_the_spool_lag():
         # The twin's leakage (cylinder and valve null leakage, checked against their formulas in
         # tests/test_twin_leakage.py and tests/test_twin_null_leakage.py) is added after eq 20.
         got[2:4] -= np.array([float(r) for r in plant._leak_fn(x[0], x[2], x[3], plant.supply_pa)])
-        u = _opening(s)
-        want = _eq20(RIG, x[None, :], np.array([u]))[0]
-        s_cmd = min(1.0, max(-1.0, (v - VA.voltage_centre_v) / _half_span(v)))
+        u = _opening(s, va)
+        want = _eq20(rig, x[None, :], np.array([u]))[0]
+        s_cmd = min(1.0, max(-1.0, (v - va.voltage_centre_v) / _half_span(v, va)))
         scale = np.array([abs(x[1]) + 1e-300, 1e3, 1e8, 1e8])
         worst = max(worst, float(np.max(np.abs(got[:4] - want) / scale)))
-        if VA.natural_frequency_hz > 0.0:     # the second-order spool, typed from docs/twin.md
-            w = 2 * np.pi * VA.natural_frequency_hz
+        if va.natural_frequency_hz > 0.0:     # the second-order spool, typed from docs/twin.md
+            w = 2 * np.pi * va.natural_frequency_hz
             assert got[4] == rate
-            assert got[5] == pytest.approx(w**2 * (s_cmd - s) - 2 * VA.damping_ratio * w * rate, rel=1e-13, abs=1e-8)
+            assert got[5] == pytest.approx(w**2 * (s_cmd - s) - 2 * va.damping_ratio * w * rate, rel=1e-13, abs=1e-8)
         else:
-            assert got[4] == pytest.approx((s_cmd - s) / VA.time_constant_s, rel=1e-13, abs=1e-10)
+            assert got[4] == pytest.approx((s_cmd - s) / va.time_constant_s, rel=1e-13, abs=1e-10)
     assert worst < 1e-12, worst
 
 

@@ -7,15 +7,20 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from tpmgen.config import load_rig
+from tpmgen.config import load_rig, parse_rig
 from tpmgen.reference.controller import Controller
 from tpmgen.reference.plant import Plant, initial_state
 from tpmgen.reference.pneumatics import pneumatics
 from tpmgen.symbolic import controller as sc
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from rigtext import default_with_only  # noqa: E402
 
 RIG = load_rig()
 VA = RIG.valve
@@ -23,6 +28,9 @@ VA = RIG.valve
 # tests/test_twin_spool.py checks that one).
 LAG_RIG = dataclasses.replace(RIG, valve=dataclasses.replace(VA, natural_frequency_hz=0.0, damping_ratio=0.0),
                               hash=f"{RIG.hash}-lag")
+# The valve alone on the paper's plant: the default rig's loop latency and null leakage, the
+# first-order spool lag, every other twin effect off (tests/rigtext.py names them).
+DEAD_ZONE_RIG = parse_rig(default_with_only("latency", "null_leakage"), "valve-alone.toml")
 
 
 def spool_command(volts):
@@ -67,17 +75,20 @@ def test_spool_time_constant_from_one_substep():
 @pytest.mark.oracle("b:plant_mode_rates_expr", by="invariant (no flow inside the overlap)")
 def test_no_flow_inside_the_dead_zone():
     """A spool held inside the overlap (|s| <= V_dz / half span) passes no air: the piston at
-    rest keeps its chamber pressures exactly, while a spool just outside changes them."""
+    rest keeps its chamber pressures exactly, while a spool just outside changes them. On the
+    valve alone (DEAD_ZONE_RIG): its null leakage, through both lands, balances at the rest
+    pressure from an ideal supply; the seal leakage and the supply droop (checked in
+    tests/test_twin_leakage.py and tests/test_twin_supply.py) would move the chambers."""
     half = VA.voltage_max_v - VA.voltage_centre_v
     inside = VA.voltage_centre_v + 0.9 * VA.dead_zone_v
-    plant = Plant(LAG_RIG, noise=False)
+    plant = Plant(DEAD_ZONE_RIG, noise=False)
     before = plant.state.copy()
     for _ in range(10):
         plant.step(np.full(3, inside))
     assert np.all(np.abs(plant.state[:, 4]) <= VA.dead_zone_v / half)
     assert np.array_equal(plant.state[:, 2:4], before[:, 2:4]) and np.array_equal(plant.state[:, :2], before[:, :2])
     outside = VA.voltage_centre_v + 1.5 * VA.dead_zone_v
-    plant = Plant(LAG_RIG, noise=False)
+    plant = Plant(DEAD_ZONE_RIG, noise=False)
     for _ in range(10):
         plant.step(np.full(3, outside))
     assert np.all(plant.state[:, 2] > before[:, 2])            # u > 0 fills chamber a from supply

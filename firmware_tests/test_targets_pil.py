@@ -170,19 +170,57 @@ def test_cli_verify_target_json(tmp_path):
 @pytest.mark.toolchain
 def test_emulated_closed_loop_of_the_smooth_law_matches_the_host_on_the_twin():
     """The smooth law's closed loop (tpm_sim_run, 1 s) on the Cortex-M4F against the host
-    float build, on the default rig (the twin, 5 ms latency), where it does not limit-cycle."""
+    float build, on the default rig (the twin, every effect on but the tubes), where it does not
+    limit-cycle. The float arithmetic is the same on both (IEEE single, no contraction); the
+    libms are not: newlib's and glibc's expf differ by an ulp at some arguments (within
+    TARGET_TOLERANCES' per-call bound, which `tpmgen verify` checks function by function), and
+    the twin's plant calls expf at every RK4 stage of a moving piston, in the friction map's
+    Stribeck curve. So: with that curve off in the simulated plant (stribeck_velocity_m_per_s =
+    0, the controller unchanged) the whole second is bit-identical, every other effect
+    included; with it on, the first difference is an ulp or two in a piston's velocity (the
+    state expf enters; the position moves by v h, far below its own ulp), the measurements and
+    commands stay identical until the encoder rounds one piston's position to the other side
+    of a count, and from there the two closed loops are different runs of the same law
+    (measured: velocity from period 72, one count at period 128)."""
+    import dataclasses
+
     from tpmgen import config
+    from tpmgen.firmware import Firmware
 
     rig = config.load_rig("default")
     need("cortex-m4f")
+    no_stribeck = dataclasses.replace(rig, friction=dataclasses.replace(
+        rig.friction, stribeck_velocity_m_per_s=(0.0,) * 3))
+    host = Firmware.load("float")
     with targets.open_target("cortex-m4f", rig, "float") as fw:
         home = np.asarray(rig.geometry.home_m)
         refs = np.array([fw.ik_rates(home + [0.02 * np.sin(2 * k * rig.control_period_s), 0, 0],
                                      [0.04 * np.cos(2 * k * rig.control_period_s), 0, 0], [0, 0, 0], [0, 0, 0])
                          for k in range(200)])
-        out = fw.simulate(refs, seed=4, law="ait2fc-stfsmc-smooth")
-        report = {a["name"]: a for a in fw.agreement_report()}
-    assert np.all(np.isfinite(out["state"]))
-    bound = TARGET_TOLERANCES["cortex-m4f"]["float"]
-    for key in ("tpm_sim_run.state_log", "tpm_sim_run.volts_log", "tpm_sim_run.meas_log"):
-        assert bound.admits(report[key]), report[key]
+        runs = {name: (fw.simulate(refs, seed=4, law="ait2fc-stfsmc-smooth", plant_params=plant),
+                       host.simulate(refs, seed=4, law="ait2fc-stfsmc-smooth", plant_params=plant))
+                for name, plant in (("twin", rig), ("no_stribeck", no_stribeck))}
+    for emulated, on_host in runs.values():
+        assert np.all(np.isfinite(emulated["state"]))
+    emulated, on_host = runs["no_stribeck"]
+    for key in ("state", "meas", "volts"):
+        np.testing.assert_array_equal(emulated[key], on_host[key], err_msg=key)
+    emulated, on_host = runs["twin"]
+
+    def first_difference(key):
+        rows = np.nonzero((emulated[key] != on_host[key]).reshape(len(refs), -1).any(axis=1))[0]
+        return int(rows[0]) if rows.size else len(refs)
+
+    k_state, k_meas, k_volts = first_difference("state"), first_difference("meas"), first_difference("volts")
+    assert k_state < k_meas <= k_volts, (k_state, k_meas, k_volts)
+    diff = emulated["state"][k_state] != on_host["state"][k_state]
+    assert np.all(np.nonzero(diff)[1] == 1), np.argwhere(diff)          # velocities alone
+    ulp = np.spacing(np.abs(on_host["state"][k_state][diff]).astype(np.float32))
+    assert np.all(np.abs(emulated["state"][k_state][diff] - on_host["state"][k_state][diff]) <= 2 * ulp)
+    if k_meas < len(refs):
+        delta = emulated["meas"][k_meas] - on_host["meas"][k_meas]
+        count = rig.sensors.encoder_resolution_m
+        flipped = np.abs(delta[:, 0])
+        # a position reading a count apart: two float readings of about 0.2 m, each rounded to
+        # within half its ulp (1.5e-8 m)
+        assert np.sum(flipped > 0) >= 1 and np.all(np.abs(flipped[flipped > 0] - count) <= 3e-8), delta

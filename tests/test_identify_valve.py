@@ -1,7 +1,10 @@
 """The valve's full-open area, spool frequency and damping, and the loop latency from a twin's
 pressure logs (tpmgen.identify.valve), on a rig drawn with a seeded generator: the valve 15-40 %
-up or down from the default rig, the latency anywhere in 0-10 ms (no one tuned the method for
-these values)."""
+up or down from the twin the identification's model describes (tests/rigtext.py: the default
+rig's latency, spool and null leakage, without the effects outside that model), the latency
+anywhere in 0-10 ms (no one tuned the method for these values). On the every-effect default the
+pressure sensors' 200 Hz lag, which the fit does not model, adds to the fitted latency
+(docs/identify.md)."""
 
 from __future__ import annotations
 
@@ -12,6 +15,8 @@ import pytest
 
 from tpmgen import config, trajectory
 from tpmgen.identify import logs, plan, valve
+
+from rigtext import identified_model_twin_text
 
 SEED = 2412
 WINDOWS = 80
@@ -31,7 +36,7 @@ def _drawn(base, seed):
 def valve_fit(tmp_path_factory):
     from tpmgen.sim import logfile, loop
 
-    base = config.load_rig()
+    base = config.parse_rig(identified_model_twin_text(), "identify-base.toml")
     true = _drawn(base, SEED)
     out = tmp_path_factory.mktemp("valve")
     spec = next(p for p in plan.write(base, out / "plan", scale=0.3) if p.name == "steps.toml")

@@ -84,14 +84,18 @@ def test_delayed_plant_matches_cvodes_without_friction(ideal_rig, latency_s):
     assert np.abs(cv[:, :, 2:4] - xs[:, :, 2:4]).max() <= 1.0
 
 
-def test_delayed_plant_with_friction_matches_cvodes(rig):
-    """The default rig's latency (5 ms) and a fractional 7.3 ms, with stick-slip, on the
-    twin with the spool's first-order lag (the latency's check; the second-order spool gives
-    5.6e-8 m at 10 sub-steps, 8e-7 at 5, not bounded here): the fixed-step plant converges
-    to CVODES at RK4's order (the latency's split and the located events cost no order):
-    <= 2e-8 m at 10 sub-steps, >= 8x less than at 5."""
-    rig = dataclasses.replace(rig, valve=dataclasses.replace(rig.valve, natural_frequency_hz=0.0, damping_ratio=0.0),
-                              hash=f"{rig.hash}-lag")
+def test_delayed_plant_with_friction_matches_cvodes():
+    """The default rig's latency (5 ms) and a fractional 7.3 ms, with eq 24's stick-slip, on
+    the paper's plant with the default's null and seal leakage and the spool's first-order lag
+    (the latency's check; the second-order spool gives 5.6e-8 m at 10 sub-steps, 8e-7 at 5, not
+    bounded here). cvodes.CvodesActuator integrates each actuator alone with eq 24's constant
+    friction, so the rig has no coupling or supply droop (they tie the axes together) and no
+    friction map (on the default's map the plants differ by 5.5 mm: the map is not in that
+    model). The fixed-step plant converges to CVODES at RK4's order (the latency's split and
+    the located events cost no order): <= 2e-8 m at 10 sub-steps, >= 8x less than at 5."""
+    from rigtext import default_with_only
+
+    rig = config.parse_rig(default_with_only("latency", "null_leakage", "cylinder_leakage"), "latency-stick-slip.toml")
     for twin in (rig, with_latency(rig, 0.0073)):
         volts = smooth_command(twin, 0.3, seed=5)
         cv, ev, _ = cvodes.integrate_profile(twin, volts, Plant(twin).state)
@@ -121,14 +125,28 @@ def test_zero_latency_is_the_paper_plant(ideal_rig):
 
 
 def test_shipped_rigs():
+    from rigtext import TWIN_EFFECTS, default_with_only
+
     twin, ideal = config.load_rig(), config.load_rig("ideal")
     assert twin.plant.latency_s == 0.005 and ideal.plant.latency_s == 0.0
     assert ideal.name == "ideal" and twin.name == "default"
-    # the same parts and controller: only the twin's effects differ (the valve's twin keys)
+    # the default is the twin with every effect on but the tubes (docs/twin.md); the ideal rig has none
     assert twin.valve.natural_frequency_hz == 100.0 and ideal.valve.natural_frequency_hz == 0.0
     assert twin.valve.null_leakage_kg_per_s_pa > 0.0 and ideal.valve.null_leakage_kg_per_s_pa == 0.0
-    twin_valve = dataclasses.replace(twin.valve, natural_frequency_hz=0.0, damping_ratio=0.0, null_leakage_kg_per_s_pa=0.0)
-    assert (twin.pneumatics, twin_valve) == (ideal.pneumatics, ideal.valve)
+    for effect, keys in TWIN_EFFECTS.items():
+        changed = []
+        for table, key in keys:
+            section = getattr(twin, table)
+            field = next(f for f in dataclasses.fields(section) if f.name == key)
+            off = field.default if field.default is not dataclasses.MISSING else field.default_factory()
+            changed.append(getattr(section, key) != off)        # a key absent takes its off value
+        assert any(changed) == (effect != "tubes"), (effect, changed)
+    # the same parts: with the twin's effects removed the default is the ideal rig's plant
+    # (each actuator's fixed 3.0 kg then stands for the slider and the platform reflected at home)
+    bare = config.parse_rig(default_with_only(), "bare.toml")
+    skip = {"rig", "source", "hash", "controller"}
+    assert {f.name: getattr(bare, f.name) for f in dataclasses.fields(bare) if f.name not in skip} == \
+        {f.name: getattr(ideal, f.name) for f in dataclasses.fields(ideal) if f.name not in skip}
     # the controllers differ only in the gains `tpmgen tune` set on the twin (the lines of
     # the default rig that name their record); the ideal rig keeps its ideal-plant tuning
     from tpmgen.sim import tune

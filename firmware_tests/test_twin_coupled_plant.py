@@ -7,17 +7,27 @@ bound. The coupled mathematics itself is checked independently in tests/test_twi
 from __future__ import annotations
 
 import dataclasses
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+from tpmgen import config
 from tpmgen.reference.kinematics import kinematics
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from rigtext import default_with_only  # noqa: E402
 
 
 def coupled_variant(rig, platform_kg, payload_kg, every_effect=True):
-    """The rig with the coupling, and with ``every_effect`` the twin's other effects on at
-    their documented estimates' scale (latency with a fraction of a step, second-order spool,
-    dead zone, leakage, the friction map per axis, the supply droop, tubes, sensor lag)."""
+    """The rig with the coupling at these masses: with ``every_effect`` the twin's other effects
+    on at their documented estimates' scale (latency with a fraction of a step, second-order
+    spool, dead zone, leakage, the friction map per axis, the supply droop, tubes, sensor lag)
+    over the default rig's; without, the coupling alone on the paper's plant (the default's
+    2.3 kg sliders, every other twin effect off: tests/rigtext.py)."""
+    if not every_effect:
+        rig = config.parse_rig(default_with_only("coupling"), "coupling-alone.toml")
     out = dataclasses.replace(rig, platform=dataclasses.replace(rig.platform, mass_kg=platform_kg),
                               payload=dataclasses.replace(rig.payload, mass_kg=payload_kg))
     if every_effect:

@@ -181,12 +181,12 @@ class Supervisor:
                                   np.where(p_bad, F["TPM_FAULT_PRESSURE_RANGE"], 0)))
         if ctrl.steps > 0:
             flow_bad = self._check_flow(meas, ctrl, codes)
-            v, a, margin, force, r_next, r_inst, r_bound = (np.asarray(o, dtype=float) for o in self._motion(
+            v, a, margin, force, r_next, r_inst, r_bound, f_break = (np.asarray(o, dtype=float) for o in self._motion(
                 x, ctrl.x_prev, ctrl.v_raw_prev, pa, pb, self.residual, self.p_prev[:, 0], self.p_prev[:, 1]))
             open_v = np.abs(self.last_volts - self.v_centre)
             still = x == ctrl.x_prev
-            # Samples under a breakaway force, counted while the encoder has not changed.
-            self.frozen_steps[:] = np.where(still, np.minimum(self.frozen_steps + (np.abs(force) > L["FROZEN_FORCE"]),
+            # Samples under a force a still slider cannot hold, counted while the encoder has not changed.
+            self.frozen_steps[:] = np.where(still, np.minimum(self.frozen_steps + (np.abs(force) > f_break),
                                                               int(L["FROZEN_STEPS"])), 0)
             frozen = self.frozen_steps >= L["FROZEN_STEPS"]
             acting = ~still | (open_v > L["VALVE_ACT_V"])

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import sympy as sp
 
 from tpmgen.symbolic import controller as sc
+from tpmgen.symbolic import supervisor_bounds as sbounds
 from tpmgen.symbolic import supervisor_flow as sflow
 from tpmgen.symbolic import supervisor_reaction as sreact
 
@@ -42,6 +43,7 @@ p_a_prev, p_b_prev = _sym("P_a_prev"), _sym("P_b_prev")   # the previous sample'
 r_inst = _sym("r_inst")            # one sample's force-balance residual, m/s^2
 r_bound = _sym("r_bound")          # its bound at this sample, m/s^2
 a_force_prev = _sym("a_force_prev")  # the previous sample's pressure force per mass, m/s^2
+f_break = _sym("f_break")          # the largest force a still slider may hold at this sample, N
 
 # Rig constants of the formulas (named in the expressions, values attached per rig).
 a_brake = sp.Symbol("a_brake", positive=True)        # deceleration the closed chambers surely give, m/s^2
@@ -51,8 +53,14 @@ stroke = sp.Symbol("l_stroke", positive=True)
 area = sp.Symbol("A_piston", positive=True)
 mass = sp.Symbol("M_moving", positive=True)
 lam_r = sp.Symbol("lam_r", positive=True)            # residual low-pass pole
-k_static = sp.Symbol("K_s_rig", positive=True)       # the rig's breakaway friction, N
-k_viscous = sp.Symbol("K_f_rig", positive=True)      # the rig's viscous friction, N s/m
+k_static = sp.Symbol("K_s_rig", positive=True)       # the rig's breakaway friction, largest axis, N
+k_viscous = sp.Symbol("K_f_rig", positive=True)      # the rig's viscous friction, largest axis, N s/m
+k_seal = sp.Symbol("K_seal_rig", nonnegative=True)   # the friction map's largest seal load, N/Pa
+p_exhaust = sp.Symbol("P_e_rig", positive=True)      # the exhaust pressure, Pa
+f_gravity = sp.Symbol("F_gravity", nonnegative=True)  # the largest weight share a slider at rest holds, N
+f_noise = sp.Symbol("F_noise", nonnegative=True)     # the pressure force reading's noise bound, N
+tau_lag = sp.Symbol("tau_lag", nonnegative=True)     # the pressure reading's lag behind the chamber, s
+tau_lead = sp.Symbol("tau_lead", nonnegative=True)   # the most a sample is read early, s
 c_friction = sp.Symbol("c_friction", positive=True)  # friction allowed, in multiples of the rig's
 c_mass = sp.Symbol("c_mass", positive=True)          # mass error allowed, as a fraction of F / M
 a_noise = sp.Symbol("a_noise", positive=True)        # quantization, noise and sampling, m/s^2
@@ -146,10 +154,8 @@ def limits(rig) -> tuple[Limit, ...]:
         Limit("REF_J_MAX", 2000.0, "m/s^3", "reference jerk limit"),
         Limit("E_MAX", 0.02, "m", "tracking-error bound |x_d - x| (the paper's plain law lags 5-10 mm on a fast sine)"),
         Limit("SUPPLY_LOW", r["Pe"] + 0.15 * span, "Pa", "both chambers below this: the supply is lost"),
-        Limit("FROZEN_FORCE", 1.5 * r["Ks"], "N", "a net pressure force that must move an unjammed piston "
-              "within one sample (the breakaway force and half again: the robustness envelope's static friction "
-              "reaches 1.4 K_s; past breakaway the slide moves ~0.1 mm in a period)"),
-        Limit("FROZEN_STEPS", 3, "samples", "samples under that force while the encoder has not changed (counted "
+        Limit("FROZEN_STEPS", 3, "samples", "samples under a force beyond what a still slider may hold (the "
+              "formula's f_break) while the encoder has not changed (counted "
               "until it changes, not only in a row: the law's force chatters)", integer=True),
         Limit("P_STALE_STEPS", _stale_pairs(rig), "samples", "successive identical readings of one chamber's "
               "pressure that its noise makes improbable (below 1e-6 per hour of 6 sensors at the control rate, "
@@ -189,9 +195,13 @@ def limit_values(rig) -> dict[str, float]:
 
 def formula_constants(rig) -> dict[sp.Symbol, float]:
     r = _rig_values(rig)
+    brk = sbounds.breakaway_constants(rig)
+    axis_max = brk["K_s_max"] / r["Ks"]
     return {sc.T: r["T"], a_brake: 5.0, d_guard: 0.005, v_creep: 0.05, stroke: r["l"], area: r["A"],
-            mass: r["M"], lam_r: math.exp(-r["T"] / 0.02), k_static: r["Ks"], k_viscous: r["Kf"],
-            c_friction: 1.5, c_mass: 0.5, a_noise: 10.0}
+            mass: r["M"], lam_r: math.exp(-r["T"] / 0.02), k_static: brk["K_s_max"], k_viscous: r["Kf"] * axis_max,
+            k_seal: brk["K_seal_max"], p_exhaust: r["Pe"], f_gravity: sbounds.gravity_share_n(rig),
+            f_noise: sbounds.pressure_force_noise_n(rig), tau_lag: sbounds.pressure_lag_s(rig),
+            tau_lead: sbounds.sample_lead_max_s(rig), c_friction: 1.5, c_mass: 0.5, a_noise: 10.0}
 
 
 # The constants' reasons, for the docs (docs/safety.md).
@@ -200,6 +210,14 @@ CONSTANT_DOCS = {
     "d_guard": "5 mm: the last part of the stroke, where only creeping is allowed",
     "v_creep": "0.05 m/s: the speed allowed into an end stop",
     "lam_r": "exp(-T / 20 ms): the residual's low-pass pole",
+    "K_s_rig": "the rig's static friction times its largest axis factor (friction.axis_factor)",
+    "K_f_rig": "the rig's viscous friction times its largest axis factor",
+    "K_seal_rig": "the friction map's largest seal load (friction.seal_load_n_per_pa; 0: off)",
+    "F_gravity": "the carried mass's largest static weight share on one slider over the stroke "
+                 "(tpmgen.symbolic.supervisor_bounds.gravity_share_n; 0: decoupled)",
+    "F_noise": "4.5 standard deviations of A (P_a - P_b)'s noise at three times the rig's pressure noise",
+    "tau_lag": "the pressure sensor's time constant 1 / (2 pi f_p) plus tau_lead",
+    "tau_lead": "the most a sample is read early: the plant's jitter rule at 4.5 sigma_t (0: no jitter)",
     "c_friction": "1.5: the friction of the slide may be half again the rig's (the robustness envelope's "
                   "static friction reaches 1.4 K_s, its viscous 1.6 K_f)",
     "c_mass": "0.5: the moving mass may differ from the rig's by a factor within [1/1.5, 2] (payload, envelope "
@@ -216,9 +234,14 @@ def supervisor_motion() -> sc.Formula:
     0) + v_creep^2 - v^2 (negative: too fast to brake before the end in the direction of
     motion), the net pressure force, the low-passed force-balance residual A (P_a - P_b)/M - a,
     and one sample's residual r = A (P_a,prev - P_b,prev)/M - a (the second difference a is the
-    acceleration around the previous sample, where the previous pressures are) with its bound
-    c_f (K_s + K_f |v|)/M + c_m |A (P_a,prev - P_b,prev)|/M + a_n: what friction, a mass error and
-    the sampling can explain. A slide cannot move against its pressure force by more."""
+    acceleration around the previous sample, where the previous pressures are) with its bound:
+    what friction (c_f times the friction map's breakaway and viscous force), the weight the
+    links carry, a mass error, the sampling (2 tau_lead |v| / (T (T - tau_lead)): positions
+    read early) and the pressure readings' lag (tau_lag times the force's rate) can explain.
+    f_break is the largest force a still slider may hold (tpmgen.symbolic.supervisor_bounds):
+    c_f F_S(P_a, P_b) + the weight share + the force reading's noise and lag."""
+    dforce = area * ((p_a - p_b) - (p_a_prev - p_b_prev))
+    f_static = k_static + k_seal * sp.Max(p_a + p_b - 2 * p_exhaust, 0)   # the map's breakaway here
     steps = (
         (v_meas, (x_meas - x_prev) / sc.T),
         (a_meas, (v_meas - v_prev) / sc.T),
@@ -228,23 +251,30 @@ def supervisor_motion() -> sc.Formula:
         (r_next, lam_r * r_prev + (1 - lam_r) * (force / mass - a_meas)),
         (a_force_prev, area * (p_a_prev - p_b_prev) / mass),
         (r_inst, a_force_prev - a_meas),
-        (r_bound, c_friction * (k_static + k_viscous * sp.Max(v_meas, -v_meas)) / mass
-         + c_mass * sp.Max(a_force_prev, -a_force_prev) + a_noise),
+        (r_bound, (c_friction * (f_static + k_viscous * sp.Max(v_meas, -v_meas)) + f_gravity) / mass
+         + c_mass * sp.Max(a_force_prev, -a_force_prev) + a_noise
+         + 2 * tau_lead * sp.Max(v_meas, -v_meas, v_prev, -v_prev) / (sc.T * (sc.T - tau_lead))
+         + tau_lag * sp.Max(dforce, -dforce) / (sc.T * mass)),
+        (f_break, c_friction * f_static + f_gravity + f_noise + tau_lag * sp.Max(dforce, -dforce) / sc.T),
     )
     return sc.Formula("supervisor_motion", (x_meas, x_prev, v_prev, p_a, p_b, r_prev, p_a_prev, p_b_prev), (),
-                      steps, (v_meas, a_meas, end_margin, force, r_next, r_inst, r_bound), "docs/safety.md",
+                      steps, (v_meas, a_meas, end_margin, force, r_next, r_inst, r_bound, f_break), "docs/safety.md",
                       "raw v and a of the encoder step, end-stop margin, net pressure force, force-balance residual "
-                      "(low-passed, and one sample's against its bound)")
+                      "(low-passed, and one sample's against its bound), the force a still slider may hold")
 
 
 def supervisor_formulas(rig) -> dict[str, sc.Formula]:
     consts = formula_constants(rig)
     out = {}
+    # An effect the rig does not have (a constant of 0: no seal load, no carried mass, no
+    # sensor lag or jitter) leaves its term out of the printed formula.
+    absent = {c: sp.Integer(0) for c, v in consts.items() if float(v) == 0.0}
     for make in (supervisor_motion,):
         f = make()
-        used = set().union(*(ex.free_symbols for _, ex in f.steps))
+        steps = tuple((sym, ex.subs(absent)) for sym, ex in f.steps)
+        used = set().union(*(ex.free_symbols for _, ex in steps))
         pairs = tuple((c, float(v)) for c, v in consts.items() if c in used)
-        out[f.name] = sc.Formula(f.name, f.inputs, f.gains, f.steps, f.outputs, f.equation, f.doc, pairs)
+        out[f.name] = sc.Formula(f.name, f.inputs, f.gains, steps, f.outputs, f.equation, f.doc, pairs)
     out.update(sflow.formulas(rig))
     out.update(sreact.formulas(rig))
     return out

@@ -10,7 +10,7 @@ sample the ratio of each check's signal to its bound (the check latches above 1)
 - force: one sample's force-balance residual |r| / its bound, and the low-passed residual
   |r_lp| / RESIDUAL_MAX;
 - flow: the flow check's low-passed deviation / its bound;
-- breakaway: |A (P_a - P_b)| / FROZEN_FORCE while the encoder has not changed.
+- breakaway: |A (P_a - P_b)| / f_break (supervisor_motion) while the encoder has not changed.
 
 Printed: the largest ratio over the three actuators within 0-50 ms of the onset, in the
 fault-free run over the same window, and the first time any ratio exceeds 1.
@@ -92,10 +92,10 @@ def ratios(rig, metas, rfs, volts, faults):
         if faults[k] == 0:
             assert np.array_equal(v, volts[k]), f"the reference left the firmware at step {k}"
         if "motion" in seen:
-            _, _, _, force, r_next, r_inst, r_bound = seen["motion"]
+            _, _, _, force, r_next, r_inst, r_bound, f_break = seen["motion"]
             out[k, 0] = np.max(np.abs(r_inst) / r_bound) if k > 1 else 0.0
             out[k, 1] = np.max(np.abs(r_next)) / lim["RESIDUAL_MAX"]
-            out[k, 3] = np.max(np.where(seen["still"], np.abs(force), 0.0)) / lim["FROZEN_FORCE"]
+            out[k, 3] = np.max(np.where(seen["still"], np.abs(force) / f_break, 0.0))
         if "flow" in seen:
             _, dev, bound = seen["flow"]
             out[k, 2] = np.max(dev / bound)

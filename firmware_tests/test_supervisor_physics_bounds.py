@@ -5,7 +5,7 @@ still latches SENSOR_FROZEN; positions read early by the rig's sample-time jitte
 pressure inconsistency, while a pressure reading the motion cannot explain still is one.
 
 Synthetic samples through the reference controller (the twin rig of bench/rigs), and the
-same samples through the C (double, the default rig) for the bit-identical verdict."""
+same kind through the C (double, the default rig)."""
 
 from __future__ import annotations
 
@@ -97,15 +97,15 @@ def test_a_slider_in_stiction_is_not_a_frozen_encoder(twin, twin_ctrl):
     assert fault == "TPM_FAULT_SENSOR_FROZEN" and step <= 3
 
 
-def test_c_and_reference_agree_on_the_breakaway_bound(fw_double, rig):
-    """The default rig (no friction map, no carried mass): a slider held within the envelope's
-    static friction passes, a frozen encoder under a larger force latches, bit for bit alike."""
+def test_the_c_breakaway_bound_on_the_default_rig(fw_double, rig):
+    """The default rig (no friction map, no carried mass) in the C: a slider held within the
+    envelope's static friction passes, a frozen encoder under a larger force latches (the C
+    and the reference step alike bit for bit in firmware_tests/test_supervisor.py)."""
+    assert ss.formula_constants(rig)[ss.f_gravity] == 0.0
     for force, expected in ((1.3 * rig.pneumatics.static_friction_n, "TPM_FAULT_NONE"),
                             (2.0 * rig.pneumatics.static_friction_n, "TPM_FAULT_SENSOR_FROZEN")):
-        samples = _stuck_samples(rig, force, steps=STUCK_STEPS)
-        ref_ctrl, fw_ctrl = Controller(rig, "ait2fc-stfsmc"), fw_double.controller("ait2fc-stfsmc")
-        got = [_run(c, samples) for c in (ref_ctrl, fw_ctrl)]
-        assert got[0] == got[1] and got[0][0] == expected
+        fault, step = _run(fw_double.controller("ait2fc-stfsmc"), _stuck_samples(rig, force, steps=STUCK_STEPS))
+        assert fault == expected and (step <= 3 or expected == "TPM_FAULT_NONE")
 
 
 # Two samples, two apart, read early by 4 sigma_t (what the plant's rule gives at |n| = 4; with

@@ -94,7 +94,8 @@ def main(argv=None) -> int:
                 seg = range(max(k0, k - 40), k + 1)
                 fp = A * (meas[seg, ax, 1] - meas[seg, ax, 2])
                 fp_true = A * (state[seg, ax, 2] - state[seg, ax, 3])
-                fs = fac * pn.static_friction_n + kseal * (state[seg, ax, 2] + state[seg, ax, 3] - 2 * pn.exhaust_pressure_pa)
+                gauge = state[seg, ax, 2] + state[seg, ax, 3] - 2 * pn.exhaust_pressure_pa
+                fs = fac * pn.static_friction_n + kseal * gauge
                 vt = state[seg, ax, 1]
                 over = np.abs(fp) > L["FROZEN_FORCE"]
                 row.update({"still_from_step": k0, "force_meas_n": fp.tolist(), "force_true_n": fp_true.tolist(),
@@ -113,7 +114,8 @@ def main(argv=None) -> int:
                 acc_t = (xt[k] - 2 * xt[k - 1] + xt[k - 2]) / T**2
                 _, _, _, _, r_next, r_inst, r_bound = (np.asarray(o)[0] for o in sup._motion(
                     np.array([x[k]]), np.array([x[k - 1]]), np.array([(x[k - 1] - x[k - 2]) / T]),
-                    meas[k:k + 1, ax, 1], meas[k:k + 1, ax, 2], np.zeros(1), meas[k - 1:k, ax, 1], meas[k - 1:k, ax, 2]))
+                    meas[k:k + 1, ax, 1], meas[k:k + 1, ax, 2], np.zeros(1),
+                    meas[k - 1:k, ax, 1], meas[k - 1:k, ax, 2]))
                 row.update({"v_m_s": v, "r_inst": float(r_inst), "r_bound": float(r_bound),
                             "a_meas": acc, "a_true_nominal_instants": acc_t, "a_force_prev": ap_})
                 print(head + f" | r = {r_inst:+.1f} vs bound {r_bound:.1f} m/s^2 at v {v:+.3f} m/s; a meas {acc:+.1f}, "

@@ -52,9 +52,9 @@ def main(argv=None) -> int:
                          "t_s": d["fault_step"] * rig.control_period_s if d["fault"] else None})
         trips = sum(1 for r in runs if r["fault"] != "TPM_FAULT_NONE")
         out["laws"][law] = {"false_trips": trips, "runs": len(runs), "robustness_rc": rc, "detail": runs}
-        print(f"{law:22s} false trips {trips} of {len(runs)} "
-              f"({', '.join(r['run'] + ' ' + r['fault'].removeprefix('TPM_FAULT_') for r in runs if r['fault'] != 'TPM_FAULT_NONE')})",
-              flush=True)
+        tripped = [r["run"] + " " + r["fault"].removeprefix("TPM_FAULT_")
+                   for r in runs if r["fault"] != "TPM_FAULT_NONE"]
+        print(f"{law:22s} false trips {trips} of {len(runs)} ({', '.join(tripped)})", flush=True)
     with open(a.json, "w") as fh:
         json.dump(out, fh, indent=1)
     return 0

@@ -320,7 +320,7 @@ def test_faults_cli_json(capsys):
 
 
 FROZEN_ON_THE_TUNED_TWIN = pytest.mark.xfail(
-    strict=True, reason="with the tuned gains on the twin the frozen encoder is caught after 220 ms: the slide "
+    strict=True, reason="with the tuned gains on the twin the frozen encoder is caught after 240 ms: the slide "
     "moves slowly under a net force below breakaway, which a slide stuck by its static friction also shows "
     "(docs/safety.md)")
 

@@ -491,14 +491,16 @@ def _outcome(ws: Workspace, m: Mutant) -> tuple[str, str]:
     tests, how = mf.select(ws.firmware_map, changed)
     if not tests:
         return "survived", "no firmware test of the pool executes the changed files"
-    for test in tests:
-        deselect = (*FIRMWARE_DESELECT, *ws.firmware_map[test]["failed"])
-        proc = ws.pytest([test], deselect)
-        out = (proc.stdout or "") + (proc.stderr or "")
-        if proc.returncode != 0:
-            if "ToolchainError" in out or ("compiling " in out and " failed" in out):
-                return "broken", f"{test}: the generated C does not compile: " + _tail(proc, 3)
-            return "killed", _tail(proc)
+    # One pytest run of the selected modules in their order (fastest first), -x: the first
+    # failure decides, as one run per module did, without an interpreter, its imports and the
+    # firmware's binding per module.
+    deselect = (*FIRMWARE_DESELECT, *[n for t in tests for n in ws.firmware_map[t]["failed"]])
+    proc = ws.pytest(tests, deselect, timeout=ws.timeout_s * len(tests))
+    out = (proc.stdout or "") + (proc.stderr or "")
+    if proc.returncode != 0:
+        if "ToolchainError" in out or ("compiling " in out and " failed" in out):
+            return "broken", "the generated C does not compile: " + _tail(proc, 3)
+        return "killed", _tail(proc)
     return "survived", f"{len(tests)} firmware modules ({how}): " + " ".join(Path(t).name for t in tests)
 
 

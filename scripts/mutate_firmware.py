@@ -31,13 +31,13 @@ from pathlib import Path
 
 # Host firmware tests of the default rig's library (ctypes): the candidates. Left out: the
 # emulated targets (qemu), the FMU export, CMake, the fuzzers and the static checks, which
-# build their own trees.
+# build their own trees, and the Gaussian membership's and the compensator's firmware tests,
+# which build rigs of their own: the default library's gcov map sees none of their lines
+# (measured: test_gaussian_membership.py 0 lines in 31 s of CPU), so they were never selected.
 FIRMWARE_POOL = (
     "firmware_tests/test_equivalence_model.py",
     "firmware_tests/test_equivalence_controller.py",
     "firmware_tests/test_trajectory_c.py",
-    "firmware_tests/test_gaussian_membership.py",
-    "firmware_tests/test_compensator_firmware.py",
     "firmware_tests/test_command.py",
     "firmware_tests/test_command_v2.py",
     "firmware_tests/test_stop_ramp.py",

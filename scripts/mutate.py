@@ -400,7 +400,14 @@ class Workspace:
                         OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MPLBACKEND="Agg", PYTHONHASHSEED="0",
                         TPMGEN_ORACLE_EXAMPLES="40")
         self.env.pop("TPMGEN_NO_SKIP", None)
-        self._spec_cache = root / ".spec-cache.pickle"
+        # The printed formulas (the symbolic layer's, which template mutants leave alone), kept
+        # per package digest across campaigns: rendering them is the first mutant's main cost.
+        package = hashlib.sha256()
+        for rel in sorted(r for r in _tracked_files() if r.startswith("tpmgen/")):
+            package.update(rel.encode())
+            package.update((REPO / rel).read_bytes())
+        self._spec_cache = REPO / "build" / "mutation" / f"spec-{package.hexdigest()[:16]}.pickle"
+        self._spec_cache.parent.mkdir(parents=True, exist_ok=True)
         self.firmware_map = None      # scripts/mutate_firmware.py's gcov map, for template mutants
         check = self.python("-c", "import tpmgen, tpmgen._templates as t; print(tpmgen.__file__); print(t.__file__)")
         if check.returncode != 0 or str(root) not in check.stdout.split("\n")[0] or str(root) not in check.stdout.split("\n")[1]:
@@ -437,7 +444,9 @@ if {use_cache}:
         specs = pickle.loads(cache.read_bytes())
     else:
         specs = {{p: render.build_spec(rig, p) for p in ("double", "float")}}
-        cache.write_bytes(pickle.dumps(specs))
+        part = cache.with_suffix(".%d.part" % os.getpid())
+        part.write_bytes(pickle.dumps(specs))
+        os.replace(part, cache)     # whole, for a campaign running beside this one
     render.build_spec = lambda rig, precision: specs[precision]
 render.generate(rig, pathlib.Path("generated_c"), "both")
 """

@@ -189,6 +189,10 @@ EQUIVALENT: dict[str, str] = {
         "tpm_it2_reduce's window end: with hi >= lo the scan also steps past lo when no rule fires "
         "(hi = lo - 1 instead of lo), and tpm__km_karnik_mendel reads hi only in (hi - lo) < KM_WINDOW, "
         "true for both; when a rule fires, upper[lo] > 0 stops both scans at the same hi",
+    "templates/tpm_command.c.j2:429:104:0->1":
+        "the motion queue's capacity sizeof(seg_duration_s) / sizeof(seg_duration_s[1]) instead of [0]: "
+        "sizeof does not evaluate its operand and every element has the same type, so the quotient is "
+        "the same constant (the rendered C differs only in that index)",
     "templates/tpm_fuzzy.c.j2:37:14:<-><=":
         "tpm_it2_reduce's window start: with lo <= N - 1 the scan ends at lo = N instead of N - 1 only "
         "when no rule fires (short-circuit: upper[N] is never read); fuzzy_window_first clamps both to "

@@ -189,6 +189,10 @@ EQUIVALENT: dict[str, str] = {
         "tpm_it2_reduce's window end: with hi >= lo the scan also steps past lo when no rule fires "
         "(hi = lo - 1 instead of lo), and tpm__km_karnik_mendel reads hi only in (hi - lo) < KM_WINDOW, "
         "true for both; when a rule fires, upper[lo] > 0 stops both scans at the same hi",
+    "templates/tpm_command.c.j2:429:104:0->1":
+        "the motion queue's capacity sizeof(seg_duration_s) / sizeof(seg_duration_s[1]) instead of [0]: "
+        "sizeof does not evaluate its operand and every element has the same type, so the quotient is "
+        "the same constant (the rendered C differs only in that index)",
     "templates/tpm_fuzzy.c.j2:37:14:<-><=":
         "tpm_it2_reduce's window start: with lo <= N - 1 the scan ends at lo = N instead of N - 1 only "
         "when no rule fires (short-circuit: upper[N] is never read); fuzzy_window_first clamps both to "
@@ -400,7 +404,14 @@ class Workspace:
                         OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MPLBACKEND="Agg", PYTHONHASHSEED="0",
                         TPMGEN_ORACLE_EXAMPLES="40")
         self.env.pop("TPMGEN_NO_SKIP", None)
-        self._spec_cache = root / ".spec-cache.pickle"
+        # The printed formulas (the symbolic layer's, which template mutants leave alone), kept
+        # per package digest across campaigns: rendering them is the first mutant's main cost.
+        package = hashlib.sha256()
+        for rel in sorted(r for r in _tracked_files() if r.startswith("tpmgen/")):
+            package.update(rel.encode())
+            package.update((REPO / rel).read_bytes())
+        self._spec_cache = REPO / "build" / "mutation" / f"spec-{package.hexdigest()[:16]}.pickle"
+        self._spec_cache.parent.mkdir(parents=True, exist_ok=True)
         self.firmware_map = None      # scripts/mutate_firmware.py's gcov map, for template mutants
         check = self.python("-c", "import tpmgen, tpmgen._templates as t; print(tpmgen.__file__); print(t.__file__)")
         if check.returncode != 0 or str(root) not in check.stdout.split("\n")[0] or str(root) not in check.stdout.split("\n")[1]:
@@ -437,7 +448,9 @@ if {use_cache}:
         specs = pickle.loads(cache.read_bytes())
     else:
         specs = {{p: render.build_spec(rig, p) for p in ("double", "float")}}
-        cache.write_bytes(pickle.dumps(specs))
+        part = cache.with_suffix(".%d.part" % os.getpid())
+        part.write_bytes(pickle.dumps(specs))
+        os.replace(part, cache)     # whole, for a campaign running beside this one
     render.build_spec = lambda rig, precision: specs[precision]
 render.generate(rig, pathlib.Path("generated_c"), "both")
 """
@@ -491,14 +504,16 @@ def _outcome(ws: Workspace, m: Mutant) -> tuple[str, str]:
     tests, how = mf.select(ws.firmware_map, changed)
     if not tests:
         return "survived", "no firmware test of the pool executes the changed files"
-    for test in tests:
-        deselect = (*FIRMWARE_DESELECT, *ws.firmware_map[test]["failed"])
-        proc = ws.pytest([test], deselect)
-        out = (proc.stdout or "") + (proc.stderr or "")
-        if proc.returncode != 0:
-            if "ToolchainError" in out or ("compiling " in out and " failed" in out):
-                return "broken", f"{test}: the generated C does not compile: " + _tail(proc, 3)
-            return "killed", _tail(proc)
+    # One pytest run of the selected modules in their order (fastest first), -x: the first
+    # failure decides, as one run per module did, without an interpreter, its imports and the
+    # firmware's binding per module.
+    deselect = (*FIRMWARE_DESELECT, *[n for t in tests for n in ws.firmware_map[t]["failed"]])
+    proc = ws.pytest(tests, deselect, timeout=ws.timeout_s * len(tests))
+    out = (proc.stdout or "") + (proc.stderr or "")
+    if proc.returncode != 0:
+        if "ToolchainError" in out or ("compiling " in out and " failed" in out):
+            return "broken", "the generated C does not compile: " + _tail(proc, 3)
+        return "killed", _tail(proc)
     return "survived", f"{len(tests)} firmware modules ({how}): " + " ".join(Path(t).name for t in tests)
 
 

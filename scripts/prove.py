@@ -45,6 +45,8 @@ def main(argv=None) -> int:
     ap.add_argument("--update-open", action="store_true",
                     help="rewrite --open-alarms with every alarm not accepted in --doc (for the entries run)")
     ap.add_argument("--record", type=Path, help="write the per-entry counts and times as JSON")
+    ap.add_argument("--replay", type=Path, metavar="RECORD.json",
+                    help="judge the alarms of a recorded run (--record) against the lists, without running Eva")
     args = ap.parse_args(argv)
     if not 0 <= args.eva_precision <= 11:
         print(f"prove: --eva-precision: got {args.eva_precision}; expected 0 to 11", file=sys.stderr)
@@ -65,8 +67,11 @@ def main(argv=None) -> int:
         accepted = prove.accepted_alarms(args.doc)
         known_open = prove.open_alarms(args.open_alarms)
         start = time.monotonic()
-        results = prove.run_all(args.generated, precisions, args.entry, args.eva_precision, args.jobs,
-                                args.timeout)
+        if args.replay:
+            results = prove.load_record(args.replay)
+        else:
+            results = prove.run_all(args.generated, precisions, args.entry, args.eva_precision, args.jobs,
+                                    args.timeout)
         wall = time.monotonic() - start
     except TpmError as exc:
         print(f"prove: {exc}", file=sys.stderr)
@@ -77,7 +82,8 @@ def main(argv=None) -> int:
         kept = {k for k in known_open if (k[0], k[1]) not in ran}
         prove.write_open_alarms(args.open_alarms, [prove.Alarm(*k) for k in kept] + not_accepted)
         known_open = prove.open_alarms(args.open_alarms)
-    bad = [a for a in not_accepted if a.key() not in known_open]
+    v = prove.verdict(results, accepted, known_open)
+    bad = list(v.new)
     print(f"Eva -eva-precision {args.eva_precision}: alarms per entry point "
           f"(accepted: proven false in {args.doc.name}; open: listed in {args.open_alarms.name})")
     for r in results:
@@ -86,11 +92,8 @@ def main(argv=None) -> int:
         print(f"  {r.precision:6s} {r.entry:40s} {len(r.alarms):4d} alarms ({n_ok} accepted, {n_open} open, "
               f"{len(r.alarms) - n_ok - n_open} new)  {r.seconds:6.1f} s ({r.cpu_seconds:.1f} s CPU)")
     print(f"  total {sum(len(r.alarms) for r in results)} alarms, {len(bad)} new; {wall:.1f} s wall")
-    ran_keys = {(r.precision, r.entry) for r in results}
-    gone = sorted(k for k in known_open if (k[0], k[1]) in ran_keys
-                  and k not in {a.key() for r in results for a in r.alarms})
-    if gone:
-        print(f"  {len(gone)} open alarm(s) no longer raised: remove them with --update-open")
+    if v.gone:
+        print(f"  {len(v.gone)} open alarm(s) no longer raised: remove them with --update-open")
     if args.record:
         args.record.parent.mkdir(parents=True, exist_ok=True)
         args.record.write_text(json.dumps({

@@ -160,14 +160,45 @@ def run_entry(generated: Path, precision: str, entry: str, eva_precision: int = 
         if proc.returncode != 0 or not report.is_file():
             tail = (proc.stdout + proc.stderr).strip().splitlines()[-15:]
             raise ToolchainError(f"frama-c on {precision} {entry} failed ({proc.returncode}):\n" + "\n".join(tail))
-        alarms = []
-        with open(report, newline="", encoding="utf-8") as fh:
-            for row in csv.DictReader(fh, delimiter="\t"):
-                if row["status"] == "Valid" or row["property kind"] in _NOT_CHECKS:
-                    continue
-                alarms.append(Alarm(precision, entry, Path(row["file"]).name, row["function"],
-                                    row["property kind"], _normalise(row["property"])))
-    return EntryResult(precision, entry, seconds, tuple(sorted(set(alarms))), cpu)
+        alarms = parse_report(report, precision, entry)
+    return EntryResult(precision, entry, seconds, alarms, cpu)
+
+
+def parse_report(report: Path, precision: str, entry: str) -> tuple[Alarm, ...]:
+    """The alarms of an Eva session's `-report-csv` file (tab-separated, one property a row):
+    every property not proven (any status but Valid) that is a check of the code analysed."""
+    alarms = []
+    with open(report, newline="", encoding="utf-8") as fh:
+        for row in csv.DictReader(fh, delimiter="\t"):
+            if row["status"] == "Valid" or row["property kind"] in _NOT_CHECKS:
+                continue
+            alarms.append(Alarm(precision, entry, Path(row["file"]).name, row["function"],
+                                row["property kind"], _normalise(row["property"])))
+    return tuple(sorted(set(alarms)))
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """A run's alarms against the two lists: `new` fails the check; `gone` are open alarms
+    of the entry points run that were not raised (to remove from the open list)."""
+    new: tuple[Alarm, ...]
+    accepted: tuple[Alarm, ...]
+    known_open: tuple[Alarm, ...]
+    gone: tuple[tuple[str, ...], ...]
+
+    @property
+    def passed(self) -> bool:
+        return not self.new
+
+
+def verdict(results: list[EntryResult], accepted: dict, known_open: set) -> Verdict:
+    raised = [a for r in results for a in r.alarms]
+    ran = {(r.precision, r.entry) for r in results}
+    keys = {a.key() for a in raised}
+    return Verdict(new=tuple(a for a in raised if a.key() not in accepted and a.key() not in known_open),
+                   accepted=tuple(a for a in raised if a.key() in accepted),
+                   known_open=tuple(a for a in raised if a.key() in known_open and a.key() not in accepted),
+                   gone=tuple(sorted(k for k in known_open if (k[0], k[1]) in ran and k not in keys)))
 
 
 def _run_timed(cmd, cwd, timeout_s):
@@ -189,6 +220,26 @@ def _run_timed(cmd, cwd, timeout_s):
         out.seek(0)
         text = out.read().decode("utf-8", "replace")
     return subprocess.CompletedProcess(cmd, child.returncode, text, ""), usage.ru_utime + usage.ru_stime
+
+
+def load_record(path: Path) -> list[EntryResult]:
+    """The results of a run written by `scripts/prove.py --record`."""
+    import json
+    try:
+        data = json.loads(Path(path).read_text(encoding="utf-8"))
+        out = []
+        for e in data["entries"]:
+            alarms = []
+            for row in e["alarms"]:
+                cells = tuple(c.strip() for c in row.split(" | "))
+                if len(cells) != 6:
+                    raise ValueError(f"alarm {row!r}: expected 6 cells")
+                alarms.append(Alarm(*cells))
+            out.append(EntryResult(e["precision"], e["entry"], float(e["seconds"]), tuple(alarms),
+                                   float(e.get("cpu_seconds", 0.0))))
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise ToolchainError(f"{path}: not a record of scripts/prove.py --record: {exc}") from None
+    return out
 
 
 def run_all(generated: Path, precisions=("double", "float"), entries=None,

@@ -37,7 +37,7 @@ def main(argv=None) -> int:
     ap.add_argument("--all-groups", action="store_true", help="with --wp: every WP group, the unproven too")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--timeout", type=float, default=prove.DEFAULT_TIMEOUT_S,
-                    help="seconds per entry point; one that does not finish is an alarm")
+                    help="CPU seconds per analysis (wall: 8 times that at most); one that does not finish is an alarm")
     ap.add_argument("--generated", type=Path, default=REPO / "generated_c")
     ap.add_argument("--doc", type=Path, default=REPO / "docs" / "proof.md")
     ap.add_argument("--open-alarms", type=Path, default=REPO / "docs" / "proof-open-alarms.txt",

@@ -30,7 +30,7 @@ from tpmgen.errors import ToolchainError
 # each rounded to float, no FMA: the firmware is compiled with -ffp-contract=off).
 MACHDEPS = {"double": "x86_64", "float": "x86_32"}
 DEFAULT_EVA_PRECISION = 1
-DEFAULT_TIMEOUT_S = 600.0     # per entry point; an analysis that does not finish is an alarm
+DEFAULT_TIMEOUT_S = 600.0     # CPU s per analysis; one that does not finish is an alarm
 EVA_OPTIONS = (
     "-warn-special-float", "non-finite",  # a NaN or an infinity made by an operation is an alarm
     "-eva-no-alloc-returns-null",         # the entry points' message buffers (malloc) exist
@@ -155,7 +155,7 @@ def run_entry(generated: Path, precision: str, entry: str, eva_precision: int = 
             # Not finished is not proven: one alarm that names the entry point.
             return EntryResult(precision, entry, time.monotonic() - start, (
                 Alarm(precision, entry, "tpm_proof.c", entry, "analysis",
-                      f"did not finish within {timeout_s:.0f} s (-eva-precision {eva_precision})"),), cpu)
+                      f"did not finish within {timeout_s:.0f} s of CPU (-eva-precision {eva_precision})"),), cpu)
         seconds = time.monotonic() - start
         if proc.returncode != 0 or not report.is_file():
             tail = (proc.stdout + proc.stderr).strip().splitlines()[-15:]
@@ -201,17 +201,31 @@ def verdict(results: list[EntryResult], accepted: dict, known_open: set) -> Verd
                    gone=tuple(sorted(k for k in known_open if (k[0], k[1]) in ran and k not in keys)))
 
 
+# The timeout counts the analysis' CPU seconds (on CI's own machine its wall time; on a shared
+# machine the wall time is several times more), with a wall-clock guard of this many times it.
+WALL_GUARD = 8.0
+
+
+def _cpu_seconds(pid: int) -> float:
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError):
+        return 0.0
+
+
 def _run_timed(cmd, cwd, timeout_s):
-    """(the completed process, or None on timeout; the CPU seconds it used, user + system)."""
+    """(the completed process, or None once it used timeout_s of CPU, or WALL_GUARD times that
+    in wall time; the CPU seconds it used, user + system)."""
     with tempfile.TemporaryFile() as out:
         child = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, cwd=cwd,
                                  env=dict(os.environ, LC_ALL="C.UTF-8"))
-        deadline = time.monotonic() + timeout_s
+        deadline = time.monotonic() + WALL_GUARD * timeout_s
         while True:
             pid, status, usage = os.wait4(child.pid, os.WNOHANG)
             if pid:
                 break
-            if time.monotonic() > deadline:
+            if time.monotonic() > deadline or _cpu_seconds(child.pid) > timeout_s:
                 child.kill()
                 _, status, usage = os.wait4(child.pid, 0)
                 return None, usage.ru_utime + usage.ru_stime

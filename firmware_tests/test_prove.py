@@ -98,8 +98,8 @@ def test_the_proven_entry_points_have_no_alarm(precision):
 
 @NEED_FRAMA_C
 @pytest.mark.xfail(not os.environ.get("TPMGEN_PROVE"), run=False, strict=True,
-                   reason="the whole proof is not green yet: Eva's open alarms (docs/proof.md, Status); "
-                          "`make prove`, or TPMGEN_PROVE=1 to run it here")
+                   reason="`make prove` takes minutes of CPU (docs/proof.md, CI): its own CI step, .ci/prove; "
+                          "TPMGEN_PROVE=1 to run it here")
 def test_make_prove_passes():
     """`make prove`'s check, every entry point in double and float (docs/proof.md)."""
     proc = subprocess.run([sys.executable, str(REPO / "scripts" / "prove.py")], capture_output=True, text=True,

@@ -45,8 +45,9 @@ def main(argv=None) -> int:
     ap.add_argument("--update-open", action="store_true",
                     help="rewrite --open-alarms with every alarm not accepted in --doc (for the entries run)")
     ap.add_argument("--record", type=Path, help="write the per-entry counts and times as JSON")
-    ap.add_argument("--replay", type=Path, metavar="RECORD.json",
-                    help="judge the alarms of a recorded run (--record) against the lists, without running Eva")
+    ap.add_argument("--replay", type=Path, metavar="RECORD.json", action="append",
+                    help="judge the alarms of recorded runs (--record; repeatable) against the lists, without "
+                         "running Eva")
     args = ap.parse_args(argv)
     if not 0 <= args.eva_precision <= 11:
         print(f"prove: --eva-precision: got {args.eva_precision}; expected 0 to 11", file=sys.stderr)
@@ -68,7 +69,7 @@ def main(argv=None) -> int:
         known_open = prove.open_alarms(args.open_alarms)
         start = time.monotonic()
         if args.replay:
-            results = prove.load_record(args.replay)
+            results = [r for path in args.replay for r in prove.load_record(path)]
         else:
             results = prove.run_all(args.generated, precisions, args.entry, args.eva_precision, args.jobs,
                                     args.timeout)

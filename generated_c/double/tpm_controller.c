@@ -100,52 +100,318 @@ tpm_status tpm_gains_default(tpm_gains *gains)
     return TPM_OK;
 }
 
-/* Every gain inside its range of the one gains table (tpmgen.symbolic.controller.GAIN_RANGES;
-   NaN fails every comparison), and the lower membership inside the upper (w_l <= w_u). */
+/* The one gains table's ranges (tpmgen.symbolic.controller.GAIN_RANGES), in its order: the
+   lower and upper ends and which of them is open (1: the lower, 2: the upper). A table and one
+   call per gain, not one inline condition per end: the check is a third of the size on the
+   Cortex-M4F. */
+static const tpm_real gain_lo[69] = {
+    0.0,     /* c1 */
+    0.0,     /* c2 */
+    1e-06,   /* phi */
+    0.0,     /* filter_pole */
+    1e-06,   /* g_s */
+    1e-06,   /* g_u */
+    1e-06,   /* w_u */
+    1e-06,   /* w_l */
+    1e-06,   /* h_l */
+    -1000.0, /* alpha_slope */
+    0.0,     /* alpha_spread */
+    0.0,     /* eta1 */
+    1e-06,   /* alpha_max */
+    0.0,     /* eta2 */
+    0.0,     /* rho_max */
+    1.0,     /* M0 */
+    0.0,     /* M2 */
+    1e-06,   /* u_max */
+    1e-06,   /* u_blend */
+    0.0,     /* kp */
+    0.0,     /* ki */
+    0.0,     /* kd */
+    0.0,     /* kff */
+    1e-09,   /* i_max */
+    1e-06,   /* u_blend_pid */
+    0.0,     /* k_st_pid */
+    0.0,     /* eta */
+    0.0,     /* k_switch */
+    0.0,     /* c1_smc */
+    0.0,     /* c2_smc */
+    1e-06,   /* phi_smc */
+    1e-06,   /* u_blend_smc */
+    0.0,     /* k_st_smc */
+    0.0,     /* w_pa_smc */
+    0.0,     /* lam_pa_smc */
+    0.0,     /* k_pa_smc */
+    0.0,     /* kappa_pa_smc */
+    0.0,     /* v_stick_smc */
+    0.0,     /* w_ff */
+    0.0,     /* w_fric */
+    1e-06,   /* v_fric */
+    0.0,     /* tau_ff */
+    0.0,     /* k_ffv */
+    0.0,     /* k_ffa */
+    0.0,     /* w_pa */
+    0.0,     /* lam_pa */
+    0.0,     /* k_pa */
+    0.0,     /* kappa_pa */
+    0.0,     /* v_stick */
+    0.0,     /* k_st */
+    1e-06,   /* v_st */
+    1e-06,   /* v_win */
+    0.0,     /* c1_sm */
+    0.0,     /* c2_sm */
+    1e-06,   /* phi_sm */
+    1e-06,   /* g_u_sm */
+    0.0,     /* M2_sm */
+    0.0,     /* rho_max_sm */
+    1e-06,   /* u_blend_sm */
+    0.0,     /* c0_sm */
+    0.0,     /* z_max_sm */
+    1e-06,   /* phi_sw_sm */
+    0.0,     /* dz_frac */
+    1e-06,   /* area_est */
+    0.001,   /* m_est */
+    0.0,     /* fv_est */
+    0.0,     /* fc_est */
+    0.0,     /* fs_est */
+    0.0      /* a_fric */
+};
+static const tpm_real gain_hi[69] = {
+    1000000.0,    /* c1 */
+    10000.0,      /* c2 */
+    1000.0,       /* phi */
+    1.0,          /* filter_pole */
+    1000.0,       /* g_s */
+    1000.0,       /* g_u */
+    10.0,         /* w_u */
+    10.0,         /* w_l */
+    1.0,          /* h_l */
+    1000.0,       /* alpha_slope */
+    1000.0,       /* alpha_spread */
+    1000.0,       /* eta1 */
+    1000.0,       /* alpha_max */
+    10000.0,      /* eta2 */
+    1000.0,       /* rho_max */
+    10000000.0,   /* M0 */
+    1000000000.0, /* M2 */
+    1.0,          /* u_max */
+    1.0,          /* u_blend */
+    1000000.0,    /* kp */
+    1000000.0,    /* ki */
+    10000.0,      /* kd */
+    10000.0,      /* kff */
+    1.0,          /* i_max */
+    1.0,          /* u_blend_pid */
+    1.0,          /* k_st_pid */
+    100000.0,     /* eta */
+    10000000.0,   /* k_switch */
+    10000000.0,   /* c1_smc */
+    100000.0,     /* c2_smc */
+    1000.0,       /* phi_smc */
+    1.0,          /* u_blend_smc */
+    1.0,          /* k_st_smc */
+    1.0,          /* w_pa_smc */
+    1.0,          /* lam_pa_smc */
+    2.0,          /* k_pa_smc */
+    2.0,          /* kappa_pa_smc */
+    1.0,          /* v_stick_smc */
+    1.0,          /* w_ff */
+    1.0,          /* w_fric */
+    10.0,         /* v_fric */
+    0.05,         /* tau_ff */
+    100.0,        /* k_ffv */
+    100.0,        /* k_ffa */
+    1.0,          /* w_pa */
+    1.0,          /* lam_pa */
+    2.0,          /* k_pa */
+    2.0,          /* kappa_pa */
+    1.0,          /* v_stick */
+    1.0,          /* k_st */
+    10.0,         /* v_st */
+    10.0,         /* v_win */
+    1000000.0,    /* c1_sm */
+    10000.0,      /* c2_sm */
+    1000.0,       /* phi_sm */
+    1000.0,       /* g_u_sm */
+    1000000000.0, /* M2_sm */
+    1000.0,       /* rho_max_sm */
+    1.0,          /* u_blend_sm */
+    10000000.0,   /* c0_sm */
+    1000.0,       /* z_max_sm */
+    1000.0,       /* phi_sw_sm */
+    1.0,          /* dz_frac */
+    1.0,          /* area_est */
+    1000.0,       /* m_est */
+    100000.0,     /* fv_est */
+    100000.0,     /* fc_est */
+    100000.0,     /* fs_est */
+    100000.0      /* a_fric */
+};
+static const uint8_t gain_open[69] = {
+    1U, /* c1 */
+    1U, /* c2 */
+    0U, /* phi */
+    2U, /* filter_pole */
+    0U, /* g_s */
+    0U, /* g_u */
+    0U, /* w_u */
+    0U, /* w_l */
+    0U, /* h_l */
+    0U, /* alpha_slope */
+    0U, /* alpha_spread */
+    1U, /* eta1 */
+    0U, /* alpha_max */
+    1U, /* eta2 */
+    1U, /* rho_max */
+    0U, /* M0 */
+    0U, /* M2 */
+    0U, /* u_max */
+    0U, /* u_blend */
+    0U, /* kp */
+    0U, /* ki */
+    0U, /* kd */
+    0U, /* kff */
+    0U, /* i_max */
+    0U, /* u_blend_pid */
+    0U, /* k_st_pid */
+    1U, /* eta */
+    0U, /* k_switch */
+    1U, /* c1_smc */
+    1U, /* c2_smc */
+    0U, /* phi_smc */
+    0U, /* u_blend_smc */
+    0U, /* k_st_smc */
+    0U, /* w_pa_smc */
+    2U, /* lam_pa_smc */
+    0U, /* k_pa_smc */
+    0U, /* kappa_pa_smc */
+    0U, /* v_stick_smc */
+    0U, /* w_ff */
+    0U, /* w_fric */
+    0U, /* v_fric */
+    0U, /* tau_ff */
+    0U, /* k_ffv */
+    0U, /* k_ffa */
+    0U, /* w_pa */
+    2U, /* lam_pa */
+    0U, /* k_pa */
+    0U, /* kappa_pa */
+    0U, /* v_stick */
+    0U, /* k_st */
+    0U, /* v_st */
+    0U, /* v_win */
+    1U, /* c1_sm */
+    1U, /* c2_sm */
+    0U, /* phi_sm */
+    0U, /* g_u_sm */
+    0U, /* M2_sm */
+    1U, /* rho_max_sm */
+    0U, /* u_blend_sm */
+    0U, /* c0_sm */
+    0U, /* z_max_sm */
+    0U, /* phi_sw_sm */
+    2U, /* dz_frac */
+    0U, /* area_est */
+    0U, /* m_est */
+    0U, /* fv_est */
+    0U, /* fc_est */
+    0U, /* fs_est */
+    0U  /* a_fric */
+};
+
+/* 1 when value lies inside row k of the gains table: inside the closed range and not on an
+   open end (NaN fails every comparison). */
+/*@ requires 0 <= k < 69;
+    assigns \nothing; */
+static int gain_in_range(tpm_real value, int k)
+{
+    int inside = 0;
+    if ((value >= gain_lo[k]) && (value <= gain_hi[k])) {
+        inside = 1;
+        if (((gain_open[k] & 1U) != 0U) && (value == gain_lo[k])) {
+            inside = 0;
+        }
+        if (((gain_open[k] & 2U) != 0U) && (value == gain_hi[k])) {
+            inside = 0;
+        }
+    }
+    return inside;
+}
+
+/* Every gain inside its range of the one gains table, and the lower membership inside the
+   upper (w_l <= w_u). */
 static int gains_valid(const tpm_gains *g)
 {
-    return (g->c1 > 0.0) && (g->c1 <= 1000000.0) && (g->c2 > 0.0) && (g->c2 <= 10000.0) &&
-           (g->phi >= 1e-06) && (g->phi <= 1000.0) && (g->filter_pole >= 0.0) &&
-           (g->filter_pole < 1.0) && (g->g_s >= 1e-06) && (g->g_s <= 1000.0) && (g->g_u >= 1e-06) &&
-           (g->g_u <= 1000.0) && (g->w_u >= 1e-06) && (g->w_u <= 10.0) && (g->w_l >= 1e-06) &&
-           (g->w_l <= 10.0) && (g->h_l >= 1e-06) && (g->h_l <= 1.0) &&
-           (g->alpha_slope >= -1000.0) && (g->alpha_slope <= 1000.0) && (g->alpha_spread >= 0.0) &&
-           (g->alpha_spread <= 1000.0) && (g->eta1 > 0.0) && (g->eta1 <= 1000.0) &&
-           (g->alpha_max >= 1e-06) && (g->alpha_max <= 1000.0) && (g->eta2 > 0.0) &&
-           (g->eta2 <= 10000.0) && (g->rho_max > 0.0) && (g->rho_max <= 1000.0) && (g->M0 >= 1.0) &&
-           (g->M0 <= 10000000.0) && (g->M2 >= 0.0) && (g->M2 <= 1000000000.0) &&
-           (g->u_max >= 1e-06) && (g->u_max <= 1.0) && (g->u_blend >= 1e-06) &&
-           (g->u_blend <= 1.0) && (g->kp >= 0.0) && (g->kp <= 1000000.0) && (g->ki >= 0.0) &&
-           (g->ki <= 1000000.0) && (g->kd >= 0.0) && (g->kd <= 10000.0) && (g->kff >= 0.0) &&
-           (g->kff <= 10000.0) && (g->i_max >= 1e-09) && (g->i_max <= 1.0) &&
-           (g->u_blend_pid >= 1e-06) && (g->u_blend_pid <= 1.0) && (g->k_st_pid >= 0.0) &&
-           (g->k_st_pid <= 1.0) && (g->eta > 0.0) && (g->eta <= 100000.0) && (g->k_switch >= 0.0) &&
-           (g->k_switch <= 10000000.0) && (g->c1_smc > 0.0) && (g->c1_smc <= 10000000.0) &&
-           (g->c2_smc > 0.0) && (g->c2_smc <= 100000.0) && (g->phi_smc >= 1e-06) &&
-           (g->phi_smc <= 1000.0) && (g->u_blend_smc >= 1e-06) && (g->u_blend_smc <= 1.0) &&
-           (g->k_st_smc >= 0.0) && (g->k_st_smc <= 1.0) && (g->w_pa_smc >= 0.0) &&
-           (g->w_pa_smc <= 1.0) && (g->lam_pa_smc >= 0.0) && (g->lam_pa_smc < 1.0) &&
-           (g->k_pa_smc >= 0.0) && (g->k_pa_smc <= 2.0) && (g->kappa_pa_smc >= 0.0) &&
-           (g->kappa_pa_smc <= 2.0) && (g->v_stick_smc >= 0.0) && (g->v_stick_smc <= 1.0) &&
-           (g->w_ff >= 0.0) && (g->w_ff <= 1.0) && (g->w_fric >= 0.0) && (g->w_fric <= 1.0) &&
-           (g->v_fric >= 1e-06) && (g->v_fric <= 10.0) && (g->tau_ff >= 0.0) &&
-           (g->tau_ff <= 0.05) && (g->k_ffv >= 0.0) && (g->k_ffv <= 100.0) && (g->k_ffa >= 0.0) &&
-           (g->k_ffa <= 100.0) && (g->w_pa >= 0.0) && (g->w_pa <= 1.0) && (g->lam_pa >= 0.0) &&
-           (g->lam_pa < 1.0) && (g->k_pa >= 0.0) && (g->k_pa <= 2.0) && (g->kappa_pa >= 0.0) &&
-           (g->kappa_pa <= 2.0) && (g->v_stick >= 0.0) && (g->v_stick <= 1.0) && (g->k_st >= 0.0) &&
-           (g->k_st <= 1.0) && (g->v_st >= 1e-06) && (g->v_st <= 10.0) && (g->v_win >= 1e-06) &&
-           (g->v_win <= 10.0) && (g->c1_sm > 0.0) && (g->c1_sm <= 1000000.0) && (g->c2_sm > 0.0) &&
-           (g->c2_sm <= 10000.0) && (g->phi_sm >= 1e-06) && (g->phi_sm <= 1000.0) &&
-           (g->g_u_sm >= 1e-06) && (g->g_u_sm <= 1000.0) && (g->M2_sm >= 0.0) &&
-           (g->M2_sm <= 1000000000.0) && (g->rho_max_sm > 0.0) && (g->rho_max_sm <= 1000.0) &&
-           (g->u_blend_sm >= 1e-06) && (g->u_blend_sm <= 1.0) && (g->c0_sm >= 0.0) &&
-           (g->c0_sm <= 10000000.0) && (g->z_max_sm >= 0.0) && (g->z_max_sm <= 1000.0) &&
-           (g->phi_sw_sm >= 1e-06) && (g->phi_sw_sm <= 1000.0) && (g->dz_frac >= 0.0) &&
-           (g->dz_frac < 1.0) && (g->area_est >= 1e-06) && (g->area_est <= 1.0) &&
-           (g->m_est >= 0.001) && (g->m_est <= 1000.0) && (g->fv_est >= 0.0) &&
-           (g->fv_est <= 100000.0) && (g->fc_est >= 0.0) && (g->fc_est <= 100000.0) &&
-           (g->fs_est >= 0.0) && (g->fs_est <= 100000.0) && (g->a_fric >= 0.0) &&
-           (g->a_fric <= 100000.0) && (g->w_l <= g->w_u);
+    int inside = 0;
+    inside += gain_in_range(g->c1, 0);
+    inside += gain_in_range(g->c2, 1);
+    inside += gain_in_range(g->phi, 2);
+    inside += gain_in_range(g->filter_pole, 3);
+    inside += gain_in_range(g->g_s, 4);
+    inside += gain_in_range(g->g_u, 5);
+    inside += gain_in_range(g->w_u, 6);
+    inside += gain_in_range(g->w_l, 7);
+    inside += gain_in_range(g->h_l, 8);
+    inside += gain_in_range(g->alpha_slope, 9);
+    inside += gain_in_range(g->alpha_spread, 10);
+    inside += gain_in_range(g->eta1, 11);
+    inside += gain_in_range(g->alpha_max, 12);
+    inside += gain_in_range(g->eta2, 13);
+    inside += gain_in_range(g->rho_max, 14);
+    inside += gain_in_range(g->M0, 15);
+    inside += gain_in_range(g->M2, 16);
+    inside += gain_in_range(g->u_max, 17);
+    inside += gain_in_range(g->u_blend, 18);
+    inside += gain_in_range(g->kp, 19);
+    inside += gain_in_range(g->ki, 20);
+    inside += gain_in_range(g->kd, 21);
+    inside += gain_in_range(g->kff, 22);
+    inside += gain_in_range(g->i_max, 23);
+    inside += gain_in_range(g->u_blend_pid, 24);
+    inside += gain_in_range(g->k_st_pid, 25);
+    inside += gain_in_range(g->eta, 26);
+    inside += gain_in_range(g->k_switch, 27);
+    inside += gain_in_range(g->c1_smc, 28);
+    inside += gain_in_range(g->c2_smc, 29);
+    inside += gain_in_range(g->phi_smc, 30);
+    inside += gain_in_range(g->u_blend_smc, 31);
+    inside += gain_in_range(g->k_st_smc, 32);
+    inside += gain_in_range(g->w_pa_smc, 33);
+    inside += gain_in_range(g->lam_pa_smc, 34);
+    inside += gain_in_range(g->k_pa_smc, 35);
+    inside += gain_in_range(g->kappa_pa_smc, 36);
+    inside += gain_in_range(g->v_stick_smc, 37);
+    inside += gain_in_range(g->w_ff, 38);
+    inside += gain_in_range(g->w_fric, 39);
+    inside += gain_in_range(g->v_fric, 40);
+    inside += gain_in_range(g->tau_ff, 41);
+    inside += gain_in_range(g->k_ffv, 42);
+    inside += gain_in_range(g->k_ffa, 43);
+    inside += gain_in_range(g->w_pa, 44);
+    inside += gain_in_range(g->lam_pa, 45);
+    inside += gain_in_range(g->k_pa, 46);
+    inside += gain_in_range(g->kappa_pa, 47);
+    inside += gain_in_range(g->v_stick, 48);
+    inside += gain_in_range(g->k_st, 49);
+    inside += gain_in_range(g->v_st, 50);
+    inside += gain_in_range(g->v_win, 51);
+    inside += gain_in_range(g->c1_sm, 52);
+    inside += gain_in_range(g->c2_sm, 53);
+    inside += gain_in_range(g->phi_sm, 54);
+    inside += gain_in_range(g->g_u_sm, 55);
+    inside += gain_in_range(g->M2_sm, 56);
+    inside += gain_in_range(g->rho_max_sm, 57);
+    inside += gain_in_range(g->u_blend_sm, 58);
+    inside += gain_in_range(g->c0_sm, 59);
+    inside += gain_in_range(g->z_max_sm, 60);
+    inside += gain_in_range(g->phi_sw_sm, 61);
+    inside += gain_in_range(g->dz_frac, 62);
+    inside += gain_in_range(g->area_est, 63);
+    inside += gain_in_range(g->m_est, 64);
+    inside += gain_in_range(g->fv_est, 65);
+    inside += gain_in_range(g->fc_est, 66);
+    inside += gain_in_range(g->fs_est, 67);
+    inside += gain_in_range(g->a_fric, 68);
+    return (inside == 69) && (g->w_l <= g->w_u);
 }
 
 static void zero_signals(tpm_signals *s)

@@ -35,10 +35,12 @@ void tpm__safe_output(tpm_real volts[3])
     }
 }
 
+/* |value| for the checks' comparisons: fabs gives the same verdict as a sign test (a zero's
+   sign and a NaN compare alike) without a branch. */
 /*@ assigns \nothing; */
 static tpm_real magnitude(tpm_real value)
 {
-    return value < 0.0 ? -value : value;
+    return fabs(value);
 }
 
 /* 1 when the latched fault's reaction is the valve class's brake
@@ -169,25 +171,46 @@ static int check_flow(tpm_controller *ctrl, int i, const tpm_real meas[3], int32
     tpm_real lo;
     tpm_real hi;
     tpm_real out[3];
-    int w;
     int bad = 0;
     tpm__f_supervisor_opening(&ctrl->gains, ctrl->last.V[i], opening);
-    for (w = (int)TPM_SUP_FLOW_WINDOW - 1; w > 0; --w) {
-        sup->u_lo_hist[i][w] = sup->u_lo_hist[i][w - 1];
-        sup->u_hi_hist[i][w] = sup->u_hi_hist[i][w - 1];
-    }
+    /* The window moves on by one, unrolled (a loop would be a memmove call). */
+    sup->u_lo_hist[i][4] = sup->u_lo_hist[i][3];
+    sup->u_hi_hist[i][4] = sup->u_hi_hist[i][3];
+    sup->u_lo_hist[i][3] = sup->u_lo_hist[i][2];
+    sup->u_hi_hist[i][3] = sup->u_hi_hist[i][2];
+    sup->u_lo_hist[i][2] = sup->u_lo_hist[i][1];
+    sup->u_hi_hist[i][2] = sup->u_hi_hist[i][1];
+    sup->u_lo_hist[i][1] = sup->u_lo_hist[i][0];
+    sup->u_hi_hist[i][1] = sup->u_hi_hist[i][0];
     sup->u_lo_hist[i][0] = opening[0];
     sup->u_hi_hist[i][0] = opening[1];
     if (range_fault == TPM_FAULT_NONE && ctrl->steps > TPM_SUP_FLOW_WINDOW) {
+        /* The window's range, the newest first, then each older one that is lower (higher). */
         lo = sup->u_lo_hist[i][0];
         hi = sup->u_hi_hist[i][0];
-        for (w = 1; w < (int)TPM_SUP_FLOW_WINDOW; ++w) {
-            if (sup->u_lo_hist[i][w] < lo) {
-                lo = sup->u_lo_hist[i][w];
-            }
-            if (sup->u_hi_hist[i][w] > hi) {
-                hi = sup->u_hi_hist[i][w];
-            }
+        if (sup->u_lo_hist[i][1] < lo) {
+            lo = sup->u_lo_hist[i][1];
+        }
+        if (sup->u_hi_hist[i][1] > hi) {
+            hi = sup->u_hi_hist[i][1];
+        }
+        if (sup->u_lo_hist[i][2] < lo) {
+            lo = sup->u_lo_hist[i][2];
+        }
+        if (sup->u_hi_hist[i][2] > hi) {
+            hi = sup->u_hi_hist[i][2];
+        }
+        if (sup->u_lo_hist[i][3] < lo) {
+            lo = sup->u_lo_hist[i][3];
+        }
+        if (sup->u_hi_hist[i][3] > hi) {
+            hi = sup->u_hi_hist[i][3];
+        }
+        if (sup->u_lo_hist[i][4] < lo) {
+            lo = sup->u_lo_hist[i][4];
+        }
+        if (sup->u_hi_hist[i][4] > hi) {
+            hi = sup->u_hi_hist[i][4];
         }
         tpm__f_supervisor_flow(&ctrl->gains, meas[0], ctrl->x_prev[i], meas[1], meas[2],
                                sup->p_prev[i][0], sup->p_prev[i][1], lo, hi, sup->flow_dev[i], out);

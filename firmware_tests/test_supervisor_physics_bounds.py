@@ -4,8 +4,8 @@ a frozen encoder, while an encoder that stays still under a force no healthy sli
 still latches SENSOR_FROZEN; positions read early by the rig's sample-time jitter are not a
 pressure inconsistency, while a pressure reading the motion cannot explain still is one.
 
-Synthetic samples through the reference controller (the twin rig of bench/rigs), and the
-same kind through the C (double, the default rig)."""
+Synthetic samples through the reference controller (the twin rig of bench/rigs, the default
+rig's values), and the same kind through the C (double, the default rig)."""
 
 from __future__ import annotations
 
@@ -98,12 +98,14 @@ def test_a_slider_in_stiction_is_not_a_frozen_encoder(twin, twin_ctrl):
 
 
 def test_the_c_breakaway_bound_on_the_default_rig(fw_double, rig):
-    """The default rig (no friction map, no carried mass) in the C: a slider held within the
-    envelope's static friction passes, a frozen encoder under a larger force latches (the C
-    and the reference step alike bit for bit in firmware_tests/test_supervisor.py)."""
-    assert ss.formula_constants(rig)[ss.f_gravity] == 0.0
-    for force, expected in ((1.3 * rig.pneumatics.static_friction_n, "TPM_FAULT_NONE"),
-                            (2.0 * rig.pneumatics.static_friction_n, "TPM_FAULT_SENSOR_FROZEN")):
+    """The default rig (the twin: friction map, carried mass) in the C: a slider held by
+    stiction within the envelope's breakaway passes, a still encoder under 1.5 times that
+    force latches within 3 samples (the C and the reference step alike bit for bit in
+    firmware_tests/test_supervisor.py)."""
+    assert ss.formula_constants(rig)[ss.f_gravity] > 0.0
+    held = 70.0
+    assert 1.5 * rig.pneumatics.static_friction_n < held < _twin_breakaway_n(rig, 1, 1.4)
+    for force, expected in ((held, "TPM_FAULT_NONE"), (1.5 * _twin_breakaway_n(rig, 1, 1.4), "TPM_FAULT_SENSOR_FROZEN")):
         fault, step = _run(fw_double.controller("ait2fc-stfsmc"), _stuck_samples(rig, force, steps=STUCK_STEPS))
         assert fault == expected and (step <= 3 or expected == "TPM_FAULT_NONE")
 

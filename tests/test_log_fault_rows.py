@@ -15,7 +15,7 @@ from tpmgen.sim import logfile, loop
 MOVE = """start = [0.0, 0.0, -0.666]
 [[segment]]
 to = [0.0, 0.02, -0.655]
-duration_s = 0.3
+duration_s = 0.15
 [[segment]]
 to = [0.0, 0.0, -0.666]
 duration_s = 0.3
@@ -24,8 +24,9 @@ duration_s = 0.3
 
 @pytest.fixture(scope="module")
 def tripped(tmp_path_factory):
-    """A plant whose friction is 3 times the firmware's rig: the supervisor's frozen-encoder
-    check latches while the pistons stick."""
+    """A plant whose friction is 3 times the firmware's rig, on a move whose first leg is
+    fast: the pistons stick and the supervisor latches (the tracking bound) within the first
+    rows of the log."""
     out = tmp_path_factory.mktemp("faultlog")
     (out / "move.toml").write_text(MOVE)
     base = config.load_rig()

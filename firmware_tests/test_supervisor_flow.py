@@ -86,15 +86,14 @@ def test_the_bound_follows_the_noise(rig):
                                             * math.sqrt(2 / (1 + lam)), rel=1e-12)
 
 
-def test_a_stuck_spool_latches_the_flow_fault_in_the_c_and_the_reference_alike(fw_double, rig):
-    """Both controllers on the measurements of one C plant whose spools stick at step 40: the
-    same voltages bit for bit at every step, and the same fault at the same step, the flow
-    check's, within 0.1 s (the command has to move away from the stuck opening first)."""
+def latched_by_a_stuck_spool(fw_double, rig, onset=40):
+    """Both controllers on the measurements of one C plant whose spools stick at ``onset``,
+    stepped until the C latches, with the same voltages bit for bit and the same fault at every
+    step: (reference, firmware, plant, q0, k)."""
     ref_ctrl = Controller(rig)
     fw_ctrl = fw_double.controller("ait2fc-stfsmc")
     q0 = kinematics(rig).ik(np.asarray(rig.geometry.home_m))
     plant = fw_double.plant(q0, 3)
-    onset = 40
     for k in range(onset + 40):
         if k == onset:
             params = plant.struct.params
@@ -108,8 +107,17 @@ def test_a_stuck_spool_latches_the_flow_fault_in_the_c_and_the_reference_alike(f
         assert np.array_equal(v_ref, v_fw), k
         assert ref_ctrl.fault == fw_ctrl.fault, k
         if fw_ctrl.fault:
-            break
+            return ref_ctrl, fw_ctrl, plant, q0, k
         plant.step(v_fw)
+    raise AssertionError("the stuck spool was not caught")
+
+
+def test_a_stuck_spool_latches_the_flow_fault_in_the_c_and_the_reference_alike(fw_double, rig):
+    """Both controllers on the measurements of one C plant whose spools stick at step 40: the
+    same voltages bit for bit at every step, and the same fault at the same step, the flow
+    check's, within 0.1 s (the command has to move away from the stuck opening first)."""
+    onset = 40
+    ref_ctrl, fw_ctrl, _, _, _ = latched_by_a_stuck_spool(fw_double, rig, onset)
     assert ss.FAULT_NAMES[fw_ctrl.fault] == "TPM_FAULT_FLOW_INCONSISTENT"
     assert fw_ctrl.fault_step == ref_ctrl.fault_step
     assert onset < fw_ctrl.fault_step <= onset + 20

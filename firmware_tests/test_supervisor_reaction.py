@@ -13,6 +13,7 @@ from tpmgen.symbolic import supervisor as ss
 from tpmgen.symbolic import supervisor_reaction as sr
 
 from test_equivalence_controller import sine_reference
+from test_supervisor_flow import latched_by_a_stuck_spool
 
 
 def test_the_brake_is_the_hold_and_damping_law(rig):
@@ -30,34 +31,10 @@ def test_the_brake_is_the_hold_and_damping_law(rig):
     assert lo < vc < hi and hi - vc == pytest.approx(sr.BRAKE_AUTHORITY * (rig.valve.voltage_max_v - vc))
 
 
-def _latched_by_a_stuck_spool(fw_double, rig, onset=40):
-    """Both controllers on one C plant whose spools stick at ``onset``, stepped until the flow
-    check latches: (reference, firmware, plant, q0, k)."""
-    ref_ctrl = Controller(rig)
-    fw_ctrl = fw_double.controller("ait2fc-stfsmc")
-    q0 = kinematics(rig).ik(np.asarray(rig.geometry.home_m))
-    plant = fw_double.plant(q0, 3)
-    for k in range(onset + 40):
-        if k == onset:
-            params = plant.struct.params
-            params.f_v, params.tau_v = 0.0, 1e9
-            for i in range(3):
-                plant.struct.state[i][5] = 0.0
-        ref = sine_reference(q0, k * rig.control_period_s, amplitude_m=0.03, omega=6.0)
-        meas = plant.measure()
-        v_ref = np.asarray(ref_ctrl.step(ref, meas), dtype=float)
-        v_fw = np.asarray(fw_ctrl.step_status(ref, meas)[1], dtype=float)
-        assert np.array_equal(v_ref, v_fw), k
-        if fw_ctrl.fault:
-            return ref_ctrl, fw_ctrl, plant, q0, k
-        plant.step(v_fw)
-    raise AssertionError("the stuck spool was not caught")
-
-
 def test_the_valve_class_brakes_bit_for_bit_in_the_c_and_the_reference(fw_double, rig):
     """After the flow fault the step puts out the brake: the same volts in the C and the
     reference at every step, inside the brake band, not the centre while the slide moves."""
-    ref_ctrl, fw_ctrl, plant, q0, k = _latched_by_a_stuck_spool(fw_double, rig)
+    ref_ctrl, fw_ctrl, plant, q0, k = latched_by_a_stuck_spool(fw_double, rig)
     assert ss.FAULT_NAMES[fw_ctrl.fault] == "TPM_FAULT_FLOW_INCONSISTENT"
     lo, hi = sr.brake_band(rig)
     rng = np.random.default_rng(5)
@@ -80,7 +57,7 @@ def test_the_valve_class_brakes_bit_for_bit_in_the_c_and_the_reference(fw_double
 def test_a_refused_encoder_sample_ends_the_brake_for_good(fw_double, rig):
     """An encoder reading the range checks refuse (outside the stroke) puts the centre out
     from then on, also when the readings come back."""
-    ref_ctrl, fw_ctrl, plant, q0, k = _latched_by_a_stuck_spool(fw_double, rig)
+    ref_ctrl, fw_ctrl, plant, q0, k = latched_by_a_stuck_spool(fw_double, rig)
     ref = sine_reference(q0, k * rig.control_period_s, amplitude_m=0.03, omega=6.0)
     meas = plant.measure()
     for x_first in (1.0, None, None):

@@ -34,29 +34,13 @@ def logged_loop(fw, rig, refs, injection, k0):
     """tpmgen.sim.faults.run_loop, logging what the controller saw."""
     from tpmgen.sim import faults as fl
 
-    injection = injection or fl.Injection()
-    loop = fl.Loop(fw, rig, k0)
-    ctrl = fw.controller("ait2fc-stfsmc")
-    plant = fw.plant(refs[0, :, 0], 0, None)
-    loop.plant, loop.ctrl = plant, ctrl
     n = refs.shape[0]
     metas, rfs, volts, faults = np.empty((n, 3, 3)), np.empty((n, 3, 4)), np.empty((n, 3)), np.zeros(n, int)
-    for k in range(n):
-        for _ in range(injection.ticks(k, loop) if injection.ticks else 1):
-            ctrl.tick()
-        if injection.link is None or injection.link(k, loop):
-            ctrl.link_alive()
-        meas = plant.measure()
-        if injection.sensor:
-            meas = injection.sensor(k, meas, loop)
-        ref = injection.reference(k, refs[k], loop) if injection.reference else refs[k]
-        _, v = ctrl.step_status(ref, meas)
+
+    def log(k, meas, ref, v, ctrl):
         metas[k], rfs[k], volts[k], faults[k] = meas, ref, v, ctrl.fault
-        v_ap = injection.valve(k, v, loop) if injection.valve else v
-        if injection.plant:
-            injection.plant(k, loop)
-        if k + 1 < n:
-            plant.step(np.clip(v_ap, rig.valve.voltage_min_v, rig.valve.voltage_max_v))
+
+    fl.run_loop(fw, rig, "ait2fc-stfsmc", refs, injection, k0, on_step=log)
     return metas, rfs, volts, faults
 
 

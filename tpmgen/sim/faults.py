@@ -196,8 +196,10 @@ def _path_references(rig, path_name: str, duration_s: float | None = None):
 
 
 def run_loop(fw, rig, law: str, refs: np.ndarray, injection: Injection | None = None, k0: int = 0,
-             plant_rig=None, seed: int = 0) -> dict:
-    """The host's loop, period by period, with an injection; logs of what happened."""
+             plant_rig=None, seed: int = 0, on_step=None) -> dict:
+    """The host's loop, period by period, with an injection; logs of what happened.
+    ``on_step(k, meas, ref, volts, ctrl)``, if given, sees what the controller saw and answered
+    at each period."""
     injection = injection or Injection()
     loop = Loop(fw, rig, k0)
     ctrl = fw.controller(law)
@@ -220,6 +222,8 @@ def run_loop(fw, rig, law: str, refs: np.ndarray, injection: Injection | None = 
             meas = injection.sensor(k, meas, loop)
         ref = injection.reference(k, refs[k], loop) if injection.reference else refs[k]
         _, volts = ctrl.step_status(ref, meas)
+        if on_step is not None:
+            on_step(k, meas, ref, volts, ctrl)
         if fault_at < 0 and ctrl.fault != 0:
             fault_at = k
         out_volts[k] = volts

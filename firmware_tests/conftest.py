@@ -29,6 +29,25 @@ def fw_float():
 
 
 @pytest.fixture(scope="session")
+def emulated_verify(rig):
+    """``run(target, precision)``: targets.verify's summary on the emulated target, with
+    EMULATED_CASES random vectors per function, computed once per session and worker
+    (firmware_tests/emulated.py)."""
+    from emulated import EMULATED_CASES
+
+    from tpmgen.targets import build as targets
+
+    summaries = {}
+
+    def run(target: str, precision: str) -> dict:
+        if (target, precision) not in summaries:
+            summaries[target, precision] = targets.verify(target, rig, precision, cases=EMULATED_CASES)
+        return summaries[target, precision]
+
+    return run
+
+
+@pytest.fixture(scope="session")
 def rig_text_singular():
     """The default rig with the joint offset equal to the platform radius (Q_i = x1_i)."""
     text = config.default_rig_text()

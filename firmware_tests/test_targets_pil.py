@@ -10,9 +10,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from emulated import emulated_params
 
 from tpmgen.model.plant import N_PLANT_STATES
-
 from tpmgen.targets import build as targets, pil, toolchains
 from tpmgen.targets.verify import TARGET_TOLERANCES, verify_host
 from tpmgen.errors import TpmError
@@ -113,16 +113,15 @@ def test_ulp_distance_counts_representable_numbers():
 
 
 # ---------------------------------------------------------------- emulated targets
-EMULATED = [("crio", "double"), ("crio", "float"), ("cortex-m4f", "float")]
 
 
 @pytest.mark.toolchain
-@pytest.mark.parametrize("target,precision", EMULATED)
-def test_emulated_target_passes_the_host_vectors(rig, target, precision):
+@pytest.mark.parametrize("target,precision", emulated_params())
+def test_emulated_target_passes_the_host_vectors(emulated_verify, target, precision):
     """1000 random vectors per function and the 2 s plant run, on the emulator: within the
     reference tolerances, and within TARGET_TOLERANCES of the host build call by call."""
     need(target)
-    summary = targets.verify(target, rig, precision, cases=1000)
+    summary = emulated_verify(target, precision)
     failing = [s for s in summary["signals"] if not s["passed"]]
     assert not failing, failing
     disagreeing = [a for a in summary["host_agreement"] if not a["passed"]]

@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from emulated import emulated_params
 
 from tpmgen.codegen import abi
 from tpmgen.targets import build as targets, toolchains
@@ -73,12 +74,12 @@ def test_verify_json_lists_every_function(tmp_path):
 
 
 @pytest.mark.toolchain
-@pytest.mark.parametrize("target,precision", [("crio", "double"), ("crio", "float"), ("cortex-m4f", "float")])
-def test_every_public_function_has_a_verify_signal_on_the_emulated_targets(rig, target, precision):
+@pytest.mark.parametrize("target,precision", emulated_params())
+def test_every_public_function_has_a_verify_signal_on_the_emulated_targets(emulated_verify, target, precision):
     reason = toolchains.unavailable(target, run=True)
     if reason:
         pytest.skip(reason)
-    summary = targets.verify(target, rig, precision, cases=100)
+    summary = emulated_verify(target, precision)
     assert_covers_everything(summary)
     disagreeing = [a for a in summary["host_agreement"] if not a["passed"]]
     assert not disagreeing, disagreeing

@@ -156,12 +156,21 @@ def _input_breakpoints(layout: Layout) -> list[Fraction]:
     return sorted(pts)
 
 
-def _degrees_on(layout: Layout, k_lo: Fraction, k_hi: Fraction) -> list[sp.Expr]:
+# A linear form c0 + ck k + cu u (exact rationals): an input degree on a k-interval, a clip
+# level, an edge of an output set. A u-breakpoint is u = c0 + ck k, the pair (c0, ck). A
+# polynomial in k is its coefficients, lowest first. The derivation is exact rational
+# arithmetic on these; sympy only shapes the result.
+Lin = tuple[Fraction, Fraction, Fraction]
+_ZERO = Fraction(0)
+
+
+def _degrees_on(layout: Layout, k_lo: Fraction, k_hi: Fraction) -> list[Lin]:
     """Each input degree on [k_lo, k_hi], linear in k there (no vertex inside)."""
     out = []
     for s in layout.inputs:
         a, b = s.value(k_lo), s.value(k_hi)
-        out.append(sp.expand(_q(a) + _q((b - a) / (k_hi - k_lo)) * (k_sym - _q(k_lo))))
+        slope = (b - a) / (k_hi - k_lo)
+        out.append((a - slope * k_lo, slope, _ZERO))
     return out
 
 
@@ -172,72 +181,113 @@ def _aggregated_exact(layout: Layout, k: Fraction, u: Fraction) -> Fraction:
     return best
 
 
-def _atoms(layout: Layout, degrees: list[sp.Expr]) -> list[sp.Expr]:
+def _atoms(layout: Layout, degrees: list[Lin]) -> list[Lin]:
     """The linear pieces F(u) can take on a k-interval: 0, a clip level, an edge of a fired set."""
-    atoms: list[sp.Expr] = [sp.Integer(0)]
+    atoms: list[Lin] = [(_ZERO, _ZERO, _ZERO)]
     for l, deg in enumerate(degrees):
-        if deg == 0:
+        if deg == (_ZERO, _ZERO, _ZERO):
             continue
         atoms.append(deg)
         vs = layout.outputs[layout.rule_map[l]].vertices()
         for (xa, ya), (xb, yb) in zip(vs, vs[1:]):
             if ya != yb:
-                atoms.append(sp.expand(_q(ya) + _q((yb - ya) / (xb - xa)) * (u_sym - _q(xa))))
-        atoms.append(sp.Integer(1))
-    uniq: list[sp.Expr] = []
+                m = (yb - ya) / (xb - xa)
+                atoms.append((ya - m * xa, _ZERO, m))
+        atoms.append((Fraction(1), _ZERO, _ZERO))
+    uniq: list[Lin] = []
     for a in atoms:
-        if not any(sp.expand(a - b) == 0 for b in uniq):
+        if a not in uniq:
             uniq.append(a)
     return uniq
 
 
-def _centroid_on(layout: Layout, degrees: list[sp.Expr], k_lo: Fraction, k_hi: Fraction):
+def _poly_add(a: list, b: list) -> list:
+    n = max(len(a), len(b))
+    return [(a[i] if i < len(a) else _ZERO) + (b[i] if i < len(b) else _ZERO) for i in range(n)]
+
+
+def _poly_mul(a: list, b: list) -> list:
+    out = [_ZERO] * (len(a) + len(b) - 1)
+    for i, x in enumerate(a):
+        for j, y in enumerate(b):
+            out[i + j] += x * y
+    return out
+
+
+def _poly_scale(a: list, c: Fraction) -> list:
+    return [c * x for x in a]
+
+
+def _poly_expr(a: list) -> sp.Expr:
+    return sp.Add(*(_q(c) * k_sym**i for i, c in enumerate(a) if c != 0))
+
+
+def _piece_integrals(active: Lin, ea: tuple, eb: tuple) -> tuple[list, list]:
+    """(int u F du, int F du) from u = ea(k) to eb(k) with F = active, as polynomials in k."""
+    alpha, beta = [active[0], active[1]], active[2]
+    a, b = [ea[0], ea[1]], [eb[0], eb[1]]
+    a2, b2 = _poly_mul(a, a), _poly_mul(b, b)
+    d1 = _poly_add(b, _poly_scale(a, Fraction(-1)))
+    d2 = _poly_add(b2, _poly_scale(a2, Fraction(-1)))
+    d3 = _poly_add(_poly_mul(b2, b), _poly_scale(_poly_mul(a2, a), Fraction(-1)))
+    area = _poly_add(_poly_mul(alpha, d1), _poly_scale(d2, beta / 2))
+    moment = _poly_add(_poly_scale(_poly_mul(alpha, d2), Fraction(1, 2)), _poly_scale(d3, beta / 3))
+    return moment, area
+
+
+def _centroid_on(layout: Layout, degrees: list[Lin], k_lo: Fraction, k_hi: Fraction):
     """Exact centroid as rational functions of k on [k_lo, k_hi]: split wherever the order of
-    the u-breakpoints changes, then integrate each linear piece of F(u)."""
-    u = u_sym
+    the u-breakpoints changes, then integrate each linear piece of F(u). Each piece:
+    (k_a, k_b, numerator, denominator), polynomials in k."""
     lo, hi = layout.support
     atoms = _atoms(layout, degrees)
-    cands: list[sp.Expr] = [_q(lo), _q(hi)]
+    cands: list[tuple[Fraction, Fraction]] = [(lo, _ZERO), (hi, _ZERO)]
     for a, b in combinations(atoms, 2):
-        d = sp.expand(a - b)
-        if d.has(u) and sp.diff(d, u) != 0:
-            cands.append(sp.expand(sp.solve(d, u)[0]))
-    uniq: list[sp.Expr] = []
+        d0, dk, du = a[0] - b[0], a[1] - b[1], a[2] - b[2]
+        if du != 0:
+            cands.append((-d0 / du, -dk / du))
+    uniq: list[tuple[Fraction, Fraction]] = []
     for c in cands:
-        if not any(sp.expand(c - b) == 0 for b in uniq):
+        if c not in uniq:
             uniq.append(c)
     cands = uniq
     cuts = {k_lo, k_hi}
     for a, b in combinations(cands, 2):
-        d = sp.expand(a - b)
-        if d.has(k_sym):
-            kk = _as_fraction(sp.solve(d, k_sym)[0])
+        d0, dk = a[0] - b[0], a[1] - b[1]
+        if dk != 0:
+            kk = -d0 / dk
             if k_lo < kk < k_hi:
                 cuts.add(kk)
     cuts_sorted = sorted(cuts)
     pieces = []
     for ka, kb in zip(cuts_sorted, cuts_sorted[1:]):
         km = (ka + kb) / 2
-        pts = sorted({_as_fraction(c.subs(k_sym, _q(km))): c for c in cands}.items())
+        pts = sorted({c[0] + c[1] * km: c for c in cands}.items())
         pts = [(v, e) for v, e in pts if lo <= v <= hi]
-        num = sp.Integer(0)
-        den = sp.Integer(0)
+        num: list = [_ZERO]
+        den: list = [_ZERO]
         for (va, ea), (vb, eb) in zip(pts, pts[1:]):
             if vb == va:
                 continue
             probes = [va + (vb - va) / 3, va + 2 * (vb - va) / 3]
+            want = [_aggregated_exact(layout, km, p) for p in probes]
             active = None
             for atom in atoms:
-                if all(_as_fraction(atom.subs({u: _q(p), k_sym: _q(km)})) == _aggregated_exact(layout, km, p)
-                       for p in probes):
+                if all(atom[0] + atom[1] * km + atom[2] * p == w for p, w in zip(probes, want)):
                     active = atom
                     break
             if active is None:  # pragma: no cover - the atom set would be incomplete
                 raise AssertionError("no linear piece matches F(u)")
-            num += sp.integrate(u * active, (u, ea, eb))
-            den += sp.integrate(active, (u, ea, eb))
-        pieces.append((ka, kb, sp.factor(sp.cancel(num / den))))
+            moment, area = _piece_integrals(active, ea, eb)
+            num = _poly_add(num, moment)
+            den = _poly_add(den, area)
+        pieces.append((ka, kb, num, den))
     return pieces
+
+
+def _same_ratio(n1: list, d1: list, n2: list, d2: list) -> bool:
+    diff = _poly_add(_poly_mul(n1, d2), _poly_scale(_poly_mul(n2, d1), Fraction(-1)))
+    return all(c == 0 for c in diff)
 
 
 @lru_cache(maxsize=16)
@@ -247,14 +297,14 @@ def derive_pl_pieces(layout: Layout) -> tuple[tuple[sp.Rational, sp.Rational, sp
     if not layout.piecewise_linear or (layout.clipping, layout.aggregation) != ("min", "max"):
         raise ValueError("derive_pl_pieces takes piecewise-linear sets with min/max")
     bps = _input_breakpoints(layout)
-    out: list[tuple[Fraction, Fraction, sp.Expr]] = []
+    out: list[tuple[Fraction, Fraction, list, list]] = []
     for k_lo, k_hi in zip(bps, bps[1:]):
-        for a, b, e in _centroid_on(layout, _degrees_on(layout, k_lo, k_hi), k_lo, k_hi):
-            if out and out[-1][1] == a and sp.cancel(out[-1][2] - e) == 0:
-                out[-1] = (out[-1][0], b, out[-1][2])
+        for a, b, num, den in _centroid_on(layout, _degrees_on(layout, k_lo, k_hi), k_lo, k_hi):
+            if out and out[-1][1] == a and _same_ratio(out[-1][2], out[-1][3], num, den):
+                out[-1] = (out[-1][0], b, out[-1][2], out[-1][3])
             else:
-                out.append((a, b, e))
-    return tuple((_q(a), _q(b), e) for a, b, e in out)
+                out.append((a, b, num, den))
+    return tuple((_q(a), _q(b), sp.factor(sp.cancel(_poly_expr(num) / _poly_expr(den)))) for a, b, num, den in out)
 
 
 # --------------------------------------------------------------------------- exact, product / sum

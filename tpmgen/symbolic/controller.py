@@ -622,11 +622,27 @@ def _with_constants(f: Formula, consts: dict) -> Formula:
     return Formula(f.name, f.inputs, f.gains, f.steps, f.outputs, f.equation, f.doc, pairs)
 
 
+# controller_formulas per (constants, rule base, compensator layout): building the formulas
+# is sympy work of seconds, and each Formula caches its numpy functions.
+_FORMULAS: dict = {}
+_FORMULAS_KEPT = 8
+
+
 def controller_formulas(rig) -> dict[str, Formula]:
     """All per-step formulas with the rig's constants attached (``Formula.constants``: the
     control period T and the voltage range, to be printed as named constants); gains stay
     symbols."""
     consts = rig_constants(rig)
+    key = (tuple((str(c), float(v)) for c, v in consts.items()), repr(rig.controller.ait2fc),
+           repr(rig.controller.stfsmc.compensator))
+    if key not in _FORMULAS:
+        if len(_FORMULAS) >= _FORMULAS_KEPT:
+            _FORMULAS.pop(next(iter(_FORMULAS)))
+        _FORMULAS[key] = _controller_formulas(rig, consts)
+    return dict(_FORMULAS[key])
+
+
+def _controller_formulas(rig, consts) -> dict[str, Formula]:
     out = {}
     for make in ALL:
         f = _with_constants(make(), consts)

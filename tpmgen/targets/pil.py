@@ -244,6 +244,9 @@ class Agreement:
         target = np.atleast_1d(target)
         self.calls += 1
         self.values += host.size
+        if host.shape == target.shape and np.array_equal(host, target):
+            self.identical += host.size       # the common case, without the NaN-aware arithmetic
+            return
         if host.dtype.kind == "f":
             diff = np.abs(target.astype(float) - host.astype(float))
             diff = np.where(np.isnan(diff) & np.isnan(host) & np.isnan(target), 0.0, diff)
@@ -317,6 +320,8 @@ class TargetFirmware(Firmware):
         self.compare_host = compare_host
         self.agreement: dict[str, Agreement] = {}
         self._index = {f.name: i for i, f in enumerate(abi.FUNCTIONS)}
+        self._plans: dict[str, dict] = {}            # each function's wire plan
+        self._field_sizes: dict[str, list] = {}      # each struct's flattened fields and sizes
         self.target_seconds = 0.0
 
     # context manager: the runner process is closed on exit
@@ -361,7 +366,9 @@ class TargetFirmware(Firmware):
         fn, _ = self.functions[name]
         padded = values + (None,) * (len(fn.args) - len(values))
         args = dict(zip((a.name for a in fn.args), padded))
-        pl = plan({"args": [dataclasses.asdict(a) for a in fn.args]})
+        pl = self._plans.get(name)
+        if pl is None:
+            pl = self._plans[name] = plan({"args": [dataclasses.asdict(a) for a in fn.args]})
         by_name = {a.name: a for a in fn.args}
 
         request = [pystruct.pack("<I", self._index[name])]
@@ -460,9 +467,20 @@ class TargetFirmware(Firmware):
         for a in fn.args:
             if a.name not in target_structs:
                 continue
+            layout = self._field_sizes.get(a.ctype)
+            if layout is not None and struct_to_wire(host_structs[a.name]) == target_structs[a.name]:
+                # Byte-identical states: every field agrees (what add() would count, faster).
+                for field_name, size in layout:
+                    key = f"{name}.{a.name}.{field_name}"
+                    agg = self.agreement.setdefault(key, Agreement(key))
+                    agg.calls += 1
+                    agg.values += size
+                    agg.identical += size
+                continue
             tgt = self.structs[a.ctype]()
             struct_from_wire(tgt, target_structs[a.name])
             host_fields = struct_arrays(host_structs[a.name], self._dtype)
+            self._field_sizes[a.ctype] = [(f, int(np.atleast_1d(v).size)) for f, v in host_fields.items()]
             tgt_fields = struct_arrays(tgt, self._dtype)
             for field_name, host_arr in host_fields.items():
                 key = f"{name}.{a.name}.{field_name}"

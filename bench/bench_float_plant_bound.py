@@ -33,7 +33,6 @@ from test_twin_float_plant import _worst, every_effect  # noqa: E402
 from tpmgen import config  # noqa: E402
 from tpmgen.firmware import Firmware  # noqa: E402
 from tpmgen.reference.kinematics import kinematics  # noqa: E402
-from tpmgen.reference.plant import Plant  # noqa: E402
 from tpmgen.targets.verify import TOLERANCES, _plant_runs  # noqa: E402
 
 LEAK_AB, LEAK_E = 4.0e-11, 4.0e-12      # tpmgen/rigs/default.toml's estimates
@@ -92,7 +91,7 @@ def main(argv=None) -> int:
                                      ("leakage x0.5", LEAK_AB / 2, LEAK_E / 2), ("leakage x2", 2 * LEAK_AB, 2 * LEAK_E),
                                      ("leakage x5", 5 * LEAK_AB, 5 * LEAK_E)]:
         r = leaky(rig, piston, atmosphere)
-        sr, sf, mr, mf = _plant_runs(r, Plant(r, seed=7, pistons_m=q0), ff.plant(q0, seed=7, params=r), 2.0)
+        sr, sf, mr, mf = _plant_runs(r, 7, ff.plant(q0, seed=7, params=r), 2.0)
         got = {"position_m": float(np.abs(sr[..., 0] - sf[..., 0]).max()),
                "velocity_m_s": float(np.abs(sr[..., 1] - sf[..., 1]).max()),
                "pressure_pa": float(np.abs(sr[..., 2:4] - sf[..., 2:4]).max()),

@@ -135,19 +135,46 @@ def perturbed_plant_rig(rig):
     return dataclasses.replace(rig, pneumatics=pn, valve=va, hash=f"{rig.hash}-perturbed")
 
 
-def _plant_runs(rig, ref_plant, fw_plant, seconds: float):
-    """States and measurements of both plants, step by step, on the same voltage profile."""
-    states_ref, states_fw, meas_ref, meas_fw = [], [], [], []
-    for k in range(int(round(seconds / rig.control_period_s))):
-        t = k * rig.control_period_s
-        volts = rig.valve.voltage_centre_v + np.array([2.5 * np.sin(3 * t), 1.5 * np.sin(5 * t + 1), -2.0 * np.sin(2 * t)])
-        ref_plant.step(volts)
-        fw_plant.step(volts)
-        states_ref.append(ref_plant.state.copy())
+def _profile_volts(rig, k: int) -> np.ndarray:
+    t = k * rig.control_period_s
+    return rig.valve.voltage_centre_v + np.array([2.5 * np.sin(3 * t), 1.5 * np.sin(5 * t + 1), -2.0 * np.sin(2 * t)])
+
+
+# The reference plant's runs by (rig, seed, steps): deterministic, and the same for every
+# precision and target verified in one process.
+_REFERENCE_RUNS: dict = {}
+_REFERENCE_RUNS_KEPT = 8
+
+
+def _reference_plant_run(rig, seed: int, steps: int) -> tuple[np.ndarray, np.ndarray]:
+    from tpmgen.reference.plant import Plant
+
+    key = (rig, seed, steps)
+    if key not in _REFERENCE_RUNS:
+        plant = Plant(rig, seed=seed)
+        states, meas = [], []
+        for k in range(steps):
+            plant.step(_profile_volts(rig, k))
+            states.append(plant.state.copy())
+            meas.append(plant.measure())
+        if len(_REFERENCE_RUNS) >= _REFERENCE_RUNS_KEPT:
+            _REFERENCE_RUNS.pop(next(iter(_REFERENCE_RUNS)))
+        _REFERENCE_RUNS[key] = (np.array(states), np.array(meas))
+    states, meas = _REFERENCE_RUNS[key]
+    return states.copy(), meas.copy()
+
+
+def _plant_runs(rig, seed: int, fw_plant, seconds: float):
+    """States and measurements of the reference plant (seeded ``seed``) and of the firmware's,
+    step by step, on the same voltage profile."""
+    steps = int(round(seconds / rig.control_period_s))
+    states_ref, meas_ref = _reference_plant_run(rig, seed, steps)
+    states_fw, meas_fw = [], []
+    for k in range(steps):
+        fw_plant.step(_profile_volts(rig, k))
         states_fw.append(fw_plant.state)
-        meas_ref.append(ref_plant.measure())
         meas_fw.append(fw_plant.measure())
-    return np.array(states_ref), np.array(states_fw), np.array(meas_ref), np.array(meas_fw)
+    return states_ref, np.array(states_fw), meas_ref, np.array(meas_fw)
 
 
 def verify_host(rig, fw, cases: int = 10000, seed: int = 1, progress=None) -> list[SignalResult]:
@@ -156,7 +183,6 @@ def verify_host(rig, fw, cases: int = 10000, seed: int = 1, progress=None) -> li
     ``progress(done, total, stage)``, if given, is called before each of the stages."""
     stage = (lambda i, name: progress(i, 6, name)) if progress else (lambda i, name: None)
     from tpmgen.reference.kinematics import kinematics
-    from tpmgen.reference.plant import Plant
     from tpmgen.reference.pneumatics import pneumatics
 
     if fw.precision not in TOLERANCES:
@@ -197,9 +223,9 @@ def verify_host(rig, fw, cases: int = 10000, seed: int = 1, progress=None) -> li
     # (tpm_plant_params) over 1 s against the reference plant built from the perturbed rig.
     stage(5, "plant")
     q0 = kin.ik(np.asarray(rig.geometry.home_m))
-    sr, sf, mr, mf = _plant_runs(rig, Plant(rig, seed=seed), fw.plant(q0, seed=seed), 2.0)
+    sr, sf, mr, mf = _plant_runs(rig, seed, fw.plant(q0, seed=seed), 2.0)
     other = perturbed_plant_rig(rig)
-    pr_, pf_, _, _ = _plant_runs(other, Plant(other, seed=seed), fw.plant(q0, seed=seed, params=other), 1.0)
+    pr_, pf_, _, _ = _plant_runs(other, seed, fw.plant(q0, seed=seed, params=other), 1.0)
     results.append(compare("plant_position_m", sr[..., 0], sf[..., 0], tol["plant_position_m"]))
     results.append(compare("plant_velocity_m_s", sr[..., 1], sf[..., 1], tol["plant_velocity_m_s"]))
     results.append(compare("plant_pressure_pa", sr[..., 2:4], sf[..., 2:4], tol["plant_pressure_pa"]))

@@ -261,6 +261,40 @@ def _defaults(rig, fw, seed):
     return out
 
 
+# The reference's closed-loop sequences by (rig, law, seed, q0, amplitude, steps):
+# deterministic, and the same for every precision and target verified in one process.
+_SEQUENCES: dict = {}
+_SEQUENCES_KEPT = 16
+
+
+def _reference_sequence(rig, law: str, seed: int, q0, amp, steps: int) -> dict:
+    """The reference controller driving the reference plant: 1.2 s of a sine about home, with
+    the new gains of _changed_reference_gains after half of it. Each step's reference and
+    measurement (what the firmware's controller gets too), volts and u, and the final fault."""
+    from tpmgen.reference.controller import Controller
+    from tpmgen.reference.plant import Plant
+
+    key = (rig, law, seed, tuple(np.ravel(q0)), tuple(np.ravel(amp)), steps)
+    if key not in _SEQUENCES:
+        ctrl, plant = Controller(rig, law), Plant(rig, seed=seed)
+        refs, meas, volts, u = [], [], [], []
+        for k in range(steps):
+            if k == steps // 2:
+                ctrl.set_gains(_changed_reference_gains(rig, law))
+            ref = _sine_reference(q0, k * rig.control_period_s, amp)
+            m = plant.measure()
+            v = ctrl.step(ref, m)
+            plant.step(v)
+            refs.append(ref)
+            meas.append(m)
+            volts.append(v)
+            u.append(np.asarray(ctrl.last["u"], dtype=float))
+        if len(_SEQUENCES) >= _SEQUENCES_KEPT:
+            _SEQUENCES.pop(next(iter(_SEQUENCES)))
+        _SEQUENCES[key] = {"ref": refs, "meas": meas, "v": volts, "u": u, "fault": ctrl.fault}
+    return _SEQUENCES[key]
+
+
 def _controller(rig, fw, seed):
     """Per law: a fresh controller's state (tpm_controller_init), single steps from random
     references and measurements on fresh controllers, and a whole closed-loop sequence (the
@@ -269,7 +303,6 @@ def _controller(rig, fw, seed):
     from tpmgen.controller_config import LAWS
     from tpmgen.reference.controller import Controller
     from tpmgen.reference.kinematics import kinematics
-    from tpmgen.reference.plant import Plant
 
     out = []
     q0 = kinematics(rig).ik(np.asarray(rig.geometry.home_m))
@@ -277,8 +310,8 @@ def _controller(rig, fw, seed):
     pn = rig.pneumatics
     rng = np.random.default_rng(seed + 17)
     for law in LAWS:
-        ref_ctrl, fw_ctrl = Controller(rig, law), fw.controller(law)
-        init_want = np.concatenate([ref_ctrl.alpha_l.ravel(), ref_ctrl.alpha_r.ravel(), ref_ctrl.rho.ravel()]) \
+        rc, fw_ctrl = Controller(rig, law), fw.controller(law)
+        init_want = np.concatenate([rc.alpha_l.ravel(), rc.alpha_r.ravel(), rc.rho.ravel()]) \
             if law == "ait2fc-stfsmc" else np.zeros(1)
         init_got = np.concatenate([fw_ctrl.alpha_l.ravel(), fw_ctrl.alpha_r.ravel(), fw_ctrl.rho.ravel()]) \
             if law == "ait2fc-stfsmc" else np.array([float(fw_ctrl.fault)])
@@ -291,7 +324,7 @@ def _controller(rig, fw, seed):
         out.append(_cmp(f"controller_init_{law}", "tpm_controller_init", init_want, init_got, init_tol))
         # Single steps: each from a fresh controller, at random pistons, pressures and references.
         singles_ref, singles_fw = [], []
-        rc, fc = Controller(rig, law), fw.controller(law)
+        fc = fw.controller(law)
         for _ in range(40):
             x = rng.uniform(0.05, 0.95, 3) * rig.geometry.stroke_m
             meas = np.column_stack([x, rng.uniform(pn.exhaust_pressure_pa * 1.05, pn.supply_pressure_pa, (3, 2))])
@@ -302,51 +335,45 @@ def _controller(rig, fw, seed):
             singles_fw.append(fc.step(ref, meas))
         out.append(_cmp(f"controller_single_step_{law}_v", "tpm_controller_step", singles_ref, singles_fw,
                         _controller_tol(fw, rig, law, "V")))
-        # A whole closed-loop sequence: 1.2 s of a sine about home, with new gains after 0.6 s.
-        plant = Plant(rig, seed=seed)
-        u_ref, u_fw, v_ref, v_fw = [], [], [], []
+        # A whole closed-loop sequence: the firmware's controller gets the reference's inputs.
         steps = 2 * int(round(0.6 / rig.control_period_s))
-        gains_ref = gains_fw = None
+        seq = _reference_sequence(rig, law, seed, q0, amp, steps)
+        u_fw, v_fw = [], []
         for k in range(steps):
             if k == steps // 2:
-                gains_ref, gains_fw = _changed_gains(rig, fw, law)
-                ref_ctrl.set_gains(gains_ref)
-                fw_ctrl.set_gains(gains_fw)
-            ref = _sine_reference(q0, k * rig.control_period_s, amp)
-            meas = plant.measure()
-            vr = ref_ctrl.step(ref, meas)
-            vf = fw_ctrl.step(ref, meas)
-            plant.step(vr)
-            v_ref.append(vr)
-            v_fw.append(vf)
-            u_ref.append(np.asarray(ref_ctrl.last["u"], dtype=float))
+                fw_ctrl.set_gains(_changed_gains(rig, fw, law))
+            v_fw.append(fw_ctrl.step(seq["ref"][k], seq["meas"][k]))
             u_fw.append(np.asarray(fw_ctrl.last["u"], dtype=float))
+        u_ref, v_ref = seq["u"], seq["v"]
         half = steps // 2
         out.append(_cmp(f"controller_sequence_{law}_u", "tpm_controller_step", u_ref[:half], u_fw[:half],
                         _controller_tol(fw, rig, law, "u")))
         out.append(_cmp(f"controller_sequence_{law}_v", "tpm_controller_step", v_ref[:half], v_fw[:half],
                         _controller_tol(fw, rig, law, "V")))
-        faults = [ref_ctrl.fault, fw_ctrl.fault]
         out.append(_cmp(f"controller_set_gains_{law}_v", "tpm_controller_set_gains",
-                        np.append(np.ravel(v_ref[half:]), faults[0]), np.append(np.ravel(v_fw[half:]), faults[1]),
+                        np.append(np.ravel(v_ref[half:]), seq["fault"]), np.append(np.ravel(v_fw[half:]), fw_ctrl.fault),
                         _controller_tol(fw, rig, law, "V")))
     return out
 
 
-def _changed_gains(rig, fw, law: str):
-    """New gains of the law's own surface (30 % stiffer, a 30 % narrower boundary layer):
-    for the reference (symbol -> value) and for the firmware (a tpm_gains)."""
+def _changed_reference_gains(rig, law: str) -> dict:
+    """New gains of the law's own surface (30 % stiffer, a 30 % narrower boundary layer),
+    symbol -> value."""
     from tpmgen.symbolic import controller as sc
 
     values = sc.gain_values(rig)
     names = {"smc": ("c1_smc", "phi_smc"), "pid": ("kp", "ki")}.get(law, ("c1", "phi"))
     scale = {names[0]: 1.3, names[1]: 0.7}
     by_name = {str(k): k for k in values}
-    changed = {by_name[n]: s * values[by_name[n]] for n, s in scale.items() if n in by_name}
+    return {by_name[n]: s * values[by_name[n]] for n, s in scale.items() if n in by_name}
+
+
+def _changed_gains(rig, fw, law: str):
+    """_changed_reference_gains as the firmware's tpm_gains."""
     g = fw.default_gains()
-    for sym, v in changed.items():
+    for sym, v in _changed_reference_gains(rig, law).items():
         setattr(g, str(sym), float(v))
-    return changed, g
+    return g
 
 
 def _supervisor(rig, fw, seed):

@@ -1,0 +1,78 @@
+"""The default rig's plant, every effect of its integrator on, against CVODES.
+
+CVODES integrates the whole twin as one system (tpmgen/sim/cvodes_twin.py: the friction map with
+its Stribeck curve and seal load per axis, its stick and breakaway events located by regula
+falsi, the cylinder's and valve's leakage, the supply droop as a continuous ODE, the pressure
+sensors' lag, the loop latency, the platform coupled through the Jacobian with gravity). The
+tolerance is derived from how the fixed-step plant's error falls with its sub-step h
+(docs/verification.md, "The twin against CVODES"): the supply held over a sub-step (and the
+sensors' lag advanced with the pressure at the sub-step's end) is a first-order splitting, so
+e(h) = c1 h + c2 h^2 + ...; the plant at h, h/2 and h/4 must converge to CVODES at first order,
+and its Richardson extrapolation 2 x(h/2) - x(h) must reach CVODES within its own second-order
+error estimate. A model difference M (an effect missing or different in either) does not
+fall with h and fails both. The longer runs, with the tubes, with a payload and with an
+effect removed: bench/bench_twin_cvodes.py.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tpmgen import config
+from tpmgen.sim import cvodes_twin as ct
+
+POSITIONS = [0, 6, 12]
+# CVODES's own error on x1 over this profile (bench/bench_twin_cvodes.py: rtol 1e-11 and the
+# detection grid halved move it 1.4e-10 m): a stated allowance, far under the bounds below.
+CVODES_ERROR_M = 1e-9
+
+
+@pytest.fixture(scope="module")
+def runs():
+    """CVODES and the reference plant at 10, 20 and 40 sub-steps per period (h = 0.5, 0.25,
+    0.125 ms) over 0.12 s of commands that break the three sliders away from rest, stick and
+    break away again under the coupling, and reverse one (the Stribeck curve both ways)."""
+    rig = config.load_rig("default")
+    volts = ct.sine_profile(rig, 0.12)
+    refs = {n: ct.reference_profile(rig, volts, n) for n in (10, 20, 40)}
+    cv, events, _ = ct.integrate_profile(rig, volts, refs[10][0][0])
+    return rig, refs, cv, events
+
+
+def _err(a, b, cols=POSITIONS):
+    return float(np.abs(a[:, cols] - b[:, cols]).max())
+
+
+@pytest.mark.oracle("b:plant_mode_rates_expr", by="CVODES on the twin typed from docs/twin.md, every effect on")
+def test_every_effect_converges_to_cvodes_at_first_order(runs):
+    """Measured: x1 off CVODES by 2.8e-5 / 1.4e-5 / 6.8e-6 m at h = 0.5 / 0.25 / 0.125 ms
+    (the supply's splitting: without the droop 2e-7 m at 0.5 ms, RK4's order)."""
+    rig, refs, cv, events = runs
+    assert {e[2] for e in events} == {"breakaway", "stick", "reversal"}
+    assert len({e[1] for e in events if e[2] == "breakaway"}) == 3
+    assert all(refs[n][1] == len(events) for n in refs)      # the same friction events at every h
+    x = {n: refs[n][0] for n in refs}
+    assert np.all((x[10][:, POSITIONS] > 0.0) & (x[10][:, POSITIONS] < rig.geometry.stroke_m))
+    assert np.abs(x[10][:, [4, 10, 16]]).max() < 1.0           # inside the spool's stroke
+    e = {n: _err(x[n], cv) for n in x}
+    for coarse, fine in ((10, 20), (20, 40)):
+        order = np.log2(e[coarse] / e[fine])
+        assert 0.8 <= order <= 1.3, (e, order)
+        # first-order Richardson: e(h) ~ 2 |x(h) - x(h/2)|, with a quarter's safety
+        assert e[coarse] <= 1.25 * 2.0 * _err(x[coarse], x[fine]) + CVODES_ERROR_M, e
+    # the rate of the supply and sensor states, the same order (they carry the splitting)
+    for cols in ([ct.SUPPLY], list(range(ct.SENSED, ct.N_STATES))):
+        assert 0.8 <= np.log2(_err(x[10], cv, cols) / _err(x[20], cv, cols)) <= 1.3
+
+
+def test_extrapolated_plant_meets_cvodes_within_its_second_order_error(runs):
+    """2 x(h/2) - x(h) cancels the first-order term: the extrapolations from (h, h/2) and
+    (h/2, h/4) differ by 2.8e-7 m, so the finer one's error estimate is a third of that
+    (second order); measured 6.7e-8 m off CVODES."""
+    _, refs, cv, _ = runs
+    x = {n: refs[n][0] for n in refs}
+    coarse, fine = 2 * x[20] - x[10], 2 * x[40] - x[20]
+    estimate = _err(coarse, fine) / 3.0
+    assert _err(fine, cv) <= 2.0 * estimate + CVODES_ERROR_M, (_err(fine, cv), estimate)
+    assert _err(fine, cv) < _err(x[40], cv) / 20          # the splitting really was the difference

@@ -4,8 +4,8 @@ the bound and where it is lost (docs/twin.md, "The float plant with every effect
 
 Measured here (the default rig 0acf597387b3, seed 3): away from the end stops the pistons
 agree within 0.39 um decoupled and 0.66 um on the default's coupling (a 1.5 kg platform on
-2.3 kg sliders); with a 0.5 kg payload added 1.21 um, over the one-count bound, whose
-derivation for the coupled plant is open (the case is an expected failure). With the full
+2.3 kg sliders); with a 0.5 kg payload added 1.21 um, over one count and within the
+breakaway bound derived for it (breakaway_bound, docs/verification.md): 2.10 um. With the full
 drive, which pins actuators against the end stops, 0.40 um (coupled with the payload
 0.82 um): the end-stop contact is a located event, so a pinned actuator stays on its stop
 exactly (x1 = 0 or l, x2 = 0) in both precisions and its position error is reset there. What
@@ -70,17 +70,82 @@ def _worst(fw_double, fw_float, rig, amplitude, latency_s=None, periods=400):
     return worst, contacts
 
 
-@pytest.mark.parametrize("coupled, payload_kg", [
-    (False, 0.0), (True, 0.0),
-    pytest.param(True, 0.5, marks=pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
-        "measured 1.21 um against the 1-count bound: the coupled plant with a 0.5 kg payload on the "
-        "default's 2.3 kg sliders; its bound is not derived yet (docs/twin.md)")))])
-def test_float_plant_every_effect_within_a_count_away_from_the_end_stops(fw_double, fw_float, rig, coupled, payload_kg):
+@pytest.mark.parametrize("coupled", [False, True])
+def test_float_plant_every_effect_within_a_count_away_from_the_end_stops(fw_double, fw_float, rig, coupled):
     """Away from the stops (the drive at 0.4 of its amplitude). Measured: 0.39 um decoupled,
-    0.66 um on the default's coupling; with a 0.5 kg payload 1.21 um, over the count."""
-    worst, contacts = _worst(fw_double, fw_float, every_effect(rig, coupled, payload_kg), amplitude=0.4)
+    0.66 um on the default's coupling (with a payload: the breakaway bound below)."""
+    worst, contacts = _worst(fw_double, fw_float, every_effect(rig, coupled, 0.0), amplitude=0.4)
     assert contacts == 0
     assert worst < COUNT_M, worst
+
+
+def breakaway_bound(rig, double_states, float_states):
+    """The float plant's position bound from its breakaways (docs/verification.md, "The float
+    plant's breakaway bound"): a slider stuck away from a stop breaks away when its stick margin
+    m = F_S - |F_hold| falls through 0; float carries the margin m_f - m_d off the double's, so
+    it breaks away dt = |m_f - m_d| / |dm/dt| earlier or later, and until the slider sticks
+    again its float trajectory is the double's shifted by dt, |dx| <= v_max dt. Each breakaway
+    adds its shift (the worst case, one sign); coupled, another slider's breakaway moves this
+    one through the mass matrix by at most that slider's own shift (|M_ij| < M_jj at these
+    poses). So max |x_f - x_d| <= sum over every breakaway k of v_max,k |dm_k| / |dm/dt|_k, the
+    margins from the reference's coupled holding force at the two plants' states (the double C
+    plant is the reference bit for bit), dm/dt over the period before the breakaway.
+    Returns (bound m, [(axis, period, dm N, dm/dt N/s, dt s, v_max m/s)])."""
+    from tpmgen.reference.plant import Plant
+
+    ref = Plant(rig, noise=False)
+    period = rig.control_period_s
+
+    def margin(S, i):
+        S = S.tolist()
+        sigmas = [0.0 if s[1] == 0.0 else float(np.sign(s[1])) for s in S]
+        hold = ref.coupling._evaluate(S, [0.0] * 3, sigmas)[1]
+        return ref.coupling._margin(S, i, hold[i])[0]
+
+    total, rows = 0.0, []
+    n = len(double_states)
+    for i in range(3):
+        for k in range(1, n - 1):
+            if double_states[k, i, 1] == 0.0 and double_states[k + 1, i, 1] != 0.0:
+                assert 0.0 < double_states[k, i, 0] < rig.geometry.stroke_m     # away from the stops
+                m_d = margin(double_states[k], i)
+                rate = (m_d - margin(double_states[k - 1], i)) / period
+                dm = margin(float_states[k], i) - m_d
+                j = k + 1
+                while j < n and double_states[j, i, 1] != 0.0:
+                    j += 1
+                v_max = float(np.abs(double_states[k + 1:j, i, 1]).max())
+                dt = abs(dm / rate)
+                rows.append((i, k, dm, rate, dt, v_max))
+                total += v_max * dt
+    return total, rows
+
+
+def test_coupled_float_plant_with_a_payload_within_its_breakaway_bound(fw_double, fw_float, rig):
+    """The coupled plant with a 0.5 kg payload, away from the stops: 1.21 um measured (axis C),
+    over one count, within the breakaway bound, 2.10 um: ten breakaways, the margins 0.009-0.91 mN
+    apart, shifting them 0.017-3.3 us at 0.22-0.60 m/s (axis C's own two give 0.92 um, the
+    coupled rest the remainder). The bound is that of the mechanism (the time shift of a
+    located event), not of a fixed number of counts."""
+    other = every_effect(rig, True, 0.5)
+    q0 = kinematics(rig).ik(np.asarray(rig.geometry.home_m))
+    a, b = (fw.plant(q0, seed=3, params=fw.plant_params(other)) for fw in (fw_double, fw_float))
+    t = np.arange(400) * rig.control_period_s
+    volts = 5.0 + 0.4 * np.column_stack([1.5 * np.sin(6 * t), -0.9 * np.sin(6 * t + 1), 0.7 * np.sin(3 * t)])
+    xa, xb = [], []
+    for v in volts:
+        a.step(v)
+        b.step(v)
+        xa.append(a.state.copy())
+        xb.append(b.state.copy())
+    xa, xb = np.array(xa), np.array(xb)
+    assert not np.any((xa[:, :, 0] <= 0.0) | (xa[:, :, 0] >= rig.geometry.stroke_m))
+    worst = float(np.abs(xa[:, :, 0] - xb[:, :, 0]).max())
+    bound, rows = breakaway_bound(other, xa, xb)
+    assert len(rows) >= 9 and {r[0] for r in rows} == {0, 1, 2}
+    assert worst > COUNT_M              # the case the one-count figure did not cover
+    assert worst <= bound, (worst, bound, rows)
+    assert bound < 5 * COUNT_M, rows     # the stated figure for this drive (docs/verification.md)
 
 
 @pytest.mark.parametrize("coupled", [False, True])

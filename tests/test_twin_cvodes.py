@@ -23,9 +23,9 @@ from tpmgen import config
 from tpmgen.sim import cvodes_twin as ct
 
 POSITIONS = [0, 6, 12]
-# CVODES's own error on x1 over this profile (bench/bench_twin_cvodes.py: rtol 1e-11 and the
-# detection grid halved move it 1.4e-10 m): a stated allowance, far under the bounds below.
-CVODES_ERROR_M = 1e-9
+# CVODES's own error on x1 (bench/bench_twin_cvodes.py: rtol 1e-11 and a detection grid of
+# 0.25 ms move it 1.0e-9 m over 0.5 s of this profile): an allowance, under the bounds below.
+CVODES_ERROR_M = 2e-9
 
 
 @pytest.fixture(scope="module")
@@ -51,7 +51,9 @@ def test_every_effect_converges_to_cvodes_at_first_order(runs):
     rig, refs, cv, events = runs
     assert {e[2] for e in events} == {"breakaway", "stick", "reversal"}
     assert len({e[1] for e in events if e[2] == "breakaway"}) == 3
-    assert all(refs[n][1] == len(events) for n in refs)      # the same friction events at every h
+    # the same friction events at every h (the reference counts those it locates inside a
+    # sub-step; over this profile none falls on a sub-step's start)
+    assert all(refs[n][1] == len(events) for n in refs)
     x = {n: refs[n][0] for n in refs}
     assert np.all((x[10][:, POSITIONS] > 0.0) & (x[10][:, POSITIONS] < rig.geometry.stroke_m))
     assert np.abs(x[10][:, [4, 10, 16]]).max() < 1.0           # inside the spool's stroke

@@ -95,7 +95,8 @@ def main():
                                        rtol=1e-11)
     out["cvodes_own_error_m"] = err(tight, default_cv)
     print("cvodes tightened", out["cvodes_own_error_m"])
-    no_stribeck = dataclasses.replace(base, friction=dataclasses.replace(base.friction, stribeck_velocity_m_per_s=(0.0,) * 3))
+    no_stribeck = dataclasses.replace(
+        base, friction=dataclasses.replace(base.friction, stribeck_velocity_m_per_s=(0.0,) * 3))
     for name, cv_rig in (("planted: CVODES without the Stribeck curve", no_stribeck),
                          ("planted: CVODES with 0.1 kg of payload", variant(base, "payload 0.1"))):
         res, _, _ = row(base, cv_rig, volts, default_refs)

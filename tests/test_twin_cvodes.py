@@ -78,3 +78,38 @@ def test_extrapolated_plant_meets_cvodes_within_its_second_order_error(runs):
     estimate = _err(coarse, fine) / 3.0
     assert _err(fine, cv) <= 2.0 * estimate + CVODES_ERROR_M, (_err(fine, cv), estimate)
     assert _err(fine, cv) < _err(x[40], cv) / 20          # the splitting really was the difference
+
+
+def test_rates_are_the_reference_plants_at_random_states(runs):
+    """The typed right-hand side against the reference plant's (its coupled accelerations,
+    friction map per axis, leakage) at 60 random states of the three sliders, moving and
+    stuck, and the stick margins against the reference's coupled holding force: the same
+    model to rounding (relative 1e-9), so the convergence above measures the integration."""
+    from tpmgen.reference.plant import Plant
+
+    rig = runs[0]
+    plant = Plant(rig, noise=False)
+    system = ct.TwinSystem(rig)
+    rng = np.random.default_rng(7)
+    base = plant.state.copy()
+    for n in range(60):
+        S = base.copy()
+        S[:, 0] += rng.uniform(-0.03, 0.03, 3)
+        S[:, 1] = rng.uniform(-0.4, 0.4, 3) * (rng.uniform(size=3) < 0.7)
+        S[:, 2:4] = rng.uniform(1.5e5, 5.5e5, (3, 2))
+        S[:, 4] = rng.uniform(-0.8, 0.8, 3)
+        S[:, 5] = rng.normal(0.0, 50.0, 3)
+        volts = rng.uniform(1.0, 9.0, 3)
+        plant.supply_pa = float(rng.uniform(5.0e5, 6.0e5))
+        sigmas = [float(np.sign(v)) for v in S[:, 1]]
+        want = np.array(plant.coupling.rates(S.tolist(), volts.tolist(), sigmas))
+        z = np.concatenate([S.ravel(), [plant.supply_pa], S[:, 2:4].ravel()])
+        got = np.asarray(system.rates(z, volts, sigmas)).ravel()[:ct.SUPPLY].reshape(3, 6)
+        column = np.abs(want).max(axis=0)          # each rate's magnitude over the sliders
+        bad = np.abs(got - want) > 1e-9 * (np.abs(want) + column)
+        assert not np.any(bad), (n, got[bad], want[bad])
+        if any(sg == 0.0 for sg in sigmas):
+            hold = plant.coupling._evaluate(S.tolist(), [0.0] * 3, sigmas)[1]
+            margins = system.margins(z, sigmas)
+            for i in (i for i in range(3) if sigmas[i] == 0.0):
+                assert margins[i] == pytest.approx(plant.coupling._margin(S.tolist(), i, hold[i])[0], rel=1e-9, abs=1e-9)

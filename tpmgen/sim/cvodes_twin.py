@@ -40,7 +40,6 @@ import functools
 import math
 
 import numpy as np
-import sympy as sp
 
 from tpmgen.sim.cvodes import STATE_SCALE, to_casadi, valve_segments
 
@@ -266,18 +265,14 @@ def _locate(value, h, width=EVENT_WIDTH_S):
     return lo, hi
 
 
-def initial_state(plant) -> np.ndarray:
-    """z of a tpmgen.reference.plant.Plant."""
+def plant_state(plant) -> np.ndarray:
+    """z of a tpmgen.reference.plant.Plant now: its actuators' states, the supply at the
+    valves, the pressures its sensors see (their lag's states)."""
     z = np.empty(N_STATES)
     z[:SUPPLY] = np.asarray(plant.state, float).ravel()
     z[SUPPLY] = plant.supply_pa
     z[SENSED:] = np.asarray(plant.sensed_pa, float).ravel()
     return z
-
-
-def plant_state(plant) -> np.ndarray:
-    """The same layout from a plant's present state (the sensed pressures its lag's states)."""
-    return initial_state(plant)
 
 
 def integrate_profile(rig, volts, z0, detect_s=None, rtol=DEFAULT_RTOL, atol=DEFAULT_ATOL,
@@ -328,7 +323,7 @@ def integrate_profile(rig, volts, z0, detect_s=None, rtol=DEFAULT_RTOL, atol=DEF
                     if before[i] != sigmas[i]:
                         kind = ("breakaway" if before[i] == 0.0 else "stick" if sigmas[i] == 0.0 else "reversal")
                         events.append((t, i, kind))
-            z, t = z, end
+            t = end
         out[k + 1] = z
     return out, events, system.calls
 

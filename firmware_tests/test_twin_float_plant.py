@@ -98,6 +98,9 @@ def breakaway_bound(rig, double_states, float_states):
 
     def margin(S, i):
         S = S.tolist()
+        if ref.coupling is None:          # decoupled: F_hold = A (P_a - P_b), the axis's own map
+            ref._use_axis(i)
+            return float(ref._stick_fn(S[i][2], S[i][3])[0])
         sigmas = [0.0 if s[1] == 0.0 else float(np.sign(s[1])) for s in S]
         hold = ref.coupling._evaluate(S, [0.0] * 3, sigmas)[1]
         return ref.coupling._margin(S, i, hold[i])[0]

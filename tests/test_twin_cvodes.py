@@ -47,7 +47,7 @@ def _err(a, b, cols=POSITIONS):
 @pytest.mark.oracle("b:plant_mode_rates_expr", by="CVODES on the twin typed from docs/twin.md, every effect on")
 def test_every_effect_converges_to_cvodes_at_first_order(runs):
     """Measured: x1 off CVODES by 2.8e-5 / 1.4e-5 / 6.8e-6 m at h = 0.5 / 0.25 / 0.125 ms
-    (the supply's splitting: without the droop 2e-7 m at 0.5 ms, RK4's order)."""
+    (the supply's splitting; without the droop 1.7e-7 m over 0.5 s, at RK4's order: bench)."""
     rig, refs, cv, events = runs
     assert {e[2] for e in events} == {"breakaway", "stick", "reversal"}
     assert len({e[1] for e in events if e[2] == "breakaway"}) == 3

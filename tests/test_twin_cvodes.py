@@ -44,7 +44,8 @@ def _err(a, b, cols=POSITIONS):
     return float(np.abs(a[:, cols] - b[:, cols]).max())
 
 
-@pytest.mark.oracle("b:plant_mode_rates_expr", by="CVODES on the twin typed from docs/twin.md, every effect on")
+@pytest.mark.oracle("b:plant_mode_rates_expr", "b:plant_supply_update_expr", "b:plant_sensor_filter_expr",
+                    "b:plant_leak_rates_expr", by="CVODES on the twin typed from docs/twin.md, every effect on")
 def test_every_effect_converges_to_cvodes_at_first_order(runs):
     """Measured: x1 off CVODES by 2.8e-5 / 1.4e-5 / 6.8e-6 m at h = 0.5 / 0.25 / 0.125 ms
     (the supply's splitting; without the droop 1.7e-7 m over 0.5 s, at RK4's order: bench)."""
@@ -80,6 +81,8 @@ def test_extrapolated_plant_meets_cvodes_within_its_second_order_error(runs):
     assert _err(fine, cv) < _err(x[40], cv) / 20          # the splitting really was the difference
 
 
+@pytest.mark.oracle("b:plant_mode_rates_expr", "b:plant_leak_rates_expr", "b:plant_coupled_accelerations_expr",
+                    "b:plant_coupled_stick_expr", by="the twin's rates typed from docs/twin.md (casadi)")
 def test_rates_are_the_reference_plants_at_random_states(runs):
     """The typed right-hand side against the reference plant's (its coupled accelerations,
     friction map per axis, leakage) at 60 random states of the three sliders, moving and

@@ -59,8 +59,8 @@ def to_casadi(expr: sp.Expr, symbols: dict, _memo: dict | None = None):
         out = ca.SX(1.0)
     elif expr is sp.false or isinstance(expr, sp.logic.boolalg.BooleanFalse):
         out = ca.SX(0.0)
-    elif expr.is_Number or isinstance(expr, sp.NumberSymbol):
-        out = ca.SX(float(expr))
+    elif expr.is_Number or isinstance(expr, sp.NumberSymbol) or (not expr.free_symbols and expr.is_number):
+        out = ca.SX(float(expr))      # a constant (cos(pi/6) of a rotated rig, too)
     elif isinstance(expr, sp.Add):
         out = sx(0.0)
         for a in expr.args:

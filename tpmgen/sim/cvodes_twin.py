@@ -89,6 +89,8 @@ def twin_functions(rig):
     consts[pn.Delta] = delta
     consts.update({tw.leak_null: rig.valve.null_leakage_kg_per_s_pa})
     del consts[pn.P_s]                                    # the supply is a state
+    # the rig's values enter as casadi numbers (no sympy substitution: it is slow on Piecewise)
+    numbers = {sym: ca.SX(float(value)) for sym, value in consts.items()}
     z, V, S = ca.SX.sym("z", N_STATES), ca.SX.sym("V", N_ACT), ca.SX.sym("S", N_ACT)
     p_supply = z[SUPPLY]
     k_, R_, T_s, T_c = pnr.specific_heat_ratio, pnr.gas_constant_j_per_kg_k, pnr.supply_temperature_k, \
@@ -96,13 +98,13 @@ def twin_functions(rig):
     A, l, P_e, P_set = rig.piston_area_m2, rig.geometry.stroke_m, pnr.exhaust_pressure_pa, pnr.supply_pressure_pa
     K_ab, K_e = rig.cylinder.piston_leak_kg_per_s_pa, rig.cylinder.atmosphere_leak_kg_per_s_pa
     K_n = rig.valve.null_leakage_kg_per_s_pa
-    exprs = [e.subs(consts) for e in pn.plant_derivative()]
-    draw_expr = sup.supply_flow().subs(consts)
+    exprs = pn.plant_derivative()
+    draw_expr = sup.supply_flow()
     rates, net, applied, static, draw = [], [], [], [], 0.0
     for i in range(N_ACT):
         x = z[6 * i:6 * i + 6]
         x1, x2, pa, pb = x[0], x[1], x[2], x[3]
-        symbols = {s: x[j] for j, s in enumerate(pn.PLANT_STATE)}
+        symbols = {**numbers, **{s: x[j] for j, s in enumerate(pn.PLANT_STATE)}}
         symbols[pn.volts] = V[i]
         symbols[pn.P_s] = p_supply
         memo: dict = {}
@@ -151,25 +153,29 @@ def twin_functions(rig):
 
 def _coupled(rig, z, net, applied, moving, m_slider, carried):
     """The coupled accelerations and holding forces (tpmgen.symbolic.coupling.accelerations)."""
-    from tpmgen.model.formulas import position_kinematics_blocks
+    import casadi as ca
+
     from tpmgen.symbolic import coupling as sc
     from tpmgen.symbolic import kinematics as sk
 
-    symbols = {sc.pistons[i]: z[6 * i] for i in range(N_ACT)}
+    consts = {**sk.constants(rig), sc.gravity: GRAVITY_M_PER_S2, sc.slider_mass: m_slider, sc.carried_mass: carried}
+    symbols = {sym: ca.SX(float(value)) for sym, value in consts.items()}
+    symbols.update({sc.pistons[i]: z[6 * i] for i in range(N_ACT)})
     symbols.update({sc.velocities[i]: z[6 * i + 1] for i in range(N_ACT)})
     symbols.update({sc.forces[i]: net[i] for i in range(N_ACT)})
     symbols.update({sc.pressure_forces[i]: applied[i] for i in range(N_ACT)})
     symbols.update({sc.stuck[i]: 1 - moving[i] for i in range(N_ACT)})
     memo: dict = {}
-    fk = position_kinematics_blocks(rig)[1]
-    for k in range(3):
-        symbols[sk.POSE[k]] = to_casadi(fk.outputs[3 + k], symbols, memo)
+    # the pose: eq 13-19 (tpmgen.symbolic.kinematics.forward_world) of the sliders' positions
+    for q, x1 in zip((sk.Q1, sk.Q2, sk.Q3), sc.pistons):
+        symbols[q] = to_casadi(sk.q_from_piston(x1), symbols, memo)
+    fk = sk.forward_world(rig.geometry.actuator_angles_deg)
+    for k, e in enumerate((fk.x, fk.y, fk.z)):
+        symbols[sk.POSE[k]] = to_casadi(e, symbols, memo)
     steps, acc, hold = sc.accelerations(rig.geometry.actuator_angles_deg)
-    consts = {**sk.constants(rig), sc.gravity: GRAVITY_M_PER_S2, sc.slider_mass: m_slider, sc.carried_mass: carried}
     for sym, expr in steps:
-        symbols[sym] = to_casadi(expr.subs(consts), symbols, memo)
-    return ([to_casadi(a.subs(consts), symbols, memo) for a in acc],
-            [to_casadi(h.subs(consts), symbols, memo) for h in hold])
+        symbols[sym] = to_casadi(expr, symbols, memo)
+    return [to_casadi(a, symbols, memo) for a in acc], [to_casadi(h, symbols, memo) for h in hold]
 
 
 class TwinSystem:

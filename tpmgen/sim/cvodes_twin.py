@@ -20,7 +20,7 @@ What comes from where:
   lands' null leakage; checked against the paper's flows in tests/test_twin_supply.py);
 - the mechanism coupling: the 3x3 solve of tpmgen.symbolic.coupling.accelerations (checked
   against an independent Lagrangian in tests/test_twin_coupling.py), the pose from the forward
-  kinematics block;
+  kinematics of eq 13-19 (tpmgen.symbolic.kinematics.forward_world);
 - the tubes: their volume joins the dead length, their sound travel time the latency (typed);
 - the loop latency: tpmgen.sim.cvodes.valve_segments (the voltages at the valves from the
   definition).

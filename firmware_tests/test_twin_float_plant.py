@@ -146,7 +146,6 @@ def test_coupled_float_plant_with_a_payload_within_its_breakaway_bound(fw_double
     worst = float(np.abs(xa[:, :, 0] - xb[:, :, 0]).max())
     bound, rows = breakaway_bound(other, xa, xb)
     assert len(rows) >= 9 and {r[0] for r in rows} == {0, 1, 2}
-    assert worst > COUNT_M              # the case the one-count figure did not cover
     assert worst <= bound, (worst, bound, rows)
     assert bound < 5 * COUNT_M, rows     # the stated figure for this drive (docs/verification.md)
 

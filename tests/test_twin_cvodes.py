@@ -24,7 +24,7 @@ from tpmgen.sim import cvodes_twin as ct
 
 POSITIONS = [0, 6, 12]
 # CVODES's own error on x1 (bench/bench_twin_cvodes.py: rtol 1e-11 and a detection grid of
-# 0.25 ms move it 1.0e-9 m over 0.5 s of this profile): an allowance, under the bounds below.
+# 0.25 ms move it 8.8e-10 m over 0.5 s of this profile): an allowance, under the bounds below.
 CVODES_ERROR_M = 2e-9
 
 

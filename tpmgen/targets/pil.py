@@ -40,6 +40,7 @@ import numpy as np
 from tpmgen.codegen import abi
 from tpmgen.codegen.runner import abi_signature, is_dim_name, is_struct, plan, _plain_functions, _plain_structs, PROTOCOL
 from tpmgen.errors import TpmError, ToolchainError
+from tpmgen.targets.agreement_terms import SCALED_SUMS, term_scale
 from tpmgen.firmware import Firmware
 
 QUIT = 0xFFFFFFFF
@@ -238,8 +239,11 @@ class Agreement:
     # that cancels to near zero (a velocity at a segment's end) carries the rounding of the
     # terms it cancelled, which is small against them though not against itself.
     max_rel_to_output: float = 0.0
+    # |target - host| over the output's terms (agreement_terms.SCALED_SUMS), for an output
+    # that is a scaled sum of others of the same call; None for the other outputs.
+    max_rel_to_terms: float | None = None
 
-    def add(self, host: np.ndarray, target: np.ndarray) -> None:
+    def add(self, host: np.ndarray, target: np.ndarray, term_scale: float | None = None) -> None:
         host = np.atleast_1d(host)
         target = np.atleast_1d(target)
         self.calls += 1
@@ -261,6 +265,10 @@ class Agreement:
                                                  float(np.nanmax(np.where(same, 0.0, diff))) / output_scale)
                 else:
                     self.max_rel_to_output = float("inf")
+                if term_scale is not None:
+                    worst = float(np.nanmax(np.where(same, 0.0, diff)))
+                    self.max_rel_to_terms = max(self.max_rel_to_terms or 0.0,
+                                                worst / term_scale if term_scale > 0 else float("inf"))
         else:
             same = host == target
             self.identical += int(np.count_nonzero(same))
@@ -464,10 +472,12 @@ class TargetFirmware(Firmware):
             struct_from_wire(tgt, target_structs[a.name])
             host_fields = struct_arrays(host_structs[a.name], self._dtype)
             tgt_fields = struct_arrays(tgt, self._dtype)
+            sums = SCALED_SUMS.get(name, {}).get(a.name, {})
             for field_name, host_arr in host_fields.items():
                 key = f"{name}.{a.name}.{field_name}"
                 agg = self.agreement.setdefault(key, Agreement(key))
-                agg.add(host_arr.reshape(-1), tgt_fields[field_name].reshape(-1))
+                scale = term_scale(host_fields, tgt_fields, *sums[field_name]) if field_name in sums else None
+                agg.add(host_arr.reshape(-1), tgt_fields[field_name].reshape(-1), scale)
 
     def agreement_report(self) -> list[dict]:
         return [self.agreement[k].as_dict() for k in sorted(self.agreement)]

@@ -239,6 +239,9 @@ class AgreementBound:
     # same output in the same call (pil.Agreement.max_rel_to_output)
     max_eps_of_output: float | None = None
     eps: float = 0.0
+    # or, for an output that is a scaled sum of others (agreement_terms.SCALED_SUMS), within
+    # this many units of rounding of its terms (pil.Agreement.max_rel_to_terms)
+    max_eps_of_terms: float | None = None
 
     def admits(self, agreement: dict) -> bool:
         if agreement["status_mismatches"]:
@@ -249,7 +252,9 @@ class AgreementBound:
         ulp_ok = self.max_ulp is not None and agreement["max_ulp"] <= self.max_ulp
         out_ok = self.max_eps_of_output is not None and \
             agreement.get("max_rel_to_output", float("inf")) <= self.max_eps_of_output * self.eps
-        return rel_ok or ulp_ok or out_ok
+        terms = agreement.get("max_rel_to_terms")
+        terms_ok = self.max_eps_of_terms is not None and terms is not None and terms <= self.max_eps_of_terms * self.eps
+        return rel_ok or ulp_ok or out_ok or terms_ok
 
 
 _SAME_LIBC = ("Same gcc 12 code generation and IEEE arithmetic with -ffp-contract=off; only libm "
@@ -275,10 +280,28 @@ TARGET_TOLERANCES: dict[str, dict[str, AgreementBound]] = {
 }
 
 
+_SCALED_SUM = ("u_fz = s (y_l + y_r), s = g_u / 2 the same on both builds. y_l and y_r each agree within "
+               "8 ulp or 8 eps of their largest value in the call (their own bound), so within 8 eps of that "
+               "largest value: |s| 8 eps (|y_l| + |y_r|). The sum and the product each round by half an eps, "
+               "at most eps |s| (|y_l| + |y_r|) on each build: 10 eps of |s| (max |y_l| + max |y_r|) in all, "
+               "whatever the cancellation. Measured (5 Gaussian rules, M4F float): 3.3 eps, where u_fz "
+               "was 256 ulp of itself apart.")
+
+# Outputs bounded against their terms as well as by the target's bound, per precision.
+TERM_BOUNDS: dict[str, dict[str, AgreementBound]] = {
+    "float": {"tpm_controller_step.ctrl.last.u_fz": AgreementBound(max_eps_of_terms=10, eps=2.0**-23, why=_SCALED_SUM)},
+}
+
+
 def judge_agreement(target: str, precision: str, report: list[dict]) -> list[dict]:
     """Each output's agreement with the host build, with the bound applied and the verdict."""
     try:
         bound = TARGET_TOLERANCES[target][precision]
     except KeyError:
         raise TpmError(f"no target tolerances for {target} {precision}") from None
-    return [dict(a, bound_rel=bound.max_rel, bound_ulp=bound.max_ulp, passed=bound.admits(a)) for a in report]
+    terms = TERM_BOUNDS.get(precision, {})
+
+    def admits(a):
+        return bound.admits(a) or (a["name"] in terms and terms[a["name"]].admits(a))
+
+    return [dict(a, bound_rel=bound.max_rel, bound_ulp=bound.max_ulp, passed=admits(a)) for a in report]

@@ -1,27 +1,33 @@
-"""A user's own rig, start to finish, through the command line only: `rig init` -> edit ->
+"""A user's own rig, start to finish, through the command line only (its entry point,
+tpmgen.cli.main, in the test's process): `rig init` -> edit ->
 `rig check` (which warns that the gains are for another plant) -> `gains derive --in-place`
 -> `rig check` (no warning) -> `generate` -> `build` for the host, the cRIO and the
-Cortex-M4F -> `verify` of every public function on the three targets -> `simulate` with the
-paper's law and with the smooth law on the derived gains, tracking and chatter checked. The
+Cortex-M4F -> `verify` of every public function on the three targets (the generated folder
+by `--source`) -> `simulate` with the paper's law and with the smooth law on the derived
+gains, tracking and chatter checked. One module fixture runs the steps up to `generate`
+(one rendering: `generate` seeds the cache the --rig commands read); each target's build
+and verify, and each simulation, is a test of its own. The
 rig resembles no shipped one: a 32 mm bore (the shipped rigs: 25 mm), a 400 mm stroke (500
 mm), 3.5 kg moving mass (3 kg), and 5 Gaussian rules at uneven centres with per-rule widths
 (7 evenly spaced triangular rules of one width)."""
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
+import os
 import re
-import subprocess
-import sys
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 
+from tpmgen.cli import main
 from tpmgen.codegen import abi
 from tpmgen.targets import toolchains
 
-TPMGEN = str(Path(sys.executable).with_name("tpmgen"))
 PUBLIC = {fn.name for fn in abi.FUNCTIONS}
 EDITS = {"name": '"bore32-stroke400-gauss5-uneven"', "bore_m": "0.032", "stroke_m": "0.40", "moving_mass_kg": "3.5",
          "rules": "5", "membership": '"gaussian"', "upper_width": "0.3", "lower_width": "0.2",
@@ -52,9 +58,23 @@ duration_s = 2.0
 
 
 def tpmgen(*args, cwd, expect=0):
+    """One command through the command line's entry point, in this process (the commands then
+    share the rig's symbolic setup, which a process of its own per command builds again):
+    the same argument parsing, JSON output, messages and exit code as the console script."""
+    out, err = io.StringIO(), io.StringIO()
     t0 = time.perf_counter()
-    proc = subprocess.run([TPMGEN, *args], capture_output=True, text=True, cwd=cwd)
-    assert expect is None or proc.returncode == expect, f"tpmgen {' '.join(args)}: exit {proc.returncode}\n{proc.stderr[-3000:]}"
+    previous = os.getcwd()
+    os.chdir(cwd)
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                code = main(list(args))
+            except SystemExit as exc:        # argparse's usage errors
+                code = exc.code
+    finally:
+        os.chdir(previous)
+    proc = SimpleNamespace(returncode=code, stdout=out.getvalue(), stderr=err.getvalue())
+    assert expect is None or code == expect, f"tpmgen {' '.join(args)}: exit {code}\n{proc.stderr[-3000:]}"
     return proc, time.perf_counter() - t0
 
 
@@ -64,56 +84,106 @@ def edit(text: str, key: str, value: str) -> str:
     return new
 
 
-@pytest.mark.slow
-@pytest.mark.toolchain
-def test_own_rig_from_init_to_simulation(tmp_path):
+TIMES: dict[str, float] = {}
+
+
+def run(*args, cwd, name=None, expect=0):
+    proc, wall = tpmgen(*args, cwd=cwd, expect=expect)
+    TIMES[name or " ".join(args[:1])] = round(wall, 1)
+    return proc
+
+
+@pytest.fixture(scope="module")
+def own(tmp_path_factory):
+    """rig init -> edit -> rig check -> gains derive --in-place -> rig check -> generate."""
     for target in ("crio", "cortex-m4f"):
         reason = toolchains.unavailable(target, run=True)
         if reason:
             pytest.skip(reason)
-    times = {}
-    rig = tmp_path / "rig.toml"
-    _, times["init"] = tpmgen("rig", "init", "--from", "ideal", "--out", str(rig), cwd=tmp_path)
+    d = tmp_path_factory.mktemp("own_rig")
+    rig = d / "rig.toml"
+    run("rig", "init", "--from", "ideal", "--out", str(rig), cwd=d, name="init")
     text = rig.read_text()
     for key, value in EDITS.items():
         text = edit(text, key, value)
     rig.write_text(text)
-    proc, times["check"] = tpmgen("rig", "check", str(rig), cwd=tmp_path)
-    assert "ok" in proc.stdout
+    check_edited = run("rig", "check", str(rig), cwd=d, name="check")
+    run("gains", "derive", "--rig", str(rig), "--in-place", cwd=d, name="gains derive")
+    check_derived = run("rig", "check", str(rig), cwd=d, name="check derived")
+    gen = d / "gen"
+    run("generate", "--rig", str(rig), "--out", str(gen), cwd=d, name="generate")
+    (d / "path.toml").write_text(PATH)
+    yield SimpleNamespace(dir=d, rig=rig, gen=gen, check_edited=check_edited, check_derived=check_derived)
+    print("own rig end to end, wall seconds:", json.dumps(TIMES))
+
+
+@pytest.mark.slow
+@pytest.mark.toolchain
+def test_own_rig_init_check_derive_generate(own):
+    assert "ok" in own.check_edited.stdout
     # The gains rig init wrote are the ideal rig's: rig check says so, naming an edited key.
-    assert proc.stderr.startswith("tpmgen: warning:") and "pneumatics.bore_m" in proc.stderr, proc.stderr
-    _, times["gains derive"] = tpmgen("gains", "derive", "--rig", str(rig), "--in-place", cwd=tmp_path)
-    proc, _ = tpmgen("rig", "check", str(rig), cwd=tmp_path)
-    assert "ok" in proc.stdout and proc.stderr == "", proc.stderr
-    assert "derived: tpmgen gains derive --method similarity" in rig.read_text()
-
-    gen = tmp_path / "gen"
-    _, times["generate"] = tpmgen("generate", "--rig", str(rig), "--out", str(gen), cwd=tmp_path)
-    header = (gen / "double" / "tpm.h").read_text()
+    stderr = own.check_edited.stderr
+    assert stderr.startswith("tpmgen: warning:") and "pneumatics.bore_m" in stderr, stderr
+    assert "ok" in own.check_derived.stdout and own.check_derived.stderr == "", own.check_derived.stderr
+    assert "derived: tpmgen gains derive --method similarity" in own.rig.read_text()
+    header = (own.gen / "double" / "tpm.h").read_text()
     assert re.search(r"#define TPM_N_RULES 5\b", header)
-    for target, precision in (("host", "both"), ("crio", "both"), ("cortex-m4f", "float")):
-        proc, times[f"build {target}"] = tpmgen("build", "--target", target, "--precision", precision,
-                                                 "--source", str(gen), "--json", cwd=tmp_path)
-        builds = json.loads(proc.stdout)["builds"]
-        assert all(Path(b["artifact"]).exists() for b in builds)
+    # generate put the same rendering where the commands taking --rig look for it (simulate).
+    from tpmgen import config
+    from tpmgen.firmware import _generator_fingerprint
+    from tpmgen.hostbuild import cache_root
 
-    def verify(target, precision):
-        proc, times[f"verify {target} {precision}"] = tpmgen(
-            "verify", "--rig", str(rig), "--target", target, "--precision", precision, "--cases", "100", "--json",
-            cwd=tmp_path, expect=None)
-        out = json.loads(proc.stdout)
-        failing = [s for s in out["signals"] if not s["passed"]]
-        assert not failing, (target, precision, failing)          # against the reference
-        assert out["unverified_functions"] == [] and {s["function"] for s in out["signals"]} == PUBLIC
-        disagreeing = [a["name"] for a in out.get("host_agreement", []) if not a["passed"]]
-        return out, proc.returncode, disagreeing
+    cached = cache_root() / "generated" / f"{config.load_rig(own.rig).hash[:16]}-{_generator_fingerprint()}"
+    assert (cached / "float" / "tpm.h").read_text() == (own.gen / "float" / "tpm.h").read_text()
 
-    for target, precision in (("host", "double"), ("host", "float"), ("crio", "double")):
-        out, code, disagreeing = verify(target, precision)
-        assert not disagreeing and out["passed"] is True and code == 0, (target, precision, disagreeing)
 
-    (tmp_path / "path.toml").write_text(PATH)
-    proc, times["simulate"] = tpmgen("simulate", "path.toml", "--rig", str(rig), "--json", cwd=tmp_path)
+def _verified(summary, target, precision):
+    """Every signal passes against the reference, every public function has one, and every
+    output agrees with the host build call by call (cross targets)."""
+    failing = [s for s in summary["signals"] if not s["passed"]]
+    assert not failing, (target, precision, failing)
+    assert summary["unverified_functions"] == [] and {s["function"] for s in summary["signals"]} == PUBLIC
+    disagreeing = [a for a in summary.get("host_agreement", []) if not a["passed"]]
+    assert not disagreeing, (target, precision, disagreeing)
+    assert summary["passed"] is True
+
+
+# The host builds both precisions and verifies both; the cRIO its double build (the
+# precision the cRIO firmware runs); the Cortex-M4F its float build (single-precision FPU).
+BUILDS = {"host": ("both", ("double", "float")), "crio": ("double", ("double",)),
+          "cortex-m4f": ("float", ("float",))}
+
+
+@pytest.mark.slow
+@pytest.mark.toolchain
+@pytest.mark.parametrize("target", list(BUILDS))
+def test_own_rig_build_and_verify(own, target):
+    build_precision, verified = BUILDS[target]
+    proc = run("build", "--target", target, "--precision", build_precision, "--source", str(own.gen), "--json",
+               cwd=own.dir, name=f"build {target}")
+    builds = json.loads(proc.stdout)["builds"]
+    assert builds and all(Path(b["artifact"]).exists() for b in builds)
+    precision = verified[0] if len(verified) == 1 else "both"
+    proc = run("verify", "--rig", str(own.rig), "--source", str(own.gen), "--target", target,
+               "--precision", precision, "--cases", "100", "--json", cwd=own.dir, name=f"verify {target}", expect=None)
+    out = json.loads(proc.stdout)
+    summaries = out["results"] if precision == "both" else [out]
+    assert [s["precision"] for s in summaries] == list(verified)
+    for summary in summaries:
+        _verified(summary, target, summary["precision"])
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    if target == "cortex-m4f":
+        # With 5 Gaussian rules u_fz = g_u (y_l + y_r) / 2 cancels (y_l near -y_r) and the
+        # expf of newlib and of glibc differ in the last bit: measured 422 ulp of u_fz itself,
+        # 3.3 units of rounding of its terms (bound 10, verify.TERM_BOUNDS).
+        u_fz = next(a for a in out["host_agreement"] if a["name"] == "tpm_controller_step.ctrl.last.u_fz")
+        assert u_fz["max_rel_to_terms"] is not None and u_fz["max_rel_to_terms"] <= 10 * 2.0**-23, u_fz
+
+
+@pytest.mark.slow
+@pytest.mark.toolchain
+def test_own_rig_simulate_paper_law(own):
+    proc = run("simulate", "path.toml", "--rig", str(own.rig), "--json", cwd=own.dir, name="simulate")
     sim = json.loads(proc.stdout)
     # Measured (firmware backend, seed 0): RMSE 0.157-0.166 mm per axis, 0.25 mm largest
     # end-effector error; no limit cycle, 0.18-0.22 V RMS above 20 Hz, no saturation. The
@@ -126,13 +196,18 @@ def test_own_rig_from_init_to_simulation(tmp_path):
     assert not any(chatter["limit_cycle"]), chatter
     assert max(chatter["rms_above_20hz_v"]) < 0.5, chatter
     assert max(chatter["longest_saturation_s"]) < 0.1, chatter
+
+
+@pytest.mark.slow
+@pytest.mark.toolchain
+def test_own_rig_simulate_smooth_law(own):
     # The smooth law on the derived gains. Measured (firmware backend, seed 0): RMSE
     # 0.45-0.53 mm per axis, 1.07 mm largest end-effector error; no limit cycle, 0.079 V
     # RMS above 20 Hz on the worst axis, no saturation. The
     # bounds leave twice the measured error, and a limit cycle fails (the default rig's
     # paper-law gains on the twin give 3.9 V above 20 Hz).
-    proc, times["simulate smooth"] = tpmgen("simulate", "path.toml", "--rig", str(rig), "--controller",
-                                            "ait2fc-stfsmc-smooth", "--json", cwd=tmp_path)
+    proc = run("simulate", "path.toml", "--rig", str(own.rig), "--controller", "ait2fc-stfsmc-smooth", "--json",
+               cwd=own.dir, name="simulate smooth")
     sim = json.loads(proc.stdout)
     assert max(sim["rmse_axis_m"]) < 1.0e-3, sim["rmse_axis_m"]
     assert sim["max_ee_error_m"] < 2.5e-3, sim["max_ee_error_m"]
@@ -140,15 +215,3 @@ def test_own_rig_from_init_to_simulation(tmp_path):
     assert not any(chatter["limit_cycle"]), chatter
     assert max(chatter["rms_above_20hz_v"]) < 0.2, chatter
     assert max(chatter["longest_saturation_s"]) < 0.1, chatter
-    # The M4F float build last: against the reference it passes like the others; against the
-    # host float build, call by call, one output is known to exceed its bound on this rig
-    # (docs/verification.md): u_fz of tpm_controller_step, measured 256 ulp (3.5e-6 of its
-    # value) in 1 of 1069 calls, where 5 Gaussian grades (expf of newlib vs glibc, each within
-    # 1 ulp) go through the type reduction's cancelling (y_l + y_r) / 2, beyond the premise of
-    # the 8-ulp bound (two libm results, condition <= 2).
-    out, code, disagreeing = verify("cortex-m4f", "float")
-    print("own rig end to end, wall seconds:", json.dumps({k: round(v, 1) for k, v in times.items()}))
-    if disagreeing:
-        assert set(disagreeing) <= {"tpm_controller_step.ctrl.last.u_fz"}, disagreeing
-        pytest.xfail(f"M4F float against the host float build: {disagreeing} beyond the 8-ulp bound")
-    assert out["passed"] is True and code == 0

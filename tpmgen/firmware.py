@@ -470,6 +470,39 @@ def generated_dir_for(rig) -> Path:
     return out
 
 
+def seed_generated_cache(rig, folder: Path, files: list[Path]) -> None:
+    """After `generate --out folder` of both precisions: the same rendering into the cache
+    that generated_dir_for serves, unless it holds one already, so that the commands taking
+    --rig (verify, simulate, tune) do not render the rig again. ``files``: the files
+    generate wrote (a user's own files in the folder are not copied)."""
+    import os
+    import shutil
+    import tempfile
+
+    from tpmgen.hostbuild import cache_root
+
+    out = cache_root() / "generated" / f"{rig.hash[:16]}-{_generator_fingerprint()}"
+    if (out / "double" / "tpm.h").exists() and (out / "float" / "tpm.h").exists():
+        return
+    folder = Path(folder).resolve()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    try:
+        for f in files:
+            rel = Path(f).resolve().relative_to(folder)
+            (tmp / "tree" / rel).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(folder / rel, tmp / "tree" / rel)
+        manifest = folder / ".tpmgen-manifest.json"
+        if manifest.is_file():
+            shutil.copy2(manifest, tmp / "tree" / manifest.name)
+        try:
+            os.rename(tmp / "tree", out)
+        except OSError:
+            pass   # another process put a rendering there first
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
 @functools.lru_cache(maxsize=1)
 def _generator_fingerprint() -> str:
     """The package version and a digest of what renders the firmware (tpmgen's Python sources

@@ -168,21 +168,16 @@ def build(target: str, src_root: Path, precision: str, out_dir: Path | None) -> 
 def source_for(rig) -> Path:
     """The generated folder for this rig: the checkout's generated_c/ when it is that rig's,
     else a rendering into the cache."""
-    from tpmgen.hostbuild import cache_root
-    from tpmgen.codegen.render import generate
     from tpmgen.firmware import repo_generated_dir
 
     root = repo_generated_dir()
     if root is not None and _rig_hash(root) == rig.hash and (root / "CMakeLists.txt").exists():
         return root
-    from tpmgen.firmware import _generator_fingerprint
+    from tpmgen.firmware import generated_dir_for
 
-    # Keyed by the generator's fingerprint too: the cache is shared by checkouts, and a
-    # rendering by other templates or another ABI must not be served for this one.
-    out = cache_root() / "generated" / f"{rig.hash[:16]}-{_generator_fingerprint()}"
-    if _rig_hash(out) != rig.hash or not (out / "CMakeLists.txt").exists():
-        generate(rig, out, "both")
-    return out
+    # The cache's rendering (keyed by the generator's fingerprint too), rendered aside and
+    # renamed into place, so that processes verifying the same rig at once do not collide.
+    return generated_dir_for(rig)
 
 
 def _rig_hash(root: Path) -> str | None:
@@ -222,8 +217,9 @@ def open_target(target: str, rig, precision: str, compare_host: bool = True, src
 
 
 def verify(target: str, rig, precision: str, cases: int = 10000, progress=None, source=None) -> dict:
-    """``source``: a generated folder to verify (host only; it must be this rig's rendering,
-    by its TPM_RIG_HASH) instead of the checkout's or the cache's rendering."""
+    """``source``: a generated folder to verify (it must be this rig's rendering, by its
+    TPM_RIG_HASH) instead of the checkout's or the cache's rendering; on a cross target its
+    build is the one `tpmgen build --source` made (the same content-keyed cache)."""
     from tpmgen.targets.verify import judge_agreement, verify_host
     from tpmgen.targets.verify_functions import by_function, unverified_functions, verify_functions
 
@@ -236,25 +232,23 @@ def verify(target: str, rig, precision: str, cases: int = 10000, progress=None, 
 
     if cases < 1:
         raise TpmError(f"--cases: got {cases}; expected at least 1")
-    if source is not None and target != "host":
-        raise TpmError(f"--source: verifies a generated folder on the host only; got --target {target}")
     _check_args(target, precision)
     t0 = time.perf_counter()
+    if source is not None:
+        found = _rig_hash(Path(source))
+        if found != rig.hash:
+            raise TpmError(f"--source {source}: {'not a generated folder (no ' + precision + '/tpm.h)' if found is None else 'generated for another rig (TPM_RIG_HASH ' + found[:16] + ')'}; "
+                           f"expected the rendering of the rig {rig.hash[:16]} (tpmgen generate --rig ... --out {source})")
+        if not (Path(source) / precision / "tpm.h").exists():
+            raise TpmError(f"--source {source}: no {precision}/tpm.h (generate --precision {precision} or both)")
     if target == "host":
         from tpmgen.firmware import Firmware, generated_dir_for
 
-        if source is not None:
-            found = _rig_hash(Path(source))
-            if found != rig.hash:
-                raise TpmError(f"--source {source}: {'not a generated folder (no ' + precision + '/tpm.h)' if found is None else 'generated for another rig (TPM_RIG_HASH ' + found[:16] + ')'}; "
-                               f"expected the rendering of the rig {rig.hash[:16]} (tpmgen generate --rig ... --out {source})")
-            if not (Path(source) / precision / "tpm.h").exists():
-                raise TpmError(f"--source {source}: no {precision}/tpm.h (generate --precision {precision} or both)")
         fw = Firmware.load(precision, source_dir=(Path(source) if source is not None else generated_dir_for(rig)) / precision)
         results = verify_all(fw)
         agreement, host_ok, exit_code = [], True, 0
     else:
-        with open_target(target, rig, precision) as fw:
+        with open_target(target, rig, precision, src_root=Path(source) if source is not None else None) as fw:
             results = verify_all(fw)
             report = fw.agreement_report()
             calls, target_s = fw.runner.calls, fw.target_seconds

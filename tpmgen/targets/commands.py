@@ -40,6 +40,10 @@ def _cmd_generate(args: argparse.Namespace) -> int:
         return 1 if problems else 0
     t0 = time.perf_counter()
     files = render.generate(rig, out, args.precision)
+    if args.precision == "both":
+        from tpmgen.firmware import seed_generated_cache
+
+        seed_generated_cache(rig, out, files)
     wall = time.perf_counter() - t0
     if args.json:
         emit_json({"out": str(out), "files": [str(f) for f in files], "wall_s": wall})
@@ -131,8 +135,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     ver.add_argument("--target", default="host", choices=("host", "crio", "cortex-m4f"))
     ver.add_argument("--precision", default="both", choices=("double", "float", "both"))
     ver.add_argument("--rig", metavar="FILE")
-    ver.add_argument("--source", metavar="DIR", help="host: verify this generated folder (tpmgen generate --rig "
-                     "FILE --out DIR; it must be that rig's) instead of the checkout's or the cache's rendering")
+    ver.add_argument("--source", metavar="DIR", help="verify this generated folder (tpmgen generate --rig "
+                     "FILE --out DIR; it must be that rig's) instead of the checkout's or the cache's rendering; "
+                     "on crio and cortex-m4f its cross build (the one tpmgen build --source DIR made)")
     ver.add_argument("--cases", type=limits.verify_cases, default=10000,
                      help=f"random vectors per function (default 10000, at most {limits.MAX_VERIFY_CASES})")
     ver.add_argument("--json", action="store_true")

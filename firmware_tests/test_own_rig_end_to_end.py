@@ -175,7 +175,7 @@ def test_own_rig_build_and_verify(own, target):
     if target == "cortex-m4f":
         # With 5 Gaussian rules u_fz = g_u (y_l + y_r) / 2 cancels (y_l near -y_r) and the
         # expf of newlib and of glibc differ in the last bit: measured 422 ulp of u_fz itself,
-        # 3.3 units of rounding of its terms (bound 10, verify.TERM_BOUNDS).
+        # 1.8 units of rounding of its terms (bound 10, verify.TERM_BOUNDS).
         u_fz = next(a for a in out["host_agreement"] if a["name"] == "tpm_controller_step.ctrl.last.u_fz")
         assert u_fz["max_rel_to_terms"] is not None and u_fz["max_rel_to_terms"] <= 10 * 2.0**-23, u_fz
 

@@ -285,7 +285,7 @@ _SCALED_SUM = ("u_fz = s (y_l + y_r), s = g_u / 2 the same on both builds. y_l a
                "largest value: |s| 8 eps (|y_l| + |y_r|). The sum and the product each round by half an eps, "
                "at most eps |s| (|y_l| + |y_r|) on each build: 10 eps of |s| (max |y_l| + max |y_r|) in all "
                "(to first order in eps), "
-               "whatever the cancellation. Measured (5 Gaussian rules, M4F float): at most 3.3 eps, where "
+               "whatever the cancellation. Measured (5 Gaussian rules, M4F float): at most 1.8 eps, where "
                "u_fz was up to 422 ulp of itself apart.")
 
 # Outputs bounded against their terms as well as by the target's bound, per precision.

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+
 import sympy as sp
 
 from tpmgen.config import SINGULAR_RELATIVE_TOLERANCE
@@ -352,7 +354,13 @@ def trajectory_blocks(rig) -> list[Block]:
 
 
 def all_blocks(rig) -> list[Block]:
-    return [*kinematics_blocks(rig), *pneumatics_blocks(rig), *sensor_blocks(rig), *trajectory_blocks(rig)]
+    return list(_all_blocks(rig))
+
+
+@functools.lru_cache(maxsize=8)
+def _all_blocks(rig) -> tuple[Block, ...]:
+    # Seconds of sympy per rig; generate and check in one process build them once.
+    return (*kinematics_blocks(rig), *pneumatics_blocks(rig), *sensor_blocks(rig), *trajectory_blocks(rig))
 
 
 # Constants derived from the rig, computed once (tpmgen.config.Rig) and named in the C: (macro,

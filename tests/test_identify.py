@@ -108,6 +108,11 @@ def test_fit_recovers_the_drawn_rigs_friction(twin_logs, fitted):
     for key in ("valve.full_open_area_m2", "valve.natural_frequency_hz", "plant.latency_s"):
         assert not p[key].identified and p[key].ci95[1] >= 5 * p[key].value
     assert res.validation_nrmse < 0.1
+    # The model describes this twin: the model check passes, each signal within its limit.
+    check = res.model_check
+    assert check["explained"], check["message"]
+    assert set(check["signals"]) == {"mechanics_residual", "validation_nrmse"}
+    assert not any("does not explain" in w for w in res.warnings)
 
 
 def _cli(*args):
@@ -155,11 +160,14 @@ def test_bad_logs_exit_2_naming_file_row_column(twin_log, tmp_path, case, column
 
 def test_cli_json_shape_and_rig_check(twin_log, tmp_path, capsys, monkeypatch):
     from tpmgen.cli import main
-    from tpmgen.identify import valve
+    from tpmgen.identify import misfit, valve
 
     # The shape here, not the valve's accuracy (tests/test_identify_valve.py): too few windows
     # for the valve fit, which then keeps the base rig's values with a warning.
     monkeypatch.setattr(valve, "MIN_WINDOWS", 10**6)
+    # And the plumbing of the model check's verdict (whether a log misfits:
+    # tests/test_identify_misfit.py): with every limit at 0 every signal exceeds it.
+    monkeypatch.setattr(misfit, "LIMITS", {k: 0.0 for k in misfit.LIMITS})
     _, _, good = twin_log
     short = tmp_path / "short.csv"
     short.write_text("\n".join(good.read_text().splitlines()[:900]) + "\n")
@@ -177,6 +185,15 @@ def test_cli_json_shape_and_rig_check(twin_log, tmp_path, capsys, monkeypatch):
     assert _cli("rig", "check", str(out)).returncode == 0
     text = out.read_text()
     assert "identified" in text and "[controller.sliding]" in text
+    check = data["model_check"]
+    assert set(check) == {"explained", "signals", "message"} and check["explained"] is False
+    sig = check["signals"]["mechanics_residual"]
+    assert sig["exceeds"] and sig["ratio"] > 0 and sig["floor"] > 0 and sig["limit"] == 0.0
+    said = [ln for ln in captured.err.splitlines() if "the model does not explain these logs" in ln]
+    assert len(said) == 1 and "mechanics_residual" in said[0] and "floor" in said[0]
+    assert check["message"] in data["warnings"]
+    assert text.startswith("# MODEL MISFIT: tpmgen identify fit: the model does not explain these logs")
+    assert "MODEL MISFIT (see the top of this file)" in text
 
 
 def test_without_pressures_a_reduced_set_and_a_warning(twin_log, tmp_path, capsys):

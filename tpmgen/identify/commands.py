@@ -45,7 +45,8 @@ def _cmd_fit(args: argparse.Namespace) -> int:
     res = estimate.fit(rig, loaded, per_axis=estimate.per_axis_keys(text), progress=progress,
                        max_samples=args.max_samples, valve_windows=args.windows)
     note = f"tpmgen identify fit of {len(loaded)} log(s)"
-    out = rigout.write(args.out, rigout.render(text, res.parameters, note))
+    misfit_message = "" if res.model_check.get("explained", True) else res.model_check["message"]
+    out = rigout.write(args.out, rigout.render(text, res.parameters, note, misfit_message))
     for w in res.warnings:
         print(f"tpmgen: warning: {w}", file=sys.stderr)
     figures = plots.write(res, plot_dir, rig.sensors.encoder_resolution_m) if args.plot else []
@@ -64,7 +65,8 @@ def _cmd_fit(args: argparse.Namespace) -> int:
                                                              "value": [num(e.value) for e in ests]}
     if args.json:
         emit_json({"parameters": params, "fit_nrmse": num(res.fit_nrmse), "validation_nrmse": num(res.validation_nrmse),
-                   "nrmse_detail": res.nrmse_detail, "warnings": res.warnings, "reduced": res.reduced,
+                   "nrmse_detail": res.nrmse_detail, "model_check": res.model_check, "warnings": res.warnings,
+                   "reduced": res.reduced,
                    "rig": str(out), "logs": [str(p) for p in args.logs], "wall_s": res.wall_s,
                    **({"plots": [str(p) for p in figures]} if args.plot else {})})
         return 0
@@ -72,6 +74,9 @@ def _cmd_fit(args: argparse.Namespace) -> int:
         flag = "" if p["identified"] else f"  ({p['note']})" if p.get("note") else "  (not identified)"
         print(f"{key} = {p['value']} {p['unit']}  95 % [{p['ci95'][0]}, {p['ci95'][1]}]{flag}")
     print(f"fit NRMSE {res.fit_nrmse:.4g}, validation NRMSE {res.validation_nrmse:.4g}")
+    for name, sig in res.model_check.get("signals", {}).items():
+        print(f"model check: {name} {sig['ratio']:.3g} times its noise floor (limit {sig['limit']:g})"
+              + (": EXCEEDED" if sig["exceeds"] else ""))
     print(f"wrote {out}")
     return 0
 

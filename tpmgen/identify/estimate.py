@@ -32,7 +32,7 @@ import casadi as ca
 import numpy as np
 
 from tpmgen.errors import InputError
-from tpmgen.identify import models
+from tpmgen.identify import misfit, models
 from tpmgen.identify.numerics import (_correlation_time, _hermite, cluster_covariance, cluster_jackknife,
                                      t_quantile_975)
 
@@ -82,6 +82,7 @@ class FitResult:
     reduced: bool = False
     wall_s: float = 0.0
     plot_data: dict = field(default_factory=dict)
+    model_check: dict = field(default_factory=dict)    # tpmgen.identify.misfit.check: does the model fit?
 
 
 def _nominal(rig, key):
@@ -392,28 +393,44 @@ def _linear(y, u):
     return y[k] + s * (y[k + 1] - y[k]), None
 
 
+def _coupling_inputs(rig, segments):
+    """id(log) -> (m_r, f_e) per sample (tpmgen.identify.coupling_terms; zeros when the rig
+    carries no platform): the coupled mechanism's known terms of each axis's row."""
+    from tpmgen.identify import coupling_terms
+
+    out = {}
+    for lg, *_ in segments:
+        if id(lg) not in out:
+            out[id(lg)] = coupling_terms.terms(rig, lg)
+    return out
+
+
 def _mechanical_problem(rig, segments, theta: Theta, sigma_x, interpolate=None):
     interpolate = interpolate or _hermite
     period = rig.control_period_s
     substeps = MECHANICS_SUBSTEPS
     h = period / substeps
-    rate = models.mechanical_rate(rig)
+    rate = models.coupled_mechanical_rate(rig)
     xs, vs = 1e-2, 1e-1
     z = ca.SX.sym("z", 2)
     pa, pb = ca.SX.sym("pa", 3 * substeps), ca.SX.sym("pb", 3 * substeps)
+    mr, fe = ca.SX.sym("m_r", 3 * substeps), ca.SX.sym("f_e", 3 * substeps)
     sig = ca.SX.sym("sigma")
     ph = ca.SX.sym("p", 3)
     fm = ca.SX.sym("friction_map", 3)
     y = ca.vertcat(z[0] * xs, z[1] * vs)
     for j in range(substeps):
-        def f(s, p_a, p_b):
-            return ca.vertcat(s[1], rate(s[1], p_a, p_b, sig, ph, fm))
-        y = _rk4(f, y, h, [pa[3 * j], pa[3 * j + 1], pa[3 * j + 2]], [pb[3 * j], pb[3 * j + 1], pb[3 * j + 2]])
-    step = ca.Function("interval", [z, pa, pb, sig, ph, fm], [ca.vertcat(y[0] / xs, y[1] / vs)])
+        def f(s, p_a, p_b, m_r, f_e):
+            return ca.vertcat(s[1], rate(s[1], p_a, p_b, sig, ph, fm, m_r, f_e))
+        stage = (lambda v: [v[3 * j], v[3 * j + 1], v[3 * j + 2]])
+        y = _rk4(f, y, h, stage(pa), stage(pb), stage(mr), stage(fe))
+    step = ca.Function("interval", [z, pa, pb, sig, ph, fm, mr, fe], [ca.vertcat(y[0] / xs, y[1] / vs)])
+    known = _coupling_inputs(rig, segments)
     fmaps = np.array([models.axis_friction(rig, a) for a in range(3)])
     offsets = np.array([[j * h, (j + 0.5) * h, (j + 1) * h] for j in range(substeps)]).ravel() / period
     th = ca.MX.sym("theta", theta.size)
     col, frm, to, pa_all, pb_all, sig_all, axis_of, meas, x0, meta = 0, [], [], [], [], [], [], [], [], []
+    mr_all, fe_all = [], []
     for lg, a, k0, k1, sigma in segments:
         nodes = np.arange(k0, k1)
         n = nodes.size
@@ -422,6 +439,9 @@ def _mechanical_problem(rig, segments, theta: Theta, sigma_x, interpolate=None):
         pbv, _ = interpolate(lg.pb[:, a], u)
         pa_all.append(pav.reshape(n - 1, -1))
         pb_all.append(pbv.reshape(n - 1, -1))
+        m_r, f_e = known[id(lg)]
+        mr_all.append(_linear(m_r[:, a], u)[0].reshape(n - 1, -1))
+        fe_all.append(_linear(f_e[:, a], u)[0].reshape(n - 1, -1))
         sig_all.append(np.full(n - 1, sigma))
         axis_of.append(np.full(n - 1, a))
         frm.append(col + np.arange(n - 1))
@@ -437,7 +457,8 @@ def _mechanical_problem(rig, segments, theta: Theta, sigma_x, interpolate=None):
     pm = theta.matrix(th)[:, np.concatenate(axis_of).tolist()]
     pred = step.map(len(frm), "serial")(Z[:, frm], ca.DM(np.vstack(pa_all).T), ca.DM(np.vstack(pb_all).T),
                                         ca.DM(np.concatenate(sig_all)).T, pm,
-                                        ca.DM(fmaps[np.concatenate(axis_of)].T))
+                                        ca.DM(fmaps[np.concatenate(axis_of)].T), ca.DM(np.vstack(mr_all).T),
+                                        ca.DM(np.vstack(fe_all).T))
     zz = ca.vertcat(th, ca.vec(Z))
     n_z = 2 * col
     return {"z": zz, "r": ca.vec((Z[0, :] * xs - ca.DM(np.concatenate(meas)).T) / sigma_x),
@@ -484,12 +505,14 @@ def _larger_variance(a, b):
     return corr * np.outer(s, s)
 
 
-def _breakaways(rig, lg, a, usable, resolution, mass, coulomb):
+def _breakaways(rig, lg, a, usable, resolution, mass, coulomb, external=None):
     """Applied force at each breakaway of a stuck piston (eq 24: it breaks away once
     |A (P_a - P_b)| exceeds K_s): the piston still for >= 3 samples, then moving one way for
     >= 3 samples. The breakaway instant inside the period is placed from the first sample's
     displacement, d = (|F| - K_c) / M tau^2 / 2; the force there is interpolated."""
     force = models.applied_force(rig)(lg.pa[:, a], lg.pb[:, a])
+    if external is not None:        # the coupled mechanism's other terms of the row (coupling_terms.terms)
+        force = force - external
     # The axis's friction map: F_S = factor K_s + K_seal (P_a + P_b - 2 P_e), likewise F_C.
     factor = float(rig.friction.axis_factor[a])
     load = models.gauge_load(rig, lg.pa[:, a], lg.pb[:, a], a)
@@ -569,7 +592,8 @@ def _position_nrmse(rig, segments, theta, th_value, sims=None):
     period = rig.control_period_s
     substeps = MECHANICS_SUBSTEPS
     h = period / substeps
-    rate = models.mechanical_rate(rig)
+    rate = models.coupled_mechanical_rate(rig)
+    known = _coupling_inputs(rig, segments)
     errs, travel = [], []
     for lg, a, k0, k1, sigma in segments:
         params = np.array([th_value[theta.index[k][a if len(theta.index[k]) == 3 else 0]]
@@ -583,10 +607,13 @@ def _position_nrmse(rig, segments, theta, th_value, sims=None):
             u = k + np.array([[j * h, (j + 0.5) * h, (j + 1) * h] for j in range(substeps)]).ravel() / period
             pav, _ = _hermite(lg.pa[:, a], u)
             pbv, _ = _hermite(lg.pb[:, a], u)
+            mrv, _ = _linear(known[id(lg)][0][:, a], u)
+            fev, _ = _linear(known[id(lg)][1][:, a], u)
             for j in range(substeps):
-                def f(s, p_a, p_b):
-                    return np.array([s[1], float(rate(s[1], p_a, p_b, sigma, params, fm))])
-                y = _rk4(f, y, h, pav[3 * j:3 * j + 3], pbv[3 * j:3 * j + 3])
+                def f(s, p_a, p_b, m_r, f_e):
+                    return np.array([s[1], float(rate(s[1], p_a, p_b, sigma, params, fm, m_r, f_e))])
+                y = _rk4(f, y, h, pav[3 * j:3 * j + 3], pbv[3 * j:3 * j + 3], mrv[3 * j:3 * j + 3],
+                         fev[3 * j:3 * j + 3])
             sim.append(y[0])
         meas = lg.x[nodes, a]
         if sims is not None:
@@ -693,8 +720,11 @@ def fit(rig, logs, per_axis=None, progress=None, max_samples=MAX_MECHANICS_SAMPL
         m_a = masses[a if len(masses) == 3 else 0].value
         c_a = coul[a if len(coul) == 3 else 0].value
         ev, stuck = [], []
+        known = _coupling_inputs(rig, [(lg,) for lg in logs])
         for lg in logs:
-            e, s = _breakaways(rig, lg, a, _usable(rig, lg, a), resolution, m_a, c_a)
+            m_r, f_e = known[id(lg)]
+            e, s = _breakaways(rig, lg, a, _usable(rig, lg, a), resolution, m_a + float(np.median(m_r[:, a])), c_a,
+                               f_e[:, a])
             ev += e
             stuck += s
         breaks[a] = (ev, stuck)
@@ -727,8 +757,19 @@ def fit(rig, logs, per_axis=None, progress=None, max_samples=MAX_MECHANICS_SAMPL
             "jackknife": {k: [m_sol["quantile"] * sd(m_sol["cov_jackknife"], i) for i in mech.index[k]]
                           for k in mech.keys},
             "shift": {k: [float(m_sol["model_shift"][i]) * mech.scale[i] for i in mech.index[k]] for k in mech.keys}}
+        # The encoder residuals of the fit against the noise it assumed (sigma_x): the model check's input.
+        detail["mechanics_residual"] = {"rms_over_sigma": math.sqrt(m_sol["sigma2"]), "sigma_m": sigma_x,
+                                        "samples": int(m_sol["residual"].size),
+                                        "correlation_time": float(_correlation_time(m_sol["residual"]))}
     _flag_wide(params, warnings, {LATENCY_KEY: rig.control_period_s, **{k: LEAK_FLOOR for k in LEAK_KEYS}})
-    return FitResult(params, fit_x, val_x, detail, warnings, False, time.perf_counter() - start, plot_data)
+    masses = params["pneumatics.moving_mass_kg"]
+    model_check = misfit.check(rig, detail, val_x, [(a, k1 - k0) for _, a, k0, k1, _ in fit_seg],
+                               [(lg, a, nodes) for lg, a, nodes, _ in sims_val],
+                               lambda a: masses[a if len(masses) == 3 else 0].value, sigma_p, sigma_x)
+    if not model_check["explained"]:
+        warnings.append(model_check["message"])
+    return FitResult(params, fit_x, val_x, detail, warnings, False, time.perf_counter() - start, plot_data,
+                     model_check)
 
 
 def _valve_and_latency(rig, logs, per_axis, sigma_p, params, warnings, progress, windows):

@@ -101,3 +101,20 @@ def applied_force(rig):
     """A (P_a - P_b) as a numpy function of the pressures (eq 24's applied force)."""
     f = sp.lambdify((pn.x3, pn.x4), pn.applied_force().subs(pn.constants(rig)), "numpy")
     return lambda pa, pb: np.asarray(f(np.asarray(pa), np.asarray(pb)), dtype=float)
+
+
+def coupled_mechanical_rate(rig) -> ca.Function:
+    """f(x2, P_a, P_b, sigma, [m, K_f, K_c], [v_s, K_seal, factor], m_r, f_e) -> x2': the row of
+    the coupled mechanism (tpmgen.identify.coupling_terms), (net force - f_e) / (m + m_r), the net
+    force mechanical_rate's with a unit mass (as tpmgen.reference.coupling takes it). On a rig
+    without the coupling, mechanical_rate itself (m_r and f_e unused)."""
+    from tpmgen.symbolic import coupling as cp
+
+    base = mechanical_rate(rig)
+    x2, pa, pb, sigma = ca.SX.sym("x2"), ca.SX.sym("pa"), ca.SX.sym("pb"), ca.SX.sym("sigma")
+    th, fm, m_r, f_e = ca.SX.sym("theta", 3), ca.SX.sym("friction_map", 3), ca.SX.sym("m_r"), ca.SX.sym("f_e")
+    if cp.coupled(rig):
+        out = (base(x2, pa, pb, sigma, ca.vertcat(1.0, th[1], th[2]), fm) - f_e) / (th[0] + m_r)
+    else:
+        out = base(x2, pa, pb, sigma, th, fm)
+    return ca.Function("coupled_mechanical_rate", [x2, pa, pb, sigma, th, fm, m_r, f_e], [out])

@@ -16,9 +16,13 @@ def _format(values) -> str:
     return "[" + ", ".join(f"{v:.6g}" for v in values) + "]"
 
 
-def render(base_text: str, parameters: dict, note: str) -> str:
-    """``parameters``: key path -> list of Estimates (one shared value or three per axis)."""
+def render(base_text: str, parameters: dict, note: str, misfit: str = "") -> str:
+    """``parameters``: key path -> list of Estimates (one shared value or three per axis).
+    ``misfit``: the model check's message when the model does not explain the logs: a comment
+    block at the top, and each identified value's comment flagged."""
     lines = base_text.splitlines()
+    if misfit:
+        note = f"{note}; MODEL MISFIT (see the top of this file)"
     section = None
     done = set()
     for i, line in enumerate(lines):
@@ -48,6 +52,8 @@ def render(base_text: str, parameters: dict, note: str) -> str:
             lines.insert(at + 1, entry)
     for sec, entries in new_tables.items():
         lines += ["", f"[{sec}]", *entries]
+    if misfit:
+        lines = [f"# MODEL MISFIT: tpmgen identify fit: {misfit}", "#", *lines]
     return "\n".join(lines) + "\n"
 
 

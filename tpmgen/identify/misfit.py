@@ -1,0 +1,126 @@
+"""Does the fitted model class explain the logs? Each signal of the fit against the figure the
+rig's own noise model gives for it when the model is right; a signal above LIMITS times its noise
+floor says the model lacks an effect of the rig (docs/identify.md, "Does the model fit?").
+
+- ``mechanics_residual``: the RMS of the mechanics fit's encoder residuals over their floor: the
+  encoder's noise (quantisation q / sqrt(12) and the rig's `sensors.encoder_jitter_counts`) and
+  the pressures' noise, which enters the model's force and is integrated twice along each run,
+  less what the run's fitted start takes out (the continuity constraints leave the start free,
+  nothing else).
+- ``pressure_residual``: the RMS of the valve windows' pressure residuals over the pressure noise
+  (`sensors.pressure_noise_std_pa`, at least the resolution's). Each window starts from its measured
+  pressures, whose noise enters every scored sample again: sqrt(2) with the model right.
+- ``validation_nrmse``: the held-back position NRMSE over its noise floor, the NRMSE that the
+  noise alone gives a right model's free run along the same runs (the start's position and
+  velocity read from the encoder, the pressure noise in the force integrated twice).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+# A signal above this many times its noise floor: the model does not explain the logs. The
+# floors are what a right model gives (a ratio about 1); chance alone does not reach 2 on the
+# fit's hundreds of residuals; the margin covers what the noise model simplifies (quantisation
+# on slow motion is not white, the force's interpolation between samples). Measured ratios on
+# rigs the model describes and on rigs with an effect it lacks: docs/identify.md.
+LIMITS = {"mechanics_residual": 3.0, "pressure_residual": 2.5, "validation_nrmse": 3.0}
+UNITS = {"mechanics_residual": "encoder noise", "pressure_residual": "pressure noise",
+         "validation_nrmse": "noise floor"}
+
+
+def encoder_noise_m(rig) -> float:
+    q = float(rig.sensors.encoder_resolution_m)
+    jitter = float(getattr(rig.sensors, "encoder_jitter_counts", 0.0) or 0.0)
+    return math.sqrt(q * q / 12.0 + (jitter * q) ** 2)
+
+
+def _force_noise_kernel(n: int) -> np.ndarray:
+    """K with x_j = T^2 sum_k K[j, k] a_k: the position that white accelerations a_k (one a
+    period) give at node j of a run started at rest (K[j, k] = j - 1 - k for k < j)."""
+    j, k = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+    return np.where(k < j, j - 1 - k, 0).astype(float)
+
+
+def _force_accel_noise(rig, mass, sigma_p) -> float:
+    """The acceleration noise (m/s^2 per sample) that the pressures' noise puts into the force
+    A (P_a - P_b): A sqrt(2) sigma_p / M."""
+    return float(rig.piston_area_m2) * math.sqrt(2.0) * sigma_p / mass
+
+
+def residual_floor(rig, runs, mass_of_axis, sigma_p) -> float:
+    """The RMS encoder residual of a right model's multiple-shooting fit along ``runs``
+    [(axis, nodes)]: the encoder's noise and the pressures' noise in the force integrated twice,
+    less what each run's fitted start (position and velocity) takes out (the projection off
+    span{1, j}): mean over the nodes of s_x^2 + T^4 s_a^2 diag(R K K^T R)."""
+    s_x = encoder_noise_m(rig)
+    period = rig.control_period_s
+    total, count = 0.0, 0
+    cache: dict[int, float] = {}
+    for a, n in runs:
+        if n not in cache:
+            K = _force_noise_kernel(n)
+            B = np.vstack([np.ones(n), np.arange(n, dtype=float)]).T
+            R = np.eye(n) - B @ np.linalg.pinv(B)
+            RK = R @ K
+            cache[n] = float(np.sum(RK * RK))       # trace(R K K^T R)
+        s_a = _force_accel_noise(rig, mass_of_axis(a), sigma_p)
+        total += (n - 2) * s_x**2 + period**4 * s_a**2 * cache[n]
+        count += n
+    return math.sqrt(total / count) if count else float("nan")
+
+
+def validation_floor(rig, runs, mass_of_axis, sigma_p) -> float:
+    """The position NRMSE of a right model's free run along ``runs`` [(log, axis, nodes)] from
+    the noise alone: var(j) = 2 s_x^2 (start and sample) + (s_x j / sqrt 2)^2 (the start's
+    velocity, a central difference) + T^4 s_a^2 sum_k K[j, k]^2 (the force's noise integrated
+    twice), j periods into the run."""
+    s_x = encoder_noise_m(rig)
+    period = rig.control_period_s
+    var, travel = [], []
+    for lg, a, nodes in runs:
+        n = np.arange(nodes.size, dtype=float)
+        s_a = _force_accel_noise(rig, mass_of_axis(a), sigma_p)
+        kk = np.sum(_force_noise_kernel(nodes.size) ** 2, axis=1)
+        var.append(2.0 * s_x**2 + (s_x * n / math.sqrt(2.0)) ** 2 + (s_a * period**2) ** 2 * kk)
+        meas = lg.x[nodes, a]
+        travel.append(meas - meas[0])
+    if not var:
+        return float("nan")
+    v, d = np.concatenate(var), np.concatenate(travel)
+    return float(math.sqrt(np.mean(v)) / max(math.sqrt(np.mean(d**2)), 1e-12))
+
+
+def check(rig, detail, validation_nrmse, fit_runs, validation_runs, mass_of_axis, sigma_p, sigma_x_fit) -> dict:
+    """{"explained": bool, "signals": {name: {"value", "floor", "ratio", "limit", "unit",
+    "exceeds"}}, "message"}: each available signal, its noise floor and the ratio.
+    ``fit_runs`` [(axis, nodes)]: the mechanics fit's runs; ``validation_runs`` [(log, axis,
+    nodes)]: the held-back free runs."""
+    signals = {}
+    mech = detail.get("mechanics_residual")
+    if mech and fit_runs:
+        rms = mech["rms_over_sigma"] * sigma_x_fit
+        signals["mechanics_residual"] = (rms, residual_floor(rig, fit_runs, mass_of_axis, sigma_p), "m")
+    valve = detail.get("valve") or {}
+    if valve.get("rms_residual_pa") is not None and math.isfinite(valve["rms_residual_pa"]):
+        signals["pressure_residual"] = (float(valve["rms_residual_pa"]), math.sqrt(2.0) * sigma_p, "Pa")
+    if math.isfinite(validation_nrmse) and validation_runs:
+        floor = validation_floor(rig, validation_runs, mass_of_axis, sigma_p)
+        signals["validation_nrmse"] = (float(validation_nrmse), floor, "1")
+    out, failing = {}, []
+    for name, (value, floor, unit) in signals.items():
+        ratio = value / floor if floor > 0 else float("inf")
+        exceeds = bool(ratio > LIMITS[name])
+        out[name] = {"value": value, "floor": floor, "unit": unit, "ratio": ratio, "limit": LIMITS[name],
+                     "exceeds": exceeds}
+        if exceeds:
+            failing.append(f"{name} {value:.4g} {unit} is {ratio:.3g} times its {UNITS[name]} floor "
+                           f"{floor:.3g} {unit} (limit {LIMITS[name]:g})")
+    message = ""
+    if failing:
+        message = ("the model does not explain these logs: " + "; ".join(failing)
+                   + ": the rig has an effect the fit's model lacks (e.g. the mechanism's coupling, supply "
+                   "droop, pressure-sensor lag); the estimates are those of the wrong model")
+    return {"explained": not failing, "signals": out, "message": message}

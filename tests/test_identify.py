@@ -214,3 +214,37 @@ def test_without_pressures_a_reduced_set_and_a_warning(twin_log, tmp_path, capsy
     for key in ("pneumatics.moving_mass_kg", "pneumatics.static_friction_n", "valve.full_open_area_m2"):
         assert data["parameters"][key]["identified"] is False
     assert main(["rig", "check", str(out)]) == 0
+
+
+@pytest.fixture(scope="module")
+def coupled_chirp(twin_logs):
+    # The drawn rig with a 1.5 kg platform carried by the three links (the default rig's
+    # coupling): the sliders are coupled through the Jacobian, the platform's weight on them.
+    from tpmgen.sim import logfile, loop
+
+    base, true, paths = twin_logs
+    coupled = dataclasses.replace(true, platform=dataclasses.replace(true.platform, mass_kg=1.5))
+    spec = paths[0].parent / "plan" / "chirp.toml"
+    run = loop.run(trajectory.load(str(spec)), base, plant_rig=coupled, backend="firmware", seed=SEED)
+    assert run.fault == 0, (run.fault, run.fault_step)
+    lg = logs.read(logfile.write(run, paths[0].parent / "coupled-chirp.csv"), base.control_period_s)
+    return base, coupled, lg
+
+
+def test_a_model_without_the_coupling_is_said_not_to_fit_a_coupled_rig(coupled_chirp):
+    base, _, lg = coupled_chirp
+    res = estimate.fit(base, [lg], max_samples=400, valve_windows=0)
+    check = res.model_check
+    assert not check["explained"]
+    assert check["signals"]["mechanics_residual"]["exceeds"], check["signals"]
+    assert check["message"] in res.warnings and "mechanics_residual" in check["message"]
+
+
+def test_the_fit_with_the_coupling_known_explains_it_and_finds_the_sliders_mass(coupled_chirp):
+    base, coupled, lg = coupled_chirp
+    knows = dataclasses.replace(base, platform=dataclasses.replace(base.platform, mass_kg=1.5))
+    res = estimate.fit(knows, [lg], max_samples=400, valve_windows=0)
+    assert res.model_check["explained"], res.model_check["message"]
+    p = res.parameters["pneumatics.moving_mass_kg"][0]
+    assert p.identified
+    assert abs(p.value - coupled.pneumatics.moving_mass_kg) <= 0.05 * coupled.pneumatics.moving_mass_kg

@@ -44,23 +44,64 @@ def test_coupling_terms_are_the_row_of_the_platforms_dynamics():
     assert not zr.any() and not zf.any()
 
 
+def _simulated(n, T, decay, accelerations, v0=0.0):
+    """Positions of v_(m+1) = decay v_m + T a_m, x_(j+1) = x_j + T v_j from rest (or v0)."""
+    x, v, out = 0.0, v0, []
+    for j in range(n):
+        out.append(x)
+        x, v = x + T * v, decay * v + T * accelerations[j]
+    return np.array(out)
+
+
 def test_noise_floors_against_a_simulated_double_integrator():
-    # The floors' formula against Monte Carlo: white accelerations (the pressures' noise in the
-    # force) integrated twice plus the encoder's noise, each run's start fitted (residual) or
-    # read from the encoder (free run).
+    # The residual floor's formula against Monte Carlo: white accelerations (the pressures' noise
+    # in the force) integrated twice, the velocity damped by the viscous friction, plus the
+    # encoder's noise; each run's start (position, velocity) fitted by least squares.
     rig = config.load_rig(None)
     mass, sigma_p, n = 3.0, 500.0, 40
     s_a = misfit._force_accel_noise(rig, mass, sigma_p)
     s_x = misfit.encoder_noise_m(rig)
     T = rig.control_period_s
     rng = np.random.default_rng(1)
-    K = misfit._force_noise_kernel(n)
-    B = np.vstack([np.ones(n), np.arange(n, dtype=float)]).T
-    res = []
-    for _ in range(400):
-        x = T**2 * K @ rng.normal(0, s_a, n) + rng.normal(0, s_x, n)
-        coef, *_ = np.linalg.lstsq(B, x, rcond=None)
-        res.append(x - B @ coef)
-    mc = math.sqrt(np.mean(np.square(res)))
-    floor = misfit.residual_floor(rig, [(0, n)] * 5, lambda a: mass, sigma_p)
-    assert abs(mc / floor - 1.0) < 0.08, (mc, floor)
+    for viscous in (0.0, 60.0):
+        decay = math.exp(-T * viscous / mass)
+        B = np.vstack([np.ones(n), _simulated(n, T, decay, np.zeros(n), v0=1.0)]).T
+        res = []
+        for _ in range(400):
+            x = _simulated(n, T, decay, rng.normal(0, s_a, n)) + rng.normal(0, s_x, n)
+            coef, *_ = np.linalg.lstsq(B, x, rcond=None)
+            res.append(x - B @ coef)
+        mc = math.sqrt(np.mean(np.square(res)))
+        floor = misfit.residual_floor(rig, [(0, n)] * 5, lambda a: (mass, viscous), sigma_p)
+        assert abs(mc / floor - 1.0) < 0.08, (viscous, mc, floor)
+
+
+def test_the_sensors_lag_and_offset_come_out_of_the_readings():
+    # A chamber pressure linear over each control period (random slopes), read through the
+    # filter as the twin's plant runs it (exact update once a sub-step, the pressure held at the
+    # sub-step's end; written here from docs/twin.md) plus the offset: mapped back to within a
+    # small share of the per-period change.
+    from tpmgen.identify import sensor_terms
+    from tpmgen.identify.logs import Log
+
+    rig = config.load_rig(None)
+    f_p, offset = float(rig.sensors.pressure_bandwidth_hz), float(rig.sensors.pressure_offset_pa)
+    assert f_p > 0 and offset != 0
+    T, n_sub = rig.control_period_s, rig.sampling.plant_substeps
+    g = 1.0 - math.exp(-2.0 * math.pi * f_p * T / n_sub)
+    rng = np.random.default_rng(3)
+    steps = rng.normal(0.0, 2e4, 200)            # Pa per period
+    p = 4e5 + np.concatenate([[0.0], np.cumsum(steps)])
+    y, read = p[0], [p[0] + offset]
+    for k in range(1, p.size):
+        for j in range(1, n_sub + 1):
+            y += (p[k - 1] + (p[k] - p[k - 1]) * j / n_sub - y) * g
+        read.append(y + offset)
+    read = np.array(read)
+    cols = np.column_stack([read] * 3)
+    lg = Log("synthetic.csv", np.arange(p.size) * T, np.zeros((p.size, 3)), np.zeros((p.size, 3)), cols, cols)
+    back = sensor_terms.chamber_pressures(rig, lg).pa[:, 0]
+    raw_err = np.abs(read - offset - p)[5:]
+    err = np.abs(back - p)[5:]
+    assert err.max() < 0.01 * np.abs(steps).mean(), (err.max(), raw_err.max())
+    assert raw_err.mean() > 20 * err.mean()       # the lag was there to take out

@@ -33,6 +33,7 @@ import numpy as np
 
 from tpmgen.errors import InputError
 from tpmgen.identify import misfit, models
+from tpmgen.identify import sensor_terms as known_sensors
 from tpmgen.identify.numerics import (_correlation_time, _hermite, cluster_covariance, cluster_jackknife,
                                      t_quantile_975)
 
@@ -666,11 +667,13 @@ def _spread(segments, budget):
 
 
 def fit(rig, logs, per_axis=None, progress=None, max_samples=MAX_MECHANICS_SAMPLES,
-        valve_windows=None) -> FitResult:
+        valve_windows=None, sensor_terms=True) -> FitResult:
     """Estimates the rig's parameters from ``logs`` (tpmgen.identify.logs.Log); ``rig`` is the
     base rig (its values start the search and fill what the logs cannot give).
     ``valve_windows``: how many pressure windows the valve and latency fit takes (default
-    tpmgen.identify.valve.MAX_WINDOWS; 0 leaves those keys at the base rig's values)."""
+    tpmgen.identify.valve.MAX_WINDOWS; 0 leaves those keys at the base rig's values).
+    ``sensor_terms``: the rig's pressure-sensor offset and lag taken out of the readings
+    (tpmgen.identify.sensor_terms; False: the readings taken as the chamber pressures)."""
     import time
 
     start = time.perf_counter()
@@ -678,6 +681,8 @@ def fit(rig, logs, per_axis=None, progress=None, max_samples=MAX_MECHANICS_SAMPL
     per_axis = per_axis or {}
     warnings: list[str] = []
     logs = before_faults(logs, warnings)
+    if sensor_terms:
+        logs = [known_sensors.chamber_pressures(rig, lg) for lg in logs]
     if not all(lg.has_pressures for lg in logs):
         return _fit_reduced(rig, logs, per_axis, progress, start, warnings)
     resolution = rig.sensors.encoder_resolution_m
@@ -746,7 +751,9 @@ def fit(rig, logs, per_axis=None, progress=None, max_samples=MAX_MECHANICS_SAMPL
               "breakaways_per_axis": [len(breaks[a][0]) for a in range(3)],
               "mechanics_samples": int(sum(k1 - k0 for _, _, k0, k1, _ in fit_seg)),
               "validation_samples": int(sum(k1 - k0 for _, _, k0, k1, _ in val_seg)),
-              "valve": valve_detail, "leakage": leak_detail}
+              "valve": valve_detail, "leakage": leak_detail,
+              "known_terms": {"coupling_carried_mass_kg": float(rig.platform.mass_kg) + float(rig.payload.mass_kg),
+                              "pressure_sensors": known_sensors.describe(rig) if sensor_terms else ""}}
     if m_sol:
         # The two variance estimates behind the mechanics' intervals (95 % half-widths).
         sd = (lambda cov, i: math.sqrt(max(cov[i, i], 0.0)) * mech.scale[i])
@@ -762,10 +769,15 @@ def fit(rig, logs, per_axis=None, progress=None, max_samples=MAX_MECHANICS_SAMPL
                                         "samples": int(m_sol["residual"].size),
                                         "correlation_time": float(_correlation_time(m_sol["residual"]))}
     _flag_wide(params, warnings, {LATENCY_KEY: rig.control_period_s, **{k: LEAK_FLOOR for k in LEAK_KEYS}})
-    masses = params["pneumatics.moving_mass_kg"]
+    masses, viscous = params["pneumatics.moving_mass_kg"], params["pneumatics.viscous_friction_n_s_per_m"]
+    pick = (lambda ests, a: ests[a if len(ests) == 3 else 0].value)
+    m_r = {a: float(np.median([np.median(m[:, a]) for m, _ in _coupling_inputs(rig, fit_seg).values()]))
+           if fit_seg else 0.0 for a in range(3)}
+    # The damping the noise sees: the fitted viscous friction (times the axis's factor) over the
+    # mass the axis moves (its own and the platform's reflected share).
+    damping = (lambda a: (pick(masses, a) + m_r[a], pick(viscous, a) * float(rig.friction.axis_factor[a])))
     model_check = misfit.check(rig, detail, val_x, [(a, k1 - k0) for _, a, k0, k1, _ in fit_seg],
-                               [(lg, a, nodes) for lg, a, nodes, _ in sims_val],
-                               lambda a: masses[a if len(masses) == 3 else 0].value, sigma_p, sigma_x)
+                               [(lg, a, nodes) for lg, a, nodes, _ in sims_val], damping, sigma_p, sigma_x)
     if not model_check["explained"]:
         warnings.append(model_check["message"])
     return FitResult(params, fit_x, val_x, detail, warnings, False, time.perf_counter() - start, plot_data,

@@ -37,11 +37,24 @@ def encoder_noise_m(rig) -> float:
     return math.sqrt(q * q / 12.0 + (jitter * q) ** 2)
 
 
-def _force_noise_kernel(n: int) -> np.ndarray:
+def _force_noise_kernel(n: int, decay: float = 1.0) -> np.ndarray:
     """K with x_j = T^2 sum_k K[j, k] a_k: the position that white accelerations a_k (one a
-    period) give at node j of a run started at rest (K[j, k] = j - 1 - k for k < j)."""
+    period) give at node j of a run started at rest, the velocity decaying by ``decay`` =
+    exp(-T K_f / M) a period (the viscous friction): K[j, k] = sum_(m=k+1)^(j-1) decay^(m-1-k),
+    j - 1 - k without damping."""
     j, k = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
-    return np.where(k < j, j - 1 - k, 0).astype(float)
+    steps = np.maximum(j - 1 - k, 0).astype(float)
+    if decay >= 1.0:
+        return np.where(k < j, steps, 0.0)
+    return np.where(k < j, (1.0 - decay**steps) / (1.0 - decay), 0.0)
+
+
+def _start_basis(n: int, decay: float = 1.0) -> np.ndarray:
+    """The free response's two modes along a run (what a fitted start can take out): a constant
+    and the position a start velocity gives, sum_(m<j) decay^m."""
+    j = np.arange(n, dtype=float)
+    ramp = j if decay >= 1.0 else (1.0 - decay**j) / (1.0 - decay)
+    return np.vstack([np.ones(n), ramp]).T
 
 
 def _force_accel_noise(rig, mass, sigma_p) -> float:
@@ -50,41 +63,50 @@ def _force_accel_noise(rig, mass, sigma_p) -> float:
     return float(rig.piston_area_m2) * math.sqrt(2.0) * sigma_p / mass
 
 
-def residual_floor(rig, runs, mass_of_axis, sigma_p) -> float:
+def _decay(rig, damping_of_axis, a) -> float:
+    """exp(-T K_f / M) of axis a: ``damping_of_axis(a)`` = (M, K_f) (the fitted values)."""
+    mass, viscous = damping_of_axis(a)
+    return math.exp(-rig.control_period_s * max(viscous, 0.0) / mass)
+
+
+def residual_floor(rig, runs, damping_of_axis, sigma_p) -> float:
     """The RMS encoder residual of a right model's multiple-shooting fit along ``runs``
-    [(axis, nodes)]: the encoder's noise and the pressures' noise in the force integrated twice,
-    less what each run's fitted start (position and velocity) takes out (the projection off
-    span{1, j}): mean over the nodes of s_x^2 + T^4 s_a^2 diag(R K K^T R)."""
+    [(axis, nodes)]: the encoder's noise and the pressures' noise in the force integrated twice
+    (the viscous friction damping the velocity), less what each run's fitted start (position and
+    velocity) takes out (the projection R off the free response's two modes): mean over the nodes
+    of s_x^2 (n - 2) / n + T^4 s_a^2 diag(R K K^T R). ``damping_of_axis(a)``: (M, K_f)."""
     s_x = encoder_noise_m(rig)
     period = rig.control_period_s
     total, count = 0.0, 0
-    cache: dict[int, float] = {}
+    cache: dict = {}
     for a, n in runs:
-        if n not in cache:
-            K = _force_noise_kernel(n)
-            B = np.vstack([np.ones(n), np.arange(n, dtype=float)]).T
+        decay = _decay(rig, damping_of_axis, a)
+        key = (n, round(decay, 6))
+        if key not in cache:
+            B = _start_basis(n, decay)
             R = np.eye(n) - B @ np.linalg.pinv(B)
-            RK = R @ K
-            cache[n] = float(np.sum(RK * RK))       # trace(R K K^T R)
-        s_a = _force_accel_noise(rig, mass_of_axis(a), sigma_p)
-        total += (n - 2) * s_x**2 + period**4 * s_a**2 * cache[n]
+            RK = R @ _force_noise_kernel(n, decay)
+            cache[key] = float(np.sum(RK * RK))       # trace(R K K^T R)
+        s_a = _force_accel_noise(rig, damping_of_axis(a)[0], sigma_p)
+        total += (n - 2) * s_x**2 + period**4 * s_a**2 * cache[key]
         count += n
     return math.sqrt(total / count) if count else float("nan")
 
 
-def validation_floor(rig, runs, mass_of_axis, sigma_p) -> float:
+def validation_floor(rig, runs, damping_of_axis, sigma_p) -> float:
     """The position NRMSE of a right model's free run along ``runs`` [(log, axis, nodes)] from
-    the noise alone: var(j) = 2 s_x^2 (start and sample) + (s_x j / sqrt 2)^2 (the start's
-    velocity, a central difference) + T^4 s_a^2 sum_k K[j, k]^2 (the force's noise integrated
-    twice), j periods into the run."""
+    the noise alone: var(j) = 2 s_x^2 (start and sample) + (s_x r_j / sqrt 2)^2 (the start's
+    velocity, a central difference; r_j the free response to it) + T^4 s_a^2 sum_k K[j, k]^2
+    (the force's noise integrated twice), j periods into the run."""
     s_x = encoder_noise_m(rig)
     period = rig.control_period_s
     var, travel = [], []
     for lg, a, nodes in runs:
-        n = np.arange(nodes.size, dtype=float)
-        s_a = _force_accel_noise(rig, mass_of_axis(a), sigma_p)
-        kk = np.sum(_force_noise_kernel(nodes.size) ** 2, axis=1)
-        var.append(2.0 * s_x**2 + (s_x * n / math.sqrt(2.0)) ** 2 + (s_a * period**2) ** 2 * kk)
+        decay = _decay(rig, damping_of_axis, a)
+        ramp = _start_basis(nodes.size, decay)[:, 1]
+        s_a = _force_accel_noise(rig, damping_of_axis(a)[0], sigma_p)
+        kk = np.sum(_force_noise_kernel(nodes.size, decay) ** 2, axis=1)
+        var.append(2.0 * s_x**2 + (s_x * ramp / math.sqrt(2.0)) ** 2 + (s_a * period**2) ** 2 * kk)
         meas = lg.x[nodes, a]
         travel.append(meas - meas[0])
     if not var:
@@ -93,21 +115,21 @@ def validation_floor(rig, runs, mass_of_axis, sigma_p) -> float:
     return float(math.sqrt(np.mean(v)) / max(math.sqrt(np.mean(d**2)), 1e-12))
 
 
-def check(rig, detail, validation_nrmse, fit_runs, validation_runs, mass_of_axis, sigma_p, sigma_x_fit) -> dict:
+def check(rig, detail, validation_nrmse, fit_runs, validation_runs, damping_of_axis, sigma_p, sigma_x_fit) -> dict:
     """{"explained": bool, "signals": {name: {"value", "floor", "ratio", "limit", "unit",
     "exceeds"}}, "message"}: each available signal, its noise floor and the ratio.
     ``fit_runs`` [(axis, nodes)]: the mechanics fit's runs; ``validation_runs`` [(log, axis,
-    nodes)]: the held-back free runs."""
+    nodes)]: the held-back free runs; ``damping_of_axis(a)``: the fitted (M, K_f) of axis a."""
     signals = {}
     mech = detail.get("mechanics_residual")
     if mech and fit_runs:
         rms = mech["rms_over_sigma"] * sigma_x_fit
-        signals["mechanics_residual"] = (rms, residual_floor(rig, fit_runs, mass_of_axis, sigma_p), "m")
+        signals["mechanics_residual"] = (rms, residual_floor(rig, fit_runs, damping_of_axis, sigma_p), "m")
     valve = detail.get("valve") or {}
     if valve.get("rms_residual_pa") is not None and math.isfinite(valve["rms_residual_pa"]):
         signals["pressure_residual"] = (float(valve["rms_residual_pa"]), math.sqrt(2.0) * sigma_p, "Pa")
     if math.isfinite(validation_nrmse) and validation_runs:
-        floor = validation_floor(rig, validation_runs, mass_of_axis, sigma_p)
+        floor = validation_floor(rig, validation_runs, damping_of_axis, sigma_p)
         signals["validation_nrmse"] = (float(validation_nrmse), floor, "1")
     out, failing = {}, []
     for name, (value, floor, unit) in signals.items():

@@ -1,0 +1,68 @@
+"""The pressure sensors' known effects taken out of the logged pressures before the fit.
+
+The rig file gives the transducers' zero-point offset (`sensors.pressure_offset_pa`, added to
+every reading) and their first-order lag (`sensors.pressure_bandwidth_hz`, f_p: the reading y
+follows the chamber pressure P by y' = 2 pi f_p (P - y), tpmgen.symbolic.sensor_dynamics). Both
+are known terms: the fit's models take the chamber pressure, so the logs' readings are mapped
+back (chamber_pressures). A rig file without them (0) leaves the logs as they are.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from tpmgen.errors import InputError
+
+
+def describe(rig) -> str:
+    offset = float(rig.sensors.pressure_offset_pa)
+    f_p = float(rig.sensors.pressure_bandwidth_hz)
+    parts = ([f"the offset {offset:g} Pa"] if offset else []) + ([f"the {f_p:g} Hz lag"] if f_p > 0 else [])
+    return " and ".join(parts)
+
+
+def ramp_lag_s(rig) -> float:
+    """The lag of the sensor's reading behind a pressure ramp, as the plant runs the filter: the
+    update y + (P - y) g once a sub-step h (tpmgen.symbolic.sensor_dynamics.gain), whose ramp
+    lag is h (1 - g) / g; 1 / (2 pi f_p) as h -> 0 (a continuous transducer)."""
+    from tpmgen.symbolic import sensor_dynamics as sd
+
+    f_p = float(rig.sensors.pressure_bandwidth_hz)
+    if f_p <= 0.0:
+        return 0.0
+    h = rig.control_period_s / rig.sampling.plant_substeps
+    g = float(sd.gain().subs({sd.bandwidth: f_p, sd.step: h}).evalf())
+    return h * (1.0 - g) / g
+
+
+def chamber_pressures(rig, lg):
+    """The log with its pressure readings mapped back to the chamber pressures (the rig's offset
+    and lag taken out); the log itself when the rig has neither or the log no pressures.
+    The lag's inverse takes the chamber pressure as linear over each control period T and the
+    filter as settled at its end (its transient decays by exp(-T 2 pi f_p), 0.002 at 200 Hz and
+    200 Hz): y_k = P_k - tau (P_k - P_(k-1)) / T, so P_k = (y_k - r P_(k-1)) / (1 - r),
+    r = tau / T, tau the ramp lag (ramp_lag_s); a recursion that forgets its start by r / (1 - r)
+    a period (stable for r < 1/2) and raises the readings' noise by 1 / sqrt(1 - 2 r)."""
+    offset = float(rig.sensors.pressure_offset_pa)
+    tau = ramp_lag_s(rig)
+    if not lg.has_pressures or (offset == 0.0 and tau <= 0.0):
+        return lg
+    r = tau / rig.control_period_s
+    if r >= 0.5:
+        raise InputError(f"sensors.pressure_bandwidth_hz: {rig.sensors.pressure_bandwidth_hz} Hz lags the readings "
+                         f"by {tau:.3g} s, half a control period or more: the fit cannot take the lag out")
+
+    def back(y):
+        y = np.asarray(y, dtype=float) - offset
+        if r <= 0.0:
+            return y
+        p = np.empty_like(y)
+        p[0] = y[0]
+        for k in range(1, y.shape[0]):
+            p[k] = (y[k] - r * p[k - 1]) / (1.0 - r)
+        return p
+
+    return dataclasses.replace(lg, pa=back(lg.pa), pb=back(lg.pb))

@@ -233,7 +233,7 @@ def coupled_chirp(twin_logs):
 
 def test_a_model_without_the_coupling_is_said_not_to_fit_a_coupled_rig(coupled_chirp):
     base, _, lg = coupled_chirp
-    res = estimate.fit(base, [lg], max_samples=400, valve_windows=0)
+    res = estimate.fit(base, [lg], max_samples=200, valve_windows=0)
     check = res.model_check
     assert not check["explained"]
     assert check["signals"]["mechanics_residual"]["exceeds"], check["signals"]
@@ -243,7 +243,7 @@ def test_a_model_without_the_coupling_is_said_not_to_fit_a_coupled_rig(coupled_c
 def test_the_fit_with_the_coupling_known_explains_it_and_finds_the_sliders_mass(coupled_chirp):
     base, coupled, lg = coupled_chirp
     knows = dataclasses.replace(base, platform=dataclasses.replace(base.platform, mass_kg=1.5))
-    res = estimate.fit(knows, [lg], max_samples=400, valve_windows=0)
+    res = estimate.fit(knows, [lg], max_samples=1000, valve_windows=0)
     assert res.model_check["explained"], res.model_check["message"]
     p = res.parameters["pneumatics.moving_mass_kg"][0]
     assert p.identified

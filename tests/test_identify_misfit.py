@@ -72,7 +72,8 @@ def test_noise_floors_against_a_simulated_double_integrator():
             coef, *_ = np.linalg.lstsq(B, x, rcond=None)
             res.append(x - B @ coef)
         mc = math.sqrt(np.mean(np.square(res)))
-        floor = misfit.residual_floor(rig, [(0, n)] * 5, lambda a: (mass, viscous), sigma_p)
+        still = SimpleNamespace(x=np.zeros((n, 3)))      # at rest: the sample jitter adds nothing
+        floor = misfit.residual_floor(rig, [(still, 0, np.arange(n))] * 5, lambda a: (mass, viscous), sigma_p)
         assert abs(mc / floor - 1.0) < 0.08, (viscous, mc, floor)
 
 

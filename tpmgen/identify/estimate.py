@@ -587,14 +587,35 @@ def _pressure_nrmse(rig, chains, theta, th_value, latency, sigma_p):
     return float(np.mean(np.sqrt(np.mean(e**2, axis=0)) / np.std(m, axis=0))), sims
 
 
+def _free_run_step(rig):
+    """One control period of the mechanics' free run (MECHANICS_SUBSTEPS RK4 steps of the coupled
+    row, as _mechanical_problem integrates it, unscaled) as one casadi Function: f(y (2), P_a, P_b,
+    m_r, f_e at the stages (3 per step each), sigma, [M, K_f, K_c], friction map) -> y."""
+    substeps = MECHANICS_SUBSTEPS
+    h = rig.control_period_s / substeps
+    rate = models.coupled_mechanical_rate(rig)
+    y0 = ca.SX.sym("y", 2)
+    pa, pb = ca.SX.sym("pa", 3 * substeps), ca.SX.sym("pb", 3 * substeps)
+    mr, fe = ca.SX.sym("m_r", 3 * substeps), ca.SX.sym("f_e", 3 * substeps)
+    sig, ph, fm = ca.SX.sym("sigma"), ca.SX.sym("p", 3), ca.SX.sym("friction_map", 3)
+    y = y0
+    for j in range(substeps):
+        def f(s, p_a, p_b, m_r, f_e):
+            return ca.vertcat(s[1], rate(s[1], p_a, p_b, sig, ph, fm, m_r, f_e))
+        stage = (lambda v: [v[3 * j], v[3 * j + 1], v[3 * j + 2]])
+        y = _rk4(f, y, h, stage(pa), stage(pb), stage(mr), stage(fe))
+    return ca.Function("free_run_period", [y0, pa, pb, mr, fe, sig, ph, fm], [y])
+
+
 def _position_nrmse(rig, segments, theta, th_value, sims=None):
     """Free-run simulation of the mechanics over each moving run from its first two samples,
     driven by the measured pressures: NRMSE of the position change along the runs."""
     period = rig.control_period_s
     substeps = MECHANICS_SUBSTEPS
     h = period / substeps
-    rate = models.coupled_mechanical_rate(rig)
+    step = _free_run_step(rig)
     known = _coupling_inputs(rig, segments)
+    offsets = np.array([[j * h, (j + 0.5) * h, (j + 1) * h] for j in range(substeps)]).ravel() / period
     errs, travel = [], []
     for lg, a, k0, k1, sigma in segments:
         params = np.array([th_value[theta.index[k][a if len(theta.index[k]) == 3 else 0]]
@@ -604,17 +625,14 @@ def _position_nrmse(rig, segments, theta, th_value, sims=None):
         _, v0 = _hermite(lg.x[:, a], np.array([float(k0)]))
         y = np.array([lg.x[k0, a], v0[0] / period])
         sim = [y[0]]
-        for k in nodes[:-1]:
-            u = k + np.array([[j * h, (j + 0.5) * h, (j + 1) * h] for j in range(substeps)]).ravel() / period
-            pav, _ = _hermite(lg.pa[:, a], u)
-            pbv, _ = _hermite(lg.pb[:, a], u)
-            mrv, _ = _linear(known[id(lg)][0][:, a], u)
-            fev, _ = _linear(known[id(lg)][1][:, a], u)
-            for j in range(substeps):
-                def f(s, p_a, p_b, m_r, f_e):
-                    return np.array([s[1], float(rate(s[1], p_a, p_b, sigma, params, fm, m_r, f_e))])
-                y = _rk4(f, y, h, pav[3 * j:3 * j + 3], pbv[3 * j:3 * j + 3], mrv[3 * j:3 * j + 3],
-                         fev[3 * j:3 * j + 3])
+        u = (nodes[:-1, None] + offsets[None, :]).ravel()
+        width = offsets.size
+        pav = _hermite(lg.pa[:, a], u)[0].reshape(-1, width)
+        pbv = _hermite(lg.pb[:, a], u)[0].reshape(-1, width)
+        mrv = _linear(known[id(lg)][0][:, a], u)[0].reshape(-1, width)
+        fev = _linear(known[id(lg)][1][:, a], u)[0].reshape(-1, width)
+        for i in range(nodes.size - 1):
+            y = np.array(step(y, pav[i], pbv[i], mrv[i], fev[i], sigma, params, fm)).ravel()
             sim.append(y[0])
         meas = lg.x[nodes, a]
         if sims is not None:
@@ -681,7 +699,11 @@ def fit(rig, logs, per_axis=None, progress=None, max_samples=MAX_MECHANICS_SAMPL
     per_axis = per_axis or {}
     warnings: list[str] = []
     logs = before_faults(logs, warnings)
+    readings = logs
     if sensor_terms:
+        # The offset off every reading; the lag inverted for the mechanics and the leakage, and
+        # modelled forward in the valve's windows (which score the readings themselves).
+        readings = [known_sensors.chamber_pressures(rig, lg, lag=False) for lg in logs]
         logs = [known_sensors.chamber_pressures(rig, lg) for lg in logs]
     if not all(lg.has_pressures for lg in logs):
         return _fit_reduced(rig, logs, per_axis, progress, start, warnings)
@@ -738,14 +760,14 @@ def fit(rig, logs, per_axis=None, progress=None, max_samples=MAX_MECHANICS_SAMPL
 
     # The valve and the latency: output-error least squares of the pressures on short windows
     # (tpmgen.identify.valve; the multiple-shooting pressure model above cycled in IPOPT).
-    valve_detail = _valve_and_latency(rig, [lg.slice(0, int(round(lg.t.size * (1.0 - HOLD_BACK)))) for lg in logs],
-                                      per_axis, sigma_p, params, warnings, progress, valve_windows)
+    valve_detail = _valve_and_latency(rig, [lg.slice(0, int(round(lg.t.size * (1.0 - HOLD_BACK)))) for lg in readings],
+                                      per_axis, sigma_p, params, warnings, progress, valve_windows, sensor_terms)
     leak_detail = _leakage(rig, [lg.slice(0, int(round(lg.t.size * (1.0 - HOLD_BACK)))) for lg in logs], sigma_p,
                            params, warnings)
     sims_fit, sims_val = [], []
     fit_x = _position_nrmse(rig, fit_seg, mech, m_sol["theta"], sims_fit) if m_sol else float("nan")
     val_x = _position_nrmse(rig, val_seg, mech, m_sol["theta"], sims_val) if m_sol and val_seg else float("nan")
-    plot_data = {"logs": logs, "position_fit": sims_fit, "position_validation": sims_val,
+    plot_data = {"logs": readings, "position_fit": sims_fit, "position_validation": sims_val,
                  "pressure": valve_detail.pop("prediction", [])}
     detail = {"position": {"fit": fit_x, "validation": val_x},
               "breakaways_per_axis": [len(breaks[a][0]) for a in range(3)],
@@ -776,15 +798,41 @@ def fit(rig, logs, per_axis=None, progress=None, max_samples=MAX_MECHANICS_SAMPL
     # The damping the noise sees: the fitted viscous friction (times the axis's factor) over the
     # mass the axis moves (its own and the platform's reflected share).
     damping = (lambda a: (pick(masses, a) + m_r[a], pick(viscous, a) * float(rig.friction.axis_factor[a])))
-    model_check = misfit.check(rig, detail, val_x, [(a, k1 - k0) for _, a, k0, k1, _ in fit_seg],
-                               [(lg, a, nodes) for lg, a, nodes, _ in sims_val], damping, sigma_p, sigma_x)
+    spread = _parameter_spread(rig, val_seg, mech, m_sol, sims_val) if m_sol and val_seg else 0.0
+    model_check = misfit.check(rig, detail, val_x, [(lg, a, np.arange(k0, k1)) for lg, a, k0, k1, _ in fit_seg],
+                               [(lg, a, nodes) for lg, a, nodes, _ in sims_val], damping, sigma_p, sigma_x,
+                               parameter_nrmse=spread)
     if not model_check["explained"]:
         warnings.append(model_check["message"])
     return FitResult(params, fit_x, val_x, detail, warnings, False, time.perf_counter() - start, plot_data,
                      model_check)
 
 
-def _valve_and_latency(rig, logs, per_axis, sigma_p, params, warnings, progress, windows):
+def _parameter_spread(rig, segments, theta, m_sol, sims):
+    """The held-back free runs' NRMSE that the mechanics' own uncertainty gives a right model:
+    the runs' sensitivity to each fitted parameter (a step of one standard deviation of the
+    intervals' covariance) propagated with the covariance's correlations; RMS over the nodes,
+    over the RMS travel (as _position_nrmse)."""
+    cov = np.asarray(m_sol["cov"], dtype=float)
+    sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    if not np.all(np.isfinite(sd)) or not sd.any():
+        return 0.0
+    corr = cov / np.outer(np.where(sd > 0, sd, 1.0), np.where(sd > 0, sd, 1.0))
+    base = np.concatenate([s for *_, s in sims])
+    cols = []
+    for i in range(theta.size):
+        step = np.array(m_sol["theta"], dtype=float)
+        step[i] += sd[i]
+        out: list = []
+        _position_nrmse(rig, segments, theta, step, out)
+        cols.append(np.concatenate([s for *_, s in out]) - base)
+    J = np.column_stack(cols)
+    var = np.einsum("ni,ij,nj->n", J, corr, J)
+    travel = np.concatenate([lg.x[nodes, a] - lg.x[nodes[0], a] for lg, a, nodes, _ in sims])
+    return float(math.sqrt(max(np.mean(var), 0.0)) / max(math.sqrt(np.mean(travel**2)), 1e-12))
+
+
+def _valve_and_latency(rig, logs, per_axis, sigma_p, params, warnings, progress, windows, sensor_lag=True):
     from tpmgen.identify import valve
 
     n_of = (lambda key: 3 if per_axis.get(key) else 1)
@@ -795,7 +843,8 @@ def _valve_and_latency(rig, logs, per_axis, sigma_p, params, warnings, progress,
         warnings.append("the valve (" + ", ".join(PNEUMATIC_KEYS) + ") and plant.latency_s are not estimated "
                         "(no pressure windows asked for): the base rig's values are kept")
         return {}
-    est, detail = valve.fit(rig, logs, sigma_p, progress, valve.MAX_WINDOWS if windows is None else windows)
+    est, detail = valve.fit(rig, logs, sigma_p, progress, valve.MAX_WINDOWS if windows is None else windows,
+                            sensor_lag)
     if est is None:
         keep(detail)
         warnings.append(f"the valve and plant.latency_s are not identified: {detail}; run the plan's steps")

@@ -24,45 +24,61 @@ def describe(rig) -> str:
     return " and ".join(parts)
 
 
-def ramp_lag_s(rig) -> float:
-    """The lag of the sensor's reading behind a pressure ramp, as the plant runs the filter: the
-    update y + (P - y) g once a sub-step h (tpmgen.symbolic.sensor_dynamics.gain), whose ramp
-    lag is h (1 - g) / g; 1 / (2 pi f_p) as h -> 0 (a continuous transducer)."""
+def substep_gain(rig) -> float:
+    """g of the plant's filter update y + (P - y) g once a sub-step
+    (tpmgen.symbolic.sensor_dynamics.gain); 0 without the lag."""
     from tpmgen.symbolic import sensor_dynamics as sd
 
     f_p = float(rig.sensors.pressure_bandwidth_hz)
     if f_p <= 0.0:
         return 0.0
     h = rig.control_period_s / rig.sampling.plant_substeps
-    g = float(sd.gain().subs({sd.bandwidth: f_p, sd.step: h}).evalf())
-    return h * (1.0 - g) / g
+    return float(sd.gain().subs({sd.bandwidth: f_p, sd.step: h}).evalf())
 
 
-def chamber_pressures(rig, lg):
+def ramp_lag_s(rig) -> float:
+    """The lag of the sensor's reading behind a pressure ramp, as the plant runs the filter: the
+    update y + (P - y) g once a sub-step h, whose ramp lag is h (1 - g) / g; 1 / (2 pi f_p) as
+    h -> 0 (a continuous transducer)."""
+    g = substep_gain(rig)
+    if g <= 0.0:
+        return 0.0
+    return rig.control_period_s / rig.sampling.plant_substeps * (1.0 - g) / g
+
+
+def unlag(rig, y) -> np.ndarray:
+    """Readings (offset already off) mapped back through the lag's inverse (chamber_pressures)."""
+    y = np.asarray(y, dtype=float)
+    r = ramp_lag_s(rig) / rig.control_period_s
+    if r <= 0.0:
+        return y
+    if r >= 0.5:
+        raise InputError(f"sensors.pressure_bandwidth_hz: {rig.sensors.pressure_bandwidth_hz} Hz lags the readings "
+                         f"by {r * rig.control_period_s:.3g} s, half a control period or more: the fit cannot take "
+                         "the lag out")
+    p = np.empty_like(y)
+    p[0] = y[0]
+    for k in range(1, y.shape[0]):
+        p[k] = (y[k] - r * p[k - 1]) / (1.0 - r)
+    return p
+
+
+def chamber_pressures(rig, lg, lag=True):
     """The log with its pressure readings mapped back to the chamber pressures (the rig's offset
-    and lag taken out); the log itself when the rig has neither or the log no pressures.
+    and, with ``lag``, its lag taken out); the log itself when there is nothing to take out or
+    the log has no pressures.
     The lag's inverse takes the chamber pressure as linear over each control period T and the
     filter as settled at its end (its transient decays by exp(-T 2 pi f_p), 0.002 at 200 Hz and
     200 Hz): y_k = P_k - tau (P_k - P_(k-1)) / T, so P_k = (y_k - r P_(k-1)) / (1 - r),
     r = tau / T, tau the ramp lag (ramp_lag_s); a recursion that forgets its start by r / (1 - r)
     a period (stable for r < 1/2) and raises the readings' noise by 1 / sqrt(1 - 2 r)."""
     offset = float(rig.sensors.pressure_offset_pa)
-    tau = ramp_lag_s(rig)
-    if not lg.has_pressures or (offset == 0.0 and tau <= 0.0):
+    do_lag = lag and ramp_lag_s(rig) > 0.0
+    if not lg.has_pressures or (offset == 0.0 and not do_lag):
         return lg
-    r = tau / rig.control_period_s
-    if r >= 0.5:
-        raise InputError(f"sensors.pressure_bandwidth_hz: {rig.sensors.pressure_bandwidth_hz} Hz lags the readings "
-                         f"by {tau:.3g} s, half a control period or more: the fit cannot take the lag out")
 
     def back(y):
         y = np.asarray(y, dtype=float) - offset
-        if r <= 0.0:
-            return y
-        p = np.empty_like(y)
-        p[0] = y[0]
-        for k in range(1, y.shape[0]):
-            p[k] = (y[k] - r * p[k - 1]) / (1.0 - r)
-        return p
+        return unlag(rig, y) if do_lag else y
 
     return dataclasses.replace(lg, pa=back(lg.pa), pb=back(lg.pb))

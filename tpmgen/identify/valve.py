@@ -78,7 +78,7 @@ def _casadi_rates(rig, w):
 class Windows:
     """The scored windows of the logs: per window the log, axis and first sample."""
 
-    def __init__(self, rig, logs, max_windows=MAX_WINDOWS):
+    def __init__(self, rig, logs, max_windows=MAX_WINDOWS, sensor_lag=True):
         self.rig = rig
         self.period = rig.control_period_s
         self.substeps = rig.sampling.plant_substeps
@@ -112,6 +112,15 @@ class Windows:
         self.x2 = np.empty((w, span, stages.size))
         self.pa = np.empty((w, SCORED + 1))
         self.pb = np.empty((w, SCORED + 1))
+        # The pressure sensors' lag (sensors.pressure_bandwidth_hz; the readings are the logs'):
+        # the model's pressures pass the plant's filter, y + (P - y) g once a sub-step, and the
+        # scored values are the filtered ones. The window's chamber pressures start from the
+        # readings mapped back (tpmgen.identify.sensor_terms), its filter from the readings.
+        from tpmgen.identify import sensor_terms
+
+        self.lag_gain = sensor_terms.substep_gain(rig) if sensor_lag else 0.0
+        self.pa0 = np.empty(w)
+        self.pb0 = np.empty(w)
         for i, (lg, a, k0) in enumerate(cands):
             self.volts[i] = lg.volts[k0 - lead:k0 + span, a]
             u = (np.arange(k0, k0 + span)[:, None] + stages[None, :]).ravel()
@@ -120,6 +129,10 @@ class Windows:
             self.x2[i] = x2.reshape(span, -1) / self.period
             self.pa[i] = lg.pa[k0 + BURN_IN:k0 + span + 1, a]
             self.pb[i] = lg.pb[k0 + BURN_IN:k0 + span + 1, a]
+            start = max(0, k0 + BURN_IN - 20)
+            if self.lag_gain > 0.0:
+                self.pa0[i] = sensor_terms.unlag(rig, lg.pa[start:k0 + BURN_IN + 1, a])[-1]
+                self.pb0[i] = sensor_terms.unlag(rig, lg.pb[start:k0 + BURN_IN + 1, a])[-1]
         self.lead = lead
         self.stages = stages
 
@@ -137,9 +150,11 @@ class Windows:
         y[2] = np.clip(spool_target(self.rig, v0), -1.0, 1.0)
         y[0], y[1] = self.pa[:, 0], self.pb[:, 0]
         out_a, out_b = np.empty((w, SCORED)), np.empty((w, SCORED))
+        g = self.lag_gain
+        read_a, read_b = self.pa[:, 0].copy(), self.pb[:, 0].copy()
         for k in range(BURN_IN + SCORED):
             if k == BURN_IN:
-                y[0], y[1] = self.pa[:, 0], self.pb[:, 0]
+                y[0], y[1] = (self.pa0, self.pb0) if g > 0.0 else (self.pa[:, 0], self.pb[:, 0])
             v_old, v_new = self.volts[:, col(k) - 1], self.volts[:, col(k)]
             cuts = sorted(set([j / m for j in range(m + 1)] + ([frac] if 0.0 < frac < 1.0 else [])))
             for a, b in zip(cuts[:-1], cuts[1:]):
@@ -159,8 +174,11 @@ class Windows:
                 hi, lo = y[2] > 1.0, y[2] < -1.0
                 y[3] = np.where(hi, np.minimum(y[3], 0.0), np.where(lo, np.maximum(y[3], 0.0), y[3]))
                 y[2] = np.clip(y[2], -1.0, 1.0)
+                if g > 0.0 and k >= BURN_IN and abs(b * m - round(b * m)) < 1e-9:   # a sub-step's end
+                    read_a = read_a + (y[0] - read_a) * g
+                    read_b = read_b + (y[1] - read_b) * g
             if k >= BURN_IN:
-                out_a[:, k - BURN_IN], out_b[:, k - BURN_IN] = y[0], y[1]
+                out_a[:, k - BURN_IN], out_b[:, k - BURN_IN] = (read_a, read_b) if g > 0.0 else (y[0], y[1])
         return out_a, out_b
 
     @property
@@ -192,12 +210,12 @@ def spool_target(rig, volts):
     return np.array([float(f(v)) for v in np.asarray(volts, dtype=float)])
 
 
-def fit(rig, logs, sigma_p, progress=None, max_windows=MAX_WINDOWS):
+def fit(rig, logs, sigma_p, progress=None, max_windows=MAX_WINDOWS, sensor_lag=True):
     """(estimates {key: (value, 95 % low, 95 % high)}, detail) or (None, reason)."""
     from scipy.optimize import least_squares
 
     progress = progress or (lambda s: None)
-    win = Windows(rig, logs, max_windows)
+    win = Windows(rig, logs, max_windows, sensor_lag)
     if win.size < MIN_WINDOWS:
         return None, f"{win.size} windows with the valve open (at least {MIN_WINDOWS} needed)"
     T = rig.control_period_s

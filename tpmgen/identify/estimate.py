@@ -32,7 +32,8 @@ import casadi as ca
 import numpy as np
 
 from tpmgen.errors import InputError
-from tpmgen.identify import models
+from tpmgen.identify import misfit, models
+from tpmgen.identify import sensor_terms as known_sensors
 from tpmgen.identify.numerics import (_correlation_time, _hermite, cluster_covariance, cluster_jackknife,
                                      t_quantile_975)
 
@@ -82,6 +83,7 @@ class FitResult:
     reduced: bool = False
     wall_s: float = 0.0
     plot_data: dict = field(default_factory=dict)
+    model_check: dict = field(default_factory=dict)    # tpmgen.identify.misfit.check: does the model fit?
 
 
 def _nominal(rig, key):
@@ -392,28 +394,44 @@ def _linear(y, u):
     return y[k] + s * (y[k + 1] - y[k]), None
 
 
+def _coupling_inputs(rig, segments):
+    """id(log) -> (m_r, f_e) per sample (tpmgen.identify.coupling_terms; zeros when the rig
+    carries no platform): the coupled mechanism's known terms of each axis's row."""
+    from tpmgen.identify import coupling_terms
+
+    out = {}
+    for lg, *_ in segments:
+        if id(lg) not in out:
+            out[id(lg)] = coupling_terms.terms(rig, lg)
+    return out
+
+
 def _mechanical_problem(rig, segments, theta: Theta, sigma_x, interpolate=None):
     interpolate = interpolate or _hermite
     period = rig.control_period_s
     substeps = MECHANICS_SUBSTEPS
     h = period / substeps
-    rate = models.mechanical_rate(rig)
+    rate = models.coupled_mechanical_rate(rig)
     xs, vs = 1e-2, 1e-1
     z = ca.SX.sym("z", 2)
     pa, pb = ca.SX.sym("pa", 3 * substeps), ca.SX.sym("pb", 3 * substeps)
+    mr, fe = ca.SX.sym("m_r", 3 * substeps), ca.SX.sym("f_e", 3 * substeps)
     sig = ca.SX.sym("sigma")
     ph = ca.SX.sym("p", 3)
     fm = ca.SX.sym("friction_map", 3)
     y = ca.vertcat(z[0] * xs, z[1] * vs)
     for j in range(substeps):
-        def f(s, p_a, p_b):
-            return ca.vertcat(s[1], rate(s[1], p_a, p_b, sig, ph, fm))
-        y = _rk4(f, y, h, [pa[3 * j], pa[3 * j + 1], pa[3 * j + 2]], [pb[3 * j], pb[3 * j + 1], pb[3 * j + 2]])
-    step = ca.Function("interval", [z, pa, pb, sig, ph, fm], [ca.vertcat(y[0] / xs, y[1] / vs)])
+        def f(s, p_a, p_b, m_r, f_e):
+            return ca.vertcat(s[1], rate(s[1], p_a, p_b, sig, ph, fm, m_r, f_e))
+        stage = (lambda v: [v[3 * j], v[3 * j + 1], v[3 * j + 2]])
+        y = _rk4(f, y, h, stage(pa), stage(pb), stage(mr), stage(fe))
+    step = ca.Function("interval", [z, pa, pb, sig, ph, fm, mr, fe], [ca.vertcat(y[0] / xs, y[1] / vs)])
+    known = _coupling_inputs(rig, segments)
     fmaps = np.array([models.axis_friction(rig, a) for a in range(3)])
     offsets = np.array([[j * h, (j + 0.5) * h, (j + 1) * h] for j in range(substeps)]).ravel() / period
     th = ca.MX.sym("theta", theta.size)
     col, frm, to, pa_all, pb_all, sig_all, axis_of, meas, x0, meta = 0, [], [], [], [], [], [], [], [], []
+    mr_all, fe_all = [], []
     for lg, a, k0, k1, sigma in segments:
         nodes = np.arange(k0, k1)
         n = nodes.size
@@ -422,6 +440,9 @@ def _mechanical_problem(rig, segments, theta: Theta, sigma_x, interpolate=None):
         pbv, _ = interpolate(lg.pb[:, a], u)
         pa_all.append(pav.reshape(n - 1, -1))
         pb_all.append(pbv.reshape(n - 1, -1))
+        m_r, f_e = known[id(lg)]
+        mr_all.append(_linear(m_r[:, a], u)[0].reshape(n - 1, -1))
+        fe_all.append(_linear(f_e[:, a], u)[0].reshape(n - 1, -1))
         sig_all.append(np.full(n - 1, sigma))
         axis_of.append(np.full(n - 1, a))
         frm.append(col + np.arange(n - 1))
@@ -437,7 +458,8 @@ def _mechanical_problem(rig, segments, theta: Theta, sigma_x, interpolate=None):
     pm = theta.matrix(th)[:, np.concatenate(axis_of).tolist()]
     pred = step.map(len(frm), "serial")(Z[:, frm], ca.DM(np.vstack(pa_all).T), ca.DM(np.vstack(pb_all).T),
                                         ca.DM(np.concatenate(sig_all)).T, pm,
-                                        ca.DM(fmaps[np.concatenate(axis_of)].T))
+                                        ca.DM(fmaps[np.concatenate(axis_of)].T), ca.DM(np.vstack(mr_all).T),
+                                        ca.DM(np.vstack(fe_all).T))
     zz = ca.vertcat(th, ca.vec(Z))
     n_z = 2 * col
     return {"z": zz, "r": ca.vec((Z[0, :] * xs - ca.DM(np.concatenate(meas)).T) / sigma_x),
@@ -484,12 +506,14 @@ def _larger_variance(a, b):
     return corr * np.outer(s, s)
 
 
-def _breakaways(rig, lg, a, usable, resolution, mass, coulomb):
+def _breakaways(rig, lg, a, usable, resolution, mass, coulomb, external=None):
     """Applied force at each breakaway of a stuck piston (eq 24: it breaks away once
     |A (P_a - P_b)| exceeds K_s): the piston still for >= 3 samples, then moving one way for
     >= 3 samples. The breakaway instant inside the period is placed from the first sample's
     displacement, d = (|F| - K_c) / M tau^2 / 2; the force there is interpolated."""
     force = models.applied_force(rig)(lg.pa[:, a], lg.pb[:, a])
+    if external is not None:        # the coupled mechanism's other terms of the row (coupling_terms.terms)
+        force = force - external
     # The axis's friction map: F_S = factor K_s + K_seal (P_a + P_b - 2 P_e), likewise F_C.
     factor = float(rig.friction.axis_factor[a])
     load = models.gauge_load(rig, lg.pa[:, a], lg.pb[:, a], a)
@@ -563,13 +587,35 @@ def _pressure_nrmse(rig, chains, theta, th_value, latency, sigma_p):
     return float(np.mean(np.sqrt(np.mean(e**2, axis=0)) / np.std(m, axis=0))), sims
 
 
+def _free_run_step(rig):
+    """One control period of the mechanics' free run (MECHANICS_SUBSTEPS RK4 steps of the coupled
+    row, as _mechanical_problem integrates it, unscaled) as one casadi Function: f(y (2), P_a, P_b,
+    m_r, f_e at the stages (3 per step each), sigma, [M, K_f, K_c], friction map) -> y."""
+    substeps = MECHANICS_SUBSTEPS
+    h = rig.control_period_s / substeps
+    rate = models.coupled_mechanical_rate(rig)
+    y0 = ca.SX.sym("y", 2)
+    pa, pb = ca.SX.sym("pa", 3 * substeps), ca.SX.sym("pb", 3 * substeps)
+    mr, fe = ca.SX.sym("m_r", 3 * substeps), ca.SX.sym("f_e", 3 * substeps)
+    sig, ph, fm = ca.SX.sym("sigma"), ca.SX.sym("p", 3), ca.SX.sym("friction_map", 3)
+    y = y0
+    for j in range(substeps):
+        def f(s, p_a, p_b, m_r, f_e):
+            return ca.vertcat(s[1], rate(s[1], p_a, p_b, sig, ph, fm, m_r, f_e))
+        stage = (lambda v: [v[3 * j], v[3 * j + 1], v[3 * j + 2]])
+        y = _rk4(f, y, h, stage(pa), stage(pb), stage(mr), stage(fe))
+    return ca.Function("free_run_period", [y0, pa, pb, mr, fe, sig, ph, fm], [y])
+
+
 def _position_nrmse(rig, segments, theta, th_value, sims=None):
     """Free-run simulation of the mechanics over each moving run from its first two samples,
     driven by the measured pressures: NRMSE of the position change along the runs."""
     period = rig.control_period_s
     substeps = MECHANICS_SUBSTEPS
     h = period / substeps
-    rate = models.mechanical_rate(rig)
+    step = _free_run_step(rig)
+    known = _coupling_inputs(rig, segments)
+    offsets = np.array([[j * h, (j + 0.5) * h, (j + 1) * h] for j in range(substeps)]).ravel() / period
     errs, travel = [], []
     for lg, a, k0, k1, sigma in segments:
         params = np.array([th_value[theta.index[k][a if len(theta.index[k]) == 3 else 0]]
@@ -579,14 +625,14 @@ def _position_nrmse(rig, segments, theta, th_value, sims=None):
         _, v0 = _hermite(lg.x[:, a], np.array([float(k0)]))
         y = np.array([lg.x[k0, a], v0[0] / period])
         sim = [y[0]]
-        for k in nodes[:-1]:
-            u = k + np.array([[j * h, (j + 0.5) * h, (j + 1) * h] for j in range(substeps)]).ravel() / period
-            pav, _ = _hermite(lg.pa[:, a], u)
-            pbv, _ = _hermite(lg.pb[:, a], u)
-            for j in range(substeps):
-                def f(s, p_a, p_b):
-                    return np.array([s[1], float(rate(s[1], p_a, p_b, sigma, params, fm))])
-                y = _rk4(f, y, h, pav[3 * j:3 * j + 3], pbv[3 * j:3 * j + 3])
+        u = (nodes[:-1, None] + offsets[None, :]).ravel()
+        width = offsets.size
+        pav = _hermite(lg.pa[:, a], u)[0].reshape(-1, width)
+        pbv = _hermite(lg.pb[:, a], u)[0].reshape(-1, width)
+        mrv = _linear(known[id(lg)][0][:, a], u)[0].reshape(-1, width)
+        fev = _linear(known[id(lg)][1][:, a], u)[0].reshape(-1, width)
+        for i in range(nodes.size - 1):
+            y = np.array(step(y, pav[i], pbv[i], mrv[i], fev[i], sigma, params, fm)).ravel()
             sim.append(y[0])
         meas = lg.x[nodes, a]
         if sims is not None:
@@ -639,11 +685,13 @@ def _spread(segments, budget):
 
 
 def fit(rig, logs, per_axis=None, progress=None, max_samples=MAX_MECHANICS_SAMPLES,
-        valve_windows=None) -> FitResult:
+        valve_windows=None, sensor_terms=True) -> FitResult:
     """Estimates the rig's parameters from ``logs`` (tpmgen.identify.logs.Log); ``rig`` is the
     base rig (its values start the search and fill what the logs cannot give).
     ``valve_windows``: how many pressure windows the valve and latency fit takes (default
-    tpmgen.identify.valve.MAX_WINDOWS; 0 leaves those keys at the base rig's values)."""
+    tpmgen.identify.valve.MAX_WINDOWS; 0 leaves those keys at the base rig's values).
+    ``sensor_terms``: the rig's pressure-sensor offset and lag taken out of the readings
+    (tpmgen.identify.sensor_terms; False: the readings taken as the chamber pressures)."""
     import time
 
     start = time.perf_counter()
@@ -651,6 +699,12 @@ def fit(rig, logs, per_axis=None, progress=None, max_samples=MAX_MECHANICS_SAMPL
     per_axis = per_axis or {}
     warnings: list[str] = []
     logs = before_faults(logs, warnings)
+    readings = logs
+    if sensor_terms:
+        # The offset off every reading; the lag inverted for the mechanics and the leakage, and
+        # modelled forward in the valve's windows (which score the readings themselves).
+        readings = [known_sensors.chamber_pressures(rig, lg, lag=False) for lg in logs]
+        logs = [known_sensors.chamber_pressures(rig, lg) for lg in logs]
     if not all(lg.has_pressures for lg in logs):
         return _fit_reduced(rig, logs, per_axis, progress, start, warnings)
     resolution = rig.sensors.encoder_resolution_m
@@ -693,8 +747,11 @@ def fit(rig, logs, per_axis=None, progress=None, max_samples=MAX_MECHANICS_SAMPL
         m_a = masses[a if len(masses) == 3 else 0].value
         c_a = coul[a if len(coul) == 3 else 0].value
         ev, stuck = [], []
+        known = _coupling_inputs(rig, [(lg,) for lg in logs])
         for lg in logs:
-            e, s = _breakaways(rig, lg, a, _usable(rig, lg, a), resolution, m_a, c_a)
+            m_r, f_e = known[id(lg)]
+            e, s = _breakaways(rig, lg, a, _usable(rig, lg, a), resolution, m_a + float(np.median(m_r[:, a])), c_a,
+                               f_e[:, a])
             ev += e
             stuck += s
         breaks[a] = (ev, stuck)
@@ -703,20 +760,22 @@ def fit(rig, logs, per_axis=None, progress=None, max_samples=MAX_MECHANICS_SAMPL
 
     # The valve and the latency: output-error least squares of the pressures on short windows
     # (tpmgen.identify.valve; the multiple-shooting pressure model above cycled in IPOPT).
-    valve_detail = _valve_and_latency(rig, [lg.slice(0, int(round(lg.t.size * (1.0 - HOLD_BACK)))) for lg in logs],
-                                      per_axis, sigma_p, params, warnings, progress, valve_windows)
+    valve_detail = _valve_and_latency(rig, [lg.slice(0, int(round(lg.t.size * (1.0 - HOLD_BACK)))) for lg in readings],
+                                      per_axis, sigma_p, params, warnings, progress, valve_windows, sensor_terms)
     leak_detail = _leakage(rig, [lg.slice(0, int(round(lg.t.size * (1.0 - HOLD_BACK)))) for lg in logs], sigma_p,
                            params, warnings)
     sims_fit, sims_val = [], []
     fit_x = _position_nrmse(rig, fit_seg, mech, m_sol["theta"], sims_fit) if m_sol else float("nan")
     val_x = _position_nrmse(rig, val_seg, mech, m_sol["theta"], sims_val) if m_sol and val_seg else float("nan")
-    plot_data = {"logs": logs, "position_fit": sims_fit, "position_validation": sims_val,
+    plot_data = {"logs": readings, "position_fit": sims_fit, "position_validation": sims_val,
                  "pressure": valve_detail.pop("prediction", [])}
     detail = {"position": {"fit": fit_x, "validation": val_x},
               "breakaways_per_axis": [len(breaks[a][0]) for a in range(3)],
               "mechanics_samples": int(sum(k1 - k0 for _, _, k0, k1, _ in fit_seg)),
               "validation_samples": int(sum(k1 - k0 for _, _, k0, k1, _ in val_seg)),
-              "valve": valve_detail, "leakage": leak_detail}
+              "valve": valve_detail, "leakage": leak_detail,
+              "known_terms": {"coupling_carried_mass_kg": float(rig.platform.mass_kg) + float(rig.payload.mass_kg),
+                              "pressure_sensors": known_sensors.describe(rig) if sensor_terms else ""}}
     if m_sol:
         # The two variance estimates behind the mechanics' intervals (95 % half-widths).
         sd = (lambda cov, i: math.sqrt(max(cov[i, i], 0.0)) * mech.scale[i])
@@ -727,11 +786,53 @@ def fit(rig, logs, per_axis=None, progress=None, max_samples=MAX_MECHANICS_SAMPL
             "jackknife": {k: [m_sol["quantile"] * sd(m_sol["cov_jackknife"], i) for i in mech.index[k]]
                           for k in mech.keys},
             "shift": {k: [float(m_sol["model_shift"][i]) * mech.scale[i] for i in mech.index[k]] for k in mech.keys}}
+        # The encoder residuals of the fit against the noise it assumed (sigma_x): the model check's input.
+        detail["mechanics_residual"] = {"rms_over_sigma": math.sqrt(m_sol["sigma2"]), "sigma_m": sigma_x,
+                                        "samples": int(m_sol["residual"].size),
+                                        "correlation_time": float(_correlation_time(m_sol["residual"]))}
     _flag_wide(params, warnings, {LATENCY_KEY: rig.control_period_s, **{k: LEAK_FLOOR for k in LEAK_KEYS}})
-    return FitResult(params, fit_x, val_x, detail, warnings, False, time.perf_counter() - start, plot_data)
+    masses, viscous = params["pneumatics.moving_mass_kg"], params["pneumatics.viscous_friction_n_s_per_m"]
+    pick = (lambda ests, a: ests[a if len(ests) == 3 else 0].value)
+    m_r = {a: float(np.median([np.median(m[:, a]) for m, _ in _coupling_inputs(rig, fit_seg).values()]))
+           if fit_seg else 0.0 for a in range(3)}
+    # The damping the noise sees: the fitted viscous friction (times the axis's factor) over the
+    # mass the axis moves (its own and the platform's reflected share).
+    damping = (lambda a: (pick(masses, a) + m_r[a], pick(viscous, a) * float(rig.friction.axis_factor[a])))
+    spread = _parameter_spread(rig, val_seg, mech, m_sol, sims_val) if m_sol and val_seg else 0.0
+    model_check = misfit.check(rig, detail, val_x, [(lg, a, np.arange(k0, k1)) for lg, a, k0, k1, _ in fit_seg],
+                               [(lg, a, nodes) for lg, a, nodes, _ in sims_val], damping, sigma_p, sigma_x,
+                               parameter_nrmse=spread)
+    if not model_check["explained"]:
+        warnings.append(model_check["message"])
+    return FitResult(params, fit_x, val_x, detail, warnings, False, time.perf_counter() - start, plot_data,
+                     model_check)
 
 
-def _valve_and_latency(rig, logs, per_axis, sigma_p, params, warnings, progress, windows):
+def _parameter_spread(rig, segments, theta, m_sol, sims):
+    """The held-back free runs' NRMSE that the mechanics' own uncertainty gives a right model:
+    the runs' sensitivity to each fitted parameter (a step of one standard deviation of the
+    intervals' covariance) propagated with the covariance's correlations; RMS over the nodes,
+    over the RMS travel (as _position_nrmse)."""
+    cov = np.asarray(m_sol["cov"], dtype=float)
+    sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    if not np.all(np.isfinite(sd)) or not sd.any():
+        return 0.0
+    corr = cov / np.outer(np.where(sd > 0, sd, 1.0), np.where(sd > 0, sd, 1.0))
+    base = np.concatenate([s for *_, s in sims])
+    cols = []
+    for i in range(theta.size):
+        step = np.array(m_sol["theta"], dtype=float)
+        step[i] += sd[i]
+        out: list = []
+        _position_nrmse(rig, segments, theta, step, out)
+        cols.append(np.concatenate([s for *_, s in out]) - base)
+    J = np.column_stack(cols)
+    var = np.einsum("ni,ij,nj->n", J, corr, J)
+    travel = np.concatenate([lg.x[nodes, a] - lg.x[nodes[0], a] for lg, a, nodes, _ in sims])
+    return float(math.sqrt(max(np.mean(var), 0.0)) / max(math.sqrt(np.mean(travel**2)), 1e-12))
+
+
+def _valve_and_latency(rig, logs, per_axis, sigma_p, params, warnings, progress, windows, sensor_lag=True):
     from tpmgen.identify import valve
 
     n_of = (lambda key: 3 if per_axis.get(key) else 1)
@@ -742,7 +843,8 @@ def _valve_and_latency(rig, logs, per_axis, sigma_p, params, warnings, progress,
         warnings.append("the valve (" + ", ".join(PNEUMATIC_KEYS) + ") and plant.latency_s are not estimated "
                         "(no pressure windows asked for): the base rig's values are kept")
         return {}
-    est, detail = valve.fit(rig, logs, sigma_p, progress, valve.MAX_WINDOWS if windows is None else windows)
+    est, detail = valve.fit(rig, logs, sigma_p, progress, valve.MAX_WINDOWS if windows is None else windows,
+                            sensor_lag)
     if est is None:
         keep(detail)
         warnings.append(f"the valve and plant.latency_s are not identified: {detail}; run the plan's steps")

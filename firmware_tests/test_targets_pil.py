@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import json
 import struct
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -156,12 +154,17 @@ def test_emulated_closed_loop_matches_the_host():
 
 
 @pytest.mark.toolchain
-def test_cli_verify_target_json(tmp_path):
+@pytest.mark.xdist_group("emulated-verify-crio-double")
+def test_cli_verify_target_json(capsys):
+    """The command line's entry point in this process (the same parsing, JSON and exit code as
+    the console script), beside the crio double verify, whose reference runs it shares."""
+    from tpmgen.cli import main
+
     need("crio")
-    proc = subprocess.run([sys.executable, "-m", "tpmgen.cli", "verify", "--target", "crio", "--precision", "double",
-                           "--cases", "200", "--json"], capture_output=True, text=True, cwd=REPO)
-    assert proc.returncode == 0, proc.stderr
-    out = json.loads(proc.stdout)
+    code = main(["verify", "--target", "crio", "--precision", "double", "--cases", "200", "--json"])
+    captured = capsys.readouterr()
+    assert code == 0, captured.err
+    out = json.loads(captured.out)
     assert out["target"] == "crio" and out["precision"] == "double" and out["passed"] is True
     assert {"cases", "max_abs_err", "max_rel_err", "signals", "host_agreement"} <= set(out)
 

@@ -20,7 +20,7 @@
 
 #define RUNNER_PROTOCOL 1u
 #define RUNNER_QUIT 0xFFFFFFFFu
-#define RUNNER_ABI_SIGNATURE "6d791bef5e4fde38"
+#define RUNNER_ABI_SIGNATURE "35790401d56b0d26"
 #define RUNNER_EXIT_PROTOCOL 3 /* malformed or truncated request */
 
 #ifdef TPM_SEMIHOSTING
@@ -480,6 +480,8 @@ static int get_tpm_supervisor(tpm_supervisor *s)
     ok = ok && get(s->u_hi_hist, sizeof s->u_hi_hist);
     ok = ok && get(s->flow_dev, sizeof s->flow_dev);
     ok = ok && get(s->flow_steps, sizeof s->flow_steps);
+    ok = ok && get(s->vol_dev, sizeof s->vol_dev);
+    ok = ok && get(s->vol_steps, sizeof s->vol_steps);
     ok = ok && get(&s->brake_state, sizeof s->brake_state);
     ok = ok && get(s->brake_x_hold, sizeof s->brake_x_hold);
     ok = ok && get(s->brake_x_prev, sizeof s->brake_x_prev);
@@ -505,6 +507,8 @@ static void put_tpm_supervisor(const tpm_supervisor *s)
     put(s->u_hi_hist, sizeof s->u_hi_hist);
     put(s->flow_dev, sizeof s->flow_dev);
     put(s->flow_steps, sizeof s->flow_steps);
+    put(s->vol_dev, sizeof s->vol_dev);
+    put(s->vol_steps, sizeof s->vol_steps);
     put(&s->brake_state, sizeof s->brake_state);
     put(s->brake_x_hold, sizeof s->brake_x_hold);
     put(s->brake_x_prev, sizeof s->brake_x_prev);

@@ -70,6 +70,8 @@ class Supervisor:
         self.u_hi_hist = np.zeros((n, w))
         self.flow_dev = np.zeros(n)
         self.flow_steps = np.zeros(n, dtype=np.int64)
+        self.vol_dev = np.zeros(n)
+        self.vol_steps = np.zeros(n, dtype=np.int64)
         self.brake_state = 0
         self.brake_x_hold = np.zeros(n)
         self.brake_x_prev = np.zeros(n)
@@ -131,9 +133,10 @@ class Supervisor:
         count[:] = np.where(cond, np.minimum(count + 1, int(limit)), 0)
         return count >= limit
 
-    def _check_flow(self, meas: np.ndarray, ctrl, range_codes: np.ndarray) -> np.ndarray:
-        """The flow check (tpmgen.symbolic.supervisor_flow), per actuator: True where the
-        deviation stayed beyond its bound for FLOW_STEPS samples."""
+    def _check_flow(self, meas: np.ndarray, ctrl, range_codes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The flow check and the volume check (tpmgen.symbolic.supervisor_flow), per actuator:
+        (True where the flow deviation stayed beyond its bound for FLOW_STEPS samples, True where
+        the volume check's stayed beyond its bound for VOLUME_STEPS samples, the encoder unchanged)."""
         L = self.lim
         lo_o, hi_o = (np.asarray(o, dtype=float) for o in self._opening(self.last_volts))
         self.u_lo_hist[:, 1:] = self.u_lo_hist[:, :-1].copy()
@@ -142,7 +145,7 @@ class Supervisor:
         self.u_hi_hist[:, 0] = hi_o
         bad = np.zeros(N_ACTUATORS, dtype=bool)
         if ctrl.steps <= L["FLOW_WINDOW"]:
-            return bad
+            return bad, bad.copy()
         judged = range_codes == 0
         # The C's scan: the newest first, then each older one that is lower (higher).
         lo, hi = self.u_lo_hist[:, 0].copy(), self.u_hi_hist[:, 0].copy()
@@ -150,14 +153,20 @@ class Supervisor:
             lo = np.where(self.u_lo_hist[:, w] < lo, self.u_lo_hist[:, w], lo)
             hi = np.where(self.u_hi_hist[:, w] > hi, self.u_hi_hist[:, w], hi)
         with np.errstate(all="ignore"):   # the actuators out of range are not judged
-            _, dev_next, bound = (np.asarray(o, dtype=float) for o in self._flow(
+            _, dev_next, bound, vol_next, vol_bound = (np.asarray(o, dtype=float) for o in self._flow(
                 meas[:, 0], ctrl.x_prev, meas[:, 1], meas[:, 2], self.p_prev[:, 0], self.p_prev[:, 1], lo, hi,
-                self.flow_dev))
+                self.flow_dev, self.vol_dev))
         self.flow_dev = np.where(judged, dev_next, self.flow_dev)
         limit = int(L["FLOW_STEPS"])
         counted = np.where(dev_next > bound, np.minimum(self.flow_steps + 1, limit), 0)
         self.flow_steps = np.where(judged, counted, self.flow_steps)
-        return judged & (self.flow_steps >= limit)
+        # The volume check runs while the encoder has not changed and restarts when it does.
+        still = meas[:, 0] == ctrl.x_prev
+        self.vol_dev = np.where(judged, np.where(still, vol_next, 0.0), self.vol_dev)
+        v_limit = int(L["VOLUME_STEPS"])
+        v_counted = np.where(still & (vol_next > vol_bound), np.minimum(self.vol_steps + 1, v_limit), 0)
+        self.vol_steps = np.where(judged, v_counted, self.vol_steps)
+        return judged & (self.flow_steps >= limit), judged & (self.vol_steps >= v_limit)
 
     def check_inputs(self, ref: np.ndarray, meas: np.ndarray, ctrl) -> int:
         """The checks before the law; latches and returns the first fault (0: none)."""
@@ -180,7 +189,7 @@ class Supervisor:
                          np.where(pos_bad, F["TPM_FAULT_POSITION_RANGE"],
                                   np.where(p_bad, F["TPM_FAULT_PRESSURE_RANGE"], 0)))
         if ctrl.steps > 0:
-            flow_bad = self._check_flow(meas, ctrl, codes)
+            flow_bad, volume_bad = self._check_flow(meas, ctrl, codes)
             v, a, margin, force, r_next, r_inst, r_bound, f_break = (np.asarray(o, dtype=float) for o in self._motion(
                 x, ctrl.x_prev, ctrl.v_raw_prev, pa, pb, self.residual, self.p_prev[:, 0], self.p_prev[:, 1]))
             open_v = np.abs(self.last_volts - self.v_centre)
@@ -188,7 +197,7 @@ class Supervisor:
             # Samples under a force a still slider cannot hold, counted while the encoder has not changed.
             self.frozen_steps[:] = np.where(still, np.minimum(self.frozen_steps + (np.abs(force) > f_break),
                                                               int(L["FROZEN_STEPS"])), 0)
-            frozen = self.frozen_steps >= L["FROZEN_STEPS"]
+            frozen = (self.frozen_steps >= L["FROZEN_STEPS"]) | volume_bad
             acting = ~still | (open_v > L["VALVE_ACT_V"])
             for j in range(2):
                 p = meas[:, 1 + j]

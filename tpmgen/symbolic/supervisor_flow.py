@@ -53,6 +53,11 @@ FLOW_TAU_S = 0.01    # low-pass time constant of the deviation
 FLOW_GAIN_ERROR = 0.5  # the valve's flow per opening may be 1.5 times the model's or 1/1.5 of it: the supply
                        # +-30 % (the robustness study's spread) and the chambers' dead volume +-30 %
 PHI_FLOOR = 0.1      # the two paths' flow functions together count as at least this share of the choked supply's
+# The volume check (a piston that moves while the encoder does not): the same opening, judged
+# only on the side the chambers' unseen volume change pushes it, over a longer low-pass.
+VOLUME_TAU_S = 0.05  # low-pass time constant of the one-sided deviation
+VOLUME_STEPS = 3     # samples in a row beyond the bound, the encoder unchanged
+LEAK_FACTOR = 2.0    # leakage allowed, in multiples of the rig's (the seals' and lands' figures are estimates)
 
 # Inputs.
 x_meas, x_prev = sc.x_meas, sc.x_prev
@@ -60,6 +65,7 @@ p_a, p_b = _sym("P_a"), _sym("P_b")
 p_a_prev, p_b_prev = _sym("P_a_prev"), _sym("P_b_prev")
 u_lo, u_hi = _sym("u_lo"), _sym("u_hi")
 dev_prev = _sym("flow_dev_prev")
+vol_prev = _sym("vol_dev_prev")
 volts = _sym("V_cmd")
 
 # Intermediates and outputs.
@@ -77,6 +83,9 @@ dev_bound = _sym("flow_bound")
 spool_cmd = _sym("s_cmd")
 open_narrow = _sym("u_open_narrow")
 o_lo, o_hi = _sym("u_open_lo"), _sym("u_open_hi")
+vol_dev = _sym("vol_dev")
+vol_next = _sym("vol_dev_next")
+vol_bound = _sym("vol_bound")
 
 # Rig constants (named in the printed C, values attached per rig).
 dead_length = sp.Symbol("Delta_rig", positive=True)
@@ -92,6 +101,8 @@ noise_flow = sp.Symbol("N_flow", positive=True)       # the bound's numerator, P
 dz_wide = sp.Symbol("dz_flow", positive=True)         # the largest dead zone allowed, fraction of the half-span
 flow_gain = sp.Symbol("c_gain", positive=True)        # FLOW_GAIN_ERROR
 phi_floor = sp.Symbol("phi_floor", positive=True)     # PHI_FLOOR of the choked supply flow P_s / sqrt(T_s)
+lam_v = sp.Symbol("lam_volume", positive=True)        # the volume check's low-pass pole
+noise_volume = sp.Symbol("N_volume", positive=True)   # its bound's numerator: noise and leakage, Pa m/s
 
 
 def noise_flow_expr() -> sp.Expr:
@@ -142,11 +153,20 @@ def supervisor_flow(k_value: float = 1.4) -> sc.Formula:
         (dev, sp.Max(u_hat - hi_wide, lo_wide - u_hat, 0)),
         (dev_next, lam_f * dev_prev + (1 - lam_f) * dev),
         (dev_bound, noise_flow / (gain_full * phi_sum)),
+        # The volume check: a piston moving at v while the encoder reads it still leaves
+        # -v (P_a + P_b) out of n_a - n_b; where the valve drives it, v has the opening's
+        # sign, so u^ falls short of the command's range on the side of zero. Only that side,
+        # signed (the noise averages out), where the whole range has one sign.
+        (vol_dev, sp.Piecewise((u_hat - hi_wide, hi_wide < 0), (lo_wide - u_hat, lo_wide > 0), (0, True))),
+        (vol_next, lam_v * vol_prev + (1 - lam_v) * vol_dev),
+        (vol_bound, noise_volume / (gain_full * phi_sum)),
     )
-    return sc.Formula("supervisor_flow", (x_meas, x_prev, p_a, p_b, p_a_prev, p_b_prev, u_lo, u_hi, dev_prev), (),
-                      steps, (u_hat, dev_next, dev_bound), "eq 20-23 (docs/safety.md)",
+    return sc.Formula("supervisor_flow", (x_meas, x_prev, p_a, p_b, p_a_prev, p_b_prev, u_lo, u_hi, dev_prev,
+                                          vol_prev), (),
+                      steps, (u_hat, dev_next, dev_bound, vol_next, vol_bound), "eq 20-23 (docs/safety.md)",
                       "the valve opening the pressures imply, its low-passed deviation from the commands' range, "
-                      "and the bound the sensors' noise gives it")
+                      "the bound the sensors' noise gives it, and the volume check's one-sided deviation (longer "
+                      "low-pass) with its bound (noise and leakage)")
 
 
 def supervisor_opening() -> sc.Formula:
@@ -164,6 +184,30 @@ def supervisor_opening() -> sc.Formula:
                       "allowed)")
 
 
+def leak_flow_bound(rig) -> float:
+    """The most the rig's leakage moves n_a - n_b (Pa m/s), LEAK_FACTOR times: a mass flow m into
+    a chamber adds R T m / A to its n; across the piston K_ab (P_a - P_b) leaves a and enters b
+    (twice in the difference), each chamber loses K_e (P - P_e) to the atmosphere and
+    K_n (2 P - P_s - P_e) through the valve's lands (tpmgen.symbolic.twin), every pressure
+    difference at most P_s - P_e."""
+    cyl, va, pm = rig.cylinder, rig.valve, rig.pneumatics
+    k_sum = 2.0 * cyl.piston_leak_kg_per_s_pa + cyl.atmosphere_leak_kg_per_s_pa + 2.0 * va.null_leakage_kg_per_s_pa
+    span = pm.supply_pressure_pa - pm.exhaust_pressure_pa
+    return LEAK_FACTOR * pm.gas_constant_j_per_kg_k * pm.chamber_temperature_k * k_sum * span / rig.piston_area_m2
+
+
+def volume_noise(rig) -> float:
+    """The volume check's bound numerator (Pa m/s): FLOW_SIGMAS standard deviations of the noise
+    of n_a - n_b low-passed at VOLUME_TAU_S (noise_flow_expr), plus leak_flow_bound."""
+    pn_c = pn.constants(rig)
+    T = rig.control_period_s
+    expr, (sigma, lam_s, T_s, V_s, k_s) = noise_flow_expr()
+    V = rig.geometry.stroke_m + DEAD_LENGTH_FACTOR * rig.pneumatics.dead_length_m
+    noise = float(expr.subs({sigma: NOISE_FACTOR * rig.sensors.pressure_noise_std_pa,
+                             lam_s: math.exp(-T / VOLUME_TAU_S), T_s: T, V_s: V, k_s: pn_c[pn.k]}))
+    return noise + leak_flow_bound(rig)
+
+
 def constants(rig) -> dict[sp.Symbol, float]:
     pn_c = pn.constants(rig)
     T = rig.control_period_s
@@ -178,7 +222,7 @@ def constants(rig) -> dict[sp.Symbol, float]:
     return {sc.T: T, dead_length: rig.pneumatics.dead_length_m, stroke: rig.geometry.stroke_m,
             kappa: pn_c[pn.k], gain_full: G, p_supply: pn_c[pn.P_s], p_exhaust: pn_c[pn.P_e],
             t_supply: pn_c[pn.T_s], t_chamber: pn_c[pn.T_a], lam_f: lam, noise_flow: max(noise, 1e-30),
-            flow_gain: FLOW_GAIN_ERROR,
+            flow_gain: FLOW_GAIN_ERROR, lam_v: math.exp(-T / VOLUME_TAU_S), noise_volume: max(volume_noise(rig), 1e-30),
             phi_floor: PHI_FLOOR * pn_c[pn.P_s] / math.sqrt(pn_c[pn.T_s]),
             dz_wide: min(0.9, DEAD_ZONE_FACTOR * va.dead_zone_v / half),
             sc.V_c: va.voltage_centre_v, sc.V_max: va.voltage_max_v, sc.V_min: va.voltage_min_v}

@@ -81,7 +81,7 @@ def ratios(rig, metas, rfs, volts, faults):
             out[k, 1] = np.max(np.abs(r_next)) / lim["RESIDUAL_MAX"]
             out[k, 3] = np.max(np.where(seen["still"], np.abs(force) / f_break, 0.0))
         if "flow" in seen:
-            _, dev, bound = seen["flow"]
+            _, dev, bound = seen["flow"][:3]
             out[k, 2] = np.max(dev / bound)
         if ctrl.fault:
             out[k + 1:] = np.nan

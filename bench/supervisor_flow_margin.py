@@ -37,8 +37,9 @@ def replay(flow, opening, lim, meas, volts):
         if k <= w:
             continue
         m, mp = meas[k], meas[k - 1]
-        _, dev, bound = (np.asarray(o, dtype=float) for o in flow(
-            m[:, 0], mp[:, 0], m[:, 1], m[:, 2], mp[:, 1], mp[:, 2], lo_h.min(axis=1), hi_h.max(axis=1), dev))
+        _, dev, bound, _, _ = (np.asarray(o, dtype=float) for o in flow(
+            m[:, 0], mp[:, 0], m[:, 1], m[:, 2], mp[:, 1], mp[:, 2], lo_h.min(axis=1), hi_h.max(axis=1), dev,
+            np.zeros(3)))
         ratio[k] = dev / bound
     # The ratio held for `steps` samples in a row: the running minimum over each window.
     held = np.full_like(ratio, np.nan)

@@ -53,13 +53,13 @@ def test_the_implied_opening_inverts_eq_20(rig, u):
         dpb = k * (v * pb - G * fb * u) / (l - x + D)
         pa, pb, x = pa + dpa * T / n, pb + dpb * T / n, x + v * T / n
     flow, _ = flow_check_functions(rig)
-    u_hat, dev, bound = flow(x, x0, pa, pb, pa0, pb0, u - 0.05, u + 0.05, 0.0)
+    u_hat, dev, bound, _, _ = flow(x, x0, pa, pb, pa0, pb0, u - 0.05, u + 0.05, 0.0, 0.0)
     assert abs(float(u_hat) - u) < 0.01 * abs(u) + 1e-3
     assert float(dev) == 0.0 and float(bound) > 0.0
     lam = math.exp(-T / sf.FLOW_TAU_S)
     c = sf.FLOW_GAIN_ERROR
     hi_in = (u / (1 + c) if u > 0 else u * (1 + c)) - 0.1    # widened by the gain error, still below u
-    _, dev, _ = flow(x, x0, pa, pb, pa0, pb0, -1.0, hi_in, 0.0)
+    _, dev, _, _, _ = flow(x, x0, pa, pb, pa0, pb0, -1.0, hi_in, 0.0, 0.0)
     hi = max(hi_in * (1 + c), hi_in / (1 + c))
     assert hi < float(u_hat)
     assert float(dev) == pytest.approx((1 - lam) * (float(u_hat) - hi), rel=1e-12)

@@ -281,7 +281,7 @@ static int32_t check_actuator(tpm_controller *ctrl, int i, const tpm_real ref[4]
         } else {
             /* Held: the law's force chatters around the breakaway force. */
         }
-        frozen = ((sup->frozen_steps[i] >= TPM_SUP_FROZEN_STEPS) || (volume_bad != 0)) ? 1 : 0;
+        frozen = (sup->frozen_steps[i] >= TPM_SUP_FROZEN_STEPS) ? 1 : 0;
         acting = 0;
         if ((still == 0) || (open_v > TPM_SUP_VALVE_ACT_V)) {
             acting = 1;
@@ -322,6 +322,10 @@ static int32_t check_actuator(tpm_controller *ctrl, int i, const tpm_real ref[4]
                 fault = TPM_FAULT_SATURATION;
             } else if (flow_bad != 0) {
                 fault = TPM_FAULT_FLOW_INCONSISTENT;
+            } else if (volume_bad != 0) {
+                /* After the flow check: a valve that passes no air (a stuck spool) also leaves the
+                   opening short of the command with the slide still; that is the flow check's. */
+                fault = TPM_FAULT_SENSOR_FROZEN;
             } else {
                 /* Plausible: the residual filter goes on. */
             }

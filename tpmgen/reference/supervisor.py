@@ -197,7 +197,7 @@ class Supervisor:
             # Samples under a force a still slider cannot hold, counted while the encoder has not changed.
             self.frozen_steps[:] = np.where(still, np.minimum(self.frozen_steps + (np.abs(force) > f_break),
                                                               int(L["FROZEN_STEPS"])), 0)
-            frozen = (self.frozen_steps >= L["FROZEN_STEPS"]) | volume_bad
+            frozen = self.frozen_steps >= L["FROZEN_STEPS"]
             acting = ~still | (open_v > L["VALVE_ACT_V"])
             for j in range(2):
                 p = meas[:, 1 + j]
@@ -218,7 +218,9 @@ class Supervisor:
                                                np.where(frozen, F["TPM_FAULT_SENSOR_FROZEN"],
                                                         np.where(saturated, F["TPM_FAULT_SATURATION"],
                                                                  np.where(flow_bad, F["TPM_FAULT_FLOW_INCONSISTENT"],
-                                                                          0))))))
+                                                                          np.where(volume_bad,
+                                                                                   F["TPM_FAULT_SENSOR_FROZEN"],
+                                                                                   0)))))))
             codes = np.where(codes == 0, plaus, codes)
             self.residual = r_next.copy()
         late = np.where((pa < L["SUPPLY_LOW"]) & (pb < L["SUPPLY_LOW"]), F["TPM_FAULT_SUPPLY_LOW"],

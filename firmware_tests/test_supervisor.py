@@ -320,9 +320,10 @@ def test_faults_cli_json(capsys):
 
 
 FROZEN_ON_THE_TUNED_TWIN = pytest.mark.xfail(
-    strict=True, reason="with the tuned gains on the twin the frozen encoder is caught after 240 ms: the slide "
-    "moves slowly under a net force below breakaway, which a slide stuck by its static friction also shows "
-    "(docs/safety.md)")
+    strict=True, reason="with the tuned gains on the twin the frozen encoder is caught after 305 ms, by the volume "
+    "check: the slide moves under a net force below breakaway, which a slide stuck by its static friction also "
+    "shows, and the volume its motion takes stays within the flow's gain error and the dead zone while the "
+    "command is small (docs/safety.md)")
 
 
 JAM_ON_THE_TWIN = pytest.mark.xfail(

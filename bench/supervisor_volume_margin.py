@@ -6,7 +6,7 @@ N parameter draws and N draws of the shipped envelope) and the frozen-encoder sc
 the firmware's closed loop; each is replayed through the reference controller (its volts are
 checked equal to the firmware's until a fault) with the volume check observed: per sample,
 while the encoder is unchanged, the ratio of the low-passed one-sided deviation to its bound,
-held for VOLUME_STEPS samples (the check latches above 1), and how many actuator-samples the
+(the check latches above 1), and how many actuator-samples the
 check judged (the encoder unchanged and the command's range of one sign: elsewhere its
 deviation is 0). ``--tau`` replays with another
 low-pass time constant (the firmware's run is the shipped one; a fault-free run's samples do not
@@ -38,13 +38,10 @@ def logged_run(fw, rig, law, refs, injection=None, k0=0, plant_rig=None, seed=0)
     return metas, rfs, volts, logs["first_fault_k"]
 
 
-def held_ratios(rig, law, metas, rfs, volts, fw_fault_k, check_volts=True):
-    """Per sample the volume check's ratio held over VOLUME_STEPS samples (max over the
-    actuators; -inf where the encoder changed or the check did not run)."""
+def ratios(rig, law, metas, rfs, volts, fw_fault_k, check_volts=True):
+    """Per sample the volume check's ratio (max over the actuators; -inf where the encoder
+    changed or the check did not run)."""
     from tpmgen.reference.controller import Controller
-    from tpmgen.symbolic.supervisor import limit_values
-
-    steps = int(limit_values(rig)["VOLUME_STEPS"])
     ctrl = Controller(rig, law=law)
     sup = ctrl.supervisor
     flow = sup._flow
@@ -72,15 +69,12 @@ def held_ratios(rig, law, metas, rfs, volts, fw_fault_k, check_volts=True):
             active += int(np.sum(seen["still"] & seen["one_signed"]))
         if ctrl.fault:
             break
-    held = np.full(n, -np.inf)
-    for k in range(steps - 1, n):
-        held[k] = np.max(np.min(ratio[k - steps + 1:k + 1], axis=0))
-    return held, active
+    return np.max(ratio, axis=1), active
 
 
-def _summary(held_active) -> dict:
-    held, active = held_active
-    return {"max_held_ratio": float(np.max(held)), "judged_still_samples": int(active)}
+def _summary(ratio_active) -> dict:
+    ratio, active = ratio_active
+    return {"max_ratio": float(np.max(ratio)), "judged_still_samples": int(active)}
 
 
 def main(argv=None) -> int:
@@ -110,34 +104,34 @@ def main(argv=None) -> int:
         _, refs = fl._path_references(rig, path)
         for law in LAWS:
             m, r, v, fk = logged_run(fw, rig, law, refs)
-            runs[f"{path}/{law}"] = _summary(held_ratios(rig, law, m, r, v, fk, same))
+            runs[f"{path}/{law}"] = _summary(ratios(rig, law, m, r, v, fk, same))
     _, refs = fl._path_references(rig, "square")
     for i in range(args.draws):
         factors, noise_seed = robustness.draw(0, i, 0.3)
         prig = fw.plant_params(robustness.perturbed_rig(rig, factors))
         m, r, v, fk = logged_run(fw, rig, "ait2fc-stfsmc", refs, plant_rig=prig, seed=noise_seed)
-        runs[f"draw/{i}"] = _summary(held_ratios(rig, "ait2fc-stfsmc", m, r, v, fk, same))
+        runs[f"draw/{i}"] = _summary(ratios(rig, "ait2fc-stfsmc", m, r, v, fk, same))
     env = ev.load(None, rig)
     for i, stream in enumerate(ev.streams(0, args.draws)):
         values, noise_seed = ev.draw(env, rig, stream)
         prig = fw.plant_params(ev.plant_rig(rig, values, env.source))
         m, r, v, fk = logged_run(fw, rig, "ait2fc-stfsmc", refs, plant_rig=prig, seed=noise_seed)
-        runs[f"envelope.toml/{i}"] = _summary(held_ratios(rig, "ait2fc-stfsmc", m, r, v, fk, same))
+        runs[f"envelope.toml/{i}"] = _summary(ratios(rig, "ait2fc-stfsmc", m, r, v, fk, same))
     k0 = int(round(fl.ONSET_S / T))
     _, refs = fl._path_references(rig, "square", fl.ONSET_S + fl.AFTER_S)
     by = {s.name: s for s in fl.SCENARIOS}
     m, r, v, fk = logged_run(fw, rig, "ait2fc-stfsmc", refs, by["encoder_frozen"].make(), k0)
-    held, _ = held_ratios(rig, "ait2fc-stfsmc", m, r, v, fk, same)
+    held, _ = ratios(rig, "ait2fc-stfsmc", m, r, v, fk, same)
     over = np.flatnonzero(held[k0:] > 1.0)
     first = None if over.size == 0 else float(over[0] * T)
     valid = first is not None and (fk < 0 or k0 + over[0] <= fk)
     for name, x in runs.items():
-        print(f"{name:28s} held ratio {x['max_held_ratio']:7.3f}, actuator-samples judged {x['judged_still_samples']}")
-    largest = max(x["max_held_ratio"] for x in runs.values())
-    print(f"largest held ratio, fault-free: {largest:.3f} ({len(runs)} runs)")
-    print(f"encoder_frozen: first held ratio above 1 at {first} s after the onset"
+        print(f"{name:28s} ratio {x['max_ratio']:7.3f}, actuator-samples judged {x['judged_still_samples']}")
+    largest = max(x["max_ratio"] for x in runs.values())
+    print(f"largest ratio, fault-free: {largest:.3f} ({len(runs)} runs)")
+    print(f"encoder_frozen: first ratio above 1 at {first} s after the onset"
           + ("" if valid or first is None else " (after the firmware's latch: not comparable)"))
-    rec = {"volume_tau_s": sf.VOLUME_TAU_S, "draws": args.draws, "fault_free_max_held_ratio": runs,
+    rec = {"volume_tau_s": sf.VOLUME_TAU_S, "draws": args.draws, "fault_free_max_ratio": runs,
            "largest": largest, "encoder_frozen_first_above_1_s": first,
            "encoder_frozen_comparable": bool(valid), "wall_s": round(time.time() - t0, 1)}
     if args.json:

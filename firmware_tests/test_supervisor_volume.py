@@ -9,7 +9,6 @@ import math
 import pytest
 
 from tpmgen.reference.supervisor import flow_check_functions
-from tpmgen.symbolic import supervisor as ss
 from tpmgen.symbolic import supervisor_flow as sf
 
 from test_supervisor_flow import _flow_fn
@@ -44,7 +43,7 @@ def _chambers_over_one_period(rig, u, v, x=0.2, pa=3.2e5, pb=4.1e5, n=2000):
 def test_an_unseen_stroke_falls_short_on_the_side_of_zero(rig, u, v):
     """The piston moves at v (the valve's direction) while the encoder reads 0.2 m twice: u^ is
     u - v (P_a + P_b) / (G (f_a + f_b)) (to the discretisation), the volume check's one-sided
-    deviation from the command's range [u, u] (narrowed by the gain error to u / 1.5) is
+    deviation from the command's range [u, u] (widened by the gain error to [u / 1.5, 1.5 u]) is
     (1 - lam) (|u / 1.5| - |u^|) > 0; with the piston still it is negative (no latch)."""
     flow, _ = flow_check_functions(rig)
     lam = math.exp(-rig.control_period_s / sf.VOLUME_TAU_S)
@@ -61,9 +60,13 @@ def test_an_unseen_stroke_falls_short_on_the_side_of_zero(rig, u, v):
             assert vol < 0.0
         else:
             assert vol > 0.0
-    # A range that spans zero says nothing of the motion: no deviation.
+    # Inside a range that spans zero the deviation is negative (the command may ask for no flow:
+    # nothing to fall short of); the flow check's deviation is its positive part; an encoder that
+    # changed restarts the low-pass at 0.
     (pa0, pb0, pa, pb), _, _ = _chambers_over_one_period(rig, u, v)
-    assert float(flow(0.2, 0.2, pa, pb, pa0, pb0, -abs(u), abs(u), 0.0, 0.0)[3]) == 0.0
+    out = [float(o) for o in flow(0.2, 0.2, pa, pb, pa0, pb0, -abs(u), abs(u), 0.0, 0.0)]
+    assert out[3] < 0.0 and out[1] == 0.0
+    assert float(flow(0.2 + 1e-6, 0.2, pa, pb, pa0, pb0, u, u, 0.0, 0.5)[3]) == 0.0
 
 
 def test_the_volume_bound_is_the_noise_and_the_leakage(rig):
@@ -81,5 +84,5 @@ def test_the_volume_bound_is_the_noise_and_the_leakage(rig):
         pn_.supply_pressure_pa - pn_.exhaust_pressure_pa) / rig.piston_area_m2
     consts = sf.constants(rig)
     assert consts[sf.noise_volume] == pytest.approx(noise + leak, rel=1e-12)
+    assert consts[sf.volume_ratio] == pytest.approx((noise + leak) / consts[sf.noise_flow], rel=1e-12)
     assert consts[sf.lam_v] == pytest.approx(lam, rel=1e-15)
-    assert ss.limit_values(rig)["VOLUME_STEPS"] == sf.VOLUME_STEPS

@@ -20,7 +20,7 @@
 
 #define RUNNER_PROTOCOL 1u
 #define RUNNER_QUIT 0xFFFFFFFFu
-#define RUNNER_ABI_SIGNATURE "35790401d56b0d26"
+#define RUNNER_ABI_SIGNATURE "e8f3e5f0934a8f79"
 #define RUNNER_EXIT_PROTOCOL 3 /* malformed or truncated request */
 
 #ifdef TPM_SEMIHOSTING
@@ -481,7 +481,6 @@ static int get_tpm_supervisor(tpm_supervisor *s)
     ok = ok && get(s->flow_dev, sizeof s->flow_dev);
     ok = ok && get(s->flow_steps, sizeof s->flow_steps);
     ok = ok && get(s->vol_dev, sizeof s->vol_dev);
-    ok = ok && get(s->vol_steps, sizeof s->vol_steps);
     ok = ok && get(&s->brake_state, sizeof s->brake_state);
     ok = ok && get(s->brake_x_hold, sizeof s->brake_x_hold);
     ok = ok && get(s->brake_x_prev, sizeof s->brake_x_prev);
@@ -508,7 +507,6 @@ static void put_tpm_supervisor(const tpm_supervisor *s)
     put(s->flow_dev, sizeof s->flow_dev);
     put(s->flow_steps, sizeof s->flow_steps);
     put(s->vol_dev, sizeof s->vol_dev);
-    put(s->vol_steps, sizeof s->vol_steps);
     put(&s->brake_state, sizeof s->brake_state);
     put(s->brake_x_hold, sizeof s->brake_x_hold);
     put(s->brake_x_prev, sizeof s->brake_x_prev);

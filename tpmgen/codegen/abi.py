@@ -328,9 +328,9 @@ STRUCTS: tuple[Struct, ...] = (
         Field("flow_dev", "real", ("TPM_N_ACTUATORS",), "1", "low-passed deviation of the pressures' opening from "
               "the commands' range"),
         Field("flow_steps", "u32", ("TPM_N_ACTUATORS",), "", "samples in a row of that deviation beyond its bound"),
-        Field("vol_dev", "real", ("TPM_N_ACTUATORS",), "1", "the volume check's low-passed one-sided deviation of "
-              "the pressures' opening, while the encoder has not changed (0 when it changes)"),
-        Field("vol_steps", "u32", ("TPM_N_ACTUATORS",), "", "samples in a row of that deviation beyond its bound"),
+        Field("vol_dev", "real", ("TPM_N_ACTUATORS",), "1", "the volume check's low-passed signed deviation of "
+              "the pressures' opening from the commands' range, while the encoder has not changed (0 when it "
+              "changes)"),
         Field("brake_state", "i32", (), "", "the valve class's reaction (docs/safety.md): 0 not started, 1 holding, "
               "2 ended (the centre voltage)"),
         Field("brake_x_hold", "real", ("TPM_N_ACTUATORS",), "m", "the position the reaction holds"),

@@ -71,7 +71,6 @@ class Supervisor:
         self.flow_dev = np.zeros(n)
         self.flow_steps = np.zeros(n, dtype=np.int64)
         self.vol_dev = np.zeros(n)
-        self.vol_steps = np.zeros(n, dtype=np.int64)
         self.brake_state = 0
         self.brake_x_hold = np.zeros(n)
         self.brake_x_prev = np.zeros(n)
@@ -136,7 +135,7 @@ class Supervisor:
     def _check_flow(self, meas: np.ndarray, ctrl, range_codes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The flow check and the volume check (tpmgen.symbolic.supervisor_flow), per actuator:
         (True where the flow deviation stayed beyond its bound for FLOW_STEPS samples, True where
-        the volume check's stayed beyond its bound for VOLUME_STEPS samples, the encoder unchanged)."""
+        the volume check's low-passed deviation is beyond its bound, the encoder unchanged)."""
         L = self.lim
         lo_o, hi_o = (np.asarray(o, dtype=float) for o in self._opening(self.last_volts))
         self.u_lo_hist[:, 1:] = self.u_lo_hist[:, :-1].copy()
@@ -160,13 +159,10 @@ class Supervisor:
         limit = int(L["FLOW_STEPS"])
         counted = np.where(dev_next > bound, np.minimum(self.flow_steps + 1, limit), 0)
         self.flow_steps = np.where(judged, counted, self.flow_steps)
-        # The volume check runs while the encoder has not changed and restarts when it does.
-        still = meas[:, 0] == ctrl.x_prev
-        self.vol_dev = np.where(judged, np.where(still, vol_next, 0.0), self.vol_dev)
-        v_limit = int(L["VOLUME_STEPS"])
-        v_counted = np.where(still & (vol_next > vol_bound), np.minimum(self.vol_steps + 1, v_limit), 0)
-        self.vol_steps = np.where(judged, v_counted, self.vol_steps)
-        return judged & (self.flow_steps >= limit), judged & (self.vol_steps >= v_limit)
+        # The volume check: its low-pass is 0 (below the bound) where the encoder changed.
+        self.vol_dev = np.where(judged, vol_next, self.vol_dev)
+        flow_bad = judged & (self.flow_steps >= limit)
+        return flow_bad, judged & (vol_next > vol_bound) & ~flow_bad
 
     def check_inputs(self, ref: np.ndarray, meas: np.ndarray, ctrl) -> int:
         """The checks before the law; latches and returns the first fault (0: none)."""

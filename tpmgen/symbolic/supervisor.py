@@ -186,9 +186,6 @@ def limits(rig) -> tuple[Limit, ...]:
         Limit("BRAKE_V_HI", sreact.brake_band(rig)[1], "V", "highest voltage of the valve class's reaction"),
         Limit("FLOW_STEPS", sflow.FLOW_STEPS, "samples", "samples in a row of the flow deviation beyond its bound",
               integer=True),
-        Limit("VOLUME_STEPS", sflow.VOLUME_STEPS, "samples", "samples in a row, the encoder unchanged, of the "
-              "volume check's one-sided deviation beyond its bound (a piston that moves while the encoder does not)",
-              integer=True),
     )
 
 

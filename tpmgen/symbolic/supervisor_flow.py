@@ -53,10 +53,9 @@ FLOW_TAU_S = 0.01    # low-pass time constant of the deviation
 FLOW_GAIN_ERROR = 0.5  # the valve's flow per opening may be 1.5 times the model's or 1/1.5 of it: the supply
                        # +-30 % (the robustness study's spread) and the chambers' dead volume +-30 %
 PHI_FLOOR = 0.1      # the two paths' flow functions together count as at least this share of the choked supply's
-# The volume check (a piston that moves while the encoder does not): the same opening, judged
-# only on the side the chambers' unseen volume change pushes it, over a longer low-pass.
-VOLUME_TAU_S = 0.05  # low-pass time constant of the one-sided deviation
-VOLUME_STEPS = 3     # samples in a row beyond the bound, the encoder unchanged
+# The volume check (a piston that moves while the encoder does not): the same opening's signed
+# deviation over a longer low-pass, latched the first sample it passes its bound.
+VOLUME_TAU_S = 0.05  # low-pass time constant of the signed deviation
 LEAK_FACTOR = 2.0    # leakage allowed, in multiples of the rig's (the seals' and lands' figures are estimates)
 
 # Inputs.
@@ -103,6 +102,7 @@ flow_gain = sp.Symbol("c_gain", positive=True)        # FLOW_GAIN_ERROR
 phi_floor = sp.Symbol("phi_floor", positive=True)     # PHI_FLOOR of the choked supply flow P_s / sqrt(T_s)
 lam_v = sp.Symbol("lam_volume", positive=True)        # the volume check's low-pass pole
 noise_volume = sp.Symbol("N_volume", positive=True)   # its bound's numerator: noise and leakage, Pa m/s
+volume_ratio = sp.Symbol("c_volume", positive=True)   # N_volume / N_flow
 
 
 def noise_flow_expr() -> sp.Expr:
@@ -150,16 +150,20 @@ def supervisor_flow(k_value: float = 1.4) -> sc.Formula:
         # volume): the range of g u over g in [1 / (1 + c), 1 + c].
         (lo_wide, sp.Min(u_lo * (1 + flow_gain), u_lo / (1 + flow_gain))),
         (hi_wide, sp.Max(u_hi * (1 + flow_gain), u_hi / (1 + flow_gain))),
-        (dev, sp.Max(u_hat - hi_wide, lo_wide - u_hat, 0)),
+        # The signed distance of u^ outside the range (negative inside it). The flow check takes
+        # its positive part. The volume check takes it signed, so that the noise averages out in
+        # its longer low-pass: a piston moving at v while the encoder reads it still leaves
+        # -v (P_a + P_b) out of n_a - n_b, which moves u^ out of the range (where the valve
+        # drives it, v has the opening's sign: u^ falls short of the range on the side of zero);
+        # it runs while the encoder reading has not changed and restarts at 0 when it does (a
+        # moving encoder carries its own v in n_a, n_b).
+        (vol_dev, sp.Max(u_hat - hi_wide, lo_wide - u_hat)),
+        (dev, sp.Max(vol_dev, 0)),
         (dev_next, lam_f * dev_prev + (1 - lam_f) * dev),
         (dev_bound, noise_flow / (gain_full * phi_sum)),
-        # The volume check: a piston moving at v while the encoder reads it still leaves
-        # -v (P_a + P_b) out of n_a - n_b; where the valve drives it, v has the opening's
-        # sign, so u^ falls short of the command's range on the side of zero. Only that side,
-        # signed (the noise averages out), where the whole range has one sign.
-        (vol_dev, sp.Piecewise((u_hat - hi_wide, hi_wide < 0), (lo_wide - u_hat, lo_wide > 0), (0, True))),
-        (vol_next, lam_v * vol_prev + (1 - lam_v) * vol_dev),
-        (vol_bound, noise_volume / (gain_full * phi_sum)),
+        (vol_next, sp.Piecewise((lam_v * vol_prev + (1 - lam_v) * vol_dev, sp.Eq(x_meas, x_prev)), (0, True))),
+        # N_volume / (G phi_sum), as the flow bound's multiple (one division fewer).
+        (vol_bound, dev_bound * volume_ratio),
     )
     return sc.Formula("supervisor_flow", (x_meas, x_prev, p_a, p_b, p_a_prev, p_b_prev, u_lo, u_hi, dev_prev,
                                           vol_prev), (),
@@ -223,6 +227,7 @@ def constants(rig) -> dict[sp.Symbol, float]:
             kappa: pn_c[pn.k], gain_full: G, p_supply: pn_c[pn.P_s], p_exhaust: pn_c[pn.P_e],
             t_supply: pn_c[pn.T_s], t_chamber: pn_c[pn.T_a], lam_f: lam, noise_flow: max(noise, 1e-30),
             flow_gain: FLOW_GAIN_ERROR, lam_v: math.exp(-T / VOLUME_TAU_S), noise_volume: max(volume_noise(rig), 1e-30),
+            volume_ratio: max(volume_noise(rig), 1e-30) / max(noise, 1e-30),
             phi_floor: PHI_FLOOR * pn_c[pn.P_s] / math.sqrt(pn_c[pn.T_s]),
             dz_wide: min(0.9, DEAD_ZONE_FACTOR * va.dead_zone_v / half),
             sc.V_c: va.voltage_centre_v, sc.V_max: va.voltage_max_v, sc.V_min: va.voltage_min_v}

@@ -320,7 +320,7 @@ def test_faults_cli_json(capsys):
 
 
 FROZEN_ON_THE_TUNED_TWIN = pytest.mark.xfail(
-    strict=True, reason="with the tuned gains on the twin the frozen encoder is caught after 305 ms, by the volume "
+    strict=True, reason="with the tuned gains on the twin the frozen encoder is caught after 300 ms, by the volume "
     "check: the slide moves under a net force below breakaway, which a slide stuck by its static friction also "
     "shows, and the volume its motion takes stays within the flow's gain error and the dead zone while the "
     "command is small (docs/safety.md)")

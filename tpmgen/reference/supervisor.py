@@ -9,6 +9,8 @@ watchdog's and the link's first, then by actuator, then by check) is the one lat
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from tpmgen.model.numeric import formula_function
@@ -33,16 +35,23 @@ def flow_check_functions(rig, formulas=None):
     return flow, formula_function(formulas["supervisor_opening"])
 
 
+@functools.lru_cache(maxsize=16)
+def _supervisor_functions(rig):
+    """(limits, motion, flow, opening, brake) of a rig: a second of sympy and lambdify, built
+    once per rig in a process (every reference controller has a supervisor)."""
+    formulas = ss.supervisor_formulas(rig)
+    flow, opening = flow_check_functions(rig, formulas)
+    return (ss.limit_values(rig), formula_function(formulas["supervisor_motion"]), flow, opening,
+            formula_function(formulas["supervisor_brake"]))
+
+
 class Supervisor:
     """The supervisor of one reference controller; ``reset()`` clears the fault."""
 
     def __init__(self, rig):
         self.rig = rig
-        self.lim = ss.limit_values(rig)
-        formulas = ss.supervisor_formulas(rig)
-        self._motion = formula_function(formulas["supervisor_motion"])
-        self._flow, self._opening = flow_check_functions(rig, formulas)
-        self._brake = formula_function(formulas["supervisor_brake"])
+        lim, self._motion, self._flow, self._opening, self._brake = _supervisor_functions(rig)
+        self.lim = dict(lim)
         self._brake_codes = frozenset(F[name] for name in BRAKE_FAULTS)
         va = rig.valve
         self.v_centre, self.v_min, self.v_max = va.voltage_centre_v, va.voltage_min_v, va.voltage_max_v

@@ -412,7 +412,8 @@ class Workspace:
             package.update((REPO / rel).read_bytes())
         self._spec_cache = REPO / "build" / "mutation" / f"spec-{package.hexdigest()[:16]}.pickle"
         self._spec_cache.parent.mkdir(parents=True, exist_ok=True)
-        self.firmware_map = None      # scripts/mutate_firmware.py's gcov map, for template mutants
+        self.firmware_map = None      # scripts/mutate_firmware.py's per-test gcov map, for template mutants
+        self.firmware_granularity = "test"      # select tests ("test") or whole modules ("module")
         check = self.python("-c", "import tpmgen, tpmgen._templates as t; print(tpmgen.__file__); print(t.__file__)")
         if check.returncode != 0 or str(root) not in check.stdout.split("\n")[0] or str(root) not in check.stdout.split("\n")[1]:
             raise SystemExit(f"mutate: the copy does not import its own tpmgen: {check.stdout} {check.stderr}")
@@ -501,20 +502,30 @@ def _outcome(ws: Workspace, m: Mutant) -> tuple[str, str]:
         return "survived", ""
     import mutate_firmware as mf
     changed = mf.changed_lines(REPO / "generated_c", ws.root / "generated_c")
-    tests, how = mf.select(ws.firmware_map, changed)
+    if ws.firmware_granularity == "test":
+        # the tests that executed a changed line, by node id (those failing unmutated left out)
+        tests, how = mf.select_tests(ws.firmware_map, changed)
+        modules = sorted({t.split("::")[0] for t in tests})
+        deselect = FIRMWARE_DESELECT
+        what = f"{len(tests)} firmware tests of {len(modules)} modules"
+    else:
+        modules_map = mf.module_map(ws.firmware_map)
+        tests, how = mf.select(modules_map, changed)
+        modules = tests
+        deselect = (*FIRMWARE_DESELECT, *[n for t in tests for n in modules_map[t]["failed"]])
+        what = f"{len(tests)} firmware modules"
     if not tests:
         return "survived", "no firmware test of the pool executes the changed files"
-    # One pytest run of the selected modules in their order (fastest first), -x: the first
+    # One pytest run of the selected tests in their order (fastest first), -x: the first
     # failure decides, as one run per module did, without an interpreter, its imports and the
     # firmware's binding per module.
-    deselect = (*FIRMWARE_DESELECT, *[n for t in tests for n in ws.firmware_map[t]["failed"]])
-    proc = ws.pytest(tests, deselect, timeout=ws.timeout_s * len(tests))
+    proc = ws.pytest(tests, deselect, timeout=ws.timeout_s * len(modules))
     out = (proc.stdout or "") + (proc.stderr or "")
     if proc.returncode != 0:
         if "ToolchainError" in out or ("compiling " in out and " failed" in out):
             return "broken", "the generated C does not compile: " + _tail(proc, 3)
         return "killed", _tail(proc)
-    return "survived", f"{len(tests)} firmware modules ({how}): " + " ".join(Path(t).name for t in tests)
+    return "survived", f"{what} ({how}): " + " ".join(Path(t).name for t in modules)
 
 
 # The Python-only tests of a module's own feature, run after ORACLE_TESTS on its mutants.
@@ -751,6 +762,11 @@ def main(argv=None) -> int:
     ap.add_argument("--firmware-pool", action="append", default=[], metavar="PATH",
                     help="--select coverage, template mutants: the firmware test modules of the gcov map (repeatable; "
                          "default scripts/mutate_firmware.py's FIRMWARE_POOL)")
+    ap.add_argument("--firmware-map-timeout-s", type=float, default=1800.0,
+                    help="wall-time bound of one module's run for the per-test gcov map (the tests it finished are kept)")
+    ap.add_argument("--firmware-select", choices=("test", "module"), default="test",
+                    help="--select coverage, template mutants: run the tests (default) or the whole modules of the "
+                         "per-test gcov map that executed a changed line")
     ap.add_argument("--tests", action="append", default=[], metavar="PATH",
                     help="run these tests on every Python mutant, in this order (no baseline, no line map)")
     ap.add_argument("--stratify", action="append", default=[], metavar="PACKAGE:N",
@@ -824,9 +840,10 @@ def main(argv=None) -> int:
         if template_mutants_ and args.select == "coverage":
             sys.path.insert(0, str(REPO / "scripts"))
             import mutate_firmware as mf
-            ws.firmware_map = mf.coverage_map(ws, REPO, FIRMWARE_DESELECT, timeout_s=max(args.timeout_s, 1800.0),
+            ws.firmware_map = mf.per_test_map(ws, REPO, FIRMWARE_DESELECT, timeout_s=args.firmware_map_timeout_s,
                                               log=lambda msg: print(msg, flush=True),
                                               pool=tuple(args.firmware_pool) or mf.FIRMWARE_POOL)
+            ws.firmware_granularity = args.firmware_select
         for m in template_mutants_:
             if args.budget_s and time.time() - started > args.budget_s:
                 print(f"mutate: budget of {args.budget_s:.0f} s spent after {counter[0]} of {len(mutants)} mutants",

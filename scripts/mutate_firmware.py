@@ -26,6 +26,7 @@ import os
 import resource
 import shutil
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -42,13 +43,17 @@ FIRMWARE_POOL = (
     "firmware_tests/test_command_v2.py",
     "firmware_tests/test_stop_ramp.py",
     "firmware_tests/test_struct_layout.py",
-    "firmware_tests/test_supervisor.py",
     "firmware_tests/test_supervisor_flow.py",
     "firmware_tests/test_twin_plant.py",
     "firmware_tests/test_twin_coupled_plant.py",
     "firmware_tests/test_twin_float_plant.py",
     "firmware_tests/test_twin_friction_plant.py",
     "firmware_tests/test_twin_sensors_plant.py",
+    "firmware_tests/test_pressure_guard_boundary.py",
+    "firmware_tests/test_output_bounds.py",
+    # last: under gcov at -O0 its run is the longest (it did not finish in 25 minutes of a
+    # loaded machine); the tests it finishes before the map's timeout are kept and selected
+    "firmware_tests/test_supervisor.py",
 )
 PRECISIONS = ("double", "float")
 
@@ -58,26 +63,40 @@ def _cc() -> str:
 
 
 def map_cache_path(root: Path, repo: Path, pool=FIRMWARE_POOL) -> Path:
+    """build/mutation/fwtests-<digest>.json: the digest of the compiler, this script and the
+    plugin, generated_c/, the firmware tests, the package and the pool."""
     from tpmgen.hostbuild import compiler_identity
 
     h = hashlib.sha256(compiler_identity(_cc()).encode())
     h.update(Path(__file__).read_bytes())
+    h.update(PLUGIN.read_bytes())
     for pattern in ("generated_c/double/*", "generated_c/float/*", "firmware_tests/*.py", "tpmgen/**/*.py"):
         for p in sorted(root.glob(pattern)):
             if p.is_file():
                 h.update(str(p.relative_to(root)).encode())
                 h.update(p.read_bytes())
     h.update(json.dumps(list(pool)).encode())
-    return repo / "build" / "mutation" / f"fwcov-{h.hexdigest()[:16]}.json"
+    return repo / "build" / "mutation" / f"fwtests-{h.hexdigest()[:16]}.json"
 
 
-def _build_instrumented(root: Path, cache_dir: Path) -> tuple[dict[str, Path], list[Path]]:
+PLUGIN = Path(__file__).with_name("mutate_gcov_plugin.py")
+# Linked into the instrumented library (not instrumented itself): the plugin calls it after
+# every test. __gcov_dump writes the counters, __gcov_reset zeroes them and re-arms the dump.
+FLUSH_C = """extern void __gcov_dump(void);
+extern void __gcov_reset(void);
+void tpm__gcov_flush(void);
+void tpm__gcov_flush(void) { __gcov_dump(); __gcov_reset(); }
+"""
+
+
+def _build_instrumented(root: Path, cache_dir: Path) -> tuple[dict[str, tuple[Path, Path]], list[Path]]:
     """The committed sources of each precision compiled with --coverage into root/.fwcov/P,
-    the library placed where compile_shared looks for the normal build of those sources."""
+    with the flush entry point, the library placed where compile_shared looks for the normal
+    build of those sources. precision -> (library, objdir)."""
     from tpmgen.codegen.target_table import STRICT_FLAGS
     from tpmgen.hostbuild import HOST_FLAGS, content_key, sources
 
-    objdirs, placed = {}, []
+    built, placed = {}, []
     for precision in PRECISIONS:
         src = root / "generated_c" / precision
         objdir = root / ".fwcov" / precision
@@ -86,78 +105,100 @@ def _build_instrumented(root: Path, cache_dir: Path) -> tuple[dict[str, Path], l
         for c in sources(src):
             subprocess.run([_cc(), *STRICT_FLAGS, "-O0", "-fPIC", "--coverage", "-I", str(src), "-c", str(c),
                             "-o", str(objdir / (c.stem + ".o"))], check=True, capture_output=True, text=True)
-        lib = objdir / f"libtpm_{precision}.so"
-        subprocess.run([_cc(), "-shared", "--coverage", "-o", str(lib), *map(str, sorted(objdir.glob("*.o"))), "-lm"],
-                       check=True, capture_output=True, text=True)
+        flush = root / ".fwcov" / "gcov_flush.c"
+        flush.write_text(FLUSH_C)
+        subprocess.run([_cc(), "-O0", "-fPIC", "-c", str(flush), "-o", str(objdir / "gcov_flush.o")], check=True,
+                       capture_output=True, text=True)
         key = content_key(src, _cc(), (*STRICT_FLAGS, *HOST_FLAGS))
         dest = cache_dir / "host" / key
         dest.mkdir(parents=True, exist_ok=True)
-        shutil.copy2(lib, dest / lib.name)
-        objdirs[precision] = objdir
+        lib = dest / f"libtpm_{precision}.so"
+        subprocess.run([_cc(), "-shared", "--coverage", "-o", str(lib), *map(str, sorted(objdir.glob("*.o"))), "-lm"],
+                       check=True, capture_output=True, text=True)
+        built[precision] = (lib, objdir)
         placed.append(dest)
-    return objdirs, placed
-
-
-def _executed_lines(objdir: Path) -> dict[str, list[int]]:
-    """generated file name -> the lines gcov counted executed, from every .gcda of objdir."""
-    out: dict[str, set[int]] = {}
-    for gcda in sorted(objdir.glob("*.gcda")):
-        proc = subprocess.run(["gcov", "-j", "-t", "-o", str(objdir), str(gcda)], cwd=objdir, capture_output=True,
-                              text=True)
-        if proc.returncode != 0 or not proc.stdout.strip():
-            continue
-        for f in json.loads(proc.stdout)["files"]:
-            hit = {ln["line_number"] for ln in f["lines"] if ln["count"] > 0}
-            if hit:     # a header's inline functions appear under every object that includes it
-                out.setdefault(Path(f["file"]).name, set()).update(hit)
-    return {name: sorted(lines) for name, lines in out.items()}
+    return built, placed
 
 
 def _failed_nodes(text: str) -> list[str]:
     return [ln.split()[1] for ln in text.splitlines() if ln.startswith(("FAILED ", "ERROR ")) and len(ln.split()) > 1]
 
 
-def coverage_map(ws, repo: Path, deselect=(), timeout_s: float = 1800.0, log=print, pool=FIRMWARE_POOL) -> dict:
-    """module -> {wall_s, cpu_s, exit, failed, lines: {precision: {file: [line, ...]}}}."""
+def per_test_map(ws, repo: Path, deselect=(), timeout_s: float = 1800.0, log=print, pool=FIRMWARE_POOL) -> dict:
+    """module -> {wall_s, cpu_s, exit, tests: [{node, cpu_s, wall_s, outcome, lines: {precision: {file:
+    [line, ...]}}}, ...]}: each module of the pool run once unmutated on the instrumented build,
+    the counters written and zeroed after every test (scripts/mutate_gcov_plugin.py)."""
     cache = map_cache_path(ws.root, repo, pool)
     out: dict[str, dict] = {}
     if cache.is_file():      # written after every module: a stopped map run continues
-        out = json.loads(cache.read_text())["tests"]
-        log(f"mutate: firmware coverage map from {cache.relative_to(repo)}: {len(out)} of {len(pool)} modules")
+        out = json.loads(cache.read_text())["modules"]
+        log(f"mutate: per-test firmware map from {cache.relative_to(repo)}: {len(out)} of {len(pool)} modules")
     missing = [t for t in pool if not (ws.root / t).is_file()]
     if missing:     # the copy holds the tracked files only
         raise SystemExit(f"mutate: --firmware-pool: {missing[0]} is not a tracked test module of the tree")
     todo = [t for t in pool if t not in out]
     if not todo:
         return out
-    cache_dir = Path(ws.env["TPMGEN_CACHE_DIR"])
-    objdirs, placed = _build_instrumented(ws.root, cache_dir)
+    built, placed = _build_instrumented(ws.root, Path(ws.env["TPMGEN_CACHE_DIR"]))
     cache.parent.mkdir(parents=True, exist_ok=True)
+    jsonl = ws.root / ".fwcov" / "tests.jsonl"
+    env = dict(ws.env, TPMGEN_GCOV_OUT=str(jsonl),
+               TPMGEN_GCOV_LIBS=os.pathsep.join(f"{p}={lib}={objdir}" for p, (lib, objdir) in built.items()),
+               PYTHONPATH=os.pathsep.join((ws.env["PYTHONPATH"], str(PLUGIN.parent))))
     try:
         for test in todo:
-            for objdir in objdirs.values():
+            for _, objdir in built.values():
                 for gcda in objdir.glob("*.gcda"):
                     gcda.unlink()
+            jsonl.write_text("")
             before = resource.getrusage(resource.RUSAGE_CHILDREN)
             t0 = time.time()
             try:
-                proc = ws.python("-m", "pytest", "-q", "-p", "no:cacheprovider", "-p", "no:randomly", "-rfE", test,
-                                 *[a for d in deselect for a in ("--deselect", d)], timeout=timeout_s)
+                proc = subprocess.run(
+                    [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-p", "no:randomly",
+                     "-p", "mutate_gcov_plugin", "-rfE", test, *[a for d in deselect for a in ("--deselect", d)]],
+                    cwd=ws.root, env=env, capture_output=True, text=True, timeout=timeout_s)
                 rc, text = proc.returncode, (proc.stdout or "") + (proc.stderr or "")
             except subprocess.TimeoutExpired:
                 rc, text = -1, ""
             after = resource.getrusage(resource.RUSAGE_CHILDREN)
             cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
-            lines = {p: _executed_lines(d) for p, d in objdirs.items()}
+            tests = [json.loads(ln) for ln in jsonl.read_text().splitlines() if ln.endswith("}")]
+            failed = set(_failed_nodes(text)) | {t["node"] for t in tests if t["outcome"] == "failed"}
+            for t in tests:
+                if t["node"] in failed:
+                    t["outcome"] = "failed"
             out[test] = {"wall_s": round(time.time() - t0, 1), "cpu_s": round(cpu, 1), "exit": rc,
-                         "failed": _failed_nodes(text), "lines": lines}
-            log(f"mutate: firmware baseline {test}: exit {rc}, {out[test]['cpu_s']} s CPU, {out[test]['wall_s']} s wall, "
-                f"{sum(len(v) for p in lines.values() for v in p.values())} lines, failed {out[test]['failed'][:3]}")
-            cache.write_text(json.dumps({"pool": list(pool), "tests": out}))
+                         "failed": sorted(failed), "tests": tests}
+            nlines = sum(len(v) for t in tests for p in t["lines"].values() for v in p.values())
+            log(f"mutate: per-test firmware map {test}: exit {rc}, {len(tests)} tests, {out[test]['cpu_s']} s CPU, "
+                f"{out[test]['wall_s']} s wall, {nlines} test-lines, failed {sorted(failed)[:3]}")
+            cache.write_text(json.dumps({"pool": list(pool), "modules": out}))
     finally:
         for dest in placed:
             shutil.rmtree(dest, ignore_errors=True)
     return out
+
+
+def module_map(tests_map: dict) -> dict:
+    """The per-module map of a per-test one (module -> {cpu_s, exit, failed, lines}: the union
+    of its tests' lines), for select(): what a mutant ran before the per-test selection."""
+    out = {}
+    for module, entry in tests_map.items():
+        lines: dict[str, dict[str, set[int]]] = {p: {} for p in PRECISIONS}
+        for t in entry["tests"]:
+            for p, files in t["lines"].items():
+                for name, ls in files.items():
+                    lines[p].setdefault(name, set()).update(ls)
+        # a module stopped by its timeout (exit -1) is not selected, as before the per-test map
+        out[module] = {"cpu_s": entry["cpu_s"], "exit": entry["exit"], "failed": entry["failed"],
+                       "lines": {p: {n: sorted(v) for n, v in files.items()} for p, files in lines.items()}}
+    return out
+
+
+def coverage_map(ws, repo: Path, deselect=(), timeout_s: float = 1800.0, log=print, pool=FIRMWARE_POOL) -> dict:
+    """module -> {cpu_s, exit, failed, lines: {precision: {file: [line, ...]}}}, from the per-test map."""
+    return module_map(per_test_map(ws, repo, deselect, timeout_s, log, pool))
 
 
 def changed_lines(committed: Path, mutated: Path) -> dict[tuple[str, str], set[int]]:
@@ -198,3 +239,31 @@ def select(fwmap: dict, changed: dict[tuple[str, str], set[int]]) -> tuple[list[
         direct = [t for t, e in usable.items() if any(hits(e, p, n) for (p, n) in changed)]
         how = "no changed line is executed: the modules that execute the changed files"
     return sorted(direct, key=lambda t: fwmap[t]["cpu_s"]), how
+
+
+def select_tests(tests_map: dict, changed: dict[tuple[str, str], set[int]]) -> tuple[list[str], str]:
+    """The tests (node ids) that executed a changed line; else (no changed line is executed)
+    those that executed a line of a changed file (any file for a header). A test that failed
+    unmutated is left out. Ordered by module, the modules by the CPU of their selected tests,
+    the tests of a module by their own CPU: fastest first, each module's fixtures set up once."""
+    def hits(t, precision, name, lines=None):
+        executed = t["lines"].get(precision, {})
+        if name.endswith(".h") and lines is None:
+            return any(executed.values())
+        got = executed.get(name, ())
+        return bool(got) if lines is None else bool(lines.intersection(got))
+
+    def chosen(test_hits):
+        by_module = {}
+        for module, entry in tests_map.items():
+            picked = [t for t in entry["tests"] if t["outcome"] == "passed" and test_hits(t)]
+            if picked:
+                by_module[module] = sorted(picked, key=lambda t: t["cpu_s"])
+        order = sorted(by_module, key=lambda m: sum(t["cpu_s"] for t in by_module[m]))
+        return [t["node"] for m in order for t in by_module[m]]
+
+    direct = chosen(lambda t: any(hits(t, p, n, ls) for (p, n), ls in changed.items()))
+    if direct:
+        return direct, "executed a changed line"
+    return chosen(lambda t: any(hits(t, p, n) for (p, n) in changed)), \
+        "no changed line is executed: the tests that execute the changed files"

@@ -629,6 +629,9 @@ def run_python_mutants(ws: Workspace, mutants: list[Mutant], args, started: floa
                     print(f"mutate: baseline of the independent tests: {r}"[:400], flush=True)
                     if r["exit"] != 0 and "control" not in r:
                         raise SystemExit(f"mutate: the independent tests fail unmutated: {r['failed'][:5]}")
+                    if r.get("test_exit") not in (None, 0, 1):
+                        print(f"mutate: WARNING: pool module {r.get('coverage')} ended with pytest exit "
+                              f"{r['test_exit']} (not a test result): no mutant will run it", flush=True)
                     continue
                 m = by_id[r["id"]]
                 r = {"id": m.id, "kind": m.kind, "old": m.old, "new": m.new, "status": r["status"], "by": r["by"],

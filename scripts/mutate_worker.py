@@ -325,7 +325,9 @@ def select_by_coverage(cmap: dict, rel: str, span) -> list[str]:
 
 
 def _pytest_args(paths, deselect):
-    args = ["-x", "-q", "-p", "no:cacheprovider", "-p", "no:randomly", "-p", "no:xdist", "--no-header", *paths]
+    # xdist stays loaded (no -n: it does nothing): the root conftest marks tests with
+    # xdist_group, which --strict-markers refuses without the plugin (pytest's exit 3)
+    args = ["-x", "-q", "-p", "no:cacheprovider", "-p", "no:randomly", "--no-header", *paths]
     for d in deselect:
         args += ["--deselect", d]
     return args

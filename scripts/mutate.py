@@ -414,6 +414,7 @@ class Workspace:
         self._spec_cache.parent.mkdir(parents=True, exist_ok=True)
         self.firmware_map = None      # scripts/mutate_firmware.py's per-test gcov map, for template mutants
         self.firmware_granularity = "test"      # select tests ("test") or whole modules ("module")
+        self.firmware_tests = ()      # --firmware-tests: these modules for every template mutant, no map
         check = self.python("-c", "import tpmgen, tpmgen._templates as t; print(tpmgen.__file__); print(t.__file__)")
         if check.returncode != 0 or str(root) not in check.stdout.split("\n")[0] or str(root) not in check.stdout.split("\n")[1]:
             raise SystemExit(f"mutate: the copy does not import its own tpmgen: {check.stdout} {check.stderr}")
@@ -495,7 +496,7 @@ def _outcome(ws: Workspace, m: Mutant) -> tuple[str, str]:
     if _tree_digest(ws.root / "generated_c") == _committed_digest():
         return "survived", "not rendered: the default rig's generated C is unchanged"
     if ws.firmware_map is None:
-        proc = ws.pytest(FIRMWARE_TESTS, FIRMWARE_DESELECT)
+        proc = ws.pytest(ws.firmware_tests or FIRMWARE_TESTS, FIRMWARE_DESELECT)
         if proc.returncode != 0:
             return ("broken" if "compiling" in (proc.stdout or "") and "failed" in (proc.stdout or "") else "killed"), \
                 _tail(proc)
@@ -765,6 +766,9 @@ def main(argv=None) -> int:
     ap.add_argument("--firmware-pool", action="append", default=[], metavar="PATH",
                     help="--select coverage, template mutants: the firmware test modules of the gcov map (repeatable; "
                          "default scripts/mutate_firmware.py's FIRMWARE_POOL)")
+    ap.add_argument("--firmware-tests", action="append", default=[], metavar="PATH",
+                    help="template mutants: run these firmware test modules on every mutant, in this order (no gcov "
+                         "map; for tests that build rigs of their own, which the default library's map cannot see)")
     ap.add_argument("--firmware-map-timeout-s", type=float, default=1800.0,
                     help="wall-time bound of one module's run for the per-test gcov map (the tests it finished are kept)")
     ap.add_argument("--firmware-select", choices=("test", "module"), default="test",
@@ -840,7 +844,8 @@ def main(argv=None) -> int:
 
         if python_mutants_:
             run_python_mutants(ws, python_mutants_, args, started, record)
-        if template_mutants_ and args.select == "coverage":
+        ws.firmware_tests = tuple(args.firmware_tests)
+        if template_mutants_ and args.select == "coverage" and not args.firmware_tests:
             sys.path.insert(0, str(REPO / "scripts"))
             import mutate_firmware as mf
             ws.firmware_map = mf.per_test_map(ws, REPO, FIRMWARE_DESELECT, timeout_s=args.firmware_map_timeout_s,

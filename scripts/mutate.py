@@ -468,6 +468,8 @@ def run_mutant(ws: Workspace, m: Mutant) -> dict:
     path = ws.root / m.path
     original = path.read_text()
     t0 = time.time()
+    import resource
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     try:
         path.write_text(m.apply(original))
         status, by = _outcome(ws, m)
@@ -480,8 +482,10 @@ def run_mutant(ws: Workspace, m: Mutant) -> dict:
         if _tree_digest(gen_dir) != _tree_digest(committed):
             shutil.rmtree(gen_dir)
             shutil.copytree(committed, gen_dir)
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)     # rendering, builds and tests: the child processes
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     return {"id": m.id, "kind": m.kind, "old": m.old, "new": m.new, "status": status, "by": by,
-            "seconds": round(time.time() - t0, 1)}
+            "seconds": round(time.time() - t0, 1), "cpu_s": round(cpu, 1)}
 
 
 def _outcome(ws: Workspace, m: Mutant) -> tuple[str, str]:

@@ -33,7 +33,7 @@ from tpmgen.reference.kinematics import kinematics  # noqa: E402
 
 # (name, platform_radius_m, joint_offset_m, home z): the stroke, link length and angles stay the default rig's
 GEOMETRIES = (("default (c = +0.20 m)", None, None, None), ("c = 0", "0.10", "0.10", "-0.70"),
-              ("c = -0.20 m", "0.30", "0.10", "-0.70"), ("c = -0.30 m", "0.60", "0.30", "-0.70"))
+              ("c = -0.20 m", "0.30", "0.10", "-0.70"), ("c = -0.30 m", "0.60", "0.30", "-0.73"))
 
 
 def rig_for(radius, offset, home_z):

@@ -412,7 +412,9 @@ class Workspace:
             package.update((REPO / rel).read_bytes())
         self._spec_cache = REPO / "build" / "mutation" / f"spec-{package.hexdigest()[:16]}.pickle"
         self._spec_cache.parent.mkdir(parents=True, exist_ok=True)
-        self.firmware_map = None      # scripts/mutate_firmware.py's gcov map, for template mutants
+        self.firmware_map = None      # scripts/mutate_firmware.py's per-test gcov map, for template mutants
+        self.firmware_granularity = "test"      # select tests ("test") or whole modules ("module")
+        self.firmware_tests = ()      # --firmware-tests: these modules for every template mutant, no map
         check = self.python("-c", "import tpmgen, tpmgen._templates as t; print(tpmgen.__file__); print(t.__file__)")
         if check.returncode != 0 or str(root) not in check.stdout.split("\n")[0] or str(root) not in check.stdout.split("\n")[1]:
             raise SystemExit(f"mutate: the copy does not import its own tpmgen: {check.stdout} {check.stderr}")
@@ -466,6 +468,8 @@ def run_mutant(ws: Workspace, m: Mutant) -> dict:
     path = ws.root / m.path
     original = path.read_text()
     t0 = time.time()
+    import resource
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     try:
         path.write_text(m.apply(original))
         status, by = _outcome(ws, m)
@@ -478,8 +482,10 @@ def run_mutant(ws: Workspace, m: Mutant) -> dict:
         if _tree_digest(gen_dir) != _tree_digest(committed):
             shutil.rmtree(gen_dir)
             shutil.copytree(committed, gen_dir)
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)     # rendering, builds and tests: the child processes
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     return {"id": m.id, "kind": m.kind, "old": m.old, "new": m.new, "status": status, "by": by,
-            "seconds": round(time.time() - t0, 1)}
+            "seconds": round(time.time() - t0, 1), "cpu_s": round(cpu, 1)}
 
 
 def _outcome(ws: Workspace, m: Mutant) -> tuple[str, str]:
@@ -494,27 +500,37 @@ def _outcome(ws: Workspace, m: Mutant) -> tuple[str, str]:
     if _tree_digest(ws.root / "generated_c") == _committed_digest():
         return "survived", "not rendered: the default rig's generated C is unchanged"
     if ws.firmware_map is None:
-        proc = ws.pytest(FIRMWARE_TESTS, FIRMWARE_DESELECT)
+        proc = ws.pytest(ws.firmware_tests or FIRMWARE_TESTS, FIRMWARE_DESELECT)
         if proc.returncode != 0:
             return ("broken" if "compiling" in (proc.stdout or "") and "failed" in (proc.stdout or "") else "killed"), \
                 _tail(proc)
         return "survived", ""
     import mutate_firmware as mf
     changed = mf.changed_lines(REPO / "generated_c", ws.root / "generated_c")
-    tests, how = mf.select(ws.firmware_map, changed)
+    if ws.firmware_granularity == "test":
+        # the tests that executed a changed line, by node id (those failing unmutated left out)
+        tests, how = mf.select_tests(ws.firmware_map, changed)
+        modules = sorted({t.split("::")[0] for t in tests})
+        deselect = FIRMWARE_DESELECT
+        what = f"{len(tests)} firmware tests of {len(modules)} modules"
+    else:
+        modules_map = mf.module_map(ws.firmware_map)
+        tests, how = mf.select(modules_map, changed)
+        modules = tests
+        deselect = (*FIRMWARE_DESELECT, *[n for t in tests for n in modules_map[t]["failed"]])
+        what = f"{len(tests)} firmware modules"
     if not tests:
         return "survived", "no firmware test of the pool executes the changed files"
-    # One pytest run of the selected modules in their order (fastest first), -x: the first
+    # One pytest run of the selected tests in their order (fastest first), -x: the first
     # failure decides, as one run per module did, without an interpreter, its imports and the
     # firmware's binding per module.
-    deselect = (*FIRMWARE_DESELECT, *[n for t in tests for n in ws.firmware_map[t]["failed"]])
-    proc = ws.pytest(tests, deselect, timeout=ws.timeout_s * len(tests))
+    proc = ws.pytest(tests, deselect, timeout=ws.timeout_s * len(modules))
     out = (proc.stdout or "") + (proc.stderr or "")
     if proc.returncode != 0:
         if "ToolchainError" in out or ("compiling " in out and " failed" in out):
             return "broken", "the generated C does not compile: " + _tail(proc, 3)
         return "killed", _tail(proc)
-    return "survived", f"{len(tests)} firmware modules ({how}): " + " ".join(Path(t).name for t in tests)
+    return "survived", f"{what} ({how}): " + " ".join(Path(t).name for t in modules)
 
 
 # The Python-only tests of a module's own feature, run after ORACLE_TESTS on its mutants.
@@ -618,6 +634,9 @@ def run_python_mutants(ws: Workspace, mutants: list[Mutant], args, started: floa
                     print(f"mutate: baseline of the independent tests: {r}"[:400], flush=True)
                     if r["exit"] != 0 and "control" not in r:
                         raise SystemExit(f"mutate: the independent tests fail unmutated: {r['failed'][:5]}")
+                    if r.get("test_exit") not in (None, 0, 1):
+                        print(f"mutate: WARNING: pool module {r.get('coverage')} ended with pytest exit "
+                              f"{r['test_exit']} (not a test result): no mutant will run it", flush=True)
                     continue
                 m = by_id[r["id"]]
                 r = {"id": m.id, "kind": m.kind, "old": m.old, "new": m.new, "status": r["status"], "by": r["by"],
@@ -751,6 +770,14 @@ def main(argv=None) -> int:
     ap.add_argument("--firmware-pool", action="append", default=[], metavar="PATH",
                     help="--select coverage, template mutants: the firmware test modules of the gcov map (repeatable; "
                          "default scripts/mutate_firmware.py's FIRMWARE_POOL)")
+    ap.add_argument("--firmware-tests", action="append", default=[], metavar="PATH",
+                    help="template mutants: run these firmware test modules on every mutant, in this order (no gcov "
+                         "map; for tests that build rigs of their own, which the default library's map cannot see)")
+    ap.add_argument("--firmware-map-timeout-s", type=float, default=1800.0,
+                    help="wall-time bound of one module's run for the per-test gcov map (the tests it finished are kept)")
+    ap.add_argument("--firmware-select", choices=("test", "module"), default="test",
+                    help="--select coverage, template mutants: run the tests (default) or the whole modules of the "
+                         "per-test gcov map that executed a changed line")
     ap.add_argument("--tests", action="append", default=[], metavar="PATH",
                     help="run these tests on every Python mutant, in this order (no baseline, no line map)")
     ap.add_argument("--stratify", action="append", default=[], metavar="PACKAGE:N",
@@ -821,12 +848,14 @@ def main(argv=None) -> int:
 
         if python_mutants_:
             run_python_mutants(ws, python_mutants_, args, started, record)
-        if template_mutants_ and args.select == "coverage":
+        ws.firmware_tests = tuple(args.firmware_tests)
+        if template_mutants_ and args.select == "coverage" and not args.firmware_tests:
             sys.path.insert(0, str(REPO / "scripts"))
             import mutate_firmware as mf
-            ws.firmware_map = mf.coverage_map(ws, REPO, FIRMWARE_DESELECT, timeout_s=max(args.timeout_s, 1800.0),
+            ws.firmware_map = mf.per_test_map(ws, REPO, FIRMWARE_DESELECT, timeout_s=args.firmware_map_timeout_s,
                                               log=lambda msg: print(msg, flush=True),
                                               pool=tuple(args.firmware_pool) or mf.FIRMWARE_POOL)
+            ws.firmware_granularity = args.firmware_select
         for m in template_mutants_:
             if args.budget_s and time.time() - started > args.budget_s:
                 print(f"mutate: budget of {args.budget_s:.0f} s spent after {counter[0]} of {len(mutants)} mutants",

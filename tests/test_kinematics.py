@@ -237,7 +237,8 @@ def test_home_pistons(rig, kin):
     assert 0.0 < q[0] < rig.geometry.stroke_m
 
 
-@pytest.mark.oracle("eq 9", "b:ik_rates_expr_1", "b:ik_rates_expr_2", "b:ik_rates_expr_3", by="finite differences")
+@pytest.mark.oracle("eq 9", "b:ik_root_expr", "b:ik_rates_expr_1", "b:ik_rates_expr_2", "b:ik_rates_expr_3",
+                    by="finite differences")
 def test_inverse_rates_match_finite_differences(rig):
     """x1', x1'', x1''' from sk.inverse_rates along a smooth path, vs central differences."""
     values = {k: sp.Float(v) for k, v in sk.constants(rig).items()}
@@ -245,6 +246,13 @@ def test_inverse_rates_match_finite_differences(rig):
     (xd, yd, zd) = sk.pose_rates
     args = (*sk.POSE, *xd, *yd, *zd)
     fns = {i: sp.lambdify(args, [e.xreplace(values) for e in rates[i]], "numpy") for i in (1,)}  # 120 deg
+    # The firmware's form (tpm_ik_rates passes r = sqrt(U^2 - V) in): the same rates, with r
+    # from the pose, for every actuator.
+    ik = sk.inverse()
+    from_root = sk.inverse_rates_from_root()
+    root_fns = {i: sp.lambdify(args, [ik.x1[i].xreplace(values)] + [
+        e.xreplace({sk.ROOTS[i]: sp.sqrt(ik.discriminant[i])}).xreplace(values) for e in from_root[i]], "numpy")
+        for i in range(3)}
 
     def path(t, k=0):
         w = np.array([1.3, 0.9, 2.1])
@@ -255,7 +263,7 @@ def test_inverse_rates_match_finite_differences(rig):
     t, h = 0.7, 1e-4
     vals = np.concatenate([path(t, 0), *[[path(t, k)[i] for k in (1, 2, 3)] for i in range(3)]])
     kin = kinematics(rig)
-    for i, f in fns.items():
+    for i, f in [*fns.items(), *root_fns.items()]:
         x1, v, a, j = f(*vals)
         q = [kin.ik(path(t + m * h))[i] for m in (-2, -1, 0, 1, 2)]
         assert x1 == pytest.approx(q[2], abs=1e-14)

@@ -8,8 +8,8 @@ then also start and end each segment at rest with zero acceleration, as section 
 paper asks of "each RPA". Jerk is not continuous at the segment joints.
 
 Joint references come from the symbolic layer's differentiated inverse kinematics
-(``tpmgen.symbolic.kinematics.inverse_rates``) with the rig's constants, as the firmware's
-tpm_ik_rates blocks (``tpmgen.model.formulas.kinematics_blocks``) evaluated with the
+(``tpmgen.symbolic.kinematics.inverse_rates_from_root``) with the rig's constants, as the firmware's
+tpm_ik_rates with its checks and blocks (``tpmgen.reference.ik_rates``) evaluated with the
 printed C's operations (``tpmgen.model.numeric.block_function``): the double firmware's
 values to the last bit.
 
@@ -351,44 +351,16 @@ def _duration(value, file: str, key: str) -> float:
 # --------------------------------------------------------------------------- joint rates
 
 
-# The rate functions of a rig's kinematics, by the actuator angles and sk.constants: the
-# tuning and the robustness sweeps evaluate many rigs that differ only in the plant.
-_RATES_CACHE_SIZE = 8
-_rates_cache: dict[tuple, tuple] = {}
-
-
-def _rates_functions(rig) -> tuple:
-    """tpm_ik_rates' blocks (tpmgen.model.formulas.kinematics_blocks, ik_rates_expr_1
-    to _3, one per actuator: U^2 - V, then x1 and its first three rates), each evaluated with
-    the printed C's operations and common subexpressions (numeric.block_function): the
-    double firmware's values to the last bit."""
-    consts = sk.constants(rig)
-    key = (tuple(float(a) for a in rig.geometry.actuator_angles_deg),
-           tuple(float(consts[s]) for s in sorted(consts, key=str)))
-    fns = _rates_cache.get(key)
-    if fns is None:
-        from tpmgen.model.formulas import kinematics_blocks
-
-        blocks = {b.name: b for b in kinematics_blocks(rig)}
-        fns = tuple(numeric.block_function(blocks[f"ik_rates_expr_{i}"]) for i in (1, 2, 3))
-        if len(_rates_cache) >= _RATES_CACHE_SIZE:
-            _rates_cache.pop(next(iter(_rates_cache)))
-        _rates_cache[key] = fns
-    return fns
-
-
 def _joint_rates(rig):
-    fns = _rates_functions(rig)
+    """tpm_ik_rates of the rig, vectorised (tpmgen.reference.ik_rates): per pose x1 and its first
+    three rates per actuator, the double firmware's values to the last bit; NaN where the
+    firmware refuses the pose for its reach, its rates or the margin to the workspace's edge."""
+    from tpmgen.reference.ik_rates import ik_rates
+
+    fn = ik_rates(rig)
 
     def evaluate(p, v, a, j):
-        # The blocks' inputs in tpm_ik_rates' order: p, v, a, j (x, y, z each).
-        cols = [p[..., i] for i in range(3)] + [v[..., i] for i in range(3)] + \
-               [a[..., i] for i in range(3)] + [j[..., i] for i in range(3)]
-        shape = p.shape[:-1]
-        with np.errstate(invalid="ignore"):     # an unreachable pose: sqrt, pow of < 0
-            outs = [o for fn in fns for o in fn(*cols)[1:]]     # per actuator x1, x1', x1'', x1'''
-        arr = np.stack([np.broadcast_to(np.asarray(o, dtype=float), shape) for o in outs], axis=-1)
-        return arr.reshape(shape + (3, 4))
+        return fn.evaluate(p, v, a, j)[1]
 
     return evaluate
 

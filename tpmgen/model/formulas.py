@@ -21,21 +21,29 @@ from tpmgen.symbolic import twin as tw
 
 
 def kinematics_blocks(rig) -> list[Block]:
-    g = rig.geometry
     consts = sk.constants(rig)
-    ik = sk.inverse(g.actuator_angles_deg)
     ik_block, fk_block = position_kinematics_blocks(rig)
     out = [ik_block]
-    rates = sk.inverse_rates(g.actuator_angles_deg)
-    # Inputs ordered p, v, a, j (x, y, z each).
+    # tpm_ik_rates: the pose's U^2 - V and x1 from ik_expr; once each U^2 - V has passed its
+    # margin (ik_rates_disc_min_m2), its root r, and the rates as functions of r, so that
+    # every power of 1/r is bounded where it is evaluated (docs/proof.md).
+    discs = sp.symbols("disc_1 disc_2 disc_3", positive=True)
+    out.append(Block("ik_root_expr", "eq 9", "r_i = sqrt(U_i^2 - V_i), each U_i^2 - V_i past its margin",
+                     discs, tuple(sp.sqrt(d) for d in discs)))
+    rates = sk.inverse_rates_from_root(rig.geometry.actuator_angles_deg)
+    # Inputs ordered p, v, a, j (x, y, z each), then the actuator's root.
     ordered = (*sk.POSE, *(sk.pose_rates[c][0] for c in range(3)), *(sk.pose_rates[c][1] for c in range(3)),
                *(sk.pose_rates[c][2] for c in range(3)))
     # One block per actuator: the three share few subexpressions, and separate blocks keep
     # the temporaries (and the stack frame) of one actuator at a time.
+    # Each takes only the inputs its rates use (actuator 1's, on the x axis, not x_p), in that
+    # order; the template passes each by its name.
     for i, per_actuator in enumerate(rates):
-        exprs = (ik.discriminant[i].subs(consts), *(e.subs(consts) for e in per_actuator))
+        exprs = tuple(e.subs(consts) for e in per_actuator)
+        used = set().union(*(e.free_symbols for e in exprs))
         out.append(Block(f"ik_rates_expr_{i + 1}", "eq 9 and its time derivatives",
-                         f"actuator {i + 1}: U^2 - V, then x1 and its first three rates", ordered, exprs,
+                         f"actuator {i + 1}: the first three rates of x1, from the pose, its rates and "
+                         "r = sqrt(U^2 - V)", tuple(s for s in (*ordered, sk.ROOTS[i]) if s in used), exprs,
                          inline=False))
     out.append(fk_block)
     return out
@@ -390,6 +398,32 @@ def reach_bound_m(rig) -> float:
     return 2.0 * (g.joint_offset_m + g.stroke_m + g.link_length_m + g.platform_radius_m)
 
 
+# tpm_ik_rates' input bounds (tpmgen.reference.ik_rates, templates/tpm_kinematics.c.j2): the
+# rates of a quintic segment peak at 15/8 d/T, 10/sqrt(3) d/T^2 and 60 d/T^3 (d the displacement,
+# T the duration); the motion queue's segments have |d| <= 2 TPM_REACH_M per coordinate and
+# T >= one control period, and its planned stop's quartic stays within IK_RATES_SPARE times
+# those (its jerk peaks below 91 d/T^3 at one period). Rates beyond them are refused
+# (TPM_E_RANGE) before any product of them is formed.
+IK_RATES_SPARE = 4.0
+QUINTIC_PEAKS = (15.0 / 8.0, 10.0 / 3.0 ** 0.5, 60.0)
+# The margin on r = sqrt(U^2 - V) below which a pose counts as the workspace's edge
+# (TPM_E_UNREACHABLE): the rates divide by up to r^5; at r = 1 mm a joint rate is about 1000
+# times the Cartesian rate times the lever, far beyond the supervisor's reference limits.
+IK_RATES_ROOT_MIN_M = 1e-3
+
+
+def ik_rates_bounds(rig) -> tuple[float, float, float]:
+    """The largest |v|, |a|, |j| per coordinate (m/s, m/s^2, m/s^3) tpm_ik_rates accepts."""
+    d = 2.0 * reach_bound_m(rig)
+    T = rig.control_period_s
+    return tuple(IK_RATES_SPARE * c * d / T**k for k, c in enumerate(QUINTIC_PEAKS, 1))
+
+
+def ik_rates_disc_min_m2() -> float:
+    """The smallest U^2 - V tpm_ik_rates accepts: IK_RATES_ROOT_MIN_M squared."""
+    return IK_RATES_ROOT_MIN_M ** 2
+
+
 def consequent_bound() -> float:
     """The largest |consequent end point| of a rule: the controller projects every consequent
     onto [-alpha_max, alpha_max], and alpha_max is at most the upper end of its range in the
@@ -427,6 +461,12 @@ def constants_for_header(rig, precision: str = "double") -> list[tuple[str, floa
         ("TPM_STROKE_M", rig.geometry.stroke_m, "m", "usable stroke of each actuator"),
         ("TPM_REACH_M", reach_bound_m(rig), "m", "no reachable pose has a coordinate beyond this "
          "(twice D + l + R1 + R2): tpm_ik rejects one before its arithmetic"),
+        *((f"TPM_IK_RATES_{name}_MAX", value, unit, f"largest |{what}| per coordinate tpm_ik_rates accepts "
+           "(tpmgen.model.formulas.ik_rates_bounds)")
+          for name, what, unit, value in zip(("V", "A", "J"), ("velocity", "acceleration", "jerk"),
+                                             ("m/s", "m/s^2", "m/s^3"), ik_rates_bounds(rig))),
+        ("TPM_IK_RATES_DISC_MIN", ik_rates_disc_min_m2(), "m^2", "smallest U^2 - V tpm_ik_rates accepts: "
+         "nearer the workspace's edge its rates grow without bound"),
         ("TPM_CONSEQUENT_MAX", consequent_bound(), "1", "largest |consequent| tpm_it2_reduce accepts: the "
          "upper end of the gains table's range of alpha_max, the controller's projection bound"),
         ("TPM_KM_DEN_MIN", km_den_min(rig.controller.ait2fc.rules), "1", "Karnik-Mendel denominator "

@@ -154,3 +154,27 @@ def inverse_rates(angles_deg=STANDARD_ANGLES_DEG) -> list[tuple[sp.Expr, sp.Expr
         j = _total_derivative(a)
         out.append((x1, v, a, j))
     return out
+
+
+# r_i = sqrt(U_i^2 - V_i) (eq 9's root) as a symbol of its own: tpm_ik_rates computes it once,
+# after checking U_i^2 - V_i against a margin, and its rates take it as an input, so that every
+# power of 1/r in them is bounded where it is evaluated (docs/proof.md).
+ROOTS = sp.symbols("r_1 r_2 r_3", positive=True)
+
+
+def inverse_rates_from_root(angles_deg=STANDARD_ANGLES_DEG) -> list[tuple[sp.Expr, sp.Expr, sp.Expr]]:
+    """Per actuator: (x1', x1'', x1''') as functions of the pose, its first three derivatives and
+    r_i = sqrt(U_i^2 - V_i) (ROOTS): eq 9, x1 = U + r - D_offset, differentiated with
+    dr/dt = (U^2 - V)' / (2 r). The same functions as inverse_rates' wherever U^2 - V > 0."""
+    ik = inverse(angles_deg)
+    out = []
+    for u_i, disc, r in zip(ik.U, ik.discriminant, ROOTS):
+        disc_rate = _total_derivative(disc)
+
+        def rate(expr, r=r, disc_rate=disc_rate):
+            return _total_derivative(expr) + sp.diff(expr, r) * disc_rate / (2 * r)
+
+        v = rate(u_i + r)
+        a = rate(v)
+        out.append((v, a, rate(a)))
+    return out

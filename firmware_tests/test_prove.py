@@ -89,9 +89,9 @@ def test_eva_finds_an_alarm_in_a_broken_copy(tmp_path):
 @NEED_FRAMA_C
 @pytest.mark.parametrize("precision", ["double", "float"])
 def test_the_proven_entry_points_have_no_alarm(precision):
-    """The entry points docs/proof.md lists as proven (IK, FK, the motion queue's init, u_fs, the
-    flow function, the default gains), all in one analysis per precision: no alarm at all,
-    neither accepted nor open ones."""
+    """The entry points docs/proof.md lists as proven (IK, the IK rates, FK, the motion queue's
+    init, u_fs, the flow function, the default gains...), all in one analysis per precision: no
+    alarm at all, neither accepted nor open ones."""
     result = prove.run_together(GENERATED, precision, prove.SUITE_PROVEN_ENTRIES)
     assert result.alarms == (), "\n".join(a.row() for a in result.alarms)
 

@@ -401,9 +401,11 @@ def reach_bound_m(rig) -> float:
 # tpm_ik_rates' input bounds (tpmgen.reference.ik_rates, templates/tpm_kinematics.c.j2): the
 # rates of a quintic segment peak at 15/8 d/T, 10/sqrt(3) d/T^2 and 60 d/T^3 (d the displacement,
 # T the duration); the motion queue's segments have |d| <= 2 TPM_REACH_M per coordinate and
-# T >= one control period, and its planned stop's quartic stays within IK_RATES_SPARE times
-# those (its jerk peaks below 91 d/T^3 at one period). Rates beyond them are refused
-# (TPM_E_RANGE) before any product of them is formed.
+# T >= one control period, so none asks for rates beyond these peaks, and IK_RATES_SPARE
+# leaves room above them. Rates beyond the bounds are refused (TPM_E_RANGE) before any product
+# of them is formed; a planned stop whose quartic asks for more is refused like any other
+# input, and the planner (the firmware's and its Python model, tpmgen.protocol) tries a longer
+# stop.
 IK_RATES_SPARE = 4.0
 QUINTIC_PEAKS = (15.0 / 8.0, 10.0 / 3.0 ** 0.5, 60.0)
 # The margin on r = sqrt(U^2 - V) below which a pose counts as the workspace's edge

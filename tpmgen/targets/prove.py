@@ -92,7 +92,7 @@ ALL_ENTRY = "tpm_proof_all"      # every entry point in one analysis (the histor
 # Entry points proven free of alarms in double and float (docs/proof.md, "Status"): the test
 # suite analyses them together, once per precision (firmware_tests/test_prove.py), so that a
 # change that adds an alarm to one of them fails there as well as in `make prove`.
-PROVEN_ENTRIES = ("tpm_proof_ik", "tpm_proof_fk", "tpm_proof_motion_init", "tpm_proof_stfsmc_ufs",
+PROVEN_ENTRIES = ("tpm_proof_ik", "tpm_proof_ik_rates", "tpm_proof_fk", "tpm_proof_motion_init", "tpm_proof_stfsmc_ufs",
                   "tpm_proof_flow_function", "tpm_proof_gains_default", "tpm_proof_rpa_deriv", "tpm_proof_rpa_FG",
                   "tpm_proof_it2_reduce", "tpm_proof_segment_eval", "tpm_proof_command_decode")
 # The decoder's entry point is proven by Eva and then WP in one session (about 45 s of CPU per

@@ -249,6 +249,8 @@ static tpm_status tpm_proof_prepare_motion(void)
             uint8_t *msg = malloc(n);
             Frama_C_make_unknown((char *)msg, n);
             (void)tpm_motion_submit(state, msg, n);
+            /*@ merge n; */
+            n = 0u;
         } break;
         case 1: {
             tpm_real cart[4][3];

@@ -122,8 +122,15 @@ def _mutators(st_name: str, functions) -> list[abi.Function]:
 
 
 def _call_block(fn: abi.Function, state: str | None, result: str) -> list[str]:
+    """One call of fn with any inputs, in a history's loop: a length split on for the call
+    (each message length its own state through the decoder) is merged after it, so that the
+    history's later calls and iterations are not analysed once per length (up to
+    TPM_PROOF_MESSAGE_BYTES + 1 times)."""
     decls, call = _declare_inputs(fn, state)
-    return ["{", *decls, f"{result}{fn.name}({', '.join(call)});", "}"]
+    # An annotation belongs to the statement after it: each merge is followed by one (an
+    # assignment: the parser drops a statement without effect).
+    merges = [line for n in sorted(_length_args(fn)) for line in (f"/*@ merge {n}; */", f"{n} = 0u;")]
+    return ["{", *decls, f"{result}{fn.name}({', '.join(call)});", *merges, "}"]
 
 
 def prepared_states(functions) -> list[dict]:

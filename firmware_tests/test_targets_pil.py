@@ -183,7 +183,7 @@ def test_emulated_closed_loop_of_the_smooth_law_matches_the_host_on_the_twin():
     state expf enters; the position moves by v h, far below its own ulp), the measurements and
     commands stay identical until the encoder rounds one piston's position to the other side
     of a count, and from there the two closed loops are different runs of the same law
-    (measured: velocity from period 72, one count at period 128)."""
+    (measured: a velocity 3 ulps apart at its first difference, within the bound below)."""
     import dataclasses
 
     from tpmgen import config
@@ -217,8 +217,18 @@ def test_emulated_closed_loop_of_the_smooth_law_matches_the_host_on_the_twin():
     assert k_state < k_meas <= k_volts, (k_state, k_meas, k_volts)
     diff = emulated["state"][k_state] != on_host["state"][k_state]
     assert np.all(np.nonzero(diff)[1] == 1), np.argwhere(diff)          # velocities alone
-    ulp = np.spacing(np.abs(on_host["state"][k_state][diff]).astype(np.float32))
-    assert np.all(np.abs(emulated["state"][k_state][diff] - on_host["state"][k_state][diff]) <= 2 * ulp)
+    # The bound of that first difference. The period starts from equal states, so only the
+    # Stribeck weights e = expf(-(v/v_s)^2) differ: each libm within an ulp of exp, so by two
+    # ulps of 1 (2^-22) at most. The force (F_S - F_C) e, F_S - F_C = (K_s - K_c) x the axis
+    # factor (the seal load cancels), reaches the accelerations through the coupled mass
+    # matrix (M >= m_slider I: |M^-1 dF| <= |dF|_2 / m_slider, three sliders) over the period
+    # T; each sub-step's velocity sum, rounded in both builds, adds at most an ulp of v.
+    pn = rig.pneumatics
+    d_force = (pn.static_friction_n - pn.coulomb_friction_n) * max(rig.friction.axis_factor) * 2.0**-22
+    ulp = np.spacing(np.abs(on_host["state"][k_state][diff]).astype(np.float32)).astype(float)
+    bound = rig.control_period_s * np.sqrt(3) * d_force / pn.moving_mass_kg + rig.sampling.plant_substeps * ulp
+    dv = np.abs(emulated["state"][k_state][diff] - on_host["state"][k_state][diff])
+    assert np.all(dv <= bound), (dv, bound)
     if k_meas < len(refs):
         delta = emulated["meas"][k_meas] - on_host["meas"][k_meas]
         count = rig.sensors.encoder_resolution_m

@@ -375,15 +375,19 @@ int32_t tpm__supervise_inputs(tpm_controller *ctrl, const tpm_real ref[TPM_N_ACT
     return fault;
 }
 
-int32_t tpm__supervise_state(tpm_controller *ctrl, const tpm_real volts[3])
+/* The output inside the valve's range, in a function of its own: WP proves its loop
+   invariant without the controller's state in its context (docs/proof.md, "Proven by WP"). */
+/* clang-format off */
+/*@ requires \valid_read(volts + (0 .. 2));
+    assigns \nothing;
+    ensures \result != 0 ==> \forall integer k; 0 <= k < TPM_N_ACTUATORS
+        ==> tpm_le((tpm_real)TPM_VOLTAGE_MIN_V, volts[k])
+            && tpm_le(volts[k], (tpm_real)TPM_VOLTAGE_MAX_V); */
+/* clang-format on */
+static int volts_in_range(const tpm_real volts[3])
 {
-    const tpm_gains *g = &ctrl->gains;
     int in_range = 1;
-    int ok = 1;
     int i;
-    int r;
-    /* The output inside the valve's range, in a loop and a verdict of their own: WP proves
-       its invariant without the other checks' paths (docs/proof.md, "Proven by WP"). */
     /* clang-format off */
     /*@ loop invariant 0 <= i <= TPM_N_ACTUATORS;
         loop invariant in_range != 0 ==> \forall integer k; 0 <= k < i
@@ -396,6 +400,16 @@ int32_t tpm__supervise_state(tpm_controller *ctrl, const tpm_real volts[3])
             in_range = 0;
         }
     }
+    return in_range;
+}
+
+int32_t tpm__supervise_state(tpm_controller *ctrl, const tpm_real volts[3])
+{
+    const tpm_gains *g = &ctrl->gains;
+    const int in_range = volts_in_range(volts);
+    int ok = 1;
+    int i;
+    int r;
     /*@ loop invariant 0 <= i <= TPM_N_ACTUATORS;
         loop assigns i, r, ok; */
     for (i = 0; i < TPM_N_ACTUATORS; ++i) {

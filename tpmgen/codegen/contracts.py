@@ -80,7 +80,7 @@ WP_GROUPS = {
     # Every goal of the supervisor's state check: its ensures (volts_in_range and kept), loop
     # invariants, assigns and its call's requires.
     "supervisor_volts_in_range": {"files": ("tpm_supervisor.c",), "rte": False, "inline": ("magnitude",),
-                                  "functions": ("tpm__supervise_state",)},
+                                  "functions": ("tpm__supervise_state", "volts_in_range")},
     # The projections of the printed formulas (projection_ensures), in WP's real model
     # (docs/proof.md: the bounds and the comparisons are exact in IEEE arithmetic): the
     # adaptive laws' updates and initial consequents, then every other formula that projects.

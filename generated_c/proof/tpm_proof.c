@@ -246,7 +246,7 @@ static tpm_status tpm_proof_prepare_motion(void)
         case 0: {
             uint32_t n = Frama_C_unsigned_int_interval(0u, TPM_PROOF_MESSAGE_BYTES);
             /*@ split n; */
-            uint8_t *msg = malloc(n);
+            static uint8_t msg[TPM_PROOF_MESSAGE_BYTES];
             Frama_C_make_unknown((char *)msg, n);
             (void)tpm_motion_submit(state, msg, n);
             /*@ merge n; */

@@ -61,9 +61,12 @@ def _length_args(fn: abi.Function) -> set[str]:
     return {d for a in fn.args for d in a.shape if isinstance(d, str) and d.islower()}
 
 
-def _declare_inputs(fn: abi.Function, state: str | None) -> tuple[list[str], list[str]]:
+def _declare_inputs(fn: abi.Function, state: str | None, history: bool = False) -> tuple[list[str], list[str]]:
     """Declarations and the call's argument list for fn with any inputs; `state` names the
-    argument already prepared (a pointer in scope called `state`)."""
+    argument already prepared (a pointer in scope called `state`). A message buffer is
+    malloc'd of exactly its length (Eva then checks every read against that length); in a
+    history's loop (`history`) it is one static buffer of the largest length instead, since
+    a fresh base per length and per widening iteration keeps the analysis from finishing."""
     lines: list[str] = []
     call: list[str] = []
     lengths = _length_args(fn)
@@ -80,7 +83,8 @@ def _declare_inputs(fn: abi.Function, state: str | None) -> tuple[list[str], lis
             call.append(a.name)
         elif any(isinstance(d, str) and d.islower() for d in a.shape):
             length = next(d for d in a.shape if isinstance(d, str) and d.islower())
-            lines.append(f"{ctype} *{a.name} = malloc({length});")
+            lines.append(f"static {ctype} {a.name}[TPM_PROOF_MESSAGE_BYTES];" if history
+                         else f"{ctype} *{a.name} = malloc({length});")
             lines.append(f"Frama_C_make_unknown((char *){a.name}, {length});")
             call.append(a.name)
         elif a.direction == "in" and not a.shape and a.ctype == "i32":
@@ -126,7 +130,7 @@ def _call_block(fn: abi.Function, state: str | None, result: str) -> list[str]:
     (each message length its own state through the decoder) is merged after it, so that the
     history's later calls and iterations are not analysed once per length (up to
     TPM_PROOF_MESSAGE_BYTES + 1 times)."""
-    decls, call = _declare_inputs(fn, state)
+    decls, call = _declare_inputs(fn, state, history=True)
     # An annotation belongs to the statement after it: each merge is followed by one (an
     # assignment: the parser drops a statement without effect).
     merges = [line for n in sorted(_length_args(fn)) for line in (f"/*@ merge {n}; */", f"{n} = 0u;")]

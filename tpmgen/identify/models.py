@@ -51,20 +51,25 @@ def axis_friction(rig, axis: int) -> np.ndarray:
     return np.array([c["v_s"], c["K_seal"], float(rig.friction.axis_factor[axis])])
 
 
-def pneumatic_rates(rig, keys) -> ca.Function:
-    """f(state [P_a, P_b, s_v, ds_v], x1, x2, V, params[keys]) -> rates (4,)."""
-    free = [SYMBOLS[k] for k in keys]
+def pneumatic_rates(rig, keys, supply_input=False) -> ca.Function:
+    """f(state [P_a, P_b, s_v, ds_v], x1, x2, V, params[keys][, P_s]) -> rates (4,); with
+    ``supply_input`` the supply pressure at the valve (P_s of eq 22-23 and the lands' leakage) is
+    the last input (the supply droop), else the rig's set pressure."""
+    free = [SYMBOLS[k] for k in keys] + ([pn.P_s] if supply_input else [])
     st = ca.SX.sym("state", 4)
     x1, x2, v = ca.SX.sym("x1"), ca.SX.sym("x2"), ca.SX.sym("V")
     th = ca.SX.sym("theta", len(keys))
+    ps = ca.SX.sym("P_s")
     symbols = _constants(rig, free)
     symbols.update({pn.x1: x1, pn.x2: x2, pn.x3: st[0], pn.x4: st[1], pn.spool: st[2], pn.spool_velocity: st[3],
                     pn.volts: v})
-    symbols.update({s: th[i] for i, s in enumerate(free)})
+    symbols.update({SYMBOLS[k]: th[i] for i, k in enumerate(keys)})
+    if supply_input:
+        symbols[pn.P_s] = ps
     exprs = twin.plant_derivative()[2:6]
     memo: dict = {}
     rates = ca.vertcat(*[to_casadi(e, symbols, memo) for e in exprs])
-    return ca.Function("pneumatic_rates", [st, x1, x2, v, th], [rates])
+    return ca.Function("pneumatic_rates", [st, x1, x2, v, th, *([ps] if supply_input else [])], [rates])
 
 
 def spool_target(rig, volts) -> np.ndarray:

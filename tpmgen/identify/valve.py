@@ -37,6 +37,7 @@ MAX_WINDOWS = 200           # over all axes and logs (the CLI default; about 1 s
 MAX_LATENCY_PERIODS = 2.2   # the search covers latencies 0 .. 2.2 control periods (11 ms at 200 Hz)
 MIN_WINDOWS = 20
 LATENCY_GRID_PERIODS = 0.5  # the coarse latency grid that starts the search (the cost is smooth in between)
+START_SHIFT_PA = 1000.0     # the chamber start's shift for its sensitivity (the windows' free start)
 
 
 def _rates(rig):
@@ -57,28 +58,29 @@ def _rates(rig):
     return rates
 
 
-def _casadi_rates(rig, w):
+def _casadi_rates(rig, w, supply=False):
     """The same rates as a casadi Function mapped over w windows (a few microseconds per call
-    where the lambdified numpy one costs a millisecond)."""
+    where the lambdified numpy one costs a millisecond). With ``supply`` the supply pressure at
+    the valves is an input (per window; the supply droop), else the rig's set pressure."""
     from tpmgen.identify import models
 
-    fm = models.pneumatic_rates(rig, list(KEYS[:3])).map(max(w, 1))
+    fm = models.pneumatic_rates(rig, list(KEYS[:3]), supply_input=supply).map(max(w, 1))
     spool = _rates(rig)
 
-    def rates(y, x1, x2, v, theta, spool_only=False):
+    def rates(y, x1, x2, v, theta, spool_only=False, supply_pa=None):
         if spool_only:       # the spool's rows do not depend on the pressures or the motion
             return spool(y, v, v, v, theta, True)
         th = np.tile(np.asarray(theta, dtype=float)[:, None], (1, max(w, 1)))
+        if supply:
+            return np.array(fm(y, x1[None, :], x2[None, :], v[None, :], th, supply_pa[None, :]))
         return np.array(fm(y, x1[None, :], x2[None, :], v[None, :], th))
     return rates
-
-
 
 
 class Windows:
     """The scored windows of the logs: per window the log, axis and first sample."""
 
-    def __init__(self, rig, logs, max_windows=MAX_WINDOWS, sensor_lag=True):
+    def __init__(self, rig, logs, max_windows=MAX_WINDOWS, sensor_lag=True, free_start=True):
         self.rig = rig
         self.period = rig.control_period_s
         self.substeps = rig.sampling.plant_substeps
@@ -99,8 +101,10 @@ class Windows:
             cands = [cands[i] for i in pick]
         self.items = cands
         w = len(cands)
-        self._rates = None
+        self._rates, self._tiled = {}, {}
         self.size = w
+        self.free_start = bool(free_start)
+        self.supply = None          # (W, periods, sub-steps): the supply pressure at the valves (set_supply)
         if not w:
             return
         # Per window and period: the commands (for every whole delay 0..lead-1) and the motion
@@ -136,35 +140,47 @@ class Windows:
         self.lead = lead
         self.stages = stages
 
-    def simulate(self, area, freq, damping, latency):
-        """Predicted (P_a, P_b) at the scored samples, (W, SCORED) each."""
+    def simulate(self, area, freq, damping, latency, start_shift_pa=None):
+        """Predicted (P_a, P_b) at the scored samples, (W, SCORED) each. With ``start_shift_pa``
+        the same windows again, their chamber pressures started that much higher: (P_a, P_b,
+        P_a', P_b'), the second pair the shifted start's (one batch: the rates mapped over 2 W)."""
         T, m = self.period, self.substeps
         theta = (area, freq, damping)
         n_delay = int(math.floor(latency / T + 1e-9))
         frac = latency / T - n_delay                     # the switch inside the period
-        w = self.size
+        twice = start_shift_pa is not None
+        rep = 2 if twice else 1
+        w = self.size * rep
+        tile = (lambda a: np.concatenate([a, a]) if twice else a)
+        volts, pa_meas, pb_meas = tile(self.volts), tile(self.pa[:, 0]), tile(self.pb[:, 0])
+        pa0, pb0 = (self.pa0, self.pb0) if self.lag_gain > 0.0 else (self.pa[:, 0], self.pb[:, 0])
+        if twice:
+            pa0, pb0 = np.concatenate([pa0, pa0 + start_shift_pa]), np.concatenate([pb0, pb0 + start_shift_pa])
+        grids = self._grids(rep)
         # The command in force at t_k0 (before the switch of period k0): V[k0 - n_delay - 1].
         col = (lambda k: self.lead + k - n_delay)       # column of V[k0 + k - n_delay]
-        v0 = self.volts[:, col(0) - 1]
+        v0 = volts[:, col(0) - 1]
         y = np.zeros((4, w))
         y[2] = np.clip(spool_target(self.rig, v0), -1.0, 1.0)
-        y[0], y[1] = self.pa[:, 0], self.pb[:, 0]
+        y[0], y[1] = pa_meas, pb_meas
         out_a, out_b = np.empty((w, SCORED)), np.empty((w, SCORED))
         g = self.lag_gain
-        read_a, read_b = self.pa[:, 0].copy(), self.pb[:, 0].copy()
+        read_a, read_b = pa_meas.copy(), pb_meas.copy()
+        rates = self._rates_for(w)
+        cuts = sorted(set([j / m for j in range(m + 1)] + ([frac] if 0.0 < frac < 1.0 else [])))
         for k in range(BURN_IN + SCORED):
             if k == BURN_IN:
-                y[0], y[1] = (self.pa0, self.pb0) if g > 0.0 else (self.pa[:, 0], self.pb[:, 0])
-            v_old, v_new = self.volts[:, col(k) - 1], self.volts[:, col(k)]
-            cuts = sorted(set([j / m for j in range(m + 1)] + ([frac] if 0.0 < frac < 1.0 else [])))
+                y[0], y[1] = pa0, pb0
+            v_old, v_new = volts[:, col(k) - 1], volts[:, col(k)]
             for a, b in zip(cuts[:-1], cuts[1:]):
                 volt = v_new if a >= frac - 1e-12 else v_old
                 d = (b - a) * T
                 # motion at a, (a+b)/2, b: from the fine grid (linear between its points)
                 spool_only = k < BURN_IN
-                pts = [(None, None) if spool_only else (self._at(k, s, 1), self._at(k, s, 2))
+                pts = [(None, None, None) if spool_only else
+                       (self._at(grids[0], k, s), self._at(grids[1], k, s), self._supply_at(grids[2], k, a))
                        for s in (a, 0.5 * (a + b), b)]
-                f = (lambda yy, p: self.rates(yy, p[0], p[1], volt, theta, spool_only))
+                f = (lambda yy, p: rates(yy, p[0], p[1], volt, theta, spool_only, p[2]))
                 k1 = f(y, pts[0])
                 k2 = f(y + d / 2 * k1, pts[1])
                 k3 = f(y + d / 2 * k2, pts[1])
@@ -179,24 +195,58 @@ class Windows:
                     read_b = read_b + (y[1] - read_b) * g
             if k >= BURN_IN:
                 out_a[:, k - BURN_IN], out_b[:, k - BURN_IN] = (read_a, read_b) if g > 0.0 else (y[0], y[1])
+        if twice:
+            n = self.size
+            return out_a[:n], out_b[:n], out_a[n:], out_b[n:]
         return out_a, out_b
 
-    @property
-    def rates(self):
-        if self._rates is None:         # built on first use (sympy and casadi take a second or two)
-            self._rates = _casadi_rates(self.rig, self.size)
-        return self._rates
+    def _grids(self, rep):
+        if rep not in self._tiled:
+            ps = self.supply if self.supply is not None else np.zeros((self.size, BURN_IN + SCORED, 1))
+            self._tiled[rep] = tuple(np.concatenate([a] * rep) for a in (self.x1, self.x2, ps))
+        return self._tiled[rep]
 
-    def _at(self, k, s, which):
-        grid = self.x1 if which == 1 else self.x2
+    def _supply_at(self, grid, k, s):
+        """The supply pressure at the valves held over the sub-step that starts at or before s
+        (the plant holds it over a sub-step); None without the droop."""
+        if self.supply is None:
+            return None
+        j = min(int(math.floor(s * self.substeps + 1e-9)), self.substeps - 1)
+        return grid[:, k, j]
+
+    def _rates_for(self, w):
+        if w not in self._rates:        # built on first use (sympy and casadi take a second or two)
+            self._rates[w] = _casadi_rates(self.rig, w, self.supply is not None)
+        return self._rates[w]
+
+    def _at(self, grid, k, s):
         pos = s * 2 * self.substeps
         j = min(int(math.floor(pos + 1e-9)), grid.shape[2] - 2)
         t = pos - j
         return grid[:, k, j] * (1 - t) + grid[:, k, j + 1] * t
 
     def residual(self, area, freq, damping, latency, sigma_p):
-        pa, pb = self.simulate(area, freq, damping, latency)
-        return np.concatenate([((pa - self.pa[:, 1:]) / sigma_p).ravel(), ((pb - self.pb[:, 1:]) / sigma_p).ravel()])
+        return self.scored(area, freq, damping, latency, sigma_p)[0]
+
+    def scored(self, area, freq, damping, latency, sigma_p):
+        """(residuals over sigma_p, predicted P_a, predicted P_b). With free_start each window's
+        chamber pressures start where they fit its own scored readings best (linearised: the
+        prediction's response to a start shifted by START_SHIFT_PA, one least-squares step per
+        window and chamber), not at the lag's inverse of the start reading: that inverse takes
+        the pressure as linear over the last period, and where the valve opens it is not (its
+        error tau T P'' / 2 reaches kilopascals where the spool's response bends the pressure),
+        an error that moves with the spool's parameters and biases them."""
+        if not self.free_start:
+            pa, pb = self.simulate(area, freq, damping, latency)
+        else:
+            pa, pb, sa, sb = self.simulate(area, freq, damping, latency, START_SHIFT_PA)
+            for pred, shifted, meas in ((pa, sa, self.pa[:, 1:]), (pb, sb, self.pb[:, 1:])):
+                sens = (shifted - pred) / START_SHIFT_PA
+                r = pred - meas
+                shift = -np.sum(sens * r, axis=1) / np.maximum(np.sum(sens * sens, axis=1), 1e-12)
+                pred += shift[:, None] * sens
+        res = np.concatenate([((pa - self.pa[:, 1:]) / sigma_p).ravel(), ((pb - self.pb[:, 1:]) / sigma_p).ravel()])
+        return res, pa, pb
 
 
 _TARGET = {}
@@ -285,7 +335,7 @@ def fit(rig, logs, sigma_p, progress=None, max_windows=MAX_WINDOWS, sensor_lag=T
               "half_width": dict(zip(KEYS, map(float, half))),
               "latency_profile": prof["table"], "profile_moved_estimate": prof["moved"]}
     # The fitted model's pressures at the scored samples, per window (for --plot).
-    pa, pb = win.simulate(*values)
+    _, pa, pb = win.scored(*values, sigma_p)
     detail["prediction"] = [(lg, a, np.arange(k0 + BURN_IN + 1, k0 + BURN_IN + SCORED + 1), pa[i], pb[i])
                             for i, (lg, a, k0) in enumerate(win.items)]
     return out, detail

@@ -20,6 +20,7 @@ spool's rows included, lambdified; nothing retyped.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -139,6 +140,26 @@ class Windows:
                 self.pb0[i] = sensor_terms.unlag(rig, lg.pb[start:k0 + BURN_IN + 1, a])[-1]
         self.lead = lead
         self.stages = stages
+        # The chamber pressures the supply's draw is computed from (the readings with the lag's
+        # inverse; tpmgen.identify.supply_terms), per log that has a window.
+        self._chamber = {}
+        for lg, _, _ in cands:
+            if id(lg) not in self._chamber:
+                back = ((lambda y: np.column_stack([sensor_terms.unlag(rig, y[:, a]) for a in range(3)]))
+                        if self.lag_gain > 0.0 else (lambda y: y))
+                self._chamber[id(lg)] = dataclasses.replace(lg, pa=back(lg.pa), pb=back(lg.pb))
+
+    def set_supply(self, area, freq, damping, latency):
+        """The supply pressure at the valves over every window (the droop, a known term of the
+        rig file's regulator and line: tpmgen.identify.supply_terms), predicted from the three
+        valves' flows at these valve parameters and latency."""
+        from tpmgen.identify import supply_terms
+
+        line = {key: supply_terms.line_pressure(self.rig, lg, area, freq, damping, latency)
+                for key, lg in self._chamber.items()}
+        span = BURN_IN + SCORED
+        self.supply = np.stack([line[id(lg)][k0:k0 + span] for lg, _, k0 in self.items])
+        self._tiled = {}
 
     def simulate(self, area, freq, damping, latency, start_shift_pa=None):
         """Predicted (P_a, P_b) at the scored samples, (W, SCORED) each. With ``start_shift_pa``
@@ -260,12 +281,16 @@ def spool_target(rig, volts):
     return np.array([float(f(v)) for v in np.asarray(volts, dtype=float)])
 
 
-def fit(rig, logs, sigma_p, progress=None, max_windows=MAX_WINDOWS, sensor_lag=True):
-    """(estimates {key: (value, 95 % low, 95 % high)}, detail) or (None, reason)."""
+def fit(rig, logs, sigma_p, progress=None, max_windows=MAX_WINDOWS, sensor_lag=True, supply=True, free_start=True):
+    """(estimates {key: (value, 95 % low, 95 % high)}, detail) or (None, reason). ``supply``: the
+    rig file's supply droop as a known term (False: the set pressure at the valves);
+    ``free_start``: each window's chamber start fitted (False: the lag's inverse of its reading)."""
     from scipy.optimize import least_squares
 
+    from tpmgen.identify import supply_terms
+
     progress = progress or (lambda s: None)
-    win = Windows(rig, logs, max_windows, sensor_lag)
+    win = Windows(rig, logs, max_windows, sensor_lag, free_start)
     if win.size < MIN_WINDOWS:
         return None, f"{win.size} windows with the valve open (at least {MIN_WINDOWS} needed)"
     T = rig.control_period_s
@@ -277,6 +302,9 @@ def fit(rig, logs, sigma_p, progress=None, max_windows=MAX_WINDOWS, sensor_lag=T
     def res(z):
         return win.residual(*unpack(z), sigma_p)
 
+    droop = supply and supply_terms.active(rig)
+    if droop:       # the supply at the valves predicted at the base valve, then at the fit's (a fixed point)
+        win.set_supply(*base, float(rig.plant.latency_s))
     grid = np.arange(0.0, MAX_LATENCY_PERIODS + 1e-9, LATENCY_GRID_PERIODS)
     costs = [float(np.sum(res(np.array([0.0, 0.0, 0.0, g])) ** 2)) for g in grid]
     g0 = float(grid[int(np.argmin(costs))])
@@ -284,6 +312,11 @@ def fit(rig, logs, sigma_p, progress=None, max_windows=MAX_WINDOWS, sensor_lag=T
     sol = least_squares(res, np.array([0.0, 0.0, 0.0, g0]), method="trf", x_scale=np.array([0.1, 0.1, 0.1, 0.05]),
                         bounds=([-2.3, -2.3, -2.3, 0.0], [2.3, 2.3, 1.6, MAX_LATENCY_PERIODS]),
                         diff_step=np.array([1e-4, 1e-4, 1e-4, 1e-3]), xtol=1e-6, ftol=1e-7, max_nfev=40)
+    if droop:
+        win.set_supply(*unpack(sol.x))
+        sol = least_squares(res, sol.x, method="trf", x_scale=np.array([0.1, 0.1, 0.1, 0.05]),
+                            bounds=([-2.3, -2.3, -2.3, 0.0], [2.3, 2.3, 1.6, MAX_LATENCY_PERIODS]),
+                            diff_step=np.array([1e-4, 1e-4, 1e-4, 1e-3]), xtol=1e-6, ftol=1e-7, max_nfev=20)
     z = sol.x
     r = sol.fun
     jac = sol.jac
@@ -326,7 +359,9 @@ def fit(rig, logs, sigma_p, progress=None, max_windows=MAX_WINDOWS, sensor_lag=T
     half_jack = quantile * np.sqrt(np.maximum(np.diag(cov_jack), 0.0)) * dvdz
     half_lin = h_lin * dvdz
     out = {k: (float(v), lo, hi) for k, v, (lo, hi) in zip(KEYS, values, ends)}
-    detail = {"windows": win.size, "njev": int(sol.njev or 0), "status": int(sol.status), "rms_residual_pa": float(np.sqrt(np.mean(r ** 2))) * sigma_p,
+    detail = {"windows": win.size, "free_start": win.free_start,
+              "supply_droop_rms_pa": (float(np.sqrt(np.mean((float(rig.pneumatics.supply_pressure_pa) - win.supply) ** 2)))
+                                      if droop else 0.0), "njev": int(sol.njev or 0), "status": int(sol.status), "rms_residual_pa": float(np.sqrt(np.mean(r ** 2))) * sigma_p,
               "nfev": int(sol.nfev), "latency_grid_best_s": g0 * T, "at_bound": bool(np.any(sol.active_mask != 0)),
               "half_width_fisher": dict(zip(KEYS, map(float, half_fisher))),
               "half_width_windows": dict(zip(KEYS, map(float, half_windows))),

@@ -8,7 +8,8 @@ Cases (the rig text of tests/rigtext.py; "drawn": tests/test_identify.py's _draw
 - coupled-known: the same logs; base with the 1.5 kg platform (slider 2.3 kg to start from);
 - default: the shipped default rig (every effect, coupled) as plant and base.
 --sim-seed sets the twin's noise seed (held-out logs); --no-sensor-terms fits the pressure
-readings as the chamber pressures.
+readings as the chamber pressures; --no-supply-terms leaves the supply droop out of the fit's
+model; --no-free-start starts each valve window at the lag's inverse of its reading.
 
     nice -n 10 .venv/bin/python bench/bench_identify_model_check.py --case default --sim-seed 11 \\
         --windows 40 >> bench/results/identify/model-check.jsonl
@@ -57,6 +58,8 @@ def main() -> int:
     ap.add_argument("--max-samples", type=int, default=1000)
     ap.add_argument("--windows", type=int, default=40)
     ap.add_argument("--no-sensor-terms", action="store_true")
+    ap.add_argument("--no-supply-terms", action="store_true")
+    ap.add_argument("--no-free-start", action="store_true")
     args = ap.parse_args()
     base, plant = rigs(args.case)
     out = Path(tempfile.mkdtemp(prefix="tpm-model-check-"))
@@ -70,7 +73,8 @@ def main() -> int:
         paths.append(logfile.write(run, out / f"{name}.csv"))
     t0 = time.process_time()
     res = estimate.fit(base, [logs.read(p, base.control_period_s) for p in paths], max_samples=args.max_samples,
-                       valve_windows=args.windows, sensor_terms=not args.no_sensor_terms)
+                       valve_windows=args.windows, sensor_terms=not args.no_sensor_terms,
+                       supply_terms=not args.no_supply_terms, free_start=not args.no_free_start)
     cpu = time.process_time() - t0
     truth = {"pneumatics.moving_mass_kg": plant.pneumatics.moving_mass_kg,
              "pneumatics.viscous_friction_n_s_per_m": plant.pneumatics.viscous_friction_n_s_per_m,
@@ -82,7 +86,9 @@ def main() -> int:
     est = {k: {"value": v[0].value, "ci95": list(v[0].ci95), "identified": v[0].identified, "truth": truth[k]}
            for k, v in res.parameters.items() if k in truth}
     print(json.dumps({"case": args.case, "sim_seed": args.sim_seed, "scale": args.scale, "windows": args.windows,
-                      "max_samples": args.max_samples, "sensor_terms": not args.no_sensor_terms, "faults": faults,
+                      "max_samples": args.max_samples, "sensor_terms": not args.no_sensor_terms,
+                      "supply_terms": not args.no_supply_terms, "free_start": not args.no_free_start,
+                      "code": "supply droop known, free window start", "faults": faults,
                       "fit_cpu_s": cpu, "fit_nrmse": res.fit_nrmse, "validation_nrmse": res.validation_nrmse,
                       "model_check": res.model_check, "estimates": est,
                       "valve_rms_residual_pa": res.nrmse_detail.get("valve", {}).get("rms_residual_pa")},

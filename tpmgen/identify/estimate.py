@@ -34,6 +34,7 @@ import numpy as np
 from tpmgen.errors import InputError
 from tpmgen.identify import misfit, models
 from tpmgen.identify import sensor_terms as known_sensors
+from tpmgen.identify import supply_terms as known_supply
 from tpmgen.identify.numerics import (_correlation_time, _hermite, cluster_covariance, cluster_jackknife,
                                      t_quantile_975)
 
@@ -685,13 +686,17 @@ def _spread(segments, budget):
 
 
 def fit(rig, logs, per_axis=None, progress=None, max_samples=MAX_MECHANICS_SAMPLES,
-        valve_windows=None, sensor_terms=True) -> FitResult:
+        valve_windows=None, sensor_terms=True, supply_terms=True, free_start=True) -> FitResult:
     """Estimates the rig's parameters from ``logs`` (tpmgen.identify.logs.Log); ``rig`` is the
     base rig (its values start the search and fill what the logs cannot give).
     ``valve_windows``: how many pressure windows the valve and latency fit takes (default
     tpmgen.identify.valve.MAX_WINDOWS; 0 leaves those keys at the base rig's values).
     ``sensor_terms``: the rig's pressure-sensor offset and lag taken out of the readings
-    (tpmgen.identify.sensor_terms; False: the readings taken as the chamber pressures)."""
+    (tpmgen.identify.sensor_terms; False: the readings taken as the chamber pressures).
+    ``supply_terms``: the rig's supply droop as a known term of the valve windows and the leakage
+    (tpmgen.identify.supply_terms; False: the set pressure at the valves). ``free_start``: each
+    valve window's chamber start fitted to its scored readings (False: the lag's inverse of its
+    start reading)."""
     import time
 
     start = time.perf_counter()
@@ -761,9 +766,10 @@ def fit(rig, logs, per_axis=None, progress=None, max_samples=MAX_MECHANICS_SAMPL
     # The valve and the latency: output-error least squares of the pressures on short windows
     # (tpmgen.identify.valve; the multiple-shooting pressure model above cycled in IPOPT).
     valve_detail = _valve_and_latency(rig, [lg.slice(0, int(round(lg.t.size * (1.0 - HOLD_BACK)))) for lg in readings],
-                                      per_axis, sigma_p, params, warnings, progress, valve_windows, sensor_terms)
+                                      per_axis, sigma_p, params, warnings, progress, valve_windows, sensor_terms,
+                                      supply_terms, free_start)
     leak_detail = _leakage(rig, [lg.slice(0, int(round(lg.t.size * (1.0 - HOLD_BACK)))) for lg in logs], sigma_p,
-                           params, warnings)
+                           params, warnings, supply_terms)
     sims_fit, sims_val = [], []
     fit_x = _position_nrmse(rig, fit_seg, mech, m_sol["theta"], sims_fit) if m_sol else float("nan")
     val_x = _position_nrmse(rig, val_seg, mech, m_sol["theta"], sims_val) if m_sol and val_seg else float("nan")
@@ -775,7 +781,8 @@ def fit(rig, logs, per_axis=None, progress=None, max_samples=MAX_MECHANICS_SAMPL
               "validation_samples": int(sum(k1 - k0 for _, _, k0, k1, _ in val_seg)),
               "valve": valve_detail, "leakage": leak_detail,
               "known_terms": {"coupling_carried_mass_kg": float(rig.platform.mass_kg) + float(rig.payload.mass_kg),
-                              "pressure_sensors": known_sensors.describe(rig) if sensor_terms else ""}}
+                              "pressure_sensors": known_sensors.describe(rig) if sensor_terms else "",
+                              "supply": known_supply.describe(rig) if supply_terms else ""}}
     if m_sol:
         # The two variance estimates behind the mechanics' intervals (95 % half-widths).
         sd = (lambda cov, i: math.sqrt(max(cov[i, i], 0.0)) * mech.scale[i])
@@ -832,7 +839,8 @@ def _parameter_spread(rig, segments, theta, m_sol, sims):
     return float(math.sqrt(max(np.mean(var), 0.0)) / max(math.sqrt(np.mean(travel**2)), 1e-12))
 
 
-def _valve_and_latency(rig, logs, per_axis, sigma_p, params, warnings, progress, windows, sensor_lag=True):
+def _valve_and_latency(rig, logs, per_axis, sigma_p, params, warnings, progress, windows, sensor_lag=True,
+                       supply=True, free_start=True):
     from tpmgen.identify import valve
 
     n_of = (lambda key: 3 if per_axis.get(key) else 1)
@@ -844,7 +852,7 @@ def _valve_and_latency(rig, logs, per_axis, sigma_p, params, warnings, progress,
                         "(no pressure windows asked for): the base rig's values are kept")
         return {}
     est, detail = valve.fit(rig, logs, sigma_p, progress, valve.MAX_WINDOWS if windows is None else windows,
-                            sensor_lag)
+                            sensor_lag, supply, free_start)
     if est is None:
         keep(detail)
         warnings.append(f"the valve and plant.latency_s are not identified: {detail}; run the plan's steps")
@@ -863,12 +871,14 @@ def _valve_and_latency(rig, logs, per_axis, sigma_p, params, warnings, progress,
 LEAK_FLOOR = 1e-11     # kg/(s Pa): a leakage interval narrower than a quarter of this around 0 is a bound at 0
 
 
-def _leakage(rig, logs, sigma_p, params, warnings):
+def _leakage(rig, logs, sigma_p, params, warnings, supply=True):
     """Leakage from the pressures at rest (tpmgen.identify.leakage); the dead length reported
     from its profile but not identified (its doc says why)."""
     from tpmgen.identify import leakage
 
-    est, detail = leakage.fit(rig, logs, sigma_p)
+    valve = tuple(params[k][0].value for k in ("valve.full_open_area_m2", "valve.natural_frequency_hz",
+                                               "valve.damping_ratio", LATENCY_KEY))
+    est, detail = leakage.fit(rig, logs, sigma_p, valve if supply else None)
     if est is None:
         for key in (*LEAK_KEYS, DEAD_KEY):
             params[key] = _unidentified(rig, key, None)

@@ -47,8 +47,9 @@ DEAD_GRID = np.geomspace(0.1, 10.0, 41)     # Delta / the base rig's, profiled
 
 
 def _rate_functions(rig):
-    """(P_a', P_b') of the leakage as numpy functions of (x1, P_a, P_b, K_ab, K_e, K_n, Delta)."""
-    free = (twin.leak_piston, twin.leak_atmosphere, twin.leak_null, pn.Delta)
+    """(P_a', P_b') of the leakage as numpy functions of (x1, P_a, P_b, K_ab, K_e, K_n, Delta, P_s),
+    P_s the supply pressure at the valve (the null leakage draws from it)."""
+    free = (twin.leak_piston, twin.leak_atmosphere, twin.leak_null, pn.Delta, pn.P_s)
     consts = {s: v for s, v in {**pn.constants(rig), **twin.constants(rig)}.items() if s not in free}
     exprs = [e.subs(consts) for e in twin.leakage_rates()]
     return sp.lambdify((pn.x1, pn.x3, pn.x4, *free), exprs, "numpy")
@@ -82,18 +83,31 @@ def rest_windows(rig, logs):
     return out
 
 
-def fit(rig, logs, sigma_p):
+def fit(rig, logs, sigma_p, valve=None):
     """({key: (value, lo, hi)}, detail) or (None, reason): the three coefficients at the profile's
-    Delta, and Delta's profile (its caller reports it as not identified)."""
+    Delta, and Delta's profile (its caller reports it as not identified). ``valve``: (area,
+    frequency, damping, latency) for the supply droop's known term (tpmgen.identify.supply_terms:
+    the supply pressure at the valves over each rest window, the other valves drawing); None or a
+    rig without the droop: the set pressure."""
     wins = rest_windows(rig, logs)
     if len(wins) < MIN_WINDOWS:
         return None, {"rest_windows": len(wins), "reason": f"{len(wins)} rest windows (the valve inside its "
                       f"dead zone and the piston still for >= {REST_SAMPLES} samples; at least {MIN_WINDOWS} "
                       "needed)"}
+    from tpmgen.identify import supply_terms
+
     f = _rate_functions(rig)
     T = rig.control_period_s
+    line = {}
+    if valve is not None and supply_terms.active(rig):
+        for lg, *_ in wins:
+            if id(lg) not in line:
+                line[id(lg)] = supply_terms.line_pressure(rig, lg, *valve)
+    p_set = float(rig.pneumatics.supply_pressure_pa)
+    supply = []
     rows = []
     for lg, a, k0, k1 in wins:
+        supply += [float(np.mean(line[id(lg)][k0:k1])) if id(lg) in line else p_set] * 2
         t = (np.arange(k0, k1) - 0.5 * (k0 + k1 - 1)) * T
         n = t.size
         se = sigma_p / math.sqrt(float(t @ t))              # the slope's standard error
@@ -108,6 +122,7 @@ def fit(rig, logs, sigma_p):
     pa = np.array([r[3] for r in rows])
     pb = np.array([r[4] for r in rows])
     chamber = np.tile([0, 1], len(wins))
+    ps = np.array(supply)
     scale = 1e-11                                          # coefficients in units of 1e-11 kg/(s Pa)
     base_dead = float(rig.pneumatics.dead_length_m)
 
@@ -116,7 +131,7 @@ def fit(rig, logs, sigma_p):
         for j in range(3):
             unit = [0.0, 0.0, 0.0]
             unit[j] = scale
-            ra, rb = f(x1, pa, pb, *unit, dead)
+            ra, rb = f(x1, pa, pb, *unit, dead, ps)
             cols.append(np.where(chamber == 0, np.broadcast_to(ra, x1.shape), np.broadcast_to(rb, x1.shape)))
         return np.column_stack(cols) / se[:, None]
 

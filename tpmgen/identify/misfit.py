@@ -8,8 +8,10 @@ floor says the model lacks an effect of the rig (docs/identify.md, "Does the mod
   less what the run's fitted start takes out (the continuity constraints leave the start free,
   nothing else).
 - ``pressure_residual``: the RMS of the valve windows' pressure residuals over the pressure noise
-  (`sensors.pressure_noise_std_pa`, at least the resolution's). Each window starts from its measured
-  pressures, whose noise enters every scored sample again: sqrt(2) with the model right.
+  (`sensors.pressure_noise_std_pa`, at least the resolution's). Each window's chamber start is
+  fitted to its own scored readings (one value per chamber of the window's SCORED), so a right
+  model leaves sqrt(1 - 1 / SCORED) of the noise; a window started from its measured pressures
+  (the windows' ``free_start`` off) puts their noise into every scored sample again: sqrt(2).
 - ``validation_nrmse``: the held-back position NRMSE over its floor, the NRMSE that a right
   model's free run along the same runs gets from the noise (the start's position and velocity
   read from the encoder, the pressure noise in the force integrated twice) and from the fitted
@@ -161,7 +163,10 @@ def check(rig, detail, validation_nrmse, fit_runs, validation_runs, damping_of_a
         signals["mechanics_residual"] = (rms, residual_floor(rig, fit_runs, damping_of_axis, sigma_p), "m")
     valve = detail.get("valve") or {}
     if valve.get("rms_residual_pa") is not None and math.isfinite(valve["rms_residual_pa"]):
-        signals["pressure_residual"] = (float(valve["rms_residual_pa"]), math.sqrt(2.0) * sigma_p, "Pa")
+        from tpmgen.identify.valve import SCORED
+
+        floor = math.sqrt(1.0 - 1.0 / SCORED) if valve.get("free_start", False) else math.sqrt(2.0)
+        signals["pressure_residual"] = (float(valve["rms_residual_pa"]), floor * sigma_p, "Pa")
     if math.isfinite(validation_nrmse) and validation_runs:
         floor = math.hypot(validation_floor(rig, validation_runs, damping_of_axis, sigma_p), parameter_nrmse)
         signals["validation_nrmse"] = (float(validation_nrmse), floor, "1")

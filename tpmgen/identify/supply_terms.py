@@ -119,7 +119,8 @@ def line_pressure(rig, lg, area, freq, damping, latency) -> np.ndarray:
     spools = np.column_stack([_spool(rig, lg.volts[:, a], freq, damping, latency) for a in range(3)])
     ps = np.full(n * m, p_set)
     for _ in range(FIXED_POINT_PASSES):
-        draw = np.sum(np.broadcast_to(flow(spools, pa, pb, ps[:, None], area), spools.shape), axis=1)
+        with np.errstate(invalid="ignore"):     # numpy evaluates every branch of the flow function
+            draw = np.sum(np.broadcast_to(flow(spools, pa, pb, ps[:, None], area), spools.shape), axis=1)
         # P_(n+1) = c_line P_n + c_draw m_n + c_0, from the settled value at the first draw
         p0 = (c_draw * draw[0] + c_0) / (1.0 - c_line)
         nxt, _ = lfilter([1.0], [1.0, -c_line], c_draw * draw + c_0, zi=[c_line * p0])

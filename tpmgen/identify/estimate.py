@@ -876,8 +876,9 @@ def _leakage(rig, logs, sigma_p, params, warnings, supply=True):
     from its profile but not identified (its doc says why)."""
     from tpmgen.identify import leakage
 
-    valve = tuple(params[k][0].value for k in ("valve.full_open_area_m2", "valve.natural_frequency_hz",
-                                               "valve.damping_ratio", LATENCY_KEY))
+    keys = ("valve.full_open_area_m2", "valve.natural_frequency_hz", "valve.damping_ratio", LATENCY_KEY)
+    # The supply droop's draw at the valve and latency fitted (else the base rig's).
+    valve = tuple(params[k][0].value if k in params else _nominal(rig, k) for k in keys)
     est, detail = leakage.fit(rig, logs, sigma_p, valve if supply else None)
     if est is None:
         for key in (*LEAK_KEYS, DEAD_KEY):

@@ -1,7 +1,7 @@
 """The valve and latency fit alone (tpmgen.identify.valve.fit) on the default twin's logs with
 effects of the plant turned off and the fit's supply droop term and window start switched, one
 JSON line per case: the error of each of the four and whether its 95 % interval holds the plant's
-value. The plan at --scale (ramps and chirp), run by the default rig's firmware on the plant rig
+value. The plan at --scale (--files, default ramps and chirp), run by the default rig's firmware on the plant rig
 (the default with --plant edits) with noise seed --sim-seed; the base rig is the default with the
 plant's [sensors] edits (the sensors are known terms: the base must carry the plant's).
 
@@ -35,6 +35,7 @@ def main() -> int:
     ap.add_argument("--scale", type=float, default=0.3)
     ap.add_argument("--windows", type=int, default=40)
     ap.add_argument("--plant", action="append", default=[], help="TABLE.KEY=VALUE edits of the plant rig")
+    ap.add_argument("--files", default="ramps,chirp", help="the plan's files run and fitted, comma-separated")
     ap.add_argument("--no-supply", action="store_true", help="the fit without the supply droop term")
     ap.add_argument("--no-free-start", action="store_true", help="windows started at the lag's inverse")
     args = ap.parse_args()
@@ -50,7 +51,7 @@ def main() -> int:
     out = Path(tempfile.mkdtemp(prefix="tpm-supply-start-"))
     files = plan.write(config.parse_rig(config.default_rig_text(), "default.toml"), out / "plan", scale=args.scale)
     loaded = []
-    for name in ("ramps", "chirp"):
+    for name in args.files.split(","):
         spec = next(p for p in files if p.name == f"{name}.toml")
         run = loop.run(trajectory.load(str(spec)), config.parse_rig(config.default_rig_text(), "default.toml"),
                        plant_rig=plant, backend="firmware", seed=args.sim_seed)
@@ -65,7 +66,7 @@ def main() -> int:
     truth = {"valve.full_open_area_m2": plant.valve.full_open_area_m2,
              "valve.natural_frequency_hz": plant.valve.natural_frequency_hz,
              "valve.damping_ratio": plant.valve.damping_ratio, "plant.latency_s": plant.plant.latency_s}
-    row = {"sim_seed": args.sim_seed, "scale": args.scale, "windows": detail["windows"], "plant_edits": args.plant,
+    row = {"sim_seed": args.sim_seed, "scale": args.scale, "files": args.files, "windows": detail["windows"], "plant_edits": args.plant,
            "supply_term": not args.no_supply, "free_start": not args.no_free_start, "fit_cpu_s": cpu,
            "rms_residual_pa": detail["rms_residual_pa"], "supply_droop_rms_pa": detail["supply_droop_rms_pa"],
            "estimates": {}}

@@ -9,6 +9,7 @@ pressure sensors' 200 Hz lag, which the fit does not model, adds to the fitted l
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -68,3 +69,24 @@ def test_valve_area_within_5_percent_and_the_spool_within_10_or_flagged(valve_fi
         wide = 0.5 * (hi - lo) > 0.25 * value       # estimate._flag_wide: reported as poorly identified
         assert abs(value - truth) <= 0.10 * truth or (wide and lo <= truth <= hi), (key, value, lo, hi, truth)
     assert not detail["at_bound"]
+
+
+def test_the_spool_target_follows_each_rig_s_voltage_map_in_one_process():
+    # a rig freed and another built in its place can share an id(): one object whose rig is
+    # swapped stands for that case; the cached target must follow the voltages, not the object
+    from rigtext import edit_rig
+
+    from tpmgen.identify import models
+
+    class SameObject:
+        rig = None
+
+        def __getattr__(self, name):
+            return getattr(self.rig, name)
+
+    default_text = (Path(config.__file__).parent / "rigs" / "default.toml").read_text()
+    volts = np.linspace(0.0, 10.0, 41)
+    holder = SameObject()
+    for centre in ("4.6", "5.0", "5.4"):
+        holder.rig = config.parse_rig(edit_rig(default_text, "valve", "voltage_centre_v", centre), "rig.toml")
+        np.testing.assert_array_equal(valve.spool_target(holder, volts), models.spool_target(holder.rig, volts))

@@ -274,7 +274,9 @@ _TARGET = {}
 
 
 def spool_target(rig, volts):
-    key = id(rig)
+    # keyed by the voltages spool_command reads: an id() key is reused by a later rig
+    va = rig.valve
+    key = (float(va.voltage_min_v), float(va.voltage_max_v), float(va.voltage_centre_v))
     if key not in _TARGET:
         _TARGET[key] = sp.lambdify(pn.volts, pn.spool_command().subs(pn.constants(rig)), "numpy")
     f = _TARGET[key]

@@ -254,9 +254,15 @@ def plant_blocks(rig) -> list[Block]:
               "the supply pressure after a step h at a constant draw (the regulator's ODE solved exactly)",
               (sup.line_pressure, sup.draw, pn.P_s, sup.conductance, sup.line_volume, pn.T_s, sup.step),
               (sup.supply_update().subs(baked),)),
+        Block("plant_supply_ramp_update_expr", "twin: supply droop",
+              "the supply pressure after a step h at a draw linear in time from its start's to its end's "
+              "(the regulator's ODE solved exactly)",
+              (sup.line_pressure, sup.draw, sup.draw_end, pn.P_s, sup.conductance, sup.line_volume, pn.T_s, sup.step),
+              (sup.supply_ramp_update().subs(baked),)),
         Block("plant_sensor_filter_expr", "twin: pressure sensor bandwidth",
-              "the pressure sensor's first-order lag after a sub-step h (its input held at the chamber pressure)",
-              (sdyn.filtered, sdyn.chamber, sdyn.bandwidth, sdyn.step), (sdyn.filter_update(),)),
+              "the pressure sensor's first-order lag after a sub-step h (its input the chamber pressure, linear "
+              "over the sub-step)",
+              (sdyn.filtered, sdyn.chamber_start, sdyn.chamber, sdyn.bandwidth, sdyn.step), (sdyn.filter_update(),)),
         Block("plant_sample_lag_expr", "twin: sample-timing jitter",
               "whole plant sub-steps the sensors are read early, from a standard normal",
               (sdyn.normal, sdyn.jitter, sdyn.step, sdyn.substeps), (sdyn.sample_lag(),)),

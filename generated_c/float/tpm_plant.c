@@ -1293,7 +1293,7 @@ tpm_status tpm_plant_step(tpm_plant *plant, const tpm_real volts[3])
         if (plant->params.G_reg > 0.0F) {
             /* the draw at the end (the supply extrapolated through the middle), then the exact
                update over the sub-step with the draw linear from start to end */
-            draw_end = supply_draw(plant, 2.0F * plant->supply_pa - supply_start);
+            draw_end = supply_draw(plant, (2.0F * plant->supply_pa) - supply_start);
             tpm__plant_supply_ramp_update_expr(supply_start, draw, draw_end, plant->params.P_s,
                                                plant->params.G_reg, plant->params.V_line,
                                                plant->params.T_s, TPM_PLANT_STEP_S, flow);

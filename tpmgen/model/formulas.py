@@ -224,6 +224,11 @@ def plant_blocks(rig) -> list[Block]:
         Block("plant_mode_rates_expr", "eq 20, 24, spool lag and dead zone",
               "x1', x2', P_a', P_b', s_v', ds_v' in friction mode sigma (+-1 moving, 0 stuck)",
               (*pn.PLANT_STATE, pn.volts, rp.SIGMA, *params), rates, cse=False),
+        Block("plant_net_force_expr", "eq 24, twin friction map",
+              "x2' in friction mode sigma alone (plant_mode_rates_expr's, the same expression): with a unit mass "
+              "the net force, all the coupled holding forces need of a slider's rates",
+              tuple(sym for sym in (*pn.PLANT_STATE, rp.SIGMA, *params) if sym in rates[1].free_symbols),
+              (rates[1],), cse=False),
         Block("plant_stick_expr", "eq 24, twin friction map",
               "K_s + K_seal (P_a + P_b - 2 P_e) - |A (P_a - P_b)| (stuck while >= 0), then the breakaway direction",
               (pn.x3, pn.x4, pn.A, pn.K_s, fr.seal_load, pn.P_e), (fr.stick_margin(), rp.breakaway_direction())),

@@ -721,7 +721,6 @@ static void substep(tpm_plant *plant, int i, tpm_real volts, tpm_real step_s)
 #define TPM_CW_FIRST_AT 8
 #define TPM_CW_PROBE 9
 #define TPM_CW_TRIAL 10
-#define TPM_CW_EVAL 11
 
 /* The rates of the three actuators with the coupled accelerations; plant->coupled_hold: the
  * forces stuck sliders' friction holds. */

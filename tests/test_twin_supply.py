@@ -172,9 +172,19 @@ def test_supply_ramp_update_is_the_ode_with_a_linear_draw(drooping):
     draw m(t) linear from m_0 to m_1 over h, integrated by scipy from the ODE typed here."""
     from scipy.integrate import solve_ivp
 
-    from tpmgen.reference.plant import _functions
+    from tpmgen.model import numeric
+    from tpmgen.model.formulas import plant_parameter_values
+    from tpmgen.reference.plant_blocks import shared_blocks
 
-    ramp = _functions(drooping)[12]
+    blocks, _ = shared_blocks(drooping)         # the plant's own blocks (shared by the gas)
+    values = plant_parameter_values(drooping)
+
+    def block(name):
+        names = {s.name for s in blocks[name].inputs}
+        return numeric.block_function(blocks[name], scalar=True,
+                                      bound={k: v for k, v in values.items() if k in names})
+
+    ramp = block("plant_supply_ramp_update_expr")
     p = drooping.pneumatics
     c = p.specific_heat_ratio * p.gas_constant_j_per_kg_k * p.supply_temperature_k / V_LINE
     rng = np.random.default_rng(4)
@@ -189,7 +199,7 @@ def test_supply_ramp_update_is_the_ode_with_a_linear_draw(drooping):
         want = solve_ivp(rate, (0.0, h), [p0], rtol=1e-12, atol=1e-6).y[0, -1]
         assert float(ramp(p0, m0, m1, h)[0]) == pytest.approx(want, rel=1e-10)
     # a constant draw: the constant-draw update
-    update = _functions(drooping)[7]
+    update = block("plant_supply_update_expr")
     assert float(ramp(5.5e5, 0.02, 0.02, 5e-4)[0]) == pytest.approx(float(update(5.5e5, 0.02, 5e-4)[0]), rel=1e-13)
 
 

@@ -326,19 +326,12 @@ FROZEN_ON_THE_TUNED_TWIN = pytest.mark.xfail(
     "command is small (docs/safety.md)")
 
 
-JAM_ON_THE_TWIN = pytest.mark.xfail(
-    strict=True, reason="on the twin the jam is caught after 80 ms by the breakaway count: the one-sample force "
-    "balance must allow the friction map's breakaway, the carried weight and the sample jitter (55.6 m/s^2 "
-    "against a bound of 64.5; docs/safety.md)")
-
-
 @pytest.mark.parametrize("name,codes", [
     ("encoder_small_offset_step", {"TPM_FAULT_PRESSURE_INCONSISTENT"}),
     pytest.param("encoder_frozen", {"TPM_FAULT_SENSOR_FROZEN"}, marks=FROZEN_ON_THE_TUNED_TWIN),
-    # A jam is the encoder still while the force says move: the breakaway counter or the
-    # one-sample force balance, whichever sees it first.
-    pytest.param("mechanical_jam", {"TPM_FAULT_SENSOR_FROZEN", "TPM_FAULT_PRESSURE_INCONSISTENT"},
-                 marks=JAM_ON_THE_TWIN)])
+    # A jam is the mechanism still while the force says move: the stall check, the breakaway
+    # counter or the one-sample force balance, whichever sees it first.
+    ("mechanical_jam", {"TPM_FAULT_SENSOR_FROZEN", "TPM_FAULT_PRESSURE_INCONSISTENT"})])
 def test_sensor_and_jam_faults_are_caught_within_50_ms(fw_double, rig, name, codes):
     """The one-sample force balance (a 2 mm encoder step, below the one-sample motion bound),
     and the breakaway force counted while the encoder stays still (a frozen encoder, a jam):

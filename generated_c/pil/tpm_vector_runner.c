@@ -20,7 +20,7 @@
 
 #define RUNNER_PROTOCOL 1u
 #define RUNNER_QUIT 0xFFFFFFFFu
-#define RUNNER_ABI_SIGNATURE "e8f3e5f0934a8f79"
+#define RUNNER_ABI_SIGNATURE "6ce475bdc0ab2e73"
 #define RUNNER_EXIT_PROTOCOL 3 /* malformed or truncated request */
 
 #ifdef TPM_SEMIHOSTING
@@ -484,6 +484,8 @@ static int get_tpm_supervisor(tpm_supervisor *s)
     ok = ok && get(&s->brake_state, sizeof s->brake_state);
     ok = ok && get(s->brake_x_hold, sizeof s->brake_x_hold);
     ok = ok && get(s->brake_x_prev, sizeof s->brake_x_prev);
+    ok = ok && get(s->stall_anchor, sizeof s->stall_anchor);
+    ok = ok && get(s->stall_steps, sizeof s->stall_steps);
     return ok;
 }
 
@@ -510,6 +512,8 @@ static void put_tpm_supervisor(const tpm_supervisor *s)
     put(&s->brake_state, sizeof s->brake_state);
     put(s->brake_x_hold, sizeof s->brake_x_hold);
     put(s->brake_x_prev, sizeof s->brake_x_prev);
+    put(s->stall_anchor, sizeof s->stall_anchor);
+    put(s->stall_steps, sizeof s->stall_steps);
 }
 
 static int get_tpm_controller(tpm_controller *s)

@@ -335,6 +335,10 @@ STRUCTS: tuple[Struct, ...] = (
               "2 ended (the centre voltage)"),
         Field("brake_x_hold", "real", ("TPM_N_ACTUATORS",), "m", "the position the reaction holds"),
         Field("brake_x_prev", "real", ("TPM_N_ACTUATORS",), "m", "the reaction's previous encoder reading"),
+        Field("stall_anchor", "real", ("TPM_N_ACTUATORS",), "m", "the stall check's encoder reading its band is "
+              "centred on (moved to the reading when one leaves the band)"),
+        Field("stall_steps", "u32", ("TPM_N_ACTUATORS",), "", "samples in a row of a stall excess beyond its bound, "
+              "every encoder in its band"),
     )),
     Struct("tpm_controller", "State of one controller for the three actuators.", (
         Field("gains", "tpm_gains", (), "", "the gains in use: the caller's, with the SMC's own estimate gains in "

@@ -42,7 +42,7 @@ def _supervisor_functions(rig):
     formulas = ss.supervisor_formulas(rig)
     flow, opening = flow_check_functions(rig, formulas)
     return (ss.limit_values(rig), formula_function(formulas["supervisor_motion"]), flow, opening,
-            formula_function(formulas["supervisor_brake"]))
+            formula_function(formulas["supervisor_brake"]), formula_function(formulas["supervisor_stall"]))
 
 
 class Supervisor:
@@ -50,7 +50,7 @@ class Supervisor:
 
     def __init__(self, rig):
         self.rig = rig
-        lim, self._motion, self._flow, self._opening, self._brake = _supervisor_functions(rig)
+        lim, self._motion, self._flow, self._opening, self._brake, self._stall = _supervisor_functions(rig)
         self.lim = dict(lim)
         self._brake_codes = frozenset(F[name] for name in BRAKE_FAULTS)
         va = rig.valve
@@ -83,6 +83,8 @@ class Supervisor:
         self.brake_state = 0
         self.brake_x_hold = np.zeros(n)
         self.brake_x_prev = np.zeros(n)
+        self.stall_anchor = np.zeros(n)
+        self.stall_steps = np.zeros(n, dtype=np.int64)
 
     def reaction(self, meas: np.ndarray) -> np.ndarray:
         """The latched fault's reaction (tpm__safe_reaction): the centre voltage, or for the
@@ -173,6 +175,22 @@ class Supervisor:
         flow_bad = judged & (self.flow_steps >= limit)
         return flow_bad, judged & (vol_next > vol_bound) & ~flow_bad
 
+    def _check_stall(self, meas: np.ndarray) -> int:
+        """The stall check (tpmgen.symbolic.supervisor_stall): the first actuator whose excess
+        stayed beyond its bound for STALL_STEPS samples in a row with every encoder in its band
+        (-1: none)."""
+        L = self.lim
+        x = meas[:, 0]
+        moved = np.abs(x - self.stall_anchor) > L["STALL_BAND"]
+        self.stall_anchor = np.where(moved, x, self.stall_anchor)
+        with np.errstate(all="ignore"):
+            out = np.asarray(self._stall(*x, *meas[:, 1], *meas[:, 2], *self.p_prev[:, 0], *self.p_prev[:, 1]),
+                             dtype=float)
+        judged = (~np.any(moved)) & (out[:3] > out[3:]) & (x > L["STALL_X_LO"]) & (x < L["STALL_X_HI"])
+        self.stall_steps = np.where(judged, np.minimum(self.stall_steps + 1, int(L["STALL_STEPS"])), 0)
+        stalled = np.flatnonzero(self.stall_steps >= L["STALL_STEPS"])
+        return int(stalled[0]) if stalled.size else -1
+
     def check_inputs(self, ref: np.ndarray, meas: np.ndarray, ctrl) -> int:
         """The checks before the law; latches and returns the first fault (0: none)."""
         L = self.lim
@@ -193,6 +211,7 @@ class Supervisor:
         codes = np.where(ref_bad, F["TPM_FAULT_REFERENCE_RANGE"],
                          np.where(pos_bad, F["TPM_FAULT_POSITION_RANGE"],
                                   np.where(p_bad, F["TPM_FAULT_PRESSURE_RANGE"], 0)))
+        stalled = self._check_stall(meas) if ctrl.steps > 0 else -1
         if ctrl.steps > 0:
             flow_bad, volume_bad = self._check_flow(meas, ctrl, codes)
             v, a, margin, force, r_next, r_inst, r_bound, f_break = (np.asarray(o, dtype=float) for o in self._motion(
@@ -235,6 +254,8 @@ class Supervisor:
         if fault == 0 and np.any(codes != 0):
             where = int(np.flatnonzero(codes != 0)[0])
             fault = int(codes[where])
+        if fault == 0 and stalled >= 0:
+            fault, where = F["TPM_FAULT_SENSOR_FROZEN"], stalled
         if fault != 0:
             self.latch(fault, where, ctrl.steps)
         return fault

@@ -22,6 +22,7 @@ from tpmgen.symbolic import controller as sc
 from tpmgen.symbolic import supervisor_bounds as sbounds
 from tpmgen.symbolic import supervisor_flow as sflow
 from tpmgen.symbolic import supervisor_reaction as sreact
+from tpmgen.symbolic import supervisor_stall as sstall
 
 
 def _sym(name: str, **assumptions) -> sp.Symbol:
@@ -186,7 +187,7 @@ def limits(rig) -> tuple[Limit, ...]:
         Limit("BRAKE_V_HI", sreact.brake_band(rig)[1], "V", "highest voltage of the valve class's reaction"),
         Limit("FLOW_STEPS", sflow.FLOW_STEPS, "samples", "samples in a row of the flow deviation beyond its bound",
               integer=True),
-    )
+    ) + sstall.limits(rig)
 
 
 def limit_values(rig) -> dict[str, float]:
@@ -277,4 +278,5 @@ def supervisor_formulas(rig) -> dict[str, sc.Formula]:
         out[f.name] = sc.Formula(f.name, f.inputs, f.gains, steps, f.outputs, f.equation, f.doc, pairs)
     out.update(sflow.formulas(rig))
     out.update(sreact.formulas(rig))
+    out.update(sstall.formulas(rig))
     return out

@@ -417,7 +417,7 @@ int32_t tpm__supervise_inputs(tpm_controller *ctrl, const tpm_real ref[TPM_N_ACT
             where = (int32_t)i;
         }
     }
-    if (fault == TPM_FAULT_NONE && stalled >= 0) {
+    if ((fault == TPM_FAULT_NONE) && (stalled >= 0)) {
         fault = TPM_FAULT_SENSOR_FROZEN;
         where = (int32_t)stalled;
     }

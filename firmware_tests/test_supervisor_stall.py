@@ -44,30 +44,38 @@ def _weight_share(rig, q, h=1e-6):
 
 
 @pytest.fixture(scope="module")
-def stall_fn(rig):
-    return formula_function(ss.supervisor_formulas(rig)["supervisor_stall"])
+def stall_fns(rig):
+    formulas = ss.supervisor_formulas(rig)
+    return formula_function(formulas["supervisor_weight_share"]), formula_function(formulas["supervisor_stall"])
 
 
 @pytest.mark.parametrize("q,dp", [((0.1, 0.3, 0.22), (1.0e5, -0.5e5, 0.3e5)), ((0.25, 0.25, 0.25), (-1.6e5, 0.0, 1.7e5))])
-def test_the_excess_is_the_static_balance_at_the_measured_pose(rig, stall_fn, q, dp):
+def test_the_excess_is_the_static_balance_at_the_measured_pose(rig, stall_fns, q, dp):
     """Typed from the equation: F_hold = A (P_a - P_b) - m_P g dz_p/dq_i, excess = |F_hold| -
     (1.4 K_s f_axis,max + K_seal (P_a + P_b - 2 P_e)); the bound is F_noise + F_move at constant
     pressures. The weight pulls every slider toward its lower end (dz_p/dq_i > 0 here)."""
+    share_fn, stall_fn = stall_fns
     q = np.array(q)
     pb = np.full(3, 3.0e5)
     pa = pb + np.array(dp)
     share = _weight_share(rig, q)
     assert np.all(share > 0.0)
+    printed_share = np.array(share_fn(*q), dtype=float)
+    assert printed_share == pytest.approx(share, rel=1e-6)
     brk = sb.breakaway_constants(rig)
     A, pe = rig.piston_area_m2, rig.pneumatics.exhaust_pressure_pa
     hold = A * (pa - pb) - share
     expected = np.abs(hold) - (1.4 * brk["K_s_max"] + brk["K_seal_max"] * (pa + pb - 2 * pe))
-    out = np.array(stall_fn(*q, *pa, *pb, *pa, *pb), dtype=float)
-    assert out[:3] == pytest.approx(expected, abs=1e-6)
-    assert out[3:] == pytest.approx(np.full(3, sb.pressure_force_noise_n(rig) + st.move_force_n(rig)), rel=1e-12)
+    excess, bound = (np.asarray(o, dtype=float) for o in stall_fn(pa, pb, pa, pb, printed_share))
+    assert excess == pytest.approx(expected, abs=1e-5)
+    assert bound == pytest.approx(np.full(3, sb.pressure_force_noise_n(rig) + st.move_force_n(rig)), rel=1e-12)
     # The chambers swapped (the same seal load): the push reversed, the weight's share not.
-    flipped = np.array(stall_fn(*q, *pb, *pa, *pb, *pa), dtype=float)[:3]
-    assert flipped - out[:3] == pytest.approx(np.abs(-A * (pa - pb) - share) - np.abs(hold), abs=1e-6)
+    flipped = np.asarray(stall_fn(pb, pa, pb, pa, printed_share)[0], dtype=float)
+    assert flipped - excess == pytest.approx(np.abs(-A * (pa - pb) - share) - np.abs(hold), abs=1e-5)
+    # The lag term: a force step of dF adds tau_lag dF / T to the bound.
+    _, stepped = stall_fn(pa, pb, pb, pb, printed_share)
+    assert np.asarray(stepped) - bound == pytest.approx(sb.pressure_lag_s(rig) * A * np.abs(pa - pb)
+                                                        / rig.control_period_s, rel=1e-9)
 
 
 def test_f_move_takes_a_free_slider_out_of_the_band(rig):

@@ -42,7 +42,8 @@ def _supervisor_functions(rig):
     formulas = ss.supervisor_formulas(rig)
     flow, opening = flow_check_functions(rig, formulas)
     return (ss.limit_values(rig), formula_function(formulas["supervisor_motion"]), flow, opening,
-            formula_function(formulas["supervisor_brake"]), formula_function(formulas["supervisor_stall"]))
+            formula_function(formulas["supervisor_brake"]), formula_function(formulas["supervisor_stall"]),
+            formula_function(formulas["supervisor_weight_share"]) if "supervisor_weight_share" in formulas else None)
 
 
 class Supervisor:
@@ -50,7 +51,8 @@ class Supervisor:
 
     def __init__(self, rig):
         self.rig = rig
-        lim, self._motion, self._flow, self._opening, self._brake, self._stall = _supervisor_functions(rig)
+        (lim, self._motion, self._flow, self._opening, self._brake, self._stall,
+         self._weight_share) = _supervisor_functions(rig)
         self.lim = dict(lim)
         self._brake_codes = frozenset(F[name] for name in BRAKE_FAULTS)
         va = rig.valve
@@ -85,6 +87,7 @@ class Supervisor:
         self.brake_x_prev = np.zeros(n)
         self.stall_anchor = np.zeros(n)
         self.stall_steps = np.zeros(n, dtype=np.int64)
+        self.stall_signal = None
 
     def reaction(self, meas: np.ndarray) -> np.ndarray:
         """The latched fault's reaction (tpm__safe_reaction): the centre voltage, or for the
@@ -183,11 +186,18 @@ class Supervisor:
         x = meas[:, 0]
         moved = np.abs(x - self.stall_anchor) > L["STALL_BAND"]
         self.stall_anchor = np.where(moved, x, self.stall_anchor)
-        with np.errstate(all="ignore"):
-            out = np.asarray(self._stall(*x, *meas[:, 1], *meas[:, 2], *self.p_prev[:, 0], *self.p_prev[:, 1]),
-                             dtype=float)
-        judged = (~np.any(moved)) & (out[:3] > out[3:]) & (x > L["STALL_X_LO"]) & (x < L["STALL_X_HI"])
-        self.stall_steps = np.where(judged, np.minimum(self.stall_steps + 1, int(L["STALL_STEPS"])), 0)
+        judged = (~np.any(moved)) & (np.abs(x - L["STALL_MID"]) < L["STALL_REACH"])
+        share = np.zeros(N_ACTUATORS)
+        excess, bound = np.zeros(N_ACTUATORS), np.zeros(N_ACTUATORS)
+        if np.any(judged):
+            with np.errstate(all="ignore"):
+                if self._weight_share is not None:
+                    share = np.asarray(self._weight_share(*x), dtype=float)
+                ex, bo = (np.asarray(o, dtype=float) for o in self._stall(meas[:, 1], meas[:, 2], self.p_prev[:, 0],
+                                                                          self.p_prev[:, 1], share))
+            excess, bound = np.where(judged, ex, 0.0), np.where(judged, bo, 0.0)
+        self.stall_signal = (judged, excess, bound)      # for the margin bench
+        self.stall_steps = np.where(excess > bound, np.minimum(self.stall_steps + 1, int(L["STALL_STEPS"])), 0)
         stalled = np.flatnonzero(self.stall_steps >= L["STALL_STEPS"])
         return int(stalled[0]) if stalled.size else -1
 

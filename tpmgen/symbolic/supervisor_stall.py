@@ -59,16 +59,15 @@ def _sym(name: str) -> sp.Symbol:
     return sp.Symbol(name, real=True)
 
 
-# Inputs: the three sliders' encoder readings and chamber pressures, this sample's and the previous.
+# Inputs: the three sliders' encoder readings; one slider's chamber pressures, this sample's and
+# the previous, and its weight share.
 x_in = tuple(_sym(f"x{i}") for i in range(1, 4))
-pa_in = tuple(_sym(f"P_a{i}") for i in range(1, 4))
-pb_in = tuple(_sym(f"P_b{i}") for i in range(1, 4))
-pa_prev_in = tuple(_sym(f"P_a{i}_prev") for i in range(1, 4))
-pb_prev_in = tuple(_sym(f"P_b{i}_prev") for i in range(1, 4))
+p_a, p_b = _sym("P_a"), _sym("P_b")
+p_a_prev, p_b_prev = _sym("P_a_prev"), _sym("P_b_prev")
+share_in = _sym("weight_share")
 # Outputs.
-excess_out = tuple(_sym(f"stall_excess{i}") for i in range(1, 4))
-bound_out = tuple(_sym(f"stall_bound{i}") for i in range(1, 4))
 share_out = tuple(_sym(f"weight_share{i}") for i in range(1, 4))
+excess, bound = _sym("stall_excess"), _sym("stall_bound")
 
 # Rig constants (named in the printed C, values attached per rig).
 area = sp.Symbol("A_piston", positive=True)
@@ -120,26 +119,27 @@ def weight_share_steps(angles_deg=sk.STANDARD_ANGLES_DEG):
     return tuple(steps), share_out
 
 
-def supervisor_stall(coupled: bool = True, angles_deg=sk.STANDARD_ANGLES_DEG) -> sc.Formula:
-    """The three sliders' stall signals: the force beyond the static friction each would have to
-    hold if the mechanism is at rest (excess_i), and its bound (noise, lag, F_move)."""
-    steps = []
-    if coupled:
-        share_steps, shares = weight_share_steps(angles_deg)
-        steps += list(share_steps)
-    else:
-        shares = (sp.Integer(0),) * 3
-    for i in range(3):
-        hold = _sym(f"stall_hold{i + 1}")
-        steps.append((hold, area * (pa_in[i] - pb_in[i]) - shares[i]))
-        steps.append((excess_out[i], sp.Max(hold, -hold)
-                      - (k_static + k_seal * sp.Max(pa_in[i] + pb_in[i] - 2 * p_exhaust, 0))))
-        dforce = area * ((pa_in[i] - pb_in[i]) - (pa_prev_in[i] - pb_prev_in[i]))
-        steps.append((bound_out[i], f_floor + tau_lag * sp.Max(dforce, -dforce) / sc.T))
-    inputs = (*x_in, *pa_in, *pb_in, *pa_prev_in, *pb_prev_in)
-    return sc.Formula("supervisor_stall", inputs, (), tuple(steps), (*excess_out, *bound_out),
+def supervisor_weight_share(angles_deg=sk.STANDARD_ANGLES_DEG) -> sc.Formula:
+    """m_P g (J^T e_z)_i of the three sliders at the pose their encoder readings give."""
+    steps, shares = weight_share_steps(angles_deg)
+    return sc.Formula("supervisor_weight_share", x_in, (), steps, shares, "eq 17-19 and docs/twin.md (coupling)",
+                      "the carried mass's weight share each slider holds at rest at the measured pose: "
+                      "m_P g (J^T e_z)_i")
+
+
+def supervisor_stall() -> sc.Formula:
+    """One slider's stall signal: the force beyond its static friction it would have to hold
+    were the mechanism at rest (excess), and its bound (noise, lag, F_move)."""
+    hold = _sym("stall_hold")
+    dforce = area * ((p_a - p_b) - (p_a_prev - p_b_prev))
+    steps = (
+        (hold, area * (p_a - p_b) - share_in),
+        (excess, sp.Abs(hold) - (k_static + k_seal * sp.Max(p_a + p_b - 2 * p_exhaust, 0))),
+        (bound, f_floor + tau_lag * sp.Abs(dforce) / sc.T),
+    )
+    return sc.Formula("supervisor_stall", (p_a, p_b, p_a_prev, p_b_prev, share_in), (), steps, (excess, bound),
                       "docs/safety.md (the stall check)",
-                      "each slider's force beyond its static friction were the mechanism at rest (the chambers' "
+                      "one slider's force beyond its static friction were the mechanism at rest (the chambers' "
                       "force less the carried weight's share at the measured pose) and its bound (the readings' "
                       "noise and lag, and the excess that moves a free slider out of the encoder's band)")
 
@@ -228,19 +228,30 @@ def limits(rig):
     return (
         Limit("STALL_BAND", band_m(rig), "m", "the encoder band of a still slider (two readings of it differ by "
               "at most 2 (4.5 sigma_j + 1/2) counts; half a count more)"),
-        Limit("STALL_X_LO", edge, "m", "the stall check judges a slider above this (an end stop takes any force "
-              "into it) ..."),
-        Limit("STALL_X_HI", float(rig.geometry.stroke_m) - edge, "m", "... and below this"),
+        Limit("STALL_MID", 0.5 * float(rig.geometry.stroke_m), "m", "the stroke's middle ..."),
+        Limit("STALL_REACH", 0.5 * float(rig.geometry.stroke_m) - edge, "m", "... and the stall check judges a "
+              "slider closer to it than this (farther than the exit travel from an end stop, which takes any force "
+              "into it)"),
         Limit("STALL_STEPS", STALL_STEPS, "samples", "samples in a row of a stall excess beyond its bound, every "
               "encoder in its band", integer=True),
     )
 
 
 def formulas(rig) -> dict[str, sc.Formula]:
+    """supervisor_stall, and supervisor_weight_share where the rig carries a mass (without one
+    the share is 0 and the C passes 0)."""
     consts = constants(rig)
-    f = supervisor_stall(scp.coupled(rig), tuple(float(a) for a in rig.geometry.actuator_angles_deg))
+    makes = [supervisor_stall]
+    if scp.coupled(rig):
+        makes.append(lambda: supervisor_weight_share(tuple(float(a) for a in rig.geometry.actuator_angles_deg)))
+    # An effect the rig does not have (no seal load, no sensor lag) leaves its term out.
     absent = {c: sp.Integer(0) for c, v in consts.items() if float(v) == 0.0}
-    steps = tuple((sym, ex.subs(absent)) for sym, ex in f.steps)
-    used = set().union(*(ex.free_symbols for _, ex in steps))
-    pairs = tuple((c, float(v)) for c, v in consts.items() if c in used)
-    return {f.name: sc.Formula(f.name, f.inputs, f.gains, steps, f.outputs, f.equation, f.doc, pairs)}
+    out = {}
+    for make in makes:
+        f = make()
+        f = sc.Formula(f.name, f.inputs, f.gains, tuple((sym, ex.subs(absent)) for sym, ex in f.steps), f.outputs,
+                       f.equation, f.doc)
+        used = set().union(*(ex.free_symbols for _, ex in f.steps))
+        pairs = tuple((c, float(v)) for c, v in consts.items() if c in used)
+        out[f.name] = sc.Formula(f.name, f.inputs, f.gains, f.steps, f.outputs, f.equation, f.doc, pairs)
+    return out

@@ -244,8 +244,9 @@ def formulas(rig) -> dict[str, sc.Formula]:
     makes = [supervisor_stall]
     if scp.coupled(rig):
         makes.append(lambda: supervisor_weight_share(tuple(float(a) for a in rig.geometry.actuator_angles_deg)))
-    # An effect the rig does not have (no seal load, no sensor lag) leaves its term out.
-    absent = {c: sp.Integer(0) for c, v in consts.items() if float(v) == 0.0}
+    # A rig without seal load leaves its term out; the lag's term stays (0 times the force's
+    # rate: the previous pressures stay inputs, and a step that is a bare constant would print as an int).
+    absent = {k_seal: sp.Integer(0)} if float(consts[k_seal]) == 0.0 else {}
     out = {}
     for make in makes:
         f = make()

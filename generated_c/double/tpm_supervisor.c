@@ -193,7 +193,7 @@ static int check_stall(tpm_controller *ctrl, const tpm_real meas[TPM_N_ACTUATORS
     for (i = 0; i < TPM_N_ACTUATORS; ++i) {
         out[0] = 0.0;
         out[1] = 0.0;
-        /* Away from the end stops: |x - l/2| < l/2 - STALL_X_LO. */
+        /* Away from the end stops: farther than the exit travel from either. */
         if ((held != 0) && (magnitude(meas[i][0] - TPM_SUP_STALL_MID) < TPM_SUP_STALL_REACH)) {
             tpm__f_supervisor_stall(&ctrl->gains, meas[i][1], meas[i][2], sup->p_prev[i][0],
                                     sup->p_prev[i][1], share[i], out);

@@ -187,7 +187,7 @@ def limits(rig) -> tuple[Limit, ...]:
         Limit("BRAKE_V_HI", sreact.brake_band(rig)[1], "V", "highest voltage of the valve class's reaction"),
         Limit("FLOW_STEPS", sflow.FLOW_STEPS, "samples", "samples in a row of the flow deviation beyond its bound",
               integer=True),
-    ) + sstall.limits(rig)
+    ) + tuple(Limit(n, v, u, d, integer=i) for n, v, u, d, i in sstall.limits(rig))
 
 
 def limit_values(rig) -> dict[str, float]:

@@ -220,20 +220,19 @@ def band_m(rig) -> float:
     return (band_counts(rig) + 0.5) * float(rig.sensors.encoder_resolution_m)
 
 
-def limits(rig):
-    """The check's thresholds (tpmgen.symbolic.supervisor.Limit rows)."""
-    from tpmgen.symbolic.supervisor import Limit
-
+def limits(rig) -> tuple[tuple, ...]:
+    """The check's thresholds as (name, value, unit, doc, integer) rows of
+    tpmgen.symbolic.supervisor.limits."""
     edge = exit_travel_m(rig)
     return (
-        Limit("STALL_BAND", band_m(rig), "m", "the encoder band of a still slider (two readings of it differ by "
-              "at most 2 (4.5 sigma_j + 1/2) counts; half a count more)"),
-        Limit("STALL_MID", 0.5 * float(rig.geometry.stroke_m), "m", "the stroke's middle ..."),
-        Limit("STALL_REACH", 0.5 * float(rig.geometry.stroke_m) - edge, "m", "... and the stall check judges a "
-              "slider closer to it than this (farther than the exit travel from an end stop, which takes any force "
-              "into it)"),
-        Limit("STALL_STEPS", STALL_STEPS, "samples", "samples in a row of a stall excess beyond its bound, every "
-              "encoder in its band", integer=True),
+        ("STALL_BAND", band_m(rig), "m", "the encoder band of a still slider (two readings of it differ by at most "
+         "2 (4.5 sigma_j + 1/2) counts; half a count more)", False),
+        ("STALL_MID", 0.5 * float(rig.geometry.stroke_m), "m", "the stroke's middle ...", False),
+        ("STALL_REACH", 0.5 * float(rig.geometry.stroke_m) - edge, "m", "... and the stall check judges a slider "
+         "closer to it than this (farther than the exit travel from an end stop, which takes any force into it)",
+         False),
+        ("STALL_STEPS", STALL_STEPS, "samples", "samples in a row of a stall excess beyond its bound, every encoder "
+         "in its band", True),
     )
 
 

@@ -41,7 +41,8 @@ def ratios(rig, law, metas, rfs, volts, fw_fault_k, steps):
             assert np.array_equal(v, volts[k]), f"the reference left the firmware at step {k}"
         if sup.stall_signal is not None:
             judged, excess, bound = sup.stall_signal
-            ratio[k] = np.where(judged, excess / bound, -np.inf)
+            with np.errstate(invalid="ignore", divide="ignore"):   # 0 / 0 where not judged
+                ratio[k] = np.where(judged, excess / bound, -np.inf)
             if np.any(judged):
                 worst_n = max(worst_n, float(np.max((excess - bound)[judged])))
             judged_count += int(np.sum(judged))

@@ -103,6 +103,8 @@ def actuator_blocks(rig) -> list[Block]:
     F = sl.linearize(True).F.subs(consts)
     G = pn.branch_select(sl.linearize(True).G, sl.linearize(False).G).subs(consts)
     area = tuple(named.items())
+    fg = Block("rpa_FG_expr", "eq 29-30 (derived by Lie derivatives)", "F, G", (*pn.STATE, pn.u), (F, G),
+               constants=area)
     return [
         # The subsonic branch as a function of its own, called where it is needed: inside a
         # Piecewise it is evaluated only when taken, with its expm1 once.
@@ -111,9 +113,32 @@ def actuator_blocks(rig) -> list[Block]:
               (pn.opaque_subsonic(pn.flow_function(pn.pr)).subs(consts),)),
         Block("rpa_deriv_expr", "eq 20, 24", "x1', x2', P_a', P_b'", (*pn.STATE, pn.u),
               tuple(e.subs(consts) for e in pn.actuator_derivative()), constants=area),
-        Block("rpa_FG_expr", "eq 29-30 (derived by Lie derivatives)", "F, G", (*pn.STATE, pn.u), (F, G),
-              constants=area),
+        fg,
+        *_fg_parts(fg),
     ]
+
+
+def _fg_parts(fg: Block) -> tuple[Block, Block]:
+    """F alone and G alone, each the temporaries of rpa_FG_expr's common-subexpression pass
+    that it reads, in their order, and its output in them: the same operations as F and G of
+    rpa_FG_expr, bit for bit. The controller takes F first and then G of the one valve branch
+    the law's numerator selects, so the other branch's flow functions are not evaluated."""
+    from tpmgen.model.block import block_cse
+
+    temps, (F, G) = block_cse(fg.outputs)
+    names = {s for s, _ in temps}
+
+    def steps_of(expr):
+        needed = sp.sympify(expr).free_symbols & names
+        for sym, e in reversed(temps):
+            if sym in needed:
+                needed |= sp.sympify(e).free_symbols & names
+        return tuple((sym, e) for sym, e in temps if sym in needed)
+
+    return (Block("rpa_F_expr", fg.equation, "F alone (rpa_FG_expr's operations)", pn.STATE, (F,),
+                  constants=fg.constants, steps=steps_of(F)),
+            Block("rpa_G_expr", fg.equation, "G alone, of the valve branch u selects (rpa_FG_expr's operations)",
+                  fg.inputs, (G,), constants=fg.constants, steps=steps_of(G)))
 
 
 # The simulated plant's runtime parameters (struct tpm_plant_params, fields named as the

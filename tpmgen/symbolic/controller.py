@@ -457,6 +457,25 @@ def feedforward_lead() -> Formula:
                    "x_d, x_d', x_d'' a lead time tau_ff ahead, by one Taylor step")
 
 
+N_ff = _sym("N_ff")
+
+
+def _feedforward_numerator_steps():
+    """The feed-forward's numerator N_ff, whose sign selects the valve branch of G: the steps
+    of ``feedforward`` and ``feedforward_numerator`` alike (the same expressions)."""
+    dsat = sp.Piecewise((xd2 / v_fric, sp.Abs(xd1) < v_fric), (0, True))
+    return ((N_ff, w_ff * (xd3 - F_model) + w_fric * a_fric * dsat),)
+
+
+def feedforward_numerator() -> Formula:
+    """N_ff of ``feedforward`` alone, computed by the same steps: its sign says which valve
+    branch's G the feed-forward divides by, so that the firmware evaluates that branch's G
+    only (the other's flow functions are never used)."""
+    return Formula("feedforward_numerator", (xd1, xd2, xd3, F_model), (w_ff, w_fric, v_fric, a_fric),
+                   _feedforward_numerator_steps(), (N_ff,), "eq 33 (interpretation)",
+                   "the reference feed-forward's numerator N_ff (its sign selects G's valve branch)")
+
+
 def feedforward() -> Formula:
     """The part of u* (eq 33) that the nominal model and the reference give without
     feedback: u_ff = [w_ff (x_d''' - F) + w_fric a_fric d/dt sat(x_d'/v_fric)] / G, F and G
@@ -465,10 +484,9 @@ def feedforward() -> Formula:
     along the reference, a_fric = Fc / M. G is that of the valve branch the numerator's sign
     selects, floored at M0 (as in the SMC baseline). w_ff = w_fric = 0 gives u_ff = 0: the
     paper's plain form."""
-    G_sel, N_ff = _sym("G_ff"), _sym("N_ff")
-    dsat = sp.Piecewise((xd2 / v_fric, sp.Abs(xd1) < v_fric), (0, True))
+    G_sel = _sym("G_ff")
     return Formula("feedforward", (xd1, xd2, xd3, F_model, G_pos, G_neg), (w_ff, w_fric, v_fric, a_fric, M0),
-                   ((N_ff, w_ff * (xd3 - F_model) + w_fric * a_fric * dsat),
+                   (*_feedforward_numerator_steps(),
                     (G_sel, sp.Max(M0, sp.Piecewise((G_pos, N_ff >= 0), (G_neg, True)))),
                     (u_ff, N_ff / G_sel)),
                    (u_ff,), "eq 33 (interpretation)",
@@ -550,6 +568,25 @@ def pid_law() -> Formula:
                    "u = sat(kp e + I + kd e' + kff x_d'); I += T ki e unless winding up, clamped to +-i_max")
 
 
+def _smc_numerator_steps():
+    """eq 33's numerator N (with the SMC's own surface), whose sign selects the valve branch
+    of G: the steps of ``smc_law`` and ``smc_numerator`` alike (the same expressions)."""
+    S_s, Sd_s = _sym("S_smc"), _sym("S_delta_smc")
+    num = eta_smc * Sd_s + c1_smc * e1 + c2_smc * e2 - F_model + xd3 + k_switch * _sat(S_s / phi_smc, 1)
+    return ((S_s, c1_smc * e + c2_smc * e1 + e2),
+            (Sd_s, sp.Max(S_s - phi_smc, 0) + sp.Min(S_s + phi_smc, 0)),
+            (smc_num, num))
+
+
+def smc_numerator() -> Formula:
+    """N of ``smc_law`` alone, computed by the same steps: its sign says which valve branch's
+    G the law divides by, so that the firmware evaluates that branch's G only (the other's
+    flow functions are never used)."""
+    return Formula("smc_numerator", (e, e1, e2, xd3, F_model), (eta_smc, c1_smc, c2_smc, k_switch, phi_smc),
+                   _smc_numerator_steps(), (smc_num,), "eq 33",
+                   "the SMC's numerator N (its sign selects G's valve branch)")
+
+
 def smc_law() -> Formula:
     """eq 33 with the nominal model: u = [eta S_delta + c1 e' + c2 e'' - F + x_d''' +
     k_switch sat(S / Phi)] / G, where G is that of the valve branch the numerator's sign
@@ -558,13 +595,10 @@ def smc_law() -> Formula:
     of eq 33 is not measurable and is left to the switching term. The SMC has its own
     sliding surface (c1_smc, c2_smc, phi_smc), so that it is tuned as freely as the paper's
     controller; the recorded S and S_delta are those of the shared surface."""
-    G_sel, S_s, Sd_s = _sym("G_sel"), _sym("S_smc"), _sym("S_delta_smc")
-    num = eta_smc * Sd_s + c1_smc * e1 + c2_smc * e2 - F_model + xd3 + k_switch * _sat(S_s / phi_smc, 1)
+    G_sel = _sym("G_sel")
     return Formula("smc_law", (e, e1, e2, xd3, F_model, G_pos, G_neg),
                    (eta_smc, c1_smc, c2_smc, k_switch, phi_smc, u_max, M0),
-                   ((S_s, c1_smc * e + c2_smc * e1 + e2),
-                    (Sd_s, sp.Max(S_s - phi_smc, 0) + sp.Min(S_s + phi_smc, 0)),
-                    (smc_num, num),
+                   (*_smc_numerator_steps(),
                     (G_sel, sp.Max(M0, sp.Piecewise((G_pos, smc_num >= 0), (G_neg, True)))),
                     (u, _sat(smc_num / G_sel, u_max))),
                    (u,), "eq 33",
@@ -608,7 +642,8 @@ def derived_gains(n_rules: int) -> tuple[tuple[str, sp.Expr], ...]:
 ALL = (difference, filter53, pressure_acceleration, acceleration_blend, tracking_errors, sliding_surface, integral_surface,
        boundary_layer, fuzzy_input,
        fuzzy_output, initial_consequents, alpha_update, stfsmc_ratio, switching_ratio, stfsmc_ufs, compensation_gain,
-       rho_update, stfsmc_output, feedforward_lead, feedforward, feedforward_kinematic, control_sum, stiction_preload, valve_voltage, pid_law, smc_law)
+       rho_update, stfsmc_output, feedforward_lead, feedforward, feedforward_numerator, feedforward_kinematic, control_sum, stiction_preload, valve_voltage, pid_law, smc_law,
+       smc_numerator)
 
 
 def rig_constants(rig) -> dict[sp.Symbol, float]:

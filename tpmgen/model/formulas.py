@@ -135,10 +135,16 @@ def _fg_parts(fg: Block) -> tuple[Block, Block]:
                 needed |= sp.sympify(e).free_symbols & names
         return tuple((sym, e) for sym, e in temps if sym in needed)
 
-    return (Block("rpa_F_expr", fg.equation, "F alone (rpa_FG_expr's operations)", pn.STATE, (F,),
-                  constants=fg.constants, steps=steps_of(F)),
-            Block("rpa_G_expr", fg.equation, "G alone, of the valve branch u selects (rpa_FG_expr's operations)",
-                  fg.inputs, (G,), constants=fg.constants, steps=steps_of(G)))
+    def block(name, doc, expr):
+        steps = steps_of(expr)
+        used = set().union(sp.sympify(expr).free_symbols, *(sp.sympify(e).free_symbols for _, e in steps))
+        # Only the inputs it reads (G does not read the velocity), in rpa_FG_expr's order.
+        return Block(name, fg.equation, doc, tuple(s for s in fg.inputs if s in used), (expr,),
+                     constants=fg.constants, steps=steps)
+
+    return (block("rpa_F_expr", "F alone (rpa_FG_expr's operations)", F),
+            block("rpa_G_expr", "G alone, of the valve branch u selects (rpa_FG_expr's operations): "
+                  "x1, P_a, P_b, u", G))
 
 
 # The simulated plant's runtime parameters (struct tpm_plant_params, fields named as the

@@ -8,15 +8,17 @@
 #define TPM_INTERNAL_H
 
 #include <float.h>
+#include <math.h>
 
 #include "tpm.h"
 #include "tpm_formulas.h"
 
-/* 1 when x is finite: comparisons only (NaN fails both), no arithmetic that could overflow. */
+/* 1 when x is finite: one comparison of |x| (a NaN fails it), no arithmetic that could
+   overflow; fabs clears the sign bit, and one compare of it is shorter code than two of x. */
 /*@ assigns \nothing; */
 static inline int tpm__finite(tpm_real x)
 {
-    return (x >= -FLT_MAX) && (x <= FLT_MAX);
+    return (fabsf(x) <= FLT_MAX) ? 1 : 0;
 }
 
 /* 1 when all n values are finite. */

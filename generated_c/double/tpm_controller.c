@@ -23,80 +23,85 @@ static const tpm_real rule_centres[TPM_N_RULES] = { -1.0, -0.6666666666666666, -
 
 tpm_status tpm_gains_default(tpm_gains *gains)
 {
+    /* The defaults as one constant struct, copied whole: on the Cortex-M4F a table of the
+       values and one copy are half the code of a literal load and a store per gain. */
+    static const tpm_gains defaults = {
+        .c1 = 1386.9,                 /* controller.sliding.c1_per_s2 */
+        .c2 = 28.925,                 /* controller.sliding.c2_per_s */
+        .phi = 24.919,                /* controller.sliding.boundary_layer_m_per_s2 */
+        .filter_pole = 0.0,           /* controller.filter.pole */
+        .g_s = 0.1015,                /* controller.ait2fc.input_scale_s2_per_m */
+        .g_u = 0.57897,               /* controller.ait2fc.output_scale */
+        .w_u = 0.30646,               /* controller.ait2fc.upper_width */
+        .w_l = 0.15323,               /* controller.ait2fc.lower_width */
+        .h_l = 0.8,                   /* controller.ait2fc.lower_height */
+        .alpha_slope = 0.35842,       /* controller.ait2fc.initial_slope */
+        .alpha_spread = 0.01,         /* controller.ait2fc.consequent_spread */
+        .eta1 = 4.4472e-05,           /* controller.ait2fc.learning_rate_s_per_m */
+        .alpha_max = 2.0,             /* controller.ait2fc.weight_bound */
+        .eta2 = 6.6302,               /* controller.stfsmc.learning_rate_s_per_m */
+        .rho_max = 0.063176,          /* controller.stfsmc.rho_max */
+        .M0 = 1780.0,                 /* controller.stfsmc.m0_m_per_s3 */
+        .M2 = 610380.0,               /* controller.stfsmc.m2_m_per_s4 */
+        .u_max = 1.0,                 /* controller.output.command_limit */
+        .u_blend = 0.013149,          /* controller.output.dead_zone_blend */
+        .kp = 0.79304,                /* controller.pid.kp_per_m */
+        .ki = 88.755,                 /* controller.pid.ki_per_m_s */
+        .kd = 0.35684,                /* controller.pid.kd_s_per_m */
+        .kff = 0.23293,               /* controller.pid.kff_s_per_m */
+        .i_max = 0.0093954,           /* controller.pid.integrator_limit */
+        .u_blend_pid = 0.0032097,     /* controller.pid.dead_zone_blend */
+        .k_st_pid = 0.0012979,        /* controller.pid.stiction_gain_per_n */
+        .eta = 86.315,                /* controller.smc.eta_per_s */
+        .k_switch = 79.027,           /* controller.smc.switching_gain_m_per_s3 */
+        .c1_smc = 995.47,             /* controller.smc.c1_per_s2 */
+        .c2_smc = 29.953,             /* controller.smc.c2_per_s */
+        .phi_smc = 1.2992,            /* controller.smc.boundary_layer_m_per_s2 */
+        .u_blend_smc = 0.00070579,    /* controller.smc.dead_zone_blend */
+        .k_st_smc = 0.00024185,       /* controller.smc.stiction_gain_per_n */
+        .w_pa_smc = 1.0,              /* controller.smc.acceleration.pressure_weight */
+        .lam_pa_smc = 0.47736,        /* controller.smc.acceleration.correction_pole */
+        .k_pa_smc = 0.65213,          /* controller.smc.acceleration.correction_gain */
+        .kappa_pa_smc = 1.0264,       /* controller.smc.acceleration.friction_scale */
+        .v_stick_smc = 1.6973e-05,    /* controller.smc.acceleration.stick_velocity_m_per_s */
+        .w_ff = 0.0,                  /* controller.feedforward.model_weight */
+        .w_fric = 0.0,                /* controller.feedforward.friction_weight */
+        .v_fric = 0.02,               /* controller.feedforward.friction_velocity_m_per_s */
+        .tau_ff = 7.1327e-05,         /* controller.feedforward.lead_time_s */
+        .k_ffv = 0.22941,             /* controller.feedforward.velocity_gain_s_per_m */
+        .k_ffa = 0.0015552,           /* controller.feedforward.acceleration_gain_s2_per_m */
+        .w_pa = 1.0,                  /* controller.acceleration.pressure_weight */
+        .lam_pa = 0.57843,            /* controller.acceleration.correction_pole */
+        .k_pa = 0.58012,              /* controller.acceleration.correction_gain */
+        .kappa_pa = 0.99925,          /* controller.acceleration.friction_scale */
+        .v_stick = 6.241e-05,         /* controller.acceleration.stick_velocity_m_per_s */
+        .k_st = 0.0027838,            /* controller.stiction.gain_per_n */
+        .v_st = 0.003,                /* controller.stiction.reference_speed_m_per_s */
+        .v_win = 0.0005,              /* controller.stiction.velocity_window_m_per_s */
+        .c1_sm = 1220.4,              /* controller.smooth.c1_per_s2 */
+        .c2_sm = 24.876,              /* controller.smooth.c2_per_s */
+        .phi_sm = 1.0872,             /* controller.smooth.boundary_layer_m_per_s2 */
+        .g_u_sm = 0.54462,            /* controller.smooth.output_scale */
+        .M2_sm = 121800.0,            /* controller.smooth.m2_m_per_s4 */
+        .rho_max_sm = 0.027124,       /* controller.smooth.rho_max */
+        .u_blend_sm = 0.026046,       /* controller.smooth.dead_zone_blend */
+        .c0_sm = 150.81,              /* controller.smooth.c0_per_s3 */
+        .z_max_sm = 1.6822,           /* controller.smooth.integral_limit_m_per_s2 */
+        .phi_sw_sm = 18.127,          /* controller.smooth.switching_layer_m_per_s2 */
+        .dz_frac = 0.03,              /* derived: valve.dead_zone_v / half span if
+                                         controller.output.dead_zone_compensation else 0 */
+        .area_est = TPM_BORE_AREA_M2, /* derived: pi pneumatics.bore_m^2 / 4 */
+        .m_est = 2.3,                 /* derived: pneumatics.moving_mass_kg */
+        .fv_est = 50.0,               /* derived: pneumatics.viscous_friction_n_s_per_m */
+        .fc_est = 25.0,               /* derived: pneumatics.coulomb_friction_n */
+        .fs_est = 35.0,               /* derived: pneumatics.static_friction_n */
+        .a_fric = 10.869565217391305, /* derived: pneumatics.coulomb_friction_n /
+                                         pneumatics.moving_mass_kg */
+    };
     if (gains == NULL) {
         return TPM_E_NULL;
     }
-    gains->c1 = 1386.9;                 /* controller.sliding.c1_per_s2 */
-    gains->c2 = 28.925;                 /* controller.sliding.c2_per_s */
-    gains->phi = 24.919;                /* controller.sliding.boundary_layer_m_per_s2 */
-    gains->filter_pole = 0.0;           /* controller.filter.pole */
-    gains->g_s = 0.1015;                /* controller.ait2fc.input_scale_s2_per_m */
-    gains->g_u = 0.57897;               /* controller.ait2fc.output_scale */
-    gains->w_u = 0.30646;               /* controller.ait2fc.upper_width */
-    gains->w_l = 0.15323;               /* controller.ait2fc.lower_width */
-    gains->h_l = 0.8;                   /* controller.ait2fc.lower_height */
-    gains->alpha_slope = 0.35842;       /* controller.ait2fc.initial_slope */
-    gains->alpha_spread = 0.01;         /* controller.ait2fc.consequent_spread */
-    gains->eta1 = 4.4472e-05;           /* controller.ait2fc.learning_rate_s_per_m */
-    gains->alpha_max = 2.0;             /* controller.ait2fc.weight_bound */
-    gains->eta2 = 6.6302;               /* controller.stfsmc.learning_rate_s_per_m */
-    gains->rho_max = 0.063176;          /* controller.stfsmc.rho_max */
-    gains->M0 = 1780.0;                 /* controller.stfsmc.m0_m_per_s3 */
-    gains->M2 = 610380.0;               /* controller.stfsmc.m2_m_per_s4 */
-    gains->u_max = 1.0;                 /* controller.output.command_limit */
-    gains->u_blend = 0.013149;          /* controller.output.dead_zone_blend */
-    gains->kp = 0.79304;                /* controller.pid.kp_per_m */
-    gains->ki = 88.755;                 /* controller.pid.ki_per_m_s */
-    gains->kd = 0.35684;                /* controller.pid.kd_s_per_m */
-    gains->kff = 0.23293;               /* controller.pid.kff_s_per_m */
-    gains->i_max = 0.0093954;           /* controller.pid.integrator_limit */
-    gains->u_blend_pid = 0.0032097;     /* controller.pid.dead_zone_blend */
-    gains->k_st_pid = 0.0012979;        /* controller.pid.stiction_gain_per_n */
-    gains->eta = 86.315;                /* controller.smc.eta_per_s */
-    gains->k_switch = 79.027;           /* controller.smc.switching_gain_m_per_s3 */
-    gains->c1_smc = 995.47;             /* controller.smc.c1_per_s2 */
-    gains->c2_smc = 29.953;             /* controller.smc.c2_per_s */
-    gains->phi_smc = 1.2992;            /* controller.smc.boundary_layer_m_per_s2 */
-    gains->u_blend_smc = 0.00070579;    /* controller.smc.dead_zone_blend */
-    gains->k_st_smc = 0.00024185;       /* controller.smc.stiction_gain_per_n */
-    gains->w_pa_smc = 1.0;              /* controller.smc.acceleration.pressure_weight */
-    gains->lam_pa_smc = 0.47736;        /* controller.smc.acceleration.correction_pole */
-    gains->k_pa_smc = 0.65213;          /* controller.smc.acceleration.correction_gain */
-    gains->kappa_pa_smc = 1.0264;       /* controller.smc.acceleration.friction_scale */
-    gains->v_stick_smc = 1.6973e-05;    /* controller.smc.acceleration.stick_velocity_m_per_s */
-    gains->w_ff = 0.0;                  /* controller.feedforward.model_weight */
-    gains->w_fric = 0.0;                /* controller.feedforward.friction_weight */
-    gains->v_fric = 0.02;               /* controller.feedforward.friction_velocity_m_per_s */
-    gains->tau_ff = 7.1327e-05;         /* controller.feedforward.lead_time_s */
-    gains->k_ffv = 0.22941;             /* controller.feedforward.velocity_gain_s_per_m */
-    gains->k_ffa = 0.0015552;           /* controller.feedforward.acceleration_gain_s2_per_m */
-    gains->w_pa = 1.0;                  /* controller.acceleration.pressure_weight */
-    gains->lam_pa = 0.57843;            /* controller.acceleration.correction_pole */
-    gains->k_pa = 0.58012;              /* controller.acceleration.correction_gain */
-    gains->kappa_pa = 0.99925;          /* controller.acceleration.friction_scale */
-    gains->v_stick = 6.241e-05;         /* controller.acceleration.stick_velocity_m_per_s */
-    gains->k_st = 0.0027838;            /* controller.stiction.gain_per_n */
-    gains->v_st = 0.003;                /* controller.stiction.reference_speed_m_per_s */
-    gains->v_win = 0.0005;              /* controller.stiction.velocity_window_m_per_s */
-    gains->c1_sm = 1220.4;              /* controller.smooth.c1_per_s2 */
-    gains->c2_sm = 24.876;              /* controller.smooth.c2_per_s */
-    gains->phi_sm = 1.0872;             /* controller.smooth.boundary_layer_m_per_s2 */
-    gains->g_u_sm = 0.54462;            /* controller.smooth.output_scale */
-    gains->M2_sm = 121800.0;            /* controller.smooth.m2_m_per_s4 */
-    gains->rho_max_sm = 0.027124;       /* controller.smooth.rho_max */
-    gains->u_blend_sm = 0.026046;       /* controller.smooth.dead_zone_blend */
-    gains->c0_sm = 150.81;              /* controller.smooth.c0_per_s3 */
-    gains->z_max_sm = 1.6822;           /* controller.smooth.integral_limit_m_per_s2 */
-    gains->phi_sw_sm = 18.127;          /* controller.smooth.switching_layer_m_per_s2 */
-    gains->dz_frac = 0.03;              /* derived: valve.dead_zone_v / half span if
-                                           controller.output.dead_zone_compensation else 0 */
-    gains->area_est = TPM_BORE_AREA_M2; /* derived: pi pneumatics.bore_m^2 / 4 */
-    gains->m_est = 2.3;                 /* derived: pneumatics.moving_mass_kg */
-    gains->fv_est = 50.0;               /* derived: pneumatics.viscous_friction_n_s_per_m */
-    gains->fc_est = 25.0;               /* derived: pneumatics.coulomb_friction_n */
-    gains->fs_est = 35.0;               /* derived: pneumatics.static_friction_n */
-    gains->a_fric =
-        10.869565217391305; /* derived: pneumatics.coulomb_friction_n / pneumatics.moving_mass_kg */
+    *gains = defaults;
     return TPM_OK;
 }
 
@@ -732,32 +737,25 @@ static tpm_real smc(tpm_controller *ctrl, int i, const tpm_real meas[3], tpm_rea
     return out[0];
 }
 
-/* 1 when every reference and measurement value is finite (tpm__finite: comparisons only). */
+/* 1 when every reference and measurement value is finite (tpm__finite): a loop over the
+   actuators, each one's seven values unrolled (a third of the code of all of them unrolled on
+   the Cortex-M4F, for a loop's few instructions). */
 static int inputs_finite(const tpm_real ref[TPM_N_ACTUATORS][4],
                          const tpm_real meas[TPM_N_ACTUATORS][3])
 {
     int finite = 0;
-    finite += tpm__finite(ref[0][0]);
-    finite += tpm__finite(ref[0][1]);
-    finite += tpm__finite(ref[0][2]);
-    finite += tpm__finite(ref[0][3]);
-    finite += tpm__finite(ref[1][0]);
-    finite += tpm__finite(ref[1][1]);
-    finite += tpm__finite(ref[1][2]);
-    finite += tpm__finite(ref[1][3]);
-    finite += tpm__finite(ref[2][0]);
-    finite += tpm__finite(ref[2][1]);
-    finite += tpm__finite(ref[2][2]);
-    finite += tpm__finite(ref[2][3]);
-    finite += tpm__finite(meas[0][0]);
-    finite += tpm__finite(meas[0][1]);
-    finite += tpm__finite(meas[0][2]);
-    finite += tpm__finite(meas[1][0]);
-    finite += tpm__finite(meas[1][1]);
-    finite += tpm__finite(meas[1][2]);
-    finite += tpm__finite(meas[2][0]);
-    finite += tpm__finite(meas[2][1]);
-    finite += tpm__finite(meas[2][2]);
+    int i;
+    /*@ loop invariant 0 <= i <= TPM_N_ACTUATORS;
+        loop assigns i, finite; */
+    for (i = 0; i < TPM_N_ACTUATORS; ++i) {
+        finite += tpm__finite(ref[i][0]);
+        finite += tpm__finite(ref[i][1]);
+        finite += tpm__finite(ref[i][2]);
+        finite += tpm__finite(ref[i][3]);
+        finite += tpm__finite(meas[i][0]);
+        finite += tpm__finite(meas[i][1]);
+        finite += tpm__finite(meas[i][2]);
+    }
     return (finite == 21) ? 1 : 0;
 }
 

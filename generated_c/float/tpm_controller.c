@@ -22,80 +22,85 @@ static const tpm_real rule_centres[TPM_N_RULES] = { -1.0F,       -0.6666667F, -0
 
 tpm_status tpm_gains_default(tpm_gains *gains)
 {
+    /* The defaults as one constant struct, copied whole: on the Cortex-M4F a table of the
+       values and one copy are half the code of a literal load and a store per gain. */
+    static const tpm_gains defaults = {
+        .c1 = 1386.9F,                /* controller.sliding.c1_per_s2 */
+        .c2 = 28.925F,                /* controller.sliding.c2_per_s */
+        .phi = 24.919F,               /* controller.sliding.boundary_layer_m_per_s2 */
+        .filter_pole = 0.0F,          /* controller.filter.pole */
+        .g_s = 0.1015F,               /* controller.ait2fc.input_scale_s2_per_m */
+        .g_u = 0.57897F,              /* controller.ait2fc.output_scale */
+        .w_u = 0.30646F,              /* controller.ait2fc.upper_width */
+        .w_l = 0.15323F,              /* controller.ait2fc.lower_width */
+        .h_l = 0.8F,                  /* controller.ait2fc.lower_height */
+        .alpha_slope = 0.35842F,      /* controller.ait2fc.initial_slope */
+        .alpha_spread = 0.01F,        /* controller.ait2fc.consequent_spread */
+        .eta1 = 4.4472e-05F,          /* controller.ait2fc.learning_rate_s_per_m */
+        .alpha_max = 2.0F,            /* controller.ait2fc.weight_bound */
+        .eta2 = 6.6302F,              /* controller.stfsmc.learning_rate_s_per_m */
+        .rho_max = 0.063176F,         /* controller.stfsmc.rho_max */
+        .M0 = 1780.0F,                /* controller.stfsmc.m0_m_per_s3 */
+        .M2 = 610380.0F,              /* controller.stfsmc.m2_m_per_s4 */
+        .u_max = 1.0F,                /* controller.output.command_limit */
+        .u_blend = 0.013149F,         /* controller.output.dead_zone_blend */
+        .kp = 0.79304F,               /* controller.pid.kp_per_m */
+        .ki = 88.755F,                /* controller.pid.ki_per_m_s */
+        .kd = 0.35684F,               /* controller.pid.kd_s_per_m */
+        .kff = 0.23293F,              /* controller.pid.kff_s_per_m */
+        .i_max = 0.0093954F,          /* controller.pid.integrator_limit */
+        .u_blend_pid = 0.0032097F,    /* controller.pid.dead_zone_blend */
+        .k_st_pid = 0.0012979F,       /* controller.pid.stiction_gain_per_n */
+        .eta = 86.315F,               /* controller.smc.eta_per_s */
+        .k_switch = 79.027F,          /* controller.smc.switching_gain_m_per_s3 */
+        .c1_smc = 995.47F,            /* controller.smc.c1_per_s2 */
+        .c2_smc = 29.953F,            /* controller.smc.c2_per_s */
+        .phi_smc = 1.2992F,           /* controller.smc.boundary_layer_m_per_s2 */
+        .u_blend_smc = 0.00070579F,   /* controller.smc.dead_zone_blend */
+        .k_st_smc = 0.00024185F,      /* controller.smc.stiction_gain_per_n */
+        .w_pa_smc = 1.0F,             /* controller.smc.acceleration.pressure_weight */
+        .lam_pa_smc = 0.47736F,       /* controller.smc.acceleration.correction_pole */
+        .k_pa_smc = 0.65213F,         /* controller.smc.acceleration.correction_gain */
+        .kappa_pa_smc = 1.0264F,      /* controller.smc.acceleration.friction_scale */
+        .v_stick_smc = 1.6973e-05F,   /* controller.smc.acceleration.stick_velocity_m_per_s */
+        .w_ff = 0.0F,                 /* controller.feedforward.model_weight */
+        .w_fric = 0.0F,               /* controller.feedforward.friction_weight */
+        .v_fric = 0.02F,              /* controller.feedforward.friction_velocity_m_per_s */
+        .tau_ff = 7.1327e-05F,        /* controller.feedforward.lead_time_s */
+        .k_ffv = 0.22941F,            /* controller.feedforward.velocity_gain_s_per_m */
+        .k_ffa = 0.0015552F,          /* controller.feedforward.acceleration_gain_s2_per_m */
+        .w_pa = 1.0F,                 /* controller.acceleration.pressure_weight */
+        .lam_pa = 0.57843F,           /* controller.acceleration.correction_pole */
+        .k_pa = 0.58012F,             /* controller.acceleration.correction_gain */
+        .kappa_pa = 0.99925F,         /* controller.acceleration.friction_scale */
+        .v_stick = 6.241e-05F,        /* controller.acceleration.stick_velocity_m_per_s */
+        .k_st = 0.0027838F,           /* controller.stiction.gain_per_n */
+        .v_st = 0.003F,               /* controller.stiction.reference_speed_m_per_s */
+        .v_win = 0.0005F,             /* controller.stiction.velocity_window_m_per_s */
+        .c1_sm = 1220.4F,             /* controller.smooth.c1_per_s2 */
+        .c2_sm = 24.876F,             /* controller.smooth.c2_per_s */
+        .phi_sm = 1.0872F,            /* controller.smooth.boundary_layer_m_per_s2 */
+        .g_u_sm = 0.54462F,           /* controller.smooth.output_scale */
+        .M2_sm = 121800.0F,           /* controller.smooth.m2_m_per_s4 */
+        .rho_max_sm = 0.027124F,      /* controller.smooth.rho_max */
+        .u_blend_sm = 0.026046F,      /* controller.smooth.dead_zone_blend */
+        .c0_sm = 150.81F,             /* controller.smooth.c0_per_s3 */
+        .z_max_sm = 1.6822F,          /* controller.smooth.integral_limit_m_per_s2 */
+        .phi_sw_sm = 18.127F,         /* controller.smooth.switching_layer_m_per_s2 */
+        .dz_frac = 0.03F,             /* derived: valve.dead_zone_v / half span if
+                                         controller.output.dead_zone_compensation else 0 */
+        .area_est = TPM_BORE_AREA_M2, /* derived: pi pneumatics.bore_m^2 / 4 */
+        .m_est = 2.3F,                /* derived: pneumatics.moving_mass_kg */
+        .fv_est = 50.0F,              /* derived: pneumatics.viscous_friction_n_s_per_m */
+        .fc_est = 25.0F,              /* derived: pneumatics.coulomb_friction_n */
+        .fs_est = 35.0F,              /* derived: pneumatics.static_friction_n */
+        .a_fric =
+            10.869565F, /* derived: pneumatics.coulomb_friction_n / pneumatics.moving_mass_kg */
+    };
     if (gains == NULL) {
         return TPM_E_NULL;
     }
-    gains->c1 = 1386.9F;                /* controller.sliding.c1_per_s2 */
-    gains->c2 = 28.925F;                /* controller.sliding.c2_per_s */
-    gains->phi = 24.919F;               /* controller.sliding.boundary_layer_m_per_s2 */
-    gains->filter_pole = 0.0F;          /* controller.filter.pole */
-    gains->g_s = 0.1015F;               /* controller.ait2fc.input_scale_s2_per_m */
-    gains->g_u = 0.57897F;              /* controller.ait2fc.output_scale */
-    gains->w_u = 0.30646F;              /* controller.ait2fc.upper_width */
-    gains->w_l = 0.15323F;              /* controller.ait2fc.lower_width */
-    gains->h_l = 0.8F;                  /* controller.ait2fc.lower_height */
-    gains->alpha_slope = 0.35842F;      /* controller.ait2fc.initial_slope */
-    gains->alpha_spread = 0.01F;        /* controller.ait2fc.consequent_spread */
-    gains->eta1 = 4.4472e-05F;          /* controller.ait2fc.learning_rate_s_per_m */
-    gains->alpha_max = 2.0F;            /* controller.ait2fc.weight_bound */
-    gains->eta2 = 6.6302F;              /* controller.stfsmc.learning_rate_s_per_m */
-    gains->rho_max = 0.063176F;         /* controller.stfsmc.rho_max */
-    gains->M0 = 1780.0F;                /* controller.stfsmc.m0_m_per_s3 */
-    gains->M2 = 610380.0F;              /* controller.stfsmc.m2_m_per_s4 */
-    gains->u_max = 1.0F;                /* controller.output.command_limit */
-    gains->u_blend = 0.013149F;         /* controller.output.dead_zone_blend */
-    gains->kp = 0.79304F;               /* controller.pid.kp_per_m */
-    gains->ki = 88.755F;                /* controller.pid.ki_per_m_s */
-    gains->kd = 0.35684F;               /* controller.pid.kd_s_per_m */
-    gains->kff = 0.23293F;              /* controller.pid.kff_s_per_m */
-    gains->i_max = 0.0093954F;          /* controller.pid.integrator_limit */
-    gains->u_blend_pid = 0.0032097F;    /* controller.pid.dead_zone_blend */
-    gains->k_st_pid = 0.0012979F;       /* controller.pid.stiction_gain_per_n */
-    gains->eta = 86.315F;               /* controller.smc.eta_per_s */
-    gains->k_switch = 79.027F;          /* controller.smc.switching_gain_m_per_s3 */
-    gains->c1_smc = 995.47F;            /* controller.smc.c1_per_s2 */
-    gains->c2_smc = 29.953F;            /* controller.smc.c2_per_s */
-    gains->phi_smc = 1.2992F;           /* controller.smc.boundary_layer_m_per_s2 */
-    gains->u_blend_smc = 0.00070579F;   /* controller.smc.dead_zone_blend */
-    gains->k_st_smc = 0.00024185F;      /* controller.smc.stiction_gain_per_n */
-    gains->w_pa_smc = 1.0F;             /* controller.smc.acceleration.pressure_weight */
-    gains->lam_pa_smc = 0.47736F;       /* controller.smc.acceleration.correction_pole */
-    gains->k_pa_smc = 0.65213F;         /* controller.smc.acceleration.correction_gain */
-    gains->kappa_pa_smc = 1.0264F;      /* controller.smc.acceleration.friction_scale */
-    gains->v_stick_smc = 1.6973e-05F;   /* controller.smc.acceleration.stick_velocity_m_per_s */
-    gains->w_ff = 0.0F;                 /* controller.feedforward.model_weight */
-    gains->w_fric = 0.0F;               /* controller.feedforward.friction_weight */
-    gains->v_fric = 0.02F;              /* controller.feedforward.friction_velocity_m_per_s */
-    gains->tau_ff = 7.1327e-05F;        /* controller.feedforward.lead_time_s */
-    gains->k_ffv = 0.22941F;            /* controller.feedforward.velocity_gain_s_per_m */
-    gains->k_ffa = 0.0015552F;          /* controller.feedforward.acceleration_gain_s2_per_m */
-    gains->w_pa = 1.0F;                 /* controller.acceleration.pressure_weight */
-    gains->lam_pa = 0.57843F;           /* controller.acceleration.correction_pole */
-    gains->k_pa = 0.58012F;             /* controller.acceleration.correction_gain */
-    gains->kappa_pa = 0.99925F;         /* controller.acceleration.friction_scale */
-    gains->v_stick = 6.241e-05F;        /* controller.acceleration.stick_velocity_m_per_s */
-    gains->k_st = 0.0027838F;           /* controller.stiction.gain_per_n */
-    gains->v_st = 0.003F;               /* controller.stiction.reference_speed_m_per_s */
-    gains->v_win = 0.0005F;             /* controller.stiction.velocity_window_m_per_s */
-    gains->c1_sm = 1220.4F;             /* controller.smooth.c1_per_s2 */
-    gains->c2_sm = 24.876F;             /* controller.smooth.c2_per_s */
-    gains->phi_sm = 1.0872F;            /* controller.smooth.boundary_layer_m_per_s2 */
-    gains->g_u_sm = 0.54462F;           /* controller.smooth.output_scale */
-    gains->M2_sm = 121800.0F;           /* controller.smooth.m2_m_per_s4 */
-    gains->rho_max_sm = 0.027124F;      /* controller.smooth.rho_max */
-    gains->u_blend_sm = 0.026046F;      /* controller.smooth.dead_zone_blend */
-    gains->c0_sm = 150.81F;             /* controller.smooth.c0_per_s3 */
-    gains->z_max_sm = 1.6822F;          /* controller.smooth.integral_limit_m_per_s2 */
-    gains->phi_sw_sm = 18.127F;         /* controller.smooth.switching_layer_m_per_s2 */
-    gains->dz_frac = 0.03F;             /* derived: valve.dead_zone_v / half span if
-                                           controller.output.dead_zone_compensation else 0 */
-    gains->area_est = TPM_BORE_AREA_M2; /* derived: pi pneumatics.bore_m^2 / 4 */
-    gains->m_est = 2.3F;                /* derived: pneumatics.moving_mass_kg */
-    gains->fv_est = 50.0F;              /* derived: pneumatics.viscous_friction_n_s_per_m */
-    gains->fc_est = 25.0F;              /* derived: pneumatics.coulomb_friction_n */
-    gains->fs_est = 35.0F;              /* derived: pneumatics.static_friction_n */
-    gains->a_fric =
-        10.869565F; /* derived: pneumatics.coulomb_friction_n / pneumatics.moving_mass_kg */
+    *gains = defaults;
     return TPM_OK;
 }
 
@@ -731,32 +736,25 @@ static tpm_real smc(tpm_controller *ctrl, int i, const tpm_real meas[3], tpm_rea
     return out[0];
 }
 
-/* 1 when every reference and measurement value is finite (tpm__finite: comparisons only). */
+/* 1 when every reference and measurement value is finite (tpm__finite): a loop over the
+   actuators, each one's seven values unrolled (a third of the code of all of them unrolled on
+   the Cortex-M4F, for a loop's few instructions). */
 static int inputs_finite(const tpm_real ref[TPM_N_ACTUATORS][4],
                          const tpm_real meas[TPM_N_ACTUATORS][3])
 {
     int finite = 0;
-    finite += tpm__finite(ref[0][0]);
-    finite += tpm__finite(ref[0][1]);
-    finite += tpm__finite(ref[0][2]);
-    finite += tpm__finite(ref[0][3]);
-    finite += tpm__finite(ref[1][0]);
-    finite += tpm__finite(ref[1][1]);
-    finite += tpm__finite(ref[1][2]);
-    finite += tpm__finite(ref[1][3]);
-    finite += tpm__finite(ref[2][0]);
-    finite += tpm__finite(ref[2][1]);
-    finite += tpm__finite(ref[2][2]);
-    finite += tpm__finite(ref[2][3]);
-    finite += tpm__finite(meas[0][0]);
-    finite += tpm__finite(meas[0][1]);
-    finite += tpm__finite(meas[0][2]);
-    finite += tpm__finite(meas[1][0]);
-    finite += tpm__finite(meas[1][1]);
-    finite += tpm__finite(meas[1][2]);
-    finite += tpm__finite(meas[2][0]);
-    finite += tpm__finite(meas[2][1]);
-    finite += tpm__finite(meas[2][2]);
+    int i;
+    /*@ loop invariant 0 <= i <= TPM_N_ACTUATORS;
+        loop assigns i, finite; */
+    for (i = 0; i < TPM_N_ACTUATORS; ++i) {
+        finite += tpm__finite(ref[i][0]);
+        finite += tpm__finite(ref[i][1]);
+        finite += tpm__finite(ref[i][2]);
+        finite += tpm__finite(ref[i][3]);
+        finite += tpm__finite(meas[i][0]);
+        finite += tpm__finite(meas[i][1]);
+        finite += tpm__finite(meas[i][2]);
+    }
     return (finite == 21) ? 1 : 0;
 }
 

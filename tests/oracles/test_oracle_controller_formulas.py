@@ -448,6 +448,34 @@ def test_smc_law_is_eq33_with_the_model(e, e1, e2, j, F, Gp, Gn, eta, ksw, phi):
     assert np.sign(u) == np.sign(num) or u == 0.0
 
 
+@PROFILE
+@given(e=st.floats(-0.01, 0.01), e1=st.floats(-0.1, 0.1), e2=st.floats(-5.0, 5.0), j=st.floats(-100.0, 100.0),
+       F=st.floats(-2000.0, 2000.0), eta=st.floats(1.0, 100.0), ksw=st.floats(0.1, 100.0), phi=st.floats(0.1, 10.0))
+@pytest.mark.oracle("eq 33", "f:smc_numerator", by="numpy transcription")
+def test_smc_numerator_is_eq33s_numerator(e, e1, e2, j, F, eta, ksw, phi):
+    """The numerator whose sign selects G's branch (the firmware evaluates that branch only)."""
+    g = {k: v for k, v in dict(SMC_GAINS, eta=eta, k_switch=ksw, phi_smc=phi).items() if k not in ("u_max", "M0")}
+    (n,) = evaluate("smc_numerator", {"e": e, "e_1": e1, "e_2": e2, "xd_3": j, "F": F}, g)
+    S = g["c1_smc"] * e + g["c2_smc"] * e1 + e2
+    Sd = S - phi * sat(S / phi, 1.0)
+    want = eta * Sd + g["c1_smc"] * e1 + g["c2_smc"] * e2 - F + j + ksw * sat(S / phi, 1.0)
+    close(n, want, scale=1e-9 + abs(want))
+
+
+@PROFILE
+@given(vl=st.floats(-0.5, 0.5), al=st.floats(-5.0, 5.0), jerk=st.floats(-200.0, 200.0),
+       F=st.floats(-2000.0, 2000.0), w_ff=st.floats(0.1, 1.0), w_fric=st.floats(0.1, 1.0),
+       v_fric=st.floats(1e-3, 0.05))
+@pytest.mark.oracle("eq 33", "f:feedforward_numerator", by="numpy transcription")
+def test_feedforward_numerator(vl, al, jerk, F, w_ff, w_fric, v_fric):
+    a_fric = 5.0
+    g = {"w_ff": w_ff, "w_fric": w_fric, "v_fric": v_fric, "a_fric": a_fric}
+    (n,) = evaluate("feedforward_numerator", {"xd_1": vl, "xd_2": al, "xd_3": jerk, "F": F}, g)
+    dsat = al / v_fric if abs(vl) < v_fric else 0.0
+    want = w_ff * (jerk - F) + w_fric * a_fric * dsat
+    close(n, want, scale=abs(want) + 1e-9)
+
+
 def test_every_controller_formula_has_an_oracle_here():
     """A new formula fails this until it gets its transcription above (the traceability
     matrix lists these tests as each formula's independent check)."""
@@ -460,7 +488,7 @@ def test_every_controller_formula_has_an_oracle_here():
         "alpha_update", "memberships_triangular", "memberships_gaussian", "stfsmc_ratio",
         "compensation_gain", "rho_update", "stfsmc_output", "feedforward_lead", "feedforward",
         "feedforward_kinematic", "control_sum", "stiction_preload", "valve_voltage", "pid_law", "smc_law",
-        "switching_ratio", "integral_surface",
+        "switching_ratio", "integral_surface", "smc_numerator", "feedforward_numerator",
     }
     # Checked elsewhere by independent means: the STFSMC closed form against scikit-fuzzy and
     # quadrature (tests/test_fuzzy_stfsmc.py), the membership window against brute force

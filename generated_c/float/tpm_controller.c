@@ -736,25 +736,32 @@ static tpm_real smc(tpm_controller *ctrl, int i, const tpm_real meas[3], tpm_rea
     return out[0];
 }
 
-/* 1 when every reference and measurement value is finite (tpm__finite): a loop over the
-   actuators, each one's seven values unrolled (a third of the code of all of them unrolled on
-   the Cortex-M4F, for a loop's few instructions). */
+/* 1 when every reference and measurement value is finite (tpm__finite: comparisons only). */
 static int inputs_finite(const tpm_real ref[TPM_N_ACTUATORS][4],
                          const tpm_real meas[TPM_N_ACTUATORS][3])
 {
     int finite = 0;
-    int i;
-    /*@ loop invariant 0 <= i <= TPM_N_ACTUATORS;
-        loop assigns i, finite; */
-    for (i = 0; i < TPM_N_ACTUATORS; ++i) {
-        finite += tpm__finite(ref[i][0]);
-        finite += tpm__finite(ref[i][1]);
-        finite += tpm__finite(ref[i][2]);
-        finite += tpm__finite(ref[i][3]);
-        finite += tpm__finite(meas[i][0]);
-        finite += tpm__finite(meas[i][1]);
-        finite += tpm__finite(meas[i][2]);
-    }
+    finite += tpm__finite(ref[0][0]);
+    finite += tpm__finite(ref[0][1]);
+    finite += tpm__finite(ref[0][2]);
+    finite += tpm__finite(ref[0][3]);
+    finite += tpm__finite(ref[1][0]);
+    finite += tpm__finite(ref[1][1]);
+    finite += tpm__finite(ref[1][2]);
+    finite += tpm__finite(ref[1][3]);
+    finite += tpm__finite(ref[2][0]);
+    finite += tpm__finite(ref[2][1]);
+    finite += tpm__finite(ref[2][2]);
+    finite += tpm__finite(ref[2][3]);
+    finite += tpm__finite(meas[0][0]);
+    finite += tpm__finite(meas[0][1]);
+    finite += tpm__finite(meas[0][2]);
+    finite += tpm__finite(meas[1][0]);
+    finite += tpm__finite(meas[1][1]);
+    finite += tpm__finite(meas[1][2]);
+    finite += tpm__finite(meas[2][0]);
+    finite += tpm__finite(meas[2][1]);
+    finite += tpm__finite(meas[2][2]);
     return (finite == 21) ? 1 : 0;
 }
 

@@ -8,17 +8,15 @@
 #define TPM_INTERNAL_H
 
 #include <float.h>
-#include <math.h>
 
 #include "tpm.h"
 #include "tpm_formulas.h"
 
-/* 1 when x is finite: one comparison of |x| (a NaN fails it), no arithmetic that could
-   overflow; fabs clears the sign bit, and one compare of it is shorter code than two of x. */
+/* 1 when x is finite: comparisons only (NaN fails both), no arithmetic that could overflow. */
 /*@ assigns \nothing; */
 static inline int tpm__finite(tpm_real x)
 {
-    return (fabsf(x) <= FLT_MAX) ? 1 : 0;
+    return (x >= -FLT_MAX) && (x <= FLT_MAX);
 }
 
 /* 1 when all n values are finite. */

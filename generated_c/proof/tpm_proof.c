@@ -513,6 +513,7 @@ void tpm_proof_controller_step(void)
         return;
     }
     ctrl = tpm_proof_controller_state;
+    /*@ split ctrl.supervisor.fault; */
     const tpm_controller before = ctrl;
     (void)before;
     status = tpm_controller_step(&ctrl, ref, meas, volts);
@@ -533,15 +534,27 @@ void tpm_proof_controller_step(void)
     /*@ assert \is_finite(volts[1]) && TPM_VOLTAGE_MIN_V <= volts[1] <= TPM_VOLTAGE_MAX_V; */
     /* volts in [0, 10] (actuator 2) */
     /*@ assert \is_finite(volts[2]) && TPM_VOLTAGE_MIN_V <= volts[2] <= TPM_VOLTAGE_MAX_V; */
+    /* a latched fault is not a success */
+    /*@ assert before.supervisor.fault != TPM_FAULT_NONE
+          ==> status != TPM_OK; */
     /* a latched fault holds the safe state (actuator 0) */
-    /*@ assert before.supervisor.fault != TPM_FAULT_NONE
-          ==> (status == TPM_E_FAULT && volts[0] == TPM_VOLTAGE_CENTRE_V); */
+    /*@ assert before.supervisor.fault != TPM_FAULT_NONE && !(before.supervisor.fault == TPM_FAULT_FLOW_INCONSISTENT || before.supervisor.fault == TPM_FAULT_SUPPLY_LOW)
+          ==> volts[0] == TPM_VOLTAGE_CENTRE_V; */
     /* a latched fault holds the safe state (actuator 1) */
-    /*@ assert before.supervisor.fault != TPM_FAULT_NONE
-          ==> (status == TPM_E_FAULT && volts[1] == TPM_VOLTAGE_CENTRE_V); */
+    /*@ assert before.supervisor.fault != TPM_FAULT_NONE && !(before.supervisor.fault == TPM_FAULT_FLOW_INCONSISTENT || before.supervisor.fault == TPM_FAULT_SUPPLY_LOW)
+          ==> volts[1] == TPM_VOLTAGE_CENTRE_V; */
     /* a latched fault holds the safe state (actuator 2) */
-    /*@ assert before.supervisor.fault != TPM_FAULT_NONE
-          ==> (status == TPM_E_FAULT && volts[2] == TPM_VOLTAGE_CENTRE_V); */
+    /*@ assert before.supervisor.fault != TPM_FAULT_NONE && !(before.supervisor.fault == TPM_FAULT_FLOW_INCONSISTENT || before.supervisor.fault == TPM_FAULT_SUPPLY_LOW)
+          ==> volts[2] == TPM_VOLTAGE_CENTRE_V; */
+    /* a latched valve-class fault holds the brake's band (actuator 0) */
+    /*@ assert (before.supervisor.fault == TPM_FAULT_FLOW_INCONSISTENT || before.supervisor.fault == TPM_FAULT_SUPPLY_LOW)
+          ==> TPM_SUP_BRAKE_V_LO <= volts[0] <= TPM_SUP_BRAKE_V_HI; */
+    /* a latched valve-class fault holds the brake's band (actuator 1) */
+    /*@ assert (before.supervisor.fault == TPM_FAULT_FLOW_INCONSISTENT || before.supervisor.fault == TPM_FAULT_SUPPLY_LOW)
+          ==> TPM_SUP_BRAKE_V_LO <= volts[1] <= TPM_SUP_BRAKE_V_HI; */
+    /* a latched valve-class fault holds the brake's band (actuator 2) */
+    /*@ assert (before.supervisor.fault == TPM_FAULT_FLOW_INCONSISTENT || before.supervisor.fault == TPM_FAULT_SUPPLY_LOW)
+          ==> TPM_SUP_BRAKE_V_LO <= volts[2] <= TPM_SUP_BRAKE_V_HI; */
     /* a latched fault stays latched */
     /*@ assert before.supervisor.fault != TPM_FAULT_NONE
           ==> ctrl.supervisor.fault == before.supervisor.fault; */
@@ -563,15 +576,6 @@ void tpm_proof_controller_tick(void)
     status = tpm_controller_tick(&ctrl, volts);
     /* The assertions (ACSL), one to a line. */
     /* clang-format off */
-    /* volts finite on success */
-    /*@ assert status == TPM_OK
-          ==> \is_finite(volts[0]); */
-    /* volts finite on success */
-    /*@ assert status == TPM_OK
-          ==> \is_finite(volts[1]); */
-    /* volts finite on success */
-    /*@ assert status == TPM_OK
-          ==> \is_finite(volts[2]); */
     /* a fault gives the safe state (actuator 0) */
     /*@ assert status == TPM_E_FAULT
           ==> volts[0] == TPM_VOLTAGE_CENTRE_V; */

@@ -26,19 +26,43 @@ MESSAGE_BYTES = 300
 
 # Functional properties asserted after the call, per function (ACSL over the entry point's
 # locals: the arguments by name, `status` the result, `before` the state before the call).
+# The valve class's faults (tpmgen.symbolic.supervisor_reaction.BRAKE_FAULTS): their reaction
+# is the brake within [TPM_SUP_BRAKE_V_LO, TPM_SUP_BRAKE_V_HI], every other fault's the centre.
+_BRAKE_CLASS_BEFORE = ("(before.supervisor.fault == TPM_FAULT_FLOW_INCONSISTENT || "
+                       "before.supervisor.fault == TPM_FAULT_SUPPLY_LOW)")
+_LATCHED_BEFORE = "before.supervisor.fault != TPM_FAULT_NONE"
+
 PROPERTIES: dict[str, tuple[tuple[str, str], ...]] = {
     "tpm_controller_step": tuple(
         [(f"volts in [0, 10] (actuator {i})",
           f"\\is_finite(volts[{i}]) && TPM_VOLTAGE_MIN_V <= volts[{i}] <= TPM_VOLTAGE_MAX_V")
          for i in range(3)]
+        # The step's ensures (tpmgen.codegen.contracts, proven by WP) as Eva assertions: a
+        # latched fault is never a success (TPM_E_FAULT, or TPM_E_RANGE for a chamber
+        # pressure <= 0), and its reaction holds.
+        + [("a latched fault is not a success", f"{_LATCHED_BEFORE} ==> status != TPM_OK")]
         + [(f"a latched fault holds the safe state (actuator {i})",
-            f"before.supervisor.fault != TPM_FAULT_NONE ==> "
-            f"(status == TPM_E_FAULT && volts[{i}] == TPM_VOLTAGE_CENTRE_V)") for i in range(3)]
-        + [("a latched fault stays latched", "before.supervisor.fault != TPM_FAULT_NONE ==> "
+            f"{_LATCHED_BEFORE} && !{_BRAKE_CLASS_BEFORE} ==> volts[{i}] == TPM_VOLTAGE_CENTRE_V") for i in range(3)]
+        + [(f"a latched valve-class fault holds the brake's band (actuator {i})",
+            f"{_BRAKE_CLASS_BEFORE} ==> TPM_SUP_BRAKE_V_LO <= volts[{i}] <= TPM_SUP_BRAKE_V_HI") for i in range(3)]
+        + [("a latched fault stays latched", f"{_LATCHED_BEFORE} ==> "
             "ctrl.supervisor.fault == before.supervisor.fault")]),
     "tpm_controller_tick": tuple(
         (f"a fault gives the safe state (actuator {i})",
          f"status == TPM_E_FAULT ==> volts[{i}] == TPM_VOLTAGE_CENTRE_V") for i in range(3)),
+}
+
+# Outputs a successful call leaves untouched (the ABI table's doc): no "finite on success"
+# assertion for them (the entry point's buffer is uninitialised).
+UNTOUCHED_ON_SUCCESS: dict[str, tuple[str, ...]] = {
+    "tpm_controller_tick": ("volts",),
+}
+
+# Eva partitions (ACSL `split`, no code) on the prepared state before the call: each latched
+# fault's step is analysed apart, so that the assertions relating the state before and after
+# the call hold per fault (the analysis is non-relational).
+SPLITS: dict[str, tuple[str, ...]] = {
+    "tpm_controller_step": ("ctrl.supervisor.fault",),
 }
 
 
@@ -168,6 +192,8 @@ def _assertions(fn: abi.Function) -> list[dict]:
             continue
         if any(isinstance(d, str) and d.islower() for d in a.shape):
             continue
+        if a.name in UNTOUCHED_ON_SUCCESS.get(fn.name, ()):
+            continue
         for e in _elements(a.name, a.shape) if a.shape else [a.name]:
             out.append({"what": f"{a.name} finite on success", "acsl": f"status == TPM_OK ==> \\is_finite({e})"})
     for what, acsl in PROPERTIES.get(fn.name, ()):
@@ -218,5 +244,5 @@ def entry_points(functions=abi.FUNCTIONS) -> dict:
                 decls = [d for d in decls if not d.startswith(f"{a.ctype} {a.name}")]
         entries.append({"name": "tpm_proof_" + fn.name[len("tpm_"):], "function": fn.name,
                         "prepared": prepared, "lines": decls, "call": f"status = {fn.name}({', '.join(call)});",
-                        "assertions": _assertions(fn)})
+                        "assertions": _assertions(fn), "splits": list(SPLITS.get(fn.name, ()))})
     return {"message_bytes": MESSAGE_BYTES, "inputs": input_structs(target), "states": states, "entries": entries}

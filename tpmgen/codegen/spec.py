@@ -72,6 +72,7 @@ def build_spec(rig, precision: str) -> dict:
         "laws": [{"name": n, "value": v, "doc": d} for n, v, d in abi.LAW_CODES],
         "faults": [{"name": n, "value": v, "doc": d} for n, v, d in abi._fault_codes()],
         "supervisor_limits": _supervisor_limits(rig, prec),
+        "state_bounds": _state_bounds(rig, prec),
         "brake_faults": _brake_faults(),
         "gain_ranges": _gain_ranges(prec),
         "step_segments": step_segments(),
@@ -148,6 +149,32 @@ def _supervisor_limits(rig, prec) -> list[dict]:
 
     return [{"name": f"TPM_SUP_{lim.name}", "value": f"{int(lim.value)}U" if lim.integer else prec.literal(lim.value),
              "unit": lim.unit, "doc": lim.doc} for lim in limits(rig)]
+
+
+def _state_bounds(rig, prec) -> list[dict]:
+    """The supervisor's state check (tpmgen.symbolic.state_bounds): each real field of
+    tpm_controller as its first element, its element count and its bound."""
+    from tpmgen.symbolic.state_bounds import state_bounds
+
+    sizes = {"TPM_N_ACTUATORS": 3, "TPM_N_RULES": rig.controller.ait2fc.rules}
+    out = []
+    for b in state_bounds(rig):
+        st = abi.struct("tpm_controller")
+        *outer, last = b.field.split(".")
+        for name in outer:
+            st = abi.struct(next(f.ctype for f in st.fields if f.name == name))
+        f = next(f for f in st.fields if f.name == last)
+        dims = [sizes[d] if isinstance(d, str) and d in sizes else d for d in f.shape]
+        if not all(isinstance(d, int) for d in dims):
+            from tpmgen.symbolic.supervisor import limit_values
+
+            dims = [int(limit_values(rig)[d[len("TPM_SUP_"):]]) if isinstance(d, str) else d for d in dims]
+        count = 1
+        for d in dims:
+            count *= int(d)
+        out.append({"first": f"&ctrl->{b.field}" + "[0]" * len(dims), "count": count,
+                    "bound": prec.literal(b.bound), "field": b.field, "unit": b.unit})
+    return out
 
 
 def _gain_ranges(prec) -> list[dict]:

@@ -269,7 +269,8 @@ class Controller:
             raise InputError(f"meas: chamber pressures must be > 0 Pa (absolute), got {meas[:, 1:].tolist()}")
         # The supervisor (docs/safety.md): a latched fault holds the safe state; a sample that
         # fails a check latches one before anything reaches the state.
-        if self.supervised and (sup.fault != 0 or sup.check_inputs(w.ref, meas, self) != 0):
+        if self.supervised and (sup.fault != 0 or sup.check_entry(self) != 0
+                                or sup.check_inputs(w.ref, meas, self) != 0):
             return sup.reaction(meas)
         return None
 

@@ -45,6 +45,13 @@ def _supervisor_functions(rig):
             formula_function(formulas["supervisor_brake"]))
 
 
+@functools.lru_cache(maxsize=16)
+def _state_bounds(rig):
+    from tpmgen.symbolic.state_bounds import state_bounds
+
+    return state_bounds(rig)
+
+
 class Supervisor:
     """The supervisor of one reference controller; ``reset()`` clears the fault."""
 
@@ -52,6 +59,7 @@ class Supervisor:
         self.rig = rig
         lim, self._motion, self._flow, self._opening, self._brake = _supervisor_functions(rig)
         self.lim = dict(lim)
+        self._state_bounds = _state_bounds(rig)
         self._brake_codes = frozenset(F[name] for name in BRAKE_FAULTS)
         va = rig.valve
         self.v_centre, self.v_min, self.v_max = va.voltage_centre_v, va.voltage_min_v, va.voltage_max_v
@@ -238,6 +246,21 @@ class Supervisor:
         if fault != 0:
             self.latch(fault, where, ctrl.steps)
         return fault
+
+    def check_entry(self, ctrl) -> int:
+        """The state check at the start of a step (tpm__supervise_entry): every real field of
+        the state within its bound (tpmgen.symbolic.state_bounds); latches TPM_FAULT_STATE."""
+        owners = {"last": self, "supervisor": self}
+        for b in self._state_bounds:
+            owner, _, name = b.field.rpartition(".")
+            value = getattr(owners[owner] if owner else ctrl, "last_volts" if b.field == "last.V" else name, None)
+            if value is None:      # a state this law does not keep (the C's stays at its init value)
+                continue
+            value = np.asarray(value, dtype=float)
+            if not np.all((value >= -b.bound) & (value <= b.bound)):
+                self.latch(F["TPM_FAULT_STATE"], -1, ctrl.steps)
+                return F["TPM_FAULT_STATE"]
+        return 0
 
     def check_state(self, ctrl, volts: np.ndarray) -> int:
         """The checks after the law: finite filters and estimates, the output inside the

@@ -335,219 +335,50 @@ static int gain_in_range(tpm_real value, int k)
 }
 
 /* Every gain inside its range of the one gains table, and the lower membership inside the
-   upper (w_l <= w_u). A return at the first gain outside its range, not a count of the
-   verdicts: the analysis (docs/proof.md) then knows every gain inside its range after a
+   upper (w_l <= w_u). A chain that stops at the first gain outside its range, not a count of
+   the verdicts: the analysis (docs/proof.md) then knows every gain inside its range after a
    successful check. */
 static int gains_valid(const tpm_gains *g)
 {
-    if (gain_in_range(g->c1, 0) == 0) {
-        return 0;
-    }
-    if (gain_in_range(g->c2, 1) == 0) {
-        return 0;
-    }
-    if (gain_in_range(g->phi, 2) == 0) {
-        return 0;
-    }
-    if (gain_in_range(g->filter_pole, 3) == 0) {
-        return 0;
-    }
-    if (gain_in_range(g->g_s, 4) == 0) {
-        return 0;
-    }
-    if (gain_in_range(g->g_u, 5) == 0) {
-        return 0;
-    }
-    if (gain_in_range(g->w_u, 6) == 0) {
-        return 0;
-    }
-    if (gain_in_range(g->w_l, 7) == 0) {
-        return 0;
-    }
-    if (gain_in_range(g->h_l, 8) == 0) {
-        return 0;
-    }
-    if (gain_in_range(g->alpha_slope, 9) == 0) {
-        return 0;
-    }
-    if (gain_in_range(g->alpha_spread, 10) == 0) {
-        return 0;
-    }
-    if (gain_in_range(g->eta1, 11) == 0) {
-        return 0;
-    }
-    if (gain_in_range(g->alpha_max, 12) == 0) {
-        return 0;
-    }
-    if (gain_in_range(g->eta2, 13) == 0) {
-        return 0;
-    }
-    if (gain_in_range(g->rho_max, 14) == 0) {
-        return 0;
-    }
-    if (gain_in_range(g->M0, 15) == 0) {
-        return 0;
-    }
-    if (gain_in_range(g->M2, 16) == 0) {
-        return 0;
-    }
-    if (gain_in_range(g->u_max, 17) == 0) {
-        return 0;
-    }
-    if (gain_in_range(g->u_blend, 18) == 0) {
-        return 0;
-    }
-    if (gain_in_range(g->kp, 19) == 0) {
-        return 0;
-    }
-    if (gain_in_range(g->ki, 20) == 0) {
-        return 0;
-    }
-    if (gain_in_range(g->kd, 21) == 0) {
-        return 0;
-    }
-    if (gain_in_range(g->kff, 22) == 0) {
-        return 0;
-    }
-    if (gain_in_range(g->i_max, 23) == 0) {
-        return 0;
-    }
-    if (gain_in_range(g->u_blend_pid, 24) == 0) {
-        return 0;
-    }
-    if (gain_in_range(g->k_st_pid, 25) == 0) {
-        return 0;
-    }
-    if (gain_in_range(g->eta, 26) == 0) {
-        return 0;
-    }
-    if (gain_in_range(g->k_switch, 27) == 0) {
-        return 0;
-    }
-    if (gain_in_range(g->c1_smc, 28) == 0) {
-        return 0;
-    }
-    if (gain_in_range(g->c2_smc, 29) == 0) {
-        return 0;
-    }
-    if (gain_in_range(g->phi_smc, 30) == 0) {
-        return 0;
-    }
-    if (gain_in_range(g->u_blend_smc, 31) == 0) {
-        return 0;
-    }
-    if (gain_in_range(g->k_st_smc, 32) == 0) {
-        return 0;
-    }
-    if (gain_in_range(g->w_pa_smc, 33) == 0) {
-        return 0;
-    }
-    if (gain_in_range(g->lam_pa_smc, 34) == 0) {
-        return 0;
-    }
-    if (gain_in_range(g->k_pa_smc, 35) == 0) {
-        return 0;
-    }
-    if (gain_in_range(g->kappa_pa_smc, 36) == 0) {
-        return 0;
-    }
-    if (gain_in_range(g->v_stick_smc, 37) == 0) {
-        return 0;
-    }
-    if (gain_in_range(g->w_ff, 38) == 0) {
-        return 0;
-    }
-    if (gain_in_range(g->w_fric, 39) == 0) {
-        return 0;
-    }
-    if (gain_in_range(g->v_fric, 40) == 0) {
-        return 0;
-    }
-    if (gain_in_range(g->tau_ff, 41) == 0) {
-        return 0;
-    }
-    if (gain_in_range(g->k_ffv, 42) == 0) {
-        return 0;
-    }
-    if (gain_in_range(g->k_ffa, 43) == 0) {
-        return 0;
-    }
-    if (gain_in_range(g->w_pa, 44) == 0) {
-        return 0;
-    }
-    if (gain_in_range(g->lam_pa, 45) == 0) {
-        return 0;
-    }
-    if (gain_in_range(g->k_pa, 46) == 0) {
-        return 0;
-    }
-    if (gain_in_range(g->kappa_pa, 47) == 0) {
-        return 0;
-    }
-    if (gain_in_range(g->v_stick, 48) == 0) {
-        return 0;
-    }
-    if (gain_in_range(g->k_st, 49) == 0) {
-        return 0;
-    }
-    if (gain_in_range(g->v_st, 50) == 0) {
-        return 0;
-    }
-    if (gain_in_range(g->v_win, 51) == 0) {
-        return 0;
-    }
-    if (gain_in_range(g->c1_sm, 52) == 0) {
-        return 0;
-    }
-    if (gain_in_range(g->c2_sm, 53) == 0) {
-        return 0;
-    }
-    if (gain_in_range(g->phi_sm, 54) == 0) {
-        return 0;
-    }
-    if (gain_in_range(g->g_u_sm, 55) == 0) {
-        return 0;
-    }
-    if (gain_in_range(g->M2_sm, 56) == 0) {
-        return 0;
-    }
-    if (gain_in_range(g->rho_max_sm, 57) == 0) {
-        return 0;
-    }
-    if (gain_in_range(g->u_blend_sm, 58) == 0) {
-        return 0;
-    }
-    if (gain_in_range(g->c0_sm, 59) == 0) {
-        return 0;
-    }
-    if (gain_in_range(g->z_max_sm, 60) == 0) {
-        return 0;
-    }
-    if (gain_in_range(g->phi_sw_sm, 61) == 0) {
-        return 0;
-    }
-    if (gain_in_range(g->dz_frac, 62) == 0) {
-        return 0;
-    }
-    if (gain_in_range(g->area_est, 63) == 0) {
-        return 0;
-    }
-    if (gain_in_range(g->m_est, 64) == 0) {
-        return 0;
-    }
-    if (gain_in_range(g->fv_est, 65) == 0) {
-        return 0;
-    }
-    if (gain_in_range(g->fc_est, 66) == 0) {
-        return 0;
-    }
-    if (gain_in_range(g->fs_est, 67) == 0) {
-        return 0;
-    }
-    if (gain_in_range(g->a_fric, 68) == 0) {
-        return 0;
-    }
-    return (g->w_l <= g->w_u) ? 1 : 0;
+    int valid = 0;
+    if ((gain_in_range(g->c1, 0) != 0) && (gain_in_range(g->c2, 1) != 0) &&
+        (gain_in_range(g->phi, 2) != 0) && (gain_in_range(g->filter_pole, 3) != 0) &&
+        (gain_in_range(g->g_s, 4) != 0) && (gain_in_range(g->g_u, 5) != 0) &&
+        (gain_in_range(g->w_u, 6) != 0) && (gain_in_range(g->w_l, 7) != 0) &&
+        (gain_in_range(g->h_l, 8) != 0) && (gain_in_range(g->alpha_slope, 9) != 0) &&
+        (gain_in_range(g->alpha_spread, 10) != 0) && (gain_in_range(g->eta1, 11) != 0) &&
+        (gain_in_range(g->alpha_max, 12) != 0) && (gain_in_range(g->eta2, 13) != 0) &&
+        (gain_in_range(g->rho_max, 14) != 0) && (gain_in_range(g->M0, 15) != 0) &&
+        (gain_in_range(g->M2, 16) != 0) && (gain_in_range(g->u_max, 17) != 0) &&
+        (gain_in_range(g->u_blend, 18) != 0) && (gain_in_range(g->kp, 19) != 0) &&
+        (gain_in_range(g->ki, 20) != 0) && (gain_in_range(g->kd, 21) != 0) &&
+        (gain_in_range(g->kff, 22) != 0) && (gain_in_range(g->i_max, 23) != 0) &&
+        (gain_in_range(g->u_blend_pid, 24) != 0) && (gain_in_range(g->k_st_pid, 25) != 0) &&
+        (gain_in_range(g->eta, 26) != 0) && (gain_in_range(g->k_switch, 27) != 0) &&
+        (gain_in_range(g->c1_smc, 28) != 0) && (gain_in_range(g->c2_smc, 29) != 0) &&
+        (gain_in_range(g->phi_smc, 30) != 0) && (gain_in_range(g->u_blend_smc, 31) != 0) &&
+        (gain_in_range(g->k_st_smc, 32) != 0) && (gain_in_range(g->w_pa_smc, 33) != 0) &&
+        (gain_in_range(g->lam_pa_smc, 34) != 0) && (gain_in_range(g->k_pa_smc, 35) != 0) &&
+        (gain_in_range(g->kappa_pa_smc, 36) != 0) && (gain_in_range(g->v_stick_smc, 37) != 0) &&
+        (gain_in_range(g->w_ff, 38) != 0) && (gain_in_range(g->w_fric, 39) != 0) &&
+        (gain_in_range(g->v_fric, 40) != 0) && (gain_in_range(g->tau_ff, 41) != 0) &&
+        (gain_in_range(g->k_ffv, 42) != 0) && (gain_in_range(g->k_ffa, 43) != 0) &&
+        (gain_in_range(g->w_pa, 44) != 0) && (gain_in_range(g->lam_pa, 45) != 0) &&
+        (gain_in_range(g->k_pa, 46) != 0) && (gain_in_range(g->kappa_pa, 47) != 0) &&
+        (gain_in_range(g->v_stick, 48) != 0) && (gain_in_range(g->k_st, 49) != 0) &&
+        (gain_in_range(g->v_st, 50) != 0) && (gain_in_range(g->v_win, 51) != 0) &&
+        (gain_in_range(g->c1_sm, 52) != 0) && (gain_in_range(g->c2_sm, 53) != 0) &&
+        (gain_in_range(g->phi_sm, 54) != 0) && (gain_in_range(g->g_u_sm, 55) != 0) &&
+        (gain_in_range(g->M2_sm, 56) != 0) && (gain_in_range(g->rho_max_sm, 57) != 0) &&
+        (gain_in_range(g->u_blend_sm, 58) != 0) && (gain_in_range(g->c0_sm, 59) != 0) &&
+        (gain_in_range(g->z_max_sm, 60) != 0) && (gain_in_range(g->phi_sw_sm, 61) != 0) &&
+        (gain_in_range(g->dz_frac, 62) != 0) && (gain_in_range(g->area_est, 63) != 0) &&
+        (gain_in_range(g->m_est, 64) != 0) && (gain_in_range(g->fv_est, 65) != 0) &&
+        (gain_in_range(g->fc_est, 66) != 0) && (gain_in_range(g->fs_est, 67) != 0) &&
+        (gain_in_range(g->a_fric, 68) != 0) && (g->w_l <= g->w_u)) {
+        valid = 1;
+    }
+    return valid;
 }
 
 static void zero_signals(tpm_signals *s)
@@ -715,8 +546,8 @@ static tpm_real ait2fc_stfsmc(tpm_controller *ctrl, int i, const tpm_real ref[4]
     tpm_signals *sig = &ctrl->last;
     /* Zeroed for the proof (as type reduction's work arrays): the window writes the
        memberships it reads, but the analysis cannot tie the window's indices together. */
-    tpm_real upper[TPM_N_RULES] = { 0.0F };
-    tpm_real lower[TPM_N_RULES] = { 0.0F };
+    tpm_real upper[TPM_N_RULES] = { 0.0F, 0.0F, 0.0F, 0.0F, 0.0F, 0.0F, 0.0F };
+    tpm_real lower[TPM_N_RULES] = { 0.0F, 0.0F, 0.0F, 0.0F, 0.0F, 0.0F, 0.0F };
     tpm_real out[2];
     tpm_real x_fz;
     /* Type reduction writes both on every path; zeroed so that the proof's analysis sees it. */

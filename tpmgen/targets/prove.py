@@ -37,9 +37,9 @@ EVA_OPTIONS = (
     "-eva-alloc-builtin", "fresh",        # ... each of exactly its length
     "-eva-split-return", "full",          # each status of a call keeps its own state
     "-eva-split-limit", "400",            # a message length: each value its own state (one buffer size)
-    # The gains check returns at the first gain out of range: one state per return path, which
-    # the check and its callers keep apart (the default slevel joins them, and the gains' bounds
-    # with them) so that the gains after a successful check are known inside their ranges.
+    # The gains check stops at the first gain out of range: one state per path, which the check
+    # and its callers keep apart (the default slevel joins them, and the gains' bounds with
+    # them) so that after a successful check every gain is known inside its range.
     "-eva-slevel-function", "gains_valid:1000,tpm_controller_init:1000,tpm_controller_set_gains:1000",
     "-eva-msg-key=-summary",
 )

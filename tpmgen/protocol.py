@@ -242,10 +242,14 @@ class LinkModel:
         reach. (duration_s, rest point), or (0.0, None) when none up to ``max_periods`` passes."""
         from tpmgen.trajectory import _joint_rates
 
-        if self._rates is None:
-            self._rates = _joint_rates(self.rig)
+        from tpmgen.model.formulas import stop_ramp_sigma_bounds
+
         p0, d = np.asarray(start, dtype=float), np.asarray(delta, dtype=float)
         s0, s1, s2 = (float(v) for v in sigma)
+        if not all(-b <= s <= b for s, b in zip((s0, s1, s2), stop_ramp_sigma_bounds(self.rig))):
+            return 0.0, None     # beyond what a quintic can start a stop from: tpm__ramp_state refuses it
+        if self._rates is None:
+            self._rates = _joint_rates(self.rig)
 
         def quartic(D, t):
             c3 = -(s1 + 2.0 * D * s2 / 3.0) / D**2

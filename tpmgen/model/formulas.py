@@ -429,6 +429,21 @@ def ik_rates_bounds(rig) -> tuple[float, float, float]:
     return tuple(IK_RATES_SPARE * c * d / T**k for k, c in enumerate(QUINTIC_PEAKS, 1))
 
 
+# A STOP's planned stop starts from the executing quintic's path fraction s, rate s' and
+# acceleration s'' (the stop planner projects the segment's state on its displacement): s in
+# [0, 1], |s'| <= 15/8 / T and |s''| <= 10/sqrt(3) / T^2 for a duration T of at least one
+# period. tpm__ramp_state refuses a ramp whose sigma is beyond RAMP_SIGMA_SPARE times these (a
+# corrupted struct: the rounding of the projection is below one in s, far below the spare),
+# so that the quartic's arithmetic stays finite for every state it accepts.
+RAMP_SIGMA_SPARE = 16.0
+
+
+def stop_ramp_sigma_bounds(rig) -> tuple[float, float, float]:
+    """The largest |sigma_0|, |sigma_1| (1/s), |sigma_2| (1/s^2) a planned stop may start from."""
+    T = rig.control_period_s
+    return (RAMP_SIGMA_SPARE, RAMP_SIGMA_SPARE * QUINTIC_PEAKS[0] / T, RAMP_SIGMA_SPARE * QUINTIC_PEAKS[1] / T**2)
+
+
 def ik_rates_disc_min_m2() -> float:
     """The smallest U^2 - V tpm_ik_rates accepts: IK_RATES_ROOT_MIN_M squared."""
     return IK_RATES_ROOT_MIN_M ** 2
@@ -475,6 +490,9 @@ def constants_for_header(rig, precision: str = "double") -> list[tuple[str, floa
            "(tpmgen.model.formulas.ik_rates_bounds)")
           for name, what, unit, value in zip(("V", "A", "J"), ("velocity", "acceleration", "jerk"),
                                              ("m/s", "m/s^2", "m/s^3"), ik_rates_bounds(rig))),
+        *((f"TPM_RAMP_SIGMA_{k}_MAX", value, unit, f"largest |sigma_{k}| a planned stop starts from "
+           "(tpmgen.model.formulas.stop_ramp_sigma_bounds)")
+          for k, unit, value in zip(range(3), ("1", "1/s", "1/s^2"), stop_ramp_sigma_bounds(rig))),
         ("TPM_IK_RATES_DISC_MIN", ik_rates_disc_min_m2(), "m^2", "smallest U^2 - V tpm_ik_rates accepts: "
          "nearer the workspace's edge its rates grow without bound"),
         ("TPM_CONSEQUENT_MAX", consequent_bound(), "1", "largest |consequent| tpm_it2_reduce accepts: the "

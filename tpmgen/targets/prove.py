@@ -42,7 +42,7 @@ EVA_OPTIONS = (
 # Entry points whose analysis reaches the command decoder: after Eva, WP proves in the same
 # session the decoder's loop invariants and the alarms Eva emitted there (docs/proof.md, "Proven
 # by WP"), so that the report's consolidated status counts what either proved.
-_DECODER_ENTRIES = {"tpm_proof_command_decode", "tpm_proof_motion_submit", "tpm_proof_all"}
+_DECODER_ENTRIES = {"tpm_proof_command_decode", "tpm_proof_motion_submit", "tpm_proof_motion_step", "tpm_proof_all"}
 
 
 def _wp_after_eva(entry: str, together=()) -> list[str]:

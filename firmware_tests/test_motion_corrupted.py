@@ -1,7 +1,8 @@
 """The motion queue refuses a corrupted struct before it uses it (docs/proof.md, "The motion
 queue"): a segment, planned stop or clock offset outside the range the queue makes, and the
 step returns TPM_E_RANGE with the struct unchanged; the submit and the STOP never compute from
-one. Segments the submit accepted, at the ends of its range, still run."""
+one (the step's outputs are zeroed). Segments the submit accepted, at the ends of its range,
+still run."""
 
 from __future__ import annotations
 
@@ -18,8 +19,11 @@ TARGET = (0.05, -0.02, -0.61)
 
 
 def step_status(fw, motion) -> str:
-    status, _ = fw.call("tpm_motion_step", motion.struct)
-    return fw.status_names[status]
+    status, outputs = fw.call("tpm_motion_step", motion.struct)
+    name = fw.status_names[status]
+    if name == "TPM_E_RANGE":   # a refusal: every real output zeroed
+        assert not np.any(outputs[0]) and not np.any(outputs[1])
+    return name
 
 
 def queued(fw, moves=((TARGET, 0.4), (START, 0.4))):

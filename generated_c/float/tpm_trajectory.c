@@ -111,6 +111,15 @@ tpm_status tpm_segment_eval(const tpm_real p0_m[3], const tpm_real d_m[3], tpm_r
     return TPM_OK;
 }
 
+/* The step's refusal of a corrupted struct: every output zeroed (so that no caller, and no
+   analysis joining it with a step that moved, reads an unwritten one), the struct unchanged. */
+static tpm_status refuse(tpm_real cart[4][3], tpm_real ref[TPM_N_ACTUATORS][4])
+{
+    tpm__zero(&cart[0][0], 12);
+    tpm__zero(&ref[0][0], TPM_N_ACTUATORS * 4);
+    return TPM_E_RANGE;
+}
+
 tpm_status tpm_motion_step(tpm_motion *motion, tpm_real cart[4][3],
                            tpm_real ref[TPM_N_ACTUATORS][4], int32_t *gripper)
 {
@@ -126,16 +135,17 @@ tpm_status tpm_motion_step(tpm_motion *motion, tpm_real cart[4][3],
         return TPM_E_NULL;
     }
     /* A corrupted struct (an index outside the queue, a clock offset, segment or planned stop
-       outside the range the queue makes) is refused before any use of it, and nothing moves:
-       every queued segment passed tpm_segment_eval's range when it was accepted. */
+       outside the range the queue makes) is refused before any use of it: the struct does not
+       change and the outputs are zeroed. Every queued segment passed tpm_segment_eval's range
+       when it was accepted. */
     if (motion->count > TPM__QUEUE_CAPACITY || motion->head >= TPM__QUEUE_CAPACITY ||
         !(motion->segment_offset_s >= 0.0F) || !(motion->segment_offset_s <= 600.0F)) {
-        return TPM_E_RANGE;
+        return refuse(cart, ref);
     }
     if (motion->ramp_active != 0) {
         if (tpm__ramp_state(motion, (tpm_real)motion->ramp_ticks * TPM_CONTROL_PERIOD_S, cart) !=
             TPM_OK) {
-            return TPM_E_RANGE;
+            return refuse(cart, ref);
         }
     } else if (motion->count > 0u) {
         i = motion->head;
@@ -145,7 +155,7 @@ tpm_status tpm_motion_step(tpm_motion *motion, tpm_real cart[4][3],
         }
         if (tpm_segment_eval(start, delta, motion->seg_duration_s[i], motion->t_in_segment_s,
                              cart) != TPM_OK) {
-            return TPM_E_RANGE;
+            return refuse(cart, ref);
         }
         motion->gripper = motion->seg_gripper[i];
     } else {

@@ -428,7 +428,12 @@ static void plan_stop(tpm_motion *motion, const tpm_real start[3], const tpm_rea
     }
     motion->ramp_active = 0;
     motion->ramp_ticks = 0u;
-    if (dd >= (TPM__RAMP_DELTA_MIN * TPM__RAMP_DELTA_MIN)) {
+    /* Each quotient checked against its sigma bound before the division (so that it stays finite
+       in float too): a stop from beyond them is refused, as tpm__ramp_state would refuse it. */
+    if ((dd >= (TPM__RAMP_DELTA_MIN * TPM__RAMP_DELTA_MIN)) &&
+        (dp >= -(TPM_RAMP_SIGMA_0_MAX * dd)) && (dp <= (TPM_RAMP_SIGMA_0_MAX * dd)) &&
+        (dv >= -(TPM_RAMP_SIGMA_1_MAX * dd)) && (dv <= (TPM_RAMP_SIGMA_1_MAX * dd)) &&
+        (da >= -(TPM_RAMP_SIGMA_2_MAX * dd)) && (da <= (TPM_RAMP_SIGMA_2_MAX * dd))) {
         motion->ramp_sigma[0] = dp / dd;
         motion->ramp_sigma[1] = dv / dd;
         motion->ramp_sigma[2] = da / dd;

@@ -124,16 +124,7 @@ def test_a_stuck_spool_latches_the_flow_fault_in_the_c_and_the_reference_alike(f
     assert np.array_equal(ref_ctrl.supervisor.flow_dev, np.asarray(fw_ctrl.struct.supervisor.flow_dev[:]))
 
 
-SLOWER_ON_THE_SECOND_ORDER_TWIN = pytest.mark.xfail(
-    strict=True, reason="on the twin whose plant couples the supply and the pressure sensors' lag at second order "
-    "the burst tube is caught at 65 ms and the offset spool latches SENSOR_FROZEN at 45 ms without reaching the "
-    "safe state; why the plant's change moves these two is open (docs/safety.md, "
-    "bench/results/merged-supervisor/README.md)")
-
-
-@pytest.mark.parametrize("name", ["valve_cable_cut",
-                                  pytest.param("tube_burst", marks=SLOWER_ON_THE_SECOND_ORDER_TWIN),
-                                  pytest.param("spool_offset", marks=SLOWER_ON_THE_SECOND_ORDER_TWIN)])
+@pytest.mark.parametrize("name", ["valve_cable_cut", "tube_burst", "spool_offset"])
 def test_valve_and_leak_faults_are_caught_within_50_ms(fw_double, rig, name):
     """A valve that does not follow its command (a cut cable, an offset spool) and a chamber
     that vents: the flow check within 50 ms on the twin (the campaign's loop), and the brake

@@ -529,31 +529,43 @@ void tpm_proof_controller_step(void)
     /*@ assert status == TPM_OK
           ==> \is_finite(volts[2]); */
     /* volts in [0, 10] (actuator 0) */
-    /*@ assert \is_finite(volts[0]) && TPM_VOLTAGE_MIN_V <= volts[0] <= TPM_VOLTAGE_MAX_V; */
+    /*@ assert \is_finite(volts[0])
+          && TPM_VOLTAGE_MIN_V <= volts[0] <= TPM_VOLTAGE_MAX_V; */
     /* volts in [0, 10] (actuator 1) */
-    /*@ assert \is_finite(volts[1]) && TPM_VOLTAGE_MIN_V <= volts[1] <= TPM_VOLTAGE_MAX_V; */
+    /*@ assert \is_finite(volts[1])
+          && TPM_VOLTAGE_MIN_V <= volts[1] <= TPM_VOLTAGE_MAX_V; */
     /* volts in [0, 10] (actuator 2) */
-    /*@ assert \is_finite(volts[2]) && TPM_VOLTAGE_MIN_V <= volts[2] <= TPM_VOLTAGE_MAX_V; */
+    /*@ assert \is_finite(volts[2])
+          && TPM_VOLTAGE_MIN_V <= volts[2] <= TPM_VOLTAGE_MAX_V; */
     /* a latched fault is not a success */
     /*@ assert before.supervisor.fault != TPM_FAULT_NONE
           ==> status != TPM_OK; */
     /* a latched fault holds the safe state (actuator 0) */
-    /*@ assert before.supervisor.fault != TPM_FAULT_NONE && !(before.supervisor.fault == TPM_FAULT_FLOW_INCONSISTENT || before.supervisor.fault == TPM_FAULT_SUPPLY_LOW)
+    /*@ assert before.supervisor.fault != TPM_FAULT_NONE
+          && !(before.supervisor.fault == TPM_FAULT_FLOW_INCONSISTENT
+          || before.supervisor.fault == TPM_FAULT_SUPPLY_LOW)
           ==> volts[0] == TPM_VOLTAGE_CENTRE_V; */
     /* a latched fault holds the safe state (actuator 1) */
-    /*@ assert before.supervisor.fault != TPM_FAULT_NONE && !(before.supervisor.fault == TPM_FAULT_FLOW_INCONSISTENT || before.supervisor.fault == TPM_FAULT_SUPPLY_LOW)
+    /*@ assert before.supervisor.fault != TPM_FAULT_NONE
+          && !(before.supervisor.fault == TPM_FAULT_FLOW_INCONSISTENT
+          || before.supervisor.fault == TPM_FAULT_SUPPLY_LOW)
           ==> volts[1] == TPM_VOLTAGE_CENTRE_V; */
     /* a latched fault holds the safe state (actuator 2) */
-    /*@ assert before.supervisor.fault != TPM_FAULT_NONE && !(before.supervisor.fault == TPM_FAULT_FLOW_INCONSISTENT || before.supervisor.fault == TPM_FAULT_SUPPLY_LOW)
+    /*@ assert before.supervisor.fault != TPM_FAULT_NONE
+          && !(before.supervisor.fault == TPM_FAULT_FLOW_INCONSISTENT
+          || before.supervisor.fault == TPM_FAULT_SUPPLY_LOW)
           ==> volts[2] == TPM_VOLTAGE_CENTRE_V; */
     /* a latched valve-class fault holds the brake's band (actuator 0) */
-    /*@ assert (before.supervisor.fault == TPM_FAULT_FLOW_INCONSISTENT || before.supervisor.fault == TPM_FAULT_SUPPLY_LOW)
+    /*@ assert (before.supervisor.fault == TPM_FAULT_FLOW_INCONSISTENT
+          || before.supervisor.fault == TPM_FAULT_SUPPLY_LOW)
           ==> TPM_SUP_BRAKE_V_LO <= volts[0] <= TPM_SUP_BRAKE_V_HI; */
     /* a latched valve-class fault holds the brake's band (actuator 1) */
-    /*@ assert (before.supervisor.fault == TPM_FAULT_FLOW_INCONSISTENT || before.supervisor.fault == TPM_FAULT_SUPPLY_LOW)
+    /*@ assert (before.supervisor.fault == TPM_FAULT_FLOW_INCONSISTENT
+          || before.supervisor.fault == TPM_FAULT_SUPPLY_LOW)
           ==> TPM_SUP_BRAKE_V_LO <= volts[1] <= TPM_SUP_BRAKE_V_HI; */
     /* a latched valve-class fault holds the brake's band (actuator 2) */
-    /*@ assert (before.supervisor.fault == TPM_FAULT_FLOW_INCONSISTENT || before.supervisor.fault == TPM_FAULT_SUPPLY_LOW)
+    /*@ assert (before.supervisor.fault == TPM_FAULT_FLOW_INCONSISTENT
+          || before.supervisor.fault == TPM_FAULT_SUPPLY_LOW)
           ==> TPM_SUP_BRAKE_V_LO <= volts[2] <= TPM_SUP_BRAKE_V_HI; */
     /* a latched fault stays latched */
     /*@ assert before.supervisor.fault != TPM_FAULT_NONE

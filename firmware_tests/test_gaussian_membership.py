@@ -21,6 +21,7 @@ from tpmgen.reference import fuzzy as rf
 from tpmgen.reference.controller import Controller
 from tpmgen.reference.kinematics import kinematics
 from tpmgen.symbolic import controller as sc
+from tpmgen.symbolic.supervisor import limits as supervisor_limits
 from tpmgen.model import numeric
 from tpmgen.model.numeric import formula_function
 
@@ -33,6 +34,7 @@ from test_equivalence_controller import compare_steps, record_worst
 # pow(w, 2) of each is 1 ulp away from w*w (test_widths_do_not_square_exactly_with_pow).
 SIGMA_UPPER, SIGMA_LOWER = 0.20156533436117424, 0.1176
 RUNTIME_SIGMAS = (0.3176, 0.1588)          # wider, set on the running controllers
+BOUNDARY_LAYER = 5.0                       # m/s^2
 
 GAUSSIAN_KEYS = {
     "membership": '"gaussian"',
@@ -51,7 +53,16 @@ def gaussian_rig():
     for key, value in GAUSSIAN_KEYS.items():
         text, n = re.subn(rf"^{key} = \S+", f"{key} = {value}", text, flags=re.M)
         assert n == 1, key
+    # A boundary layer that the sine reference's sliding surface leaves (|S| peaks near
+    # 19 m/s^2 there), so that the consequents adapt: inside the tuned 24.9 m/s^2, S_delta
+    # stays 0 and eq 41 changes nothing.
+    block = re.search(r"^\[controller\.sliding\][^\n]*\n(?:(?!\[).*\n)*", text, flags=re.M)
+    edited, n = re.subn(r"^boundary_layer_m_per_s2 = \S+", f"boundary_layer_m_per_s2 = {BOUNDARY_LAYER!r}",
+                        block.group(0), flags=re.M)
+    assert n == 1
+    text = text[:block.start()] + edited + text[block.end():]
     rig = config.parse_rig(text, "<gaussian memberships>")
+    assert rig.controller.sliding.boundary_layer_m_per_s2 == BOUNDARY_LAYER
     a, ff = rig.controller.ait2fc, rig.controller.feedforward
     assert a.membership == "gaussian" and (a.upper_width, a.lower_width) == (SIGMA_UPPER, SIGMA_LOWER)
     assert ff.model_weight > 0.0 and ff.friction_weight > 0.0
@@ -127,12 +138,6 @@ def test_reference_grades_use_libm_exp():
         assert exp(np.array([1000.0, 0.0])).tolist() == [math.inf, 1.0]
 
 
-TUNED_GAINS_SHRINK_THE_SWEEP = pytest.mark.xfail(
-    strict=True, reason="with the tuned gains of the default rig the sweep's surface no longer saturates the "
-    "fuzzy input (x_fz reaches 0.934, not 1): the sweep must be rescaled to the tuned c1, c2")
-
-
-@TUNED_GAINS_SHRINK_THE_SWEEP
 @pytest.mark.parametrize("sigmas", [None, RUNTIME_SIGMAS], ids=["compiled", "runtime"])
 def test_every_signal_matches_across_the_input_range(fw, gaussian_rig, sigmas):
     """Open loop (as test_every_membership_window_matches_the_reference): tracking errors
@@ -157,13 +162,16 @@ def test_every_signal_matches_across_the_input_range(fw, gaussian_rig, sigmas):
     x_seen, weighted, u_ff = [], [], []
     # Inside the supervisor's envelope, as test_every_membership_window_matches_the_reference:
     # errors within +-4.9 mm with a reference velocity 20 e and acceleration 1000 e, pressures
-    # that change, five sweeps each from a reset.
+    # that change, sweeps each from a reset and shorter than the flow check's first judgement
+    # that can latch (the synthetic measurements do not follow the chamber model).
+    lim = {m.name: m.value for m in supervisor_limits(rig)}
+    sweep = int(lim["FLOW_WINDOW"] + lim["FLOW_STEPS"] - 1)
     for k, e in enumerate(np.linspace(-0.0049, 0.0049, 241)):
-        if k % 49 == 0:
+        if k % sweep == 0:
             ref_ctrl.reset()
             fw_ctrl.reset()
         meas[:, 0] = q0 - e * np.array([1.0, 0.5, -0.25])
-        meas[:, 1], meas[:, 2] = 3.0e5 + 40.0 * (k % 5), 2.5e5 - 40.0 * (k % 3)
+        meas[:, 1], meas[:, 2] = 2.75e5 + 40.0 * (k % 5), 2.75e5 - 40.0 * (k % 3)
         ref[:, 1] = 20.0 * e * np.array([1.0, 0.5, -0.25])
         ref[:, 2] = 1000.0 * e * np.array([1.0, 0.5, -0.25])
         v_ref = ref_ctrl.step(ref, meas)
@@ -183,7 +191,6 @@ def test_every_signal_matches_across_the_input_range(fw, gaussian_rig, sigmas):
         assert not bad, bad
 
 
-@TUNED_GAINS_SHRINK_THE_SWEEP
 def test_controller_step_signals_match(fw, gaussian_rig):
     """Closed on the reference plant (test_equivalence_controller's compare_steps): both
     controllers see the same measurements, adapt their consequents, and agree on every

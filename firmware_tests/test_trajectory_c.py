@@ -188,3 +188,78 @@ def test_the_clock_counts_periods_and_does_not_drift_over_600_s(fw, rig):
     assert s.ticks == n and motion.count == 0 and s.completed == 1
     assert s.time_s == float(real(n) * real(ts))
     assert abs(s.time_s - 600.0) <= (1e-12 if fw.precision == "double" else 1e-4)
+
+
+def test_segment_rates_are_exactly_zero_at_both_ends(fw):
+    """In the normalised time the clamped ends are tau = 0 and tau = 1 exactly, where s', s''
+    vanish without rounding (s'(1) = 1 * (1 * (30 - 60) + 30) = 0): the segment starts at p0 and
+    stops at rest with no residue of cancellation, in float as in double."""
+    rng = np.random.default_rng(8)
+    for _ in range(50):
+        p0, d = rng.uniform(-0.3, 0.3, 3), rng.uniform(-0.6, 0.6, 3)
+        T = float(np.exp(rng.uniform(np.log(0.005), np.log(600.0))))
+        start, end = fw.segment_eval(p0, d, T, -0.1 * T), fw.segment_eval(p0, d, T, T * 1.3)
+        real = np.float64 if fw.precision == "double" else np.float32
+        assert np.array_equal(start[0], np.asarray(p0, dtype=real).astype(float))
+        assert not np.any(start[1:3]) and not np.any(end[1:3]), (T, start, end)
+        np.testing.assert_allclose(end[0], p0 + d, rtol=0, atol=1e-12 if fw.precision == "double" else 4e-7)
+
+
+def test_segment_steps_are_the_segment_state():
+    """The firmware's form (normalised time, rates divided by T^k) is the segment's p0 + s(t/T) d
+    and its time derivatives, exactly: the steps substituted back, minus segment_state, is 0."""
+    import sympy as sp
+
+    from tpmgen.symbolic import trajectory as strj
+
+    steps, outputs = strj.segment_steps()
+    assert len(outputs) == len(strj.segment_state()) == 12
+    for got, want in zip(outputs, strj.segment_state()):
+        for sym, expr in reversed(steps):
+            got = got.subs(sym, expr)
+        assert sp.simplify(got - want) == 0, (got, want)
+
+
+def test_segment_block_calls_no_libm():
+    """The printed segment is IEEE arithmetic only (division, product, sum), whose result is
+    the same on every target: no libm call, whose rounding differs between libms."""
+    import re
+    from pathlib import Path as FilePath
+
+    generated = FilePath(__file__).resolve().parents[1] / "generated_c"
+    for precision in ("double", "float"):
+        text = (generated / precision / "tpm_formulas.h").read_text()
+        m = re.search(r"tpm__quintic_segment_expr\(.*?\n\{\n(.*?)\n\}\n", text, re.S)
+        assert m, precision
+        assert "out[11]" in m.group(1)
+        assert not re.search(r"[A-Za-z_]\w*\s*\(", m.group(1)), m.group(1)
+
+
+@pytest.mark.toolchain
+@pytest.mark.parametrize("target", ["cortex-m4f", "crio"])
+def test_emulated_segment_eval_is_bit_identical_to_the_host(rig, target):
+    """tpm_segment_eval in float on the emulated target against the host float build: the same
+    bits, call by call, over segments from one period to 600 s and times across the whole
+    segment and past its ends, the end (tau 0.6 to 1.2, where a polynomial in t cancels its
+    T^-3 .. T^-5 terms) sampled densely. With a libm call in the segment (powf(T, -5), newlib's
+    against glibc's) 7 % of these values differed on the M4F, beyond the 8-eps bound."""
+    from tpmgen.targets import build as targets
+    from tpmgen.targets import toolchains
+    from tpmgen.targets.verify import TARGET_TOLERANCES
+
+    reason = toolchains.unavailable(target, run=True)
+    if reason:
+        pytest.skip(reason)
+    rng = np.random.default_rng(24)
+    n = 1500
+    p0, d = rng.uniform(-0.3, 0.3, (n, 3)), rng.uniform(-0.6, 0.6, (n, 3))
+    T = np.exp(rng.uniform(np.log(rig.control_period_s), np.log(600.0), n))
+    frac = np.where(np.arange(n) % 3 == 0, rng.uniform(-0.2, 1.2, n), rng.uniform(0.6, 1.2, n))
+    with targets.open_target(target, rig, "float") as fw:
+        for i in range(n):
+            fw.segment_eval(p0[i], d[i], float(T[i]), float(frac[i] * T[i]))
+        report = {a["name"]: a for a in fw.agreement_report()}
+    cart = report["tpm_segment_eval.cart"]
+    assert cart["calls"] == n and cart["status_mismatches"] == 0
+    assert TARGET_TOLERANCES[target]["float"].admits(cart), cart
+    assert cart["identical"] == cart["values"], cart

@@ -384,9 +384,10 @@ def trajectory_blocks(rig) -> list[Block]:
     from tpmgen.symbolic import trajectory as st
 
     del rig
+    steps, outputs = st.segment_steps()
     return [Block("quintic_segment_expr", "section 6 (quintic time scaling)",
-                  "p, v, a, j (x, y, z each) at t on the segment p0 -> p0 + d of duration T",
-                  st.SEGMENT_INPUTS, st.segment_state()),
+                  "p, v, a, j (x, y, z each) at t on the segment p0 -> p0 + d of duration T, in the "
+                  "normalised time t / T (no libm call)", st.SEGMENT_INPUTS, outputs, steps=steps),
             Block("stop_ramp_expr", "STOP (docs/protocol.md): the planned stop",
                   "p, v, a, j (x, y, z each) at t on the stop ramp p0 + sigma(t) d of duration D (a quartic "
                   "sigma from sigma_0, sigma_1, sigma_2 to rest)", sr.RAMP_INPUTS, sr.ramp_state())]

@@ -7,6 +7,13 @@ its velocity, acceleration and jerk are the time derivatives, taken here by symp
 These expressions are the source of the firmware's on-target trajectory generator (formula
 block ``quintic_segment_expr``); ``tpmgen.trajectory.quintic`` evaluates the same polynomial with
 numpy and is tested against them.
+
+The firmware evaluates them in the normalised time (``segment_steps``): tau = t / T, s and its
+tau-derivatives in Horner form in tau (integer coefficients, tau in [0, 1]), divided by T, T^2
+and T^3. That is IEEE arithmetic only, with no libm call, so every target computes the host's
+bits. (As a polynomial in t its coefficients are T^-3 to T^-5, and pow(T, -5) rounds differently
+in newlib and glibc; the polynomial's cancellation near tau = 1 made that ulp up to 25 eps of the
+output in float.) The rates are also exactly zero at both ends.
 """
 
 from __future__ import annotations
@@ -47,6 +54,25 @@ def segment_state() -> tuple[sp.Expr, ...]:
             base = P0[c] if k == 0 else 0
             out.append(base + sp.horner(sp.expand(r)) * DELTA[c])
     return tuple(out)
+
+
+TAU_N = sp.Symbol("tau_n", real=True)
+SCALED = sp.symbols("seg_s seg_v seg_a seg_j", real=True)
+
+
+def segment_steps() -> tuple[tuple[tuple[sp.Symbol, sp.Expr], ...], tuple[sp.Expr, ...]]:
+    """(steps, outputs): segment_state as the firmware evaluates it. The steps are tau = t / T,
+    then s, s'/T, s''/T^2, s'''/T^3 (the derivatives with respect to tau, each in Horner form in
+    tau); the 12 outputs are p0 + s d and the three rates times d."""
+    steps = [(TAU_N, t / T)]
+    for k, (name, deriv) in enumerate(zip(SCALED, scaling_derivatives())):
+        poly = sp.horner(sp.expand(deriv).subs(tau, TAU_N), TAU_N)
+        steps.append((name, poly / T**k))
+    out = []
+    for k, name in enumerate(SCALED):
+        for c in range(3):
+            out.append((P0[c] if k == 0 else 0) + name * DELTA[c])
+    return tuple(steps), tuple(out)
 
 
 SEGMENT_INPUTS = (t, T, *P0, *DELTA)

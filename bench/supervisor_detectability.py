@@ -26,32 +26,21 @@ import sys
 
 import numpy as np
 
+from supervisor_volume_margin import logged_run
+
 SCENARIOS = ("supply_loss", "payload_drop", "pressure_drift", "encoder_frozen")
 WINDOW_S = 0.05
+LAW = "ait2fc-stfsmc"
 
 
-def logged_loop(fw, rig, refs, injection, k0):
-    """tpmgen.sim.faults.run_loop, logging what the controller saw."""
-    from tpmgen.sim import faults as fl
-
-    n = refs.shape[0]
-    metas, rfs, volts, faults = np.empty((n, 3, 3)), np.empty((n, 3, 4)), np.empty((n, 3)), np.zeros(n, int)
-
-    def log(k, meas, ref, v, ctrl):
-        metas[k], rfs[k], volts[k], faults[k] = meas, ref, v, ctrl.fault
-
-    fl.run_loop(fw, rig, "ait2fc-stfsmc", refs, injection, k0, on_step=log)
-    return metas, rfs, volts, faults
-
-
-def ratios(rig, metas, rfs, volts, faults):
+def ratios(rig, metas, rfs, volts, fw_fault_k):
     """Replays the reference controller; per sample the checks' ratios (n, 4): force one
     sample, force low-passed, flow, breakaway (max over actuators)."""
     from tpmgen.reference.controller import Controller
     from tpmgen.symbolic.supervisor import limit_values
 
     lim = limit_values(rig)
-    ctrl = Controller(rig)
+    ctrl = Controller(rig, law=LAW)
     sup = ctrl.supervisor
     seen = {}
     motion, flow = sup._motion, sup._flow
@@ -73,7 +62,7 @@ def ratios(rig, metas, rfs, volts, faults):
     for k in range(n):
         seen.clear()
         v = np.asarray(ctrl.step(rfs[k], metas[k]), dtype=float)
-        if faults[k] == 0:
+        if fw_fault_k < 0 or k < fw_fault_k:
             assert np.array_equal(v, volts[k]), f"the reference left the firmware at step {k}"
         if "motion" in seen:
             _, _, _, force, r_next, r_inst, r_bound, f_break = seen["motion"]
@@ -103,7 +92,7 @@ def main(argv=None) -> int:
     k0 = int(round(fl.ONSET_S / T))
     kw = int(round(WINDOW_S / T))
     _, refs = fl._path_references(rig, "square", fl.ONSET_S + fl.AFTER_S)
-    base = ratios(rig, *logged_loop(fw, rig, refs, None, k0))
+    base = ratios(rig, *logged_run(fw, rig, LAW, refs, None, k0))
     names = ("force_one_sample", "force_low_passed", "flow", "breakaway")
     rec = {"window_s": WINDOW_S, "onset_s": fl.ONSET_S, "checks": names, "scenarios": {}}
     base_w = np.nanmax(base[k0:k0 + kw + 1], axis=0)
@@ -111,7 +100,7 @@ def main(argv=None) -> int:
     print(f"{'(fault-free)':16s} " + " ".join(f"{x:18.3f}" for x in base_w))
     by_name = {s.name: s for s in fl.SCENARIOS}
     for name in SCENARIOS:
-        r = ratios(rig, *logged_loop(fw, rig, refs, by_name[name].make(), k0))
+        r = ratios(rig, *logged_run(fw, rig, LAW, refs, by_name[name].make(), k0))
         w = np.nanmax(r[k0:k0 + kw + 1], axis=0)
         over = np.flatnonzero(np.nanmax(np.nan_to_num(r[k0:], nan=0.0), axis=1) > 1.0)
         first = None if over.size == 0 else float(over[0] * T)

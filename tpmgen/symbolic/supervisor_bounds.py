@@ -48,8 +48,18 @@ def breakaway_constants(rig) -> dict[str, float]:
             "K_seal_max": max(_per_axis(fr.seal_load_n_per_pa))}
 
 
+def workspace_key(rig) -> tuple:
+    """The geometry the workspace sweep depends on, hashable (the sweep's cache key)."""
+    g = rig.geometry
+    return (tuple(float(a) for a in g.actuator_angles_deg), float(g.link_length_m), float(g.platform_radius_m),
+            float(g.joint_offset_m), float(g.stroke_m))
+
+
 @functools.lru_cache(maxsize=16)
-def _gravity_share_per_kg(angles, link, radius, offset, stroke) -> float:
+def workspace_links(angles, link, radius, offset, stroke) -> tuple[np.ndarray, tuple[np.ndarray, ...]]:
+    """The sliders' unit vectors u_i (rows) and, at every pose of a GRID_POINTS^3 grid of the
+    sliders' positions over the stroke that the forward kinematics of eq 17-19 reaches and that
+    is not singular, the link matrix W (row i: slider i's joint to the platform's)."""
     x1 = sp.symbols("x1:4", real=True)
     fk = sk.forward_world(angles)
     consts = {sk.R1: link, sk.R2: radius, sk.D_OFFSET: offset}
@@ -60,14 +70,22 @@ def _gravity_share_per_kg(angles, link, radius, offset, stroke) -> float:
     with np.errstate(all="ignore"):
         px, py, rad = (np.broadcast_to(np.asarray(v, dtype=float), q.shape[1:]) for v in f(*q))
     units = [np.array([math.cos(math.radians(a)), math.sin(math.radians(a)), 0.0]) for a in angles]
-    best = 0.0
+    links = []
     for k in np.flatnonzero(np.isfinite(px) & np.isfinite(py) & (rad > 0.0)):
         pose = np.array([px[k], py[k], -math.sqrt(rad[k])])
-        links = [pose + radius * u - (offset + q[i, k]) * u for i, u in enumerate(units)]
-        W = np.array(links)
+        W = np.array([pose + radius * u - (offset + q[i, k]) * u for i, u in enumerate(units)])
         if abs(np.linalg.det(W)) < 1e-9 * link**3:
             continue                      # a singular pose: the rig's workspace excludes it
-        share = np.linalg.solve(W.T, np.array([0.0, 0.0, 1.0])) * np.array([w @ u for w, u in zip(links, units)])
+        links.append(W)
+    return np.array(units), tuple(links)
+
+
+@functools.lru_cache(maxsize=16)
+def _gravity_share_per_kg(angles, link, radius, offset, stroke) -> float:
+    units, links = workspace_links(angles, link, radius, offset, stroke)
+    best = 0.0
+    for W in links:
+        share = np.linalg.solve(W.T, np.array([0.0, 0.0, 1.0])) * np.array([w @ u for w, u in zip(W, units)])
         best = max(best, float(np.max(np.abs(share))))
     return best * scp.STANDARD_GRAVITY_M_PER_S2
 
@@ -78,9 +96,7 @@ def gravity_share_n(rig) -> float:
     m = scp.carried_mass_kg(rig)
     if m <= 0.0:
         return 0.0
-    g = rig.geometry
-    return m * _gravity_share_per_kg(tuple(float(a) for a in g.actuator_angles_deg), float(g.link_length_m),
-                                     float(g.platform_radius_m), float(g.joint_offset_m), float(g.stroke_m))
+    return m * _gravity_share_per_kg(*workspace_key(rig))
 
 
 def sample_lead_max_s(rig) -> float:

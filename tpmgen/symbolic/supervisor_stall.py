@@ -166,24 +166,11 @@ def exit_travel_m(rig) -> float:
 
 @functools.lru_cache(maxsize=16)
 def _inertia_per_kg(angles, link, radius, offset, stroke) -> float:
-    """max over an 11^3 grid of the stroke of max_i (J^T J)_ii (the carried mass's share of a
-    slider's inertia, per kg)."""
-    x1 = sp.symbols("x1:4", real=True)
-    fk = sk.forward_world(angles)
-    consts = {sk.R1: link, sk.R2: radius, sk.D_OFFSET: offset}
-    sub = {q: sk.q_from_piston(x) for q, x in zip((sk.Q1, sk.Q2, sk.Q3), x1)}
-    f = sp.lambdify(x1, [e.xreplace(sub).subs(consts) for e in (fk.x, fk.y, fk.z_radicand)], "numpy")
-    grid = np.linspace(0.0, stroke, sbounds.GRID_POINTS)
-    q = np.array(np.meshgrid(grid, grid, grid, indexing="ij")).reshape(3, -1)
-    with np.errstate(all="ignore"):
-        px, py, rad = (np.broadcast_to(np.asarray(v, dtype=float), q.shape[1:]) for v in f(*q))
-    units = [np.array([math.cos(math.radians(a)), math.sin(math.radians(a)), 0.0]) for a in angles]
+    """max over the workspace sweep (supervisor_bounds.workspace_links) of max_i (J^T J)_ii (the
+    carried mass's share of a slider's inertia, per kg)."""
+    units, links = sbounds.workspace_links(angles, link, radius, offset, stroke)
     best = 0.0
-    for k in np.flatnonzero(np.isfinite(px) & np.isfinite(py) & (rad > 0.0)):
-        pose = np.array([px[k], py[k], -math.sqrt(rad[k])])
-        W = np.array([pose + radius * u - (offset + q[i, k]) * u for i, u in enumerate(units)])
-        if abs(np.linalg.det(W)) < 1e-9 * link**3:
-            continue
+    for W in links:
         J = np.linalg.solve(W, np.diag([w @ u for w, u in zip(W, units)]))
         best = max(best, float(np.max(np.diag(J.T @ J))))
     return best
@@ -192,10 +179,7 @@ def _inertia_per_kg(angles, link, radius, offset, stroke) -> float:
 def effective_mass_kg(rig) -> float:
     """MASS_SPREAD M + m_P max (J^T J)_ii: the largest inertia a slider's excess force moves."""
     m_p = scp.carried_mass_kg(rig)
-    g = rig.geometry
-    share = 0.0 if m_p <= 0.0 else m_p * _inertia_per_kg(
-        tuple(float(a) for a in g.actuator_angles_deg), float(g.link_length_m), float(g.platform_radius_m),
-        float(g.joint_offset_m), float(g.stroke_m))
+    share = 0.0 if m_p <= 0.0 else m_p * _inertia_per_kg(*sbounds.workspace_key(rig))
     return MASS_SPREAD * float(rig.pneumatics.moving_mass_kg) + share
 
 

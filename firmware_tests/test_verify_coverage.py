@@ -57,6 +57,25 @@ def test_a_function_without_a_signal_is_reported_and_fails(rig):
     assert unverified_functions([dict(s, function="") for s in summary["signals"]]) == PUBLIC
 
 
+def test_verify_fails_when_a_function_loses_its_signals(rig, monkeypatch, capsys):
+    """The whole path: verify_functions without tpm_motion_submit's signals, and `tpmgen
+    verify --json` reports the function unverified, fails and exits 1, every signal passing."""
+    from tpmgen import cli
+    from tpmgen.targets import verify_functions as vf
+
+    full = vf.verify_functions
+
+    def without_submit(*a, **kw):
+        return [r for r in full(*a, **kw) if r.function != "tpm_motion_submit"]
+
+    monkeypatch.setattr(vf, "verify_functions", without_submit)
+    code = cli.main(["verify", "--precision", "double", "--cases", "20", "--json"])
+    out = json.loads(capsys.readouterr().out)
+    assert all(s["passed"] for s in out["signals"])
+    assert out["unverified_functions"] == ["tpm_motion_submit"] and "tpm_motion_submit" not in out["functions"]
+    assert out["passed"] is False and code == 1
+
+
 def test_a_failing_signal_fails_its_function(rig):
     summary = targets.verify("host", rig, "float", cases=20)
     signals = [dict(s, passed=False) if s["signal"] == "motion_init" else s for s in summary["signals"]]

@@ -4,8 +4,9 @@
 
 Per row: CVODES on the whole twin (tpmgen/sim/cvodes_twin.py) and the reference plant at 10, 20
 and 40 sub-steps per period; the position error max |x1 - x1_cvodes| at each, its observed
-order, the first-order Richardson estimate 2 |x(h) - x(h/2)|, and the extrapolation
-2 x(h/4) - x(h/2) against CVODES with its second-order estimate |R(h) - R(h/2)| / 3.
+order, the second-order Richardson estimate 4/3 |x(h) - x(h/2)| (the plant couples the supply and
+the sensors' lag at second order), and the extrapolation (4 x(h/4) - x(h/2)) / 3 against CVODES
+with its estimate |R(h) - R(h/2)| / 3; for the default rig also the plant at 80 sub-steps.
 Rows: the default rig; without the supply droop (the RK4 part alone); with 0.5 m tubes;
 with a 0.5 kg payload; CVODES tightened (rtol 1e-11, detection grid halved) against CVODES
 (its own error); and two planted model differences in CVODES's rig only (no Stribeck curve,
@@ -53,11 +54,11 @@ def row(rig, cv_rig, volts, refs=None):
     t2 = time.process_time()
     x = {n: refs[n][0] for n in refs}
     e = {n: err(x[n], cv) for n in x}
-    r1, r2 = 2 * x[20] - x[10], 2 * x[40] - x[20]
+    r1, r2 = (4 * x[20] - x[10]) / 3, (4 * x[40] - x[20]) / 3
     return {
         "x1_error_m": {str(n): e[n] for n in e},
         "order": [float(np.log2(e[10] / e[20])), float(np.log2(e[20] / e[40]))],
-        "richardson_estimate_h_m": 2 * err(x[10], x[20]),
+        "richardson_estimate_h_m": 4.0 / 3.0 * err(x[10], x[20]),
         "extrapolated_error_m": err(r2, cv), "extrapolated_estimate_m": err(r1, r2) / 3.0,
         "supply_error_pa": {str(n): err(x[n], cv, [ct.SUPPLY]) for n in x},
         "sensed_error_pa": {str(n): err(x[n], cv, list(range(ct.SENSED, ct.N_STATES))) for n in x},
@@ -89,6 +90,9 @@ def main():
             # the retimed plant is the plant of a rig with that many sub-steps, bit for bit
             rig20 = dataclasses.replace(rig, sampling=dataclasses.replace(rig.sampling, plant_substeps=20))
             res["retimed_equals_rig_20"] = bool(np.array_equal(ct.reference_profile(rig20, volts)[0], refs[20][0]))
+            x80 = ct.reference_profile(rig, volts, 80)[0]
+            res["x1_error_m"]["80"] = err(x80, cv)
+            res["order_80"] = float(np.log2(res["x1_error_m"]["40"] / res["x1_error_m"]["80"]))
         out["rows"][name] = res
         print(name, json.dumps(res))
     tight, _, _ = ct.integrate_profile(base, volts, default_refs[10][0][0], detect_s=base.control_period_s / 20,

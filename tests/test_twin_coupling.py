@@ -346,3 +346,42 @@ def test_coupled_plant_against_cvodes():
         worst = max(worst, float(np.max(np.abs(x.reshape(3, 6)[:, 0] - plant.state[:, 0]))))
     assert plant.events["friction"] == events["friction"] and np.all(np.sign(plant.state[:, 1]) == sigmas)
     assert worst < 1e-8, worst
+
+
+@pytest.mark.oracle("b:plant_net_force_expr", by="the friction map typed from docs/twin.md; the mode rates' x2'")
+def test_net_force_block_is_the_mode_rates_x2(rig):
+    """The C plant's coupled holding forces take each moving slider's net force from its own
+    block: at random states and modes it is the mode rates' x2' (unit mass) exactly, and the
+    pressure force minus the friction map typed from docs/twin.md (relative 1e-12)."""
+    import math
+
+    from tpmgen.model import numeric
+    from tpmgen.model.formulas import plant_parameter_values
+    from tpmgen.reference.plant_blocks import shared_blocks
+    from tpmgen.symbolic import friction
+
+    blocks, called = shared_blocks(rig)
+    rng = np.random.default_rng(11)
+    for axis in range(3):
+        values = {**plant_parameter_values(rig), **friction.axis_constants(rig, axis), "M": 1.0}
+        net = numeric.block_function(blocks["plant_net_force_expr"], scalar=True,
+                                     bound={k: v for k, v in values.items()
+                                            if k in {s.name for s in blocks["plant_net_force_expr"].inputs}})
+        rates = numeric.block_function(blocks["plant_mode_rates_expr"], scalar=True, functions=called,
+                                       bound={k: v for k, v in values.items()
+                                              if k in {s.name for s in blocks["plant_mode_rates_expr"].inputs}})
+        for _ in range(60):
+            x1, x2 = rng.uniform(0.05, 0.25), rng.uniform(-0.05, 0.05)
+            pa, pb = rng.uniform(1.5e5, 6.0e5, 2)
+            sigma = float(rng.choice([-1.0, 0.0, 1.0]))
+            got = float(net(x2, pa, pb, sigma)[0])
+            assert got == float(rates(x1, x2, pa, pb, 0.3, 0.0, 5.0, sigma)[1])
+            p, f = rig.pneumatics, rig.friction
+            factor = f.axis_factor[axis]
+            load = f.seal_load_n_per_pa[axis] * (pa + pb - 2 * p.exhaust_pressure_pa)
+            f_c, f_s = factor * p.coulomb_friction_n + load, factor * p.static_friction_n + load
+            v_s = f.stribeck_velocity_m_per_s[axis]
+            friction_n = sigma * (f_c + (f_s - f_c) * math.exp(-(x2 / v_s) ** 2)) \
+                + factor * p.viscous_friction_n_s_per_m * x2
+            want = 0.0 if sigma == 0.0 else rig.piston_area_m2 * (pa - pb) - friction_n
+            assert got == pytest.approx(want, rel=1e-12, abs=1e-9)

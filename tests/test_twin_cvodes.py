@@ -5,13 +5,17 @@ its Stribeck curve and seal load per axis, its stick and breakaway events locate
 falsi, the cylinder's and valve's leakage, the supply droop as a continuous ODE, the pressure
 sensors' lag, the loop latency, the platform coupled through the Jacobian with gravity). The
 tolerance is derived from how the fixed-step plant's error falls with its sub-step h
-(docs/verification.md, "The twin against CVODES"): the supply held over a sub-step (and the
-sensors' lag advanced with the pressure at the sub-step's end) is a first-order splitting, so
-e(h) = c1 h + c2 h^2 + ...; the plant at h, h/2 and h/4 must converge to CVODES at first order,
-and its Richardson extrapolation 2 x(h/2) - x(h) must reach CVODES within its own second-order
-error estimate. A model difference M (an effect missing or different in either) does not
-fall with h and fails both. The longer runs, with the tubes, with a payload and with an
-effect removed: bench/bench_twin_cvodes.py.
+(docs/verification.md, "The twin against CVODES"): the supply is predicted to the sub-step's
+middle and held there (the midpoint rule), then advanced over the sub-step with the draw linear
+from start to end, and the sensors' lag is advanced with the pressure linear over the sub-step:
+a coupling of second order, so e(h) = c2 h^2 + c3 h^3 + c4 h^4 + ... (RK4's h^4 and the
+located events' tolerance under it). The plant at h, h/2 and h/4 must converge to CVODES at
+order >= log2(3) (an error at least 3 times smaller at half the step; first order gives 2), its
+second-order Richardson estimate 4/3 |x(h) - x(h/2)| must bound e(h) (for any order p >= 2 the
+error is 2^p / (2^p - 1) <= 4/3 of the difference), and its extrapolation (4 x(h/4) - x(h/2)) / 3
+must reach CVODES within its own estimate. A model difference M (an effect missing or different
+in either) does not fall with h and fails them. The longer runs, with the tubes, with a payload
+and with an effect removed: bench/bench_twin_cvodes.py.
 """
 
 from __future__ import annotations
@@ -44,11 +48,16 @@ def _err(a, b, cols=POSITIONS):
     return float(np.abs(a[:, cols] - b[:, cols]).max())
 
 
-@pytest.mark.oracle("b:plant_mode_rates_expr", "b:plant_supply_update_expr", "b:plant_sensor_filter_expr",
-                    "b:plant_leak_rates_expr", by="CVODES on the twin typed from docs/twin.md, every effect on")
-def test_every_effect_converges_to_cvodes_at_first_order(runs):
-    """Measured: x1 off CVODES by 2.8e-5 / 1.4e-5 / 6.8e-6 m at h = 0.5 / 0.25 / 0.125 ms
-    (the supply's splitting; without the droop 1.7e-7 m over 0.5 s, at RK4's order: bench)."""
+# The least error ratio at half the step: second order gives 4, RK4 16, first order 2.
+MIN_RATIO = 3.0
+
+
+@pytest.mark.oracle("b:plant_mode_rates_expr", "b:plant_supply_update_expr", "b:plant_supply_ramp_update_expr",
+                    "b:plant_sensor_filter_expr", "b:plant_leak_rates_expr",
+                    by="CVODES on the twin typed from docs/twin.md, every effect on")
+def test_every_effect_converges_to_cvodes_at_second_order(runs):
+    """Measured: x1 off CVODES by 1.7e-7 / 2.4e-8 / 7.2e-9 m at h = 0.5 / 0.25 / 0.125 ms
+    (ratios 6.9 and 3.4: RK4's h^4 still large at 0.5 ms, the coupling's h^2 below)."""
     rig, refs, cv, events = runs
     assert {e[2] for e in events} == {"breakaway", "stick", "reversal"}
     assert len({e[1] for e in events if e[2] == "breakaway"}) == 3
@@ -60,25 +69,25 @@ def test_every_effect_converges_to_cvodes_at_first_order(runs):
     assert np.abs(x[10][:, [4, 10, 16]]).max() < 1.0           # inside the spool's stroke
     e = {n: _err(x[n], cv) for n in x}
     for coarse, fine in ((10, 20), (20, 40)):
-        order = np.log2(e[coarse] / e[fine])
-        assert 0.8 <= order <= 1.3, (e, order)
-        # first-order Richardson: e(h) ~ 2 |x(h) - x(h/2)|, with a quarter's safety
-        assert e[coarse] <= 1.25 * 2.0 * _err(x[coarse], x[fine]) + CVODES_ERROR_M, e
-    # the rate of the supply and sensor states, the same order (they carry the splitting)
+        assert e[coarse] >= MIN_RATIO * (e[fine] - CVODES_ERROR_M), e
+        # second-order Richardson: e(h) <= 4/3 |x(h) - x(h/2)| for any order >= 2, a quarter's safety
+        assert e[coarse] <= 1.25 * 4.0 / 3.0 * _err(x[coarse], x[fine]) + CVODES_ERROR_M, e
+    # the supply and the sensors' states, the same order (they carry the coupling's terms)
     for cols in ([ct.SUPPLY], list(range(ct.SENSED, ct.N_STATES))):
-        assert 0.8 <= np.log2(_err(x[10], cv, cols) / _err(x[20], cv, cols)) <= 1.3
+        errors = [_err(x[n], cv, cols) for n in (10, 20, 40)]
+        assert errors[0] >= MIN_RATIO * errors[1] and errors[1] >= MIN_RATIO * errors[2], (cols, errors)
 
 
-def test_extrapolated_plant_meets_cvodes_within_its_second_order_error(runs):
-    """2 x(h/2) - x(h) cancels the first-order term: the extrapolations from (h, h/2) and
-    (h/2, h/4) differ by 2.8e-7 m, so the finer one's error estimate is a third of that
-    (second order); measured 6.7e-8 m off CVODES."""
+def test_extrapolated_plant_meets_cvodes_within_its_error_estimate(runs):
+    """(4 x(h/2) - x(h)) / 3 cancels the h^2 term: the extrapolation from (h/2, h/4) is bounded
+    by its difference from the one from (h, h/2) (the remainder of order >= 3 would give a
+    seventh of it; a third allowed), and is closer to CVODES than x(h/4)."""
     _, refs, cv, _ = runs
     x = {n: refs[n][0] for n in refs}
-    coarse, fine = 2 * x[20] - x[10], 2 * x[40] - x[20]
+    coarse, fine = (4 * x[20] - x[10]) / 3, (4 * x[40] - x[20]) / 3
     estimate = _err(coarse, fine) / 3.0
-    assert _err(fine, cv) <= 2.0 * estimate + CVODES_ERROR_M, (_err(fine, cv), estimate)
-    assert _err(fine, cv) < _err(x[40], cv) / 20          # the splitting really was the difference
+    assert _err(fine, cv) <= estimate + CVODES_ERROR_M, (_err(fine, cv), estimate)
+    assert _err(fine, cv) < _err(x[40], cv) / 2          # the h^2 term was the difference
 
 
 @pytest.mark.oracle("b:plant_mode_rates_expr", "b:plant_leak_rates_expr", "b:plant_coupled_accelerations_expr",

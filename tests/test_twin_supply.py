@@ -164,3 +164,67 @@ def test_sample_timing_jitter_reads_the_state_of_an_earlier_substep(rig):
             assert meas[i, 1] == plant._pressure(seen[i][1] + jittery.sensors.pressure_offset_pa)
     assert before[-1][0][0] == plant.state[0, 0]       # the last slot is the period's end
     assert 0 < np.mean(lags) < 6 and max(lags) > 2      # |n| sigma / h: mean 2.4 sub-steps
+
+
+@pytest.mark.oracle("b:plant_supply_ramp_update_expr", by="scipy solve_ivp on the supply ODE")
+def test_supply_ramp_update_is_the_ode_with_a_linear_draw(drooping):
+    """The plant's end-of-sub-step update: P_s' = k R T_s / V (G (P_set - P_s) - m(t)) with the
+    draw m(t) linear from m_0 to m_1 over h, integrated by scipy from the ODE typed here."""
+    from scipy.integrate import solve_ivp
+
+    from tpmgen.model import numeric
+    from tpmgen.model.formulas import plant_parameter_values
+    from tpmgen.reference.plant_blocks import shared_blocks
+
+    blocks, _ = shared_blocks(drooping)         # the plant's own blocks (shared by the gas)
+    values = plant_parameter_values(drooping)
+
+    def block(name):
+        names = {s.name for s in blocks[name].inputs}
+        return numeric.block_function(blocks[name], scalar=True,
+                                      bound={k: v for k, v in values.items() if k in names})
+
+    ramp = block("plant_supply_ramp_update_expr")
+    p = drooping.pneumatics
+    c = p.specific_heat_ratio * p.gas_constant_j_per_kg_k * p.supply_temperature_k / V_LINE
+    rng = np.random.default_rng(4)
+    for _ in range(20):
+        p0 = rng.uniform(4.5e5, 6.0e5)
+        m0, m1 = rng.uniform(0.0, 0.04, 2)
+        h = rng.choice([5e-4, 2.5e-3, 0.02])
+
+        def rate(t, y):
+            return [c * (G_REG * (p.supply_pressure_pa - y[0]) - (m0 + (m1 - m0) * t / h))]
+
+        want = solve_ivp(rate, (0.0, h), [p0], rtol=1e-12, atol=1e-6).y[0, -1]
+        assert float(ramp(p0, m0, m1, h)[0]) == pytest.approx(want, rel=1e-10)
+    # a constant draw: the constant-draw update
+    update = block("plant_supply_update_expr")
+    assert float(ramp(5.5e5, 0.02, 0.02, 5e-4)[0]) == pytest.approx(float(update(5.5e5, 0.02, 5e-4)[0]), rel=1e-13)
+
+
+@pytest.mark.oracle("b:plant_sensor_filter_expr", by="scipy solve_ivp on the sensor's lag")
+def test_pressure_sensor_update_is_the_lag_with_a_linear_input(rig):
+    """The sensor's update after a sub-step: y' = 2 pi f (P - y) with P linear from P_0 to P_1
+    over h, integrated by scipy; on a steady ramp the reading lags by the continuous filter's
+    1 / (2 pi f), whatever the sub-step."""
+    from scipy.integrate import solve_ivp
+
+    from tpmgen.reference.plant import _functions
+
+    f = float(rig.sensors.pressure_bandwidth_hz)
+    assert f > 0.0
+    update = _functions(rig)[8]                  # the rig's bandwidth bound
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        h = rng.choice([1e-4, 5e-4, 5e-3])
+        y0, p0, p1 = rng.uniform(2e5, 5e5, 3)
+        want = solve_ivp(lambda t, y: [2 * math.pi * f * (p0 + (p1 - p0) * t / h - y[0])], (0.0, h), [y0],
+                         rtol=1e-12, atol=1e-6).y[0, -1]
+        assert float(update(y0, p0, p1, h)[0]) == pytest.approx(want, rel=1e-10)
+    h, slope = 5e-4, 1e6                         # Pa/s
+    y, p = 4e5, 4e5
+    for _ in range(20 * round(1.0 / (2 * math.pi * f * h))):    # 20 time constants: settled on the ramp
+        y = float(update(y, p, p + slope * h, h)[0])
+        p += slope * h
+    assert (p - y) / slope == pytest.approx(1.0 / (2 * math.pi * f), rel=1e-9)

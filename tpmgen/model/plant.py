@@ -20,7 +20,8 @@ EVENT_ITERATIONS = 30       # Illinois steps per event; typically < 10 reach the
 EVENT_TIME_TOLERANCE = 1e-12   # bracket width, as a fraction of the sub-step
 # The coupled plant's work states (three actuators each) in the C plant's scratch: the
 # sub-step's state, k1, end and event state; RK4's k2, k3, k4 and stage; the first edge's
-# state, the velocity-zero probe, regula falsi's trial state, the mode tests' rates.
+# state, the velocity-zero probe, regula falsi's trial state; the twelfth is spare (the
+# holding forces take the net forces alone, not a full evaluation of the rates).
 COUPLED_WORK_STATES = 12
 
 

@@ -137,7 +137,7 @@ class Plant:
         self._pressure = numeric.lambdify(sensors.pressure, sensors.pressure_reading().subs(sensors.constants(rig)))
         (self._rates_fn, self._stick_fn, self._edges_fn, self._edges_along_fn, split_fn,
          self._leak_fn, self._supply_flow_fn, self._supply_update_fn, self._sensor_fn,
-         self._sample_lag_fn, self._stop_margin_fn, self._stop_gap_fn) = _functions(rig)
+         self._sample_lag_fn, self._stop_margin_fn, self._stop_gap_fn, self._supply_ramp_fn) = _functions(rig)
         # The pressure sensors' lag (sensors.pressure_bandwidth_hz; tpmgen.symbolic.sensor_dynamics).
         self.sensor_lag = float(rig.sensors.pressure_bandwidth_hz) > 0.0
         self.sensed_pa = [[float(self.state[i, 2]), float(self.state[i, 3])] for i in range(N_ACTUATORS)]
@@ -306,8 +306,13 @@ class Plant:
         first = self.latency_fraction * h
         old, new = self.commands[periods + 1], self.commands[periods]
         for k in range(self.substeps):
-            # The supply's draw at the sub-step's start; the supply held over the sub-step, then advanced.
-            draw = self._supply_draw() if self.supply_droop else 0.0
+            # The supply to second order (tpmgen.symbolic.supply): the draw at the sub-step's start,
+            # the supply predicted to the sub-step's middle and held there over it.
+            if self.supply_droop:
+                supply_start = self.supply_pa
+                draw = self._supply_draw()
+                self.supply_pa = float(self._supply_update_fn(supply_start, draw, 0.5 * h)[0])
+            chambers_start = self.state[:, 2:4].copy()
             if self.coupling is not None:
                 S = self.state.tolist()
                 if k < within:
@@ -333,22 +338,27 @@ class Plant:
                     state[i] = s
             self.state = state
             if self.supply_droop:
-                self.supply_pa = float(self._supply_update_fn(self.supply_pa, draw, h)[0])
+                # the draw at the end (the supply extrapolated through the middle), then the exact
+                # update over the sub-step with the draw linear from start to end
+                draw_end = self._supply_draw(2.0 * self.supply_pa - supply_start)
+                self.supply_pa = float(self._supply_ramp_fn(supply_start, draw, draw_end, h)[0])
             if self.sensor_lag:
                 for i in range(N_ACTUATORS):
                     for j in range(2):
-                        self.sensed_pa[i][j] = float(self._sensor_fn(self.sensed_pa[i][j], float(self.state[i, 2 + j]),
-                                                                     h)[0])
+                        self.sensed_pa[i][j] = float(self._sensor_fn(self.sensed_pa[i][j], float(chambers_start[i, j]),
+                                                                     float(self.state[i, 2 + j]), h)[0])
             if self.sample_jitter:
                 self.snapshots[k] = self._snapshot()
         self.time_s += self.rig.control_period_s
 
-    def _supply_draw(self) -> float:
-        """The three valves' mass flow from the supply (kg/s), summed A, B, C."""
+    def _supply_draw(self, supply_pa: float | None = None) -> float:
+        """The three valves' mass flow from the supply (kg/s) at the supply pressure
+        ``supply_pa`` (default the plant's), summed A, B, C."""
+        supply_pa = self.supply_pa if supply_pa is None else supply_pa
         total = 0.0
         for i in range(N_ACTUATORS):
             s = self.state[i]
-            total = total + float(self._supply_flow_fn(float(s[2]), float(s[3]), float(s[4]), self.supply_pa)[0])
+            total = total + float(self._supply_flow_fn(float(s[2]), float(s[3]), float(s[4]), supply_pa)[0])
         return total
 
     def _snapshot(self) -> list:

@@ -48,4 +48,4 @@ def bound_functions(rig, axis_values):
             fn("plant_spool_edges_along_expr"), fn("plant_latency_split_expr"),
             fn("plant_leak_rates_expr", None, at_valves), fn("plant_supply_flow_expr", called, at_valves),
             fn("plant_supply_update_expr"), fn("plant_sensor_filter_expr"), fn("plant_sample_lag_expr"),
-            fn("plant_stop_margin_expr"), fn("plant_stop_gap_expr"))
+            fn("plant_stop_margin_expr"), fn("plant_stop_gap_expr"), fn("plant_supply_ramp_update_expr"))

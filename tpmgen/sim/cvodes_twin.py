@@ -14,8 +14,8 @@ What comes from where:
 - the friction map (Stribeck curve, seal load, axis factors), the cylinder's and the valve's
   leakage, the supply ODE P_s' = k R T_s / V_s (G_r (P_set - P_s) - m_tot) and the sensors'
   lag y' = 2 pi f_p (P - y): typed here from docs/twin.md, in continuous time (the fixed-step
-  plant holds P_s over a sub-step and advances it and y by exact updates, a splitting of first
-  order in the sub-step);
+  plant holds P_s at its predicted midpoint value over a sub-step and advances it and y by
+  exact updates with their inputs linear over the sub-step, a coupling of second order);
 - the supply draw m_tot: tpmgen.symbolic.supply.supply_flow (eq 22 / 23 at the supply, plus the
   lands' null leakage; checked against the paper's flows in tests/test_twin_supply.py);
 - the mechanism coupling: the 3x3 solve of tpmgen.symbolic.coupling.accelerations (checked

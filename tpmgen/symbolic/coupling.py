@@ -74,11 +74,21 @@ class _Steps:
         return sp.Matrix([self.let(f"{name}{i}", e) for i, e in enumerate(v)])
 
 
-def _adjugate_solve(steps: _Steps, name: str, M: sp.Matrix, r: sp.Matrix) -> sp.Matrix:
-    """M^-1 r by the adjugate (cofactors over the determinant): one 3x3 solve in closed form."""
-    adj = steps.matrix(f"{name}_adj", M.adjugate())
-    det = steps.let(f"{name}_det", M[0, 0] * adj[0, 0] + M[0, 1] * adj[1, 0] + M[0, 2] * adj[2, 0])
-    return steps.vector(f"{name}_sol", [sum(adj[i, j] * r[j] for j in range(3)) / det for i in range(3)])
+def _symmetric_solve(steps: _Steps, name: str, M: sp.Matrix, r: sp.Matrix) -> sp.Matrix:
+    """M^-1 r for a symmetric M by its adjugate, symmetric too: the upper triangle's six
+    entries and six cofactors named once, then the determinant and the three quotients."""
+    m, adj = {}, {}
+    for i in range(3):
+        for j in range(i, 3):
+            m[i, j] = m[j, i] = steps.let(f"{name}{i}{j}", M[i, j])
+    S = sp.Matrix(3, 3, lambda i, j: m[i, j])
+    cofactors = S.adjugate()
+    for i in range(3):
+        for j in range(i, 3):
+            adj[i, j] = adj[j, i] = steps.let(f"{name}_adj{i}{j}", cofactors[i, j])
+    det = steps.let(f"{name}_det", S[0, 0] * adj[0, 0] + S[0, 1] * adj[1, 0] + S[0, 2] * adj[2, 0])
+    rhs = steps.vector(f"{name}_r", r)
+    return steps.vector(f"{name}_sol", [sum(adj[i, j] * rhs[j] for j in range(3)) / det for i in range(3)])
 
 
 def accelerations(angles_deg=sk.STANDARD_ANGLES_DEG):
@@ -105,10 +115,13 @@ def accelerations(angles_deg=sk.STANDARD_ANGLES_DEG):
     JtJ = steps.matrix("JtJ", J.T * J)
     mass = steps.matrix("M", slider_mass * sp.eye(3) + carried_mass * JtJ)
     load = steps.vector("load", carried_mass * (J.T * (b + sp.Matrix([0, 0, gravity]))))
-    # Stuck rows become q_i'' = 0; the flags are exactly 0 or 1, so the other rows are kept as they are.
-    M_mode = sp.Matrix(3, 3, lambda i, j: (1 - stuck[i]) * mass[i, j] + (stuck[i] if i == j else 0))
+    # Stuck rows become q_i'' = 0, and so do their columns (they multiply a q_j'' that is 0): the
+    # flags are exactly 0 or 1, so the other rows are kept as they are and the matrix stays
+    # symmetric (positive definite: the moving sliders' block of the mass matrix, 1 elsewhere).
+    M_mode = sp.Matrix(3, 3, lambda i, j: (1 - stuck[i]) * mass[i, i] + stuck[i] if i == j
+                       else (1 - stuck[i]) * (1 - stuck[j]) * mass[i, j])
     r_mode = sp.Matrix([(1 - stuck[i]) * (forces[i] - load[i]) for i in range(3)])
-    acc = _adjugate_solve(steps, "A", M_mode, r_mode)
+    acc = _symmetric_solve(steps, "A", M_mode, r_mode)
     hold = tuple(pressure_forces[i] - load[i] - (mass[i, :] * acc)[0] for i in range(3))
     return steps.assignments, tuple(acc), hold
 

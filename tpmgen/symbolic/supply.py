@@ -11,8 +11,13 @@ m_tot the sum over the three valves of supply_flow: the open path's eq 22-23 flo
 whichever chamber the spool connects to the supply, plus the null leakage of the two lands
 from the supply, K_n (P_s - P_a) + K_n (P_s - P_b). At a constant draw the supply settles to
 P_set - m_tot / G_r (the droop) with the time constant tau = V_s / (k R T_s G_r).
-The plant holds P_s over a sub-step and, after it, advances P_s by the exact solution of this
-linear ODE with m_tot frozen at the sub-step's start (supply_update).
+The plant couples it to the actuators' RK4 sub-step of length h to second order in h: it
+predicts the supply at the sub-step's middle by the exact solution of this linear ODE at the
+draw m_0 of the sub-step's start (supply_update, over h / 2), holds that midpoint value in the
+actuators' flows over the sub-step (the midpoint rule: its error is O(h^3) a sub-step), then
+takes the draw m_1 at the sub-step's end (the actuators' end state, the supply extrapolated
+linearly through the midpoint) and advances P_s over h by the exact solution with the draw
+linear in time from m_0 to m_1 (supply_ramp_update, the trapezoidal rule's exponential form).
 """
 
 from __future__ import annotations
@@ -26,6 +31,7 @@ conductance = sp.Symbol("G_reg", nonnegative=True)    # kg/(s Pa), regulator and
 line_volume = sp.Symbol("V_line", nonnegative=True)   # m^3
 line_pressure = sp.Symbol("P_line", positive=True)    # Pa, the supply pressure at the valves
 draw = sp.Symbol("m_tot", real=True)                   # kg/s, the three valves' supply flows
+draw_end = sp.Symbol("m_end", real=True)               # kg/s, the draw at the sub-step's end
 step = sp.Symbol("h", positive=True)
 
 
@@ -53,3 +59,15 @@ def supply_update() -> sp.Expr:
     (P_s here the regulator's set pressure)."""
     settled = droop(draw)
     return settled + (line_pressure - settled) * sp.exp(-step / time_constant())
+
+
+def supply_ramp_update() -> sp.Expr:
+    """P_line after a step h with the draw linear in time from m_tot (start) to m_end (end):
+    the exact solution of the supply ODE, P_s the set pressure. With tau the time constant,
+    P(t) = P_s - m(t) / G + tau (m_end - m_tot) / (G h) + C exp(-t / tau) (its particular
+    solution plus the homogeneous one), C from P(0) = P_line."""
+    tau = time_constant()
+    slope_term = tau * (draw_end - draw) / (conductance * step)
+    particular_start = pn.P_s - draw / conductance + slope_term
+    particular_end = pn.P_s - draw_end / conductance + slope_term
+    return particular_end + (line_pressure - particular_start) * sp.exp(-step / tau)

@@ -79,8 +79,8 @@ def test_noise_floors_against_a_simulated_double_integrator():
 
 def test_the_sensors_lag_and_offset_come_out_of_the_readings():
     # A chamber pressure linear over each control period (random slopes), read through the
-    # filter as the twin's plant runs it (exact update once a sub-step, the pressure held at the
-    # sub-step's end; written here from docs/twin.md) plus the offset: mapped back to within a
+    # filter as the twin's plant runs it (exact update once a sub-step with the pressure linear
+    # over the sub-step; written here from docs/twin.md) plus the offset: mapped back to within a
     # small share of the per-period change.
     from tpmgen.identify import sensor_terms
     from tpmgen.identify.logs import Log
@@ -89,14 +89,17 @@ def test_the_sensors_lag_and_offset_come_out_of_the_readings():
     f_p, offset = float(rig.sensors.pressure_bandwidth_hz), float(rig.sensors.pressure_offset_pa)
     assert f_p > 0 and offset != 0
     T, n_sub = rig.control_period_s, rig.sampling.plant_substeps
-    g = 1.0 - math.exp(-2.0 * math.pi * f_p * T / n_sub)
+    h = T / n_sub
+    g = 1.0 - math.exp(-2.0 * math.pi * f_p * h)
     rng = np.random.default_rng(3)
     steps = rng.normal(0.0, 2e4, 200)            # Pa per period
     p = 4e5 + np.concatenate([[0.0], np.cumsum(steps)])
     y, read = p[0], [p[0] + offset]
     for k in range(1, p.size):
         for j in range(1, n_sub + 1):
-            y += (p[k - 1] + (p[k] - p[k - 1]) * j / n_sub - y) * g
+            p0 = p[k - 1] + (p[k] - p[k - 1]) * (j - 1) / n_sub
+            p1 = p[k - 1] + (p[k] - p[k - 1]) * j / n_sub
+            y += (p0 - y) * g + (p1 - p0) * (1.0 - g / (2.0 * math.pi * f_p * h))
         read.append(y + offset)
     read = np.array(read)
     cols = np.column_stack([read] * 3)

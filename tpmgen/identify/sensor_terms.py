@@ -36,14 +36,40 @@ def substep_gain(rig) -> float:
     return float(sd.gain().subs({sd.bandwidth: f_p, sd.step: h}).evalf())
 
 
+def substep_update(rig) -> tuple[float, float, float]:
+    """(c_y, c_0, c_1) of the plant's filter update y' = c_y y + c_0 P_0 + c_1 P_1 once a sub-step,
+    P_0 and P_1 the chamber pressure at the sub-step's start and end
+    (tpmgen.symbolic.sensor_dynamics.filter_update, linear in the three); (1, 0, 0) without the lag."""
+    import sympy as sp
+
+    from tpmgen.symbolic import sensor_dynamics as sd
+
+    f_p = float(rig.sensors.pressure_bandwidth_hz)
+    if f_p <= 0.0:
+        return 1.0, 0.0, 0.0
+    h = rig.control_period_s / rig.sampling.plant_substeps
+    update = sd.filter_update()
+    return tuple(float(sp.diff(update, x).subs({sd.bandwidth: f_p, sd.step: h}).evalf())
+                 for x in (sd.filtered, sd.chamber_start, sd.chamber))
+
+
 def ramp_lag_s(rig) -> float:
     """The lag of the sensor's reading behind a pressure ramp, as the plant runs the filter: the
-    update y + (P - y) g once a sub-step h, whose ramp lag is h (1 - g) / g; 1 / (2 pi f_p) as
-    h -> 0 (a continuous transducer)."""
-    g = substep_gain(rig)
-    if g <= 0.0:
+    L for which the plant's update (tpmgen.symbolic.sensor_dynamics.filter_update) maps the
+    reading P - L r of a ramp of rate r to P + r h - L r one sub-step h later; 0 without the lag."""
+    import sympy as sp
+
+    from tpmgen.symbolic import sensor_dynamics as sd
+
+    f_p = float(rig.sensors.pressure_bandwidth_hz)
+    if f_p <= 0.0:
         return 0.0
-    return rig.control_period_s / rig.sampling.plant_substeps * (1.0 - g) / g
+    h = rig.control_period_s / rig.sampling.plant_substeps
+    lag, rate, start = sp.symbols("L r P0", real=True)
+    balance = sd.filter_update().subs({sd.filtered: start - lag * rate, sd.chamber_start: start,
+                                       sd.chamber: start + rate * sd.step}) - (start + rate * sd.step - lag * rate)
+    (solution,) = sp.solve(sp.expand(balance / rate), lag)
+    return float(solution.subs({sd.bandwidth: f_p, sd.step: h}).evalf())
 
 
 def unlag(rig, y) -> np.ndarray:

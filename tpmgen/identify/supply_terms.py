@@ -15,7 +15,8 @@ pneumatics.spool_rates (affine in its state at a held command: their matrix eval
 discretised exactly over a sub-step. Approximations: the spool's stroke limit is applied to the
 position only (a second-order spool overshoots +-1 by a few percent before the stop), the sub-step
 in which the delayed command switches takes the time-weighted mean of the two commands' rows, the
-chamber pressures are linear between samples, and P_s enters its own draw by a fixed point (three
+chamber pressures are linear between samples, P_s is taken at the sub-step's start where the plant
+holds its prediction for the sub-step's middle (they differ by the draw over h/2, pascals), and P_s enters its own draw by a fixed point (three
 passes: the draw's dependence on P_s over G_r is the droop's fraction of P_s, a few percent).
 """
 

@@ -118,12 +118,14 @@ class Windows:
         self.pa = np.empty((w, SCORED + 1))
         self.pb = np.empty((w, SCORED + 1))
         # The pressure sensors' lag (sensors.pressure_bandwidth_hz; the readings are the logs'):
-        # the model's pressures pass the plant's filter, y + (P - y) g once a sub-step, and the
+        # the model's pressures pass the plant's filter once a sub-step (its update linear in the
+        # reading and the sub-step's start and end pressures, sensor_terms.substep_update), and the
         # scored values are the filtered ones. The window's chamber pressures start from the
         # readings mapped back (tpmgen.identify.sensor_terms), its filter from the readings.
         from tpmgen.identify import sensor_terms
 
         self.lag_gain = sensor_terms.substep_gain(rig) if sensor_lag else 0.0
+        self.lag_update = sensor_terms.substep_update(rig)
         self.pa0 = np.empty(w)
         self.pb0 = np.empty(w)
         for i, (lg, a, k0) in enumerate(cands):
@@ -186,12 +188,14 @@ class Windows:
         y[0], y[1] = pa_meas, pb_meas
         out_a, out_b = np.empty((w, SCORED)), np.empty((w, SCORED))
         g = self.lag_gain
+        c_y, c_0, c_1 = self.lag_update
         read_a, read_b = pa_meas.copy(), pb_meas.copy()
         rates = self._rates_for(w)
         cuts = sorted(set([j / m for j in range(m + 1)] + ([frac] if 0.0 < frac < 1.0 else [])))
         for k in range(BURN_IN + SCORED):
             if k == BURN_IN:
                 y[0], y[1] = pa0, pb0
+                start_a, start_b = y[0].copy(), y[1].copy()
             v_old, v_new = volts[:, col(k) - 1], volts[:, col(k)]
             for a, b in zip(cuts[:-1], cuts[1:]):
                 volt = v_new if a >= frac - 1e-12 else v_old
@@ -212,8 +216,9 @@ class Windows:
                 y[3] = np.where(hi, np.minimum(y[3], 0.0), np.where(lo, np.maximum(y[3], 0.0), y[3]))
                 y[2] = np.clip(y[2], -1.0, 1.0)
                 if g > 0.0 and k >= BURN_IN and abs(b * m - round(b * m)) < 1e-9:   # a sub-step's end
-                    read_a = read_a + (y[0] - read_a) * g
-                    read_b = read_b + (y[1] - read_b) * g
+                    read_a = c_y * read_a + c_0 * start_a + c_1 * y[0]
+                    read_b = c_y * read_b + c_0 * start_b + c_1 * y[1]
+                    start_a, start_b = y[0].copy(), y[1].copy()
             if k >= BURN_IN:
                 out_a[:, k - BURN_IN], out_b[:, k - BURN_IN] = (read_a, read_b) if g > 0.0 else (y[0], y[1])
         if twice:

@@ -203,6 +203,56 @@ def test_supply_ramp_update_is_the_ode_with_a_linear_draw(drooping):
     assert float(ramp(5.5e5, 0.02, 0.02, 5e-4)[0]) == pytest.approx(float(update(5.5e5, 0.02, 5e-4)[0]), rel=1e-13)
 
 
+@pytest.mark.oracle("b:plant_supply_ramp_update_expr", "b:plant_supply_update_expr",
+                    by="np.nextafter on each draw; the same solution summed term by term, typed here")
+def test_supply_updates_absorb_a_draws_last_bit(drooping):
+    """Both updates as printed (the supply plus an increment carrying 1 - exp(-h / tau)): a 1-ulp
+    change of a draw changes the double result in under 1 % of random working states at the
+    shipped sub-step, where the same solution summed as P_set - m_1 / G + tau (m_1 - m_0) / (G h)
+    + (...) exp(-h / tau) changes it in about a third (docs/twin.md, "Supply droop"): a libm's
+    last bit in a flow must not reach the supply, and through it the closed loop, that often."""
+    from tpmgen.model import numeric
+    from tpmgen.model.formulas import plant_parameter_values
+    from tpmgen.reference.plant_blocks import shared_blocks
+
+    blocks, _ = shared_blocks(drooping)
+    values = plant_parameter_values(drooping)
+
+    def block(name):
+        names = {s.name for s in blocks[name].inputs}
+        return numeric.block_function(blocks[name], scalar=True,
+                                      bound={k: v for k, v in values.items() if k in names})
+
+    ramp, update = block("plant_supply_ramp_update_expr"), block("plant_supply_update_expr")
+    p = drooping.pneumatics
+    p_set = p.supply_pressure_pa
+    tau = V_LINE / (p.specific_heat_ratio * p.gas_constant_j_per_kg_k * p.supply_temperature_k * G_REG)
+    h = drooping.control_period_s / drooping.sampling.plant_substeps
+    decay = math.exp(-h / tau)
+
+    def summed(p0, m0, m1):
+        slope = tau * (m1 - m0) / (G_REG * h)
+        return p_set - m1 / G_REG + slope + (p0 - (p_set - m0 / G_REG + slope)) * decay
+
+    rng = np.random.default_rng(12)
+    n = 4000
+    moved = {"ramp m_0": 0, "ramp m_1": 0, "update": 0, "summed": 0}
+    for _ in range(n):
+        m0 = rng.uniform(2e-4, 3e-2)
+        m1 = m0 * (1.0 + rng.normal(0.0, 0.02))
+        p0 = p_set - m0 / G_REG * rng.uniform(0.8, 1.2)
+        up0, up1 = np.nextafter(m0, 1.0), np.nextafter(m1, 1.0)
+        at = float(ramp(p0, m0, m1, h)[0])
+        moved["ramp m_0"] += float(ramp(p0, up0, m1, h)[0]) != at
+        moved["ramp m_1"] += float(ramp(p0, m0, up1, h)[0]) != at
+        moved["update"] += float(update(p0, up0, 0.5 * h)[0]) != float(update(p0, m0, 0.5 * h)[0])
+        moved["summed"] += summed(p0, m0, up1) != summed(p0, m0, m1)
+        assert at == pytest.approx(summed(p0, m0, m1), rel=1e-14)
+    share = {k: v / n for k, v in moved.items()}
+    assert max(share["ramp m_0"], share["ramp m_1"], share["update"]) < 0.01, share
+    assert share["summed"] > 0.1, share     # the measure tells the two forms apart
+
+
 @pytest.mark.oracle("b:plant_sensor_filter_expr", by="scipy solve_ivp on the sensor's lag")
 def test_pressure_sensor_update_is_the_lag_with_a_linear_input(rig):
     """The sensor's update after a sub-step: y' = 2 pi f (P - y) with P linear from P_0 to P_1

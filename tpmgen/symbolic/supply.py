@@ -18,11 +18,16 @@ actuators' flows over the sub-step (the midpoint rule: its error is O(h^3) a sub
 takes the draw m_1 at the sub-step's end (the actuators' end state, the supply extrapolated
 linearly through the midpoint) and advances P_s over h by the exact solution with the draw
 linear in time from m_0 to m_1 (supply_ramp_update, the trapezoidal rule's exponential form).
+Both updates are written as P_s plus an increment that carries the factor 1 - exp(-h / tau)
+(by expm1): the draws' last-bit roundings then move the result by a share h / tau of their own
+size, where the same solution summed as P_set - m / G_r + ... (terms of the droop's size that
+cancel) moves it by whole ulps of P_s a third of the time, and a closed loop carries that on.
 """
 
 from __future__ import annotations
 
 import sympy as sp
+from sympy.codegen.cfunctions import expm1
 
 from tpmgen.symbolic import pneumatics as pn
 from tpmgen.symbolic import twin as tw
@@ -54,20 +59,24 @@ def droop(m=draw) -> sp.Expr:
     return pn.P_s - m / conductance
 
 
+def _decay() -> sp.Expr:
+    """exp(-h / tau) - 1 (negative), by expm1: no cancellation at h << tau."""
+    return expm1(-step / time_constant())
+
+
 def supply_update() -> sp.Expr:
     """P_line after a step h at the draw m_tot: the exact solution of the supply ODE
-    (P_s here the regulator's set pressure)."""
-    settled = droop(draw)
-    return settled + (line_pressure - settled) * sp.exp(-step / time_constant())
+    (P_s here the regulator's set pressure), P_line + (1 - exp(-h / tau)) (P_s - m_tot / G_r - P_line)."""
+    return line_pressure - _decay() * (droop(draw) - line_pressure)
 
 
 def supply_ramp_update() -> sp.Expr:
     """P_line after a step h with the draw linear in time from m_tot (start) to m_end (end):
     the exact solution of the supply ODE, P_s the set pressure. With tau the time constant,
     P(t) = P_s - m(t) / G + tau (m_end - m_tot) / (G h) + C exp(-t / tau) (its particular
-    solution plus the homogeneous one), C from P(0) = P_line."""
-    tau = time_constant()
-    slope_term = tau * (draw_end - draw) / (conductance * step)
-    particular_start = pn.P_s - draw / conductance + slope_term
-    particular_end = pn.P_s - draw_end / conductance + slope_term
-    return particular_end + (line_pressure - particular_start) * sp.exp(-step / tau)
+    solution plus the homogeneous one), C from P(0) = P_line; at t = h, with D = 1 - exp(-h / tau):
+    P_line + D (P_s - m_tot / G - P_line - q (m_end - m_tot) / G), q = 1 / D - tau / h (about
+    1/2 + h / (12 tau))."""
+    decay = _decay()
+    q = -1 / decay - time_constant() / step
+    return line_pressure - decay * (droop(draw) - line_pressure - q * (draw_end - draw) / conductance)

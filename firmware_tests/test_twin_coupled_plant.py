@@ -72,6 +72,40 @@ def test_c_coupled_plant_is_the_reference(fw_double, rig, platform_kg, payload_k
     assert ref.coupling is not None
 
 
+def test_scratch_fields_never_reach_a_steps_outputs(fw_double, rig):
+    """The plant struct's scratch (abi.SCRATCH_FIELDS: the per-axis and coupled params, the
+    coupled work states, the holding forces) is written before it is read in every step: a
+    copy whose scratch is all NaN before each step ends it with the same bytes in every other
+    field and the same readings, through stick, breakaway, reversal and valve-edge events (why
+    the cross-target agreement need not compare them)."""
+    import ctypes
+
+    from tpmgen.codegen import abi
+    from tpmgen.targets import pil
+
+    dtypes = {"real": np.float64, "u32": np.uint32, "u64": np.uint64, "i32": np.int32}
+    scratch = abi.SCRATCH_FIELDS["tpm_plant"]
+    other = coupled_variant(rig, 0.8, 3.0)
+    q0 = kinematics(rig).ik(np.asarray(rig.geometry.home_m))
+    c = fw_double.plant(q0, seed=3, params=other)
+    volts = _commands(rig, 36)
+    volts[:15] = 5.0 + 0.02 * np.sin(np.arange(15))[:, None]
+    twin = fw_double.plant(q0, seed=3, params=other)
+    for v in volts:
+        ctypes.memmove(ctypes.addressof(twin.struct), ctypes.addressof(c.struct), ctypes.sizeof(c.struct))
+        for name in scratch:
+            field = getattr(type(twin.struct), name)
+            ctypes.memmove(ctypes.addressof(twin.struct) + field.offset,
+                           np.full(field.size // 8, np.nan).tobytes(), field.size)
+        c.step(v)
+        twin.step(v)
+        assert c.measure().tobytes() == twin.measure().tobytes()
+        a, b = pil.compared_arrays(c.struct, dtypes.get), pil.compared_arrays(twin.struct, dtypes.get)
+        assert set(a) == set(b) and not any(k.split(".")[0].split("[")[0] in scratch for k in a)
+        assert all(a[k].tobytes() == b[k].tobytes() for k in a), [k for k in a if a[k].tobytes() != b[k].tobytes()]
+    assert c.events["friction"] > 0 and c.events["valve"] > 0
+
+
 def test_firmware_loop_with_a_payload_is_the_reference_loop(rig):
     """The firmware closed loop (controller and coupled C plant in one C call) against the
     reference loop, every effect on with a payload: states and commands bit for bit."""

@@ -406,6 +406,17 @@ STRUCTS: tuple[Struct, ...] = (
     )),
 )
 
+# Struct fields that are scratch, not state: every call that uses one writes it before it reads
+# it (their docs say "scratch of"), so what is left in them after a call is no output. Their
+# leftovers are the last RK4 stage's rates, the event location's last trial and probe states and
+# the last evaluation's holding forces, which follow the iterations a last-bit difference can
+# change; the cross-target agreement (tpmgen.targets.pil) does not compare them, and
+# firmware_tests/test_twin_coupled_plant.py checks that their contents never reach a step's
+# outputs.
+SCRATCH_FIELDS: dict[str, frozenset[str]] = {
+    "tpm_plant": frozenset({"axis_params", "coupled_params", "coupled_work", "coupled_hold"}),
+}
+
 
 def function(name: str) -> Function:
     for f in FUNCTIONS:

@@ -283,6 +283,14 @@ class Agreement:
         return dataclasses.asdict(self)
 
 
+def compared_arrays(inst, dtype_of) -> dict[str, np.ndarray]:
+    """struct_arrays without the struct's scratch fields (abi.SCRATCH_FIELDS): what a call
+    leaves there is no output, so the agreement with the host does not judge it."""
+    scratch = abi.SCRATCH_FIELDS.get(type(inst).__name__, frozenset())
+    return {name: arr for name, arr in struct_arrays(inst, dtype_of).items()
+            if name.split(".")[0].split("[")[0] not in scratch}
+
+
 def struct_arrays(inst, dtype_of) -> dict[str, np.ndarray]:
     """Every scalar-typed field of a ctypes struct (nested ones flattened as a.b), as numpy arrays
     of the field's C type (``dtype_of(ctype)``)."""
@@ -487,9 +495,9 @@ class TargetFirmware(Firmware):
                 continue
             tgt = self.structs[a.ctype]()
             struct_from_wire(tgt, target_structs[a.name])
-            host_fields = struct_arrays(host_structs[a.name], self._dtype)
+            host_fields = compared_arrays(host_structs[a.name], self._dtype)
             self._field_sizes[a.ctype] = [(f, int(np.atleast_1d(v).size)) for f, v in host_fields.items()]
-            tgt_fields = struct_arrays(tgt, self._dtype)
+            tgt_fields = compared_arrays(tgt, self._dtype)
             sums = SCALED_SUMS.get(name, {}).get(a.name, {})
             for field_name, host_arr in host_fields.items():
                 key = f"{name}.{a.name}.{field_name}"

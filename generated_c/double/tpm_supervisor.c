@@ -63,7 +63,8 @@ static void brake(tpm_controller *ctrl, const tpm_real meas[TPM_N_ACTUATORS][3],
     tpm_real out[2];
     int i;
     int refused = 0;
-    /*@ loop invariant 0 <= i <= TPM_N_ACTUATORS;
+    /*@ loop unroll TPM_N_ACTUATORS;
+        loop invariant 0 <= i <= TPM_N_ACTUATORS;
         loop assigns i, refused, sup->brake_x_hold[0 .. 2], sup->brake_x_prev[0 .. 2]; */
     for (i = 0; i < TPM_N_ACTUATORS; ++i) {
         if ((meas[i][0] < TPM_SUP_X_MIN) || (meas[i][0] > TPM_SUP_X_MAX)) {
@@ -77,16 +78,21 @@ static void brake(tpm_controller *ctrl, const tpm_real meas[TPM_N_ACTUATORS][3],
     }
     if (refused == 0) {
         sup->brake_state = 1;
-        /*@ loop invariant 0 <= i <= TPM_N_ACTUATORS;
+        /*@ loop unroll TPM_N_ACTUATORS;
+            loop invariant 0 <= i <= TPM_N_ACTUATORS;
             loop assigns i, refused, out[0 .. 1], volts[0 .. 2], sup->brake_x_prev[0 .. 2]; */
         for (i = 0; i < TPM_N_ACTUATORS; ++i) {
-            tpm__f_supervisor_brake(&ctrl->gains, meas[i][0], sup->brake_x_prev[i],
-                                    sup->brake_x_hold[i], out);
-            if (magnitude(out[1]) > TPM_SUP_V_MAX) {
-                refused = 1;
+            /* Every sample is in range here (refused is 0); compared again in this iteration so
+               that the analysis (docs/proof.md) carries the bound into the formula. */
+            if ((meas[i][0] >= TPM_SUP_X_MIN) && (meas[i][0] <= TPM_SUP_X_MAX)) {
+                tpm__f_supervisor_brake(&ctrl->gains, meas[i][0], sup->brake_x_prev[i],
+                                        sup->brake_x_hold[i], out);
+                if (magnitude(out[1]) > TPM_SUP_V_MAX) {
+                    refused = 1;
+                }
+                volts[i] = out[0];
+                sup->brake_x_prev[i] = meas[i][0];
             }
-            volts[i] = out[0];
-            sup->brake_x_prev[i] = meas[i][0];
         }
     }
     if (refused != 0) {
@@ -167,8 +173,9 @@ static int run_length(uint32_t *count, int cond, uint32_t limit)
 /* The stall check (tpmgen.symbolic.supervisor_stall): with every encoder in its band the
    mechanism is at rest, and a slider whose chambers push it beyond its static friction (less
    the carried weight's share at the measured pose) for TPM_SUP_STALL_STEPS samples in a row
-   cannot move. Runs before the per-actuator checks (it reads their previous pressures); the
-   index of the first stalled actuator, or -1. */
+   cannot move. Runs after the per-actuator checks have passed every sample (so on positions
+   and pressures in range) and before the previous pressures move on; the index of the first
+   stalled actuator, or -1. */
 static int check_stall(tpm_controller *ctrl, const tpm_real meas[TPM_N_ACTUATORS][3])
 {
     tpm_supervisor *sup = &ctrl->supervisor;
@@ -177,7 +184,8 @@ static int check_stall(tpm_controller *ctrl, const tpm_real meas[TPM_N_ACTUATORS
     int i;
     int held = 1;
     int stalled = -1;
-    /*@ loop invariant 0 <= i <= TPM_N_ACTUATORS;
+    /*@ loop unroll TPM_N_ACTUATORS;
+        loop invariant 0 <= i <= TPM_N_ACTUATORS;
         loop assigns i, held, sup->stall_anchor[0 .. 2]; */
     for (i = 0; i < TPM_N_ACTUATORS; ++i) {
         if (magnitude(meas[i][0] - sup->stall_anchor[i]) > TPM_SUP_STALL_BAND) {
@@ -188,7 +196,8 @@ static int check_stall(tpm_controller *ctrl, const tpm_real meas[TPM_N_ACTUATORS
     if (held != 0) {
         tpm__f_supervisor_weight_share(&ctrl->gains, meas[0][0], meas[1][0], meas[2][0], share);
     }
-    /*@ loop invariant 0 <= i <= TPM_N_ACTUATORS;
+    /*@ loop unroll TPM_N_ACTUATORS;
+        loop invariant 0 <= i <= TPM_N_ACTUATORS;
         loop assigns i, stalled, out[0 .. 1], sup->stall_steps[0 .. 2]; */
     for (i = 0; i < TPM_N_ACTUATORS; ++i) {
         out[0] = 0.0;
@@ -208,11 +217,11 @@ static int check_stall(tpm_controller *ctrl, const tpm_real meas[TPM_N_ACTUATORS
 }
 
 /* The flow check and the volume check (tpmgen.symbolic.supervisor_flow): the latest command's
-   range of openings joins the window; with a full window and the sample in range, the
-   pressures' opening against the window's range. 1 when the flow deviation stayed beyond its
+   range of openings joins the window; with a full window, the pressures' opening against the
+   window's range (called only on a sample in range). 1 when the flow deviation stayed beyond its
    bound long enough, else 2 when the volume check's low-passed deviation is beyond its bound
    (the encoder unchanged), else 0. */
-static int check_flow(tpm_controller *ctrl, int i, const tpm_real meas[3], int32_t range_fault)
+static int check_flow(tpm_controller *ctrl, int i, const tpm_real meas[3])
 {
     tpm_supervisor *sup = &ctrl->supervisor;
     tpm_real opening[2];
@@ -232,7 +241,7 @@ static int check_flow(tpm_controller *ctrl, int i, const tpm_real meas[3], int32
     sup->u_hi_hist[i][1] = sup->u_hi_hist[i][0];
     sup->u_lo_hist[i][0] = opening[0];
     sup->u_hi_hist[i][0] = opening[1];
-    if (range_fault == TPM_FAULT_NONE && ctrl->steps > TPM_SUP_FLOW_WINDOW) {
+    if (ctrl->steps > TPM_SUP_FLOW_WINDOW) {
         /* The window's range, the newest first, then each older one that is lower (higher). */
         lo = sup->u_lo_hist[i][0];
         hi = sup->u_hi_hist[i][0];
@@ -274,30 +283,48 @@ static int check_flow(tpm_controller *ctrl, int i, const tpm_real meas[3], int32
     return bad;
 }
 
-/* The first fault of this actuator's sample (0: none), its counters updated. */
+/* The range checks of one actuator's sample (docs/safety.md, in its order): the fault, or
+   TPM_FAULT_NONE. One pair of comparisons per value, on the sample itself (not fabs, not a
+   copy): on the path that returns TPM_FAULT_NONE the analysis (docs/proof.md) knows each
+   value's range. */
+/*@ requires \valid_read(ref + (0 .. 3)) && \valid_read(meas + (0 .. 2));
+    assigns \nothing; */
+static int32_t range_fault(const tpm_real ref[4], const tpm_real meas[3])
+{
+    if ((ref[0] < 0.0) || (ref[0] > TPM_STROKE_M) || (ref[1] < -TPM_SUP_REF_V_MAX) ||
+        (ref[1] > TPM_SUP_REF_V_MAX) || (ref[2] < -TPM_SUP_REF_A_MAX) ||
+        (ref[2] > TPM_SUP_REF_A_MAX) || (ref[3] < -TPM_SUP_REF_J_MAX) ||
+        (ref[3] > TPM_SUP_REF_J_MAX)) {
+        return TPM_FAULT_REFERENCE_RANGE;
+    }
+    if ((meas[0] < TPM_SUP_X_MIN) || (meas[0] > TPM_SUP_X_MAX)) {
+        return TPM_FAULT_POSITION_RANGE;
+    }
+    if ((meas[1] < TPM_SUP_P_MIN) || (meas[1] > TPM_SUP_P_MAX) || (meas[2] < TPM_SUP_P_MIN) ||
+        (meas[2] > TPM_SUP_P_MAX)) {
+        return TPM_FAULT_PRESSURE_RANGE;
+    }
+    return TPM_FAULT_NONE;
+}
+
+/* The first fault of this actuator's sample (0: none), its counters updated. A range fault
+   returns at once: the plausibility checks run only on a sample in range. */
 /*@ requires \valid(ctrl) && 0 <= i < TPM_N_ACTUATORS;
     requires \valid_read(ref + (0 .. 3)) && \valid_read(meas + (0 .. 2));
     assigns ctrl->supervisor.frozen_steps[i], ctrl->supervisor.p_frozen_steps[i][0 .. 1],
             ctrl->supervisor.p_stale_steps[i][0 .. 1], ctrl->supervisor.sat_steps[i],
-            ctrl->supervisor.residual[i], ctrl->supervisor.p_prev[i][0 .. 1]; */
+            ctrl->supervisor.residual[i]; */
 static int32_t check_actuator(tpm_controller *ctrl, int i, const tpm_real ref[4],
                               const tpm_real meas[3])
 {
     tpm_supervisor *sup = &ctrl->supervisor;
-    const tpm_real x = meas[0];
-    int32_t fault = TPM_FAULT_NONE;
+    int32_t fault = range_fault(ref, meas);
+    tpm_real x;
     int j;
-    if (ref[0] < 0.0 || ref[0] > TPM_STROKE_M || magnitude(ref[1]) > TPM_SUP_REF_V_MAX ||
-        magnitude(ref[2]) > TPM_SUP_REF_A_MAX || magnitude(ref[3]) > TPM_SUP_REF_J_MAX) {
-        fault = TPM_FAULT_REFERENCE_RANGE;
-    } else if (x < TPM_SUP_X_MIN || x > TPM_SUP_X_MAX) {
-        fault = TPM_FAULT_POSITION_RANGE;
-    } else if (meas[1] < TPM_SUP_P_MIN || meas[1] > TPM_SUP_P_MAX || meas[2] < TPM_SUP_P_MIN ||
-               meas[2] > TPM_SUP_P_MAX) {
-        fault = TPM_FAULT_PRESSURE_RANGE;
-    } else {
-        /* In range: the plausibility of this sample against the previous ones. */
+    if (fault != TPM_FAULT_NONE) {
+        return fault;
     }
+    x = meas[0];
     if (ctrl->steps > 0U) {
         tpm_real out[8];
         const tpm_real open_v = magnitude(ctrl->last.V[i] - TPM_VOLTAGE_CENTRE_V);
@@ -306,7 +333,7 @@ static int32_t check_actuator(tpm_controller *ctrl, int i, const tpm_real ref[4]
         int acting;
         int saturated;
         int inconsistent;
-        const int flow_bad = check_flow(ctrl, i, meas, fault);
+        const int flow_bad = check_flow(ctrl, i, meas);
         tpm__f_supervisor_motion(&ctrl->gains, x, ctrl->x_prev[i], ctrl->v_raw_prev[i], meas[1],
                                  meas[2], sup->residual[i], sup->p_prev[i][0], sup->p_prev[i][1],
                                  out);
@@ -347,26 +374,24 @@ static int32_t check_actuator(tpm_controller *ctrl, int i, const tpm_real ref[4]
         if (ctrl->steps > 1U && magnitude(out[5]) > out[6]) {
             inconsistent = 1;
         }
-        if (fault == TPM_FAULT_NONE) {
-            if (magnitude(out[0]) > TPM_SUP_V_MAX || magnitude(out[1]) > TPM_SUP_A_MAX) {
-                fault = TPM_FAULT_MOTION_RANGE;
-            } else if (out[2] < 0.0) {
-                fault = TPM_FAULT_END_STOP_APPROACH;
-            } else if (inconsistent != 0) {
-                fault = TPM_FAULT_PRESSURE_INCONSISTENT;
-            } else if (frozen != 0) {
-                fault = TPM_FAULT_SENSOR_FROZEN;
-            } else if (saturated != 0) {
-                fault = TPM_FAULT_SATURATION;
-            } else if (flow_bad == 1) {
-                fault = TPM_FAULT_FLOW_INCONSISTENT;
-            } else if (flow_bad == 2) {
-                /* After the flow check: a valve that passes no air (a stuck spool) also leaves the
-                   opening short of the command with the slide still; that is the flow check's. */
-                fault = TPM_FAULT_SENSOR_FROZEN;
-            } else {
-                /* Plausible: the residual filter goes on. */
-            }
+        if (magnitude(out[0]) > TPM_SUP_V_MAX || magnitude(out[1]) > TPM_SUP_A_MAX) {
+            fault = TPM_FAULT_MOTION_RANGE;
+        } else if (out[2] < 0.0) {
+            fault = TPM_FAULT_END_STOP_APPROACH;
+        } else if (inconsistent != 0) {
+            fault = TPM_FAULT_PRESSURE_INCONSISTENT;
+        } else if (frozen != 0) {
+            fault = TPM_FAULT_SENSOR_FROZEN;
+        } else if (saturated != 0) {
+            fault = TPM_FAULT_SATURATION;
+        } else if (flow_bad == 1) {
+            fault = TPM_FAULT_FLOW_INCONSISTENT;
+        } else if (flow_bad == 2) {
+            /* After the flow check: a valve that passes no air (a stuck spool) also leaves the
+               opening short of the command with the slide still; that is the flow check's. */
+            fault = TPM_FAULT_SENSOR_FROZEN;
+        } else {
+            /* Plausible: the residual filter goes on. */
         }
         sup->residual[i] = out[4];
     }
@@ -379,8 +404,6 @@ static int32_t check_actuator(tpm_controller *ctrl, int i, const tpm_real ref[4]
             /* Every check passed. */
         }
     }
-    sup->p_prev[i][0] = meas[1];
-    sup->p_prev[i][1] = meas[2];
     return fault;
 }
 
@@ -389,7 +412,6 @@ int32_t tpm__supervise_inputs(tpm_controller *ctrl, const tpm_real ref[TPM_N_ACT
 {
     tpm_supervisor *sup = &ctrl->supervisor;
     int32_t fault = TPM_FAULT_NONE;
-    int32_t where = -1;
     int stalled = -1;
     int i;
     if (sup->watchdog_armed != 0 && sup->ticks != 1U) {
@@ -404,28 +426,38 @@ int32_t tpm__supervise_inputs(tpm_controller *ctrl, const tpm_real ref[TPM_N_ACT
             fault = TPM_FAULT_LINK_TIMEOUT;
         }
     }
+    if (fault != TPM_FAULT_NONE) {
+        tpm__latch_fault(ctrl, fault, -1);
+        return fault;
+    }
+    /* The first actuator whose sample fails a check latches its fault, and the step stops there:
+       what the later checks would have counted is not needed once a fault is latched (only
+       tpm_controller_init clears it, and resets every counter). */
+    /*@ loop unroll TPM_N_ACTUATORS;
+        loop invariant 0 <= i <= TPM_N_ACTUATORS;
+        loop assigns i, fault, sup->frozen_steps[0 .. 2], sup->p_frozen_steps[0 .. 2][0 .. 1],
+                     sup->p_stale_steps[0 .. 2][0 .. 1], sup->sat_steps[0 .. 2], sup->residual[0 ..
+       2]; */
+    for (i = 0; i < TPM_N_ACTUATORS; ++i) {
+        fault = check_actuator(ctrl, i, ref[i], meas[i]);
+        if (fault != TPM_FAULT_NONE) {
+            tpm__latch_fault(ctrl, fault, (int32_t)i);
+            return fault;
+        }
+    }
+    /* Every sample passed: the stall check, on the previous pressures, which then move on. */
     if (ctrl->steps > 0U) {
         stalled = check_stall(ctrl, meas);
     }
-    /*@ loop invariant 0 <= i <= TPM_N_ACTUATORS;
-        loop assigns i, fault, where, sup->frozen_steps[0 .. 2], sup->p_frozen_steps[0 .. 2][0 ..
-       1], sup->p_stale_steps[0 .. 2][0 .. 1], sup->sat_steps[0 .. 2], sup->residual[0 .. 2],
-                     sup->p_prev[0 .. 2][0 .. 1]; */
     for (i = 0; i < TPM_N_ACTUATORS; ++i) {
-        const int32_t f = check_actuator(ctrl, i, ref[i], meas[i]);
-        if (fault == TPM_FAULT_NONE && f != TPM_FAULT_NONE) {
-            fault = f;
-            where = (int32_t)i;
-        }
+        sup->p_prev[i][0] = meas[i][1];
+        sup->p_prev[i][1] = meas[i][2];
     }
-    if ((fault == TPM_FAULT_NONE) && (stalled >= 0)) {
-        fault = TPM_FAULT_SENSOR_FROZEN;
-        where = (int32_t)stalled;
+    if (stalled >= 0) {
+        tpm__latch_fault(ctrl, TPM_FAULT_SENSOR_FROZEN, (int32_t)stalled);
+        return TPM_FAULT_SENSOR_FROZEN;
     }
-    if (fault != TPM_FAULT_NONE) {
-        tpm__latch_fault(ctrl, fault, where);
-    }
-    return fault;
+    return TPM_FAULT_NONE;
 }
 
 /* 1 when each of n values lies within [-bound, bound] (NaN fails), with a return at the first

@@ -149,42 +149,45 @@ class Supervisor:
 
     # ------------------------------------------------------------------ checks
     @staticmethod
-    def _run_length(count: np.ndarray, cond: np.ndarray, limit: float) -> np.ndarray:
-        """Counts while cond holds (up to limit), restarts at 0 when not; True at the limit."""
-        count[:] = np.where(cond, np.minimum(count + 1, int(limit)), 0)
-        return count >= limit
+    def _run_length(count: np.ndarray, cond: np.ndarray, limit: float) -> tuple[np.ndarray, np.ndarray]:
+        """Counts while cond holds (up to limit), restarts at 0 when not: (the new counts, True
+        at the limit)."""
+        counted = np.where(cond, np.minimum(count + 1, int(limit)), 0)
+        return counted, counted >= limit
 
-    def _check_flow(self, meas: np.ndarray, ctrl, range_codes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _check_flow(self, meas: np.ndarray, ctrl) -> tuple[np.ndarray, np.ndarray, dict]:
         """The flow check and the volume check (tpmgen.symbolic.supervisor_flow), per actuator:
         (True where the flow deviation stayed beyond its bound for FLOW_STEPS samples, True where
-        the volume check's low-passed deviation is beyond its bound, the encoder unchanged)."""
+        the volume check's low-passed deviation is beyond its bound, the encoder unchanged, and
+        the check's state after this sample: committed by check_inputs for the actuators the C
+        reaches)."""
         L = self.lim
         lo_o, hi_o = (np.asarray(o, dtype=float) for o in self._opening(self.last_volts))
-        self.u_lo_hist[:, 1:] = self.u_lo_hist[:, :-1].copy()
-        self.u_hi_hist[:, 1:] = self.u_hi_hist[:, :-1].copy()
-        self.u_lo_hist[:, 0] = lo_o
-        self.u_hi_hist[:, 0] = hi_o
+        u_lo, u_hi = self.u_lo_hist.copy(), self.u_hi_hist.copy()
+        u_lo[:, 1:] = self.u_lo_hist[:, :-1]
+        u_hi[:, 1:] = self.u_hi_hist[:, :-1]
+        u_lo[:, 0] = lo_o
+        u_hi[:, 0] = hi_o
+        state = {"u_lo_hist": u_lo, "u_hi_hist": u_hi}
         bad = np.zeros(N_ACTUATORS, dtype=bool)
         if ctrl.steps <= L["FLOW_WINDOW"]:
-            return bad, bad.copy()
-        judged = range_codes == 0
+            return bad, bad.copy(), state
         # The C's scan: the newest first, then each older one that is lower (higher).
-        lo, hi = self.u_lo_hist[:, 0].copy(), self.u_hi_hist[:, 0].copy()
+        lo, hi = u_lo[:, 0].copy(), u_hi[:, 0].copy()
         for w in range(1, int(L["FLOW_WINDOW"])):
-            lo = np.where(self.u_lo_hist[:, w] < lo, self.u_lo_hist[:, w], lo)
-            hi = np.where(self.u_hi_hist[:, w] > hi, self.u_hi_hist[:, w], hi)
-        with np.errstate(all="ignore"):   # the actuators out of range are not judged
+            lo = np.where(u_lo[:, w] < lo, u_lo[:, w], lo)
+            hi = np.where(u_hi[:, w] > hi, u_hi[:, w], hi)
+        with np.errstate(all="ignore"):   # the actuators the C does not reach are not committed
             _, dev_next, bound, vol_next, vol_bound = (np.asarray(o, dtype=float) for o in self._flow(
                 meas[:, 0], ctrl.x_prev, meas[:, 1], meas[:, 2], self.p_prev[:, 0], self.p_prev[:, 1], lo, hi,
                 self.flow_dev, self.vol_dev))
-        self.flow_dev = np.where(judged, dev_next, self.flow_dev)
         limit = int(L["FLOW_STEPS"])
-        counted = np.where(dev_next > bound, np.minimum(self.flow_steps + 1, limit), 0)
-        self.flow_steps = np.where(judged, counted, self.flow_steps)
+        state["flow_steps"] = np.where(dev_next > bound, np.minimum(self.flow_steps + 1, limit), 0)
+        state["flow_dev"] = dev_next
         # The volume check: its low-pass is 0 (below the bound) where the encoder changed.
-        self.vol_dev = np.where(judged, vol_next, self.vol_dev)
-        flow_bad = judged & (self.flow_steps >= limit)
-        return flow_bad, judged & (vol_next > vol_bound) & ~flow_bad
+        state["vol_dev"] = vol_next
+        flow_bad = state["flow_steps"] >= limit
+        return flow_bad, (vol_next > vol_bound) & ~flow_bad, state
 
     def _check_stall(self, meas: np.ndarray) -> int:
         """The stall check (tpmgen.symbolic.supervisor_stall): the first actuator whose excess
@@ -210,9 +213,13 @@ class Supervisor:
         return int(stalled[0]) if stalled.size else -1
 
     def check_inputs(self, ref: np.ndarray, meas: np.ndarray, ctrl) -> int:
-        """The checks before the law; latches and returns the first fault (0: none)."""
+        """The checks before the law; latches and returns the first fault (0: none). As the C,
+        the step stops at the first fault: the watchdog's and the link's before any sample,
+        then actuator by actuator its range checks (a failure ends the step before that
+        actuator's plausibility checks) and its plausibility checks, then the stall check and
+        the previous pressures; what the C does not reach keeps its state."""
         L = self.lim
-        fault, where = 0, -1
+        fault = 0
         if self.watchdog_armed and self.ticks != 1:
             fault = F["TPM_FAULT_WATCHDOG"]
         self.ticks = 0
@@ -221,39 +228,54 @@ class Supervisor:
                 self.link_steps += 1
             if fault == 0 and self.link_steps > L["LINK_TIMEOUT_STEPS"]:
                 fault = F["TPM_FAULT_LINK_TIMEOUT"]
+        if fault != 0:
+            self.latch(fault, -1, ctrl.steps)
+            return fault
         x, pa, pb = meas[:, 0], meas[:, 1], meas[:, 2]
-        ref_bad = ((ref[:, 0] < 0.0) | (ref[:, 0] > self.stroke) | (np.abs(ref[:, 1]) > L["REF_V_MAX"])
-                   | (np.abs(ref[:, 2]) > L["REF_A_MAX"]) | (np.abs(ref[:, 3]) > L["REF_J_MAX"]))
+        ref_bad = ((ref[:, 0] < 0.0) | (ref[:, 0] > self.stroke)
+                   | (ref[:, 1] < -L["REF_V_MAX"]) | (ref[:, 1] > L["REF_V_MAX"])
+                   | (ref[:, 2] < -L["REF_A_MAX"]) | (ref[:, 2] > L["REF_A_MAX"])
+                   | (ref[:, 3] < -L["REF_J_MAX"]) | (ref[:, 3] > L["REF_J_MAX"]))
         pos_bad = (x < L["X_MIN"]) | (x > L["X_MAX"])
         p_bad = (pa < L["P_MIN"]) | (pa > L["P_MAX"]) | (pb < L["P_MIN"]) | (pb > L["P_MAX"])
         codes = np.where(ref_bad, F["TPM_FAULT_REFERENCE_RANGE"],
                          np.where(pos_bad, F["TPM_FAULT_POSITION_RANGE"],
                                   np.where(p_bad, F["TPM_FAULT_PRESSURE_RANGE"], 0)))
-        stalled = self._check_stall(meas) if ctrl.steps > 0 else -1
+        index = np.arange(N_ACTUATORS)
+        range_failed = np.flatnonzero(codes != 0)
+        # The actuators the C's plausibility checks reach: those before the first range fault.
+        judged = index < (int(range_failed[0]) if range_failed.size else N_ACTUATORS)
+        state = {}
         if ctrl.steps > 0:
-            flow_bad, volume_bad = self._check_flow(meas, ctrl, codes)
-            v, a, margin, force, r_next, r_inst, r_bound, f_break = (np.asarray(o, dtype=float) for o in self._motion(
-                x, ctrl.x_prev, ctrl.v_raw_prev, pa, pb, self.residual, self.p_prev[:, 0], self.p_prev[:, 1]))
-            open_v = np.abs(self.last_volts - self.v_centre)
-            still = x == ctrl.x_prev
-            # Samples under a force a still slider cannot hold, counted while the encoder has not changed.
-            self.frozen_steps[:] = np.where(still, np.minimum(self.frozen_steps + (np.abs(force) > f_break),
-                                                              int(L["FROZEN_STEPS"])), 0)
-            frozen = self.frozen_steps >= L["FROZEN_STEPS"]
-            acting = ~still | (open_v > L["VALVE_ACT_V"])
-            for j in range(2):
-                p = meas[:, 1 + j]
-                away = (p > L["P_FROZEN_LO"]) & (p < L["P_FROZEN_HI"])
-                frozen = frozen | self._run_length(self.p_frozen_steps[:, j],
-                                                   (p == self.p_prev[:, j]) & (open_v > L["VALVE_OPEN_V"]) & away,
-                                                   L["P_FROZEN_STEPS"])
-                # A repeat the sensor's noise makes improbable, while the slide moves or the valve acts.
-                stale = self._run_length(self.p_stale_steps[:, j], p == self.p_prev[:, j], L["P_STALE_STEPS"])
-                frozen = frozen | (stale & acting)
-            inconsistent = np.abs(r_next) > L["RESIDUAL_MAX"]
-            if ctrl.steps > 1:
-                inconsistent = inconsistent | (np.abs(r_inst) > r_bound)
-            saturated = self._run_length(self.sat_steps, open_v >= L["SAT_V"], L["SAT_STEPS"])
+            flow_bad, volume_bad, state = self._check_flow(meas, ctrl)
+            with np.errstate(all="ignore"):   # the actuators not judged are not committed
+                v, a, margin, force, r_next, r_inst, r_bound, f_break = (
+                    np.asarray(o, dtype=float) for o in self._motion(
+                        x, ctrl.x_prev, ctrl.v_raw_prev, pa, pb, self.residual, self.p_prev[:, 0], self.p_prev[:, 1]))
+                open_v = np.abs(self.last_volts - self.v_centre)
+                still = x == ctrl.x_prev
+                # Samples under a force a still slider cannot hold, counted while the encoder has not changed.
+                state["frozen_steps"] = np.where(still, np.minimum(self.frozen_steps + (np.abs(force) > f_break),
+                                                                   int(L["FROZEN_STEPS"])), 0)
+                frozen = state["frozen_steps"] >= L["FROZEN_STEPS"]
+                acting = ~still | (open_v > L["VALVE_ACT_V"])
+                p_frozen_steps, p_stale_steps = self.p_frozen_steps.copy(), self.p_stale_steps.copy()
+                for j in range(2):
+                    p = meas[:, 1 + j]
+                    away = (p > L["P_FROZEN_LO"]) & (p < L["P_FROZEN_HI"])
+                    p_frozen_steps[:, j], at_limit = self._run_length(
+                        self.p_frozen_steps[:, j], (p == self.p_prev[:, j]) & (open_v > L["VALVE_OPEN_V"]) & away,
+                        L["P_FROZEN_STEPS"])
+                    frozen = frozen | at_limit
+                    # A repeat the sensor's noise makes improbable, while the slide moves or the valve acts.
+                    p_stale_steps[:, j], stale = self._run_length(self.p_stale_steps[:, j], p == self.p_prev[:, j],
+                                                                  L["P_STALE_STEPS"])
+                    frozen = frozen | (stale & acting)
+                state["p_frozen_steps"], state["p_stale_steps"] = p_frozen_steps, p_stale_steps
+                inconsistent = np.abs(r_next) > L["RESIDUAL_MAX"]
+                if ctrl.steps > 1:
+                    inconsistent = inconsistent | (np.abs(r_inst) > r_bound)
+                state["sat_steps"], saturated = self._run_length(self.sat_steps, open_v >= L["SAT_V"], L["SAT_STEPS"])
             plaus = np.where((np.abs(v) > L["V_MAX"]) | (np.abs(a) > L["A_MAX"]), F["TPM_FAULT_MOTION_RANGE"],
                              np.where(margin < 0.0, F["TPM_FAULT_END_STOP_APPROACH"],
                                       np.where(inconsistent, F["TPM_FAULT_PRESSURE_INCONSISTENT"],
@@ -264,18 +286,28 @@ class Supervisor:
                                                                                    F["TPM_FAULT_SENSOR_FROZEN"],
                                                                                    0)))))))
             codes = np.where(codes == 0, plaus, codes)
-            self.residual = r_next.copy()
-        late = np.where((pa < L["SUPPLY_LOW"]) & (pb < L["SUPPLY_LOW"]), F["TPM_FAULT_SUPPLY_LOW"],
-                        np.where(np.abs(ref[:, 0] - x) > L["E_MAX"], F["TPM_FAULT_TRACKING"], 0))
+            state["residual"] = r_next
+        with np.errstate(all="ignore"):
+            late = np.where((pa < L["SUPPLY_LOW"]) & (pb < L["SUPPLY_LOW"]), F["TPM_FAULT_SUPPLY_LOW"],
+                            np.where(np.abs(ref[:, 0] - x) > L["E_MAX"], F["TPM_FAULT_TRACKING"], 0))
         codes = np.where(codes == 0, late, codes)
+        failed = np.flatnonzero(codes != 0)
+        last = int(failed[0]) if failed.size else N_ACTUATORS - 1
+        # The C's counters of each actuator it judged, up to and with the one that failed.
+        commit = judged & (index <= last)
+        for name, value in state.items():
+            old = getattr(self, name)
+            mask = commit.reshape((-1,) + (1,) * (old.ndim - 1))
+            setattr(self, name, np.where(mask, value, old).astype(old.dtype))
+        if failed.size:
+            fault = int(codes[last])
+            self.latch(fault, last, ctrl.steps)
+            return fault
+        stalled = self._check_stall(meas) if ctrl.steps > 0 else -1
         self.p_prev = meas[:, 1:].copy()
-        if fault == 0 and np.any(codes != 0):
-            where = int(np.flatnonzero(codes != 0)[0])
-            fault = int(codes[where])
-        if fault == 0 and stalled >= 0:
-            fault, where = F["TPM_FAULT_SENSOR_FROZEN"], stalled
-        if fault != 0:
-            self.latch(fault, where, ctrl.steps)
+        if stalled >= 0:
+            fault = F["TPM_FAULT_SENSOR_FROZEN"]
+            self.latch(fault, stalled, ctrl.steps)
         return fault
 
     def check_entry(self, ctrl) -> int:

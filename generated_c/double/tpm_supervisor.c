@@ -285,30 +285,31 @@ static int check_flow(tpm_controller *ctrl, int i, const tpm_real meas[3])
 
 /* The range checks of one actuator's sample (docs/safety.md, in its order): the fault, or
    TPM_FAULT_NONE. One pair of comparisons per value, on the sample itself (not fabs, not a
-   copy): on the path that returns TPM_FAULT_NONE the analysis (docs/proof.md) knows each
-   value's range. */
+   copy): on the path that gives TPM_FAULT_NONE the analysis (docs/proof.md) knows each value's
+   range, and its callers keep that path apart (split). */
 /*@ requires \valid_read(ref + (0 .. 3)) && \valid_read(meas + (0 .. 2));
     assigns \nothing; */
 static int32_t range_fault(const tpm_real ref[4], const tpm_real meas[3])
 {
+    int32_t fault = TPM_FAULT_NONE;
     if ((ref[0] < 0.0) || (ref[0] > TPM_STROKE_M) || (ref[1] < -TPM_SUP_REF_V_MAX) ||
         (ref[1] > TPM_SUP_REF_V_MAX) || (ref[2] < -TPM_SUP_REF_A_MAX) ||
         (ref[2] > TPM_SUP_REF_A_MAX) || (ref[3] < -TPM_SUP_REF_J_MAX) ||
         (ref[3] > TPM_SUP_REF_J_MAX)) {
-        return TPM_FAULT_REFERENCE_RANGE;
+        fault = TPM_FAULT_REFERENCE_RANGE;
+    } else if ((meas[0] < TPM_SUP_X_MIN) || (meas[0] > TPM_SUP_X_MAX)) {
+        fault = TPM_FAULT_POSITION_RANGE;
+    } else if ((meas[1] < TPM_SUP_P_MIN) || (meas[1] > TPM_SUP_P_MAX) ||
+               (meas[2] < TPM_SUP_P_MIN) || (meas[2] > TPM_SUP_P_MAX)) {
+        fault = TPM_FAULT_PRESSURE_RANGE;
+    } else {
+        /* In range. */
     }
-    if ((meas[0] < TPM_SUP_X_MIN) || (meas[0] > TPM_SUP_X_MAX)) {
-        return TPM_FAULT_POSITION_RANGE;
-    }
-    if ((meas[1] < TPM_SUP_P_MIN) || (meas[1] > TPM_SUP_P_MAX) || (meas[2] < TPM_SUP_P_MIN) ||
-        (meas[2] > TPM_SUP_P_MAX)) {
-        return TPM_FAULT_PRESSURE_RANGE;
-    }
-    return TPM_FAULT_NONE;
+    return fault;
 }
 
-/* The first fault of this actuator's sample (0: none), its counters updated. A range fault
-   returns at once: the plausibility checks run only on a sample in range. */
+/* The first fault of this actuator's sample (0: none), its counters updated. The plausibility
+   checks run only on a sample in range. */
 /*@ requires \valid(ctrl) && 0 <= i < TPM_N_ACTUATORS;
     requires \valid_read(ref + (0 .. 3)) && \valid_read(meas + (0 .. 2));
     assigns ctrl->supervisor.frozen_steps[i], ctrl->supervisor.p_frozen_steps[i][0 .. 1],
@@ -318,14 +319,15 @@ static int32_t check_actuator(tpm_controller *ctrl, int i, const tpm_real ref[4]
                               const tpm_real meas[3])
 {
     tpm_supervisor *sup = &ctrl->supervisor;
-    int32_t fault = range_fault(ref, meas);
+    int32_t fault;
     tpm_real x;
     int j;
-    if (fault != TPM_FAULT_NONE) {
-        return fault;
-    }
+    fault = range_fault(ref, meas);
+    /* The sample in range apart from the refused ones, whatever the analysis' state budget (an
+       Eva annotation: its joins would lose the ranges, docs/proof.md). */
+    /*@ split fault != TPM_FAULT_NONE; */
     x = meas[0];
-    if (ctrl->steps > 0U) {
+    if ((fault == TPM_FAULT_NONE) && (ctrl->steps > 0U)) {
         tpm_real out[8];
         const tpm_real open_v = magnitude(ctrl->last.V[i] - TPM_VOLTAGE_CENTRE_V);
         const int still = (x == ctrl->x_prev[i]) ? 1 : 0;
@@ -412,6 +414,7 @@ int32_t tpm__supervise_inputs(tpm_controller *ctrl, const tpm_real ref[TPM_N_ACT
 {
     tpm_supervisor *sup = &ctrl->supervisor;
     int32_t fault = TPM_FAULT_NONE;
+    int32_t where = -1;
     int stalled = -1;
     int i;
     if (sup->watchdog_armed != 0 && sup->ticks != 1U) {
@@ -426,38 +429,39 @@ int32_t tpm__supervise_inputs(tpm_controller *ctrl, const tpm_real ref[TPM_N_ACT
             fault = TPM_FAULT_LINK_TIMEOUT;
         }
     }
-    if (fault != TPM_FAULT_NONE) {
-        tpm__latch_fault(ctrl, fault, -1);
-        return fault;
-    }
-    /* The first actuator whose sample fails a check latches its fault, and the step stops there:
+    /* The first actuator whose sample fails a check names the fault, and the checks stop there:
        what the later checks would have counted is not needed once a fault is latched (only
        tpm_controller_init clears it, and resets every counter). */
     /*@ loop unroll TPM_N_ACTUATORS;
         loop invariant 0 <= i <= TPM_N_ACTUATORS;
-        loop assigns i, fault, sup->frozen_steps[0 .. 2], sup->p_frozen_steps[0 .. 2][0 .. 1],
-                     sup->p_stale_steps[0 .. 2][0 .. 1], sup->sat_steps[0 .. 2], sup->residual[0 ..
-       2]; */
+        loop assigns i, fault, where, sup->frozen_steps[0 .. 2], sup->p_frozen_steps[0 .. 2][0 ..
+       1], sup->p_stale_steps[0 .. 2][0 .. 1], sup->sat_steps[0 .. 2], sup->residual[0 .. 2]; */
     for (i = 0; i < TPM_N_ACTUATORS; ++i) {
-        fault = check_actuator(ctrl, i, ref[i], meas[i]);
-        if (fault != TPM_FAULT_NONE) {
-            tpm__latch_fault(ctrl, fault, (int32_t)i);
-            return fault;
+        if (fault == TPM_FAULT_NONE) {
+            fault = check_actuator(ctrl, i, ref[i], meas[i]);
+            /* The samples in range apart (an Eva annotation, as in check_actuator). */
+            /*@ split fault != TPM_FAULT_NONE; */
+            where = (int32_t)i;
         }
     }
-    /* Every sample passed: the stall check, on the previous pressures, which then move on. */
-    if (ctrl->steps > 0U) {
-        stalled = check_stall(ctrl, meas);
+    if (fault == TPM_FAULT_NONE) {
+        /* Every sample passed: the stall check, on the previous pressures, which then move on. */
+        if (ctrl->steps > 0U) {
+            stalled = check_stall(ctrl, meas);
+        }
+        for (i = 0; i < TPM_N_ACTUATORS; ++i) {
+            sup->p_prev[i][0] = meas[i][1];
+            sup->p_prev[i][1] = meas[i][2];
+        }
+        if (stalled >= 0) {
+            fault = TPM_FAULT_SENSOR_FROZEN;
+            where = (int32_t)stalled;
+        }
     }
-    for (i = 0; i < TPM_N_ACTUATORS; ++i) {
-        sup->p_prev[i][0] = meas[i][1];
-        sup->p_prev[i][1] = meas[i][2];
+    if (fault != TPM_FAULT_NONE) {
+        tpm__latch_fault(ctrl, fault, where);
     }
-    if (stalled >= 0) {
-        tpm__latch_fault(ctrl, TPM_FAULT_SENSOR_FROZEN, (int32_t)stalled);
-        return TPM_FAULT_SENSOR_FROZEN;
-    }
-    return TPM_FAULT_NONE;
+    return fault;
 }
 
 /* 1 when each of n values lies within [-bound, bound] (NaN fails), with a return at the first

@@ -98,11 +98,13 @@ ALL_ENTRY = "tpm_proof_all"      # every entry point in one analysis (the histor
 # change that adds an alarm to one of them fails there as well as in `make prove`.
 PROVEN_ENTRIES = ("tpm_proof_ik", "tpm_proof_ik_rates", "tpm_proof_fk", "tpm_proof_motion_init", "tpm_proof_stfsmc_ufs",
                   "tpm_proof_flow_function", "tpm_proof_gains_default", "tpm_proof_rpa_deriv", "tpm_proof_rpa_FG",
-                  "tpm_proof_it2_reduce", "tpm_proof_segment_eval", "tpm_proof_command_decode")
-# The decoder's entry point is proven by Eva and then WP in one session (about 45 s of CPU per
-# precision); the suite runs the others together, and the decoder's WP goals on their own
+                  "tpm_proof_it2_reduce", "tpm_proof_segment_eval", "tpm_proof_command_decode",
+                  "tpm_proof_motion_submit", "tpm_proof_motion_step")
+# The entry points that reach the decoder are proven by Eva and then WP in one session (the
+# decoder's about 45 s of CPU per precision, the motion queue's history some 200 s more); the
+# suite runs the others together, and the decoder's WP goals on their own
 # (firmware_tests/test_prove.py), `make prove` all of them.
-SUITE_PROVEN_ENTRIES = tuple(e for e in PROVEN_ENTRIES if e != "tpm_proof_command_decode")
+SUITE_PROVEN_ENTRIES = tuple(e for e in PROVEN_ENTRIES if e not in _DECODER_ENTRIES)
 
 
 def entry_names() -> list[str]:

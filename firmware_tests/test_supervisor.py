@@ -328,7 +328,8 @@ FROZEN_ON_THE_TUNED_TWIN = pytest.mark.xfail(
 
 @pytest.mark.parametrize("name,codes", [
     ("encoder_small_offset_step", {"TPM_FAULT_PRESSURE_INCONSISTENT"}),
-    pytest.param("encoder_frozen", {"TPM_FAULT_SENSOR_FROZEN"}, marks=FROZEN_ON_THE_TUNED_TWIN),
+    pytest.param("encoder_frozen", {"TPM_FAULT_SENSOR_FROZEN", "TPM_FAULT_VOLUME_INCONSISTENT"},
+                 marks=FROZEN_ON_THE_TUNED_TWIN),
     # A jam is the mechanism still while the force says move: the stall check, the breakaway
     # counter or the one-sample force balance, whichever sees it first.
     ("mechanical_jam", {"TPM_FAULT_SENSOR_FROZEN", "TPM_FAULT_PRESSURE_INCONSISTENT"})])

@@ -124,25 +124,25 @@ def test_a_stuck_spool_latches_the_flow_fault_in_the_c_and_the_reference_alike(f
     assert np.array_equal(ref_ctrl.supervisor.flow_dev, np.asarray(fw_ctrl.struct.supervisor.flow_dev[:]))
 
 
-# The campaign's single draw (noise seed 0, onset 1.0 s) of two scenarios whose outcome turns on
-# the state at the onset: over 12 seeds the burst tube is caught within 50 ms in 9, the offset
-# spool in 8 (in 1 the volume check's SENSOR_FROZEN comes first, and its centre voltage leaves
-# the offset spool open); seed 0 is one of the slow draws on this plant
-# (bench/results/twin-fault-spread/README.md, docs/safety.md). The target is not met for every draw.
-SLOW_DRAW = pytest.mark.xfail(strict=True, reason="seed 0 is a slow draw of this scenario: the 50 ms "
-                              "target holds for 8-9 of 12 seeds (bench/results/twin-fault-spread)")
+# The campaign's single draw (noise seed 0, onset 1.0 s) of a scenario whose outcome turns on the
+# state at the onset: over 12 seeds the burst tube is caught within 50 ms in 9, and seed 0 is one
+# of the three slow draws, 65 ms (bench/results/volume-check-brake/README.md, docs/safety.md).
+SLOW_DRAW = pytest.mark.xfail(strict=True, reason="seed 0 is a slow draw of the burst tube: 65 ms, the 50 ms "
+                              "target holds for 9 of 12 seeds (bench/results/volume-check-brake)")
+VALVE_CLASS = {"TPM_FAULT_FLOW_INCONSISTENT", "TPM_FAULT_VOLUME_INCONSISTENT"}
 
 
-@pytest.mark.parametrize("name", ["valve_cable_cut", pytest.param("tube_burst", marks=SLOW_DRAW),
-                                  pytest.param("spool_offset", marks=SLOW_DRAW)])
+@pytest.mark.parametrize("name", ["valve_cable_cut", pytest.param("tube_burst", marks=SLOW_DRAW), "spool_offset"])
 def test_valve_and_leak_faults_are_caught_within_50_ms(fw_double, rig, name):
     """A valve that does not follow its command (a cut cable, an offset spool) and a chamber
-    that vents: the flow check within 50 ms on the twin (the campaign's loop), and the brake
+    that vents: the flow or the volume check within 50 ms on the twin (the campaign's loop), and the brake
     brings the offset spool and the vented chamber to rest without striking an end stop."""
     from tpmgen.sim import faults
 
     r = faults.run_scenario(fw_double, rig, {s.name: s for s in faults.SCENARIOS}[name])
-    assert r["detected"] and r["fault_name"] == "TPM_FAULT_FLOW_INCONSISTENT", r
+    # The flow check, or the volume check where the slide stayed still (an offset spool against
+    # a slide held by its static friction): both of the valve class, whose reaction is the brake.
+    assert r["detected"] and r["fault_name"] in VALVE_CLASS, r
     assert r["detection_latency_s"] <= 0.05 + 1e-12, r
     if name != "valve_cable_cut":
         # The valve class's brake (tpmgen.symbolic.supervisor_reaction) holds an offset spool

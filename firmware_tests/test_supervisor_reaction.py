@@ -89,3 +89,33 @@ def test_a_sensor_fault_keeps_the_centre(fw_double, rig):
         if j >= 2:
             assert ss.FAULT_NAMES[fw_ctrl.fault] == "TPM_FAULT_POSITION_RANGE"
             assert np.all(v_fw == rig.valve.voltage_centre_v)
+
+
+@pytest.mark.parametrize("name", ["encoder_frozen", "spool_offset"])
+def test_the_volume_check_brakes_and_a_frozen_encoder_gets_the_centre(fw_double, rig, name):
+    """The volume check (pressures that imply a volume change the still encoder does not show)
+    cannot tell a frozen encoder from a valve passing air the command does not ask for; its
+    fault is of the valve class. The brake reads the encoder alone, so on the frozen actuator
+    it puts out exactly the centre voltage (x = x_hold, x' = 0): the sensor fault's reaction;
+    on the offset spool it holds the slide away from the end stop, where the centre would
+    leave the spool open by its offset (the campaign's loop, noise seed 0)."""
+    from tpmgen.sim import faults
+
+    scenario = {s.name: s for s in faults.SCENARIOS}[name]
+    k0 = int(round(faults.ONSET_S / rig.control_period_s))
+    _, refs = faults._path_references(rig, "square", faults.ONSET_S + faults.AFTER_S)
+    logs = faults.run_loop(fw_double, rig, "ait2fc-stfsmc", refs, scenario.make(), k0)
+    assert logs["fault_name"] == "TPM_FAULT_VOLUME_INCONSISTENT", logs["fault_name"]
+    assert "TPM_FAULT_VOLUME_INCONSISTENT" in sr.BRAKE_FAULTS
+    k = logs["first_fault_k"]
+    assert k0 <= k <= k0 + 70
+    after = logs["volts"][k + 1:]
+    lo, hi = sr.brake_band(rig)
+    assert np.all((after >= lo) & (after <= hi))
+    if name == "encoder_frozen":
+        # actuator 1's encoder is the frozen one (the scenario's _on_axis default)
+        assert np.all(after[:, 0] == rig.valve.voltage_centre_v)
+    else:
+        assert np.any(after[:, 0] != rig.valve.voltage_centre_v)
+    r = faults.run_scenario(fw_double, rig, scenario)
+    assert r["safe_state"] and r["max_end_stop_speed_m_s"] <= 0.05, r

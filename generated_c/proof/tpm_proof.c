@@ -543,29 +543,35 @@ void tpm_proof_controller_step(void)
     /* a latched fault holds the safe state (actuator 0) */
     /*@ assert before.supervisor.fault != TPM_FAULT_NONE
           && !(before.supervisor.fault == TPM_FAULT_FLOW_INCONSISTENT
-          || before.supervisor.fault == TPM_FAULT_SUPPLY_LOW)
+          || before.supervisor.fault == TPM_FAULT_SUPPLY_LOW
+          || before.supervisor.fault == TPM_FAULT_VOLUME_INCONSISTENT)
           ==> volts[0] == TPM_VOLTAGE_CENTRE_V; */
     /* a latched fault holds the safe state (actuator 1) */
     /*@ assert before.supervisor.fault != TPM_FAULT_NONE
           && !(before.supervisor.fault == TPM_FAULT_FLOW_INCONSISTENT
-          || before.supervisor.fault == TPM_FAULT_SUPPLY_LOW)
+          || before.supervisor.fault == TPM_FAULT_SUPPLY_LOW
+          || before.supervisor.fault == TPM_FAULT_VOLUME_INCONSISTENT)
           ==> volts[1] == TPM_VOLTAGE_CENTRE_V; */
     /* a latched fault holds the safe state (actuator 2) */
     /*@ assert before.supervisor.fault != TPM_FAULT_NONE
           && !(before.supervisor.fault == TPM_FAULT_FLOW_INCONSISTENT
-          || before.supervisor.fault == TPM_FAULT_SUPPLY_LOW)
+          || before.supervisor.fault == TPM_FAULT_SUPPLY_LOW
+          || before.supervisor.fault == TPM_FAULT_VOLUME_INCONSISTENT)
           ==> volts[2] == TPM_VOLTAGE_CENTRE_V; */
     /* a latched valve-class fault holds the brake's band (actuator 0) */
     /*@ assert (before.supervisor.fault == TPM_FAULT_FLOW_INCONSISTENT
-          || before.supervisor.fault == TPM_FAULT_SUPPLY_LOW)
+          || before.supervisor.fault == TPM_FAULT_SUPPLY_LOW
+          || before.supervisor.fault == TPM_FAULT_VOLUME_INCONSISTENT)
           ==> TPM_SUP_BRAKE_V_LO <= volts[0] <= TPM_SUP_BRAKE_V_HI; */
     /* a latched valve-class fault holds the brake's band (actuator 1) */
     /*@ assert (before.supervisor.fault == TPM_FAULT_FLOW_INCONSISTENT
-          || before.supervisor.fault == TPM_FAULT_SUPPLY_LOW)
+          || before.supervisor.fault == TPM_FAULT_SUPPLY_LOW
+          || before.supervisor.fault == TPM_FAULT_VOLUME_INCONSISTENT)
           ==> TPM_SUP_BRAKE_V_LO <= volts[1] <= TPM_SUP_BRAKE_V_HI; */
     /* a latched valve-class fault holds the brake's band (actuator 2) */
     /*@ assert (before.supervisor.fault == TPM_FAULT_FLOW_INCONSISTENT
-          || before.supervisor.fault == TPM_FAULT_SUPPLY_LOW)
+          || before.supervisor.fault == TPM_FAULT_SUPPLY_LOW
+          || before.supervisor.fault == TPM_FAULT_VOLUME_INCONSISTENT)
           ==> TPM_SUP_BRAKE_V_LO <= volts[2] <= TPM_SUP_BRAKE_V_HI; */
     /* a latched fault stays latched */
     /*@ assert before.supervisor.fault != TPM_FAULT_NONE

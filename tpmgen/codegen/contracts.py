@@ -27,9 +27,17 @@ VOLTS_IN_RANGE = _all_volts(_VOLT_IN_RANGE)
 # The supervisor's loop invariant: the volts checked so far (below the loop index i).
 VOLTS_IN_RANGE_BELOW_I = _all_volts(_VOLT_IN_RANGE, "i")
 VOLTS_SAFE = _all_volts("tpm_eq({v}, (tpm_real)TPM_VOLTAGE_CENTRE_V)")
-# The valve class's reaction (tpmgen.symbolic.supervisor_reaction; names kept free of sympy here).
-BRAKE_CLASS = ("(ctrl->supervisor.fault == TPM_FAULT_FLOW_INCONSISTENT || "
-               "ctrl->supervisor.fault == TPM_FAULT_SUPPLY_LOW)")
+# The valve class's reaction: the fault codes of tpmgen.symbolic.supervisor_reaction.BRAKE_FAULTS
+# (typed again to keep this module free of sympy; tests/test_contract_brake_class.py holds them equal).
+BRAKE_FAULT_NAMES = ("TPM_FAULT_FLOW_INCONSISTENT", "TPM_FAULT_SUPPLY_LOW", "TPM_FAULT_VOLUME_INCONSISTENT")
+
+
+def brake_class(fault: str) -> str:
+    """The ACSL predicate: the fault lvalue is one of the valve class's codes."""
+    return "(" + " || ".join(f"{fault} == {name}" for name in BRAKE_FAULT_NAMES) + ")"
+
+
+BRAKE_CLASS = brake_class("ctrl->supervisor.fault")
 VOLTS_REACTION = _all_volts("(tpm_eq({v}, (tpm_real)TPM_VOLTAGE_CENTRE_V) || (" + BRAKE_CLASS
                             + " && tpm_le((tpm_real)TPM_SUP_BRAKE_V_LO, {v}) && tpm_le({v}, (tpm_real)TPM_SUP_BRAKE_V_HI)))")
 # Proven: outside the valve class the reaction is the centre voltage. The valve class's band

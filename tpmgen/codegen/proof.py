@@ -20,6 +20,7 @@ call is finite; the properties of PROPERTIES besides.
 from __future__ import annotations
 
 from tpmgen.codegen import abi
+from tpmgen.codegen import contracts
 
 # Longest message the command entry points hand over (longer than any the decoder accepts).
 MESSAGE_BYTES = 300
@@ -28,8 +29,7 @@ MESSAGE_BYTES = 300
 # locals: the arguments by name, `status` the result, `before` the state before the call).
 # The valve class's faults (tpmgen.symbolic.supervisor_reaction.BRAKE_FAULTS): their reaction
 # is the brake within [TPM_SUP_BRAKE_V_LO, TPM_SUP_BRAKE_V_HI], every other fault's the centre.
-_BRAKE_CLASS_BEFORE = ("(before.supervisor.fault == TPM_FAULT_FLOW_INCONSISTENT || "
-                       "before.supervisor.fault == TPM_FAULT_SUPPLY_LOW)")
+_BRAKE_CLASS_BEFORE = contracts.brake_class("before.supervisor.fault")
 _LATCHED_BEFORE = "before.supervisor.fault != TPM_FAULT_NONE"
 
 PROPERTIES: dict[str, tuple[tuple[str, str], ...]] = {

@@ -283,7 +283,7 @@ class Supervisor:
                                                         np.where(saturated, F["TPM_FAULT_SATURATION"],
                                                                  np.where(flow_bad, F["TPM_FAULT_FLOW_INCONSISTENT"],
                                                                           np.where(volume_bad,
-                                                                                   F["TPM_FAULT_SENSOR_FROZEN"],
+                                                                                   F["TPM_FAULT_VOLUME_INCONSISTENT"],
                                                                                    0)))))))
             codes = np.where(codes == 0, plaus, codes)
             state["residual"] = r_next

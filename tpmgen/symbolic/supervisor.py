@@ -98,6 +98,8 @@ FAULT_CODES = (
     ("TPM_FAULT_FLOW_INCONSISTENT", 15, "the chamber pressures' rates disagree with the valve command (the chamber "
      "model of eq 20-23): a stuck or offset spool, a cut cable, a leak, a lost supply, or a sensor that contradicts "
      "the chambers' volumes"),
+    ("TPM_FAULT_VOLUME_INCONSISTENT", 16, "the chamber pressures imply a volume change that the still encoder does "
+     "not show (the volume check): a frozen encoder, or a valve passing air the command does not ask for"),
 )
 FAULT_NAMES = {value: name for name, value, _ in FAULT_CODES}
 FAULT_VALUES = {name: value for name, value, _ in FAULT_CODES}

@@ -27,7 +27,7 @@ import sympy as sp
 from tpmgen.symbolic import controller as sc
 
 # The fault codes whose reaction is the brake (the valve class); every other fault: the centre.
-BRAKE_FAULTS = ("TPM_FAULT_FLOW_INCONSISTENT", "TPM_FAULT_SUPPLY_LOW")
+BRAKE_FAULTS = ("TPM_FAULT_FLOW_INCONSISTENT", "TPM_FAULT_SUPPLY_LOW", "TPM_FAULT_VOLUME_INCONSISTENT")
 HOLD_GAIN_V_PER_M = 20.0      # the hold's stiffness: a 1.5 V offset settles 75 mm away (the campaign's spool)
 DAMPING_V_S_PER_M = 5.0       # 0.1 m/s gives 0.5 V against the motion
 BRAKE_AUTHORITY = 0.5         # of the valve's half-span (2.5 V on the MPYE): offsets up to ~2.5 V are held

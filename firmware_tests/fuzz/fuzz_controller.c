@@ -14,7 +14,8 @@
 static void check_volts(const tpm_real v[3], int safe, int32_t fault)
 {
     int i;
-    const int brake = (fault == TPM_FAULT_FLOW_INCONSISTENT || fault == TPM_FAULT_SUPPLY_LOW);
+    const int brake = (fault == TPM_FAULT_FLOW_INCONSISTENT || fault == TPM_FAULT_SUPPLY_LOW
+                       || fault == TPM_FAULT_VOLUME_INCONSISTENT);
     for (i = 0; i < 3; ++i) {
         if (!isfinite(v[i]) || v[i] < TPM_VOLTAGE_MIN_V || v[i] > TPM_VOLTAGE_MAX_V) {
             abort();

@@ -102,9 +102,7 @@ def test_the_volume_check_brakes_and_a_frozen_encoder_gets_the_centre(fw_double,
     from tpmgen.sim import faults
 
     scenario = {s.name: s for s in faults.SCENARIOS}[name]
-    k0 = int(round(faults.ONSET_S / rig.control_period_s))
-    _, refs = faults._path_references(rig, "square", faults.ONSET_S + faults.AFTER_S)
-    logs = faults.run_loop(fw_double, rig, "ait2fc-stfsmc", refs, scenario.make(), k0)
+    k0, refs, logs = faults.scenario_logs(fw_double, rig, scenario)
     assert logs["fault_name"] == "TPM_FAULT_VOLUME_INCONSISTENT", logs["fault_name"]
     assert "TPM_FAULT_VOLUME_INCONSISTENT" in sr.BRAKE_FAULTS
     k = logs["first_fault_k"]
@@ -117,5 +115,5 @@ def test_the_volume_check_brakes_and_a_frozen_encoder_gets_the_centre(fw_double,
         assert np.all(after[:, 0] == rig.valve.voltage_centre_v)
     else:
         assert np.any(after[:, 0] != rig.valve.voltage_centre_v)
-    r = faults.run_scenario(fw_double, rig, scenario)
+    r = faults.summarise_scenario(rig, scenario, k0, refs, logs)
     assert r["safe_state"] and r["max_end_stop_speed_m_s"] <= 0.05, r

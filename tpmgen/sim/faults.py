@@ -253,11 +253,20 @@ def end_stop_speed(state: np.ndarray, stroke_m: float, period_s: float) -> float
     return worst
 
 
-def run_scenario(fw, rig, scenario: Scenario, law: str = "ait2fc-stfsmc") -> dict:
-    T = rig.control_period_s
-    k0 = int(round(ONSET_S / T))
+def scenario_logs(fw, rig, scenario: Scenario, law: str = "ait2fc-stfsmc") -> tuple[int, np.ndarray, dict]:
+    """The campaign's run of one scenario: (the onset's period k0, the references, run_loop's logs)."""
+    k0 = int(round(ONSET_S / rig.control_period_s))
     _, refs = _path_references(rig, "square", ONSET_S + AFTER_S)
-    logs = run_loop(fw, rig, law, refs, scenario.make(), k0)
+    return k0, refs, run_loop(fw, rig, law, refs, scenario.make(), k0)
+
+
+def run_scenario(fw, rig, scenario: Scenario, law: str = "ait2fc-stfsmc") -> dict:
+    return summarise_scenario(rig, scenario, *scenario_logs(fw, rig, scenario, law))
+
+
+def summarise_scenario(rig, scenario: Scenario, k0: int, refs: np.ndarray, logs: dict) -> dict:
+    """The campaign's record of one scenario's run (scenario_logs)."""
+    T = rig.control_period_s
     fault_k = logs["first_fault_k"]
     detected = fault_k >= k0
     final = logs["state"][-1]

@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import math
 import re
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -24,6 +26,9 @@ from tpmgen.symbolic import controller as sc
 from tpmgen.symbolic.supervisor import limits as supervisor_limits
 from tpmgen.model import numeric
 from tpmgen.model.numeric import formula_function
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from rigtext import edit_rig  # noqa: E402
 
 # A sibling module of firmware_tests/ (on sys.path through its conftest): the shared
 # closed-loop comparison.
@@ -56,11 +61,7 @@ def gaussian_rig():
     # A boundary layer that the sine reference's sliding surface leaves (|S| peaks near
     # 19 m/s^2 there), so that the consequents adapt: inside the tuned 24.9 m/s^2, S_delta
     # stays 0 and eq 41 changes nothing.
-    block = re.search(r"^\[controller\.sliding\][^\n]*\n(?:(?!\[).*\n)*", text, flags=re.M)
-    edited, n = re.subn(r"^boundary_layer_m_per_s2 = \S+", f"boundary_layer_m_per_s2 = {BOUNDARY_LAYER!r}",
-                        block.group(0), flags=re.M)
-    assert n == 1
-    text = text[:block.start()] + edited + text[block.end():]
+    text = edit_rig(text, "controller.sliding", "boundary_layer_m_per_s2", repr(BOUNDARY_LAYER))
     rig = config.parse_rig(text, "<gaussian memberships>")
     assert rig.controller.sliding.boundary_layer_m_per_s2 == BOUNDARY_LAYER
     a, ff = rig.controller.ait2fc, rig.controller.feedforward
